@@ -1,0 +1,176 @@
+//! Error types of the core crate. Every variant names the file, line, element or parameter
+//! it is about.
+
+use std::path::PathBuf;
+
+/// Errors reading or writing `.lmap` files.
+#[derive(Debug, thiserror::Error)]
+pub enum MapFileError {
+    /// The operating system refused a read or write.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// The file does not start with the `.lmap` magic bytes.
+    #[error("{}: not a LOCI-rs map file (missing LOCIMAP header); build one with `loci map build`", path.display())]
+    NotAMap {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The file has a format version this build cannot read.
+    #[error("{}: map format version {found} is not supported (this build reads version {supported}); rebuild the map with `loci map build`", path.display())]
+    UnsupportedVersion {
+        /// The file.
+        path: PathBuf,
+        /// Version found in the header.
+        found: u32,
+        /// Version this build reads.
+        supported: u32,
+    },
+    /// The payload is shorter or longer than the header says.
+    #[error("{}: file is truncated or padded: header announces {expected} payload bytes, found {found}", path.display())]
+    Truncated {
+        /// The file.
+        path: PathBuf,
+        /// Length announced by the header.
+        expected: u64,
+        /// Length present.
+        found: u64,
+    },
+    /// The payload could not be decoded or breaks an invariant.
+    #[error("{}: corrupt map payload: {message}", path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The map could not be encoded.
+    #[error("{}: cannot encode map: {message}", path.display())]
+    Encode {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Errors building grids and mappings.
+#[derive(Debug, thiserror::Error)]
+pub enum GridError {
+    /// A size parameter is not a positive finite number.
+    #[error("`{name}` must be a positive finite number, got {value}")]
+    BadParameter {
+        /// Parameter name (with its unit suffix).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+    },
+    /// The extent has zero width or height.
+    #[error("the map extent is empty (zero width or height)")]
+    EmptyExtent,
+    /// No patch centre was given.
+    #[error("no patch centres given")]
+    NoPatches,
+    /// A buffer has the wrong length.
+    #[error("{what} has length {found}, expected {expected}")]
+    LengthMismatch {
+        /// Which buffer.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        found: usize,
+    },
+    /// A patch-centre file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A line of a patch-centre file is neither a VIGOR name nor `lat,lon`.
+    #[error("{}:{line}: expected `satellite_<lat>_<lon>.png` or `lat,lon`, got {text:?}", path.display())]
+    BadCentreLine {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// The offending text (first 80 characters).
+        text: String,
+    },
+}
+
+/// Errors of the [`crate::Filter`] trait.
+#[derive(Debug, thiserror::Error)]
+pub enum FilterError {
+    /// A likelihood buffer does not match the grid.
+    #[error("likelihood has {found} cells but the filter grid has {expected}")]
+    LengthMismatch {
+        /// Cells in the grid.
+        expected: usize,
+        /// Cells given.
+        found: usize,
+    },
+    /// A likelihood value is NaN or +∞.
+    #[error("likelihood of cell {cell} (row {row}, col {col}) is {value}; log-likelihoods must be finite or -inf")]
+    InvalidLikelihood {
+        /// Flat cell index.
+        cell: usize,
+        /// Row of the cell.
+        row: usize,
+        /// Column of the cell.
+        col: usize,
+        /// The value.
+        value: f32,
+    },
+    /// The update left no cell with non-zero probability.
+    #[error("the update left every cell at probability zero: the likelihood is -inf wherever the belief has mass (observation from `{source_name}`)")]
+    Collapsed {
+        /// What produced the likelihood.
+        source_name: String,
+    },
+    /// The motion step moved all probability mass off the grid.
+    #[error("the motion step by ({dx_m:.1}, {dy_m:.1}) m moved all probability mass off the grid")]
+    MassLeftGrid {
+        /// Odometry east, metres.
+        dx_m: f64,
+        /// Odometry north, metres.
+        dy_m: f64,
+    },
+    /// A parameter is out of range.
+    #[error("`{name}` = {value} is out of range: {why}")]
+    BadParameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The value.
+        value: f64,
+        /// The rule it breaks.
+        why: &'static str,
+    },
+}
+
+/// An error raised by an [`crate::Extractor`], [`crate::Matcher`] or [`crate::Expert`]
+/// implementation. It always names the component.
+#[derive(Debug, thiserror::Error)]
+#[error("{component}: {message}")]
+pub struct ComponentError {
+    /// Registry name of the component.
+    pub component: String,
+    /// What went wrong, with the input it concerns.
+    pub message: String,
+}
+
+impl ComponentError {
+    /// An error of `component` with `message`.
+    pub fn new(component: impl Into<String>, message: impl Into<String>) -> Self {
+        ComponentError {
+            component: component.into(),
+            message: message.into(),
+        }
+    }
+}

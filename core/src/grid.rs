@@ -1,0 +1,545 @@
+//! The filter's cell grid, the overhead patch grid, and the mappings between them and the
+//! map's landmarks.
+//!
+//! * [`CellGrid`]: square cells of `cell_size_m` over the map extent, row-major, row 0 at the
+//!   south edge, column 0 at the west edge.
+//! * [`PatchGrid`]: square patches of `patch_side_m`, either on a lattice with
+//!   `patch_stride_m` (the paper's 50 % overlap) or at explicitly given centres.
+//! * [`PatchLandmarks`]: which landmarks each patch holds (exact geometry/footprint
+//!   intersection, so a long street belongs to many patches).
+//! * [`CellPatchMap`]: which patches cover each cell centre; the observation log-likelihood of
+//!   a cell is the maximum over them, and a cell under no patch gets −∞ (loci-facts.md).
+
+use crate::error::GridError;
+use crate::frame::{LatLon, LocalFrame, PointM};
+use crate::geometry::RectM;
+use crate::map::LandmarkMap;
+use rstar::{AABB, RTree, primitives::GeomWithData};
+use std::path::Path;
+
+/// Default patch side, metres: 640 px at Web Mercator zoom 20 at Chicago's latitude
+/// (paper §Dataset, "Panoramas and Overhead Data").
+pub const DEFAULT_PATCH_SIDE_M: f64 = 73.0;
+/// Default cell side of the histogram filter, metres (paper §Path Experiment Setup, "~20 m").
+pub const DEFAULT_CELL_SIZE_M: f64 = 20.0;
+
+/// Square cells over a rectangle. Cell `(row, col)` has its centre at
+/// `origin + ((col + 0.5)·s, (row + 0.5)·s)`; its flat index is `row · cols + col`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellGrid {
+    /// South-west corner of cell (0, 0), metres in the local frame.
+    pub origin_m: PointM,
+    /// Cell side, metres.
+    pub cell_size_m: f64,
+    /// Number of columns (west → east).
+    pub cols: usize,
+    /// Number of rows (south → north).
+    pub rows: usize,
+}
+
+impl CellGrid {
+    /// The smallest grid of `cell_size_m` cells, anchored at the south-west corner, that
+    /// covers `extent`.
+    pub fn covering(extent: RectM, cell_size_m: f64) -> Result<CellGrid, GridError> {
+        if !(cell_size_m.is_finite() && cell_size_m > 0.0) {
+            return Err(GridError::BadParameter {
+                name: "cell_size_m",
+                value: cell_size_m,
+            });
+        }
+        if !(extent.width_m() > 0.0 && extent.height_m() > 0.0) {
+            return Err(GridError::EmptyExtent);
+        }
+        let cols = (extent.width_m() / cell_size_m).ceil().max(1.0) as usize;
+        let rows = (extent.height_m() / cell_size_m).ceil().max(1.0) as usize;
+        Ok(CellGrid {
+            origin_m: extent.min,
+            cell_size_m,
+            cols,
+            rows,
+        })
+    }
+
+    /// A grid of `cols × rows` cells with its south-west corner at `origin_m`.
+    pub fn new(origin_m: PointM, cell_size_m: f64, cols: usize, rows: usize) -> CellGrid {
+        CellGrid {
+            origin_m,
+            cell_size_m,
+            cols,
+            rows,
+        }
+    }
+
+    /// Number of cells.
+    pub fn len(&self) -> usize {
+        self.cols * self.rows
+    }
+
+    /// True when the grid has no cell.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The rectangle the cells cover.
+    pub fn bounds(&self) -> RectM {
+        RectM::new(
+            self.origin_m,
+            PointM::new(
+                self.origin_m.x + self.cols as f64 * self.cell_size_m,
+                self.origin_m.y + self.rows as f64 * self.cell_size_m,
+            ),
+        )
+    }
+
+    /// Centre of cell `(row, col)`, metres.
+    pub fn centre(&self, row: usize, col: usize) -> PointM {
+        PointM::new(
+            self.origin_m.x + (col as f64 + 0.5) * self.cell_size_m,
+            self.origin_m.y + (row as f64 + 0.5) * self.cell_size_m,
+        )
+    }
+
+    /// `(row, col)` of the cell containing `point`, or `None` outside the grid.
+    pub fn cell_of(&self, point: PointM) -> Option<(usize, usize)> {
+        let c = ((point.x - self.origin_m.x) / self.cell_size_m).floor();
+        let r = ((point.y - self.origin_m.y) / self.cell_size_m).floor();
+        if c < 0.0 || r < 0.0 || c >= self.cols as f64 || r >= self.rows as f64 {
+            return None;
+        }
+        Some((r as usize, c as usize))
+    }
+}
+
+/// How a [`PatchGrid`]'s centres were laid out.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PatchLayout {
+    /// Centres at `first_centre_m + (i·stride, j·stride)`, row-major, `cols × rows`.
+    Lattice {
+        /// Centre of patch (0, 0), metres.
+        first_centre_m: PointM,
+        /// Distance between neighbouring centres, metres.
+        stride_m: f64,
+        /// Patches per row.
+        cols: usize,
+        /// Number of rows.
+        rows: usize,
+    },
+    /// Centres given explicitly (e.g. VIGOR satellite file names).
+    Explicit,
+}
+
+/// Square overhead patches (see the module docs).
+///
+/// Invariant: `side_m > 0`; every centre is finite.
+#[derive(Clone, Debug)]
+pub struct PatchGrid {
+    side_m: f64,
+    centres: Vec<PointM>,
+    layout: PatchLayout,
+    centre_index: Option<RTree<GeomWithData<[f64; 2], u32>>>,
+}
+
+impl PatchGrid {
+    /// Patches of `side_m` with centres every `stride_m` (default: half the side, the paper's
+    /// 50 % overlap) covering `extent`: the first centre is half a side in from the
+    /// south-west corner and the last patch reaches or passes the north-east corner.
+    pub fn lattice(extent: RectM, side_m: f64, stride_m: f64) -> Result<PatchGrid, GridError> {
+        for (name, value) in [("patch_side_m", side_m), ("patch_stride_m", stride_m)] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(GridError::BadParameter { name, value });
+            }
+        }
+        if !(extent.width_m() > 0.0 && extent.height_m() > 0.0) {
+            return Err(GridError::EmptyExtent);
+        }
+        let count = |len: f64| (((len - side_m) / stride_m).ceil().max(0.0) as usize) + 1;
+        let (cols, rows) = (count(extent.width_m()), count(extent.height_m()));
+        let first = PointM::new(extent.min.x + 0.5 * side_m, extent.min.y + 0.5 * side_m);
+        let mut centres = Vec::with_capacity(cols * rows);
+        for r in 0..rows {
+            for c in 0..cols {
+                centres.push(PointM::new(
+                    first.x + c as f64 * stride_m,
+                    first.y + r as f64 * stride_m,
+                ));
+            }
+        }
+        Ok(PatchGrid {
+            side_m,
+            centres,
+            layout: PatchLayout::Lattice {
+                first_centre_m: first,
+                stride_m,
+                cols,
+                rows,
+            },
+            centre_index: None,
+        })
+    }
+
+    /// Patches of `side_m` at the given centres (metres in the local frame).
+    pub fn from_centres(centres: Vec<PointM>, side_m: f64) -> Result<PatchGrid, GridError> {
+        if !(side_m.is_finite() && side_m > 0.0) {
+            return Err(GridError::BadParameter {
+                name: "patch_side_m",
+                value: side_m,
+            });
+        }
+        if centres.is_empty() {
+            return Err(GridError::NoPatches);
+        }
+        let index = RTree::bulk_load(
+            centres
+                .iter()
+                .enumerate()
+                .map(|(i, c)| GeomWithData::new([c.x, c.y], i as u32))
+                .collect(),
+        );
+        Ok(PatchGrid {
+            side_m,
+            centres,
+            layout: PatchLayout::Explicit,
+            centre_index: Some(index),
+        })
+    }
+
+    /// Patch side, metres.
+    pub fn side_m(&self) -> f64 {
+        self.side_m
+    }
+
+    /// Number of patches.
+    pub fn len(&self) -> usize {
+        self.centres.len()
+    }
+
+    /// True when there is no patch.
+    pub fn is_empty(&self) -> bool {
+        self.centres.is_empty()
+    }
+
+    /// All patch centres, metres.
+    pub fn centres(&self) -> &[PointM] {
+        &self.centres
+    }
+
+    /// How the centres were laid out.
+    pub fn layout(&self) -> &PatchLayout {
+        &self.layout
+    }
+
+    /// The square footprint of patch `i`.
+    pub fn footprint(&self, i: usize) -> RectM {
+        RectM::square(self.centres[i], self.side_m)
+    }
+
+    /// Calls `f` with every patch whose footprint contains `point` strictly (L∞ distance to
+    /// the centre below half the side), in ascending index order for a lattice.
+    pub fn for_each_containing(&self, point: PointM, mut f: impl FnMut(u32)) {
+        let h = 0.5 * self.side_m;
+        match (&self.layout, &self.centre_index) {
+            (
+                PatchLayout::Lattice {
+                    first_centre_m,
+                    stride_m,
+                    cols,
+                    rows,
+                },
+                _,
+            ) => {
+                let range = |v: f64, first: f64, n: usize| {
+                    let lo = ((v - h - first) / stride_m).floor().max(0.0) as usize;
+                    let hi = (((v + h - first) / stride_m).ceil().max(0.0) as usize).min(n);
+                    lo..hi
+                };
+                for r in range(point.y, first_centre_m.y, *rows) {
+                    for c in range(point.x, first_centre_m.x, *cols) {
+                        let i = r * cols + c;
+                        let q = self.centres[i];
+                        if (q.x - point.x).abs() < h && (q.y - point.y).abs() < h {
+                            f(i as u32);
+                        }
+                    }
+                }
+            }
+            (PatchLayout::Explicit, Some(index)) => {
+                let env =
+                    AABB::from_corners([point.x - h, point.y - h], [point.x + h, point.y + h]);
+                let mut hits: Vec<u32> = index
+                    .locate_in_envelope(&env)
+                    .filter(|e| {
+                        let q = e.geom();
+                        (q[0] - point.x).abs() < h && (q[1] - point.y).abs() < h
+                    })
+                    .map(|e| e.data)
+                    .collect();
+                hits.sort_unstable();
+                hits.into_iter().for_each(f);
+            }
+            (PatchLayout::Explicit, None) => {
+                for (i, q) in self.centres.iter().enumerate() {
+                    if (q.x - point.x).abs() < h && (q.y - point.y).abs() < h {
+                        f(i as u32);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Patch indices whose footprint contains `point` (see
+    /// [`PatchGrid::for_each_containing`]).
+    pub fn containing(&self, point: PointM) -> Vec<u32> {
+        let mut v = Vec::new();
+        self.for_each_containing(point, |i| v.push(i));
+        v
+    }
+}
+
+/// A compressed sparse list of lists: `items[offsets[i]..offsets[i + 1]]` belong to entry `i`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Csr {
+    offsets: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Csr {
+    fn from_lists(lists: impl Iterator<Item = Vec<u32>>) -> Csr {
+        let mut offsets = vec![0u32];
+        let mut items = Vec::new();
+        for l in lists {
+            items.extend_from_slice(&l);
+            offsets.push(items.len() as u32);
+        }
+        Csr { offsets, items }
+    }
+
+    /// The list of entry `i`.
+    pub fn get(&self, i: usize) -> &[u32] {
+        &self.items[self.offsets[i] as usize..self.offsets[i + 1] as usize]
+    }
+
+    /// Number of entries.
+    pub fn len(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// True when there is no entry.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Total number of items over all entries.
+    pub fn total(&self) -> usize {
+        self.items.len()
+    }
+}
+
+/// Landmark ↔ patch membership by exact intersection of geometry and patch footprint.
+#[derive(Clone, Debug)]
+pub struct PatchLandmarks {
+    /// For each patch, the landmark indices it holds, ascending.
+    pub by_patch: Csr,
+    /// For each landmark, the patch indices it belongs to, ascending.
+    pub by_landmark: Csr,
+}
+
+impl PatchLandmarks {
+    /// Computes membership for every patch of `patches` against `map`.
+    pub fn build(map: &LandmarkMap, patches: &PatchGrid) -> PatchLandmarks {
+        let by_patch =
+            Csr::from_lists((0..patches.len()).map(|i| map.landmarks_in(&patches.footprint(i))));
+        let mut per_landmark: Vec<Vec<u32>> = vec![Vec::new(); map.landmarks().len()];
+        for p in 0..by_patch.len() {
+            for &l in by_patch.get(p) {
+                per_landmark[l as usize].push(p as u32);
+            }
+        }
+        PatchLandmarks {
+            by_patch,
+            by_landmark: Csr::from_lists(per_landmark.into_iter()),
+        }
+    }
+}
+
+/// For each cell of a [`CellGrid`], the patches whose footprint contains the cell centre.
+#[derive(Clone, Debug)]
+pub struct CellPatchMap {
+    cells: Csr,
+}
+
+impl CellPatchMap {
+    /// Builds the mapping; work is proportional to the number of cells.
+    pub fn build(grid: &CellGrid, patches: &PatchGrid) -> CellPatchMap {
+        let mut offsets = Vec::with_capacity(grid.len() + 1);
+        offsets.push(0u32);
+        let mut items = Vec::with_capacity(grid.len() * 4);
+        for r in 0..grid.rows {
+            for c in 0..grid.cols {
+                patches.for_each_containing(grid.centre(r, c), |p| items.push(p));
+                offsets.push(items.len() as u32);
+            }
+        }
+        CellPatchMap {
+            cells: Csr { offsets, items },
+        }
+    }
+
+    /// Number of cells.
+    pub fn cells(&self) -> usize {
+        self.cells.len()
+    }
+
+    /// Patches covering cell `i`.
+    pub fn patches_of(&self, cell: usize) -> &[u32] {
+        self.cells.get(cell)
+    }
+
+    /// Number of cells covered by no patch.
+    pub fn uncovered_cells(&self) -> usize {
+        (0..self.cells.len())
+            .filter(|&i| self.cells.get(i).is_empty())
+            .count()
+    }
+
+    /// Maps per-patch log-likelihoods to per-cell ones by the maximum rule; cells under no
+    /// patch get −∞. `patch_ll.len()` must be the number of patches and `cell_ll.len()` the
+    /// number of cells.
+    pub fn max_to_cells(&self, patch_ll: &[f32], cell_ll: &mut [f32]) -> Result<(), GridError> {
+        if cell_ll.len() != self.cells.len() {
+            return Err(GridError::LengthMismatch {
+                what: "cell log-likelihood",
+                expected: self.cells.len(),
+                found: cell_ll.len(),
+            });
+        }
+        for (i, out) in cell_ll.iter_mut().enumerate() {
+            let mut m = f32::NEG_INFINITY;
+            for &p in self.cells.get(i) {
+                let v = *patch_ll
+                    .get(p as usize)
+                    .ok_or(GridError::LengthMismatch {
+                        what: "patch log-likelihood",
+                        expected: p as usize + 1,
+                        found: patch_ll.len(),
+                    })?;
+                m = m.max(v);
+            }
+            *out = m;
+        }
+        Ok(())
+    }
+}
+
+/// Parses a VIGOR satellite file name `satellite_<lat>_<lon>.png` into its centre.
+pub fn parse_vigor_satellite_name(name: &str) -> Option<LatLon> {
+    let stem = name.rsplit('/').next()?;
+    let stem = stem.strip_prefix("satellite_")?;
+    let stem = stem.rsplit_once('.').map_or(stem, |(s, _)| s);
+    let (lat, lon) = stem.split_once('_')?;
+    let p = LatLon::new(lat.parse().ok()?, lon.parse().ok()?);
+    p.is_valid().then_some(p)
+}
+
+/// Reads patch centres from a text file: one per line, either a VIGOR satellite file name
+/// (`satellite_<lat>_<lon>.png`, any directory prefix) or `lat,lon` in degrees. Blank lines
+/// and lines starting with `#` are skipped; a header line `lat,lon` is allowed.
+pub fn read_patch_centres(path: &Path, frame: &LocalFrame) -> Result<Vec<PointM>, GridError> {
+    let text = std::fs::read_to_string(path).map_err(|source| GridError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') || line.eq_ignore_ascii_case("lat,lon") {
+            continue;
+        }
+        let parsed = parse_vigor_satellite_name(line).or_else(|| {
+            let (a, b) = line.split_once(',')?;
+            let p = LatLon::new(a.trim().parse().ok()?, b.trim().parse().ok()?);
+            p.is_valid().then_some(p)
+        });
+        match parsed {
+            Some(p) => out.push(frame.to_local(p)),
+            None => {
+                return Err(GridError::BadCentreLine {
+                    path: path.to_owned(),
+                    line: i + 1,
+                    text: line.chars().take(80).collect(),
+                });
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(GridError::NoPatches);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn extent(w: f64, h: f64) -> RectM {
+        RectM::new(PointM::new(0.0, 0.0), PointM::new(w, h))
+    }
+
+    #[test]
+    fn cell_grid_covers_extent() {
+        let g = CellGrid::covering(extent(100.0, 41.0), 20.0).unwrap();
+        assert_eq!((g.cols, g.rows), (5, 3));
+        assert_eq!(g.centre(0, 0), PointM::new(10.0, 10.0));
+        assert_eq!(g.cell_of(PointM::new(99.9, 40.5)), Some((2, 4)));
+        assert_eq!(g.cell_of(PointM::new(100.1, 1.0)), None);
+        assert!(CellGrid::covering(extent(100.0, 41.0), 0.0).is_err());
+    }
+
+    #[test]
+    fn lattice_has_half_overlap_and_covers_extent() {
+        let p = PatchGrid::lattice(extent(1000.0, 500.0), 73.0, 36.5).unwrap();
+        let PatchLayout::Lattice { cols, rows, .. } = *p.layout() else {
+            panic!("lattice expected")
+        };
+        assert_eq!(cols, ((1000.0_f64 - 73.0) / 36.5).ceil() as usize + 1);
+        assert_eq!(rows, ((500.0_f64 - 73.0) / 36.5).ceil() as usize + 1);
+        let last = p.footprint(p.len() - 1);
+        assert!(last.max.x >= 1000.0 && last.max.y >= 500.0);
+        // An interior point is covered by exactly 4 patches unless it is on a lattice line.
+        assert_eq!(p.containing(PointM::new(400.1, 200.3)).len(), 4);
+    }
+
+    #[test]
+    fn explicit_and_lattice_lookups_agree() {
+        let lat = PatchGrid::lattice(extent(600.0, 400.0), 73.0, 36.5).unwrap();
+        let exp = PatchGrid::from_centres(lat.centres().to_vec(), 73.0).unwrap();
+        for k in 0..500 {
+            let q = PointM::new((k * 37 % 600) as f64 + 0.3, (k * 53 % 400) as f64 + 0.7);
+            assert_eq!(lat.containing(q), exp.containing(q), "at {q:?}");
+        }
+    }
+
+    #[test]
+    fn cell_patch_map_max_rule_and_uncovered_cells() {
+        // Two patches side 40 at x = 20 and x = 100: cells with centres in (0,40) and (80,120).
+        let patches =
+            PatchGrid::from_centres(vec![PointM::new(20.0, 10.0), PointM::new(100.0, 10.0)], 40.0)
+                .unwrap();
+        let grid = CellGrid::new(PointM::new(0.0, 0.0), 20.0, 6, 1);
+        let map = CellPatchMap::build(&grid, &patches);
+        assert_eq!(map.uncovered_cells(), 2); // centres 50, 70
+        let mut cells = vec![0.0f32; 6];
+        map.max_to_cells(&[-1.0, -3.0], &mut cells).unwrap();
+        assert_eq!(&cells[..2], &[-1.0, -1.0]);
+        assert!(cells[2].is_infinite() && cells[3].is_infinite());
+        assert_eq!(&cells[4..], &[-3.0, -3.0]);
+        assert!(map.max_to_cells(&[-1.0], &mut cells).is_err());
+    }
+
+    #[test]
+    fn vigor_names_parse() {
+        let p = parse_vigor_satellite_name("x/satellite_41.8812_-87.6231.png").unwrap();
+        assert_eq!((p.lat_deg, p.lon_deg), (41.8812, -87.6231));
+        assert!(parse_vigor_satellite_name("satellite_41.8.png").is_none());
+        assert!(parse_vigor_satellite_name("pano_41.8_-87.6.png").is_none());
+    }
+}

@@ -1,0 +1,35 @@
+//! # loci-core
+//!
+//! The data model every other LOCI-rs crate speaks: OSM-style tags pruned to the
+//! classifier's 108-key vocabulary ([`tags`]), the local metric frame ([`frame`]), landmark
+//! geometry ([`geometry`]), landmark maps and their versioned file format ([`map`]), the
+//! filter's cell grid and the overhead patch grid ([`grid`]), and the four core traits
+//! ([`Extractor`], [`Matcher`], [`Expert`], [`Filter`]).
+//!
+//! Key design decision: **everything is in one local metric frame** (metres, x east, y
+//! north; a transverse Mercator projection with its origin at the map centre). Geographic
+//! coordinates appear only at the edges (OSM input, patch-centre lists, user trajectories,
+//! output files), so geometry, patches, cells and filters never deal with degrees.
+//!
+//! This crate does no I/O except reading and writing its own files, and it has no
+//! knowledge of OSM files, learned models or any particular expert.
+
+pub mod error;
+pub mod frame;
+pub mod geometry;
+pub mod grid;
+pub mod io;
+pub mod map;
+pub mod tags;
+pub mod traits;
+
+pub use error::{ComponentError, FilterError, GridError, MapFileError};
+pub use frame::{GeoBox, LatLon, LocalFrame, PointM, VectorM};
+pub use geometry::{Geometry, GeometryKind, Polygon, RectM};
+pub use grid::{CellGrid, CellPatchMap, Csr, PatchGrid, PatchLandmarks, PatchLayout};
+pub use map::{Landmark, LandmarkInput, LandmarkMap, MapCounts, OsmKind, OsmRef};
+pub use tags::{Tag, TagBundle, VOCABULARY};
+pub use traits::{
+    Annotation, Confidence, Estimate, Evidence, Expert, Extractor, Filter, Matcher, Observation,
+    Panorama,
+};

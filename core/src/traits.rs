@@ -1,0 +1,137 @@
+//! The four core traits: [`Extractor`], [`Matcher`], [`Expert`] and [`Filter`].
+//!
+//! They are deliberately small and object-safe, `Send + Sync`, and speak only in plain data
+//! (slices of `f32`, tag bundles, points in metres) so that the plugin ABI can mirror them
+//! with `repr(C)` tables without changing their meaning.
+//!
+//! Data flow per panorama: `Extractor::extract` → annotations; `Matcher::score` → an
+//! annotation × bundle score matrix; each `Expert::log_likelihood` → one log-likelihood per
+//! overhead patch; the experts' patch log-likelihoods are summed (product of experts) and
+//! mapped to cells by the maximum rule ([`crate::CellPatchMap::max_to_cells`]);
+//! `Filter::update` consumes the cell log-likelihood; `Filter::predict` applies odometry.
+
+use crate::error::{ComponentError, FilterError};
+use crate::frame::{LatLon, PointM, VectorM};
+use crate::tags::TagBundle;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// How sure an extractor is of an annotation (the VLM schema's `high|medium|low`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Confidence {
+    /// High confidence.
+    High,
+    /// Medium confidence.
+    Medium,
+    /// Low confidence.
+    Low,
+}
+
+/// One landmark seen in a panorama, in the map's tag language.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Annotation {
+    /// Pruned tags (same vocabulary as the map).
+    pub tags: TagBundle,
+    /// The extractor's confidence, when it gives one.
+    pub confidence: Option<Confidence>,
+}
+
+/// One panorama handed to an [`Extractor`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Panorama {
+    /// Stable identifier (file stem or dataset id).
+    pub id: String,
+    /// Path of the equirectangular image, when there is one.
+    pub image_path: Option<PathBuf>,
+    /// Recorded position (for record keeping only, never for extraction).
+    pub recorded_position: Option<LatLon>,
+    /// True position in the map frame. Only simulators may read it; a real extractor must
+    /// ignore it, and the evaluation sets it only for simulated observation sources.
+    pub true_position_m: Option<PointM>,
+}
+
+/// Turns a panorama into landmark annotations.
+pub trait Extractor: Send + Sync {
+    /// Registry name, e.g. `"simulated"` or `"openai-chat"`.
+    fn name(&self) -> &str;
+    /// Annotations seen in `panorama`; an empty list is a valid answer.
+    fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError>;
+}
+
+/// Scores annotations against map tag bundles.
+pub trait Matcher: Send + Sync {
+    /// Registry name.
+    fn name(&self) -> &str;
+    /// Fills `scores` (row-major, `annotations.len() × bundles.len()`) with the probability
+    /// in [0, 1] that annotation `i` and bundle `j` describe the same physical landmark.
+    /// Errors when `scores` has the wrong length.
+    fn score(
+        &self,
+        annotations: &[TagBundle],
+        bundles: &[TagBundle],
+        scores: &mut [f32],
+    ) -> Result<(), ComponentError>;
+}
+
+/// What an expert observed for one panorama.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    /// The panorama.
+    pub panorama: &'a Panorama,
+    /// Its annotations (empty when no extractor runs).
+    pub annotations: &'a [Annotation],
+}
+
+/// Whether an expert's output carries information.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Evidence {
+    /// The log-likelihood buffer was filled.
+    Informative,
+    /// The expert has nothing to say for this panorama (e.g. every patch scored 0); the
+    /// buffer content is unspecified and must be ignored (treated as uniform).
+    Uninformative,
+}
+
+/// An observation model over overhead patches (one term of the product of experts).
+pub trait Expert: Send + Sync {
+    /// Registry name, e.g. `"msm"` or `"wag"`.
+    fn name(&self) -> &str;
+    /// Number of patches this expert scores (the patch grid it was built for).
+    fn patches(&self) -> usize;
+    /// Writes the log-likelihood of `observation` at every patch into `patch_ll`
+    /// (length [`Expert::patches`]); values are finite or −∞, defined up to a constant.
+    fn log_likelihood(
+        &self,
+        observation: &Observation<'_>,
+        patch_ll: &mut [f32],
+    ) -> Result<Evidence, ComponentError>;
+}
+
+/// Point estimates of a belief, metres in the map frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    /// Probability-weighted mean (used for the final-error metric).
+    pub mean_m: PointM,
+    /// Centre of the most probable cell.
+    pub mode_m: PointM,
+}
+
+/// A recursive Bayes filter over the map's [`crate::CellGrid`].
+///
+/// Invariant: between calls the belief is normalised (total mass 1 over the grid).
+pub trait Filter: Send + Sync {
+    /// Registry name, e.g. `"histogram"`.
+    fn name(&self) -> &str;
+    /// Motion update by the odometry displacement `odometry_m` (metres, east/north).
+    /// Mass moved off the grid is lost and the rest renormalised; errors when none remains.
+    fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError>;
+    /// Observation update with one log-likelihood per cell of the grid (finite or −∞,
+    /// defined up to a constant). Errors on a NaN/+∞ value, a length mismatch, or when the
+    /// likelihood is −∞ wherever the belief has mass.
+    fn update(&mut self, cell_ll: &[f32]) -> Result<(), FilterError>;
+    /// Mean and mode of the belief.
+    fn estimate(&self) -> Estimate;
+    /// Probability mass of cells whose centre lies within `radius_m` of `point_m`.
+    fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64;
+}
