@@ -1,0 +1,483 @@
+//! # loci-filter-histogram
+//!
+//! The histogram Bayes filter of the paper (§Path Experiment Setup): the belief is one
+//! `f32` log-probability per cell of a [`CellGrid`] (~20 m cells over the whole area).
+//!
+//! * **Predict** shifts the belief by the odometry vector with bilinear interpolation
+//!   (sub-cell shifts are real; mass leaving the grid is lost) and blurs it with a separable
+//!   Gaussian of σ = `sigma_n_m_per_sqrt_m`·√d metres, skipped when σ is below
+//!   `min_blur_cells` cells. Shift and blur are one separable convolution: per axis, the
+//!   two-tap bilinear kernel convolved with the sampled Gaussian.
+//! * **Update** adds a per-cell log-likelihood and renormalises by log-sum-exp.
+//!
+//! Key design decision: the state stays in the log domain (so peaked likelihoods never
+//! underflow it), but the motion step runs in the linear domain relative to the most
+//! probable cell, where convolution is a sum of products. Cells more than ~87 nats below the
+//! most probable one become −∞ during a motion step (the `f32` range); this never affects
+//! any reported metric. Every step works in a few cache-friendly passes, in parallel over
+//! rows, with branch-free vectorised `exp`/`ln` ([`fastmath`]), and allocates nothing:
+//! all buffers are sized when the filter is built.
+//!
+//! Errors never corrupt the belief: each step writes into scratch buffers and swaps them in
+//! only when it succeeds.
+
+pub mod fastmath;
+
+use fastmath::{fast_exp, fast_ln};
+use loci_core::{CellGrid, Estimate, Filter, FilterError, PointM, VectorM};
+use rayon::prelude::*;
+
+/// Odometry noise and motion blur, m/√m (paper §Path Experiment Setup: σ_n = 0.141 m/√m,
+/// "1 m error standard deviation for 50 m of travel"; the reference code defaults to 0.05).
+pub const DEFAULT_SIGMA_N_M_PER_SQRT_M: f64 = 0.141;
+
+/// Blur below this many cells is skipped (loci-facts.md, "Motion").
+pub const DEFAULT_MIN_BLUR_CELLS: f64 = 0.1;
+
+/// Elements per chunk of the flat passes (fits in L2 with room to spare).
+const FLAT_CHUNK: usize = 16 * 1024;
+
+/// Options of the histogram filter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HistogramOptions {
+    /// Motion blur σ per √metre travelled, m/√m.
+    pub sigma_n_m_per_sqrt_m: f64,
+    /// Blurs narrower than this many cells are skipped.
+    pub min_blur_cells: f64,
+}
+
+impl Default for HistogramOptions {
+    fn default() -> Self {
+        HistogramOptions {
+            sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            min_blur_cells: DEFAULT_MIN_BLUR_CELLS,
+        }
+    }
+}
+
+/// The initial belief.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Prior {
+    /// Uniform over every cell (the paper's setting).
+    Uniform,
+    /// Isotropic Gaussian around `centre_m` with standard deviation `sigma_m`.
+    Gaussian {
+        /// Mean, metres in the map frame.
+        centre_m: PointM,
+        /// Standard deviation, metres.
+        sigma_m: f64,
+    },
+}
+
+/// The histogram filter (see the crate docs).
+pub struct HistogramFilter {
+    grid: CellGrid,
+    opts: HistogramOptions,
+    log_p: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    rows_per_chunk: usize,
+    row_scratch: Vec<f32>,
+    kx: Vec<f32>,
+    ky: Vec<f32>,
+}
+
+/// A separable 1-D kernel: `weights[k]` moves mass by `first + k` cells.
+struct Kernel<'a> {
+    weights: &'a [f32],
+    first: isize,
+}
+
+/// Builds the shift-and-blur kernel for a shift of `shift_cells` and an optional Gaussian
+/// σ in cells into `out` (reusing its capacity). Returns the displacement of `out[0]`.
+fn build_kernel(out: &mut Vec<f32>, shift_cells: f64, sigma_cells: Option<f64>) -> isize {
+    out.clear();
+    let i = shift_cells.floor();
+    let f = shift_cells - i;
+    let i = i as isize;
+    match sigma_cells {
+        None => {
+            out.push((1.0 - f) as f32);
+            out.push(f as f32);
+            i
+        }
+        Some(sigma) => {
+            let radius = (4.0 * sigma).ceil().max(1.0) as isize;
+            let g = |t: isize| (-(t as f64).powi(2) / (2.0 * sigma * sigma)).exp();
+            let norm: f64 = (-radius..=radius).map(g).sum();
+            let gn = |t: isize| {
+                if t.abs() > radius {
+                    0.0
+                } else {
+                    g(t) / norm
+                }
+            };
+            for d in (i - radius)..=(i + 1 + radius) {
+                out.push(((1.0 - f) * gn(d - i) + f * gn(d - i - 1)) as f32);
+            }
+            i - radius
+        }
+    }
+}
+
+/// dst[c] = Σ_k w_k · src[c − d_k], zero outside.
+#[inline]
+fn convolve_row(src: &[f32], dst: &mut [f32], k: &Kernel<'_>) {
+    dst.fill(0.0);
+    let n = src.len() as isize;
+    for (j, &w) in k.weights.iter().enumerate() {
+        if w == 0.0 {
+            continue;
+        }
+        let d = k.first + j as isize;
+        let c0 = d.max(0);
+        let c1 = (n + d).min(n);
+        if c0 >= c1 {
+            continue;
+        }
+        let (c0, c1) = (c0 as usize, c1 as usize);
+        let s0 = (c0 as isize - d) as usize;
+        let s = &src[s0..s0 + (c1 - c0)];
+        for (o, &v) in dst[c0..c1].iter_mut().zip(s) {
+            *o += w * v;
+        }
+    }
+}
+
+impl HistogramFilter {
+    /// A filter over `grid` with `prior`.
+    pub fn new(
+        grid: CellGrid,
+        opts: HistogramOptions,
+        prior: Prior,
+    ) -> Result<HistogramFilter, FilterError> {
+        if !(opts.sigma_n_m_per_sqrt_m.is_finite() && opts.sigma_n_m_per_sqrt_m >= 0.0) {
+            return Err(FilterError::BadParameter {
+                name: "sigma_n_m_per_sqrt_m",
+                value: opts.sigma_n_m_per_sqrt_m,
+                why: "must be finite and >= 0",
+            });
+        }
+        if grid.is_empty() {
+            return Err(FilterError::BadParameter {
+                name: "cells",
+                value: 0.0,
+                why: "the grid has no cell",
+            });
+        }
+        let n = grid.len();
+        // About 8 chunks per worker thread keeps both cores busy without tiny tasks.
+        let target_chunks = (rayon::current_num_threads() * 8).max(1);
+        let rows_per_chunk = grid.rows.div_ceil(target_chunks).max(1);
+        let chunks = grid.rows.div_ceil(rows_per_chunk);
+        let mut f = HistogramFilter {
+            grid,
+            opts,
+            log_p: vec![0.0; n],
+            a: vec![0.0; n],
+            b: vec![0.0; n],
+            rows_per_chunk,
+            row_scratch: vec![0.0; chunks * grid.cols],
+            kx: Vec::with_capacity(64),
+            ky: Vec::with_capacity(64),
+        };
+        f.reset(prior)?;
+        Ok(f)
+    }
+
+    /// Replaces the belief with `prior`.
+    pub fn reset(&mut self, prior: Prior) -> Result<(), FilterError> {
+        match prior {
+            Prior::Uniform => {
+                let v = -(self.grid.len() as f64).ln() as f32;
+                self.log_p.fill(v);
+                Ok(())
+            }
+            Prior::Gaussian { centre_m, sigma_m } => {
+                if !(sigma_m.is_finite() && sigma_m > 0.0) {
+                    return Err(FilterError::BadParameter {
+                        name: "prior sigma_m",
+                        value: sigma_m,
+                        why: "must be a positive finite number",
+                    });
+                }
+                let g = self.grid;
+                let ll: Vec<f32> = (0..g.len())
+                    .map(|i| {
+                        let d2 = (g.centre(i / g.cols, i % g.cols) - centre_m).norm_squared();
+                        (-d2 / (2.0 * sigma_m * sigma_m)) as f32
+                    })
+                    .collect();
+                self.log_p.fill(0.0);
+                self.update_from(&ll, "gaussian prior")
+            }
+        }
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &CellGrid {
+        &self.grid
+    }
+
+    /// The options.
+    pub fn options(&self) -> &HistogramOptions {
+        &self.opts
+    }
+
+    /// The belief: one log-probability per cell, row-major (see [`CellGrid`]).
+    pub fn log_probabilities(&self) -> &[f32] {
+        &self.log_p
+    }
+
+    /// Motion update with an explicit blur σ in cells (`None` = no blur), for benchmarks
+    /// and studies; [`Filter::predict`] derives σ from the distance travelled.
+    pub fn predict_with_blur(
+        &mut self,
+        odometry_m: VectorM,
+        sigma_cells: Option<f64>,
+    ) -> Result<(), FilterError> {
+        let cs = self.grid.cell_size_m;
+        let fx = build_kernel(&mut self.kx, odometry_m.x / cs, sigma_cells);
+        let fy = build_kernel(&mut self.ky, odometry_m.y / cs, sigma_cells);
+        let kx = Kernel {
+            weights: &self.kx,
+            first: fx,
+        };
+        let ky = Kernel {
+            weights: &self.ky,
+            first: fy,
+        };
+        let cols = self.grid.cols;
+        let rows = self.grid.rows;
+        let chunk = self.rows_per_chunk * cols;
+        let log_max = self
+            .log_p
+            .par_chunks(FLAT_CHUNK)
+            .map(|c| c.iter().copied().fold(f32::NEG_INFINITY, f32::max))
+            .reduce(|| f32::NEG_INFINITY, f32::max);
+
+        // Pass 1: exp (relative to the maximum) and convolution along x, log_p → a.
+        self.a
+            .par_chunks_mut(chunk)
+            .zip(self.log_p.par_chunks(chunk))
+            .zip(self.row_scratch.par_chunks_mut(cols))
+            .for_each(|((dst, src), scratch)| {
+                for (d_row, s_row) in dst.chunks_mut(cols).zip(src.chunks(cols)) {
+                    for (o, &l) in scratch.iter_mut().zip(s_row) {
+                        *o = fast_exp(l - log_max);
+                    }
+                    convolve_row(scratch, d_row, &kx);
+                }
+            });
+
+        // Pass 2: convolution along y, a → b, with per-chunk sums.
+        let a = &self.a;
+        let total: f64 = self
+            .b
+            .par_chunks_mut(chunk)
+            .enumerate()
+            .map(|(ci, dst)| {
+                let mut sum = 0.0_f64;
+                for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
+                    let r = (ci * self.rows_per_chunk + ri) as isize;
+                    d_row.fill(0.0);
+                    for (j, &w) in ky.weights.iter().enumerate() {
+                        let src_r = r - (ky.first + j as isize);
+                        if w == 0.0 || src_r < 0 || src_r >= rows as isize {
+                            continue;
+                        }
+                        let s_row = &a[src_r as usize * cols..(src_r as usize + 1) * cols];
+                        for (o, &v) in d_row.iter_mut().zip(s_row) {
+                            *o += w * v;
+                        }
+                    }
+                    sum += d_row.iter().map(|&v| v as f64).sum::<f64>();
+                }
+                sum
+            })
+            .sum();
+        if !(total > 0.0) {
+            return Err(FilterError::MassLeftGrid {
+                dx_m: odometry_m.x,
+                dy_m: odometry_m.y,
+            });
+        }
+
+        // Pass 3: back to normalised log-probabilities in place, then swap in.
+        let ln_total = total.ln() as f32;
+        self.b.par_chunks_mut(FLAT_CHUNK).for_each(|c| {
+            for v in c {
+                *v = fast_ln(*v) - ln_total;
+            }
+        });
+        std::mem::swap(&mut self.log_p, &mut self.b);
+        Ok(())
+    }
+
+    /// Observation update with a per-cell log-likelihood (see [`Filter::update`]); `source`
+    /// names what produced it, for the error message.
+    pub fn update_from(&mut self, cell_ll: &[f32], source: &str) -> Result<(), FilterError> {
+        if cell_ll.len() != self.log_p.len() {
+            return Err(FilterError::LengthMismatch {
+                expected: self.log_p.len(),
+                found: cell_ll.len(),
+            });
+        }
+        // Pass 1: b = log_p + ll, validated, with per-chunk (max, Σ exp(v − max)) while the
+        // chunk is still in cache.
+        let parts: Result<Vec<(f32, f64)>, usize> = self
+            .b
+            .par_chunks_mut(FLAT_CHUNK)
+            .zip(self.log_p.par_chunks(FLAT_CHUNK))
+            .zip(cell_ll.par_chunks(FLAT_CHUNK))
+            .enumerate()
+            .map(|(ci, ((dst, lp), ll))| {
+                let mut m = f32::NEG_INFINITY;
+                let mut bad = false;
+                for ((o, &p), &l) in dst.iter_mut().zip(lp).zip(ll) {
+                    bad |= l.is_nan() | (l == f32::INFINITY);
+                    let v = p + l;
+                    *o = v;
+                    m = m.max(v);
+                }
+                if bad {
+                    let off = ll
+                        .iter()
+                        .position(|l| l.is_nan() || *l == f32::INFINITY)
+                        .unwrap_or(0);
+                    return Err(ci * FLAT_CHUNK + off);
+                }
+                if m == f32::NEG_INFINITY {
+                    return Ok((m, 0.0));
+                }
+                let s: f32 = dst.iter().map(|&v| fast_exp(v - m)).sum();
+                Ok((m, s as f64))
+            })
+            .collect();
+        let parts = parts.map_err(|cell| FilterError::InvalidLikelihood {
+            cell,
+            row: cell / self.grid.cols,
+            col: cell % self.grid.cols,
+            value: cell_ll[cell],
+        })?;
+        let m = parts
+            .iter()
+            .map(|p| p.0)
+            .fold(f32::NEG_INFINITY, f32::max);
+        if m == f32::NEG_INFINITY {
+            return Err(FilterError::Collapsed {
+                source_name: source.to_owned(),
+            });
+        }
+        let sum: f64 = parts
+            .iter()
+            .filter(|p| p.0 > f32::NEG_INFINITY)
+            .map(|p| p.1 * ((p.0 - m) as f64).exp())
+            .sum();
+        let lse = m + sum.ln() as f32;
+        // Pass 2: subtract the normaliser, then swap in.
+        self.b.par_chunks_mut(FLAT_CHUNK).for_each(|c| {
+            for v in c {
+                *v -= lse;
+            }
+        });
+        std::mem::swap(&mut self.log_p, &mut self.b);
+        Ok(())
+    }
+
+    /// Total probability mass (1 up to rounding; exposed for tests and diagnostics).
+    pub fn total_mass(&self) -> f64 {
+        self.log_p
+            .par_chunks(FLAT_CHUNK)
+            .map(|c| c.iter().map(|&v| fast_exp(v) as f64).sum::<f64>())
+            .sum()
+    }
+}
+
+impl Filter for HistogramFilter {
+    fn name(&self) -> &str {
+        "histogram"
+    }
+
+    fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
+        let d_m = odometry_m.norm();
+        let sigma_cells = self.opts.sigma_n_m_per_sqrt_m * d_m.sqrt() / self.grid.cell_size_m;
+        let blur = (sigma_cells >= self.opts.min_blur_cells).then_some(sigma_cells);
+        self.predict_with_blur(odometry_m, blur)
+    }
+
+    fn update(&mut self, cell_ll: &[f32]) -> Result<(), FilterError> {
+        self.update_from(cell_ll, "observation")
+    }
+
+    fn estimate(&self) -> Estimate {
+        let g = self.grid;
+        let cols = g.cols;
+        let (sx, sy, sw, _best, best_i) = self
+            .log_p
+            .par_chunks(cols)
+            .enumerate()
+            .map(|(r, row)| {
+                let (mut sx, mut sy, mut sw) = (0.0_f64, 0.0_f64, 0.0_f64);
+                let (mut best, mut best_i) = (f32::NEG_INFINITY, 0usize);
+                for (c, &l) in row.iter().enumerate() {
+                    let p = fast_exp(l) as f64;
+                    sx += p * c as f64;
+                    sw += p;
+                    if l > best {
+                        best = l;
+                        best_i = r * cols + c;
+                    }
+                }
+                sy += sw * r as f64;
+                (sx, sy, sw, best, best_i)
+            })
+            .reduce(
+                || (0.0, 0.0, 0.0, f32::NEG_INFINITY, 0),
+                |a, b| {
+                    let (best, best_i) = if b.3 > a.3 || (b.3 == a.3 && b.4 < a.4) {
+                        (b.3, b.4)
+                    } else {
+                        (a.3, a.4)
+                    };
+                    (a.0 + b.0, a.1 + b.1, a.2 + b.2, best, best_i)
+                },
+            );
+        let sw = sw.max(f64::MIN_POSITIVE);
+        let mean_m = PointM::new(
+            g.origin_m.x + (sx / sw + 0.5) * g.cell_size_m,
+            g.origin_m.y + (sy / sw + 0.5) * g.cell_size_m,
+        );
+        Estimate {
+            mean_m,
+            mode_m: g.centre(best_i / cols, best_i % cols),
+        }
+    }
+
+    fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64 {
+        let g = self.grid;
+        let cs = g.cell_size_m;
+        let to_idx = |v: f64, o: f64, n: usize| -> (usize, usize) {
+            let lo = ((v - radius_m - o) / cs - 0.5).floor().max(0.0) as usize;
+            let hi = (((v + radius_m - o) / cs - 0.5).ceil().max(-1.0) + 1.0) as usize;
+            (lo.min(n), hi.min(n))
+        };
+        let (c0, c1) = to_idx(point_m.x, g.origin_m.x, g.cols);
+        let (r0, r1) = to_idx(point_m.y, g.origin_m.y, g.rows);
+        let r2 = radius_m * radius_m;
+        let mut mass = 0.0_f64;
+        for r in r0..r1 {
+            let dy = g.origin_m.y + (r as f64 + 0.5) * cs - point_m.y;
+            for c in c0..c1 {
+                let dx = g.origin_m.x + (c as f64 + 0.5) * cs - point_m.x;
+                if dx * dx + dy * dy <= r2 {
+                    mass += fast_exp(self.log_p[r * g.cols + c]) as f64;
+                }
+            }
+        }
+        mass
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,177 @@
+use super::*;
+use loci_core::PointM;
+
+fn grid(cols: usize, rows: usize, cell_size_m: f64) -> CellGrid {
+    CellGrid::new(PointM::new(0.0, 0.0), cell_size_m, cols, rows)
+}
+
+/// A filter whose belief is a point mass on cell (row, col).
+fn delta(g: CellGrid, row: usize, col: usize) -> HistogramFilter {
+    let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+    let mut ll = vec![f32::NEG_INFINITY; g.len()];
+    ll[row * g.cols + col] = 0.0;
+    f.update(&ll).unwrap();
+    f
+}
+
+fn p(f: &HistogramFilter, row: usize, col: usize) -> f64 {
+    (f.log_probabilities()[row * f.grid().cols + col] as f64).exp()
+}
+
+/// Mean and variance of the belief along x and y, in cells.
+fn moments(f: &HistogramFilter) -> (f64, f64, f64, f64) {
+    let g = f.grid();
+    let (mut mx, mut my, mut w) = (0.0, 0.0, 0.0);
+    for r in 0..g.rows {
+        for c in 0..g.cols {
+            let q = p(f, r, c);
+            mx += q * c as f64;
+            my += q * r as f64;
+            w += q;
+        }
+    }
+    let (mx, my) = (mx / w, my / w);
+    let (mut vx, mut vy) = (0.0, 0.0);
+    for r in 0..g.rows {
+        for c in 0..g.cols {
+            let q = p(f, r, c);
+            vx += q * (c as f64 - mx).powi(2);
+            vy += q * (r as f64 - my).powi(2);
+        }
+    }
+    (mx, my, vx / w, vy / w)
+}
+
+#[test]
+fn kernels_sum_to_one() {
+    let mut k = Vec::new();
+    for (s, sigma) in [(0.0, None), (2.3, None), (-1.7, Some(0.8)), (5.5, Some(3.0))] {
+        build_kernel(&mut k, s, sigma);
+        let sum: f32 = k.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-6, "shift {s} sigma {sigma:?}: {sum}");
+    }
+}
+
+#[test]
+fn exact_integer_shift_moves_a_point_mass() {
+    let mut f = delta(grid(40, 30, 20.0), 10, 10);
+    f.predict_with_blur(VectorM::new(3.0 * 20.0, -2.0 * 20.0), None)
+        .unwrap();
+    assert!((p(&f, 8, 13) - 1.0).abs() < 1e-6);
+    assert!((f.total_mass() - 1.0).abs() < 1e-6);
+}
+
+#[test]
+fn sub_cell_shift_splits_mass_bilinearly() {
+    let mut f = delta(grid(40, 30, 20.0), 10, 10);
+    f.predict_with_blur(VectorM::new(0.25 * 20.0, 1.5 * 20.0), None)
+        .unwrap();
+    // x: 0.75 stays in col 10, 0.25 moves to col 11; y: 1.5 rows → rows 11 and 12 half each.
+    assert!((p(&f, 11, 10) - 0.375).abs() < 1e-6);
+    assert!((p(&f, 12, 10) - 0.375).abs() < 1e-6);
+    assert!((p(&f, 11, 11) - 0.125).abs() < 1e-6);
+    assert!((p(&f, 12, 11) - 0.125).abs() < 1e-6);
+    let (mx, my, _, _) = moments(&f);
+    assert!((mx - 10.25).abs() < 1e-5 && (my - 11.5).abs() < 1e-5);
+}
+
+#[test]
+fn blur_has_the_requested_variance_and_conserves_mass() {
+    let mut f = delta(grid(61, 61, 10.0), 30, 30);
+    f.predict_with_blur(VectorM::new(0.0, 0.0), Some(2.0)).unwrap();
+    let (mx, my, vx, vy) = moments(&f);
+    assert!((mx - 30.0).abs() < 1e-5 && (my - 30.0).abs() < 1e-5);
+    // The sampled Gaussian of σ = 2 cells, truncated at 4σ like scipy's gaussian_filter,
+    // has variance 4 to within 0.05 %.
+    assert!((vx - 4.0).abs() < 2e-3 && (vy - 4.0).abs() < 2e-3, "{vx} {vy}");
+    assert!((f.total_mass() - 1.0).abs() < 1e-5);
+}
+
+#[test]
+fn predict_derives_sigma_from_distance_and_skips_tiny_blurs() {
+    // 10 m at 20 m cells: σ = 0.141·√10 / 20 = 0.022 cells < 0.1 → pure bilinear shift.
+    let mut f = delta(grid(40, 30, 20.0), 10, 10);
+    f.predict(VectorM::new(10.0, 0.0)).unwrap();
+    assert!((p(&f, 10, 10) - 0.5).abs() < 1e-6 && (p(&f, 10, 11) - 0.5).abs() < 1e-6);
+    // 100 m at 1 m cells: σ = 1.41 cells; variance = σ² along the unshifted axis.
+    let mut f = delta(grid(201, 61, 1.0), 30, 20);
+    f.predict(VectorM::new(100.0, 0.0)).unwrap();
+    let (mx, _, _, vy) = moments(&f);
+    assert!((mx - 120.0).abs() < 1e-4, "{mx}");
+    let sigma2 = 0.141_f64.powi(2) * 100.0;
+    assert!((vy - sigma2).abs() < 2e-3, "{vy} vs {sigma2}");
+}
+
+#[test]
+fn mass_leaving_the_grid_is_lost_and_total_is_renormalised() {
+    let g = grid(10, 10, 20.0);
+    let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+    f.predict_with_blur(VectorM::new(5.0 * 20.0, 0.0), None).unwrap();
+    // Columns 0..5 received nothing; the rest share the mass.
+    assert_eq!(p(&f, 3, 4), 0.0);
+    assert!((p(&f, 3, 7) - 1.0 / 50.0).abs() < 1e-6);
+    let mut f = delta(g, 5, 5);
+    let err = f.predict_with_blur(VectorM::new(400.0, 0.0), None).unwrap_err();
+    assert!(err.to_string().contains("off the grid"), "{err}");
+    // The belief is untouched by the failed step.
+    assert!((p(&f, 5, 5) - 1.0).abs() < 1e-6);
+}
+
+#[test]
+fn update_renormalises_and_rejects_bad_likelihoods_without_damage() {
+    let g = grid(50, 40, 20.0);
+    let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+    let ll: Vec<f32> = (0..g.len()).map(|i| ((i * 7919) % 113) as f32 * -0.37).collect();
+    f.update(&ll).unwrap();
+    assert!((f.total_mass() - 1.0).abs() < 1e-5);
+    let before = f.log_probabilities().to_vec();
+
+    let mut nan = ll.clone();
+    nan[1234] = f32::NAN;
+    let err = f.update(&nan).unwrap_err().to_string();
+    assert!(err.contains("cell 1234") && err.contains("row 24"), "{err}");
+    assert_eq!(f.log_probabilities(), &before[..]);
+
+    let err = f.update(&vec![f32::NEG_INFINITY; g.len()]).unwrap_err().to_string();
+    assert!(err.contains("probability zero"), "{err}");
+    assert_eq!(f.log_probabilities(), &before[..]);
+
+    assert!(f.update(&ll[1..]).is_err());
+}
+
+#[test]
+fn estimates_and_mass_within() {
+    let g = grid(100, 80, 20.0);
+    let centre = PointM::new(1013.0, 795.0);
+    let f = HistogramFilter::new(
+        g,
+        HistogramOptions::default(),
+        Prior::Gaussian {
+            centre_m: centre,
+            sigma_m: 60.0,
+        },
+    )
+    .unwrap();
+    let e = f.estimate();
+    assert!((e.mean_m - centre).norm() < 1.0, "{:?}", e.mean_m);
+    assert_eq!(g.cell_of(e.mode_m), g.cell_of(centre));
+    // Mass within 100 m of the centre of a 60 m Gaussian: 1 − exp(−r²/2σ²) ≈ 0.75.
+    let m = f.mass_within(centre, 100.0);
+    assert!((m - (1.0 - (-(100.0f64 * 100.0) / (2.0 * 3600.0)).exp())).abs() < 0.03, "{m}");
+
+    // Uniform: mass within r is the share of cells whose centre is within r.
+    let u = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+    let q = PointM::new(500.0, 400.0);
+    let inside = (0..g.len())
+        .filter(|&i| (g.centre(i / g.cols, i % g.cols) - q).norm() <= 100.0)
+        .count();
+    let expect = inside as f64 / g.len() as f64;
+    let got = u.mass_within(q, 100.0);
+    assert!((got - expect).abs() < 1e-9, "{got} vs {expect} ({inside} cells)");
+    // Near a corner the disc is clipped by the grid.
+    let corner = PointM::new(0.0, 0.0);
+    let inside = (0..g.len())
+        .filter(|&i| (g.centre(i / g.cols, i % g.cols) - corner).norm() <= 100.0)
+        .count();
+    assert!((u.mass_within(corner, 100.0) - inside as f64 / g.len() as f64).abs() < 1e-9);
+}
