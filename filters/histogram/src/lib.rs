@@ -10,6 +10,11 @@
 //!   two-tap bilinear kernel convolved with the sampled Gaussian.
 //! * **Update** adds a per-cell log-likelihood and renormalises by log-sum-exp.
 //!
+//! Note for users: a bilinear shift by a fractional `f` of a cell adds `f·(1 − f)` cell² of
+//! variance per axis (numerical diffusion). With 10 m steps on 20 m cells that is 100 m² per
+//! step, far more than the modelled odometry noise (0.141²·10 ≈ 0.2 m²); the paper's filter
+//! behaves the same, and an observation model is what keeps the belief sharp.
+//!
 //! Key design decision: the state stays in the log domain (so peaked likelihoods never
 //! underflow it), but the motion step runs in the linear domain relative to the most
 //! probable cell, where convolution is a sum of products. Cells more than ~87 nats below the

@@ -1,0 +1,279 @@
+use crate::paths::*;
+use crate::roads::RoadGraph;
+use crate::runner::run_paths;
+use loci_core::{
+    CellGrid, Filter, GeoBox, Geometry, LandmarkInput, LandmarkMap, LatLon, LocalFrame, OsmKind,
+    OsmRef, PointM, RectM, TagBundle,
+};
+use loci_filter_histogram::{HistogramFilter, HistogramOptions, Prior};
+use rand::SeedableRng;
+use std::io::Write;
+
+fn frame() -> LocalFrame {
+    LocalFrame::new(LatLon::new(60.17, 24.94))
+}
+
+/// A map whose roads form an n×n lattice of `block_m` blocks, one way per lattice line.
+fn lattice_map(n: usize, block_m: f64) -> LandmarkMap {
+    let mut inputs = Vec::new();
+    let size = n as f64 * block_m;
+    for i in 0..=n {
+        let t = i as f64 * block_m;
+        let line = |horizontal: bool| -> Vec<PointM> {
+            (0..=n)
+                .map(|j| {
+                    let s = j as f64 * block_m;
+                    if horizontal { PointM::new(s, t) } else { PointM::new(t, s) }
+                })
+                .collect()
+        };
+        for (k, horizontal) in [false, true].into_iter().enumerate() {
+            inputs.push(LandmarkInput {
+                osm: OsmRef {
+                    kind: OsmKind::Way,
+                    id: (2 * i + k) as i64,
+                },
+                geometry: Geometry::Polyline(line(horizontal)),
+                tags: TagBundle::pruned([("highway", "residential")]),
+            });
+        }
+    }
+    let f = frame();
+    LandmarkMap::new(
+        f,
+        GeoBox {
+            west_deg: 24.9,
+            south_deg: 60.1,
+            east_deg: 25.0,
+            north_deg: 60.2,
+        },
+        // A 300 m margin keeps beliefs near the outer roads off the grid edge.
+        RectM::new(PointM::new(-300.0, -300.0), PointM::new(size + 300.0, size + 300.0)),
+        "lattice".into(),
+        inputs,
+    )
+}
+
+#[test]
+fn road_graph_joins_ways_at_shared_vertices() {
+    let m = lattice_map(4, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    assert_eq!(g.len(), 25);
+    // Interior vertices have degree 4, corners 2.
+    let deg4 = g.adjacency.iter().filter(|a| a.len() == 4).count();
+    assert_eq!(deg4, 9);
+    assert!((g.total_length_m() - 2.0 * 5.0 * 400.0).abs() < 1e-9);
+    assert_eq!(g.largest_component().len(), 25);
+}
+
+#[test]
+fn random_walks_are_spaced_long_deterministic_and_avoid_revisits() {
+    let m = lattice_map(20, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let opts = WalkOptions {
+        count: 8,
+        length_m: 1500.0,
+        step_m: 10.0,
+        seed: 3,
+        ..Default::default()
+    };
+    let set = random_walks(&g, &frame(), &opts).unwrap();
+    assert_eq!(set.paths.len(), 8);
+    for p in &set.paths {
+        assert_eq!(p.positions_m.len(), 151, "one pose every 10 m over 1500 m");
+        assert_eq!(p.odometry_m.len(), 150);
+        for k in 0..150 {
+            let d = p.step_length_m(k);
+            // Exactly 10 m along straight stretches, shorter across a turn.
+            assert!(d <= 10.0 + 1e-9 && d > 7.0, "step {k}: {d}");
+        }
+        assert!(p.positions_m.iter().all(|q| m.extent_m().contains(PointM::new(q[0], q[1]))));
+    }
+    assert_eq!(set, random_walks(&g, &frame(), &opts).unwrap());
+    // On a 21×21 lattice a 1.5 km walk never needs to revisit a vertex.
+    let comp = g.largest_component();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    for _ in 0..20 {
+        let seq = walk_vertices(&g, &comp, 1500.0, 0.1, &mut rng);
+        let mut u = seq.clone();
+        u.sort();
+        u.dedup();
+        assert_eq!(u.len(), seq.len(), "walk revisited a vertex: {seq:?}");
+    }
+}
+
+#[test]
+fn odometry_noise_has_the_paper_variance() {
+    let pts: Vec<PointM> = (0..20_001).map(|i| PointM::new(10.0 * i as f64, 0.0)).collect();
+    let odo = noisy_odometry(&pts, 0.141, 5, 0);
+    let res: Vec<f64> = odo.iter().flat_map(|o| [o[0] - 10.0, o[1]]).collect();
+    let var = res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64;
+    let expect = 0.141f64.powi(2) * 10.0;
+    assert!((var / expect - 1.0).abs() < 0.03, "{var} vs {expect}");
+    // Streams are independent of each other and reproducible.
+    assert_eq!(odo, noisy_odometry(&pts, 0.141, 5, 0));
+    assert_ne!(odo, noisy_odometry(&pts, 0.141, 5, 1));
+}
+
+#[test]
+fn downsampling_keeps_min_spacing() {
+    let pts: Vec<PointM> = (0..11).map(|i| PointM::new(2.0 * i as f64, 0.0)).collect();
+    assert_eq!(downsample(&pts, 5.0), vec![0, 3, 6, 9]);
+}
+
+fn write_csv(dir: &std::path::Path, name: &str, body: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::File::create(&p).unwrap().write_all(body.as_bytes()).unwrap();
+    p
+}
+
+#[test]
+fn trajectory_windows_forward_and_reversed() {
+    let f = frame();
+    // 5 km due east, a point every 2.5 m.
+    let mut body = String::from("time,lat,lon\n");
+    for i in 0..=2000 {
+        let g = f.to_geo(PointM::new(-2500.0 + 2.5 * i as f64, 0.0));
+        body += &format!("{},{:.9},{:.9}\n", i as f64 * 0.5, g.lat_deg, g.lon_deg);
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let csv = write_csv(dir.path(), "t.csv", &body);
+    let traj = read_trajectory_csv(&csv).unwrap();
+    assert_eq!(traj.len(), 2001);
+    assert_eq!(traj[1].time_s, Some(0.5));
+    let bounds = RectM::new(PointM::new(-3000.0, -100.0), PointM::new(3000.0, 100.0));
+    let opts = WindowOptions {
+        count: 5,
+        ..Default::default()
+    };
+    let set = trajectory_windows(&traj, &f, &bounds, &csv, &opts).unwrap();
+    assert_eq!(set.paths.len(), 5);
+    let fwd: Vec<_> = set.paths.iter().filter(|p| !p.reversed).collect();
+    let rev: Vec<_> = set.paths.iter().filter(|p| p.reversed).collect();
+    assert_eq!((fwd.len(), rev.len()), (3, 2));
+    // Kept points are 5 or 7.5 m apart (2.5 m input, rounding decides), so a window starts
+    // at the first kept point at or after its start distance.
+    let max_gap = 7.5 + 1e-6;
+    // The downsampled track ends at the last forward window's last pose; forward starts are
+    // spread evenly over [0, total − 3000].
+    let end_x = fwd[2].positions_m.last().unwrap()[0];
+    let total = end_x + 2500.0;
+    assert!(total > 4990.0 && total <= 5000.0 + 1e-6, "{total}");
+    let span = total - 3000.0;
+    for (p, x0) in fwd.iter().zip([-2500.0, -2500.0 + span / 2.0, -2500.0 + span]) {
+        let x = p.positions_m[0][0];
+        assert!(x >= x0 - 1e-3 && x < x0 + max_gap, "{x} vs {x0}");
+        let len = p.length_m();
+        assert!(len <= 3000.0 + 1e-6 && len >= 3000.0 - 2.0 * max_gap, "{len}");
+        assert!(p.positions_m[1][0] > x);
+        assert!(p.source_rows.windows(2).all(|w| w[0] < w[1]));
+    }
+    // Reversed windows run west, starting 0 and `span` metres from the east end.
+    for (p, x0) in rev.iter().zip([end_x, end_x - span]) {
+        let x = p.positions_m[0][0];
+        assert!(x <= x0 + 1e-3 && x > x0 - max_gap, "{x} vs {x0}");
+        assert!(p.positions_m[1][0] < x);
+        assert!(p.source_rows.windows(2).all(|w| w[0] > w[1]));
+    }
+    // Poses are the downsampled points: at least 5 m apart.
+    assert!((0..fwd[0].odometry_m.len()).all(|k| fwd[0].step_length_m(k) >= 5.0 - 1e-6));
+}
+
+#[test]
+fn bad_trajectories_name_the_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = frame();
+    let bounds = RectM::new(PointM::new(-3000.0, -3000.0), PointM::new(3000.0, 3000.0));
+    let csv = write_csv(dir.path(), "bad.csv", "lat,lon\n60.17,24.94\n60.17,x\n");
+    let e = read_trajectory_csv(&csv).unwrap_err().to_string();
+    assert!(e.contains("bad.csv") && e.contains("row 2") && e.contains("lon"), "{e}");
+    let csv = write_csv(dir.path(), "hdr.csv", "y,x\n1,2\n");
+    let e = read_trajectory_csv(&csv).unwrap_err().to_string();
+    assert!(e.contains("row 0") && e.contains("`lat`"), "{e}");
+    let csv = write_csv(dir.path(), "far.csv", "lat,lon\n60.17,24.94\n61.0,24.94\n");
+    let traj = read_trajectory_csv(&csv).unwrap();
+    let e = trajectory_windows(&traj, &f, &bounds, &csv, &WindowOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("row 2") && e.contains("outside the map extent"), "{e}");
+    let csv = write_csv(dir.path(), "short.csv", "lat,lon\n60.17,24.94\n60.171,24.94\n");
+    let traj = read_trajectory_csv(&csv).unwrap();
+    let e = trajectory_windows(&traj, &f, &bounds, &csv, &WindowOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("shorter than"), "{e}");
+}
+
+#[test]
+fn path_files_round_trip_and_are_checked_against_the_map() {
+    let m = lattice_map(10, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let set = random_walks(
+        &g,
+        m.frame(),
+        &WalkOptions {
+            count: 2,
+            length_m: 500.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("p.json");
+    set.save(&file).unwrap();
+    let back = PathSet::load(&file).unwrap();
+    assert_eq!(back, set);
+    back.check_against(m.frame(), &m.extent_m(), &file).unwrap();
+    let small = RectM::new(PointM::new(0.0, 0.0), PointM::new(50.0, 50.0));
+    let e = back.check_against(m.frame(), &small, &file).unwrap_err().to_string();
+    assert!(e.contains("leaves the filter grid"), "{e}");
+    let other = LocalFrame::new(LatLon::new(41.0, -87.0));
+    assert!(back.check_against(&other, &m.extent_m(), &file).is_err());
+}
+
+#[test]
+fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_one() {
+    let m = lattice_map(20, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let set = random_walks(
+        &g,
+        m.frame(),
+        &WalkOptions {
+            count: 4,
+            length_m: 1000.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let grid = CellGrid::covering(m.extent_m(), 20.0).unwrap();
+    let tracked = |p: &EvalPath| -> Result<Box<dyn Filter>, loci_core::FilterError> {
+        Ok(Box::new(HistogramFilter::new(
+            grid,
+            HistogramOptions::default(),
+            Prior::Gaussian {
+                centre_m: p.position(0),
+                sigma_m: 20.0,
+            },
+        )?))
+    };
+    let res = run_paths(&set, grid.len(), &tracked, None, &|| {}).unwrap();
+    for r in &res {
+        // Dead reckoning with 0.141 m/√m noise drifts ~4.5 m over 1 km, so the mean follows
+        // the truth. The belief widens: bilinear shifts of half a cell add 0.25 cell² of
+        // variance per step (the paper's motion model has this numerical diffusion too), so
+        // after 10 steps σ ≈ √(20² + 10·100) ≈ 37 m and ~97 % of the mass is within 100 m.
+        let worst_err = r.records.iter().map(|s| s.error_mean_m).fold(0.0, f64::max);
+        assert!(worst_err < 25.0, "path {}: mean error up to {worst_err} m", r.path_id);
+        assert!(r.records[10].mass_within[2] > 0.9, "{:?}", r.records[10]);
+        assert!(r.edc_m[2] < 0.8 * r.length_m);
+    }
+    let uniform = |_: &EvalPath| -> Result<Box<dyn Filter>, loci_core::FilterError> {
+        Ok(Box::new(HistogramFilter::new(grid, HistogramOptions::default(), Prior::Uniform)?))
+    };
+    let res = run_paths(&set, grid.len(), &uniform, None, &|| {}).unwrap();
+    for r in &res {
+        // Uniform over 6.76 km² (16,900 cells); a 100 m disc holds ~79 cells.
+        assert!(r.records[0].mass_within[2] < 0.01);
+        assert!(r.edc_m[2] > 0.95 * r.length_m);
+    }
+}
