@@ -1,1 +1,57 @@
-fn main(){}
+//! `loci`: the LOCI-rs command-line tool.
+//!
+//! Subcommands: `map build`, `map stats`, `paths`, `run`, `demo`, `bench filter`. Every
+//! command writes its outputs atomically and exits non-zero with a message naming the file
+//! and the element or row at fault.
+
+mod bench;
+mod demo;
+mod map_cmd;
+mod paths_cmd;
+mod progress;
+mod run_cmd;
+mod setup;
+
+use clap::{Parser, Subcommand};
+
+/// LOCI-rs: city-scale cross-view localization against OpenStreetMap.
+#[derive(Parser)]
+#[command(name = "loci", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Build or inspect landmark maps.
+    #[command(subcommand)]
+    Map(map_cmd::MapCommand),
+    /// Make evaluation paths (random walks on the road graph, or trajectory windows).
+    Paths(paths_cmd::PathsArgs),
+    /// Run the filter over a path set and write the metrics.
+    Run(run_cmd::RunArgs),
+    /// The whole pipeline on the bundled Helsinki extract (or any PBF).
+    Demo(demo::DemoArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Map(c) => map_cmd::run(c),
+        Command::Paths(a) => paths_cmd::run(a),
+        Command::Run(a) => run_cmd::run(a),
+        Command::Demo(a) => demo::run(a),
+        Command::Bench(c) => bench::run(c),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

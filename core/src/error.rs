@@ -117,7 +117,9 @@ pub enum FilterError {
         found: usize,
     },
     /// A likelihood value is NaN or +∞.
-    #[error("likelihood of cell {cell} (row {row}, col {col}) is {value}; log-likelihoods must be finite or -inf")]
+    #[error(
+        "likelihood of cell {cell} (row {row}, col {col}) is {value}; log-likelihoods must be finite or -inf"
+    )]
     InvalidLikelihood {
         /// Flat cell index.
         cell: usize,
@@ -129,7 +131,9 @@ pub enum FilterError {
         value: f32,
     },
     /// The update left no cell with non-zero probability.
-    #[error("the update left every cell at probability zero: the likelihood is -inf wherever the belief has mass (observation from `{source_name}`)")]
+    #[error(
+        "the update left every cell at probability zero: the likelihood is -inf wherever the belief has mass (observation from `{source_name}`)"
+    )]
     Collapsed {
         /// What produced the likelihood.
         source_name: String,

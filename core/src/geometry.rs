@@ -229,7 +229,9 @@ impl Geometry {
                 if ext.is_empty() {
                     return None;
                 }
-                let sum = ext.iter().fold(nalgebra::Vector2::zeros(), |s, p| s + p.coords);
+                let sum = ext
+                    .iter()
+                    .fold(nalgebra::Vector2::zeros(), |s, p| s + p.coords);
                 Some(PointM::from(sum / ext.len() as f64))
             }
         }

@@ -415,13 +415,11 @@ impl CellPatchMap {
         for (i, out) in cell_ll.iter_mut().enumerate() {
             let mut m = f32::NEG_INFINITY;
             for &p in self.cells.get(i) {
-                let v = *patch_ll
-                    .get(p as usize)
-                    .ok_or(GridError::LengthMismatch {
-                        what: "patch log-likelihood",
-                        expected: p as usize + 1,
-                        found: patch_ll.len(),
-                    })?;
+                let v = *patch_ll.get(p as usize).ok_or(GridError::LengthMismatch {
+                    what: "patch log-likelihood",
+                    expected: p as usize + 1,
+                    found: patch_ll.len(),
+                })?;
                 m = m.max(v);
             }
             *out = m;
@@ -521,9 +519,11 @@ mod tests {
     #[test]
     fn cell_patch_map_max_rule_and_uncovered_cells() {
         // Two patches side 40 at x = 20 and x = 100: cells with centres in (0,40) and (80,120).
-        let patches =
-            PatchGrid::from_centres(vec![PointM::new(20.0, 10.0), PointM::new(100.0, 10.0)], 40.0)
-                .unwrap();
+        let patches = PatchGrid::from_centres(
+            vec![PointM::new(20.0, 10.0), PointM::new(100.0, 10.0)],
+            40.0,
+        )
+        .unwrap();
         let grid = CellGrid::new(PointM::new(0.0, 0.0), 20.0, 6, 1);
         let map = CellPatchMap::build(&grid, &patches);
         assert_eq!(map.uncovered_cells(), 2); // centres 50, 70

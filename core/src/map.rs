@@ -419,7 +419,10 @@ mod tests {
         assert_eq!(c.unique_tag_bundles, 2);
         assert_eq!((c.points, c.polylines, c.polygons), (2, 1, 0));
         assert!((c.area_km2 - 2.0).abs() < 1e-12);
-        assert_eq!(m.landmarks_in(&RectM::square(PointM::new(0.0, 5.0), 40.0)), vec![0, 2]);
+        assert_eq!(
+            m.landmarks_in(&RectM::square(PointM::new(0.0, 5.0), 40.0)),
+            vec![0, 2]
+        );
     }
 
     #[test]
@@ -432,7 +435,10 @@ mod tests {
         assert_eq!(back.landmarks(), m.landmarks());
         assert_eq!(back.bundles(), m.bundles());
         assert_eq!(back.frame(), m.frame());
-        assert_eq!(back.landmarks_in(&RectM::square(PointM::new(300.0, 10.0), 2.0)), vec![1]);
+        assert_eq!(
+            back.landmarks_in(&RectM::square(PointM::new(300.0, 10.0), 2.0)),
+            vec![1]
+        );
 
         let bytes = std::fs::read(&path).unwrap();
         // Unknown version.
@@ -441,12 +447,18 @@ mod tests {
         let p2 = dir.path().join("v99.lmap");
         std::fs::write(&p2, &v2).unwrap();
         let err = LandmarkMap::load(&p2).err().unwrap().to_string();
-        assert!(err.contains("v99.lmap") && err.contains("version 99"), "{err}");
+        assert!(
+            err.contains("v99.lmap") && err.contains("version 99"),
+            "{err}"
+        );
         // Truncated.
         let p3 = dir.path().join("cut.lmap");
         std::fs::write(&p3, &bytes[..bytes.len() - 7]).unwrap();
         let err = LandmarkMap::load(&p3).err().unwrap().to_string();
-        assert!(err.contains("cut.lmap") && err.contains("truncated"), "{err}");
+        assert!(
+            err.contains("cut.lmap") && err.contains("truncated"),
+            "{err}"
+        );
         // Not a map at all.
         let p4 = dir.path().join("x.lmap");
         std::fs::write(&p4, b"hello world, not a map").unwrap();

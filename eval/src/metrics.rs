@@ -195,7 +195,10 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> EvalError + '_ {
 /// Writes `paths.csv` (one row per path) atomically.
 pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
-        writeln!(w, "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m")?;
+        writeln!(
+            w,
+            "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m"
+        )?;
         for p in paths {
             writeln!(
                 w,
@@ -308,12 +311,16 @@ pub fn write_mass_plot_svg(path: &Path, curves: &MassCurves, title: &str) -> Res
         for (d, m, c) in pts.iter().rev() {
             band += &format!("{:.1},{:.1} ", x(*d), y(m - c));
         }
-        s += &format!("<polygon points=\"{band}\" fill=\"{colour}\" fill-opacity=\"0.2\" stroke=\"none\"/>\n");
+        s += &format!(
+            "<polygon points=\"{band}\" fill=\"{colour}\" fill-opacity=\"0.2\" stroke=\"none\"/>\n"
+        );
         let line: String = pts
             .iter()
             .map(|(d, m, _)| format!("{:.1},{:.1} ", x(*d), y(*m)))
             .collect();
-        s += &format!("<polyline points=\"{line}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>\n");
+        s += &format!(
+            "<polyline points=\"{line}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>\n"
+        );
         let ly = mt + 14.0 + 18.0 * (r as f64 - 1.0);
         s += &format!(
             "<line x1=\"{}\" x2=\"{}\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"{colour}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">r = {:.0} m (mean ± 1.96·SEM)</text>\n",
@@ -347,7 +354,9 @@ fn nice_step(raw: f64) -> f64 {
 }
 
 fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
 }
 
 #[cfg(test)]
@@ -399,7 +408,11 @@ mod tests {
     fn curves_hold_the_last_value_at_or_before_each_distance() {
         let p = PathMetrics::from_records(
             0,
-            vec![rec(0, 0.0, [0.1; 3]), rec(1, 15.0, [0.5; 3]), rec(2, 30.0, [0.9; 3])],
+            vec![
+                rec(0, 0.0, [0.1; 3]),
+                rec(1, 15.0, [0.5; 3]),
+                rec(2, 30.0, [0.9; 3]),
+            ],
             &[15.0, 15.0],
         );
         let s = summarize(&[p], 10.0);

@@ -292,9 +292,13 @@ pub(crate) fn walk_vertices(
     let segs: Vec<(u32, u32, f64)> = component
         .iter()
         .flat_map(|&a| {
-            graph.adjacency[a as usize]
-                .iter()
-                .map(move |&b| (a, b, (graph.nodes[a as usize] - graph.nodes[b as usize]).norm()))
+            graph.adjacency[a as usize].iter().map(move |&b| {
+                (
+                    a,
+                    b,
+                    (graph.nodes[a as usize] - graph.nodes[b as usize]).norm(),
+                )
+            })
         })
         .collect();
     let total: f64 = segs.iter().map(|s| s.2).sum();
@@ -397,7 +401,13 @@ pub fn random_walks(
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut paths = Vec::with_capacity(opts.count);
     for id in 0..opts.count {
-        let seq = walk_vertices(graph, &component, opts.length_m, opts.turn_temperature, &mut rng);
+        let seq = walk_vertices(
+            graph,
+            &component,
+            opts.length_m,
+            opts.turn_temperature,
+            &mut rng,
+        );
         let pts: Vec<PointM> = seq.iter().map(|&v| graph.nodes[v as usize]).collect();
         let poses = resample(&pts, opts.step_m, opts.length_m);
         paths.push(make_path(
@@ -449,7 +459,10 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<TrajectoryPoint>, EvalErro
     let (Some(lat_c), Some(lon_c)) = (col("lat"), col("lon")) else {
         return Err(bad(
             0,
-            format!("header must name `lat` and `lon` columns, found {:?}", headers.iter().collect::<Vec<_>>()),
+            format!(
+                "header must name `lat` and `lon` columns, found {:?}",
+                headers.iter().collect::<Vec<_>>()
+            ),
         ));
     };
     let time_c = col("time");
@@ -466,7 +479,13 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<TrajectoryPoint>, EvalErro
         };
         let position = LatLon::new(field(lat_c, "lat")?, field(lon_c, "lon")?);
         if !position.is_valid() {
-            return Err(bad(row, format!("({}, {}) is not a valid lat,lon", position.lat_deg, position.lon_deg)));
+            return Err(bad(
+                row,
+                format!(
+                    "({}, {}) is not a valid lat,lon",
+                    position.lat_deg, position.lon_deg
+                ),
+            ));
         }
         let time_s = match time_c {
             Some(c) if !rec.get(c).unwrap_or("").is_empty() => Some(field(c, "time")?),
@@ -479,7 +498,10 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<TrajectoryPoint>, EvalErro
         });
     }
     if out.len() < 2 {
-        return Err(bad(0, format!("needs at least 2 rows, found {}", out.len())));
+        return Err(bad(
+            0,
+            format!("needs at least 2 rows, found {}", out.len()),
+        ));
     }
     Ok(out)
 }
@@ -570,7 +592,13 @@ pub fn trajectory_windows(
     let starts = |n: usize| -> Vec<f64> {
         let span = total - opts.length_m;
         (0..n)
-            .map(|k| if n > 1 { span * k as f64 / (n - 1) as f64 } else { 0.0 })
+            .map(|k| {
+                if n > 1 {
+                    span * k as f64 / (n - 1) as f64
+                } else {
+                    0.0
+                }
+            })
             .collect()
     };
     let mut paths = Vec::with_capacity(opts.count);

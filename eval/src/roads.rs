@@ -33,11 +33,12 @@ impl RoadGraph {
         let mut g = RoadGraph::default();
         let mut ids: HashMap<(u64, u64), u32> = HashMap::new();
         let mut id_of = |g: &mut RoadGraph, p: PointM| -> u32 {
-            *ids.entry((p.x.to_bits(), p.y.to_bits())).or_insert_with(|| {
-                g.nodes.push(p);
-                g.adjacency.push(Vec::new());
-                (g.nodes.len() - 1) as u32
-            })
+            *ids.entry((p.x.to_bits(), p.y.to_bits()))
+                .or_insert_with(|| {
+                    g.nodes.push(p);
+                    g.adjacency.push(Vec::new());
+                    (g.nodes.len() - 1) as u32
+                })
         };
         for l in map.landmarks() {
             let Geometry::Polyline(pts) = &l.geometry else {

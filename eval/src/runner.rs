@@ -100,10 +100,12 @@ fn run_path(
     scratch: &mut Scratch,
 ) -> Result<PathMetrics, EvalError> {
     let n = path.positions_m.len();
-    let fail = |step: usize| move |source| EvalError::Filter {
-        path_id: path.id,
-        step,
-        source,
+    let fail = |step: usize| {
+        move |source| EvalError::Filter {
+            path_id: path.id,
+            step,
+            source,
+        }
     };
     let mut filter = make_filter(path).map_err(fail(0))?;
     let mut records = Vec::with_capacity(n);
@@ -117,13 +119,13 @@ fn run_path(
                 true_position_m: Some(truth),
                 ..Default::default()
             };
-            observed = obs
-                .cell_log_likelihood(&pano, scratch)
-                .map_err(|source| EvalError::Component {
-                    path_id: path.id,
-                    step: k,
-                    source,
-                })?;
+            observed =
+                obs.cell_log_likelihood(&pano, scratch)
+                    .map_err(|source| EvalError::Component {
+                        path_id: path.id,
+                        step: k,
+                        source,
+                    })?;
             if observed {
                 filter.update(&scratch.cell_ll).map_err(fail(k))?;
             }
@@ -142,7 +144,9 @@ fn run_path(
             distance_m += path.step_length_m(k);
         }
     }
-    let lengths: Vec<f64> = (0..n.saturating_sub(1)).map(|k| path.step_length_m(k)).collect();
+    let lengths: Vec<f64> = (0..n.saturating_sub(1))
+        .map(|k| path.step_length_m(k))
+        .collect();
     Ok(PathMetrics::from_records(path.id, records, &lengths))
 }
 

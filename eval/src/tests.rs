@@ -23,7 +23,11 @@ fn lattice_map(n: usize, block_m: f64) -> LandmarkMap {
             (0..=n)
                 .map(|j| {
                     let s = j as f64 * block_m;
-                    if horizontal { PointM::new(s, t) } else { PointM::new(t, s) }
+                    if horizontal {
+                        PointM::new(s, t)
+                    } else {
+                        PointM::new(t, s)
+                    }
                 })
                 .collect()
         };
@@ -48,7 +52,10 @@ fn lattice_map(n: usize, block_m: f64) -> LandmarkMap {
             north_deg: 60.2,
         },
         // A 300 m margin keeps beliefs near the outer roads off the grid edge.
-        RectM::new(PointM::new(-300.0, -300.0), PointM::new(size + 300.0, size + 300.0)),
+        RectM::new(
+            PointM::new(-300.0, -300.0),
+            PointM::new(size + 300.0, size + 300.0),
+        ),
         "lattice".into(),
         inputs,
     )
@@ -87,7 +94,11 @@ fn random_walks_are_spaced_long_deterministic_and_avoid_revisits() {
             // Exactly 10 m along straight stretches, shorter across a turn.
             assert!(d <= 10.0 + 1e-9 && d > 7.0, "step {k}: {d}");
         }
-        assert!(p.positions_m.iter().all(|q| m.extent_m().contains(PointM::new(q[0], q[1]))));
+        assert!(
+            p.positions_m
+                .iter()
+                .all(|q| m.extent_m().contains(PointM::new(q[0], q[1])))
+        );
     }
     assert_eq!(set, random_walks(&g, &frame(), &opts).unwrap());
     // On a 21×21 lattice a 1.5 km walk never needs to revisit a vertex.
@@ -104,7 +115,9 @@ fn random_walks_are_spaced_long_deterministic_and_avoid_revisits() {
 
 #[test]
 fn odometry_noise_has_the_paper_variance() {
-    let pts: Vec<PointM> = (0..20_001).map(|i| PointM::new(10.0 * i as f64, 0.0)).collect();
+    let pts: Vec<PointM> = (0..20_001)
+        .map(|i| PointM::new(10.0 * i as f64, 0.0))
+        .collect();
     let odo = noisy_odometry(&pts, 0.141, 5, 0);
     let res: Vec<f64> = odo.iter().flat_map(|o| [o[0] - 10.0, o[1]]).collect();
     let var = res.iter().map(|r| r * r).sum::<f64>() / res.len() as f64;
@@ -123,7 +136,10 @@ fn downsampling_keeps_min_spacing() {
 
 fn write_csv(dir: &std::path::Path, name: &str, body: &str) -> std::path::PathBuf {
     let p = dir.join(name);
-    std::fs::File::create(&p).unwrap().write_all(body.as_bytes()).unwrap();
+    std::fs::File::create(&p)
+        .unwrap()
+        .write_all(body.as_bytes())
+        .unwrap();
     p
 }
 
@@ -160,11 +176,17 @@ fn trajectory_windows_forward_and_reversed() {
     let total = end_x + 2500.0;
     assert!(total > 4990.0 && total <= 5000.0 + 1e-6, "{total}");
     let span = total - 3000.0;
-    for (p, x0) in fwd.iter().zip([-2500.0, -2500.0 + span / 2.0, -2500.0 + span]) {
+    for (p, x0) in fwd
+        .iter()
+        .zip([-2500.0, -2500.0 + span / 2.0, -2500.0 + span])
+    {
         let x = p.positions_m[0][0];
         assert!(x >= x0 - 1e-3 && x < x0 + max_gap, "{x} vs {x0}");
         let len = p.length_m();
-        assert!(len <= 3000.0 + 1e-6 && len >= 3000.0 - 2.0 * max_gap, "{len}");
+        assert!(
+            len <= 3000.0 + 1e-6 && len >= 3000.0 - 2.0 * max_gap,
+            "{len}"
+        );
         assert!(p.positions_m[1][0] > x);
         assert!(p.source_rows.windows(2).all(|w| w[0] < w[1]));
     }
@@ -186,7 +208,10 @@ fn bad_trajectories_name_the_row() {
     let bounds = RectM::new(PointM::new(-3000.0, -3000.0), PointM::new(3000.0, 3000.0));
     let csv = write_csv(dir.path(), "bad.csv", "lat,lon\n60.17,24.94\n60.17,x\n");
     let e = read_trajectory_csv(&csv).unwrap_err().to_string();
-    assert!(e.contains("bad.csv") && e.contains("row 2") && e.contains("lon"), "{e}");
+    assert!(
+        e.contains("bad.csv") && e.contains("row 2") && e.contains("lon"),
+        "{e}"
+    );
     let csv = write_csv(dir.path(), "hdr.csv", "y,x\n1,2\n");
     let e = read_trajectory_csv(&csv).unwrap_err().to_string();
     assert!(e.contains("row 0") && e.contains("`lat`"), "{e}");
@@ -195,8 +220,15 @@ fn bad_trajectories_name_the_row() {
     let e = trajectory_windows(&traj, &f, &bounds, &csv, &WindowOptions::default())
         .unwrap_err()
         .to_string();
-    assert!(e.contains("row 2") && e.contains("outside the map extent"), "{e}");
-    let csv = write_csv(dir.path(), "short.csv", "lat,lon\n60.17,24.94\n60.171,24.94\n");
+    assert!(
+        e.contains("row 2") && e.contains("outside the map extent"),
+        "{e}"
+    );
+    let csv = write_csv(
+        dir.path(),
+        "short.csv",
+        "lat,lon\n60.17,24.94\n60.171,24.94\n",
+    );
     let traj = read_trajectory_csv(&csv).unwrap();
     let e = trajectory_windows(&traj, &f, &bounds, &csv, &WindowOptions::default())
         .unwrap_err()
@@ -225,7 +257,10 @@ fn path_files_round_trip_and_are_checked_against_the_map() {
     assert_eq!(back, set);
     back.check_against(m.frame(), &m.extent_m(), &file).unwrap();
     let small = RectM::new(PointM::new(0.0, 0.0), PointM::new(50.0, 50.0));
-    let e = back.check_against(m.frame(), &small, &file).unwrap_err().to_string();
+    let e = back
+        .check_against(m.frame(), &small, &file)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("leaves the filter grid"), "{e}");
     let other = LocalFrame::new(LatLon::new(41.0, -87.0));
     assert!(back.check_against(&other, &m.extent_m(), &file).is_err());
@@ -263,12 +298,20 @@ fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_o
         // variance per step (the paper's motion model has this numerical diffusion too), so
         // after 10 steps σ ≈ √(20² + 10·100) ≈ 37 m and ~97 % of the mass is within 100 m.
         let worst_err = r.records.iter().map(|s| s.error_mean_m).fold(0.0, f64::max);
-        assert!(worst_err < 25.0, "path {}: mean error up to {worst_err} m", r.path_id);
+        assert!(
+            worst_err < 25.0,
+            "path {}: mean error up to {worst_err} m",
+            r.path_id
+        );
         assert!(r.records[10].mass_within[2] > 0.9, "{:?}", r.records[10]);
         assert!(r.edc_m[2] < 0.8 * r.length_m);
     }
     let uniform = |_: &EvalPath| -> Result<Box<dyn Filter>, loci_core::FilterError> {
-        Ok(Box::new(HistogramFilter::new(grid, HistogramOptions::default(), Prior::Uniform)?))
+        Ok(Box::new(HistogramFilter::new(
+            grid,
+            HistogramOptions::default(),
+            Prior::Uniform,
+        )?))
     };
     let res = run_paths(&set, grid.len(), &uniform, None, &|| {}).unwrap();
     for r in &res {

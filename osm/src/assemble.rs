@@ -173,7 +173,12 @@ pub fn assemble(
             kind: OsmKind::Node,
             id: n.id,
         };
-        keep(osm, &n.tags, Geometry::Point(frame.to_local(n.position)), &mut stats);
+        keep(
+            osm,
+            &n.tags,
+            Geometry::Point(frame.to_local(n.position)),
+            &mut stats,
+        );
     }
 
     for w in records.ways.iter().filter(|w| has_primary_key(&w.tags)) {
@@ -452,13 +457,20 @@ mod tests {
         let cafe = find(OsmKind::Node, 111);
         assert_eq!(cafe.tags.to_string(), "amenity=cafe; name=Kahvila");
         assert!(matches!(cafe.geometry, Geometry::Point(_)));
-        assert!(matches!(find(OsmKind::Way, 1).geometry, Geometry::Polyline(ref v) if v.len() == 5));
+        assert!(
+            matches!(find(OsmKind::Way, 1).geometry, Geometry::Polyline(ref v) if v.len() == 5)
+        );
         match &find(OsmKind::Way, 2).geometry {
             Geometry::Polygons(p) => assert_eq!(p[0].exterior.len(), 4),
             g => panic!("building should be a polygon, got {g:?}"),
         }
-        assert!(matches!(find(OsmKind::Way, 3).geometry, Geometry::Polygons(_)));
-        assert!(matches!(find(OsmKind::Way, 4).geometry, Geometry::Polyline(ref v) if v.len() == 2));
+        assert!(matches!(
+            find(OsmKind::Way, 3).geometry,
+            Geometry::Polygons(_)
+        ));
+        assert!(
+            matches!(find(OsmKind::Way, 4).geometry, Geometry::Polyline(ref v) if v.len() == 2)
+        );
         match &find(OsmKind::Relation, 50).geometry {
             Geometry::Polygons(p) => {
                 assert_eq!(p.len(), 1);

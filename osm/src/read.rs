@@ -50,7 +50,7 @@ fn tags_of<'a>(it: impl Iterator<Item = (&'a str, &'a str)>) -> Vec<(String, Str
 
 fn records_of_block(block: &osmpbf::PrimitiveBlock) -> Records {
     let mut r = Records::default();
-    let mut push_node = |r: &mut Records, id: i64, lat: f64, lon: f64, tags: Vec<(String, String)>| {
+    let push_node = |r: &mut Records, id: i64, lat: f64, lon: f64, tags: Vec<(String, String)>| {
         r.node_count += 1;
         let position = LatLon::new(lat, lon);
         r.coords.push((id, position));
@@ -219,7 +219,13 @@ pub fn build_map(path: &Path, opts: &BuildOptions) -> Result<(LandmarkMap, Build
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let map = LandmarkMap::new(frame, extent, metric_extent(&extent, &frame), source, inputs);
+    let map = LandmarkMap::new(
+        frame,
+        extent,
+        metric_extent(&extent, &frame),
+        source,
+        inputs,
+    );
     let report = BuildReport {
         nodes_read: records.node_count,
         ways_read: records.ways.len(),

@@ -4,6 +4,8 @@
 //! would be denormal) and for −∞. `fast_ln`: absolute error below 2e-7 for normal positive
 //! inputs; returns −∞ for 0 and for denormals.
 
+use multiversion::multiversion;
+
 const LOG2_E: f32 = std::f32::consts::LOG2_E;
 const LN_2: f32 = std::f32::consts::LN_2;
 
@@ -12,8 +14,11 @@ const LN_2: f32 = std::f32::consts::LN_2;
 pub fn fast_exp(x: f32) -> f32 {
     let xc = x.clamp(-87.0, 88.0);
     let t = xc * LOG2_E;
-    // Round to nearest via the 1.5·2^23 trick (exact for |t| < 2^22).
-    let n = (t + 12_582_912.0) - 12_582_912.0;
+    // Round to nearest via the 1.5·2^23 trick (exact for |t| < 2^22): the low mantissa bits
+    // of `biased` hold n + 2^22. Integer arithmetic on the bits (not an `as` cast, which
+    // Rust saturates and the compiler cannot vectorise) gives 2^n.
+    let biased = t + 12_582_912.0;
+    let n = biased - 12_582_912.0;
     // Cody–Waite reduction: f = x − n·ln2 with ln2 split in a high part exact in f32 and a
     // low correction, so f keeps full precision even for |x| near 88.
     let f = (xc - n * 0.693_145_75) - n * 1.428_606_8e-6; // |f| ≤ ln2 / 2
@@ -22,8 +27,10 @@ pub fn fast_exp(x: f32) -> f32 {
         + f * (1.0
             + f * (0.5
                 + f * (1.0 / 6.0
-                    + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0 + f * (1.0 / 5040.0)))))));
-    let scale = f32::from_bits((((n as i32) + 127) as u32) << 23);
+                    + f * (1.0 / 24.0
+                        + f * (1.0 / 120.0 + f * (1.0 / 720.0 + f * (1.0 / 5040.0)))))));
+    let n_bits = biased.to_bits().wrapping_sub(0x4B40_0000); // n as two's complement
+    let scale = f32::from_bits(n_bits.wrapping_add(127) << 23);
     let r = p * scale;
     if x < -87.33 { 0.0 } else { r }
 }
@@ -39,9 +46,14 @@ pub fn fast_ln(x: f32) -> f32 {
     e += big as i32;
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
-    let ln_m = 2.0 * s * (1.0 + s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0)))));
+    let ln_m =
+        2.0 * s * (1.0 + s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0)))));
     let r = e as f32 * LN_2 + ln_m;
-    if x < f32::MIN_POSITIVE { f32::NEG_INFINITY } else { r }
+    if x < f32::MIN_POSITIVE {
+        f32::NEG_INFINITY
+    } else {
+        r
+    }
 }
 
 #[cfg(test)]
@@ -75,5 +87,171 @@ mod tests {
         assert!(worst < 3e-7, "worst error {worst}");
         assert_eq!(fast_ln(0.0), f32::NEG_INFINITY);
         assert_eq!(fast_ln(1.0), 0.0);
+    }
+}
+
+// The kernels below are compiled twice by `multiversion`, for AVX2+FMA and for the baseline,
+// and dispatched once at run time on the CPU's features (the macro's generated dispatch is
+// the only unsafe code in this crate).
+
+/// e^(x − shift) for every element of `src` into `dst`.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn exp_into(src: &[f32], shift: f32, dst: &mut [f32]) {
+    for (o, &l) in dst.iter_mut().zip(src) {
+        *o = fast_exp(l - shift);
+    }
+}
+
+/// ln(x) − offset in place.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn ln_in_place(xs: &mut [f32], offset: f32) {
+    for v in xs {
+        *v = fast_ln(*v) - offset;
+    }
+}
+
+/// dst = a + b.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn add_into(a: &[f32], b: &[f32], dst: &mut [f32]) {
+    for ((o, &x), &y) in dst.iter_mut().zip(a).zip(b) {
+        *o = x + y;
+    }
+}
+
+/// xs −= c.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn sub_in_place(xs: &mut [f32], c: f32) {
+    for v in xs {
+        *v -= c;
+    }
+}
+
+/// dst += w · src (element-wise over the common length).
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn axpy(dst: &mut [f32], w: f32, src: &[f32]) {
+    for (o, &v) in dst.iter_mut().zip(src) {
+        *o += w * v;
+    }
+}
+
+/// Width of the manual accumulators below; wide enough for AVX and a multiple of SSE.
+const LANES: usize = 8;
+
+/// Maximum of `xs` (−∞ for an empty slice; NaN inputs are ignored), vectorised.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn max(xs: &[f32]) -> f32 {
+    let mut acc = [f32::NEG_INFINITY; LANES];
+    let chunks = xs.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a = if v > *a { v } else { *a };
+        }
+    }
+    let mut m = rest
+        .iter()
+        .fold(f32::NEG_INFINITY, |a, &v| if v > a { v } else { a });
+    for a in acc {
+        m = if a > m { a } else { m };
+    }
+    m
+}
+
+/// Σ xs, accumulated in `f32` lanes and returned as `f64`.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn sum(xs: &[f32]) -> f64 {
+    let mut acc = [0.0f32; LANES];
+    let chunks = xs.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    acc.iter().map(|&a| a as f64).sum::<f64>() + rest.iter().map(|&v| v as f64).sum::<f64>()
+}
+
+/// Σ e^(x − shift) over `xs`, vectorised.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn sum_exp(xs: &[f32], shift: f32) -> f64 {
+    let mut acc = [0.0f32; LANES];
+    let chunks = xs.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += fast_exp(v - shift);
+        }
+    }
+    acc.iter().map(|&a| a as f64).sum::<f64>()
+        + rest
+            .iter()
+            .map(|&v| fast_exp(v - shift) as f64)
+            .sum::<f64>()
+}
+
+/// For one row of log-weights: (Σ p, Σ c·p, max w, index of the first max), with
+/// p = e^(w − shift) and c the column index.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn row_moments(row: &[f32], shift: f32) -> (f64, f64, f32, usize) {
+    let mut acc_p = [0.0f32; LANES];
+    let mut acc_cp = [0.0f32; LANES];
+    let chunks = row.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for (k, c) in chunks.enumerate() {
+        let base = (k * LANES) as f32;
+        for (j, &v) in c.iter().enumerate() {
+            let p = fast_exp(v - shift);
+            acc_p[j] += p;
+            acc_cp[j] += p * (base + j as f32);
+        }
+    }
+    let mut sp: f64 = acc_p.iter().map(|&a| a as f64).sum();
+    let mut scp: f64 = acc_cp.iter().map(|&a| a as f64).sum();
+    let n0 = row.len() - rest.len();
+    for (j, &v) in rest.iter().enumerate() {
+        let p = fast_exp(v - shift) as f64;
+        sp += p;
+        scp += p * (n0 + j) as f64;
+    }
+    let m = max(row);
+    let i = row.iter().position(|&v| v == m).unwrap_or(0);
+    (sp, scp, m, i)
+}
+
+/// True when some value is NaN or +∞ (not a valid log-likelihood), vectorised.
+#[multiversion(targets("x86_64+avx2+fma"))]
+pub fn any_invalid(xs: &[f32]) -> bool {
+    let mut acc = [false; LANES];
+    let chunks = xs.chunks_exact(LANES);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a |= !(v < f32::INFINITY);
+        }
+    }
+    acc.iter().any(|&a| a) || rest.iter().any(|&v| !(v < f32::INFINITY))
+}
+
+#[cfg(test)]
+mod reduction_tests {
+    use super::*;
+
+    #[test]
+    fn reductions_match_scalar_code() {
+        let xs: Vec<f32> = (0..1003).map(|i| ((i * 37 % 101) as f32) * -0.3).collect();
+        assert_eq!(max(&xs), 0.0);
+        assert_eq!(max(&[]), f32::NEG_INFINITY);
+        let s: f64 = xs.iter().map(|&v| v as f64).sum();
+        assert!((sum(&xs) - s).abs() < 1e-3);
+        let se: f64 = xs.iter().map(|&v| ((v + 1.0) as f64).exp()).sum();
+        assert!((sum_exp(&xs, -1.0) / se - 1.0).abs() < 1e-6);
+        assert!(!any_invalid(&xs));
+        let mut bad = xs.clone();
+        bad[1001] = f32::NAN;
+        assert!(any_invalid(&bad));
+        bad[1001] = f32::INFINITY;
+        assert!(any_invalid(&bad));
+        bad[1001] = f32::NEG_INFINITY;
+        assert!(!any_invalid(&bad));
     }
 }

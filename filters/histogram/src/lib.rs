@@ -28,7 +28,7 @@
 
 pub mod fastmath;
 
-use fastmath::{fast_exp, fast_ln};
+use fastmath::fast_exp;
 use loci_core::{CellGrid, Estimate, Filter, FilterError, PointM, VectorM};
 use rayon::prelude::*;
 
@@ -75,10 +75,16 @@ pub enum Prior {
 }
 
 /// The histogram filter (see the crate docs).
+///
+/// The belief is stored as unnormalised log-weights `w` with a scalar normaliser:
+/// log p(cell) = w(cell) − `log_z`. Keeping the normaliser aside saves a full pass over the
+/// grid in every step; every accessor applies it.
 pub struct HistogramFilter {
     grid: CellGrid,
     opts: HistogramOptions,
-    log_p: Vec<f32>,
+    w: Vec<f32>,
+    log_z: f32,
+    w_max: f32,
     a: Vec<f32>,
     b: Vec<f32>,
     rows_per_chunk: usize,
@@ -111,11 +117,7 @@ fn build_kernel(out: &mut Vec<f32>, shift_cells: f64, sigma_cells: Option<f64>) 
             let g = |t: isize| (-(t as f64).powi(2) / (2.0 * sigma * sigma)).exp();
             let norm: f64 = (-radius..=radius).map(g).sum();
             let gn = |t: isize| {
-                if t.abs() > radius {
-                    0.0
-                } else {
-                    g(t) / norm
-                }
+                if t.abs() > radius { 0.0 } else { g(t) / norm }
             };
             for d in (i - radius)..=(i + 1 + radius) {
                 out.push(((1.0 - f) * gn(d - i) + f * gn(d - i - 1)) as f32);
@@ -142,10 +144,7 @@ fn convolve_row(src: &[f32], dst: &mut [f32], k: &Kernel<'_>) {
         }
         let (c0, c1) = (c0 as usize, c1 as usize);
         let s0 = (c0 as isize - d) as usize;
-        let s = &src[s0..s0 + (c1 - c0)];
-        for (o, &v) in dst[c0..c1].iter_mut().zip(s) {
-            *o += w * v;
-        }
+        fastmath::axpy(&mut dst[c0..c1], w, &src[s0..s0 + (c1 - c0)]);
     }
 }
 
@@ -178,7 +177,9 @@ impl HistogramFilter {
         let mut f = HistogramFilter {
             grid,
             opts,
-            log_p: vec![0.0; n],
+            w: vec![0.0; n],
+            log_z: 0.0,
+            w_max: 0.0,
             a: vec![0.0; n],
             b: vec![0.0; n],
             rows_per_chunk,
@@ -194,8 +195,9 @@ impl HistogramFilter {
     pub fn reset(&mut self, prior: Prior) -> Result<(), FilterError> {
         match prior {
             Prior::Uniform => {
-                let v = -(self.grid.len() as f64).ln() as f32;
-                self.log_p.fill(v);
+                self.w.fill(0.0);
+                self.w_max = 0.0;
+                self.log_z = (self.grid.len() as f64).ln() as f32;
                 Ok(())
             }
             Prior::Gaussian { centre_m, sigma_m } => {
@@ -213,7 +215,9 @@ impl HistogramFilter {
                         (-d2 / (2.0 * sigma_m * sigma_m)) as f32
                     })
                     .collect();
-                self.log_p.fill(0.0);
+                self.w.fill(0.0);
+                self.w_max = 0.0;
+                self.log_z = 0.0;
                 self.update_from(&ll, "gaussian prior")
             }
         }
@@ -229,9 +233,16 @@ impl HistogramFilter {
         &self.opts
     }
 
-    /// The belief: one log-probability per cell, row-major (see [`CellGrid`]).
-    pub fn log_probabilities(&self) -> &[f32] {
-        &self.log_p
+    /// Log-probability of cell `i` (row-major, see [`CellGrid`]).
+    pub fn log_probability(&self, cell: usize) -> f32 {
+        self.w[cell] - self.log_z
+    }
+
+    /// The belief: one log-probability per cell, row-major, written into `out` (resized
+    /// to the number of cells).
+    pub fn copy_log_probabilities(&self, out: &mut Vec<f32>) {
+        out.clear();
+        out.extend(self.w.iter().map(|&v| v - self.log_z));
     }
 
     /// Motion update with an explicit blur σ in cells (`None` = no blur), for benchmarks
@@ -255,34 +266,29 @@ impl HistogramFilter {
         let cols = self.grid.cols;
         let rows = self.grid.rows;
         let chunk = self.rows_per_chunk * cols;
-        let log_max = self
-            .log_p
-            .par_chunks(FLAT_CHUNK)
-            .map(|c| c.iter().copied().fold(f32::NEG_INFINITY, f32::max))
-            .reduce(|| f32::NEG_INFINITY, f32::max);
+        let w_max = self.w_max;
 
-        // Pass 1: exp (relative to the maximum) and convolution along x, log_p → a.
+        // Pass 1: exp (relative to the maximum) and convolution along x, w → a.
         self.a
             .par_chunks_mut(chunk)
-            .zip(self.log_p.par_chunks(chunk))
+            .zip(self.w.par_chunks(chunk))
             .zip(self.row_scratch.par_chunks_mut(cols))
             .for_each(|((dst, src), scratch)| {
                 for (d_row, s_row) in dst.chunks_mut(cols).zip(src.chunks(cols)) {
-                    for (o, &l) in scratch.iter_mut().zip(s_row) {
-                        *o = fast_exp(l - log_max);
-                    }
+                    fastmath::exp_into(s_row, w_max, scratch);
                     convolve_row(scratch, d_row, &kx);
                 }
             });
 
-        // Pass 2: convolution along y, a → b, with per-chunk sums.
+        // Pass 2: convolution along y, a → b, then ln in place while the row is in cache,
+        // with per-chunk (Σ, max) of the linear values.
         let a = &self.a;
-        let total: f64 = self
+        let (total, lin_max) = self
             .b
             .par_chunks_mut(chunk)
             .enumerate()
             .map(|(ci, dst)| {
-                let mut sum = 0.0_f64;
+                let (mut sum, mut max) = (0.0_f64, 0.0_f32);
                 for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
                     let r = (ci * self.rows_per_chunk + ri) as isize;
                     d_row.fill(0.0);
@@ -292,71 +298,55 @@ impl HistogramFilter {
                             continue;
                         }
                         let s_row = &a[src_r as usize * cols..(src_r as usize + 1) * cols];
-                        for (o, &v) in d_row.iter_mut().zip(s_row) {
-                            *o += w * v;
-                        }
+                        fastmath::axpy(d_row, w, s_row);
                     }
-                    sum += d_row.iter().map(|&v| v as f64).sum::<f64>();
+                    sum += fastmath::sum(d_row);
+                    max = max.max(fastmath::max(d_row));
+                    fastmath::ln_in_place(d_row, 0.0);
                 }
-                sum
+                (sum, max)
             })
-            .sum();
-        if !(total > 0.0) {
+            .reduce(|| (0.0, 0.0), |x, y| (x.0 + y.0, x.1.max(y.1)));
+        if !(total > 0.0 && lin_max > 0.0) {
             return Err(FilterError::MassLeftGrid {
                 dx_m: odometry_m.x,
                 dy_m: odometry_m.y,
             });
         }
-
-        // Pass 3: back to normalised log-probabilities in place, then swap in.
-        let ln_total = total.ln() as f32;
-        self.b.par_chunks_mut(FLAT_CHUNK).for_each(|c| {
-            for v in c {
-                *v = fast_ln(*v) - ln_total;
-            }
-        });
-        std::mem::swap(&mut self.log_p, &mut self.b);
+        std::mem::swap(&mut self.w, &mut self.b);
+        self.log_z = total.ln() as f32;
+        self.w_max = lin_max.ln();
         Ok(())
     }
 
     /// Observation update with a per-cell log-likelihood (see [`Filter::update`]); `source`
     /// names what produced it, for the error message.
     pub fn update_from(&mut self, cell_ll: &[f32], source: &str) -> Result<(), FilterError> {
-        if cell_ll.len() != self.log_p.len() {
+        if cell_ll.len() != self.w.len() {
             return Err(FilterError::LengthMismatch {
-                expected: self.log_p.len(),
+                expected: self.w.len(),
                 found: cell_ll.len(),
             });
         }
-        // Pass 1: b = log_p + ll, validated, with per-chunk (max, Σ exp(v − max)) while the
+        // Pass 1: b = w + ll, validated, with per-chunk (max, Σ exp(v − max)) while the
         // chunk is still in cache.
         let parts: Result<Vec<(f32, f64)>, usize> = self
             .b
             .par_chunks_mut(FLAT_CHUNK)
-            .zip(self.log_p.par_chunks(FLAT_CHUNK))
+            .zip(self.w.par_chunks(FLAT_CHUNK))
             .zip(cell_ll.par_chunks(FLAT_CHUNK))
             .enumerate()
             .map(|(ci, ((dst, lp), ll))| {
-                let mut m = f32::NEG_INFINITY;
-                let mut bad = false;
-                for ((o, &p), &l) in dst.iter_mut().zip(lp).zip(ll) {
-                    bad |= l.is_nan() | (l == f32::INFINITY);
-                    let v = p + l;
-                    *o = v;
-                    m = m.max(v);
-                }
-                if bad {
-                    let off = ll
-                        .iter()
-                        .position(|l| l.is_nan() || *l == f32::INFINITY)
-                        .unwrap_or(0);
+                if fastmath::any_invalid(ll) {
+                    let off = ll.iter().position(|l| !(*l < f32::INFINITY)).unwrap_or(0);
                     return Err(ci * FLAT_CHUNK + off);
                 }
+                fastmath::add_into(lp, ll, dst);
+                let m = fastmath::max(dst);
                 if m == f32::NEG_INFINITY {
                     return Ok((m, 0.0));
                 }
-                let s: f32 = dst.iter().map(|&v| fast_exp(v - m)).sum();
-                Ok((m, s as f64))
+                Ok((m, fastmath::sum_exp(dst, m)))
             })
             .collect();
         let parts = parts.map_err(|cell| FilterError::InvalidLikelihood {
@@ -365,10 +355,7 @@ impl HistogramFilter {
             col: cell % self.grid.cols,
             value: cell_ll[cell],
         })?;
-        let m = parts
-            .iter()
-            .map(|p| p.0)
-            .fold(f32::NEG_INFINITY, f32::max);
+        let m = parts.iter().map(|p| p.0).fold(f32::NEG_INFINITY, f32::max);
         if m == f32::NEG_INFINITY {
             return Err(FilterError::Collapsed {
                 source_name: source.to_owned(),
@@ -379,22 +366,27 @@ impl HistogramFilter {
             .filter(|p| p.0 > f32::NEG_INFINITY)
             .map(|p| p.1 * ((p.0 - m) as f64).exp())
             .sum();
-        let lse = m + sum.ln() as f32;
-        // Pass 2: subtract the normaliser, then swap in.
-        self.b.par_chunks_mut(FLAT_CHUNK).for_each(|c| {
-            for v in c {
-                *v -= lse;
-            }
-        });
-        std::mem::swap(&mut self.log_p, &mut self.b);
+        std::mem::swap(&mut self.w, &mut self.b);
+        self.w_max = m;
+        self.log_z = m + sum.ln() as f32;
+        // Keep the weights near zero so that f32 keeps its resolution after many updates
+        // without a motion step in between (rare; one extra pass).
+        if m.abs() > 64.0 {
+            self.w
+                .par_chunks_mut(FLAT_CHUNK)
+                .for_each(|c| fastmath::sub_in_place(c, m));
+            self.w_max = 0.0;
+            self.log_z -= m;
+        }
         Ok(())
     }
 
     /// Total probability mass (1 up to rounding; exposed for tests and diagnostics).
     pub fn total_mass(&self) -> f64 {
-        self.log_p
+        let log_z = self.log_z;
+        self.w
             .par_chunks(FLAT_CHUNK)
-            .map(|c| c.iter().map(|&v| fast_exp(v) as f64).sum::<f64>())
+            .map(|c| fastmath::sum_exp(c, log_z))
             .sum()
     }
 }
@@ -418,24 +410,14 @@ impl Filter for HistogramFilter {
     fn estimate(&self) -> Estimate {
         let g = self.grid;
         let cols = g.cols;
+        let log_z = self.log_z;
         let (sx, sy, sw, _best, best_i) = self
-            .log_p
+            .w
             .par_chunks(cols)
             .enumerate()
             .map(|(r, row)| {
-                let (mut sx, mut sy, mut sw) = (0.0_f64, 0.0_f64, 0.0_f64);
-                let (mut best, mut best_i) = (f32::NEG_INFINITY, 0usize);
-                for (c, &l) in row.iter().enumerate() {
-                    let p = fast_exp(l) as f64;
-                    sx += p * c as f64;
-                    sw += p;
-                    if l > best {
-                        best = l;
-                        best_i = r * cols + c;
-                    }
-                }
-                sy += sw * r as f64;
-                (sx, sy, sw, best, best_i)
+                let (sw, sx, best, c) = fastmath::row_moments(row, log_z);
+                (sx, sw * r as f64, sw, best, r * cols + c)
             })
             .reduce(
                 || (0.0, 0.0, 0.0, f32::NEG_INFINITY, 0),
@@ -476,7 +458,7 @@ impl Filter for HistogramFilter {
             for c in c0..c1 {
                 let dx = g.origin_m.x + (c as f64 + 0.5) * cs - point_m.x;
                 if dx * dx + dy * dy <= r2 {
-                    mass += fast_exp(self.log_p[r * g.cols + c]) as f64;
+                    mass += fast_exp(self.w[r * g.cols + c] - self.log_z) as f64;
                 }
             }
         }

@@ -15,7 +15,7 @@ fn delta(g: CellGrid, row: usize, col: usize) -> HistogramFilter {
 }
 
 fn p(f: &HistogramFilter, row: usize, col: usize) -> f64 {
-    (f.log_probabilities()[row * f.grid().cols + col] as f64).exp()
+    (f.log_probability(row * f.grid().cols + col) as f64).exp()
 }
 
 /// Mean and variance of the belief along x and y, in cells.
@@ -45,7 +45,12 @@ fn moments(f: &HistogramFilter) -> (f64, f64, f64, f64) {
 #[test]
 fn kernels_sum_to_one() {
     let mut k = Vec::new();
-    for (s, sigma) in [(0.0, None), (2.3, None), (-1.7, Some(0.8)), (5.5, Some(3.0))] {
+    for (s, sigma) in [
+        (0.0, None),
+        (2.3, None),
+        (-1.7, Some(0.8)),
+        (5.5, Some(3.0)),
+    ] {
         build_kernel(&mut k, s, sigma);
         let sum: f32 = k.iter().sum();
         assert!((sum - 1.0).abs() < 1e-6, "shift {s} sigma {sigma:?}: {sum}");
@@ -78,12 +83,16 @@ fn sub_cell_shift_splits_mass_bilinearly() {
 #[test]
 fn blur_has_the_requested_variance_and_conserves_mass() {
     let mut f = delta(grid(61, 61, 10.0), 30, 30);
-    f.predict_with_blur(VectorM::new(0.0, 0.0), Some(2.0)).unwrap();
+    f.predict_with_blur(VectorM::new(0.0, 0.0), Some(2.0))
+        .unwrap();
     let (mx, my, vx, vy) = moments(&f);
     assert!((mx - 30.0).abs() < 1e-5 && (my - 30.0).abs() < 1e-5);
     // The sampled Gaussian of σ = 2 cells, truncated at 4σ like scipy's gaussian_filter,
     // has variance 4 to within 0.05 %.
-    assert!((vx - 4.0).abs() < 2e-3 && (vy - 4.0).abs() < 2e-3, "{vx} {vy}");
+    assert!(
+        (vx - 4.0).abs() < 2e-3 && (vy - 4.0).abs() < 2e-3,
+        "{vx} {vy}"
+    );
     assert!((f.total_mass() - 1.0).abs() < 1e-5);
 }
 
@@ -106,12 +115,15 @@ fn predict_derives_sigma_from_distance_and_skips_tiny_blurs() {
 fn mass_leaving_the_grid_is_lost_and_total_is_renormalised() {
     let g = grid(10, 10, 20.0);
     let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
-    f.predict_with_blur(VectorM::new(5.0 * 20.0, 0.0), None).unwrap();
+    f.predict_with_blur(VectorM::new(5.0 * 20.0, 0.0), None)
+        .unwrap();
     // Columns 0..5 received nothing; the rest share the mass.
     assert_eq!(p(&f, 3, 4), 0.0);
     assert!((p(&f, 3, 7) - 1.0 / 50.0).abs() < 1e-6);
     let mut f = delta(g, 5, 5);
-    let err = f.predict_with_blur(VectorM::new(400.0, 0.0), None).unwrap_err();
+    let err = f
+        .predict_with_blur(VectorM::new(400.0, 0.0), None)
+        .unwrap_err();
     assert!(err.to_string().contains("off the grid"), "{err}");
     // The belief is untouched by the failed step.
     assert!((p(&f, 5, 5) - 1.0).abs() < 1e-6);
@@ -121,20 +133,29 @@ fn mass_leaving_the_grid_is_lost_and_total_is_renormalised() {
 fn update_renormalises_and_rejects_bad_likelihoods_without_damage() {
     let g = grid(50, 40, 20.0);
     let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
-    let ll: Vec<f32> = (0..g.len()).map(|i| ((i * 7919) % 113) as f32 * -0.37).collect();
+    let ll: Vec<f32> = (0..g.len())
+        .map(|i| ((i * 7919) % 113) as f32 * -0.37)
+        .collect();
     f.update(&ll).unwrap();
     assert!((f.total_mass() - 1.0).abs() < 1e-5);
-    let before = f.log_probabilities().to_vec();
+    let mut before = Vec::new();
+    f.copy_log_probabilities(&mut before);
+    let mut now = Vec::new();
 
     let mut nan = ll.clone();
     nan[1234] = f32::NAN;
     let err = f.update(&nan).unwrap_err().to_string();
     assert!(err.contains("cell 1234") && err.contains("row 24"), "{err}");
-    assert_eq!(f.log_probabilities(), &before[..]);
+    f.copy_log_probabilities(&mut now);
+    assert_eq!(now, before);
 
-    let err = f.update(&vec![f32::NEG_INFINITY; g.len()]).unwrap_err().to_string();
+    let err = f
+        .update(&vec![f32::NEG_INFINITY; g.len()])
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("probability zero"), "{err}");
-    assert_eq!(f.log_probabilities(), &before[..]);
+    f.copy_log_probabilities(&mut now);
+    assert_eq!(now, before);
 
     assert!(f.update(&ll[1..]).is_err());
 }
@@ -157,7 +178,10 @@ fn estimates_and_mass_within() {
     assert_eq!(g.cell_of(e.mode_m), g.cell_of(centre));
     // Mass within 100 m of the centre of a 60 m Gaussian: 1 − exp(−r²/2σ²) ≈ 0.75.
     let m = f.mass_within(centre, 100.0);
-    assert!((m - (1.0 - (-(100.0f64 * 100.0) / (2.0 * 3600.0)).exp())).abs() < 0.03, "{m}");
+    assert!(
+        (m - (1.0 - (-(100.0f64 * 100.0) / (2.0 * 3600.0)).exp())).abs() < 0.03,
+        "{m}"
+    );
 
     // Uniform: mass within r is the share of cells whose centre is within r.
     let u = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
@@ -167,7 +191,10 @@ fn estimates_and_mass_within() {
         .count();
     let expect = inside as f64 / g.len() as f64;
     let got = u.mass_within(q, 100.0);
-    assert!((got - expect).abs() < 1e-9, "{got} vs {expect} ({inside} cells)");
+    assert!(
+        (got - expect).abs() < 1e-9,
+        "{got} vs {expect} ({inside} cells)"
+    );
     // Near a corner the disc is clipped by the grid.
     let corner = PointM::new(0.0, 0.0);
     let inside = (0..g.len())

@@ -1,0 +1,201 @@
+//! `loci map build` and `loci map stats`.
+
+use crate::setup::{GridArgs, load_map};
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use loci_core::{GeoBox, PatchLandmarks};
+use loci_osm::{BuildOptions, build_map};
+use serde::Serialize;
+use std::path::PathBuf;
+
+#[derive(Subcommand)]
+pub enum MapCommand {
+    /// Build a landmark map (.lmap) from an OpenStreetMap .osm.pbf file.
+    Build(BuildArgs),
+    /// Print the paper's dataset-table figures for a map.
+    Stats(StatsArgs),
+}
+
+#[derive(Args)]
+pub struct BuildArgs {
+    /// Input OpenStreetMap PBF file.
+    pub pbf: PathBuf,
+    /// Output map file.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Overhead-imagery extent W,S,E,N in degrees [default: the file's bounding box].
+    #[arg(long, allow_hyphen_values = true)]
+    pub bbox: Option<String>,
+    /// Landmarks are kept in the extent grown by this fraction per side (loci-facts.md: 0.1).
+    #[arg(long, default_value_t = 0.1)]
+    pub margin_fraction: f64,
+}
+
+#[derive(Args)]
+pub struct StatsArgs {
+    /// Map file.
+    pub map: PathBuf,
+    /// Print exactly one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub grid: GridArgs,
+}
+
+/// Parses `W,S,E,N`.
+pub fn parse_bbox(s: &str) -> Result<GeoBox> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--bbox {s:?}: expected four numbers W,S,E,N"))?;
+    let [w, s_, e, n] = v[..] else {
+        bail!(
+            "--bbox {s:?}: expected four numbers W,S,E,N, got {}",
+            v.len()
+        );
+    };
+    let b = GeoBox {
+        west_deg: w,
+        south_deg: s_,
+        east_deg: e,
+        north_deg: n,
+    };
+    if !b.is_valid() {
+        bail!("--bbox {s:?}: need W < E and S < N within [-180, 180] × [-90, 90]");
+    }
+    Ok(b)
+}
+
+/// Builds and saves a map; returns it for callers that continue with it.
+pub fn build(args: &BuildArgs) -> Result<loci_core::LandmarkMap> {
+    let bbox = args.bbox.as_deref().map(parse_bbox).transpose()?;
+    if !(args.margin_fraction >= 0.0 && args.margin_fraction.is_finite()) {
+        bail!(
+            "--margin-fraction must be >= 0, got {}",
+            args.margin_fraction
+        );
+    }
+    let opts = BuildOptions {
+        bbox,
+        margin_fraction: args.margin_fraction,
+    };
+    let sp = crate::progress::spinner(&format!("reading {}", args.pbf.display()));
+    let built = build_map(&args.pbf, &opts);
+    sp.finish_and_clear();
+    let (map, report) = built?;
+    map.save(&args.output)?;
+    let c = map.counts();
+    let a = &report.assembly;
+    eprintln!(
+        "{}: {} nodes, {} ways, {} relations read",
+        args.pbf.display(),
+        report.nodes_read,
+        report.ways_read,
+        report.relations_read
+    );
+    eprintln!(
+        "kept {} landmarks ({} points, {} polylines, {} polygons), {} unique tag bundles",
+        c.landmarks, c.points, c.polylines, c.polygons, c.unique_tag_bundles
+    );
+    eprintln!(
+        "dropped: {} outside the region, {} with no vocabulary tag, {} degenerate ways, {} multipolygons without a closed ring ({} unclosed rings, {} orphan holes); {} ways miss nodes",
+        a.outside_region,
+        a.empty_bundle,
+        a.degenerate_ways,
+        a.relations_without_polygon,
+        a.unclosed_rings,
+        a.orphan_inner_rings,
+        a.ways_missing_nodes
+    );
+    eprintln!("wrote {}", args.output.display());
+    Ok(map)
+}
+
+#[derive(Serialize)]
+struct Stats {
+    source: String,
+    landmarks: usize,
+    unique_tag_bundles: usize,
+    points: usize,
+    polylines: usize,
+    polygons: usize,
+    area_km2: f64,
+    patches: usize,
+    patches_with_landmarks: usize,
+    mean_landmarks_per_patch: f64,
+    cells: usize,
+    cell_grid: [usize; 2],
+    patch_side_m: f64,
+    cell_size_m: f64,
+    origin_lat_deg: f64,
+    origin_lon_deg: f64,
+    extent_deg: [f64; 4],
+}
+
+fn stats(args: &StatsArgs) -> Result<()> {
+    let map = load_map(&args.map)?;
+    let patches = args.grid.patches(&map)?;
+    let cells = args.grid.cells(&map)?;
+    let members = PatchLandmarks::build(&map, &patches);
+    let with = (0..patches.len())
+        .filter(|&p| !members.by_patch.get(p).is_empty())
+        .count();
+    let c = map.counts();
+    let e = map.extent_geo();
+    let o = map.frame().origin();
+    let s = Stats {
+        source: map.source().to_owned(),
+        landmarks: c.landmarks,
+        unique_tag_bundles: c.unique_tag_bundles,
+        points: c.points,
+        polylines: c.polylines,
+        polygons: c.polygons,
+        area_km2: c.area_km2,
+        patches: patches.len(),
+        patches_with_landmarks: with,
+        mean_landmarks_per_patch: members.by_patch.total() as f64 / patches.len() as f64,
+        cells: cells.len(),
+        cell_grid: [cells.cols, cells.rows],
+        patch_side_m: patches.side_m(),
+        cell_size_m: cells.cell_size_m,
+        origin_lat_deg: o.lat_deg,
+        origin_lon_deg: o.lon_deg,
+        extent_deg: [e.west_deg, e.south_deg, e.east_deg, e.north_deg],
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&s)?);
+        return Ok(());
+    }
+    println!(
+        "map                      {} ({})",
+        args.map.display(),
+        s.source
+    );
+    println!("landmarks                {}", s.landmarks);
+    println!("unique tag bundles       {}", s.unique_tag_bundles);
+    println!("  points                 {}", s.points);
+    println!("  polylines              {}", s.polylines);
+    println!("  polygons               {}", s.polygons);
+    println!("area                     {:.2} km²", s.area_km2);
+    println!(
+        "patches                  {} of {} m ({} with landmarks, {:.1} landmarks per patch)",
+        s.patches, s.patch_side_m, s.patches_with_landmarks, s.mean_landmarks_per_patch
+    );
+    println!(
+        "cells                    {} ({} × {} of {} m)",
+        s.cells, s.cell_grid[0], s.cell_grid[1], s.cell_size_m
+    );
+    println!(
+        "extent                   W {:.5} S {:.5} E {:.5} N {:.5}; frame origin ({:.6}, {:.6})",
+        e.west_deg, e.south_deg, e.east_deg, e.north_deg, o.lat_deg, o.lon_deg
+    );
+    Ok(())
+}
+
+pub fn run(cmd: MapCommand) -> Result<()> {
+    match cmd {
+        MapCommand::Build(a) => build(&a).map(|_| ()),
+        MapCommand::Stats(a) => stats(&a),
+    }
+}

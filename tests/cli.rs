@@ -1,0 +1,248 @@
+//! End-to-end tests of the `loci` binary on the bundled Helsinki extract, including the
+//! bad-input contract: a clear error naming the file and what is wrong, a non-zero exit code,
+//! and no output file left behind.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn loci(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run loci")
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = loci(args);
+    assert!(
+        out.status.success(),
+        "loci {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs a command that must fail; returns its stderr.
+fn fails(args: &[&str]) -> String {
+    let out = loci(args);
+    assert!(!out.status.success(), "loci {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn pbf() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/helsinki.osm.pbf")
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// The counts were computed independently with pyosmium by
+/// `tests/fixtures/helsinki_counts.py` (a separate implementation of the selection rules on
+/// a different PBF decoder) and committed as `tests/fixtures/helsinki-expected.json`.
+#[test]
+fn helsinki_map_counts_match_the_independent_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("h.lmap");
+    ok(&["map", "build", s(&pbf()), "-o", s(&map)]);
+    let out = ok(&["map", "stats", s(&map), "--json"]);
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    assert_eq!(
+        stdout.trim().lines().count(),
+        1,
+        "exactly one JSON object: {stdout}"
+    );
+    let got: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let expected: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string("tests/fixtures/helsinki-expected.json").unwrap(),
+    )
+    .unwrap();
+    for key in [
+        "landmarks",
+        "unique_tag_bundles",
+        "points",
+        "polylines",
+        "polygons",
+    ] {
+        assert_eq!(got[key], expected[key], "{key}");
+    }
+    for key in ["area_km2", "patches", "cells"] {
+        assert!(got[key].as_f64().unwrap() > 0.0, "{key}");
+    }
+    // Area of the header box (24.93518..24.95341 E, 60.16416..60.17911 N): ~1.01 km × 1.66 km.
+    let area = got["area_km2"].as_f64().unwrap();
+    assert!((area - 1.69).abs() < 0.02, "{area}");
+    // Cells of 20 m over that extent; a lattice of 73 m patches at 36.5 m stride.
+    assert_eq!(got["cells"], 51 * 84);
+    assert_eq!(got["patches"], 27 * 45);
+}
+
+#[test]
+fn paths_and_runs_write_their_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("h.lmap");
+    let paths = dir.path().join("p.json");
+    let out = dir.path().join("run");
+    ok(&["map", "build", s(&pbf()), "-o", s(&map)]);
+    ok(&[
+        "paths",
+        "--map",
+        s(&map),
+        "-o",
+        s(&paths),
+        "--count",
+        "6",
+        "--length-m",
+        "1000",
+    ]);
+    ok(&[
+        "run",
+        "--map",
+        s(&map),
+        "--paths",
+        s(&paths),
+        "-o",
+        s(&out),
+        "--observations",
+        "oracle",
+    ]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["paths"], 6);
+    // A 50 m position fix localises: the final error is a fraction of the fix's σ.
+    let fe = summary["final_error_m"]["mean"].as_f64().unwrap();
+    assert!(fe < 30.0, "final error {fe}");
+    let csv = std::fs::read_to_string(out.join("paths.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7);
+    assert!(csv.starts_with("path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m"));
+    let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
+    assert_eq!(steps.lines().count(), 1 + 6 * 101);
+    assert!(
+        std::fs::read_to_string(out.join("mass_within.svg"))
+            .unwrap()
+            .starts_with("<svg")
+    );
+}
+
+#[test]
+fn bad_pbf_files_fail_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(pbf()).unwrap();
+    let cut = dir.path().join("cut.osm.pbf");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let map = dir.path().join("m.lmap");
+    let err = fails(&["map", "build", s(&cut), "-o", s(&map)]);
+    assert!(
+        err.contains("cut.osm.pbf") && err.contains("truncated"),
+        "{err}"
+    );
+    assert!(!map.exists());
+
+    let mut garbled = bytes.clone();
+    for b in &mut garbled[2000..6000] {
+        *b ^= 0x5a;
+    }
+    let bad = dir.path().join("garbled.osm.pbf");
+    std::fs::write(&bad, &garbled).unwrap();
+    let err = fails(&["map", "build", s(&bad), "-o", s(&map)]);
+    assert!(err.contains("garbled.osm.pbf"), "{err}");
+    assert!(!map.exists());
+
+    // A region with no data: the Gulf of Bothnia.
+    let err = fails(&[
+        "map",
+        "build",
+        s(&pbf()),
+        "-o",
+        s(&map),
+        "--bbox",
+        "20.0,62.0,20.1,62.1",
+    ]);
+    assert!(err.contains("no landmarks in region"), "{err}");
+    assert!(!map.exists());
+    let err = fails(&[
+        "map",
+        "build",
+        s(&pbf()),
+        "-o",
+        s(&map),
+        "--bbox",
+        "25,60,24,61",
+    ]);
+    assert!(err.contains("--bbox"), "{err}");
+    // Nothing but the inputs is left in the directory.
+    let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(left.len(), 2);
+}
+
+#[test]
+fn bad_maps_trajectories_and_paths_fail_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = dir.path().join("h.lmap");
+    ok(&["map", "build", s(&pbf()), "-o", s(&map)]);
+
+    let mut bytes = std::fs::read(&map).unwrap();
+    bytes[8] = 7;
+    let v7 = dir.path().join("v7.lmap");
+    std::fs::write(&v7, &bytes).unwrap();
+    let err = fails(&["map", "stats", s(&v7)]);
+    assert!(
+        err.contains("v7.lmap") && err.contains("version 7"),
+        "{err}"
+    );
+
+    let csv = dir.path().join("traj.csv");
+    std::fs::write(
+        &csv,
+        "lat,lon\n60.170,24.940\n60.171,24.941\nnorth,24.942\n",
+    )
+    .unwrap();
+    let out = dir.path().join("windows.json");
+    let err = fails(&[
+        "paths",
+        "--map",
+        s(&map),
+        "-o",
+        s(&out),
+        "--trajectory",
+        s(&csv),
+    ]);
+    assert!(err.contains("traj.csv") && err.contains("row 3"), "{err}");
+    assert!(!out.exists());
+
+    // Paths made for this map, then moved off its grid.
+    let paths = dir.path().join("p.json");
+    ok(&[
+        "paths",
+        "--map",
+        s(&map),
+        "-o",
+        s(&paths),
+        "--count",
+        "2",
+        "--length-m",
+        "500",
+    ]);
+    let mut set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
+    set["paths"][1]["positions_m"][3] = serde_json::json!([50000.0, 0.0]);
+    let off = dir.path().join("off.json");
+    std::fs::write(&off, set.to_string()).unwrap();
+    let run_out = dir.path().join("run");
+    let err = fails(&[
+        "run",
+        "--map",
+        s(&map),
+        "--paths",
+        s(&off),
+        "-o",
+        s(&run_out),
+    ]);
+    assert!(
+        err.contains("off.json") && err.contains("path 1 pose 3"),
+        "{err}"
+    );
+    assert!(!run_out.exists());
+}
