@@ -183,7 +183,7 @@ pub fn fmt_ci(m: &loci_eval::metrics::MeanCi) -> String {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    if !(args.curve_step_m > 0.0) {
+    if args.curve_step_m.is_nan() || args.curve_step_m <= 0.0 {
         bail!("--curve-step-m must be > 0");
     }
     let map = load_map(&args.map)?;

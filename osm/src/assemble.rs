@@ -218,13 +218,13 @@ pub fn assemble(
         let mut outer_chains = Vec::new();
         let mut inner_chains = Vec::new();
         for &(way_id, inner) in &r.way_members {
-            if let Some(w) = records.way(way_id) {
-                if w.refs.len() >= 2 {
-                    if inner {
-                        inner_chains.push(w.refs.clone());
-                    } else {
-                        outer_chains.push(w.refs.clone());
-                    }
+            if let Some(w) = records.way(way_id)
+                && w.refs.len() >= 2
+            {
+                if inner {
+                    inner_chains.push(w.refs.clone());
+                } else {
+                    outer_chains.push(w.refs.clone());
                 }
             }
         }
@@ -283,10 +283,7 @@ pub fn join_rings(mut chains: Vec<Vec<i64>>) -> (Vec<Vec<i64>>, usize) {
     let mut rings = Vec::new();
     let mut unclosed = 0;
     while let Some(mut cur) = chains.pop() {
-        loop {
-            let (Some(&first), Some(&last)) = (cur.first(), cur.last()) else {
-                break;
-            };
+        while let (Some(&first), Some(&last)) = (cur.first(), cur.last()) {
             if cur.len() >= 4 && first == last {
                 rings.push(cur);
                 break;

@@ -185,13 +185,13 @@ pub fn metric_extent(extent: &GeoBox, frame: &LocalFrame) -> RectM {
 /// Errors: unreadable, truncated or corrupt file; a node with invalid coordinates; a bad
 /// bounding box; no landmark in the region.
 pub fn build_map(path: &Path, opts: &BuildOptions) -> Result<(LandmarkMap, BuildReport), OsmError> {
-    if let Some(b) = &opts.bbox {
-        if !b.is_valid() {
-            return Err(OsmError::BadBbox(format!(
-                "{},{},{},{}",
-                b.west_deg, b.south_deg, b.east_deg, b.north_deg
-            )));
-        }
+    if let Some(b) = &opts.bbox
+        && !b.is_valid()
+    {
+        return Err(OsmError::BadBbox(format!(
+            "{},{},{},{}",
+            b.west_deg, b.south_deg, b.east_deg, b.north_deg
+        )));
     }
     let records = read_records(path)?;
     let extent = match opts.bbox.or(records.header_bbox).filter(|b| b.is_valid()) {

@@ -218,6 +218,12 @@ pub fn row_moments(row: &[f32], shift: f32) -> (f64, f64, f32, usize) {
     (sp, scp, m, i)
 }
 
+/// True for NaN and +∞, the values a log-likelihood may not take.
+#[inline(always)]
+pub fn is_invalid_log(v: f32) -> bool {
+    v.is_nan() || v == f32::INFINITY
+}
+
 /// True when some value is NaN or +∞ (not a valid log-likelihood), vectorised.
 #[multiversion(targets("x86_64+avx2+fma"))]
 pub fn any_invalid(xs: &[f32]) -> bool {
@@ -226,10 +232,10 @@ pub fn any_invalid(xs: &[f32]) -> bool {
     let rest = chunks.remainder();
     for c in chunks {
         for (a, &v) in acc.iter_mut().zip(c) {
-            *a |= !(v < f32::INFINITY);
+            *a |= is_invalid_log(v);
         }
     }
-    acc.iter().any(|&a| a) || rest.iter().any(|&v| !(v < f32::INFINITY))
+    acc.iter().any(|&a| a) || rest.iter().any(|&v| is_invalid_log(v))
 }
 
 #[cfg(test)]
