@@ -21,7 +21,11 @@ use std::path::Path;
 fn main() -> anyhow::Result<()> {
     let pbf = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/helsinki.osm.pbf");
     let (map, _) = build_map(&pbf, &BuildOptions::default())?;
-    let patches = PatchGrid::lattice(map.extent_m(), DEFAULT_PATCH_SIDE_M, DEFAULT_PATCH_SIDE_M / 2.0)?;
+    let patches = PatchGrid::lattice(
+        map.extent_m(),
+        DEFAULT_PATCH_SIDE_M,
+        DEFAULT_PATCH_SIDE_M / 2.0,
+    )?;
     let cells = CellGrid::covering(map.extent_m(), DEFAULT_CELL_SIZE_M)?;
     let cell_of_patch = CellPatchMap::build(&cells, &patches);
     println!(

@@ -536,6 +536,78 @@ mod tests {
     }
 
     #[test]
+    fn landmarks_belong_to_every_patch_their_geometry_touches() {
+        use crate::frame::GeoBox;
+        use crate::geometry::Geometry;
+        use crate::map::{LandmarkInput, OsmKind, OsmRef};
+        use crate::tags::TagBundle;
+        let frame = LocalFrame::new(LatLon::new(60.0, 25.0));
+        let input = |id: i64, geometry: Geometry, k: &str, v: &str| LandmarkInput {
+            osm: OsmRef {
+                kind: OsmKind::Way,
+                id,
+            },
+            geometry,
+            tags: TagBundle::pruned([(k, v)]),
+        };
+        let map = LandmarkMap::new(
+            frame,
+            GeoBox {
+                west_deg: 24.99,
+                south_deg: 59.99,
+                east_deg: 25.01,
+                north_deg: 60.01,
+            },
+            extent(400.0, 100.0),
+            "t".into(),
+            vec![
+                // A street along y = 50 across the whole extent.
+                input(
+                    1,
+                    Geometry::Polyline(vec![PointM::new(0.0, 50.0), PointM::new(400.0, 50.0)]),
+                    "highway",
+                    "primary",
+                ),
+                // A kiosk at (10, 10): only in the first column of patches, first row.
+                input(2, Geometry::Point(PointM::new(10.0, 10.0)), "shop", "kiosk"),
+            ],
+        );
+        // Side 40 at stride 20: centres x = 20, 40, ..., 380 (19 columns), y = 20, 40, 60, 80.
+        let patches = PatchGrid::lattice(map.extent_m(), 40.0, 20.0).unwrap();
+        assert_eq!(patches.len(), 19 * 4);
+        let m = PatchLandmarks::build(&map, &patches);
+        // The street (y = 50) touches the rows centred at y = 40 and 60 (footprints reach 30..70).
+        assert_eq!(m.by_landmark.get(0).len(), 19 * 2);
+        // The kiosk is in the patch centred at (20, 20) only.
+        assert_eq!(m.by_landmark.get(1), &[0]);
+        assert_eq!(m.by_patch.get(0), &[1]);
+        assert_eq!(m.by_patch.get(19 + 5), &[0]);
+    }
+
+    #[test]
+    fn patch_centre_files_accept_vigor_names_and_lat_lon_and_name_bad_lines() {
+        let frame = LocalFrame::new(LatLon::new(41.88, -87.63));
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("centres.txt");
+        std::fs::write(
+            &f,
+            "# VIGOR Chicago\nsatellite/satellite_41.88_-87.63.png\nlat,lon\n41.8803, -87.6297\n",
+        )
+        .unwrap();
+        let c = read_patch_centres(&f, &frame).unwrap();
+        assert_eq!(c.len(), 2);
+        assert!(c[0].coords.norm() < 1e-6);
+        assert!(
+            (c[1].y - 33.4).abs() < 0.5 && (c[1].x - 25.0).abs() < 0.5,
+            "{:?}",
+            c[1]
+        );
+        std::fs::write(&f, "41.88,-87.63\nnot a centre\n").unwrap();
+        let err = read_patch_centres(&f, &frame).unwrap_err().to_string();
+        assert!(err.contains("centres.txt:2"), "{err}");
+    }
+
+    #[test]
     fn vigor_names_parse() {
         let p = parse_vigor_satellite_name("x/satellite_41.8812_-87.6231.png").unwrap();
         assert_eq!((p.lat_deg, p.lon_deg), (41.8812, -87.6231));

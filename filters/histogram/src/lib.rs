@@ -338,7 +338,10 @@ impl HistogramFilter {
             .enumerate()
             .map(|(ci, ((dst, lp), ll))| {
                 if fastmath::any_invalid(ll) {
-                    let off = ll.iter().position(|&l| fastmath::is_invalid_log(l)).unwrap_or(0);
+                    let off = ll
+                        .iter()
+                        .position(|&l| fastmath::is_invalid_log(l))
+                        .unwrap_or(0);
                     return Err(ci * FLAT_CHUNK + off);
                 }
                 fastmath::add_into(lp, ll, dst);
