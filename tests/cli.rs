@@ -150,27 +150,12 @@ fn bad_pbf_files_fail_cleanly() {
     assert!(err.contains("garbled.osm.pbf"), "{err}");
     assert!(!map.exists());
 
+    let with_bbox = |bbox: &str| fails(&["map", "build", s(&pbf()), "-o", s(&map), "--bbox", bbox]);
     // A region with no data: the Gulf of Bothnia.
-    let err = fails(&[
-        "map",
-        "build",
-        s(&pbf()),
-        "-o",
-        s(&map),
-        "--bbox",
-        "20.0,62.0,20.1,62.1",
-    ]);
+    let err = with_bbox("20.0,62.0,20.1,62.1");
     assert!(err.contains("no landmarks in region"), "{err}");
     assert!(!map.exists());
-    let err = fails(&[
-        "map",
-        "build",
-        s(&pbf()),
-        "-o",
-        s(&map),
-        "--bbox",
-        "25,60,24,61",
-    ]);
+    let err = with_bbox("25,60,24,61");
     assert!(err.contains("--bbox"), "{err}");
     // Nothing but the inputs is left in the directory.
     let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
