@@ -303,7 +303,8 @@ pub struct Csr {
 }
 
 impl Csr {
-    fn from_lists(lists: impl Iterator<Item = Vec<u32>>) -> Csr {
+    /// Builds the lists in order.
+    pub fn from_lists(lists: impl IntoIterator<Item = Vec<u32>>) -> Csr {
         let mut offsets = vec![0u32];
         let mut items = Vec::new();
         for l in lists {

@@ -14,6 +14,7 @@
 //! This crate does no I/O except reading and writing its own files, and it has no
 //! knowledge of OSM files, learned models or any particular expert.
 
+pub mod annotations;
 pub mod error;
 pub mod frame;
 pub mod geometry;
@@ -23,6 +24,7 @@ pub mod map;
 pub mod tags;
 pub mod traits;
 
+pub use annotations::{AnnotationRecord, AnnotationSet};
 pub use error::{ComponentError, FilterError, GridError, MapFileError};
 pub use frame::{GeoBox, LatLon, LocalFrame, PointM, VectorM};
 pub use geometry::{Geometry, GeometryKind, Polygon, RectM};

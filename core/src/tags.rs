@@ -144,6 +144,61 @@ pub const PRIMARY_KEYS: [&str; 18] = [
     "tourism",
 ];
 
+/// Category keys: what a rendered (rasterized) OSM map keeps of a landmark — its kind, never
+/// its name, brand, address or reference. The primary keys that are in the vocabulary plus
+/// `barrier` and `waterway`.
+pub const CATEGORY_KEYS: [&str; 18] = [
+    "amenity",
+    "barrier",
+    "building",
+    "craft",
+    "emergency",
+    "highway",
+    "historic",
+    "landuse",
+    "leisure",
+    "man_made",
+    "natural",
+    "office",
+    "power",
+    "public_transport",
+    "railway",
+    "shop",
+    "tourism",
+    "waterway",
+];
+
+/// True when `key` is one of the [`CATEGORY_KEYS`].
+pub fn is_category_key(key: &str) -> bool {
+    CATEGORY_KEYS.contains(&key)
+}
+
+/// Parses a house number as an inclusive range: `"12"` → (12, 12), `"10-14"` → (10, 14).
+/// Anything else (`"12A"`, `"12;14"`, empty) is `None` (loci-facts.md, cross features).
+pub fn parse_housenumber(s: &str) -> Option<(u64, u64)> {
+    let s = s.trim();
+    let num = |t: &str| -> Option<u64> {
+        let t = t.trim();
+        (!t.is_empty() && t.bytes().all(|b| b.is_ascii_digit())).then(|| t.parse().ok())?
+    };
+    match s.split_once('-') {
+        Some((a, b)) => {
+            let (a, b) = (num(a)?, num(b)?);
+            Some((a.min(b), a.max(b)))
+        }
+        None => num(s).map(|n| (n, n)),
+    }
+}
+
+/// House-number compatibility: true iff both parse (as numbers or ranges `a-b`) and the
+/// ranges overlap (loci-facts.md, the fourth cross feature).
+pub fn housenumbers_compatible(a: &str, b: &str) -> bool {
+    match (parse_housenumber(a), parse_housenumber(b)) {
+        (Some((a0, a1)), Some((b0, b1))) => a0 <= b1 && b0 <= a1,
+        _ => false,
+    }
+}
+
 /// Index of `key` in [`VOCABULARY`], or `None` when the key is not in the vocabulary.
 pub fn key_index(key: &str) -> Option<u8> {
     // The vocabulary is sorted bytewise, so a binary search is exact.
@@ -306,6 +361,18 @@ mod tests {
         assert_eq!(b.get("shop"), None);
         assert_eq!(report.dropped_keys, vec!["wikidata", "shop"]);
         assert_eq!(report.duplicate_keys, vec!["amenity"]);
+    }
+
+    #[test]
+    fn house_numbers_follow_the_cross_feature_rule() {
+        assert!(housenumbers_compatible("12", "12"));
+        assert!(housenumbers_compatible("10-14", "12"));
+        assert!(housenumbers_compatible("14-10", "9-10"));
+        assert!(!housenumbers_compatible("12", "13"));
+        assert!(!housenumbers_compatible("12A", "12A"));
+        assert!(!housenumbers_compatible("", "1"));
+        assert!(CATEGORY_KEYS.iter().all(|k| key_index(k).is_some()));
+        assert!(CATEGORY_KEYS.windows(2).all(|w| w[0] < w[1]));
     }
 
     #[test]

@@ -1,0 +1,214 @@
+//! The annotation file format: what an extractor saw in each panorama, one JSON object per
+//! line (JSONL), written by VLM extraction runs and replayed by `loci run`.
+//!
+//! ```json
+//! {"panorama_id": "pano-0042", "lat_deg": 60.1702, "lon_deg": 24.9411, "status": "ok",
+//!  "annotations": [
+//!    {"tags": {"amenity": "cafe", "name": "Kahvila Sävy"}, "confidence": "high"},
+//!    {"tags": {"highway": "residential", "name": "Annankatu"}}],
+//!  "model": "gemini-3-flash", "prompt_version": "extract-v1"}
+//! ```
+//!
+//! * `panorama_id` (required): matches the panorama ids of the path file (trajectory rows'
+//!   `id` column) or the ids an extraction run was given.
+//! * `lat_deg`, `lon_deg` (optional): where the panorama was taken; used by `loci fit-sigma`.
+//! * `status` (optional, default `"ok"`): `"ok"` or `"failed"`; failed records carry no
+//!   annotations and never replace an `ok` record of the same panorama.
+//! * `annotations` (default empty): each with `tags`, an object of `key: value` strings, and
+//!   an optional `confidence` (`high|medium|low`).
+//! * Any other field (model, prompt version, token usage, latency, ids) is allowed and kept.
+//!
+//! Tags are pruned to the 108-key vocabulary on reading; an annotation left with no tag is
+//! dropped and counted, never an error. When a panorama has several `ok` records, the last
+//! one wins (a rerun supersedes an earlier answer).
+
+use crate::tags::TagBundle;
+use crate::traits::{Annotation, Confidence};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// Outcome of extracting one panorama.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RecordStatus {
+    /// The extractor answered.
+    #[default]
+    Ok,
+    /// The extractor failed for good (after retries).
+    Failed,
+}
+
+/// One annotation as stored: raw tags, before pruning.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StoredAnnotation {
+    /// `key: value` tags as the extractor wrote them.
+    pub tags: BTreeMap<String, String>,
+    /// Confidence, when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<Confidence>,
+    /// Other fields (bounding boxes, descriptions), kept as they are.
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+/// One line of an annotation file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct AnnotationRecord {
+    /// Panorama id.
+    pub panorama_id: String,
+    /// Latitude of the panorama, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lat_deg: Option<f64>,
+    /// Longitude of the panorama, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lon_deg: Option<f64>,
+    /// Whether extraction succeeded.
+    #[serde(default)]
+    pub status: RecordStatus,
+    /// The annotations.
+    #[serde(default)]
+    pub annotations: Vec<StoredAnnotation>,
+    /// Other fields (model, prompt version, usage, latency), kept as they are.
+    #[serde(flatten)]
+    pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl AnnotationRecord {
+    /// The annotations pruned to the vocabulary; returns them with the number dropped for
+    /// having no vocabulary tag left.
+    pub fn pruned_annotations(&self) -> (Vec<Annotation>, usize) {
+        let mut dropped = 0;
+        let mut out = Vec::with_capacity(self.annotations.len());
+        for a in &self.annotations {
+            let tags = TagBundle::pruned(a.tags.iter());
+            if tags.is_empty() {
+                dropped += 1;
+            } else {
+                out.push(Annotation {
+                    tags,
+                    confidence: a.confidence,
+                });
+            }
+        }
+        (out, dropped)
+    }
+}
+
+/// Errors reading an annotation file.
+#[derive(Debug, thiserror::Error)]
+pub enum AnnotationFileError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A line is not a valid record.
+    #[error("{}:{line}: not an annotation record: {message}", path.display())]
+    BadLine {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// The parser's message.
+        message: String,
+    },
+}
+
+/// The records of a file, indexed by panorama id, with reading statistics.
+#[derive(Clone, Debug, Default)]
+pub struct AnnotationSet {
+    /// For each panorama id, its pruned annotations (from the last `ok` record).
+    pub by_panorama: HashMap<String, Vec<Annotation>>,
+    /// Records whose status is `failed` and that no `ok` record superseded.
+    pub failed: Vec<String>,
+    /// Lines read.
+    pub records: usize,
+    /// Annotations dropped for having no vocabulary tag.
+    pub dropped_empty: usize,
+    /// Records in file order (for callers that need positions or extra fields).
+    pub all: Vec<AnnotationRecord>,
+}
+
+impl AnnotationSet {
+    /// Reads a JSONL annotation file (see the module docs). Blank lines are skipped.
+    pub fn read(path: &Path) -> Result<AnnotationSet, AnnotationFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| AnnotationFileError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut set = AnnotationSet::default();
+        for (i, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let rec: AnnotationRecord =
+                serde_json::from_str(line).map_err(|e| AnnotationFileError::BadLine {
+                    path: path.to_owned(),
+                    line: i + 1,
+                    message: e.to_string(),
+                })?;
+            set.records += 1;
+            match rec.status {
+                RecordStatus::Ok => {
+                    let (anns, dropped) = rec.pruned_annotations();
+                    set.dropped_empty += dropped;
+                    set.failed.retain(|id| id != &rec.panorama_id);
+                    set.by_panorama.insert(rec.panorama_id.clone(), anns);
+                }
+                RecordStatus::Failed => {
+                    if !set.by_panorama.contains_key(&rec.panorama_id) {
+                        set.failed.push(rec.panorama_id.clone());
+                    }
+                }
+            }
+            set.all.push(rec);
+        }
+        Ok(set)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_prunes_and_lets_the_last_ok_record_win() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("a.jsonl");
+        std::fs::write(
+            &f,
+            concat!(
+                r#"{"panorama_id":"p1","status":"failed","error":"timeout"}"#,
+                "\n",
+                r#"{"panorama_id":"p1","lat_deg":60.1,"lon_deg":24.9,"model":"m","annotations":[{"tags":{"amenity":"cafe","name":"A","colour":"red"},"confidence":"high"},{"tags":{"wikidata":"Q1"}}]}"#,
+                "\n\n",
+                r#"{"panorama_id":"p2","annotations":[]}"#,
+                "\n",
+                r#"{"panorama_id":"p3","status":"failed"}"#,
+                "\n"
+            ),
+        )
+        .unwrap();
+        let set = AnnotationSet::read(&f).unwrap();
+        assert_eq!(set.records, 4);
+        assert_eq!(set.dropped_empty, 1);
+        assert_eq!(set.failed, vec!["p3".to_string()]);
+        let p1 = &set.by_panorama["p1"];
+        assert_eq!(p1.len(), 1);
+        assert_eq!(p1[0].tags.to_string(), "amenity=cafe; name=A");
+        assert_eq!(p1[0].confidence, Some(Confidence::High));
+        assert!(set.by_panorama["p2"].is_empty());
+        assert_eq!(set.all[1].extra["model"], "m");
+
+        std::fs::write(&f, "{\"panorama_id\":\"x\"}\n{\"annotations\":[]}\n").unwrap();
+        let err = AnnotationSet::read(&f).unwrap_err().to_string();
+        assert!(
+            err.contains("a.jsonl:2") && err.contains("panorama_id"),
+            "{err}"
+        );
+    }
+}

@@ -1,0 +1,503 @@
+//! # loci-expert-msm
+//!
+//! The LOCI metric-semantic-map expert (paper §Approach C–D; loci-facts.md "From scores to a
+//! likelihood"). For one panorama:
+//!
+//! 1. a [`Matcher`] scores every annotation against every unique tag bundle of the map
+//!    (matrix C, annotations × bundles);
+//! 2. each annotation gets the uniqueness weight 1 / log2(1 + max(1, N_i)), N_i the number of
+//!    map landmarks (over the whole map) whose score with it is at or above the threshold;
+//! 3. per patch, annotations are assigned to the patch's landmarks by maximum-weight
+//!    assignment with one dummy column per annotation at the threshold ([`assign`]); kept
+//!    matches are aggregated (weighted sum by default; max or weighted log-odds);
+//! 4. the patch log-likelihood is eq. 5: −(1 − s_p / max_q s_q)² / σ_l². If every patch
+//!    scores 0 the expert is uninformative.
+//!
+//! Key design decision: **sparse evaluation**. A landmark below the threshold can never win
+//! against an annotation's dummy, so only patches holding a landmark that scores at or above
+//! the threshold with some annotation can score above 0. Those are found from the hits
+//! (bundle → landmarks → patches) and solved; every other patch shares the value of a zero
+//! score. [`dense_patch_scores`] solves every patch with its full sub-matrix and is the
+//! reference the tests compare against.
+
+pub mod assign;
+pub mod sigma;
+
+use assign::assign_with_dummies;
+use loci_core::{
+    ComponentError, Csr, Evidence, Expert, LandmarkMap, Matcher, Observation, PatchGrid,
+    PatchLandmarks, TagBundle,
+};
+use std::sync::Arc;
+
+/// Registry name of the MSM expert.
+pub const NAME: &str = "msm";
+/// Hungarian matching threshold (paper §Approach Details: 0.8; the reference code uses 0.3).
+pub const DEFAULT_THRESHOLD: f32 = 0.8;
+/// σ_l of eq. 5 (paper §Approach Details: fit on Seattle, excluding true patches that
+/// scored 0; 0.7370 with them).
+pub const DEFAULT_SIGMA_L: f64 = 0.4673;
+
+/// How kept matches of a patch are combined into its score.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Aggregation {
+    /// Σ w_i · C_ij (the paper's choice).
+    #[default]
+    Sum,
+    /// max w_i · C_ij.
+    Max,
+    /// Σ w_i · max(0, logit C_ij).
+    WeightedLogOdds,
+}
+
+impl std::str::FromStr for Aggregation {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "sum" => Ok(Aggregation::Sum),
+            "max" => Ok(Aggregation::Max),
+            "log-odds" => Ok(Aggregation::WeightedLogOdds),
+            _ => Err(format!(
+                "unknown aggregation {s:?}; known: sum, max, log-odds"
+            )),
+        }
+    }
+}
+
+/// Options of the MSM expert.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MsmOptions {
+    /// Matching threshold in (0, 1].
+    pub threshold: f32,
+    /// σ_l of eq. 5.
+    pub sigma_l: f64,
+    /// Patch-score aggregation.
+    pub aggregation: Aggregation,
+}
+
+impl Default for MsmOptions {
+    fn default() -> Self {
+        MsmOptions {
+            threshold: DEFAULT_THRESHOLD,
+            sigma_l: DEFAULT_SIGMA_L,
+            aggregation: Aggregation::Sum,
+        }
+    }
+}
+
+/// The map structure the expert needs, computed once.
+///
+/// Invariants: `landmark_bundle[l] < bundles`; the two CSRs are transposes of each other.
+#[derive(Clone, Debug)]
+pub struct MsmIndex {
+    landmark_bundle: Vec<u32>,
+    bundle_landmarks: Csr,
+    landmark_patches: Csr,
+    patch_landmarks: Csr,
+}
+
+impl MsmIndex {
+    /// From a map and its patch grid (exact landmark ↔ footprint intersection).
+    pub fn from_map(map: &LandmarkMap, patches: &PatchGrid) -> MsmIndex {
+        let members = PatchLandmarks::build(map, patches);
+        let landmark_bundle = map.landmarks().iter().map(|l| l.bundle).collect();
+        Self::from_parts(
+            landmark_bundle,
+            map.bundles().len(),
+            members.by_patch,
+            members.by_landmark,
+        )
+    }
+
+    /// From explicit parts: each landmark's bundle index, the number of bundles, and the
+    /// patch ↔ landmark lists (e.g. synthetic ones for benchmarks).
+    pub fn from_parts(
+        landmark_bundle: Vec<u32>,
+        bundles: usize,
+        patch_landmarks: Csr,
+        landmark_patches: Csr,
+    ) -> MsmIndex {
+        let mut lists = vec![Vec::new(); bundles];
+        for (l, &b) in landmark_bundle.iter().enumerate() {
+            if let Some(v) = lists.get_mut(b as usize) {
+                v.push(l as u32);
+            }
+        }
+        MsmIndex {
+            landmark_bundle,
+            bundle_landmarks: Csr::from_lists(lists),
+            landmark_patches,
+            patch_landmarks,
+        }
+    }
+
+    /// Number of patches.
+    pub fn patches(&self) -> usize {
+        self.patch_landmarks.len()
+    }
+
+    /// Number of unique bundles.
+    pub fn bundles(&self) -> usize {
+        self.bundle_landmarks.len()
+    }
+}
+
+/// Patch scores of one panorama: the patches that scored above 0 and their scores.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SparseScores {
+    /// (patch, score > 0), ascending by patch.
+    pub scores: Vec<(u32, f32)>,
+    /// Uniqueness weight of each annotation.
+    pub weights: Vec<f32>,
+    /// N_i: map landmarks at or above the threshold for each annotation.
+    pub matches_per_annotation: Vec<u32>,
+}
+
+impl SparseScores {
+    /// The largest patch score (0 when none scored).
+    pub fn max(&self) -> f32 {
+        self.scores.iter().map(|s| s.1).fold(0.0, f32::max)
+    }
+
+    /// The score of `patch` (0 when it did not score).
+    pub fn get(&self, patch: u32) -> f32 {
+        self.scores
+            .binary_search_by_key(&patch, |s| s.0)
+            .map_or(0.0, |i| self.scores[i].1)
+    }
+}
+
+fn aggregate(agg: Aggregation, acc: &mut f32, w: f32, c: f32) {
+    match agg {
+        Aggregation::Sum => *acc += w * c,
+        Aggregation::Max => *acc = acc.max(w * c),
+        Aggregation::WeightedLogOdds => {
+            let c = c.min(1.0 - 1e-6);
+            *acc += w * (c / (1.0 - c)).ln().max(0.0);
+        }
+    }
+}
+
+fn weight(n: u32) -> f32 {
+    1.0 / (1.0 + n.max(1) as f32).log2()
+}
+
+/// Checks a score matrix: every entry finite and in [0, 1].
+fn validate(matcher: &str, scores: &[f32], bundles: usize) -> Result<(), ComponentError> {
+    if let Some(i) = scores.iter().position(|s| !(0.0..=1.0).contains(s)) {
+        return Err(ComponentError::new(
+            NAME,
+            format!(
+                "matcher `{matcher}` returned {} for annotation {} × bundle {}; scores must be in [0, 1]",
+                scores[i],
+                i / bundles.max(1),
+                i % bundles.max(1)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Uniqueness counts and weights from a K × B score matrix.
+fn uniqueness(index: &MsmIndex, scores: &[f32], k: usize, t: f32) -> (Vec<u32>, Vec<f32>) {
+    let b = index.bundles();
+    let counts: Vec<u32> = (0..k)
+        .map(|i| {
+            scores[i * b..(i + 1) * b]
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| **s >= t)
+                .map(|(j, _)| index.bundle_landmarks.get(j).len() as u32)
+                .sum()
+        })
+        .collect();
+    let weights = counts.iter().map(|&n| weight(n)).collect();
+    (counts, weights)
+}
+
+/// Solves one patch: `rows` annotations against `cols` landmarks (their bundle indices),
+/// returns the aggregated score of the kept matches.
+fn solve_patch(
+    scores: &[f32],
+    b: usize,
+    rows: &[usize],
+    cols: &[u32],
+    index: &MsmIndex,
+    weights: &[f32],
+    opts: &MsmOptions,
+    buf: &mut Vec<f64>,
+) -> f32 {
+    buf.clear();
+    for &i in rows {
+        for &l in cols {
+            buf.push(scores[i * b + index.landmark_bundle[l as usize] as usize] as f64);
+        }
+    }
+    let a = assign_with_dummies(buf, rows.len(), cols.len(), opts.threshold as f64);
+    let mut acc = 0.0f32;
+    for (r, c) in a.iter().enumerate() {
+        if let Some(c) = c {
+            aggregate(
+                opts.aggregation,
+                &mut acc,
+                weights[rows[r]],
+                buf[r * cols.len() + c] as f32,
+            );
+        }
+    }
+    acc
+}
+
+/// Sparse patch scores from a K × B score matrix (see the crate docs).
+pub fn sparse_patch_scores(
+    index: &MsmIndex,
+    scores: &[f32],
+    k: usize,
+    opts: &MsmOptions,
+) -> SparseScores {
+    let b = index.bundles();
+    let t = opts.threshold;
+    let (counts, weights) = uniqueness(index, scores, k, t);
+    // (patch, landmark) pairs of every hit landmark.
+    let mut pairs: Vec<(u32, u32)> = Vec::new();
+    for i in 0..k {
+        for (j, _) in scores[i * b..(i + 1) * b]
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| **s >= t)
+        {
+            for &l in index.bundle_landmarks.get(j) {
+                for &p in index.landmark_patches.get(l as usize) {
+                    pairs.push((p, l));
+                }
+            }
+        }
+    }
+    pairs.sort_unstable();
+    pairs.dedup();
+    let mut out = SparseScores {
+        scores: Vec::new(),
+        weights,
+        matches_per_annotation: counts,
+    };
+    let mut rows: Vec<usize> = Vec::with_capacity(k);
+    let mut cols: Vec<u32> = Vec::new();
+    let mut buf: Vec<f64> = Vec::new();
+    let mut start = 0;
+    while start < pairs.len() {
+        let p = pairs[start].0;
+        let mut end = start;
+        while end < pairs.len() && pairs[end].0 == p {
+            end += 1;
+        }
+        cols.clear();
+        cols.extend(pairs[start..end].iter().map(|x| x.1));
+        rows.clear();
+        rows.extend((0..k).filter(|&i| {
+            cols.iter()
+                .any(|&l| scores[i * b + index.landmark_bundle[l as usize] as usize] >= t)
+        }));
+        let s = if rows.len() == 1 {
+            // One annotation: its best landmark (ties broken by index, as the solver would).
+            let i = rows[0];
+            let best = cols
+                .iter()
+                .map(|&l| scores[i * b + index.landmark_bundle[l as usize] as usize])
+                .fold(0.0f32, f32::max);
+            let mut acc = 0.0;
+            aggregate(opts.aggregation, &mut acc, out.weights[i], best);
+            acc
+        } else {
+            solve_patch(scores, b, &rows, &cols, index, &out.weights, opts, &mut buf)
+        };
+        if s > 0.0 {
+            out.scores.push((p, s));
+        }
+        start = end;
+    }
+    out
+}
+
+/// Dense reference: every patch with a landmark is solved with all its landmarks and all
+/// annotations. O(patches); for tests and verification only.
+pub fn dense_patch_scores(
+    index: &MsmIndex,
+    scores: &[f32],
+    k: usize,
+    opts: &MsmOptions,
+) -> SparseScores {
+    let b = index.bundles();
+    let (counts, weights) = uniqueness(index, scores, k, opts.threshold);
+    let rows: Vec<usize> = (0..k).collect();
+    let mut buf = Vec::new();
+    let mut out = SparseScores {
+        scores: Vec::new(),
+        weights,
+        matches_per_annotation: counts,
+    };
+    for p in 0..index.patches() {
+        let cols = index.patch_landmarks.get(p);
+        if cols.is_empty() {
+            continue;
+        }
+        let s = solve_patch(scores, b, &rows, cols, index, &out.weights, opts, &mut buf);
+        if s > 0.0 {
+            out.scores.push((p as u32, s));
+        }
+    }
+    out
+}
+
+/// Writes eq. 5 for `scores` into `patch_ll` (length = patches); returns
+/// [`Evidence::Uninformative`] when no patch scored.
+pub fn log_likelihood(scores: &SparseScores, sigma_l: f64, patch_ll: &mut [f32]) -> Evidence {
+    let max = scores.max();
+    if max <= 0.0 {
+        return Evidence::Uninformative;
+    }
+    let k = (1.0 / (sigma_l * sigma_l)) as f32;
+    patch_ll.fill(-k);
+    for &(p, s) in &scores.scores {
+        if let Some(o) = patch_ll.get_mut(p as usize) {
+            let r = 1.0 - s / max;
+            *o = -r * r * k;
+        }
+    }
+    Evidence::Informative
+}
+
+/// The MSM expert (see the crate docs).
+pub struct MsmExpert {
+    index: Arc<MsmIndex>,
+    bundles: Arc<Vec<TagBundle>>,
+    matcher: Arc<dyn Matcher>,
+    opts: MsmOptions,
+}
+
+impl MsmExpert {
+    /// An expert for `map` over `patches`, scoring with `matcher`.
+    pub fn new(
+        map: &LandmarkMap,
+        patches: &PatchGrid,
+        matcher: Arc<dyn Matcher>,
+        opts: MsmOptions,
+    ) -> Result<MsmExpert, ComponentError> {
+        Self::with_index(
+            Arc::new(MsmIndex::from_map(map, patches)),
+            Arc::new(map.bundles().to_vec()),
+            matcher,
+            opts,
+        )
+    }
+
+    /// An expert from a precomputed index (share one index between experts).
+    pub fn with_index(
+        index: Arc<MsmIndex>,
+        bundles: Arc<Vec<TagBundle>>,
+        matcher: Arc<dyn Matcher>,
+        opts: MsmOptions,
+    ) -> Result<MsmExpert, ComponentError> {
+        if !(opts.threshold > 0.0 && opts.threshold <= 1.0) {
+            return Err(ComponentError::new(
+                NAME,
+                format!("threshold must be in (0, 1], got {}", opts.threshold),
+            ));
+        }
+        if !(opts.sigma_l.is_finite() && opts.sigma_l > 0.0) {
+            return Err(ComponentError::new(
+                NAME,
+                format!("sigma_l must be > 0, got {}", opts.sigma_l),
+            ));
+        }
+        if opts.aggregation == Aggregation::WeightedLogOdds && opts.threshold < 0.5 {
+            return Err(ComponentError::new(
+                NAME,
+                "log-odds aggregation needs threshold >= 0.5 (kept matches must have positive log-odds)",
+            ));
+        }
+        if bundles.len() != index.bundles() {
+            return Err(ComponentError::new(
+                NAME,
+                format!(
+                    "index has {} bundles but {} were given",
+                    index.bundles(),
+                    bundles.len()
+                ),
+            ));
+        }
+        Ok(MsmExpert {
+            index,
+            bundles,
+            matcher,
+            opts,
+        })
+    }
+
+    /// The options.
+    pub fn options(&self) -> &MsmOptions {
+        &self.opts
+    }
+
+    /// The matcher's name.
+    pub fn matcher_name(&self) -> &str {
+        self.matcher.name()
+    }
+
+    /// Patch scores of an observation (annotations with empty bundles are skipped).
+    pub fn patch_scores(
+        &self,
+        observation: &Observation<'_>,
+    ) -> Result<SparseScores, ComponentError> {
+        let anns: Vec<TagBundle> = observation
+            .annotations
+            .iter()
+            .filter(|a| !a.tags.is_empty())
+            .map(|a| a.tags.clone())
+            .collect();
+        let b = self.bundles.len();
+        let mut scores = vec![0.0f32; anns.len() * b];
+        if anns.is_empty() || b == 0 {
+            return Ok(SparseScores::default());
+        }
+        self.matcher.score(&anns, &self.bundles, &mut scores)?;
+        validate(self.matcher.name(), &scores, b)?;
+        Ok(sparse_patch_scores(
+            &self.index,
+            &scores,
+            anns.len(),
+            &self.opts,
+        ))
+    }
+}
+
+impl Expert for MsmExpert {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    fn patches(&self) -> usize {
+        self.index.patches()
+    }
+
+    fn log_likelihood(
+        &self,
+        observation: &Observation<'_>,
+        patch_ll: &mut [f32],
+    ) -> Result<Evidence, ComponentError> {
+        if patch_ll.len() != self.index.patches() {
+            return Err(ComponentError::new(
+                NAME,
+                format!(
+                    "output has {} patches, expected {}",
+                    patch_ll.len(),
+                    self.index.patches()
+                ),
+            ));
+        }
+        let scores = self.patch_scores(observation)?;
+        Ok(log_likelihood(&scores, self.opts.sigma_l, patch_ll))
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,209 @@
+use super::*;
+use loci_core::{Annotation, Panorama};
+use rand::{Rng, SeedableRng};
+
+/// 4 patches; landmarks l0 (bundle 0) in {0, 1}, l1 (bundle 0) in {2}, l2 (bundle 1) in {1},
+/// l3 (bundle 2) in {1, 2}; patch 3 is empty.
+fn small_index() -> MsmIndex {
+    let by_landmark = Csr::from_lists(vec![vec![0, 1], vec![2], vec![1], vec![1, 2]]);
+    let by_patch = Csr::from_lists(vec![vec![0], vec![0, 2, 3], vec![1, 3], vec![]]);
+    MsmIndex::from_parts(vec![0, 0, 1, 2], 3, by_patch, by_landmark)
+}
+
+#[test]
+fn hand_worked_patch_scores_weights_and_likelihood() {
+    let index = small_index();
+    // a0 likes bundles 0 (0.9) and 1 (0.85); a1 likes bundle 2 (0.95).
+    let scores = [0.9, 0.85, 0.1, 0.2, 0.3, 0.95];
+    let opts = MsmOptions::default();
+    let s = sparse_patch_scores(&index, &scores, 2, &opts);
+    // N_0 = 2 landmarks of bundle 0 + 1 of bundle 1 = 3 → w = 1/log2(4) = 0.5; N_1 = 1 → w = 1.
+    assert_eq!(s.matches_per_annotation, vec![3, 1]);
+    assert_eq!(s.weights, vec![0.5, 1.0]);
+    // Patch 0: a0 → l0: 0.5·0.9. Patch 1: a0 → l0 (0.9 beats l2's 0.85), a1 → l3: 0.45 + 0.95.
+    // Patch 2: a0 → l1, a1 → l3: 1.4. Patch 3: empty.
+    let expect = [(0u32, 0.45f32), (1, 1.4), (2, 1.4)];
+    assert_eq!(s.scores.len(), 3);
+    for ((p, v), (ep, ev)) in s.scores.iter().zip(expect) {
+        assert_eq!(*p, ep);
+        assert!((v - ev).abs() < 1e-6, "patch {p}: {v} vs {ev}");
+    }
+    let mut ll = vec![0.0f32; 4];
+    assert_eq!(log_likelihood(&s, 0.5, &mut ll), Evidence::Informative);
+    // Eq. 5: −(1 − s/max)²/σ²; best patches 0, unscored patches −1/σ² = −4.
+    assert_eq!(ll[1], 0.0);
+    assert_eq!(ll[2], 0.0);
+    let r = 1.0 - 0.45 / 1.4;
+    assert!((ll[0] - (-(r * r) / 0.25)).abs() < 1e-6);
+    assert_eq!(ll[3], -4.0);
+
+    // Max aggregation: patch 1 = max(0.45, 0.95).
+    let m = sparse_patch_scores(
+        &index,
+        &scores,
+        2,
+        &MsmOptions {
+            aggregation: Aggregation::Max,
+            ..opts
+        },
+    );
+    assert!((m.get(1) - 0.95).abs() < 1e-6);
+    // Log-odds: w·ln(p/(1−p)).
+    let lo = sparse_patch_scores(
+        &index,
+        &scores,
+        2,
+        &MsmOptions {
+            aggregation: Aggregation::WeightedLogOdds,
+            ..opts
+        },
+    );
+    let expect1 = 0.5 * (0.9f32 / 0.1).ln() + (0.95f32 / 0.05).ln();
+    assert!((lo.get(1) - expect1).abs() < 1e-4);
+
+    // Nothing above the threshold: uninformative.
+    let none = sparse_patch_scores(&index, &[0.5; 6], 2, &opts);
+    assert!(none.scores.is_empty());
+    assert_eq!(log_likelihood(&none, 0.5, &mut ll), Evidence::Uninformative);
+}
+
+#[test]
+fn sparse_evaluation_equals_dense_evaluation() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    for trial in 0..60 {
+        let (patches, landmarks, bundles) = (40usize, 60usize, 25usize);
+        let landmark_bundle: Vec<u32> = (0..landmarks)
+            .map(|_| rng.random_range(0..bundles as u32))
+            .collect();
+        let by_landmark: Vec<Vec<u32>> = (0..landmarks)
+            .map(|_| {
+                let first = rng.random_range(0..patches as u32);
+                let n = rng.random_range(1..=4u32);
+                let mut v: Vec<u32> = (0..n).map(|d| (first + d * 3) % patches as u32).collect();
+                v.sort();
+                v.dedup();
+                v
+            })
+            .collect();
+        let mut by_patch = vec![Vec::new(); patches];
+        for (l, ps) in by_landmark.iter().enumerate() {
+            for &p in ps {
+                by_patch[p as usize].push(l as u32);
+            }
+        }
+        let index = MsmIndex::from_parts(
+            landmark_bundle,
+            bundles,
+            Csr::from_lists(by_patch),
+            Csr::from_lists(by_landmark),
+        );
+        let k = rng.random_range(1..=6);
+        let scores: Vec<f32> = (0..k * bundles)
+            .map(|_| {
+                if rng.random::<f32>() < 0.15 {
+                    rng.random_range(0.8..1.0)
+                } else {
+                    rng.random_range(0.0..0.8)
+                }
+            })
+            .collect();
+        for aggregation in [
+            Aggregation::Sum,
+            Aggregation::Max,
+            Aggregation::WeightedLogOdds,
+        ] {
+            let opts = MsmOptions {
+                aggregation,
+                ..Default::default()
+            };
+            let sparse = sparse_patch_scores(&index, &scores, k, &opts);
+            let dense = dense_patch_scores(&index, &scores, k, &opts);
+            assert_eq!(sparse.weights, dense.weights);
+            assert_eq!(
+                sparse.scores.iter().map(|s| s.0).collect::<Vec<_>>(),
+                dense.scores.iter().map(|s| s.0).collect::<Vec<_>>(),
+                "trial {trial} {aggregation:?}"
+            );
+            for (a, b) in sparse.scores.iter().zip(&dense.scores) {
+                assert!(
+                    (a.1 - b.1).abs() < 1e-5,
+                    "trial {trial} patch {}: {} vs {}",
+                    a.0,
+                    a.1,
+                    b.1
+                );
+            }
+        }
+    }
+}
+
+struct Fixed(Vec<f32>, &'static str);
+
+impl Matcher for Fixed {
+    fn name(&self) -> &str {
+        self.1
+    }
+    fn score(
+        &self,
+        a: &[TagBundle],
+        b: &[TagBundle],
+        out: &mut [f32],
+    ) -> Result<(), ComponentError> {
+        for (i, o) in out.iter_mut().enumerate().take(a.len() * b.len()) {
+            *o = self.0[i % self.0.len()];
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn bad_matcher_scores_are_errors_naming_the_matcher_and_empty_annotations_are_skipped() {
+    let index = Arc::new(small_index());
+    let bundles = Arc::new(vec![
+        TagBundle::pruned([("amenity", "cafe"), ("name", "A")]),
+        TagBundle::pruned([("amenity", "cafe"), ("name", "B")]),
+        TagBundle::pruned([("highway", "residential"), ("name", "X")]),
+    ]);
+    let pano = Panorama::default();
+    let anns = vec![
+        Annotation {
+            tags: TagBundle::pruned([("name", "A")]),
+            confidence: None,
+        },
+        Annotation {
+            tags: TagBundle::default(),
+            confidence: None,
+        },
+    ];
+    let obs = Observation {
+        panorama: &pano,
+        annotations: &anns,
+    };
+    let mut ll = vec![0.0; 4];
+    for bad in [f32::NAN, 1.5, -0.1] {
+        let e = MsmExpert::with_index(
+            index.clone(),
+            bundles.clone(),
+            Arc::new(Fixed(vec![0.9, bad], "wonky")),
+            MsmOptions::default(),
+        )
+        .unwrap();
+        let err = e.log_likelihood(&obs, &mut ll).unwrap_err().to_string();
+        assert!(err.contains("wonky") && err.contains("[0, 1]"), "{err}");
+    }
+    // A good matcher; only the non-empty annotation is scored (one row).
+    let e = MsmExpert::with_index(
+        index,
+        bundles,
+        Arc::new(Fixed(vec![0.9, 0.1, 0.1], "fixed")),
+        MsmOptions::default(),
+    )
+    .unwrap();
+    let s = e.patch_scores(&obs).unwrap();
+    assert_eq!(s.weights.len(), 1);
+    assert_eq!(
+        e.log_likelihood(&obs, &mut ll).unwrap(),
+        Evidence::Informative
+    );
+    assert!(e.log_likelihood(&obs, &mut [0.0; 3]).is_err());
+}
