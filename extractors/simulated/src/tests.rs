@@ -1,0 +1,108 @@
+use super::*;
+use loci_core::{GeoBox, Geometry, LandmarkInput, LatLon, LocalFrame, OsmKind, OsmRef};
+
+/// A 1 km² map: a named cafe every 25 m on a lattice, plus a tree beside each.
+fn shops_map() -> Arc<LandmarkMap> {
+    let mut inputs = Vec::new();
+    let mut id = 0;
+    for i in 0..40 {
+        for j in 0..40 {
+            let p = PointM::new(i as f64 * 25.0, j as f64 * 25.0);
+            id += 1;
+            inputs.push(LandmarkInput {
+                osm: OsmRef {
+                    kind: OsmKind::Node,
+                    id,
+                },
+                geometry: Geometry::Point(p),
+                tags: TagBundle::pruned([("amenity", "cafe"), ("name", &format!("Kahvila {id}")), ("cuisine", "coffee")]),
+            });
+            id += 1;
+            inputs.push(LandmarkInput {
+                osm: OsmRef {
+                    kind: OsmKind::Node,
+                    id,
+                },
+                geometry: Geometry::Point(PointM::new(p.x + 3.0, p.y)),
+                tags: TagBundle::pruned([("natural", "tree")]),
+            });
+        }
+    }
+    Arc::new(LandmarkMap::new(
+        LocalFrame::new(LatLon::new(60.0, 25.0)),
+        GeoBox {
+            west_deg: 24.99,
+            south_deg: 59.99,
+            east_deg: 25.01,
+            north_deg: 60.01,
+        },
+        RectM::new(PointM::new(0.0, 0.0), PointM::new(1000.0, 1000.0)),
+        "shops".into(),
+        inputs,
+    ))
+}
+
+fn pano(k: usize, x: f64, y: f64) -> Panorama {
+    Panorama {
+        id: format!("p{k}"),
+        true_position_m: Some(PointM::new(x, y)),
+        ..Default::default()
+    }
+}
+
+#[test]
+fn deterministic_per_seed_and_pose() {
+    let map = shops_map();
+    let a = SimulatedExtractor::new(map.clone(), SimOptions::default()).unwrap();
+    let b = SimulatedExtractor::new(map.clone(), SimOptions { seed: 1, ..Default::default() }).unwrap();
+    let p = pano(0, 500.0, 500.0);
+    assert_eq!(a.extract(&p).unwrap(), a.extract(&p).unwrap());
+    let differs = (0..20).any(|k| {
+        let p = pano(k, 300.0 + k as f64, 400.0);
+        a.extract(&p).unwrap() != b.extract(&p).unwrap()
+    });
+    assert!(differs);
+    assert!(a.extract(&Panorama::default()).unwrap_err().to_string().contains("no true position"));
+}
+
+#[test]
+fn counts_and_error_rates_follow_the_options() {
+    let map = shops_map();
+    // No reading noise, all tags kept: a valid annotation is exactly a visible bundle.
+    let opts = SimOptions {
+        p_name_noise: 0.0,
+        p_keep_other_tag: 1.0,
+        p_keep_housenumber: 1.0,
+        ..Default::default()
+    };
+    let sim = SimulatedExtractor::new(map.clone(), opts.clone()).unwrap();
+    let (mut n, mut exact, mut trees) = (0usize, 0usize, 0usize);
+    let poses = 2000;
+    for k in 0..poses {
+        let (x, y) = (100.0 + (k * 37 % 800) as f64, 100.0 + (k * 53 % 800) as f64);
+        let p = pano(k, x, y);
+        let view = RectM::square(PointM::new(x, y), opts.visibility_side_m);
+        let visible: Vec<&TagBundle> = map.landmarks_in(&view).iter().map(|&l| map.bundle_of(&map.landmarks()[l as usize])).collect();
+        for a in sim.extract(&p).unwrap() {
+            n += 1;
+            exact += usize::from(visible.contains(&&a.tags));
+            trees += usize::from(a.tags.get("natural").is_some());
+        }
+    }
+    let mean = n as f64 / poses as f64;
+    assert!((mean - 2.5).abs() < 0.15, "mean annotations {mean}");
+    let valid = exact as f64 / n as f64;
+    assert!((valid - 0.809).abs() < 0.03, "valid share {valid}");
+    assert_eq!(trees, 0, "trees are excluded by the prompt");
+}
+
+#[test]
+fn rates_must_sum_to_one() {
+    let map = shops_map();
+    let bad = SimOptions {
+        p_invalid: 0.5,
+        ..Default::default()
+    };
+    let err = SimulatedExtractor::new(map, bad).err().unwrap().to_string();
+    assert!(err.contains("must be 1"), "{err}");
+}
