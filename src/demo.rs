@@ -1,57 +1,121 @@
-//! `loci demo`: map build → paths → runs → a comparison table, on the bundled extract.
+//! `loci demo`: the paper's landmark study on any city — map build → paths → simulated
+//! observations → three methods → the paper-style table, `summary.json`, per-path CSVs and a
+//! comparison plot.
 
+use crate::components::{
+    AggregationKind, ExtractorArgs, ExtractorKind, MatcherKind, MissingKind, MsmArgs,
+    ObservationArgs, ObservationSource,
+};
 use crate::map_cmd::BuildArgs;
 use crate::paths_cmd::PathsArgs;
-use crate::run_cmd::{ObservationSource, PriorKind, RunArgs, fmt_ci};
+use crate::run_cmd::{PriorKind, RunArgs, RunOutput, fmt_ci};
 use crate::setup::GridArgs;
 use anyhow::Result;
 use clap::Args;
 use loci_core::grid::{DEFAULT_CELL_SIZE_M, DEFAULT_PATCH_SIDE_M};
+use loci_eval::metrics::{MeanCi, Series, write_curves_svg, write_json};
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
+use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmIndex};
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
+use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// OpenStreetMap PBF file.
+    /// OpenStreetMap PBF file of the city.
     #[arg(long, default_value = "data/helsinki.osm.pbf")]
-    pub pbf: PathBuf,
+    pub map: PathBuf,
     /// Output directory.
-    #[arg(short, long, default_value = "out/demo")]
-    pub output: PathBuf,
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
     /// Number of random-walk paths.
-    #[arg(long, default_value_t = 40)]
-    pub count: usize,
+    #[arg(long, default_value_t = 50)]
+    pub paths: usize,
     /// Length of each path, metres.
     #[arg(long, default_value_t = 3000.0)]
     pub length_m: f64,
-    /// Seed of walks and odometry noise.
+    /// Seed of the walks, the odometry noise and the simulated observations.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Mean simulated annotations per panorama (paper dataset table: 0.4–3.7; Chicago 2.5).
+    #[arg(long, default_value_t = 2.5)]
+    pub annotations_per_panorama: f64,
 }
 
+#[derive(Serialize)]
+struct MethodSummary {
+    description: &'static str,
+    edc_25_m: MeanCi,
+    edc_50_m: MeanCi,
+    edc_100_m: MeanCi,
+    final_error_m: MeanCi,
+    mass_50_by_distance: Vec<f64>,
+    mass_100_by_distance: Vec<f64>,
+    seconds: f64,
+}
+
+#[derive(Serialize)]
+struct DemoConfig {
+    pbf: PathBuf,
+    paths: usize,
+    length_m: f64,
+    step_m: f64,
+    seed: u64,
+    sigma_n_m_per_sqrt_m: f64,
+    threshold: f32,
+    sigma_l: f64,
+    annotations_per_panorama: f64,
+    extractor: &'static str,
+    prior: &'static str,
+}
+
+#[derive(Serialize)]
+struct DemoSummary {
+    methods: BTreeMap<&'static str, MethodSummary>,
+    distance_m: Vec<f64>,
+    map: serde_json::Value,
+    config: DemoConfig,
+}
+
+/// The three methods: name, description, observation source and matcher.
+const METHODS: [(&str, &str, ObservationSource, MatcherKind); 3] = [
+    (
+        "loci",
+        "MSM expert with instance-level semantics (tag-similarity matcher)",
+        ObservationSource::Msm,
+        MatcherKind::TagSimilarity,
+    ),
+    (
+        "coarse",
+        "MSM expert restricted to coarse classes (category keys only)",
+        ObservationSource::Msm,
+        MatcherKind::Coarse,
+    ),
+    (
+        "odometry",
+        "no observations",
+        ObservationSource::None,
+        MatcherKind::TagSimilarity,
+    ),
+];
+
 pub fn run(args: DemoArgs) -> Result<()> {
-    std::fs::create_dir_all(&args.output)?;
-    let stem = args
-        .pbf
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .map(|s| s.trim_end_matches(".osm"))
-        .unwrap_or("map")
-        .to_owned();
-    let map_path = args.output.join(format!("{stem}.lmap"));
-    let map = crate::map_cmd::build(&BuildArgs {
-        pbf: args.pbf.clone(),
+    std::fs::create_dir_all(&args.out)?;
+    let map_path = args.out.join("map.lmap");
+    let map = Arc::new(crate::map_cmd::build(&BuildArgs {
+        pbf: args.map.clone(),
         output: map_path.clone(),
         bbox: None,
         margin_fraction: 0.1,
-    })?;
-    let paths_path = args.output.join("paths.json");
+    })?);
+    let paths_path = args.out.join("paths.json");
     let set = crate::paths_cmd::make(&PathsArgs {
         map: map_path.clone(),
         output: paths_path.clone(),
         trajectory: None,
-        count: Some(args.count),
+        count: Some(args.paths),
         length_m: args.length_m,
         step_m: DEFAULT_STEP_M,
         min_spacing_m: MIN_STEP_M,
@@ -65,54 +129,147 @@ pub fn run(args: DemoArgs) -> Result<()> {
         patch_centres: None,
         cell_size_m: DEFAULT_CELL_SIZE_M,
     };
-    let mut rows = Vec::new();
-    for (name, obs) in [
-        ("odometry-only", ObservationSource::None),
-        ("oracle-50m", ObservationSource::Oracle),
-    ] {
-        eprintln!("== {name}");
-        let s = crate::run_cmd::execute(
-            &RunArgs {
-                map: map_path.clone(),
-                paths: paths_path.clone(),
-                output: args.output.join(name),
-                observations: obs,
+    let patches = grid.patches(&map)?;
+    let index = Arc::new(MsmIndex::from_map(&map, &patches));
+    let mut outputs: Vec<(&str, &str, RunOutput)> = Vec::new();
+    for (name, description, source, matcher) in METHODS {
+        let run_args = RunArgs {
+            map: map_path.clone(),
+            paths: paths_path.clone(),
+            output: args.out.join(name),
+            observations: ObservationArgs {
+                observations: source,
                 oracle_sigma_m: 50.0,
-                prior: PriorKind::Uniform,
-                prior_sigma_m: 50.0,
-                sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
-                curve_step_m: 10.0,
-                grid: grid.clone(),
+                msm: MsmArgs {
+                    matcher,
+                    threshold: DEFAULT_THRESHOLD,
+                    sigma_l: DEFAULT_SIGMA_L,
+                    aggregation: AggregationKind::Sum,
+                },
+                extractor: ExtractorArgs {
+                    extractor: ExtractorKind::Simulated,
+                    annotations: None,
+                    missing_annotations: MissingKind::Error,
+                    sim_mean_annotations: args.annotations_per_panorama,
+                    sim_p_valid: 0.809,
+                    sim_p_minor: 0.046,
+                    sim_p_invalid: 0.145,
+                    sim_p_name_noise: 0.3,
+                    sim_seed: args.seed,
+                },
             },
-            &map,
-            &set,
-        )?;
-        rows.push((name, s));
+            prior: PriorKind::Uniform,
+            prior_sigma_m: 50.0,
+            sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            curve_step_m: 10.0,
+            grid: grid.clone(),
+        };
+        let out = crate::run_cmd::execute(&run_args, &map, &set, Some(index.clone()))?;
+        outputs.push((name, description, out));
     }
+
+    let counts = map.counts();
+    let cells = grid.cells(&map)?;
+    let distance_m = outputs
+        .iter()
+        .map(|o| &o.2.summary.mass_within.distance_m)
+        .max_by_key(|d| d.len())
+        .cloned()
+        .unwrap_or_default();
+    let summary = DemoSummary {
+        methods: outputs
+            .iter()
+            .map(|(name, description, o)| {
+                let s = &o.summary;
+                (
+                    *name,
+                    MethodSummary {
+                        description,
+                        edc_25_m: s.edc_25_m,
+                        edc_50_m: s.edc_50_m,
+                        edc_100_m: s.edc_100_m,
+                        final_error_m: s.final_error_m,
+                        mass_50_by_distance: s.mass_within.mean[1].clone(),
+                        mass_100_by_distance: s.mass_within.mean[2].clone(),
+                        seconds: o.seconds,
+                    },
+                )
+            })
+            .collect(),
+        distance_m: distance_m.clone(),
+        map: serde_json::json!({
+            "source": map.source(),
+            "landmarks": counts.landmarks,
+            "unique_tag_bundles": counts.unique_tag_bundles,
+            "points": counts.points,
+            "polylines": counts.polylines,
+            "polygons": counts.polygons,
+            "area_km2": counts.area_km2,
+            "patches": patches.len(),
+            "cells": cells.len(),
+        }),
+        config: DemoConfig {
+            pbf: args.map.clone(),
+            paths: set.paths.len(),
+            length_m: args.length_m,
+            step_m: DEFAULT_STEP_M,
+            seed: args.seed,
+            sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            threshold: DEFAULT_THRESHOLD,
+            sigma_l: DEFAULT_SIGMA_L,
+            annotations_per_panorama: args.annotations_per_panorama,
+            extractor: "simulated (paper human-evaluation rates)",
+            prior: "uniform",
+        },
+    };
+    write_json(&args.out.join("summary.json"), &summary)?;
+    let colours = ["#d62728", "#1f77b4", "#7f7f7f"];
+    let series: Vec<Series<'_>> = outputs
+        .iter()
+        .zip(colours)
+        .map(|((name, _, o), colour)| Series {
+            label: name.to_string(),
+            colour,
+            mean: &o.summary.mass_within.mean[2],
+            ci95: &o.summary.mass_within.ci95[2],
+        })
+        .collect();
+    write_curves_svg(
+        &args.out.join("mass_within_100m.svg"),
+        &format!(
+            "{}: probability mass within 100 m (mean ± 1.96·SEM)",
+            map.source()
+        ),
+        &distance_m,
+        &series,
+    )?;
+
     println!(
-        "\n{} paths of {:.0} m on {} (uniform prior over {:.2} km²)",
+        "\n{} paths of {:.0} m on {} ({} landmarks, {:.2} km², uniform prior over {} cells)",
         set.paths.len(),
         args.length_m,
         map.source(),
-        map.counts().area_km2
+        counts.landmarks,
+        counts.area_km2,
+        cells.len()
     );
     println!(
-        "{:<16} {:>18} {:>18} {:>18} {:>18}",
-        "method", "final error (m)", "EDC25 (m)", "EDC50 (m)", "EDC100 (m)"
+        "{:<10} {:>20} {:>20} {:>20}",
+        "method", "EDC100 (m)", "EDC50 (m)", "final error (m)"
     );
-    for (name, s) in &rows {
+    for (name, _, o) in &outputs {
+        let s = &o.summary;
         println!(
-            "{:<16} {:>18} {:>18} {:>18} {:>18}",
+            "{:<10} {:>20} {:>20} {:>20}",
             name,
-            fmt_ci(&s.final_error_m),
-            fmt_ci(&s.edc_25_m),
+            fmt_ci(&s.edc_100_m),
             fmt_ci(&s.edc_50_m),
-            fmt_ci(&s.edc_100_m)
+            fmt_ci(&s.final_error_m)
         );
     }
     println!(
-        "(oracle-50m is a simulated 50 m position fix: an upper bound for any observation model, not a method)"
+        "(mean ± 1.96·SEM over paths; outputs in {})",
+        args.out.display()
     );
-    println!("outputs in {}", args.output.display());
     Ok(())
 }

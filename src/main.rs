@@ -1,11 +1,14 @@
 //! `loci`: the LOCI-rs command-line tool.
 //!
-//! Subcommands: `map build`, `map stats`, `paths`, `run`, `demo`, `bench filter`. Every
+//! Subcommands: `map build`, `map stats`, `paths`, `run`, `demo`, `fit-sigma`, `bench filter`,
+//! `bench patches`. Every
 //! command writes its outputs atomically and exits non-zero with a message naming the file
 //! and the element or row at fault.
 
 mod bench;
+mod components;
 mod demo;
+mod fit_sigma;
 mod map_cmd;
 mod paths_cmd;
 mod progress;
@@ -31,8 +34,11 @@ enum Command {
     Paths(paths_cmd::PathsArgs),
     /// Run the filter over a path set and write the metrics.
     Run(run_cmd::RunArgs),
-    /// The whole pipeline on the bundled Helsinki extract (or any PBF).
+    /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
+    /// `loci`, `coarse` and `odometry` side by side.
     Demo(demo::DemoArgs),
+    /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
+    FitSigma(fit_sigma::FitSigmaArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -45,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::Paths(a) => paths_cmd::run(a),
         Command::Run(a) => run_cmd::run(a),
         Command::Demo(a) => demo::run(a),
+        Command::FitSigma(a) => fit_sigma::run(a),
         Command::Bench(c) => bench::run(c),
     };
     match result {

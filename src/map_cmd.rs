@@ -99,12 +99,13 @@ pub fn build(args: &BuildArgs) -> Result<loci_core::LandmarkMap> {
         c.landmarks, c.points, c.polylines, c.polygons, c.unique_tag_bundles
     );
     eprintln!(
-        "dropped: {} outside the region, {} with no vocabulary tag, {} degenerate ways, {} multipolygons without a closed ring ({} unclosed rings, {} orphan holes); {} ways miss nodes",
+        "dropped: {} outside the region, {} with no vocabulary tag, {} degenerate ways, {} multipolygons without a closed ring ({} unclosed rings, {} rings missing nodes, {} orphan holes); {} ways miss nodes",
         a.outside_region,
         a.empty_bundle,
         a.degenerate_ways,
         a.relations_without_polygon,
         a.unclosed_rings,
+        a.rings_missing_nodes,
         a.orphan_inner_rings,
         a.ways_missing_nodes
     );

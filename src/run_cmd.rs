@@ -1,28 +1,21 @@
 //! `loci run`: the filter over a path set, with an observation source, to metrics files.
 
+use crate::components::{ObservationArgs, build_observers};
 use crate::setup::{GridArgs, load_map};
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use loci_core::{CellPatchMap, Filter, FilterError, LandmarkMap};
-use loci_eval::metrics::{write_json, write_mass_plot_svg, write_path_csv, write_steps_csv};
-use loci_eval::{EvalPath, Observers, PathSet, Summary, run_paths, summarize};
-use loci_expert_oracle::OracleExpert;
+use loci_core::{Filter, FilterError, LandmarkMap};
+use loci_eval::metrics::{
+    MeanCi, write_json, write_mass_plot_svg, write_path_csv, write_steps_csv,
+};
+use loci_eval::{EvalPath, PathSet, Summary, run_paths, summarize};
+use loci_expert_msm::MsmIndex;
 use loci_filter_histogram::{
     DEFAULT_MIN_BLUR_CELLS, DEFAULT_SIGMA_N_M_PER_SQRT_M, HistogramFilter, HistogramOptions, Prior,
 };
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-
-/// Where the observation likelihood comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ObservationSource {
-    /// No observations: odometry only.
-    None,
-    /// Simulated position fix around the truth (a bound, not a method).
-    Oracle,
-}
 
 /// The initial belief.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
@@ -45,12 +38,8 @@ pub struct RunArgs {
     /// Output directory (paths.csv, steps.csv, summary.json, mass_within.svg).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Observation source.
-    #[arg(long, value_enum, default_value_t = ObservationSource::None)]
-    pub observations: ObservationSource,
-    /// σ of the oracle's simulated position fix, metres.
-    #[arg(long, default_value_t = 50.0)]
-    pub oracle_sigma_m: f64,
+    #[command(flatten)]
+    pub observations: ObservationArgs,
     /// Initial belief.
     #[arg(long, value_enum, default_value_t = PriorKind::Uniform)]
     pub prior: PriorKind,
@@ -71,9 +60,8 @@ pub struct RunArgs {
 struct RunConfig<'a> {
     map: &'a Path,
     paths: &'a Path,
-    observations: ObservationSource,
     observers: String,
-    oracle_sigma_m: Option<f64>,
+    observations: &'a ObservationArgs,
     prior: PriorKind,
     prior_sigma_m: Option<f64>,
     sigma_n_m_per_sqrt_m: f64,
@@ -83,6 +71,8 @@ struct RunConfig<'a> {
     patch_side_m: f64,
     patches: usize,
     seconds: f64,
+    observed_steps: usize,
+    steps: usize,
 }
 
 #[derive(Serialize)]
@@ -92,8 +82,25 @@ struct SummaryFile<'a> {
     summary: &'a Summary,
 }
 
-/// Runs and writes the outputs; returns the summary.
-pub fn execute(args: &RunArgs, map: &LandmarkMap, set: &PathSet) -> Result<Summary> {
+/// What a run produced.
+pub struct RunOutput {
+    /// Aggregates.
+    pub summary: Summary,
+    /// Wall time of the filter runs, seconds.
+    pub seconds: f64,
+}
+
+/// Runs and writes the outputs. `index` reuses a precomputed MSM index for this map and
+/// patch grid.
+pub fn execute(
+    args: &RunArgs,
+    map: &Arc<LandmarkMap>,
+    set: &PathSet,
+    index: Option<Arc<MsmIndex>>,
+) -> Result<RunOutput> {
+    if args.curve_step_m.is_nan() || args.curve_step_m <= 0.0 {
+        bail!("--curve-step-m must be > 0");
+    }
     let grid = args.grid.cells(map)?;
     set.check_against(map.frame(), &grid.bounds(), &args.paths)?;
     let opts = HistogramOptions {
@@ -112,17 +119,9 @@ pub fn execute(args: &RunArgs, map: &LandmarkMap, set: &PathSet) -> Result<Summa
         Ok(Box::new(HistogramFilter::new(grid, opts, prior)?))
     };
     let patches = args.grid.patches(map)?;
-    let observers = match args.observations {
-        ObservationSource::None => None,
-        ObservationSource::Oracle => Some(Observers {
-            extractor: None,
-            experts: vec![Arc::new(OracleExpert::new(&patches, args.oracle_sigma_m)?)],
-            cells: Arc::new(CellPatchMap::build(&grid, &patches)),
-            patches: patches.len(),
-        }),
-    };
+    let observers = build_observers(&args.observations, map, &patches, &grid, index)?;
     let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
-    let bar = crate::progress::bar(set.paths.len() as u64, "paths");
+    let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let results = run_paths(set, grid.len(), &make_filter, observers.as_ref(), &|| {
         bar.inc(1)
@@ -131,6 +130,11 @@ pub fn execute(args: &RunArgs, map: &LandmarkMap, set: &PathSet) -> Result<Summa
     let results = results?;
     let seconds = t0.elapsed().as_secs_f64();
     let summary = summarize(&results, args.curve_step_m);
+    let steps: usize = results.iter().map(|r| r.records.len()).sum();
+    let observed_steps: usize = results
+        .iter()
+        .map(|r| r.records.iter().filter(|s| s.observed).count())
+        .sum();
 
     std::fs::create_dir_all(&args.output)
         .with_context(|| format!("creating output directory {}", args.output.display()))?;
@@ -140,10 +144,8 @@ pub fn execute(args: &RunArgs, map: &LandmarkMap, set: &PathSet) -> Result<Summa
         config: RunConfig {
             map: &args.map,
             paths: &args.paths,
-            observations: args.observations,
             observers: describe.clone(),
-            oracle_sigma_m: (args.observations == ObservationSource::Oracle)
-                .then_some(args.oracle_sigma_m),
+            observations: &args.observations,
             prior: args.prior,
             prior_sigma_m: (args.prior == PriorKind::Start).then_some(args.prior_sigma_m),
             sigma_n_m_per_sqrt_m: args.sigma_n_m_per_sqrt_m,
@@ -153,6 +155,8 @@ pub fn execute(args: &RunArgs, map: &LandmarkMap, set: &PathSet) -> Result<Summa
             patch_side_m: patches.side_m(),
             patches: patches.len(),
             seconds,
+            observed_steps,
+            steps,
         },
         summary: &summary,
     };
@@ -163,19 +167,17 @@ pub fn execute(args: &RunArgs, map: &LandmarkMap, set: &PathSet) -> Result<Summa
         &format!("{} — observations: {describe}", map.source()),
     )?;
     eprintln!(
-        "{} paths in {seconds:.1} s — final error {} m, EDC25 {} m, EDC50 {} m, EDC100 {} m",
+        "{describe}: {} paths in {seconds:.1} s ({observed_steps} of {steps} steps observed) — final error {} m, EDC50 {} m, EDC100 {} m",
         summary.paths,
         fmt_ci(&summary.final_error_m),
-        fmt_ci(&summary.edc_25_m),
         fmt_ci(&summary.edc_50_m),
         fmt_ci(&summary.edc_100_m)
     );
-    eprintln!("wrote {}", args.output.display());
-    Ok(summary)
+    Ok(RunOutput { summary, seconds })
 }
 
 /// `mean ± ci95`.
-pub fn fmt_ci(m: &loci_eval::metrics::MeanCi) -> String {
+pub fn fmt_ci(m: &MeanCi) -> String {
     match m.ci95 {
         Some(c) => format!("{:.1} ± {:.1}", m.mean, c),
         None => format!("{:.1}", m.mean),
@@ -183,10 +185,9 @@ pub fn fmt_ci(m: &loci_eval::metrics::MeanCi) -> String {
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    if args.curve_step_m.is_nan() || args.curve_step_m <= 0.0 {
-        bail!("--curve-step-m must be > 0");
-    }
-    let map = load_map(&args.map)?;
+    let map = Arc::new(load_map(&args.map)?);
     let set = PathSet::load(&args.paths)?;
-    execute(&args, &map, &set).map(|_| ())
+    execute(&args, &map, &set, None)?;
+    eprintln!("wrote {}", args.output.display());
+    Ok(())
 }

@@ -357,7 +357,7 @@ impl PatchLandmarks {
         }
         PatchLandmarks {
             by_patch,
-            by_landmark: Csr::from_lists(per_landmark.into_iter()),
+            by_landmark: Csr::from_lists(per_landmark),
         }
     }
 }

@@ -97,6 +97,11 @@ pub enum Evidence {
 pub trait Expert: Send + Sync {
     /// Registry name, e.g. `"msm"` or `"wag"`.
     fn name(&self) -> &str;
+    /// A one-line description for logs and summaries (default: the name), e.g.
+    /// `"msm(tag-similarity)"`.
+    fn describe(&self) -> String {
+        self.name().to_owned()
+    }
     /// Number of patches this expert scores (the patch grid it was built for).
     fn patches(&self) -> usize;
     /// Writes the log-likelihood of `observation` at every patch into `patch_ll`

@@ -252,8 +252,40 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), EvalError>
 /// Writes an SVG plot of the mass within 50 m and 100 m against distance travelled, mean
 /// with its 95 % band (the paper's convergence-curve figure).
 pub fn write_mass_plot_svg(path: &Path, curves: &MassCurves, title: &str) -> Result<(), EvalError> {
+    let series: Vec<Series<'_>> = [(1usize, "#1f77b4"), (2usize, "#d62728")]
+        .into_iter()
+        .map(|(r, colour)| Series {
+            label: format!("r = {:.0} m (mean ± 1.96·SEM)", RADII_M[r]),
+            colour,
+            mean: &curves.mean[r],
+            ci95: &curves.ci95[r],
+        })
+        .collect();
+    write_curves_svg(path, title, &curves.distance_m, &series)
+}
+
+/// One curve of [`write_curves_svg`].
+pub struct Series<'a> {
+    /// Legend text.
+    pub label: String,
+    /// SVG colour.
+    pub colour: &'a str,
+    /// Mean at each distance.
+    pub mean: &'a [f64],
+    /// Half-width of the band at each distance.
+    pub ci95: &'a [f64],
+}
+
+/// Writes an SVG of probability-mass curves against distance travelled, each a mean line
+/// with its band.
+pub fn write_curves_svg(
+    path: &Path,
+    title: &str,
+    distance_m: &[f64],
+    series: &[Series<'_>],
+) -> Result<(), EvalError> {
     let (w, h, ml, mr, mt, mb) = (720.0, 420.0, 64.0, 20.0, 40.0, 52.0);
-    let max_d = curves.distance_m.last().copied().unwrap_or(1.0).max(1.0);
+    let max_d = distance_m.last().copied().unwrap_or(1.0).max(1.0);
     let x = |d: f64| ml + (w - ml - mr) * d / max_d;
     let y = |m: f64| mt + (h - mt - mb) * (1.0 - m.clamp(0.0, 1.0));
     let mut s = String::new();
@@ -292,12 +324,12 @@ pub fn write_mass_plot_svg(path: &Path, curves: &MassCurves, title: &str) -> Res
         h - 12.0,
         (mt + h - mb) / 2.0
     );
-    for (r, colour) in [(1usize, "#1f77b4"), (2usize, "#d62728")] {
-        let pts: Vec<(f64, f64, f64)> = curves
-            .distance_m
+    for (r, sr) in series.iter().enumerate() {
+        let colour = sr.colour;
+        let pts: Vec<(f64, f64, f64)> = distance_m
             .iter()
-            .zip(&curves.mean[r])
-            .zip(&curves.ci95[r])
+            .zip(sr.mean)
+            .zip(sr.ci95)
             .filter(|((_, m), _)| m.is_finite())
             .map(|((d, m), c)| (*d, *m, *c))
             .collect();
@@ -321,14 +353,14 @@ pub fn write_mass_plot_svg(path: &Path, curves: &MassCurves, title: &str) -> Res
         s += &format!(
             "<polyline points=\"{line}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>\n"
         );
-        let ly = mt + 14.0 + 18.0 * (r as f64 - 1.0);
+        let ly = mt + 14.0 + 18.0 * r as f64;
         s += &format!(
-            "<line x1=\"{}\" x2=\"{}\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"{colour}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">r = {:.0} m (mean ± 1.96·SEM)</text>\n",
+            "<line x1=\"{}\" x2=\"{}\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"{colour}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">{}</text>\n",
             ml + 10.0,
             ml + 34.0,
             ml + 40.0,
             ly + 4.0,
-            RADII_M[r]
+            xml_escape(&sr.label)
         );
     }
     s += &format!(

@@ -12,7 +12,8 @@
 //!                "positions_m": [[x, y], ...],      // true poses, metres in the map frame
 //!                "latlon_deg": [[lat, lon], ...],   // the same poses, WGS84 degrees
 //!                "odometry_m": [[dx, dy], ...],     // noisy displacement pose k → k+1
-//!                "source_rows": [2, 3, ...] } ] }   // trajectory rows (CSV only)
+//!                "source_rows": [2, 3, ...],        // trajectory rows (CSV only)
+//!                "panorama_ids": ["a", "b", ...] } ] } // the CSV's `id` column, if any
 //! ```
 //!
 //! Odometry is the true displacement plus N(0, σ_n²·d) noise per axis, d the distance of the
@@ -59,6 +60,10 @@ pub struct EvalPath {
     /// For trajectory windows: the 1-based data row of the CSV each pose came from.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub source_rows: Vec<usize>,
+    /// Panorama id of each pose (from a trajectory's `id`, `pano_id` or `panorama_id`
+    /// column); empty when the poses have no panoramas of their own.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub panorama_ids: Vec<String>,
 }
 
 impl EvalPath {
@@ -75,6 +80,14 @@ impl EvalPath {
     /// True distance travelled from pose k to k+1, metres.
     pub fn step_length_m(&self, k: usize) -> f64 {
         (self.position(k + 1) - self.position(k)).norm()
+    }
+
+    /// The panorama id of pose `k`: the recorded one, else `path<id>-step<k>`.
+    pub fn panorama_id(&self, k: usize) -> String {
+        self.panorama_ids
+            .get(k)
+            .cloned()
+            .unwrap_or_else(|| format!("path{}-step{k}", self.id))
     }
 
     /// True length of the path, metres.
@@ -206,11 +219,13 @@ pub fn noisy_odometry(
         .collect()
 }
 
+#[allow(clippy::too_many_arguments)]
 fn make_path(
     id: usize,
     reversed: bool,
     positions: Vec<PointM>,
     source_rows: Vec<usize>,
+    panorama_ids: Vec<String>,
     frame: &LocalFrame,
     sigma_n: f64,
     seed: u64,
@@ -229,6 +244,7 @@ fn make_path(
         positions_m: positions.iter().map(|p| [p.x, p.y]).collect(),
         odometry_m,
         source_rows,
+        panorama_ids,
     }
 }
 
@@ -415,6 +431,7 @@ pub fn random_walks(
             false,
             poses,
             Vec::new(),
+            Vec::new(),
             frame,
             opts.sigma_n_m_per_sqrt_m,
             opts.seed,
@@ -440,10 +457,13 @@ pub struct TrajectoryPoint {
     pub position: LatLon,
     /// Optional time stamp, seconds (as given).
     pub time_s: Option<f64>,
+    /// Optional panorama id (`id`, `pano_id` or `panorama_id` column).
+    pub panorama_id: Option<String>,
 }
 
-/// Reads a trajectory CSV with a header naming `lat` and `lon` (and optionally `time`)
-/// columns, in any order; other columns are ignored.
+/// Reads a trajectory CSV with a header naming `lat` and `lon` (and optionally `time` and a
+/// panorama id column `id`, `pano_id` or `panorama_id`), in any order; other columns are
+/// ignored.
 pub fn read_trajectory_csv(path: &Path) -> Result<Vec<TrajectoryPoint>, EvalError> {
     let bad = |row: usize, message: String| EvalError::BadTrajectory {
         path: path.to_owned(),
@@ -466,6 +486,9 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<TrajectoryPoint>, EvalErro
         ));
     };
     let time_c = col("time");
+    let id_c = col("id")
+        .or_else(|| col("pano_id"))
+        .or_else(|| col("panorama_id"));
     let mut out = Vec::new();
     for (i, rec) in rdr.records().enumerate() {
         let row = i + 1;
@@ -491,10 +514,15 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<TrajectoryPoint>, EvalErro
             Some(c) if !rec.get(c).unwrap_or("").is_empty() => Some(field(c, "time")?),
             _ => None,
         };
+        let panorama_id = id_c
+            .and_then(|c| rec.get(c))
+            .filter(|s| !s.is_empty())
+            .map(str::to_owned);
         out.push(TrajectoryPoint {
             row,
             position,
             time_s,
+            panorama_id,
         });
     }
     if out.len() < 2 {
@@ -572,6 +600,11 @@ pub fn trajectory_windows(
     let keep = downsample(&pts, opts.min_spacing_m);
     let kept: Vec<PointM> = keep.iter().map(|&i| pts[i]).collect();
     let rows: Vec<usize> = keep.iter().map(|&i| traj[i].row).collect();
+    let has_ids = traj.iter().all(|t| t.panorama_id.is_some());
+    let ids: Vec<String> = keep
+        .iter()
+        .map(|&i| traj[i].panorama_id.clone().unwrap_or_default())
+        .collect();
     let mut s = vec![0.0];
     for w in kept.windows(2) {
         s.push(s[s.len() - 1] + (w[1] - w[0]).norm());
@@ -623,6 +656,11 @@ pub fn trajectory_windows(
                 reversed,
                 idx.iter().map(|&i| kept[i]).collect(),
                 idx.iter().map(|&i| rows[i]).collect(),
+                if has_ids {
+                    idx.iter().map(|&i| ids[i].clone()).collect()
+                } else {
+                    Vec::new()
+                },
                 frame,
                 opts.sigma_n_m_per_sqrt_m,
                 opts.seed,

@@ -85,6 +85,42 @@ impl RoadGraph {
         s
     }
 
+    /// `n` points spread over the segments of the largest component, each segment chosen
+    /// with probability proportional to its length and the point uniform along it (for
+    /// calibration data at road positions).
+    pub fn sample_points(&self, n: usize, rng: &mut impl rand::Rng) -> Vec<PointM> {
+        let comp = self.largest_component();
+        let segs: Vec<(PointM, PointM, f64)> = comp
+            .iter()
+            .flat_map(|&a| {
+                self.adjacency[a as usize]
+                    .iter()
+                    .filter(move |&&b| b > a)
+                    .map(move |&b| {
+                        let (p, q) = (self.nodes[a as usize], self.nodes[b as usize]);
+                        (p, q, (q - p).norm())
+                    })
+            })
+            .collect();
+        let mut cum = Vec::with_capacity(segs.len());
+        let mut acc = 0.0;
+        for s in &segs {
+            acc += s.2;
+            cum.push(acc);
+        }
+        if acc <= 0.0 {
+            return Vec::new();
+        }
+        (0..n)
+            .map(|_| {
+                let u = rng.random::<f64>() * acc;
+                let i = cum.partition_point(|&c| c <= u).min(segs.len() - 1);
+                let (p, q, _) = segs[i];
+                p + (q - p) * rng.random::<f64>()
+            })
+            .collect()
+    }
+
     /// The vertices of the connected component with the largest total segment length.
     pub fn largest_component(&self) -> Vec<u32> {
         let mut comp = vec![u32::MAX; self.len()];

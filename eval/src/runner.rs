@@ -37,7 +37,7 @@ impl Observers {
         if self.experts.is_empty() {
             return "none".into();
         }
-        let names: Vec<&str> = self.experts.iter().map(|e| e.name()).collect();
+        let names: Vec<String> = self.experts.iter().map(|e| e.describe()).collect();
         match &self.extractor {
             Some(x) => format!("{} ← {}", names.join(" × "), x.name()),
             None => names.join(" × "),
@@ -114,10 +114,12 @@ fn run_path(
         let truth = path.position(k);
         let mut observed = false;
         if let Some(obs) = observers {
+            let ll = path.latlon_deg[k];
             let pano = Panorama {
-                id: format!("path{}-step{}", path.id, k),
+                id: path.panorama_id(k),
+                image_path: None,
+                recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
                 true_position_m: Some(truth),
-                ..Default::default()
             };
             observed =
                 obs.cell_log_likelihood(&pano, scratch)

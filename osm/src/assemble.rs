@@ -140,6 +140,8 @@ pub struct AssemblyStats {
     pub unclosed_rings: usize,
     /// Inner rings that lie in no outer ring.
     pub orphan_inner_rings: usize,
+    /// Closed member rings dropped because a node is missing from the file.
+    pub rings_missing_nodes: usize,
 }
 
 /// Assembles landmark inputs from `records` in `region`, projected with `frame`.
@@ -238,8 +240,10 @@ pub fn assemble(
                 .map(|&id| records.coord(id))
                 .collect()
         };
+        let (n_outer, n_inner) = (outer.len(), inner.len());
         let outer: Vec<Vec<LatLon>> = outer.iter().filter_map(|r| resolve(r)).collect();
         let inner: Vec<Vec<LatLon>> = inner.iter().filter_map(|r| resolve(r)).collect();
+        stats.rings_missing_nodes += n_outer - outer.len() + n_inner - inner.len();
         if outer.is_empty() {
             stats.relations_without_polygon += 1;
             continue;

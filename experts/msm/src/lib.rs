@@ -198,16 +198,45 @@ fn validate(matcher: &str, scores: &[f32], bundles: usize) -> Result<(), Compone
     Ok(())
 }
 
-/// Uniqueness counts and weights from a K × B score matrix.
-fn uniqueness(index: &MsmIndex, scores: &[f32], k: usize, t: f32) -> (Vec<u32>, Vec<f32>) {
-    let b = index.bundles();
-    let counts: Vec<u32> = (0..k)
+/// For each annotation, the bundles scoring at or above `t`, from one pass over the K × B
+/// matrix (blocks of 16 are skipped with one comparison of their maximum).
+fn hits(scores: &[f32], k: usize, b: usize, t: f32) -> Vec<Vec<u32>> {
+    (0..k)
         .map(|i| {
-            scores[i * b..(i + 1) * b]
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| **s >= t)
-                .map(|(j, _)| index.bundle_landmarks.get(j).len() as u32)
+            let row = &scores[i * b..(i + 1) * b];
+            let mut out = Vec::new();
+            let blocks = row.chunks_exact(16);
+            let tail = blocks.remainder();
+            for (bi, c) in blocks.enumerate() {
+                let m = c.iter().fold(0.0f32, |a, &v| if v > a { v } else { a });
+                if m >= t {
+                    out.extend(
+                        c.iter()
+                            .enumerate()
+                            .filter(|(_, v)| **v >= t)
+                            .map(|(j, _)| (bi * 16 + j) as u32),
+                    );
+                }
+            }
+            let base = b - tail.len();
+            out.extend(
+                tail.iter()
+                    .enumerate()
+                    .filter(|(_, v)| **v >= t)
+                    .map(|(j, _)| (base + j) as u32),
+            );
+            out
+        })
+        .collect()
+}
+
+/// Uniqueness counts (N_i) and weights from the hits.
+fn uniqueness(index: &MsmIndex, hits: &[Vec<u32>]) -> (Vec<u32>, Vec<f32>) {
+    let counts: Vec<u32> = hits
+        .iter()
+        .map(|h| {
+            h.iter()
+                .map(|&j| index.bundle_landmarks.get(j as usize).len() as u32)
                 .sum()
         })
         .collect();
@@ -215,37 +244,42 @@ fn uniqueness(index: &MsmIndex, scores: &[f32], k: usize, t: f32) -> (Vec<u32>, 
     (counts, weights)
 }
 
-/// Solves one patch: `rows` annotations against `cols` landmarks (their bundle indices),
-/// returns the aggregated score of the kept matches.
-fn solve_patch(
-    scores: &[f32],
-    b: usize,
-    rows: &[usize],
-    cols: &[u32],
-    index: &MsmIndex,
-    weights: &[f32],
-    opts: &MsmOptions,
-    buf: &mut Vec<f64>,
-) -> f32 {
-    buf.clear();
-    for &i in rows {
-        for &l in cols {
-            buf.push(scores[i * b + index.landmark_bundle[l as usize] as usize] as f64);
-        }
+/// One panorama's scoring problem: the K × B score matrix and what weights it.
+struct Problem<'a> {
+    scores: &'a [f32],
+    bundles: usize,
+    index: &'a MsmIndex,
+    weights: &'a [f32],
+    opts: &'a MsmOptions,
+}
+
+impl Problem<'_> {
+    /// C(i, landmark).
+    fn score(&self, i: usize, landmark: u32) -> f32 {
+        self.scores[i * self.bundles + self.index.landmark_bundle[landmark as usize] as usize]
     }
-    let a = assign_with_dummies(buf, rows.len(), cols.len(), opts.threshold as f64);
-    let mut acc = 0.0f32;
-    for (r, c) in a.iter().enumerate() {
-        if let Some(c) = c {
-            aggregate(
-                opts.aggregation,
-                &mut acc,
-                weights[rows[r]],
-                buf[r * cols.len() + c] as f32,
-            );
+
+    /// Solves one patch: `rows` annotations against `cols` landmarks; returns the
+    /// aggregated score of the kept matches.
+    fn solve(&self, rows: &[usize], cols: &[u32], buf: &mut Vec<f64>) -> f32 {
+        buf.clear();
+        for &i in rows {
+            buf.extend(cols.iter().map(|&l| f64::from(self.score(i, l))));
         }
+        let a = assign_with_dummies(buf, rows.len(), cols.len(), f64::from(self.opts.threshold));
+        let mut acc = 0.0f32;
+        for (r, c) in a.iter().enumerate() {
+            if let Some(c) = c {
+                aggregate(
+                    self.opts.aggregation,
+                    &mut acc,
+                    self.weights[rows[r]],
+                    buf[r * cols.len() + c] as f32,
+                );
+            }
+        }
+        acc
     }
-    acc
 }
 
 /// Sparse patch scores from a K × B score matrix (see the crate docs).
@@ -257,16 +291,13 @@ pub fn sparse_patch_scores(
 ) -> SparseScores {
     let b = index.bundles();
     let t = opts.threshold;
-    let (counts, weights) = uniqueness(index, scores, k, t);
+    let hits = hits(scores, k, b, t);
+    let (counts, weights) = uniqueness(index, &hits);
     // (patch, landmark) pairs of every hit landmark.
     let mut pairs: Vec<(u32, u32)> = Vec::new();
-    for i in 0..k {
-        for (j, _) in scores[i * b..(i + 1) * b]
-            .iter()
-            .enumerate()
-            .filter(|(_, s)| **s >= t)
-        {
-            for &l in index.bundle_landmarks.get(j) {
+    for h in &hits {
+        for &j in h {
+            for &l in index.bundle_landmarks.get(j as usize) {
                 for &p in index.landmark_patches.get(l as usize) {
                     pairs.push((p, l));
                 }
@@ -275,47 +306,44 @@ pub fn sparse_patch_scores(
     }
     pairs.sort_unstable();
     pairs.dedup();
-    let mut out = SparseScores {
-        scores: Vec::new(),
-        weights,
-        matches_per_annotation: counts,
+    let problem = Problem {
+        scores,
+        bundles: b,
+        index,
+        weights: &weights,
+        opts,
     };
+    let mut out_scores = Vec::new();
     let mut rows: Vec<usize> = Vec::with_capacity(k);
     let mut cols: Vec<u32> = Vec::new();
     let mut buf: Vec<f64> = Vec::new();
-    let mut start = 0;
-    while start < pairs.len() {
-        let p = pairs[start].0;
-        let mut end = start;
-        while end < pairs.len() && pairs[end].0 == p {
-            end += 1;
-        }
+    for group in pairs.chunk_by(|a, b| a.0 == b.0) {
+        let p = group[0].0;
         cols.clear();
-        cols.extend(pairs[start..end].iter().map(|x| x.1));
+        cols.extend(group.iter().map(|x| x.1));
         rows.clear();
-        rows.extend((0..k).filter(|&i| {
-            cols.iter()
-                .any(|&l| scores[i * b + index.landmark_bundle[l as usize] as usize] >= t)
-        }));
-        let s = if rows.len() == 1 {
-            // One annotation: its best landmark (ties broken by index, as the solver would).
-            let i = rows[0];
+        rows.extend((0..k).filter(|&i| cols.iter().any(|&l| problem.score(i, l) >= t)));
+        let s = if let [i] = rows[..] {
+            // One annotation: its best landmark, as the solver would choose.
             let best = cols
                 .iter()
-                .map(|&l| scores[i * b + index.landmark_bundle[l as usize] as usize])
+                .map(|&l| problem.score(i, l))
                 .fold(0.0f32, f32::max);
             let mut acc = 0.0;
-            aggregate(opts.aggregation, &mut acc, out.weights[i], best);
+            aggregate(opts.aggregation, &mut acc, weights[i], best);
             acc
         } else {
-            solve_patch(scores, b, &rows, &cols, index, &out.weights, opts, &mut buf)
+            problem.solve(&rows, &cols, &mut buf)
         };
         if s > 0.0 {
-            out.scores.push((p, s));
+            out_scores.push((p, s));
         }
-        start = end;
     }
-    out
+    SparseScores {
+        scores: out_scores,
+        weights,
+        matches_per_annotation: counts,
+    }
 }
 
 /// Dense reference: every patch with a landmark is solved with all its landmarks and all
@@ -327,25 +355,31 @@ pub fn dense_patch_scores(
     opts: &MsmOptions,
 ) -> SparseScores {
     let b = index.bundles();
-    let (counts, weights) = uniqueness(index, scores, k, opts.threshold);
+    let (counts, weights) = uniqueness(index, &hits(scores, k, b, opts.threshold));
+    let problem = Problem {
+        scores,
+        bundles: b,
+        index,
+        weights: &weights,
+        opts,
+    };
     let rows: Vec<usize> = (0..k).collect();
     let mut buf = Vec::new();
-    let mut out = SparseScores {
-        scores: Vec::new(),
+    let out_scores = (0..index.patches())
+        .filter_map(|p| {
+            let cols = index.patch_landmarks.get(p);
+            if cols.is_empty() {
+                return None;
+            }
+            let s = problem.solve(&rows, cols, &mut buf);
+            (s > 0.0).then_some((p as u32, s))
+        })
+        .collect();
+    SparseScores {
+        scores: out_scores,
         weights,
         matches_per_annotation: counts,
-    };
-    for p in 0..index.patches() {
-        let cols = index.patch_landmarks.get(p);
-        if cols.is_empty() {
-            continue;
-        }
-        let s = solve_patch(scores, b, &rows, cols, index, &out.weights, opts, &mut buf);
-        if s > 0.0 {
-            out.scores.push((p as u32, s));
-        }
     }
-    out
 }
 
 /// Writes eq. 5 for `scores` into `patch_ll` (length = patches); returns
@@ -473,6 +507,10 @@ impl MsmExpert {
 impl Expert for MsmExpert {
     fn name(&self) -> &str {
         NAME
+    }
+
+    fn describe(&self) -> String {
+        format!("{NAME}({})", self.matcher.name())
     }
 
     fn patches(&self) -> usize {

@@ -32,7 +32,8 @@ impl ReplayExtractor {
     /// Reads `path`; annotations without vocabulary tags are dropped (see
     /// [`ReplayExtractor::dropped_empty`]).
     pub fn from_file(path: &Path, missing: Missing) -> Result<ReplayExtractor, ComponentError> {
-        let set = AnnotationSet::read(path).map_err(|e| ComponentError::new(NAME, e.to_string()))?;
+        let set =
+            AnnotationSet::read(path).map_err(|e| ComponentError::new(NAME, e.to_string()))?;
         Ok(ReplayExtractor {
             set,
             path: path.to_owned(),
@@ -59,7 +60,9 @@ impl Extractor for ReplayExtractor {
     fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError> {
         match self.set.by_panorama.get(&panorama.id) {
             Some(a) => Ok(a.clone()),
-            None if self.missing == Missing::Empty || self.set.failed.contains(&panorama.id) => Ok(Vec::new()),
+            None if self.missing == Missing::Empty || self.set.failed.contains(&panorama.id) => {
+                Ok(Vec::new())
+            }
             None => Err(ComponentError::new(
                 NAME,
                 format!(
@@ -90,7 +93,10 @@ mod tests {
             id: id.into(),
             ..Default::default()
         };
-        assert_eq!(r.extract(&p("a")).unwrap()[0].tags.get("name"), Some("R-kioski"));
+        assert_eq!(
+            r.extract(&p("a")).unwrap()[0].tags.get("name"),
+            Some("R-kioski")
+        );
         assert!(r.extract(&p("b")).unwrap().is_empty());
         let err = r.extract(&p("zzz")).unwrap_err().to_string();
         assert!(err.contains("ann.jsonl") && err.contains("zzz"), "{err}");

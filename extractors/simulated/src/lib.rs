@@ -84,14 +84,35 @@ impl Default for SimOptions {
 const EXCLUDED: [(&str, &[&str]); 7] = [
     (
         "highway",
-        &["traffic_signals", "street_lamp", "crossing", "stop", "give_way", "turning_circle", "speed_camera"],
+        &[
+            "traffic_signals",
+            "street_lamp",
+            "crossing",
+            "stop",
+            "give_way",
+            "turning_circle",
+            "speed_camera",
+        ],
     ),
     ("natural", &["tree", "tree_row", "shrub", "scrub", "grass"]),
     ("emergency", &["fire_hydrant"]),
     ("man_made", &["street_lamp", "manhole", "utility_pole"]),
     ("power", &["pole", "tower", "line", "minor_line"]),
-    ("amenity", &["bench", "waste_basket", "bicycle_parking", "parking_space", "vending_machine", "recycling"]),
-    ("barrier", &["bollard", "kerb", "fence", "wall", "gate", "hedge"]),
+    (
+        "amenity",
+        &[
+            "bench",
+            "waste_basket",
+            "bicycle_parking",
+            "parking_space",
+            "vending_machine",
+            "recycling",
+        ],
+    ),
+    (
+        "barrier",
+        &["bollard", "kerb", "fence", "wall", "gate", "hedge"],
+    ),
 ];
 
 /// The selection weight of a bundle that occurs `n` times in the map (see the crate docs).
@@ -105,7 +126,8 @@ pub fn selection_weight(b: &TagBundle, n: usize) -> f64 {
         let generic = b.get("highway").is_some()
             || b.get("landuse").is_some()
             || (b.get("building").is_some()
-                && b.iter().all(|(k, _)| k.starts_with("building") || k == "roof:shape"));
+                && b.iter()
+                    .all(|(k, _)| k.starts_with("building") || k == "roof:shape"));
         if excluded || generic {
             return 0.0;
         }
@@ -132,7 +154,10 @@ fn mix(mut x: u64) -> u64 {
 
 impl SimulatedExtractor {
     /// A simulator over `map`. Errors when the rates do not sum to 1 or are out of range.
-    pub fn new(map: Arc<LandmarkMap>, opts: SimOptions) -> Result<SimulatedExtractor, ComponentError> {
+    pub fn new(
+        map: Arc<LandmarkMap>,
+        opts: SimOptions,
+    ) -> Result<SimulatedExtractor, ComponentError> {
         let probs = [
             ("p_valid", opts.p_valid),
             ("p_minor", opts.p_minor),
@@ -142,7 +167,10 @@ impl SimulatedExtractor {
             ("p_keep_other_tag", opts.p_keep_other_tag),
         ];
         if let Some((k, v)) = probs.iter().find(|(_, v)| !(0.0..=1.0).contains(v)) {
-            return Err(ComponentError::new(NAME, format!("{k} = {v} is not a probability")));
+            return Err(ComponentError::new(
+                NAME,
+                format!("{k} = {v} is not a probability"),
+            ));
         }
         let sum = opts.p_valid + opts.p_minor + opts.p_invalid;
         if (sum - 1.0).abs() > 1e-6 {
@@ -151,8 +179,13 @@ impl SimulatedExtractor {
                 format!("p_valid + p_minor + p_invalid must be 1, got {sum}"),
             ));
         }
-        if !(opts.mean_annotations_per_panorama >= 0.0 && opts.mean_annotations_per_panorama.is_finite()) {
-            return Err(ComponentError::new(NAME, "mean_annotations_per_panorama must be >= 0"));
+        if !(opts.mean_annotations_per_panorama >= 0.0
+            && opts.mean_annotations_per_panorama.is_finite())
+        {
+            return Err(ComponentError::new(
+                NAME,
+                "mean_annotations_per_panorama must be >= 0",
+            ));
         }
         if !(opts.visibility_side_m > 0.0 && opts.visibility_side_m.is_finite()) {
             return Err(ComponentError::new(NAME, "visibility_side_m must be > 0"));
@@ -223,7 +256,10 @@ impl SimulatedExtractor {
         }
         for _ in 0..32 {
             let u = rng.random::<f64>() * total;
-            let i = self.cumulative.partition_point(|&c| c <= u).min(self.cumulative.len() - 1);
+            let i = self
+                .cumulative
+                .partition_point(|&c| c <= u)
+                .min(self.cumulative.len() - 1);
             if !visible.contains(&(i as u32)) && self.weights[i] > 0.0 {
                 return Some(i);
             }

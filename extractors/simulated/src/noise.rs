@@ -96,7 +96,10 @@ pub fn noisy_name(name: &str, rng: &mut impl Rng) -> String {
 /// Category values a VLM confuses with each other (the paper's Carnitas Don Pedro is a
 /// `restaurant` in the panorama and a `cafe` in OSM).
 const CONFUSABLE: [(&str, &[&str]); 6] = [
-    ("amenity", &["cafe", "restaurant", "fast_food", "bar", "pub"]),
+    (
+        "amenity",
+        &["cafe", "restaurant", "fast_food", "bar", "pub"],
+    ),
     ("amenity", &["bank", "atm"]),
     ("amenity", &["pharmacy", "doctors", "clinic"]),
     ("shop", &["convenience", "supermarket", "kiosk"]),
@@ -105,7 +108,14 @@ const CONFUSABLE: [(&str, &[&str]); 6] = [
 ];
 
 /// Building values of different specificity.
-const BUILDING_VALUES: [&str; 6] = ["yes", "apartments", "residential", "commercial", "retail", "office"];
+const BUILDING_VALUES: [&str; 6] = [
+    "yes",
+    "apartments",
+    "residential",
+    "commercial",
+    "retail",
+    "office",
+];
 
 /// Applies one minor tag mistake (a mistake unlikely to change which landmark it is) to
 /// `tags`, chosen uniformly among those that apply: `building:levels` off by one, a
@@ -125,7 +135,11 @@ pub fn minor_mistake(tags: &mut Vec<(String, String)>, rng: &mut impl Rng) -> &'
     if find(tags, "building").is_some() {
         options.push(2);
     }
-    if tags.iter().any(|(k, v)| CONFUSABLE.iter().any(|(ck, g)| ck == k && g.contains(&v.as_str()))) {
+    if tags.iter().any(|(k, v)| {
+        CONFUSABLE
+            .iter()
+            .any(|(ck, g)| ck == k && g.contains(&v.as_str()))
+    }) {
         options.push(3);
     }
     let Some(&choice) = options.choose(rng) else {
@@ -136,7 +150,11 @@ pub fn minor_mistake(tags: &mut Vec<(String, String)>, rng: &mut impl Rng) -> &'
         0 => {
             if let Some(i) = find(tags, "building:levels") {
                 let n: u32 = tags[i].1.parse().unwrap_or(1);
-                let m = if n <= 1 || rng.random::<bool>() { n + 1 } else { n - 1 };
+                let m = if n <= 1 || rng.random::<bool>() {
+                    n + 1
+                } else {
+                    n - 1
+                };
                 tags[i].1 = m.to_string();
             }
             "building:levels off by one"
@@ -167,7 +185,10 @@ pub fn minor_mistake(tags: &mut Vec<(String, String)>, rng: &mut impl Rng) -> &'
         }
         _ => {
             for (k, v) in tags.iter_mut() {
-                if let Some((_, group)) = CONFUSABLE.iter().find(|(ck, g)| ck == k && g.contains(&v.as_str())) {
+                if let Some((_, group)) = CONFUSABLE
+                    .iter()
+                    .find(|(ck, g)| ck == k && g.contains(&v.as_str()))
+                {
                     let others: Vec<&&str> = group.iter().filter(|g| **g != v.as_str()).collect();
                     if let Some(o) = others.choose(rng) {
                         *v = (**o).to_owned();
@@ -201,7 +222,10 @@ mod tests {
     #[test]
     fn minor_mistakes_apply_where_they_can() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let mut tags = vec![("building".to_string(), "yes".to_string()), ("building:levels".into(), "5".into())];
+        let mut tags = vec![
+            ("building".to_string(), "yes".to_string()),
+            ("building:levels".into(), "5".into()),
+        ];
         for _ in 0..20 {
             let mut t = tags.clone();
             let what = minor_mistake(&mut t, &mut rng);

@@ -15,7 +15,11 @@ fn shops_map() -> Arc<LandmarkMap> {
                     id,
                 },
                 geometry: Geometry::Point(p),
-                tags: TagBundle::pruned([("amenity", "cafe"), ("name", &format!("Kahvila {id}")), ("cuisine", "coffee")]),
+                tags: TagBundle::pruned([
+                    ("amenity", "cafe"),
+                    ("name", &format!("Kahvila {id}")),
+                    ("cuisine", "coffee"),
+                ]),
             });
             id += 1;
             inputs.push(LandmarkInput {
@@ -54,7 +58,14 @@ fn pano(k: usize, x: f64, y: f64) -> Panorama {
 fn deterministic_per_seed_and_pose() {
     let map = shops_map();
     let a = SimulatedExtractor::new(map.clone(), SimOptions::default()).unwrap();
-    let b = SimulatedExtractor::new(map.clone(), SimOptions { seed: 1, ..Default::default() }).unwrap();
+    let b = SimulatedExtractor::new(
+        map.clone(),
+        SimOptions {
+            seed: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let p = pano(0, 500.0, 500.0);
     assert_eq!(a.extract(&p).unwrap(), a.extract(&p).unwrap());
     let differs = (0..20).any(|k| {
@@ -62,7 +73,12 @@ fn deterministic_per_seed_and_pose() {
         a.extract(&p).unwrap() != b.extract(&p).unwrap()
     });
     assert!(differs);
-    assert!(a.extract(&Panorama::default()).unwrap_err().to_string().contains("no true position"));
+    assert!(
+        a.extract(&Panorama::default())
+            .unwrap_err()
+            .to_string()
+            .contains("no true position")
+    );
 }
 
 #[test]
@@ -82,7 +98,11 @@ fn counts_and_error_rates_follow_the_options() {
         let (x, y) = (100.0 + (k * 37 % 800) as f64, 100.0 + (k * 53 % 800) as f64);
         let p = pano(k, x, y);
         let view = RectM::square(PointM::new(x, y), opts.visibility_side_m);
-        let visible: Vec<&TagBundle> = map.landmarks_in(&view).iter().map(|&l| map.bundle_of(&map.landmarks()[l as usize])).collect();
+        let visible: Vec<&TagBundle> = map
+            .landmarks_in(&view)
+            .iter()
+            .map(|&l| map.bundle_of(&map.landmarks()[l as usize]))
+            .collect();
         for a in sim.extract(&p).unwrap() {
             n += 1;
             exact += usize::from(visible.contains(&&a.tags));

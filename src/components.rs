@@ -1,0 +1,237 @@
+//! Choosing and building observation components from command-line options.
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use loci_core::{CellGrid, CellPatchMap, Extractor, LandmarkMap, Matcher, PatchGrid};
+use loci_eval::Observers;
+use loci_expert_msm::{
+    Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmExpert, MsmIndex, MsmOptions,
+};
+use loci_expert_oracle::OracleExpert;
+use loci_extractor_replay::{Missing, ReplayExtractor};
+use loci_extractor_sim::{SimOptions, SimulatedExtractor};
+use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Where the observation likelihood comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ObservationSource {
+    /// No observations: odometry only.
+    None,
+    /// The MSM expert: extractor → matcher → Hungarian patch scores → eq. 5.
+    Msm,
+    /// Simulated position fix around the truth (a bound, not a method).
+    Oracle,
+}
+
+/// Which matcher scores annotations against map bundles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MatcherKind {
+    /// Names, categories and house numbers (instance-level semantics).
+    TagSimilarity,
+    /// Category keys only (what a rasterized OSM map keeps).
+    Coarse,
+}
+
+/// Where annotations come from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExtractorKind {
+    /// The VLM simulator (needs simulated paths with true positions).
+    Simulated,
+    /// Stored annotations from `--annotations FILE` (JSONL), by panorama id.
+    Replay,
+}
+
+/// What to do with panoramas missing from the annotation file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MissingKind {
+    /// Stop with an error naming the panorama.
+    Error,
+    /// Treat the panorama as having no annotations.
+    Empty,
+}
+
+/// Patch-score aggregation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AggregationKind {
+    /// Σ w_i · C_ij (paper).
+    Sum,
+    /// max w_i · C_ij.
+    Max,
+    /// Σ w_i · logit C_ij.
+    LogOdds,
+}
+
+/// MSM expert options.
+#[derive(Args, Clone, Debug, Serialize)]
+pub struct MsmArgs {
+    /// Matcher.
+    #[arg(long, value_enum, default_value_t = MatcherKind::TagSimilarity)]
+    pub matcher: MatcherKind,
+    /// Hungarian matching threshold (paper §Approach Details: 0.8).
+    #[arg(long, default_value_t = DEFAULT_THRESHOLD)]
+    pub threshold: f32,
+    /// σ_l of the landmark likelihood, eq. 5 (paper: 0.4673, fit on Seattle).
+    #[arg(long, default_value_t = DEFAULT_SIGMA_L)]
+    pub sigma_l: f64,
+    /// How kept matches are combined into a patch score.
+    #[arg(long, value_enum, default_value_t = AggregationKind::Sum)]
+    pub aggregation: AggregationKind,
+}
+
+impl MsmArgs {
+    /// The expert's options.
+    pub fn options(&self) -> MsmOptions {
+        MsmOptions {
+            threshold: self.threshold,
+            sigma_l: self.sigma_l,
+            aggregation: match self.aggregation {
+                AggregationKind::Sum => Aggregation::Sum,
+                AggregationKind::Max => Aggregation::Max,
+                AggregationKind::LogOdds => Aggregation::WeightedLogOdds,
+            },
+        }
+    }
+
+    /// The matcher.
+    pub fn matcher(&self) -> Arc<dyn Matcher> {
+        match self.matcher {
+            MatcherKind::TagSimilarity => Arc::new(TagSimilarityMatcher::new()),
+            MatcherKind::Coarse => Arc::new(CoarseClassMatcher),
+        }
+    }
+}
+
+/// Extractor options (the simulator's rates default to the paper's human evaluation).
+#[derive(Args, Clone, Debug, Serialize)]
+pub struct ExtractorArgs {
+    /// Extractor.
+    #[arg(long, value_enum, default_value_t = ExtractorKind::Simulated)]
+    pub extractor: ExtractorKind,
+    /// Annotation file (JSONL) for `--extractor replay`.
+    #[arg(long)]
+    pub annotations: Option<PathBuf>,
+    /// Panoramas missing from the annotation file.
+    #[arg(long, value_enum, default_value_t = MissingKind::Error)]
+    pub missing_annotations: MissingKind,
+    /// Simulator: mean annotations per panorama (paper dataset table, Chicago: 2.5).
+    #[arg(long, default_value_t = 2.5)]
+    pub sim_mean_annotations: f64,
+    /// Simulator: share of valid annotations (paper human evaluation: 0.809).
+    #[arg(long, default_value_t = 0.809)]
+    pub sim_p_valid: f64,
+    /// Simulator: share valid with a minor tag mistake (0.046).
+    #[arg(long, default_value_t = 0.046)]
+    pub sim_p_minor: f64,
+    /// Simulator: share invalid, hallucinated or not present (0.145).
+    #[arg(long, default_value_t = 0.145)]
+    pub sim_p_invalid: f64,
+    /// Simulator: probability of noise in a read name.
+    #[arg(long, default_value_t = 0.3)]
+    pub sim_p_name_noise: f64,
+    /// Simulator: seed.
+    #[arg(long, default_value_t = 0)]
+    pub sim_seed: u64,
+}
+
+impl ExtractorArgs {
+    /// The simulator's options for patches of `patch_side_m`.
+    pub fn sim_options(&self, patch_side_m: f64) -> SimOptions {
+        SimOptions {
+            mean_annotations_per_panorama: self.sim_mean_annotations,
+            p_valid: self.sim_p_valid,
+            p_minor: self.sim_p_minor,
+            p_invalid: self.sim_p_invalid,
+            p_name_noise: self.sim_p_name_noise,
+            visibility_side_m: patch_side_m,
+            seed: self.sim_seed,
+            ..SimOptions::default()
+        }
+    }
+
+    /// The extractor.
+    pub fn build(&self, map: &Arc<LandmarkMap>, patch_side_m: f64) -> Result<Arc<dyn Extractor>> {
+        Ok(match self.extractor {
+            ExtractorKind::Simulated => Arc::new(SimulatedExtractor::new(
+                map.clone(),
+                self.sim_options(patch_side_m),
+            )?),
+            ExtractorKind::Replay => {
+                let Some(file) = &self.annotations else {
+                    bail!("--extractor replay needs --annotations FILE");
+                };
+                let missing = match self.missing_annotations {
+                    MissingKind::Error => Missing::Error,
+                    MissingKind::Empty => Missing::Empty,
+                };
+                let r = ReplayExtractor::from_file(file, missing)?;
+                eprintln!(
+                    "{}: annotations for {} panoramas ({} annotations without vocabulary tags dropped)",
+                    file.display(),
+                    r.panoramas(),
+                    r.dropped_empty()
+                );
+                Arc::new(r)
+            }
+        })
+    }
+}
+
+/// All observation options of `run`.
+#[derive(Args, Clone, Debug, Serialize)]
+pub struct ObservationArgs {
+    /// Observation source.
+    #[arg(long, value_enum, default_value_t = ObservationSource::None)]
+    pub observations: ObservationSource,
+    /// σ of the oracle's simulated position fix, metres.
+    #[arg(long, default_value_t = 50.0)]
+    pub oracle_sigma_m: f64,
+    #[command(flatten)]
+    pub msm: MsmArgs,
+    #[command(flatten)]
+    pub extractor: ExtractorArgs,
+}
+
+/// Builds the observers for a run; `index` is reused when given (it depends only on the map
+/// and the patch grid).
+pub fn build_observers(
+    obs: &ObservationArgs,
+    map: &Arc<LandmarkMap>,
+    patches: &PatchGrid,
+    grid: &CellGrid,
+    index: Option<Arc<MsmIndex>>,
+) -> Result<Option<Observers>> {
+    let cells = || Arc::new(CellPatchMap::build(grid, patches));
+    Ok(match obs.observations {
+        ObservationSource::None => None,
+        ObservationSource::Oracle => Some(Observers {
+            extractor: None,
+            experts: vec![Arc::new(OracleExpert::new(patches, obs.oracle_sigma_m)?)],
+            cells: cells(),
+            patches: patches.len(),
+        }),
+        ObservationSource::Msm => {
+            let index = index.unwrap_or_else(|| Arc::new(MsmIndex::from_map(map, patches)));
+            let expert = MsmExpert::with_index(
+                index,
+                Arc::new(map.bundles().to_vec()),
+                obs.msm.matcher(),
+                obs.msm.options(),
+            )
+            .context("configuring the MSM expert")?;
+            Some(Observers {
+                extractor: Some(obs.extractor.build(map, patches.side_m())?),
+                experts: vec![Arc::new(expert)],
+                cells: cells(),
+                patches: patches.len(),
+            })
+        }
+    })
+}

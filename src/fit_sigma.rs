@@ -1,0 +1,162 @@
+//! `loci fit-sigma`: σ of eq. 5 by half-normal maximum likelihood on labelled observations.
+
+use crate::components::{ExtractorArgs, ExtractorKind, MsmArgs};
+use crate::setup::{GridArgs, load_map};
+use anyhow::{Result, bail};
+use clap::Args;
+use loci_core::{Annotation, AnnotationSet, LatLon, Observation, Panorama, PointM};
+use loci_eval::RoadGraph;
+use loci_expert_msm::{MsmExpert, sigma::fit_sigma};
+use rand::SeedableRng;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::sync::Arc;
+
+#[derive(Args)]
+pub struct FitSigmaArgs {
+    /// Map file.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// With the simulator: number of observations at random road positions.
+    #[arg(long, default_value_t = 2000)]
+    pub simulate: usize,
+    /// Seed of the simulated positions.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub msm: MsmArgs,
+    /// Labelled observations: `--extractor replay --annotations FILE` uses the records'
+    /// `lat_deg`/`lon_deg` as the truth; `--extractor simulated` simulates at road positions.
+    #[command(flatten)]
+    pub extractor: ExtractorArgs,
+    #[command(flatten)]
+    pub grid: GridArgs,
+}
+
+#[derive(Serialize)]
+struct FitOutput {
+    matcher: String,
+    observations: usize,
+    informative: usize,
+    true_patch_scored_zero: usize,
+    sigma_l: f64,
+    sigma_l_excluding_zero: f64,
+}
+
+pub fn run(args: FitSigmaArgs) -> Result<()> {
+    let map = Arc::new(load_map(&args.map)?);
+    let patches = args.grid.patches(&map)?;
+    let expert = MsmExpert::new(&map, &patches, args.msm.matcher(), args.msm.options())?;
+    // (panorama, position in the map frame, annotations)
+    let labelled: Vec<(String, PointM, Vec<Annotation>)> = match args.extractor.extractor {
+        ExtractorKind::Replay => {
+            let Some(file) = &args.extractor.annotations else {
+                bail!("--extractor replay needs --annotations FILE");
+            };
+            let set = AnnotationSet::read(file)?;
+            set.all
+                .iter()
+                .filter_map(|r| {
+                    let (lat, lon) = (r.lat_deg?, r.lon_deg?);
+                    let (anns, _) = r.pruned_annotations();
+                    Some((
+                        r.panorama_id.clone(),
+                        map.frame().to_local(LatLon::new(lat, lon)),
+                        anns,
+                    ))
+                })
+                .collect()
+        }
+        ExtractorKind::Simulated => {
+            let graph = RoadGraph::from_map(&map, &map.extent_m());
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+            let points = graph.sample_points(args.simulate, &mut rng);
+            if points.is_empty() {
+                bail!(
+                    "{}: the map has no roads to place simulated observations on",
+                    args.map.display()
+                );
+            }
+            let extractor = args.extractor.build(&map, patches.side_m())?;
+            points
+                .par_iter()
+                .enumerate()
+                .map(|(i, &p)| {
+                    let pano = Panorama {
+                        id: format!("calibration-{i}"),
+                        true_position_m: Some(p),
+                        ..Default::default()
+                    };
+                    Ok((pano.id.clone(), p, extractor.extract(&pano)?))
+                })
+                .collect::<Result<_, loci_core::ComponentError>>()?
+        }
+    };
+    if labelled.is_empty() {
+        bail!("no labelled observations (annotation records need lat_deg and lon_deg)");
+    }
+    let bar = crate::progress::bar(labelled.len() as u64, "scoring");
+    let residuals: Vec<Option<f64>> = labelled
+        .par_iter()
+        .map(|(id, at, anns)| {
+            let pano = Panorama {
+                id: id.clone(),
+                ..Default::default()
+            };
+            let scores = expert.patch_scores(&Observation {
+                panorama: &pano,
+                annotations: anns,
+            });
+            bar.inc(1);
+            let scores = scores?;
+            let max = scores.max();
+            if max <= 0.0 {
+                return Ok(None);
+            }
+            // The true patch: the nearest centre among the patches containing the position.
+            let truth = patches.containing(*at).into_iter().min_by(|&a, &b| {
+                let da = (patches.centres()[a as usize] - at).norm();
+                let db = (patches.centres()[b as usize] - at).norm();
+                da.total_cmp(&db)
+            });
+            Ok(truth.map(|p| 1.0 - f64::from(scores.get(p) / max)))
+        })
+        .collect::<Result<_, loci_core::ComponentError>>()?;
+    bar.finish_and_clear();
+    let r: Vec<f64> = residuals.iter().flatten().copied().collect();
+    let Some(fit) = fit_sigma(&r) else {
+        bail!(
+            "no informative observation: no patch scored above 0 for any of {}",
+            labelled.len()
+        );
+    };
+    let out = FitOutput {
+        matcher: expert.matcher_name().to_owned(),
+        observations: labelled.len(),
+        informative: fit.n_all,
+        true_patch_scored_zero: fit.n_all - fit.n_nonzero,
+        sigma_l: fit.sigma_all,
+        sigma_l_excluding_zero: fit.sigma_excluding_zero,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!(
+            "{} observations, {} informative ({} with the true patch at score 0), matcher {}",
+            out.observations, out.informative, out.true_patch_scored_zero, out.matcher
+        );
+        println!(
+            "sigma_l = {:.4} (all informative observations)",
+            out.sigma_l
+        );
+        println!(
+            "sigma_l = {:.4} (excluding true patches that scored 0, the paper's choice)",
+            out.sigma_l_excluding_zero
+        );
+    }
+    Ok(())
+}

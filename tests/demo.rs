@@ -1,0 +1,88 @@
+//! The paper's key ablation on the bundled Helsinki extract, end to end through the binary:
+//! instance-level semantics (`loci`) must converge clearly faster than coarse classes
+//! (`coarse`) and than odometry alone.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Command;
+
+#[test]
+fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args([
+            "demo",
+            "--paths",
+            "12",
+            "--length-m",
+            "1500",
+            "--seed",
+            "1",
+            "--out",
+        ])
+        .arg(dir.path())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("EDC100"), "{stdout}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
+            .unwrap();
+    let edc = |m: &str, k: &str| s["methods"][m][k]["mean"].as_f64().unwrap();
+    let (loci, coarse, odo) = (
+        edc("loci", "edc_100_m"),
+        edc("coarse", "edc_100_m"),
+        edc("odometry", "edc_100_m"),
+    );
+    // Seeds 1–3 gave loci/coarse ratios of 0.44–0.50 when this test was written.
+    assert!(
+        loci < 0.75 * coarse,
+        "EDC100 loci {loci} vs coarse {coarse}"
+    );
+    assert!(loci < 0.1 * odo, "EDC100 loci {loci} vs odometry {odo}");
+    assert!(edc("loci", "edc_50_m") < edc("coarse", "edc_50_m"));
+    assert!(edc("loci", "final_error_m") < 0.2 * edc("odometry", "final_error_m"));
+    // The documented shape of summary.json.
+    for m in ["loci", "coarse", "odometry"] {
+        assert!(s["methods"][m]["edc_100_m"]["ci95"].is_number());
+        let curve = s["methods"][m]["mass_100_by_distance"].as_array().unwrap();
+        assert_eq!(curve.len(), s["distance_m"].as_array().unwrap().len());
+    }
+    assert_eq!(s["map"]["landmarks"], 9033);
+    assert_eq!(s["config"]["paths"], 12);
+    for f in [
+        "loci/paths.csv",
+        "coarse/steps.csv",
+        "odometry/summary.json",
+        "mass_within_100m.svg",
+    ] {
+        assert!(dir.path().join(f).exists(), "{f}");
+    }
+}
+
+#[test]
+fn demo_on_a_city_without_landmarks_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args([
+            "demo",
+            "--map",
+            "osm/tests/fixtures/no-landmarks.osm.pbf",
+            "--out",
+        ])
+        .arg(dir.path())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("no-landmarks.osm.pbf") && err.contains("no landmarks in region"),
+        "{err}"
+    );
+}
