@@ -14,6 +14,7 @@ mod paths_cmd;
 mod progress;
 mod run_cmd;
 mod setup;
+mod simulate_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -37,6 +38,8 @@ enum Command {
     /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
     /// `loci`, `coarse` and `odometry` side by side.
     Demo(demo::DemoArgs),
+    /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
+    Simulate(simulate_cmd::SimulateArgs),
     /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
     FitSigma(fit_sigma::FitSigmaArgs),
     /// Benchmarks.
@@ -52,6 +55,7 @@ fn main() -> std::process::ExitCode {
         Command::Run(a) => run_cmd::run(a),
         Command::Demo(a) => demo::run(a),
         Command::FitSigma(a) => fit_sigma::run(a),
+        Command::Simulate(a) => simulate_cmd::run(a),
         Command::Bench(c) => bench::run(c),
     };
     match result {

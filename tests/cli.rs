@@ -231,3 +231,102 @@ fn bad_maps_trajectories_and_paths_fail_cleanly() {
     );
     assert!(!run_out.exists());
 }
+
+/// The simulator's annotations written to the annotation format and replayed give exactly
+/// the metrics of the simulator run; a panorama missing from the file is an error unless
+/// `--missing-annotations empty`.
+#[test]
+fn simulated_annotations_replay_identically_and_missing_ones_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_owned();
+    let (map, paths, ann, gap_file) = (p("h.lmap"), p("p.json"), p("ann.jsonl"), p("gap.jsonl"));
+    let (sim_out, replay_out, gap_out) = (p("sim"), p("replay"), p("gap"));
+    ok(&["map", "build", s(&pbf()), "-o", &map]);
+    ok(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &paths,
+        "--count",
+        "3",
+        "--length-m",
+        "600",
+    ]);
+    ok(&["simulate", "--map", &map, "--paths", &paths, "-o", &ann]);
+    let run = |out: &str, extra: &[&str]| {
+        let mut a = vec![
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "--observations",
+            "msm",
+            "-o",
+            out,
+        ];
+        a.extend_from_slice(extra);
+        loci(&a)
+    };
+    assert!(run(&sim_out, &[]).status.success());
+    assert!(
+        run(
+            &replay_out,
+            &["--extractor", "replay", "--annotations", &ann]
+        )
+        .status
+        .success()
+    );
+    let read = |d: &str| std::fs::read_to_string(Path::new(d).join("steps.csv")).unwrap();
+    assert_eq!(read(&sim_out), read(&replay_out));
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&sim_out).join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(summary["config"]["observed_steps"].as_u64().unwrap() > 100);
+
+    // Drop the first record: its panorama is now missing.
+    let text = std::fs::read_to_string(&ann).unwrap();
+    let rest: String = text.lines().skip(1).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&gap_file, rest).unwrap();
+    let out = run(
+        &gap_out,
+        &["--extractor", "replay", "--annotations", &gap_file],
+    );
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("gap.jsonl") && err.contains("path0-step0"),
+        "{err}"
+    );
+    let out = run(
+        &gap_out,
+        &[
+            "--extractor",
+            "replay",
+            "--annotations",
+            &gap_file,
+            "--missing-annotations",
+            "empty",
+        ],
+    );
+    assert!(out.status.success());
+
+    // σ fitting on the labelled file prints both fits.
+    let out = ok(&[
+        "fit-sigma",
+        "--map",
+        &map,
+        "--extractor",
+        "replay",
+        "--annotations",
+        &ann,
+        "--json",
+    ]);
+    let fit: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    let all = fit["sigma_l"].as_f64().unwrap();
+    let nz = fit["sigma_l_excluding_zero"].as_f64().unwrap();
+    assert!(nz > 0.0 && nz < all && all < 1.0, "{fit}");
+}
