@@ -353,12 +353,18 @@ pub fn write_curves_svg(
         s += &format!(
             "<polyline points=\"{line}\" fill=\"none\" stroke=\"{colour}\" stroke-width=\"2\"/>\n"
         );
-        let ly = mt + 14.0 + 18.0 * r as f64;
+        // Legend in the lower right, where converging curves leave room.
+        let (lx, ly) = (
+            w - mr - 270.0,
+            h - mb - 16.0 - 18.0 * (series.len() - 1 - r) as f64,
+        );
         s += &format!(
-            "<line x1=\"{}\" x2=\"{}\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"{colour}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">{}</text>\n",
-            ml + 10.0,
-            ml + 34.0,
-            ml + 40.0,
+            "<rect x=\"{}\" y=\"{}\" width=\"262\" height=\"18\" fill=\"white\" fill-opacity=\"0.85\"/><line x1=\"{}\" x2=\"{}\" y1=\"{ly}\" y2=\"{ly}\" stroke=\"{colour}\" stroke-width=\"2\"/><text x=\"{}\" y=\"{}\">{}</text>\n",
+            lx - 4.0,
+            ly - 10.0,
+            lx,
+            lx + 24.0,
+            lx + 30.0,
             ly + 4.0,
             xml_escape(&sr.label)
         );

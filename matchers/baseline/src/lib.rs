@@ -340,7 +340,7 @@ mod tests {
         assert_eq!(coarse_score(&b(&[("name", "A")]), &cafe_a), 0.0);
         let m = CoarseClassMatcher;
         let mut out = vec![0.0; 2];
-        m.score(&[cafe_a.clone()], &[cafe_b, bar], &mut out)
+        m.score(std::slice::from_ref(&cafe_a), &[cafe_b, bar], &mut out)
             .unwrap();
         assert_eq!(out, vec![1.0, 0.0]);
         assert!(m.score(&[cafe_a], &[], &mut out).is_err());
