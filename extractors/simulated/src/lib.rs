@@ -136,6 +136,32 @@ pub fn selection_weight(b: &TagBundle, n: usize) -> f64 {
     base / (1.0 + n as f64).log2()
 }
 
+/// What a VLM reports of a landmark's tags (see the crate docs): category tags and the name
+/// always (the name with noise at `p_name_noise`), the house number at
+/// `p_keep_housenumber`, every other tag at `p_keep_other_tag`. Minor tag mistakes are
+/// applied separately ([`noise::minor_mistake`]).
+pub fn report(b: &TagBundle, opts: &SimOptions, rng: &mut impl Rng) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for (k, v) in b.iter() {
+        let keep = if is_category_key(k) || k == "name" {
+            true
+        } else if k == "addr:housenumber" {
+            rng.random::<f64>() < opts.p_keep_housenumber
+        } else {
+            rng.random::<f64>() < opts.p_keep_other_tag
+        };
+        if keep {
+            let v = if k == "name" && rng.random::<f64>() < opts.p_name_noise {
+                noise::noisy_name(v, rng)
+            } else {
+                v.to_owned()
+            };
+            out.push((k.to_owned(), v));
+        }
+    }
+    out
+}
+
 /// The simulator (see the crate docs).
 pub struct SimulatedExtractor {
     map: Arc<LandmarkMap>,
@@ -225,30 +251,6 @@ impl SimulatedExtractor {
         ChaCha8Rng::seed_from_u64(h)
     }
 
-    /// What the VLM reports of landmark `l`'s tags (see the crate docs).
-    fn reported_tags(&self, l: usize, rng: &mut ChaCha8Rng) -> Vec<(String, String)> {
-        let b = self.map.bundle_of(&self.map.landmarks()[l]);
-        let mut out = Vec::new();
-        for (k, v) in b.iter() {
-            let keep = if is_category_key(k) || k == "name" {
-                true
-            } else if k == "addr:housenumber" {
-                rng.random::<f64>() < self.opts.p_keep_housenumber
-            } else {
-                rng.random::<f64>() < self.opts.p_keep_other_tag
-            };
-            if keep {
-                let v = if k == "name" && rng.random::<f64>() < self.opts.p_name_noise {
-                    noise::noisy_name(v, rng)
-                } else {
-                    v.to_owned()
-                };
-                out.push((k.to_owned(), v));
-            }
-        }
-        out
-    }
-
     fn sample_elsewhere(&self, visible: &HashSet<u32>, rng: &mut ChaCha8Rng) -> Option<usize> {
         let total = *self.cumulative.last()?;
         if total <= 0.0 {
@@ -324,7 +326,8 @@ impl Extractor for SimulatedExtractor {
                 let (l, _) = pool.swap_remove(idx);
                 (l as usize, u < self.opts.p_invalid + self.opts.p_minor)
             };
-            let mut tags = self.reported_tags(landmark, &mut rng);
+            let b = self.map.bundle_of(&self.map.landmarks()[landmark]);
+            let mut tags = report(b, &self.opts, &mut rng);
             if minor {
                 noise::minor_mistake(&mut tags, &mut rng);
             }
