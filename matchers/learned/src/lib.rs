@@ -11,4 +11,5 @@ pub mod encoder;
 pub mod features;
 pub mod generate;
 pub mod metrics;
+pub mod model;
 pub mod pairs;
