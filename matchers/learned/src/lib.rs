@@ -13,3 +13,4 @@ pub mod generate;
 pub mod metrics;
 pub mod model;
 pub mod pairs;
+pub mod train;

@@ -9,7 +9,7 @@
 //! Weights are initialised from a seeded ChaCha stream (candle's CPU generator cannot be
 //! seeded), so training is reproducible.
 
-use crate::encoder::{CachedEncoder, EncoderError};
+use crate::encoder::{CachedEncoder, EncoderError, ValueEncoder};
 use crate::features::{CROSS_FEATURES, cross_features};
 use candle_core::{D, DType, Device, Tensor, Var};
 use candle_nn::{Module, ModuleT, VarBuilder, VarMap};
@@ -178,14 +178,18 @@ impl EncodedPair {
     }
 }
 
-/// Padded tensors of one side of a batch.
-struct Side {
+/// Padded tensors of one side of a batch: key indices [n, t], value embeddings
+/// [n, t, D], mask [n, t].
+pub struct Side {
     keys: Tensor,
     values: Tensor,
     mask: Tensor,
 }
 
-fn side(bundles: &[&EncodedBundle], dev: &Device) -> Result<Side, ModelError> {
+/// A side from encoded bundles whose values are rows of `table` ([rows, D]).
+pub fn side(bundles: &[&EncodedBundle], table: &Tensor) -> Result<Side, ModelError> {
+    let dev = table.device();
+    let dim = table.dim(1)?;
     let n = bundles.len();
     let t = bundles
         .iter()
@@ -202,9 +206,38 @@ fn side(bundles: &[&EncodedBundle], dev: &Device) -> Result<Side, ModelError> {
             mask[i * t + j] = 1.0;
         }
     }
+    let values = Tensor::from_vec(values, n * t, dev)?;
     Ok(Side {
         keys: Tensor::from_vec(keys, (n, t), dev)?,
-        values: Tensor::from_vec(values, (n, t), dev)?,
+        values: table.index_select(&values, 0)?.reshape((n, t, dim))?,
+        mask: Tensor::from_vec(mask, (n, t), dev)?,
+    })
+}
+
+/// A side straight from tag bundles, values embedded with `enc` (no shared table).
+pub fn side_of_bundles(
+    bundles: &[&TagBundle],
+    enc: &CachedEncoder,
+    dev: &Device,
+) -> Result<Side, ModelError> {
+    let dim = enc.dim();
+    let n = bundles.len();
+    let t = bundles.iter().map(|b| b.len()).max().unwrap_or(0).max(1);
+    let (mut keys, mut values, mut mask) = (
+        vec![0u32; n * t],
+        vec![0f32; n * t * dim],
+        vec![0f32; n * t],
+    );
+    for (i, b) in bundles.iter().enumerate() {
+        for (j, tag) in b.tags().iter().enumerate() {
+            keys[i * t + j] = u32::from(tag.key_index);
+            values[(i * t + j) * dim..(i * t + j + 1) * dim].copy_from_slice(&enc.get(&tag.value)?);
+            mask[i * t + j] = 1.0;
+        }
+    }
+    Ok(Side {
+        keys: Tensor::from_vec(keys, (n, t), dev)?,
+        values: Tensor::from_vec(values, (n, t, dim), dev)?,
         mask: Tensor::from_vec(mask, (n, t), dev)?,
     })
 }
@@ -291,34 +324,10 @@ impl Classifier {
         &self.dims
     }
 
-    /// Copies the BatchNorm running statistics into `varmap` (candle keeps them in
-    /// variables of their own), so that saving the map saves them.
-    pub fn sync_running_stats(&self, varmap: &VarMap) -> Result<(), ModelError> {
-        let data = varmap
-            .data()
-            .lock()
-            .map_err(|e| ModelError::Store(e.to_string()))?;
-        for (name, t) in [
-            ("bn.running_mean", self.bn.running_mean()),
-            ("bn.running_var", self.bn.running_var()),
-        ] {
-            let v = data
-                .get(name)
-                .ok_or_else(|| ModelError::Store(format!("missing variable {name}")))?;
-            v.set(t)?;
-        }
-        Ok(())
-    }
-
     /// Pooled descriptors [n, 128] of one side.
-    fn encode_side(&self, s: &Side, table: &Tensor) -> Result<Tensor, ModelError> {
-        let (n, t) = s.keys.dims2()?;
+    pub fn encode_side(&self, s: &Side) -> Result<Tensor, ModelError> {
         let keys = self.key_emb.forward(&s.keys)?; // [n, t, 32]
-        let vals =
-            table
-                .index_select(&s.values.flatten_all()?, 0)?
-                .reshape((n, t, self.dims.value_in))?;
-        let vals = self.value_proj.forward(&vals)?; // [n, t, 128]
+        let vals = self.value_proj.forward(&s.values)?; // [n, t, 128]
         let x = Tensor::cat(&[keys, vals], D::Minus1)?;
         let x = self.tag2.forward(&self.tag1.forward(&x)?.relu()?)?; // [n, t, 64]
         let mask = s.mask.unsqueeze(D::Minus1)?; // [n, t, 1]
@@ -347,11 +356,24 @@ impl Classifier {
         let dev = table.device();
         let pano: Vec<&EncodedBundle> = pairs.iter().map(|p| &p.pano).collect();
         let map: Vec<&EncodedBundle> = pairs.iter().map(|p| &p.map).collect();
-        let p = self.encode_side(&side(&pano, dev)?, table)?;
-        let o = self.encode_side(&side(&map, dev)?, table)?;
+        let p = self.encode_side(&side(&pano, table)?)?;
+        let o = self.encode_side(&side(&map, table)?)?;
         let cross: Vec<f32> = pairs.iter().flat_map(|p| p.cross).collect();
         let cross = Tensor::from_vec(cross, (pairs.len(), CROSS_FEATURES), dev)?;
-        let po = (&p * &o)?;
+        self.head(&p, &o, &cross, train, dropout_mask)
+    }
+
+    /// The head on pooled descriptors p, o [n, 128] and cross features [n, 4]: logits [n].
+    pub fn head(
+        &self,
+        p: &Tensor,
+        o: &Tensor,
+        cross: &Tensor,
+        train: bool,
+        dropout_mask: Option<&Tensor>,
+    ) -> Result<Tensor, ModelError> {
+        let po = (p * o)?;
+        let (p, o, cross) = (p.clone(), o.clone(), cross.clone());
         let x = Tensor::cat(&[p, o, po, cross], D::Minus1)?;
         let h = self.head1.forward(&x)?;
         let h = self.bn.forward_t(&h, train)?.relu()?;
@@ -441,9 +463,9 @@ mod tests {
         let batched = l.to_vec1::<f32>().unwrap()[0];
         assert!((alone - batched).abs() < 1e-5, "{alone} vs {batched}");
         // An empty bundle pools to zeros.
-        let s = side(&[&empty.pano], &dev).unwrap();
+        let s = side(&[&empty.pano], &t).unwrap();
         let pooled = model
-            .encode_side(&s, &t)
+            .encode_side(&s)
             .unwrap()
             .flatten_all()
             .unwrap()
