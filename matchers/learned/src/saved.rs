@@ -1,0 +1,395 @@
+//! Saved models: weights as safetensors plus a JSON header beside them (same stem,
+//! `.json`): format and version, the key vocabulary, the layer widths, the value encoder's
+//! id and width, the training configuration and the per-epoch metrics. Loading checks the
+//! header against the encoder in use; a model trained with another encoder is an error.
+//!
+//! [`LearnedMatcher`] is the classifier as a [`Matcher`].
+
+use crate::encoder::{CachedEncoder, ValueEncoder};
+use crate::features::{CROSS_FEATURES, cross_features};
+use crate::model::{Classifier, Dims, ModelError, init_vars, side_of_bundles};
+use crate::train::{EpochLog, TrainConfig, Trained};
+use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
+use loci_core::tags::VOCABULARY;
+use loci_core::{ComponentError, Matcher, TagBundle};
+use rand::SeedableRng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Registry name of the learned matcher.
+pub const NAME: &str = "learned";
+/// Format name in the header.
+pub const MODEL_FORMAT: &str = "loci-matcher";
+/// Header version.
+pub const MODEL_VERSION: u32 = 1;
+
+/// The value encoder a model was trained with.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EncoderInfo {
+    /// Encoder id.
+    pub id: String,
+    /// Embedding width.
+    pub dim: usize,
+}
+
+/// The JSON header of a saved model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ModelHeader {
+    /// [`MODEL_FORMAT`].
+    pub format: String,
+    /// [`MODEL_VERSION`].
+    pub version: u32,
+    /// The key vocabulary, in index order.
+    pub vocabulary: Vec<String>,
+    /// Layer widths.
+    pub dims: Dims,
+    /// Trainable parameters.
+    pub parameters: usize,
+    /// The value encoder.
+    pub encoder: EncoderInfo,
+    /// Training configuration.
+    pub training: TrainConfig,
+    /// Per-epoch metrics.
+    pub epochs: Vec<EpochLog>,
+    /// The epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Free-form description of the training data.
+    pub data: String,
+}
+
+/// Errors saving or loading models.
+#[derive(Debug, thiserror::Error)]
+pub enum SavedModelError {
+    /// A file could not be read or written.
+    #[error("{}: {message}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The model does not fit the encoder in use.
+    #[error("{}: model was trained with value encoder `{trained}` (width {trained_dim}) but `{given}` (width {given_dim}) is in use", path.display())]
+    EncoderMismatch {
+        /// The header file.
+        path: PathBuf,
+        /// Encoder id in the header.
+        trained: String,
+        /// Its width.
+        trained_dim: usize,
+        /// Encoder id in use.
+        given: String,
+        /// Its width.
+        given_dim: usize,
+    },
+    /// A model error.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+/// The header path of a weights path (`model.safetensors` → `model.json`).
+pub fn header_path(weights: &Path) -> PathBuf {
+    weights.with_extension("json")
+}
+
+/// Saves a trained model: weights to `weights`, the header beside it; both atomically.
+pub fn save(
+    trained: &Trained,
+    encoder: &dyn ValueEncoder,
+    training: &TrainConfig,
+    data: &str,
+    weights: &Path,
+) -> Result<ModelHeader, SavedModelError> {
+    let file_err = |path: &Path, e: &dyn std::fmt::Display| SavedModelError::File {
+        path: path.to_owned(),
+        message: e.to_string(),
+    };
+    let dims = *trained.model.dims();
+    let header = ModelHeader {
+        format: MODEL_FORMAT.into(),
+        version: MODEL_VERSION,
+        vocabulary: VOCABULARY.iter().map(|s| s.to_string()).collect(),
+        dims,
+        parameters: dims.parameters(),
+        encoder: EncoderInfo {
+            id: encoder.id().to_owned(),
+            dim: encoder.dim(),
+        },
+        training: training.clone(),
+        epochs: trained.epochs.clone(),
+        best_epoch: trained.best_epoch,
+        data: data.to_owned(),
+    };
+    // candle writes the file itself: write to a temporary name, then rename.
+    let dir = weights
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = dir.join(format!(
+        ".loci-tmp-{}",
+        weights
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    ));
+    trained.varmap.save(&tmp).map_err(|e| file_err(&tmp, &e))?;
+    std::fs::rename(&tmp, weights).map_err(|e| file_err(weights, &e))?;
+    let hp = header_path(weights);
+    loci_core::io::write_atomically(&hp, |w| {
+        serde_json::to_writer_pretty(&mut *w, &header).map_err(std::io::Error::other)?;
+        w.write_all(b"\n")
+    })
+    .map_err(|e| file_err(&hp, &e))?;
+    Ok(header)
+}
+
+/// A loaded model.
+pub struct LoadedModel {
+    /// The header.
+    pub header: ModelHeader,
+    /// The classifier.
+    pub model: Classifier,
+    /// Its variables (kept alive with the modules).
+    pub varmap: VarMap,
+}
+
+/// Loads `weights` and its header, checking the header against `encoder`.
+pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, SavedModelError> {
+    let hp = header_path(weights);
+    let file_err = |path: &Path, message: String| SavedModelError::File {
+        path: path.to_owned(),
+        message,
+    };
+    let text = std::fs::read_to_string(&hp).map_err(|e| file_err(&hp, e.to_string()))?;
+    let header: ModelHeader = serde_json::from_str(&text)
+        .map_err(|e| file_err(&hp, format!("not a model header: {e}")))?;
+    if header.format != MODEL_FORMAT || header.version != MODEL_VERSION {
+        return Err(file_err(
+            &hp,
+            format!(
+                "format {:?} version {} (this build reads {MODEL_FORMAT} v{MODEL_VERSION})",
+                header.format, header.version
+            ),
+        ));
+    }
+    if header
+        .vocabulary
+        .iter()
+        .map(String::as_str)
+        .ne(VOCABULARY.iter().copied())
+    {
+        return Err(file_err(
+            &hp,
+            "the model's key vocabulary differs from this build's".into(),
+        ));
+    }
+    if header.encoder.id != encoder.id() || header.encoder.dim != encoder.dim() {
+        return Err(SavedModelError::EncoderMismatch {
+            path: hp,
+            trained: header.encoder.id.clone(),
+            trained_dim: header.encoder.dim,
+            given: encoder.id().to_owned(),
+            given_dim: encoder.dim(),
+        });
+    }
+    let dev = Device::Cpu;
+    let mut varmap = VarMap::new();
+    init_vars(
+        &varmap,
+        &header.dims,
+        &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        &dev,
+    )?;
+    varmap
+        .load(weights)
+        .map_err(|e| file_err(weights, format!("cannot read weights: {e}")))?;
+    let model = Classifier::new(&varmap, header.dims, &dev)?;
+    Ok(LoadedModel {
+        header,
+        model,
+        varmap,
+    })
+}
+
+/// The learned classifier as a [`Matcher`]: each side's bundles are encoded once per call,
+/// then the head runs on every annotation × bundle combination in batches.
+pub struct LearnedMatcher {
+    loaded: LoadedModel,
+    encoder: CachedEncoder,
+}
+
+impl LearnedMatcher {
+    /// A matcher from a loaded model and the encoder it was trained with.
+    pub fn new(loaded: LoadedModel, encoder: Arc<dyn ValueEncoder>) -> LearnedMatcher {
+        LearnedMatcher {
+            loaded,
+            encoder: CachedEncoder::new(encoder),
+        }
+    }
+
+    /// The model header.
+    pub fn header(&self) -> &ModelHeader {
+        &self.loaded.header
+    }
+
+    fn score_inner(
+        &self,
+        annotations: &[TagBundle],
+        bundles: &[TagBundle],
+        out: &mut [f32],
+    ) -> Result<(), ModelError> {
+        let dev = Device::Cpu;
+        let model = &self.loaded.model;
+        let a_refs: Vec<&TagBundle> = annotations.iter().collect();
+        let p = model.encode_side(&side_of_bundles(&a_refs, &self.encoder, &dev)?)?; // [K, 128]
+        const CHUNK: usize = 2048;
+        for (c, chunk) in bundles.chunks(CHUNK).enumerate() {
+            let b_refs: Vec<&TagBundle> = chunk.iter().collect();
+            let o = model.encode_side(&side_of_bundles(&b_refs, &self.encoder, &dev)?)?; // [n, 128]
+            let n = chunk.len();
+            for (i, a) in annotations.iter().enumerate() {
+                let mut cross = Vec::with_capacity(n * CROSS_FEATURES);
+                for b in chunk {
+                    cross.extend(cross_features(a, b, &self.encoder)?);
+                }
+                let cross = Tensor::from_vec(cross, (n, CROSS_FEATURES), &dev)?;
+                let pi = p.narrow(0, i, 1)?.broadcast_as(o.shape())?.contiguous()?;
+                let l = model.head(&pi, &o, &cross, false, None)?;
+                let probs = candle_nn::ops::sigmoid(&l)?.to_vec1::<f32>()?;
+                let row = i * bundles.len() + c * CHUNK;
+                out[row..row + n].copy_from_slice(&probs);
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Matcher for LearnedMatcher {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    fn score(
+        &self,
+        annotations: &[TagBundle],
+        bundles: &[TagBundle],
+        scores: &mut [f32],
+    ) -> Result<(), ComponentError> {
+        if scores.len() != annotations.len() * bundles.len() {
+            return Err(ComponentError::new(
+                NAME,
+                format!(
+                    "score buffer has {} entries, expected {} × {}",
+                    scores.len(),
+                    annotations.len(),
+                    bundles.len()
+                ),
+            ));
+        }
+        if annotations.is_empty() || bundles.is_empty() {
+            return Ok(());
+        }
+        self.score_inner(annotations, bundles, scores)
+            .map_err(|e| ComponentError::new(NAME, e.to_string()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::encoder::HashedNgramEncoder;
+    use crate::generate::{GenOptions, generate_pairs};
+    use crate::model::ValueTable;
+    use crate::train::{encode_pairs, predict, train};
+
+    #[test]
+    fn save_load_round_trip_encoder_check_and_matcher_agreement() {
+        let map = crate::testutil::town();
+        let records = generate_pairs(
+            &map,
+            &GenOptions {
+                positives: 300,
+                seed: 4,
+                ..Default::default()
+            },
+        );
+        let enc: Arc<dyn ValueEncoder> = Arc::new(HashedNgramEncoder::new(32));
+        let cached = CachedEncoder::new(enc.clone());
+        let mut table = ValueTable::new(32);
+        let data = encode_pairs(&records, &mut table, &cached).unwrap();
+        let cfg = TrainConfig {
+            epochs: 2,
+            batch_size: 128,
+            seed: 1,
+            ..Default::default()
+        };
+        let trained = train(
+            &data,
+            None,
+            &table,
+            Dims::paper(32),
+            &cfg,
+            &|| {},
+            &mut |_| {},
+        )
+        .unwrap();
+        let table_t = table.tensor(&Device::Cpu).unwrap();
+        let want = predict(&trained.model, &data, &table_t).unwrap();
+
+        let dir = tempfile::tempdir().unwrap();
+        let w = dir.path().join("m.safetensors");
+        save(&trained, enc.as_ref(), &cfg, "town", &w).unwrap();
+        let loaded = load(&w, enc.as_ref()).unwrap();
+        assert_eq!(loaded.header.encoder.id, "hashed-ngrams-v1-32");
+        let got = predict(&loaded.model, &data, &table_t).unwrap();
+        for (a, b) in want.iter().zip(&got) {
+            assert!((a - b).abs() < 1e-6);
+        }
+        // The matcher path (each side encoded once, head on all combinations) agrees with
+        // the per-pair forward pass.
+        let m = LearnedMatcher::new(loaded, enc.clone());
+        let bundle = |t: &std::collections::BTreeMap<String, String>| TagBundle::pruned(t.iter());
+        let anns: Vec<TagBundle> = records
+            .iter()
+            .take(3)
+            .map(|r| bundle(&r.pano_tags))
+            .collect();
+        let maps: Vec<TagBundle> = records
+            .iter()
+            .take(40)
+            .map(|r| bundle(&r.map_tags))
+            .collect();
+        let mut scores = vec![0.0; 3 * 40];
+        m.score(&anns, &maps, &mut scores).unwrap();
+        let mut t2 = ValueTable::new(32);
+        for (i, a) in anns.iter().enumerate() {
+            for (j, b) in maps.iter().enumerate() {
+                let pair = crate::model::EncodedPair::new(a, b, &mut t2, &cached).unwrap();
+                let tt = t2.tensor(&Device::Cpu).unwrap();
+                let p = m.loaded.model.probabilities(&[pair], &tt, 1).unwrap()[0];
+                assert!(
+                    (p - scores[i * 40 + j]).abs() < 1e-5,
+                    "{p} vs {}",
+                    scores[i * 40 + j]
+                );
+            }
+        }
+
+        // Another encoder: a clear error. A truncated weights file: a clear error.
+        let other = HashedNgramEncoder::new(64);
+        let err = load(&w, &other).err().unwrap().to_string();
+        assert!(
+            err.contains("hashed-ngrams-v1-32") && err.contains("hashed-ngrams-v1-64"),
+            "{err}"
+        );
+        let bytes = std::fs::read(&w).unwrap();
+        std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
+        let err = load(&w, enc.as_ref()).err().unwrap().to_string();
+        assert!(
+            err.contains("m.safetensors") && err.contains("cannot read weights"),
+            "{err}"
+        );
+    }
+}
