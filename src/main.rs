@@ -10,6 +10,7 @@ mod components;
 mod demo;
 mod fit_sigma;
 mod map_cmd;
+mod matcher_cmd;
 mod paths_cmd;
 mod progress;
 mod run_cmd;
@@ -31,6 +32,9 @@ enum Command {
     /// Build or inspect landmark maps.
     #[command(subcommand)]
     Map(map_cmd::MapCommand),
+    /// The learned correspondence classifier: generate pairs, train, evaluate.
+    #[command(subcommand)]
+    Matcher(matcher_cmd::MatcherCommand),
     /// Make evaluation paths (random walks on the road graph, or trajectory windows).
     Paths(paths_cmd::PathsArgs),
     /// Run the filter over a path set and write the metrics.
@@ -51,6 +55,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => map_cmd::run(c),
+        Command::Matcher(c) => matcher_cmd::run(c),
         Command::Paths(a) => paths_cmd::run(a),
         Command::Run(a) => run_cmd::run(a),
         Command::Demo(a) => demo::run(a),

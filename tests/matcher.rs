@@ -1,0 +1,137 @@
+//! `loci matcher pairs|train|eval` end to end on the Helsinki extract, small settings.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::{Command, Output};
+
+fn loci(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = loci(args);
+    assert!(
+        out.status.success(),
+        "loci {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+#[test]
+fn pairs_train_eval_and_their_bad_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).to_str().unwrap().to_owned();
+    let (map, tr, va, model, scores) = (
+        p("h.lmap"),
+        p("tr.jsonl"),
+        p("va.jsonl"),
+        p("m.safetensors"),
+        p("s.csv"),
+    );
+    ok(&["map", "build", "data/helsinki.osm.pbf", "-o", &map]);
+    ok(&[
+        "matcher",
+        "pairs",
+        "--map",
+        &map,
+        "-o",
+        &tr,
+        "--val-output",
+        &va,
+        "--positives",
+        "600",
+    ]);
+    let out = ok(&[
+        "matcher",
+        "train",
+        "--train",
+        &tr,
+        "--val",
+        &va,
+        "-o",
+        &model,
+        "--epochs",
+        "3",
+        "--batch-size",
+        "256",
+        "--lr",
+        "0.003",
+    ]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        log.contains("epoch  3:") && log.contains("val ROC-AUC"),
+        "{log}"
+    );
+    let header: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("m.json")).unwrap()).unwrap();
+    assert_eq!(header["encoder"]["id"], "hashed-ngrams-v1-256");
+    assert_eq!(header["vocabulary"].as_array().unwrap().len(), 108);
+
+    let out = ok(&[
+        "matcher",
+        "eval",
+        "--model",
+        &model,
+        "--pairs",
+        &va,
+        "--json",
+        "--dump-scores",
+        &scores,
+    ]);
+    let e: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    for k in [
+        "roc_auc",
+        "precision_at_0_8",
+        "recall_at_0_8",
+        "f1_at_0_8",
+        "pairs",
+    ] {
+        assert!(e[k].is_number(), "{k} in {e}");
+    }
+    // Spatially disjoint validation, three epochs: clearly better than chance.
+    assert!(e["roc_auc"].as_f64().unwrap() > 0.9, "{e}");
+    let rows = std::fs::read_to_string(&scores).unwrap();
+    assert!(rows.starts_with("label,score\n"));
+    assert_eq!(
+        rows.lines().count() as u64,
+        1 + e["pairs"].as_u64().unwrap()
+    );
+
+    // A bad line: named by number, or skipped on request.
+    let mut text = std::fs::read_to_string(&va).unwrap();
+    text.insert_str(0, "{\"broken\": true}\n");
+    let bad = p("bad.jsonl");
+    std::fs::write(&bad, text).unwrap();
+    let out = loci(&["matcher", "eval", "--model", &model, "--pairs", &bad]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.jsonl:1"));
+    let out = ok(&[
+        "matcher",
+        "eval",
+        "--model",
+        &model,
+        "--pairs",
+        &bad,
+        "--bad-lines",
+        "skip",
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("bad.jsonl:1: skipped"));
+    // Another encoder than the model's: a clear error.
+    let out = loci(&[
+        "matcher",
+        "eval",
+        "--model",
+        &model,
+        "--pairs",
+        &va,
+        "--encoder-dim",
+        "64",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("hashed-ngrams-v1-64"));
+}
