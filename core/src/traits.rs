@@ -74,6 +74,26 @@ pub trait Matcher: Send + Sync {
     ) -> Result<(), ComponentError>;
 }
 
+/// Checks the length of a [`Matcher::score`] buffer: `annotations × bundles` entries, or an
+/// error naming the matcher.
+pub fn check_scores_len(
+    matcher: &str,
+    annotations: usize,
+    bundles: usize,
+    scores: &[f32],
+) -> Result<(), ComponentError> {
+    if scores.len() != annotations * bundles {
+        return Err(ComponentError::new(
+            matcher,
+            format!(
+                "score buffer has {} entries, expected {annotations} × {bundles}",
+                scores.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// What an expert observed for one panorama.
 #[derive(Clone, Copy, Debug)]
 pub struct Observation<'a> {

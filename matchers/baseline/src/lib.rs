@@ -16,6 +16,7 @@
 pub mod names;
 
 use loci_core::tags::{housenumbers_compatible, is_category_key};
+use loci_core::traits::check_scores_len;
 use loci_core::{ComponentError, Matcher, TagBundle};
 use std::collections::HashMap;
 use std::sync::RwLock;
@@ -198,21 +199,6 @@ impl TagSimilarityMatcher {
     }
 }
 
-fn check_len(
-    name: &str,
-    annotations: usize,
-    bundles: usize,
-    out: usize,
-) -> Result<(), ComponentError> {
-    if out != annotations * bundles {
-        return Err(ComponentError::new(
-            name,
-            format!("score buffer has {out} entries, expected {annotations} × {bundles}"),
-        ));
-    }
-    Ok(())
-}
-
 impl Matcher for TagSimilarityMatcher {
     fn name(&self) -> &str {
         TAG_SIMILARITY
@@ -224,12 +210,7 @@ impl Matcher for TagSimilarityMatcher {
         bundles: &[TagBundle],
         scores: &mut [f32],
     ) -> Result<(), ComponentError> {
-        check_len(
-            TAG_SIMILARITY,
-            annotations.len(),
-            bundles.len(),
-            scores.len(),
-        )?;
+        check_scores_len(TAG_SIMILARITY, annotations.len(), bundles.len(), scores)?;
         for (a, row) in annotations
             .iter()
             .zip(scores.chunks_mut(bundles.len().max(1)))
@@ -275,7 +256,7 @@ impl Matcher for CoarseClassMatcher {
         bundles: &[TagBundle],
         scores: &mut [f32],
     ) -> Result<(), ComponentError> {
-        check_len(COARSE, annotations.len(), bundles.len(), scores.len())?;
+        check_scores_len(COARSE, annotations.len(), bundles.len(), scores)?;
         for (a, row) in annotations
             .iter()
             .zip(scores.chunks_mut(bundles.len().max(1)))

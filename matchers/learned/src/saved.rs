@@ -277,17 +277,7 @@ impl Matcher for LearnedMatcher {
         bundles: &[TagBundle],
         scores: &mut [f32],
     ) -> Result<(), ComponentError> {
-        if scores.len() != annotations.len() * bundles.len() {
-            return Err(ComponentError::new(
-                NAME,
-                format!(
-                    "score buffer has {} entries, expected {} × {}",
-                    scores.len(),
-                    annotations.len(),
-                    bundles.len()
-                ),
-            ));
-        }
+        loci_core::traits::check_scores_len(NAME, annotations.len(), bundles.len(), scores)?;
         if annotations.is_empty() || bundles.is_empty() {
             return Ok(());
         }
