@@ -343,7 +343,7 @@ impl Classifier {
         Ok(Tensor::cat(&[mean, max], D::Minus1)?)
     }
 
-    /// Logits [n] of a batch of pairs. `dropout_mask` (same shape as the head's hidden
+    /// Logits `[n]` of a batch of pairs. `dropout_mask` (same shape as the head's hidden
     /// layer, already scaled by 1/(1 − p)) is applied in training; `train` also switches
     /// BatchNorm to batch statistics.
     pub fn logits(
@@ -363,7 +363,7 @@ impl Classifier {
         self.head(&p, &o, &cross, train, dropout_mask)
     }
 
-    /// The head on pooled descriptors p, o [n, 128] and cross features [n, 4]: logits [n].
+    /// The head on pooled descriptors p, o `[n, 128]` and cross features `[n, 4]`: logits `[n]`.
     pub fn head(
         &self,
         p: &Tensor,
