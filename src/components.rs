@@ -11,6 +11,7 @@ use loci_expert_oracle::OracleExpert;
 use loci_extractor_replay::{Missing, ReplayExtractor};
 use loci_extractor_sim::{SimOptions, SimulatedExtractor};
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
+use loci_matcher_learned::saved::LearnedMatcher;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -35,6 +36,8 @@ pub enum MatcherKind {
     TagSimilarity,
     /// Category keys only (what a rasterized OSM map keeps).
     Coarse,
+    /// The learned correspondence classifier (`--model FILE.safetensors`).
+    Learned,
 }
 
 /// Where annotations come from.
@@ -84,6 +87,12 @@ pub struct MsmArgs {
     /// How kept matches are combined into a patch score.
     #[arg(long, value_enum, default_value_t = AggregationKind::Sum)]
     pub aggregation: AggregationKind,
+    /// Trained model for `--matcher learned` (its `.json` header beside it).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Value embeddings for a model trained with a file encoder.
+    #[arg(long)]
+    pub embeddings: Option<PathBuf>,
 }
 
 impl MsmArgs {
@@ -101,11 +110,26 @@ impl MsmArgs {
     }
 
     /// The matcher.
-    pub fn matcher(&self) -> Arc<dyn Matcher> {
-        match self.matcher {
+    pub fn matcher(&self) -> Result<Arc<dyn Matcher>> {
+        Ok(match self.matcher {
             MatcherKind::TagSimilarity => Arc::new(TagSimilarityMatcher::new()),
             MatcherKind::Coarse => Arc::new(CoarseClassMatcher),
-        }
+            MatcherKind::Learned => {
+                let Some(model) = &self.model else {
+                    bail!(
+                        "--matcher learned needs --model FILE.safetensors (train one with `loci matcher train`)"
+                    );
+                };
+                let m = LearnedMatcher::from_file(model, self.embeddings.as_deref())?;
+                eprintln!(
+                    "matcher: learned model {} (encoder {}, kept epoch {})",
+                    model.display(),
+                    m.header().encoder.id,
+                    m.header().best_epoch
+                );
+                Arc::new(m)
+            }
+        })
     }
 }
 
@@ -222,7 +246,7 @@ pub fn build_observers(
             let expert = MsmExpert::with_index(
                 index,
                 Arc::new(map.bundles().to_vec()),
-                obs.msm.matcher(),
+                obs.msm.matcher()?,
                 obs.msm.options(),
             )
             .context("configuring the MSM expert")?;

@@ -145,6 +145,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     threshold: DEFAULT_THRESHOLD,
                     sigma_l: DEFAULT_SIGMA_L,
                     aggregation: AggregationKind::Sum,
+                    model: None,
+                    embeddings: None,
                 },
                 extractor: ExtractorArgs {
                     extractor: ExtractorKind::Simulated,

@@ -102,6 +102,56 @@ fn pairs_train_eval_and_their_bad_inputs() {
         1 + e["pairs"].as_u64().unwrap()
     );
 
+    // The trained model drives the MSM expert.
+    let (paths, run_out) = (p("p.json"), p("run"));
+    ok(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &paths,
+        "--count",
+        "2",
+        "--length-m",
+        "300",
+    ]);
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &run_out,
+        "--observations",
+        "msm",
+        "--matcher",
+        "learned",
+        "--model",
+        &model,
+    ]);
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("run/summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(summary["config"]["observers"], "msm(learned) ← simulated");
+    assert!(summary["config"]["steps"].as_u64().unwrap() > 10, "{summary}");
+    let out = loci(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &run_out,
+        "--observations",
+        "msm",
+        "--matcher",
+        "learned",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs --model"));
+
     // A bad line: named by number, or skipped on request.
     let mut text = std::fs::read_to_string(&va).unwrap();
     text.insert_str(0, "{\"broken\": true}\n");

@@ -7,7 +7,9 @@
 
 use crate::encoder::{CachedEncoder, ValueEncoder};
 use crate::features::{CROSS_FEATURES, cross_features};
-use crate::model::{Classifier, Dims, ModelError, init_vars, side_of_bundles};
+use crate::model::{
+    Classifier, Dims, FoldedHead, ModelError, PreparedMap, init_vars, side_of_bundles,
+};
 use crate::train::{EpochLog, TrainConfig, Trained};
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
@@ -15,8 +17,9 @@ use loci_core::tags::VOCABULARY;
 use loci_core::{ComponentError, Matcher, TagBundle};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
+use std::hash::{Hash, Hasher};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// Registry name of the learned matcher.
 pub const NAME: &str = "learned";
@@ -213,25 +216,105 @@ pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, S
     })
 }
 
-/// The learned classifier as a [`Matcher`]: each side's bundles are encoded once per call,
-/// then the head runs on every annotation × bundle combination in batches.
+/// The learned classifier as a [`Matcher`]. The map side (pooled bundle descriptors and
+/// its share of the head's first layer, [`FoldedHead::prepare`]) is computed once per set of
+/// map bundles and cached (keyed by a hash of their content); per panorama only the
+/// annotations are encoded, and the head is one matrix product per annotation over all
+/// bundles ([`FoldedHead::logits`]).
 pub struct LearnedMatcher {
     loaded: LoadedModel,
     encoder: CachedEncoder,
+    head: FoldedHead,
+    prepared: Mutex<Option<(u64, Arc<PreparedMap>)>>,
+}
+
+fn bundles_key(bundles: &[TagBundle]) -> u64 {
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    bundles.hash(&mut h);
+    h.finish()
 }
 
 impl LearnedMatcher {
     /// A matcher from a loaded model and the encoder it was trained with.
-    pub fn new(loaded: LoadedModel, encoder: Arc<dyn ValueEncoder>) -> LearnedMatcher {
-        LearnedMatcher {
+    pub fn new(
+        loaded: LoadedModel,
+        encoder: Arc<dyn ValueEncoder>,
+    ) -> Result<LearnedMatcher, ModelError> {
+        let head = FoldedHead::new(&loaded.model)?;
+        Ok(LearnedMatcher {
             loaded,
             encoder: CachedEncoder::new(encoder),
-        }
+            head,
+            prepared: Mutex::new(None),
+        })
+    }
+
+    /// Loads a model, choosing its encoder from the header: `hashed-ngrams-v1-<dim>` is
+    /// rebuilt; a `file:` encoder needs `embeddings`.
+    pub fn from_file(
+        weights: &Path,
+        embeddings: Option<&Path>,
+    ) -> Result<LearnedMatcher, SavedModelError> {
+        let hp = header_path(weights);
+        let text = std::fs::read_to_string(&hp).map_err(|e| SavedModelError::File {
+            path: hp.clone(),
+            message: e.to_string(),
+        })?;
+        let header: ModelHeader =
+            serde_json::from_str(&text).map_err(|e| SavedModelError::File {
+                path: hp.clone(),
+                message: format!("not a model header: {e}"),
+            })?;
+        let id = header.encoder.id.as_str();
+        let encoder: Arc<dyn ValueEncoder> = if let Some(dim) = id.strip_prefix("hashed-ngrams-v1-")
+        {
+            let dim = dim.parse().map_err(|_| SavedModelError::File {
+                path: hp.clone(),
+                message: format!("bad encoder id {id:?}"),
+            })?;
+            Arc::new(crate::encoder::HashedNgramEncoder::new(dim))
+        } else if let Some(file) = embeddings {
+            Arc::new(crate::encoder::FileEncoder::read(file, None).map_err(ModelError::from)?)
+        } else {
+            return Err(SavedModelError::File {
+                path: hp,
+                message: format!("the model uses value encoder `{id}`; give its embeddings file"),
+            });
+        };
+        let loaded = load(weights, encoder.as_ref())?;
+        Ok(LearnedMatcher::new(loaded, encoder)?)
     }
 
     /// The model header.
     pub fn header(&self) -> &ModelHeader {
         &self.loaded.header
+    }
+
+    fn prepared(&self, bundles: &[TagBundle]) -> Result<Arc<PreparedMap>, ModelError> {
+        let key = bundles_key(bundles);
+        let mut slot = self
+            .prepared
+            .lock()
+            .map_err(|e| ModelError::Store(e.to_string()))?;
+        if let Some((k, p)) = slot.as_ref()
+            && *k == key
+        {
+            return Ok(p.clone());
+        }
+        let dev = Device::Cpu;
+        let mut parts = Vec::new();
+        for chunk in bundles.chunks(4096) {
+            let refs: Vec<&TagBundle> = chunk.iter().collect();
+            parts.push(self.loaded.model.encode_side(&side_of_bundles(
+                &refs,
+                &self.encoder,
+                &dev,
+            )?)?);
+        }
+        let o = Tensor::cat(&parts, 0)?;
+        let p = Arc::new(self.head.prepare(o)?);
+        *slot = Some((key, p.clone()));
+        Ok(p)
     }
 
     fn score_inner(
@@ -241,26 +324,22 @@ impl LearnedMatcher {
         out: &mut [f32],
     ) -> Result<(), ModelError> {
         let dev = Device::Cpu;
-        let model = &self.loaded.model;
+        let map = self.prepared(bundles)?;
         let a_refs: Vec<&TagBundle> = annotations.iter().collect();
-        let p = model.encode_side(&side_of_bundles(&a_refs, &self.encoder, &dev)?)?; // [K, 128]
-        const CHUNK: usize = 2048;
-        for (c, chunk) in bundles.chunks(CHUNK).enumerate() {
-            let b_refs: Vec<&TagBundle> = chunk.iter().collect();
-            let o = model.encode_side(&side_of_bundles(&b_refs, &self.encoder, &dev)?)?; // [n, 128]
-            let n = chunk.len();
-            for (i, a) in annotations.iter().enumerate() {
-                let mut cross = Vec::with_capacity(n * CROSS_FEATURES);
-                for b in chunk {
-                    cross.extend(cross_features(a, b, &self.encoder)?);
-                }
-                let cross = Tensor::from_vec(cross, (n, CROSS_FEATURES), &dev)?;
-                let pi = p.narrow(0, i, 1)?.broadcast_as(o.shape())?.contiguous()?;
-                let l = model.head(&pi, &o, &cross, false, None)?;
-                let probs = candle_nn::ops::sigmoid(&l)?.to_vec1::<f32>()?;
-                let row = i * bundles.len() + c * CHUNK;
-                out[row..row + n].copy_from_slice(&probs);
+        let p = self
+            .loaded
+            .model
+            .encode_side(&side_of_bundles(&a_refs, &self.encoder, &dev)?)?; // [K, 128]
+        let n = bundles.len();
+        for (i, a) in annotations.iter().enumerate() {
+            let mut cross = Vec::with_capacity(n * CROSS_FEATURES);
+            for b in bundles {
+                cross.extend(cross_features(a, b, &self.encoder)?);
             }
+            let cross = Tensor::from_vec(cross, (n, CROSS_FEATURES), &dev)?;
+            let l = self.head.logits(&p.get(i)?, &map, &cross)?;
+            let probs = candle_nn::ops::sigmoid(&l)?.to_vec1::<f32>()?;
+            out[i * n..(i + 1) * n].copy_from_slice(&probs);
         }
         Ok(())
     }
@@ -339,7 +418,7 @@ mod tests {
         }
         // The matcher path (each side encoded once, head on all combinations) agrees with
         // the per-pair forward pass.
-        let m = LearnedMatcher::new(loaded, enc.clone());
+        let m = LearnedMatcher::new(loaded, enc.clone()).unwrap();
         let bundle = |t: &std::collections::BTreeMap<String, String>| TagBundle::pruned(t.iter());
         let anns: Vec<TagBundle> = records
             .iter()
