@@ -135,7 +135,10 @@ fn pairs_train_eval_and_their_bad_inputs() {
     )
     .unwrap();
     assert_eq!(summary["config"]["observers"], "msm(learned) ← simulated");
-    assert!(summary["config"]["steps"].as_u64().unwrap() > 10, "{summary}");
+    assert!(
+        summary["config"]["steps"].as_u64().unwrap() > 10,
+        "{summary}"
+    );
     let out = loci(&[
         "run",
         "--map",
