@@ -160,6 +160,12 @@ pub struct ExtractorArgs {
     /// Simulator: probability of noise in a read name.
     #[arg(long, default_value_t = 0.3)]
     pub sim_p_name_noise: f64,
+    /// Simulator: probability that a mapped house number is reported.
+    #[arg(long, default_value_t = 0.8)]
+    pub sim_p_keep_housenumber: f64,
+    /// Simulator: probability that each other non-category, non-name tag is reported.
+    #[arg(long, default_value_t = 0.5)]
+    pub sim_p_keep_other_tag: f64,
     /// Simulator: seed.
     #[arg(long, default_value_t = 0)]
     pub sim_seed: u64,
@@ -174,9 +180,10 @@ impl ExtractorArgs {
             p_minor: self.sim_p_minor,
             p_invalid: self.sim_p_invalid,
             p_name_noise: self.sim_p_name_noise,
+            p_keep_housenumber: self.sim_p_keep_housenumber,
+            p_keep_other_tag: self.sim_p_keep_other_tag,
             visibility_side_m: patch_side_m,
             seed: self.sim_seed,
-            ..SimOptions::default()
         }
     }
 

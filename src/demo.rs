@@ -157,6 +157,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     sim_p_minor: 0.046,
                     sim_p_invalid: 0.145,
                     sim_p_name_noise: 0.3,
+                    sim_p_keep_housenumber: 0.8,
+                    sim_p_keep_other_tag: 0.5,
                     sim_seed: args.seed,
                 },
             },
