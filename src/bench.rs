@@ -17,6 +17,159 @@ pub enum BenchCommand {
     /// uniqueness counts over the whole map, the sparse Hungarian step, aggregation and
     /// eq. 5 over all patches.
     Patches(PatchBenchArgs),
+    /// Time the learned matcher: K annotations scored against B unique map bundles (tag
+    /// sets drawn from the bundled Helsinki map, names varied to make B distinct bundles),
+    /// cross features included; the one-time map-side preparation is reported separately.
+    Matcher(MatcherBenchArgs),
+}
+
+#[derive(Args)]
+pub struct MatcherBenchArgs {
+    /// Unique map bundles.
+    #[arg(long, default_value_t = 28_582)]
+    pub bundles: usize,
+    /// Annotations per panorama.
+    #[arg(long, default_value_t = 5)]
+    pub annotations: usize,
+    /// Trained model; without one, random weights of the same architecture (hashed-256).
+    #[arg(long)]
+    pub model: Option<std::path::PathBuf>,
+    /// Map whose bundles seed the tag sets.
+    #[arg(long, default_value = "data/helsinki.osm.pbf")]
+    pub pbf: std::path::PathBuf,
+    /// Timed panoramas.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct MatcherBench {
+    bundles: usize,
+    annotations: usize,
+    model: String,
+    prepare_ms: f64,
+    ms_per_panorama: f64,
+    min_ms: f64,
+    max_ms: f64,
+}
+
+fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
+    use loci_core::{Matcher, TagBundle};
+    use loci_matcher_learned::encoder::{HashedNgramEncoder, ValueEncoder};
+    use loci_matcher_learned::model::{Classifier, Dims, init_vars};
+    use loci_matcher_learned::saved::{EncoderInfo, LearnedMatcher, LoadedModel, ModelHeader};
+    use rand::{Rng, SeedableRng};
+    use std::sync::Arc;
+    if args.bundles == 0 || args.annotations == 0 || args.repeats == 0 {
+        bail!("--bundles, --annotations and --repeats must be >= 1");
+    }
+    let (map, _) = loci_osm::build_map(&args.pbf, &Default::default())?;
+    let base = map.bundles();
+    // B distinct bundles: the map's own, then copies whose name (or an added name) carries a
+    // number.
+    let bundles: Vec<TagBundle> = (0..args.bundles)
+        .map(|i| {
+            let b = &base[i % base.len()];
+            if i < base.len() {
+                return b.clone();
+            }
+            let name = format!("{} {}", b.get("name").unwrap_or("Kohde"), i / base.len());
+            TagBundle::pruned(
+                b.iter()
+                    .filter(|(k, _)| *k != "name")
+                    .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                    .chain(std::iter::once(("name".to_owned(), name))),
+            )
+        })
+        .collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let (matcher, label) = match &args.model {
+        Some(m) => (LearnedMatcher::from_file(m, None)?, m.display().to_string()),
+        None => {
+            let enc: Arc<dyn ValueEncoder> = Arc::new(HashedNgramEncoder::new(256));
+            let dims = Dims::paper(256);
+            let varmap = candle_nn::VarMap::new();
+            init_vars(&varmap, &dims, &mut rng, &candle_core::Device::Cpu)?;
+            let model = Classifier::new(&varmap, dims, &candle_core::Device::Cpu)?;
+            let header = ModelHeader {
+                format: loci_matcher_learned::saved::MODEL_FORMAT.into(),
+                version: loci_matcher_learned::saved::MODEL_VERSION,
+                vocabulary: loci_core::VOCABULARY
+                    .iter()
+                    .map(|s| s.to_string())
+                    .collect(),
+                dims,
+                parameters: dims.parameters(),
+                encoder: EncoderInfo {
+                    id: enc.id().to_owned(),
+                    dim: enc.dim(),
+                },
+                training: Default::default(),
+                epochs: Vec::new(),
+                best_epoch: 0,
+                data: "random weights (benchmark)".into(),
+            };
+            let loaded = LoadedModel {
+                header,
+                model,
+                varmap,
+            };
+            (
+                LearnedMatcher::new(loaded, enc)?,
+                "random weights, hashed-ngrams-v1-256".into(),
+            )
+        }
+    };
+    let mut out = vec![0.0f32; args.annotations * bundles.len()];
+    let pick = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<TagBundle> {
+        (0..args.annotations)
+            .map(|_| bundles[rng.random_range(0..bundles.len())].clone())
+            .collect()
+    };
+    // The first call prepares the map side (and scores); later calls reuse it.
+    let first = pick(&mut rng);
+    let t0 = Instant::now();
+    matcher.score(&first, &bundles, &mut out)?;
+    let first_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut times = Vec::new();
+    for _ in 0..args.repeats {
+        let anns = pick(&mut rng);
+        let t = Instant::now();
+        matcher.score(&anns, &bundles, &mut out)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    std::hint::black_box(&out);
+    let min = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let max = times.iter().copied().fold(0.0, f64::max);
+    let per_call = median(&mut times);
+    let b = MatcherBench {
+        bundles: bundles.len(),
+        annotations: args.annotations,
+        model: label,
+        prepare_ms: (first_ms - per_call).max(0.0),
+        ms_per_panorama: per_call,
+        min_ms: min,
+        max_ms: max,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&b)?);
+    } else {
+        println!(
+            "{} bundles, {} annotations ({}): {:.1} ms per panorama (median of {}; min {:.1}, max {:.1}); one-time map preparation ≈ {:.0} ms",
+            b.bundles,
+            b.annotations,
+            b.model,
+            b.ms_per_panorama,
+            args.repeats,
+            min,
+            max,
+            b.prepare_ms
+        );
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -308,5 +461,6 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Filter(a) => filter_bench(&a),
         BenchCommand::Patches(a) => patch_bench(&a),
+        BenchCommand::Matcher(a) => matcher_bench(&a),
     }
 }
