@@ -199,6 +199,26 @@ impl TagSimilarityMatcher {
     }
 }
 
+/// Fills the annotation × bundle matrix with a pairwise score function.
+fn score_pairwise(
+    name: &str,
+    annotations: &[TagBundle],
+    bundles: &[TagBundle],
+    scores: &mut [f32],
+    pair: impl Fn(&TagBundle, &TagBundle) -> f32,
+) -> Result<(), ComponentError> {
+    check_scores_len(name, annotations.len(), bundles.len(), scores)?;
+    for (a, row) in annotations
+        .iter()
+        .zip(scores.chunks_mut(bundles.len().max(1)))
+    {
+        for (b, out) in bundles.iter().zip(row.iter_mut()) {
+            *out = pair(a, b);
+        }
+    }
+    Ok(())
+}
+
 impl Matcher for TagSimilarityMatcher {
     fn name(&self) -> &str {
         TAG_SIMILARITY
@@ -210,16 +230,9 @@ impl Matcher for TagSimilarityMatcher {
         bundles: &[TagBundle],
         scores: &mut [f32],
     ) -> Result<(), ComponentError> {
-        check_scores_len(TAG_SIMILARITY, annotations.len(), bundles.len(), scores)?;
-        for (a, row) in annotations
-            .iter()
-            .zip(scores.chunks_mut(bundles.len().max(1)))
-        {
-            for (b, out) in bundles.iter().zip(row.iter_mut()) {
-                *out = self.pair_score(a, b);
-            }
-        }
-        Ok(())
+        score_pairwise(TAG_SIMILARITY, annotations, bundles, scores, |a, b| {
+            self.pair_score(a, b)
+        })
     }
 }
 
@@ -256,16 +269,7 @@ impl Matcher for CoarseClassMatcher {
         bundles: &[TagBundle],
         scores: &mut [f32],
     ) -> Result<(), ComponentError> {
-        check_scores_len(COARSE, annotations.len(), bundles.len(), scores)?;
-        for (a, row) in annotations
-            .iter()
-            .zip(scores.chunks_mut(bundles.len().max(1)))
-        {
-            for (b, out) in bundles.iter().zip(row.iter_mut()) {
-                *out = coarse_score(a, b);
-            }
-        }
-        Ok(())
+        score_pairwise(COARSE, annotations, bundles, scores, coarse_score)
     }
 }
 
