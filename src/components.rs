@@ -146,25 +146,25 @@ pub struct ExtractorArgs {
     #[arg(long, value_enum, default_value_t = MissingKind::Error)]
     pub missing_annotations: MissingKind,
     /// Simulator: mean annotations per panorama (paper dataset table, Chicago: 2.5).
-    #[arg(long, default_value_t = 2.5)]
+    #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
     pub sim_mean_annotations: f64,
     /// Simulator: share of valid annotations (paper human evaluation: 0.809).
-    #[arg(long, default_value_t = 0.809)]
+    #[arg(long, default_value_t = SimOptions::default().p_valid)]
     pub sim_p_valid: f64,
     /// Simulator: share valid with a minor tag mistake (0.046).
-    #[arg(long, default_value_t = 0.046)]
+    #[arg(long, default_value_t = SimOptions::default().p_minor)]
     pub sim_p_minor: f64,
     /// Simulator: share invalid, hallucinated or not present (0.145).
-    #[arg(long, default_value_t = 0.145)]
+    #[arg(long, default_value_t = SimOptions::default().p_invalid)]
     pub sim_p_invalid: f64,
     /// Simulator: probability of noise in a read name.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = SimOptions::default().p_name_noise)]
     pub sim_p_name_noise: f64,
     /// Simulator: probability that a mapped house number is reported.
-    #[arg(long, default_value_t = 0.8)]
+    #[arg(long, default_value_t = SimOptions::default().p_keep_housenumber)]
     pub sim_p_keep_housenumber: f64,
     /// Simulator: probability that each other non-category, non-name tag is reported.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = SimOptions::default().p_keep_other_tag)]
     pub sim_p_keep_other_tag: f64,
     /// Simulator: seed.
     #[arg(long, default_value_t = 0)]
@@ -172,6 +172,23 @@ pub struct ExtractorArgs {
 }
 
 impl ExtractorArgs {
+    /// The simulated extractor with `sim`'s rates (the demo's configuration).
+    pub fn simulated(sim: &SimOptions) -> ExtractorArgs {
+        ExtractorArgs {
+            extractor: ExtractorKind::Simulated,
+            annotations: None,
+            missing_annotations: MissingKind::Error,
+            sim_mean_annotations: sim.mean_annotations_per_panorama,
+            sim_p_valid: sim.p_valid,
+            sim_p_minor: sim.p_minor,
+            sim_p_invalid: sim.p_invalid,
+            sim_p_name_noise: sim.p_name_noise,
+            sim_p_keep_housenumber: sim.p_keep_housenumber,
+            sim_p_keep_other_tag: sim.p_keep_other_tag,
+            sim_seed: sim.seed,
+        }
+    }
+
     /// The simulator's options for patches of `patch_side_m`.
     pub fn sim_options(&self, patch_side_m: f64) -> SimOptions {
         SimOptions {

@@ -3,8 +3,7 @@
 //! comparison plot.
 
 use crate::components::{
-    AggregationKind, ExtractorArgs, ExtractorKind, MatcherKind, MissingKind, MsmArgs,
-    ObservationArgs, ObservationSource,
+    AggregationKind, ExtractorArgs, MatcherKind, MsmArgs, ObservationArgs, ObservationSource,
 };
 use crate::map_cmd::BuildArgs;
 use crate::paths_cmd::PathsArgs;
@@ -16,6 +15,7 @@ use loci_core::grid::{DEFAULT_CELL_SIZE_M, DEFAULT_PATCH_SIDE_M};
 use loci_eval::metrics::{MeanCi, Series, write_curves_svg, write_json};
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
 use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmIndex};
+use loci_extractor_sim::SimOptions;
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -40,7 +40,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Mean simulated annotations per panorama (paper dataset table: 0.4–3.7; Chicago 2.5).
-    #[arg(long, default_value_t = 2.5)]
+    #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
     pub annotations_per_panorama: f64,
 }
 
@@ -148,19 +148,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     model: None,
                     embeddings: None,
                 },
-                extractor: ExtractorArgs {
-                    extractor: ExtractorKind::Simulated,
-                    annotations: None,
-                    missing_annotations: MissingKind::Error,
-                    sim_mean_annotations: args.annotations_per_panorama,
-                    sim_p_valid: 0.809,
-                    sim_p_minor: 0.046,
-                    sim_p_invalid: 0.145,
-                    sim_p_name_noise: 0.3,
-                    sim_p_keep_housenumber: 0.8,
-                    sim_p_keep_other_tag: 0.5,
-                    sim_seed: args.seed,
-                },
+                extractor: ExtractorArgs::simulated(&SimOptions {
+                    mean_annotations_per_panorama: args.annotations_per_panorama,
+                    seed: args.seed,
+                    ..SimOptions::default()
+                }),
             },
             prior: PriorKind::Uniform,
             prior_sigma_m: 50.0,

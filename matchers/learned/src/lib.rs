@@ -2,11 +2,15 @@
 //!
 //! The paper's distilled correspondence classifier (§Approach C; loci-facts.md
 //! "Correspondence classifier"): the model in candle ([`model`]), seeded CPU training
-//! ([`train`]), saved models and the [`saved::LearnedMatcher`] ([`saved`]). Its data side: the
-//! correspondence-pair format written by the VLM teacher ([`pairs`]) and a generator that
-//! makes pairs from any map with the simulator's noise model ([`generate`]), the value
-//! encoders behind one small trait ([`encoder`]), the four cross features ([`features`]), and the classification metrics
-//! ([`metrics`]).
+//! ([`train`]), saved models and the [`saved::LearnedMatcher`] ([`saved`]); the value encoders
+//! behind one small trait ([`encoder`]) and the four cross features ([`features`]). Its data
+//! side: the correspondence-pair format written by the VLM teacher ([`pairs`]), a generator
+//! that makes pairs from any map with the simulator's noise model ([`generate`]), and the
+//! classification metrics ([`metrics`]).
+//!
+//! Key design decision: inference folds BatchNorm into the head and splits its first layer by
+//! input block, so the map side is computed once per map and each panorama costs one matrix
+//! product per annotation over all bundles.
 
 pub mod encoder;
 pub mod features;
