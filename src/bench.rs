@@ -40,6 +40,13 @@ pub struct MatcherBenchArgs {
     /// Timed panoramas.
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
+    /// Matching threshold: scores at or above it are exact, pairs provably below it are
+    /// skipped (the MSM expert's default, 0.8); 0 scores every pair exactly.
+    #[arg(long, default_value_t = loci_expert_msm::DEFAULT_THRESHOLD)]
+    pub threshold: f32,
+    /// Rank of the map descriptors' PCA split used by the pruning bound.
+    #[arg(long, default_value_t = loci_matcher_learned::fast::DEFAULT_RANK)]
+    pub rank: usize,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -47,6 +54,10 @@ pub struct MatcherBenchArgs {
 
 #[derive(Serialize)]
 struct MatcherBench {
+    rank: usize,
+    threshold: f32,
+    /// Share of pairs evaluated exactly (the rest provably scored below the threshold).
+    exact_fraction: f64,
     bundles: usize,
     annotations: usize,
     model: String,
@@ -123,6 +134,7 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
             )
         }
     };
+    let matcher = matcher.with_rank(args.rank);
     let mut out = vec![0.0f32; args.annotations * bundles.len()];
     let pick = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec<TagBundle> {
         (0..args.annotations)
@@ -132,20 +144,27 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
     // The first call prepares the map side (and scores); later calls reuse it.
     let first = pick(&mut rng);
     let t0 = Instant::now();
-    matcher.score(&first, &bundles, &mut out)?;
+    matcher.score_at_least(&first, &bundles, args.threshold, &mut out)?;
     let first_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut times = Vec::new();
+    let (mut exact, mut pairs) = (0usize, 0usize);
     for _ in 0..args.repeats {
         let anns = pick(&mut rng);
         let t = Instant::now();
-        matcher.score(&anns, &bundles, &mut out)?;
+        matcher.score_at_least(&anns, &bundles, args.threshold, &mut out)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
+        let st = matcher.last_stats();
+        exact += st.exact;
+        pairs += st.pairs;
     }
     std::hint::black_box(&out);
     let min = times.iter().copied().fold(f64::INFINITY, f64::min);
     let max = times.iter().copied().fold(0.0, f64::max);
     let per_call = median(&mut times);
     let b = MatcherBench {
+        rank: args.rank,
+        threshold: args.threshold,
+        exact_fraction: exact as f64 / pairs.max(1) as f64,
         bundles: bundles.len(),
         annotations: args.annotations,
         model: label,
@@ -158,7 +177,7 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&b)?);
     } else {
         println!(
-            "{} bundles, {} annotations ({}): {:.1} ms per panorama (median of {}; min {:.1}, max {:.1}); one-time map preparation ≈ {:.0} ms",
+            "{} bundles, {} annotations ({}): {:.1} ms per panorama (median of {}; min {:.1}, max {:.1}); {:.2} % of pairs evaluated exactly at threshold {}; one-time map preparation ≈ {:.0} ms",
             b.bundles,
             b.annotations,
             b.model,
@@ -166,6 +185,8 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
             args.repeats,
             min,
             max,
+            100.0 * b.exact_fraction,
+            b.threshold,
             b.prepare_ms
         );
     }

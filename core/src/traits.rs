@@ -72,6 +72,21 @@ pub trait Matcher: Send + Sync {
         bundles: &[TagBundle],
         scores: &mut [f32],
     ) -> Result<(), ComponentError>;
+
+    /// Like [`Matcher::score`], for consumers that use only scores at or above `threshold`
+    /// (the MSM expert): every entry whose score is ≥ `threshold` must be exact; an entry
+    /// whose score is provably below it may be written as 0 instead. The default scores
+    /// everything; a matcher that can skip provably low pairs (the learned one) overrides it.
+    fn score_at_least(
+        &self,
+        annotations: &[TagBundle],
+        bundles: &[TagBundle],
+        threshold: f32,
+        scores: &mut [f32],
+    ) -> Result<(), ComponentError> {
+        let _ = threshold;
+        self.score(annotations, bundles, scores)
+    }
 }
 
 /// Checks the length of a [`Matcher::score`] buffer: `annotations × bundles` entries, or an

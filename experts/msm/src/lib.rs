@@ -493,7 +493,8 @@ impl MsmExpert {
         if anns.is_empty() || b == 0 {
             return Ok(SparseScores::default());
         }
-        self.matcher.score(&anns, &self.bundles, &mut scores)?;
+        self.matcher
+            .score_at_least(&anns, &self.bundles, self.opts.threshold, &mut scores)?;
         validate(self.matcher.name(), &scores, b)?;
         Ok(sparse_patch_scores(
             &self.index,

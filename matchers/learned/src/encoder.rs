@@ -278,6 +278,11 @@ impl CachedEncoder {
         }
     }
 
+    /// The wrapped encoder.
+    pub fn inner(&self) -> &dyn ValueEncoder {
+        self.inner.as_ref()
+    }
+
     /// The embedding of one value.
     pub fn get(&self, value: &str) -> Result<Arc<[f32]>, EncoderError> {
         if let Ok(c) = self.cache.read()

@@ -8,11 +8,13 @@
 //! that makes pairs from any map with the simulator's noise model ([`generate`]), and the
 //! classification metrics ([`metrics`]).
 //!
-//! Key design decision: inference folds BatchNorm into the head and splits its first layer by
-//! input block, so the map side is computed once per map and each panorama costs one matrix
-//! product per annotation over all bundles.
+//! Key design decision: inference ([`fast`]) folds BatchNorm into the head, splits its first
+//! layer by input block so the map side is computed once per map, and evaluates exactly only
+//! the pairs whose score can reach the matching threshold — the rest are skipped by an exact
+//! upper bound from a low-rank split of the map descriptors.
 
 pub mod encoder;
+pub mod fast;
 pub mod features;
 pub mod generate;
 pub mod metrics;

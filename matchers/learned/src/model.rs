@@ -384,6 +384,32 @@ impl Classifier {
         Ok(self.head2.forward(&h)?.squeeze(D::Minus1)?)
     }
 
+    /// The head's parameters for folding (evaluation mode): the first layer's weight
+    /// `[h, head_in]` and bias `[h]`, BatchNorm's per-unit scale γ/√(σ²+ε) and shift
+    /// β − μ·scale, the output weights `[h]` and bias.
+    #[allow(clippy::type_complexity)]
+    pub fn head_parts(&self) -> Result<(Tensor, Tensor, Tensor, Tensor, Tensor, f32), ModelError> {
+        let w = self.head1.weight().clone();
+        let b = self
+            .head1
+            .bias()
+            .ok_or_else(|| ModelError::Store("head1 has no bias".into()))?
+            .clone();
+        let (gamma, beta) = self
+            .bn
+            .weight_and_bias()
+            .ok_or_else(|| ModelError::Store("batch norm has no affine parameters".into()))?;
+        let scale = (gamma / (self.bn.running_var() + self.bn.eps())?.sqrt()?)?;
+        let shift = (beta - (self.bn.running_mean() * &scale)?)?;
+        let w2 = self.head2.weight().flatten_all()?;
+        let b2 = self
+            .head2
+            .bias()
+            .ok_or_else(|| ModelError::Store("head2 has no bias".into()))?
+            .to_vec1::<f32>()?[0];
+        Ok((w, b, scale, shift, w2, b2))
+    }
+
     /// Match probabilities of pairs, in evaluation mode, in batches of `batch`.
     pub fn probabilities(
         &self,
@@ -398,91 +424,6 @@ impl Classifier {
             out.extend(candle_nn::ops::sigmoid(&l)?.to_vec1::<f32>()?);
         }
         Ok(out)
-    }
-}
-
-/// The head folded for inference: BatchNorm's running statistics folded into the first
-/// layer, which is split by input block, `z = W_p·p + W_o·o + W_po·(p⊙o) + W_c·c + b`, so
-/// that the map side `W_o·o + b` is computed once per map and, per annotation, `W_po·(p⊙o)`
-/// is one matrix product `O · (W_po ⊙ p)ᵀ` over all bundles.
-pub struct FoldedHead {
-    w_p: Tensor,
-    w_o_t: Tensor,
-    w_po: Tensor,
-    w_c_t: Tensor,
-    bias: Tensor,
-    w2_t: Tensor,
-    b2: f32,
-}
-
-/// The map side of the folded head: pooled descriptors O `[B, 128]` and U = O·W_oᵀ + b.
-pub struct PreparedMap {
-    o: Tensor,
-    u: Tensor,
-}
-
-impl FoldedHead {
-    /// Folds `model`'s head (evaluation mode).
-    pub fn new(model: &Classifier) -> Result<FoldedHead, ModelError> {
-        let w = model.head1.weight(); // [128, 388]
-        let b = model
-            .head1
-            .bias()
-            .ok_or_else(|| ModelError::Store("head1 has no bias".into()))?;
-        let (gamma, beta) = model
-            .bn
-            .weight_and_bias()
-            .ok_or_else(|| ModelError::Store("batch norm has no affine parameters".into()))?;
-        let scale = (gamma / (model.bn.running_var() + model.bn.eps())?.sqrt()?)?; // [128]
-        let shift = (beta - (model.bn.running_mean() * &scale)?)?;
-        let w = w.broadcast_mul(&scale.unsqueeze(1)?)?;
-        let bias = ((b * &scale)? + shift)?;
-        let d = model.dims.pooled();
-        let w_p = w.narrow(1, 0, d)?.contiguous()?;
-        let w_o_t = w.narrow(1, d, d)?.t()?.contiguous()?;
-        let w_po = w.narrow(1, 2 * d, d)?.contiguous()?;
-        let w_c_t = w.narrow(1, 3 * d, CROSS_FEATURES)?.t()?.contiguous()?;
-        let w2_t = model.head2.weight().t()?.contiguous()?; // [128, 1]
-        let b2 = model
-            .head2
-            .bias()
-            .ok_or_else(|| ModelError::Store("head2 has no bias".into()))?
-            .to_vec1::<f32>()?[0];
-        Ok(FoldedHead {
-            w_p,
-            w_o_t,
-            w_po,
-            w_c_t,
-            bias,
-            w2_t,
-            b2,
-        })
-    }
-
-    /// The map side for pooled map descriptors `o` `[B, 128]`.
-    pub fn prepare(&self, o: Tensor) -> Result<PreparedMap, ModelError> {
-        let u = o.matmul(&self.w_o_t)?.broadcast_add(&self.bias)?;
-        Ok(PreparedMap { o, u })
-    }
-
-    /// Logits `[B]` of annotation descriptor `p` `[128]` against the prepared map, with
-    /// cross features `cross` `[B, 4]`.
-    pub fn logits(
-        &self,
-        p: &Tensor,
-        map: &PreparedMap,
-        cross: &Tensor,
-    ) -> Result<Tensor, ModelError> {
-        let v = self.w_p.matmul(&p.unsqueeze(1)?)?.squeeze(1)?; // [128]
-        let m_t = self.w_po.broadcast_mul(&p.unsqueeze(0)?)?.t()?; // (W_po ⊙ p)ᵀ [128, 128]
-        let z = map
-            .o
-            .matmul(&m_t)?
-            .add(&map.u)?
-            .broadcast_add(&v)?
-            .add(&cross.matmul(&self.w_c_t)?)?
-            .relu()?;
-        Ok((z.matmul(&self.w2_t)?.squeeze(1)? + f64::from(self.b2))?)
     }
 }
 
