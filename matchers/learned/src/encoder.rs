@@ -20,6 +20,14 @@ use std::sync::{Arc, RwLock};
 /// Errors of value encoders.
 #[derive(Debug, thiserror::Error)]
 pub enum EncoderError {
+    /// The encoder's model or runtime failed.
+    #[error("encoder `{encoder}`: {message}")]
+    Backend {
+        /// Encoder id.
+        encoder: String,
+        /// What went wrong.
+        message: String,
+    },
     /// A value has no embedding and the encoder cannot make one.
     #[error("encoder `{encoder}` has no embedding for value {value:?}")]
     Unknown {
