@@ -31,7 +31,8 @@ pub struct MatcherBenchArgs {
     /// Annotations per panorama.
     #[arg(long, default_value_t = 5)]
     pub annotations: usize,
-    /// Trained model; without one, random weights of the same architecture (hashed-256).
+    /// Trained model (default: the shipped model; random weights of the same architecture,
+    /// hashed-256, only when it is missing).
     #[arg(long)]
     pub model: Option<std::path::PathBuf>,
     /// Map whose bundles seed the tag sets.
@@ -97,8 +98,12 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
         })
         .collect();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let (matcher, label) = match &args.model {
-        Some(m) => (LearnedMatcher::from_file(m, None)?, m.display().to_string()),
+    let model = args.model.clone().or_else(crate::encoders::default_model);
+    let (matcher, label) = match &model {
+        Some(m) => (
+            crate::encoders::load_matcher(m, None)?,
+            m.display().to_string(),
+        ),
         None => {
             let enc: Arc<dyn ValueEncoder> = Arc::new(HashedNgramEncoder::new(256));
             let dims = Dims::paper(256);

@@ -76,7 +76,7 @@ pub enum AggregationKind {
 #[derive(Args, Clone, Debug, Serialize)]
 pub struct MsmArgs {
     /// Matcher.
-    #[arg(long, value_enum, default_value_t = MatcherKind::TagSimilarity)]
+    #[arg(long, value_enum, default_value_t = MatcherKind::Learned)]
     pub matcher: MatcherKind,
     /// Hungarian matching threshold (paper §Approach Details: 0.8).
     #[arg(long, default_value_t = DEFAULT_THRESHOLD)]
@@ -87,7 +87,8 @@ pub struct MsmArgs {
     /// How kept matches are combined into a patch score.
     #[arg(long, value_enum, default_value_t = AggregationKind::Sum)]
     pub aggregation: AggregationKind,
-    /// Trained model for `--matcher learned` (its `.json` header beside it).
+    /// Trained model for `--matcher learned` (its `.json` header beside it; default: the
+    /// shipped Helsinki model, models/loci-matcher-helsinki.safetensors).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Value embeddings for a model trained with a file encoder.
@@ -109,20 +110,28 @@ impl MsmArgs {
         }
     }
 
-    /// The matcher.
-    pub fn matcher(&self) -> Result<Arc<dyn Matcher>> {
+    /// The matcher. A learned matcher caches its map side next to `map_file` when given
+    /// (`<map>.matcher-cache`, rebuilt when the model or the map change).
+    pub fn matcher(&self, map_file: Option<&std::path::Path>) -> Result<Arc<dyn Matcher>> {
         Ok(match self.matcher {
             MatcherKind::TagSimilarity => Arc::new(TagSimilarityMatcher::new()),
             MatcherKind::Coarse => Arc::new(CoarseClassMatcher),
             MatcherKind::Learned => {
-                let Some(model) = &self.model else {
-                    bail!(
-                        "--matcher learned needs --model FILE.safetensors (train one with `loci matcher train`)"
-                    );
+                let model = match &self.model {
+                    Some(m) => m.clone(),
+                    None => crate::encoders::default_model().ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "--matcher learned: no --model given and the shipped model {} is missing (train one with `loci matcher train`)",
+                            crate::encoders::DEFAULT_MODEL
+                        )
+                    })?,
                 };
-                let m = LearnedMatcher::from_file(model, self.embeddings.as_deref())?;
+                let mut m = crate::encoders::load_matcher(&model, self.embeddings.as_deref())?;
+                if let Some(f) = map_file {
+                    m = m.with_map_cache(LearnedMatcher::cache_file_for(f));
+                }
                 eprintln!(
-                    "matcher: learned model {} (encoder {}, kept epoch {})",
+                    "matcher: learned model {} (value encoder {}, kept epoch {})",
                     model.display(),
                     m.header().encoder.id,
                     m.header().best_epoch
@@ -251,6 +260,7 @@ pub struct ObservationArgs {
 /// and the patch grid).
 pub fn build_observers(
     obs: &ObservationArgs,
+    map_file: Option<&std::path::Path>,
     map: &Arc<LandmarkMap>,
     patches: &PatchGrid,
     grid: &CellGrid,
@@ -270,7 +280,7 @@ pub fn build_observers(
             let expert = MsmExpert::with_index(
                 index,
                 Arc::new(map.bundles().to_vec()),
-                obs.msm.matcher()?,
+                obs.msm.matcher(map_file)?,
                 obs.msm.options(),
             )
             .context("configuring the MSM expert")?;

@@ -1,6 +1,6 @@
 //! `loci demo`: the paper's landmark study on any city — map build → paths → simulated
-//! observations → three methods → the paper-style table, `summary.json`, per-path CSVs and a
-//! comparison plot.
+//! observations → four methods (learned, tag-similarity and coarse matchers, odometry) → the
+//! paper-style table, `summary.json`, per-path CSVs and a comparison plot.
 
 use crate::components::{
     AggregationKind, ExtractorArgs, MatcherKind, MsmArgs, ObservationArgs, ObservationSource,
@@ -79,10 +79,16 @@ struct DemoSummary {
     config: DemoConfig,
 }
 
-/// The three methods: name, description, observation source and matcher.
-const METHODS: [(&str, &str, ObservationSource, MatcherKind); 3] = [
+/// The methods: name, description, observation source and matcher.
+const METHODS: [(&str, &str, ObservationSource, MatcherKind); 4] = [
     (
         "loci",
+        "MSM expert with the learned correspondence classifier (shipped Helsinki model)",
+        ObservationSource::Msm,
+        MatcherKind::Learned,
+    ),
+    (
+        "loci-baseline",
         "MSM expert with instance-level semantics (tag-similarity matcher)",
         ObservationSource::Msm,
         MatcherKind::TagSimilarity,
@@ -250,13 +256,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         cells.len()
     );
     println!(
-        "{:<10} {:>20} {:>20} {:>20}",
+        "{:<14} {:>20} {:>20} {:>20}",
         "method", "EDC100 (m)", "EDC50 (m)", "final error (m)"
     );
     for (name, _, o) in &outputs {
         let s = &o.summary;
         println!(
-            "{:<10} {:>20} {:>20} {:>20}",
+            "{:<14} {:>20} {:>20} {:>20}",
             name,
             fmt_ci(&s.edc_100_m),
             fmt_ci(&s.edc_50_m),

@@ -8,6 +8,7 @@
 mod bench;
 mod components;
 mod demo;
+mod encoders;
 mod fit_sigma;
 mod map_cmd;
 mod matcher_cmd;

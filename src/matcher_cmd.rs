@@ -54,6 +54,9 @@ pub enum EncoderKind {
     /// Precomputed embeddings from `--embeddings FILE` (falls back to nothing: unknown
     /// values are an error).
     File,
+    /// all-MiniLM-L6-v2 (int8 ONNX through ONNX Runtime, 384 wide); its files are fetched
+    /// into `models/` by `models/fetch.sh` when missing.
+    Minilm,
 }
 
 #[derive(Args, Clone)]
@@ -79,6 +82,7 @@ impl EncoderArgs {
                 };
                 Arc::new(FileEncoder::read(f, None)?)
             }
+            EncoderKind::Minilm => crate::encoders::minilm()?,
         })
     }
 }
@@ -121,9 +125,11 @@ pub enum BadLinesArg {
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Model weights (`.safetensors` with its `.json` header beside it).
+    /// Model weights (`.safetensors` with its `.json` header beside it); default: the
+    /// shipped model (`models/loci-matcher-helsinki.safetensors`). Its header names the value
+    /// encoder.
     #[arg(long)]
-    pub model: PathBuf,
+    pub model: Option<PathBuf>,
     /// Pairs to evaluate (JSONL).
     #[arg(long, conflicts_with = "map")]
     pub pairs: Option<PathBuf>,
@@ -136,8 +142,9 @@ pub struct EvalArgs {
     /// Seed of generated pairs.
     #[arg(long, default_value_t = 99)]
     pub seed: u64,
-    #[command(flatten)]
-    pub encoder: EncoderArgs,
+    /// Value embeddings, for a model trained with `--encoder file`.
+    #[arg(long)]
+    pub embeddings: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -309,8 +316,22 @@ struct EvalOut {
 }
 
 fn eval_cmd(a: &EvalArgs) -> Result<()> {
-    let encoder = a.encoder.build()?;
-    let loaded = saved::load(&a.model, encoder.as_ref())?;
+    let model = match &a.model {
+        Some(m) => m.clone(),
+        None => crate::encoders::default_model().ok_or_else(|| {
+            anyhow::anyhow!(
+                "no --model given and the shipped model {} is missing",
+                crate::encoders::DEFAULT_MODEL
+            )
+        })?,
+    };
+    let hp = saved::header_path(&model);
+    let header: saved::ModelHeader = serde_json::from_str(
+        &std::fs::read_to_string(&hp).with_context(|| format!("cannot read {}", hp.display()))?,
+    )
+    .with_context(|| format!("{}: not a model header", hp.display()))?;
+    let encoder = crate::encoders::for_header(&header, &hp, a.embeddings.as_deref())?;
+    let loaded = saved::load(&model, encoder.as_ref())?;
     let records = match (&a.pairs, &a.map) {
         (Some(p), _) => read(p, a.bad_lines)?,
         (None, Some(m)) => {

@@ -119,7 +119,14 @@ pub fn execute(
         Ok(Box::new(HistogramFilter::new(grid, opts, prior)?))
     };
     let patches = args.grid.patches(map)?;
-    let observers = build_observers(&args.observations, map, &patches, &grid, index)?;
+    let observers = build_observers(
+        &args.observations,
+        Some(&args.map),
+        map,
+        &patches,
+        &grid,
+        index,
+    )?;
     let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();

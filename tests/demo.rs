@@ -1,6 +1,7 @@
 //! The paper's key ablation on the bundled Helsinki extract, end to end through the binary:
-//! instance-level semantics (`loci`) must converge clearly faster than coarse classes
-//! (`coarse`) and than odometry alone.
+//! instance-level semantics — with the shipped learned matcher (`loci`) and with the
+//! tag-similarity matcher (`loci-baseline`) — must converge clearly faster than coarse
+//! classes (`coarse`) and than odometry alone.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::process::Command;
@@ -46,9 +47,14 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     );
     assert!(loci < 0.1 * odo, "EDC100 loci {loci} vs odometry {odo}");
     assert!(edc("loci", "edc_50_m") < edc("coarse", "edc_50_m"));
+    let baseline = edc("loci-baseline", "edc_100_m");
+    assert!(
+        baseline < 0.75 * coarse,
+        "EDC100 loci-baseline {baseline} vs coarse {coarse}"
+    );
     assert!(edc("loci", "final_error_m") < 0.2 * edc("odometry", "final_error_m"));
     // The documented shape of summary.json.
-    for m in ["loci", "coarse", "odometry"] {
+    for m in ["loci", "loci-baseline", "coarse", "odometry"] {
         assert!(s["methods"][m]["edc_100_m"]["ci95"].is_number());
         let curve = s["methods"][m]["mass_100_by_distance"].as_array().unwrap();
         assert_eq!(curve.len(), s["distance_m"].as_array().unwrap().len());
@@ -58,6 +64,7 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     for f in [
         "loci/paths.csv",
         "coarse/steps.csv",
+        "loci-baseline/paths.csv",
         "odometry/summary.json",
         "mass_within_100m.svg",
     ] {

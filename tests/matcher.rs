@@ -139,7 +139,8 @@ fn pairs_train_eval_and_their_bad_inputs() {
         summary["config"]["steps"].as_u64().unwrap() > 10,
         "{summary}"
     );
-    let out = loci(&[
+    // Without --model the shipped Helsinki model is used, and it says so.
+    let out = ok(&[
         "run",
         "--map",
         &map,
@@ -149,11 +150,14 @@ fn pairs_train_eval_and_their_bad_inputs() {
         &run_out,
         "--observations",
         "msm",
-        "--matcher",
-        "learned",
     ]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("needs --model"));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("loci-matcher-helsinki.safetensors"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The map side was cached next to the map, and a second run reads it back.
+    assert!(std::path::Path::new(&format!("{map}.matcher-cache")).exists());
 
     // A bad line: named by number, or skipped on request.
     let mut text = std::fs::read_to_string(&va).unwrap();
@@ -174,17 +178,28 @@ fn pairs_train_eval_and_their_bad_inputs() {
         "skip",
     ]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("bad.jsonl:1: skipped"));
-    // Another encoder than the model's: a clear error.
-    let out = loci(&[
-        "matcher",
-        "eval",
-        "--model",
-        &model,
-        "--pairs",
-        &va,
-        "--encoder-dim",
-        "64",
-    ]);
+    // A header whose encoder does not fit the weights' encoder: a clear error naming both; a
+    // model of a file encoder without its embeddings: a clear error.
+    let hdr = std::path::Path::new(&model).with_extension("json");
+    let text = std::fs::read_to_string(&hdr).unwrap();
+    let mut h: serde_json::Value = serde_json::from_str(&text).unwrap();
+    h["encoder"]["dim"] = serde_json::json!(64);
+    std::fs::write(&hdr, h.to_string()).unwrap();
+    let out = loci(&["matcher", "eval", "--model", &model, "--pairs", &va]);
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("hashed-ngrams-v1-64"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("width 64") && err.contains("width 256"),
+        "{err}"
+    );
+    h["encoder"]["id"] = serde_json::json!("file:text-embedding-005");
+    std::fs::write(&hdr, h.to_string()).unwrap();
+    let out = loci(&["matcher", "eval", "--model", &model, "--pairs", &va]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--embeddings"));
+    std::fs::write(&hdr, text).unwrap();
+    // Without --model, eval uses the shipped model.
+    let out = ok(&["matcher", "eval", "--pairs", &va, "--json"]);
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(e["roc_auc"].as_f64().unwrap() > 0.9, "{e}");
 }
