@@ -59,6 +59,13 @@ struct MatcherBench {
     threshold: f32,
     /// Share of pairs evaluated exactly (the rest provably scored below the threshold).
     exact_fraction: f64,
+    /// Share of pairs scoring at or above the threshold (the floor of `exact_fraction`).
+    above_threshold_fraction: f64,
+    /// Medians of the three stages, ms: annotations (descriptors, sparse cross features),
+    /// the bound over every pair, the exact pass over the survivors.
+    annotations_ms: f64,
+    bound_ms: f64,
+    exact_ms: f64,
     bundles: usize,
     annotations: usize,
     model: String,
@@ -152,7 +159,8 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
     matcher.score_at_least(&first, &bundles, args.threshold, &mut out)?;
     let first_ms = t0.elapsed().as_secs_f64() * 1e3;
     let mut times = Vec::new();
-    let (mut exact, mut pairs) = (0usize, 0usize);
+    let (mut exact, mut pairs, mut above) = (0usize, 0usize, 0usize);
+    let (mut t_ann, mut t_bound, mut t_exact) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..args.repeats {
         let anns = pick(&mut rng);
         let t = Instant::now();
@@ -161,6 +169,10 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
         let st = matcher.last_stats();
         exact += st.exact;
         pairs += st.pairs;
+        above += out.iter().filter(|&&x| x >= args.threshold).count();
+        t_ann.push(st.annotations_ms);
+        t_bound.push(st.bound_ms);
+        t_exact.push(st.exact_ms);
     }
     std::hint::black_box(&out);
     let min = times.iter().copied().fold(f64::INFINITY, f64::min);
@@ -170,6 +182,10 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
         rank: args.rank,
         threshold: args.threshold,
         exact_fraction: exact as f64 / pairs.max(1) as f64,
+        above_threshold_fraction: above as f64 / pairs.max(1) as f64,
+        annotations_ms: median(&mut t_ann),
+        bound_ms: median(&mut t_bound),
+        exact_ms: median(&mut t_exact),
         bundles: bundles.len(),
         annotations: args.annotations,
         model: label,
@@ -182,7 +198,7 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&b)?);
     } else {
         println!(
-            "{} bundles, {} annotations ({}): {:.1} ms per panorama (median of {}; min {:.1}, max {:.1}); {:.2} % of pairs evaluated exactly at threshold {}; one-time map preparation ≈ {:.0} ms",
+            "{} bundles, {} annotations ({}): {:.1} ms per panorama (median of {}; min {:.1}, max {:.1}; stages: annotations {:.1}, bound {:.1}, exact {:.1}); {:.2} % of pairs evaluated exactly at threshold {} ({:.2} % at or above it); one-time map preparation ≈ {:.0} ms",
             b.bundles,
             b.annotations,
             b.model,
@@ -190,8 +206,12 @@ fn matcher_bench(args: &MatcherBenchArgs) -> Result<()> {
             args.repeats,
             min,
             max,
+            b.annotations_ms,
+            b.bound_ms,
+            b.exact_ms,
             100.0 * b.exact_fraction,
             b.threshold,
+            100.0 * b.above_threshold_fraction,
             b.prepare_ms
         );
     }

@@ -41,11 +41,15 @@ pub const PRUNE_MARGIN_LOGIT: f32 = 0.05;
 /// Default rank of the PCA basis of the map descriptors. The bound's cost grows with the
 /// rank, and so does the share of pairs it prunes; measured with `loci bench matcher --rank`
 /// on the Helsinki-trained model (B = 28,582, threshold 0.8): rank 0 leaves 57 % of pairs to
-/// the exact pass, rank 2 5.3 %, rank 16 4.3 %, rank 32 4.0 % — rank 2 is the fastest.
+/// the exact pass, rank 2 about 4–5 %, rank 16 4.3 %, rank 32 4.0 % — rank 2 is the fastest,
+/// and ranks ≤ 2 take the fused single-pass kernel.
 pub const DEFAULT_RANK: usize = 2;
 
-/// Bundles per parallel work item.
+/// Bundles per parallel work item of the bound.
 const CHUNK: usize = 512;
+
+/// Surviving pairs per matrix product of the exact pass.
+const EXACT_BLOCK: usize = 8192;
 
 /// The folded head as plain row-major arrays.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -103,6 +107,11 @@ struct KeyPostings {
     values: Vec<String>,
     /// Their value embeddings `[values, D]`.
     emb: Vec<f32>,
+    /// The same embeddings as sparse rows (`offsets` `[values + 1]`, column indices,
+    /// values) when they are mostly zeros (hashed n-grams are), else empty.
+    sparse_offsets: Vec<u32>,
+    sparse_cols: Vec<u16>,
+    sparse_vals: Vec<f32>,
     /// `(bundle, value id)`, ordered by bundle.
     postings: Vec<(u32, u32)>,
 }
@@ -132,8 +141,14 @@ pub struct FastMap {
 }
 
 /// Counts from one call, for benchmarks and logs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct ScoreStats {
+    /// Wall time preparing the annotations (descriptor share, sparse cross features), ms.
+    pub annotations_ms: f64,
+    /// Wall time of the bound over every pair, ms.
+    pub bound_ms: f64,
+    /// Wall time of the exact pass over the survivors, ms.
+    pub exact_ms: f64,
     /// Pairs scored.
     pub pairs: usize,
     /// Pairs evaluated exactly (not pruned).
@@ -208,10 +223,25 @@ impl FastMap {
                 kp.postings.push((bi as u32, id));
             }
         }
+        let dim = enc.dim();
         for kp in &mut keys {
-            kp.emb = Vec::with_capacity(kp.values.len() * enc.dim());
+            kp.emb = Vec::with_capacity(kp.values.len() * dim);
             for v in &kp.values {
                 kp.emb.extend_from_slice(&enc.get(v)?);
+            }
+            let nonzero = kp.emb.iter().filter(|&&x| x != 0.0).count();
+            if dim <= usize::from(u16::MAX) && nonzero * 4 < kp.emb.len() {
+                kp.sparse_offsets.push(0);
+                for row in kp.emb.chunks_exact(dim.max(1)) {
+                    for (c, &x) in row.iter().enumerate() {
+                        if x != 0.0 {
+                            kp.sparse_cols.push(c as u16);
+                            kp.sparse_vals.push(x);
+                        }
+                    }
+                    kp.sparse_offsets.push(kp.sparse_cols.len() as u32);
+                }
+                kp.emb = Vec::new();
             }
         }
         Ok(FastMap {
@@ -273,6 +303,7 @@ impl FastMap {
         } else {
             f32::NEG_INFINITY
         };
+        let t0 = std::time::Instant::now();
         let anns: Vec<PreparedAnnotation> = annotations
             .par_iter()
             .enumerate()
@@ -282,27 +313,55 @@ impl FastMap {
             .iter()
             .map(|a| a.shared.iter().filter(|&&s| s).count())
             .sum();
+        let t1 = t0.elapsed();
+        // Stage 1: the bound over every pair; survivors per annotation.
         let n_chunks = n.div_ceil(CHUNK);
-        let results: Vec<(Vec<f32>, usize)> = (0..n_chunks)
+        let survivors: Vec<Vec<Vec<u32>>> = (0..n_chunks)
             .into_par_iter()
             .map(|c| {
                 let lo = c * CHUNK;
                 let hi = (lo + CHUNK).min(n);
-                let mut res = vec![0.0f32; k * (hi - lo)];
-                let exact = score_chunk(self, head, &anns, prune_below, lo, hi, &mut res);
-                (res, exact)
+                if prune_below == f32::NEG_INFINITY {
+                    return vec![(lo as u32..hi as u32).collect(); k];
+                }
+                bound_chunk(self, head, &anns, prune_below, lo, hi)
             })
             .collect();
+        let t2 = t0.elapsed();
+        // Stage 2: the survivors exactly, as one matrix product per annotation and block.
+        out.fill(0.0);
         let mut exact = 0;
-        for (c, (res, e)) in results.iter().enumerate() {
-            exact += e;
-            let lo = c * CHUNK;
-            let len = res.len() / k.max(1);
-            for i in 0..k {
-                out[i * n + lo..i * n + lo + len].copy_from_slice(&res[i * len..(i + 1) * len]);
+        for (i, a) in anns.iter().enumerate() {
+            let list: Vec<u32> = survivors
+                .iter()
+                .flat_map(|c| c[i].iter().copied())
+                .collect();
+            exact += list.len();
+            let mt = Tensor::from_slice(&a.mt, (d, h), &candle_core::Device::Cpu)?;
+            let row = &mut out[i * n..(i + 1) * n];
+            for block in list.chunks(EXACT_BLOCK) {
+                let mut gathered = Vec::with_capacity(block.len() * d);
+                for &b in block {
+                    let b = b as usize;
+                    gathered.extend_from_slice(&self.o[b * d..(b + 1) * d]);
+                }
+                let os = Tensor::from_vec(gathered, (block.len(), d), &candle_core::Device::Cpu)?;
+                let z = os.matmul(&mt)?.flatten_all()?.to_vec1::<f32>()?; // [m, h]
+                let logits: Vec<f32> = block
+                    .par_iter()
+                    .zip(z.par_chunks_exact(h))
+                    .map(|(&b, z)| exact_logit(self, head, a, b as usize, z))
+                    .collect();
+                for (&b, l) in block.iter().zip(logits) {
+                    row[b as usize] = sigmoid(l);
+                }
             }
         }
+        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
         Ok(ScoreStats {
+            annotations_ms: ms(t1),
+            bound_ms: ms(t2 - t1),
+            exact_ms: ms(t0.elapsed() - t2),
             pairs: k * n,
             exact,
             sharing_a_key: sharing,
@@ -367,12 +426,26 @@ impl FastMap {
             }
             let ea = enc.get(&tag.value)?;
             let dim = ea.len();
-            let cos: Vec<f32> = kp
-                .emb
-                .par_chunks_exact(dim.max(1))
-                .with_min_len(4096)
-                .map(|e| dot(&ea, e))
-                .collect();
+            let cos: Vec<f32> = if kp.sparse_offsets.is_empty() {
+                kp.emb
+                    .par_chunks_exact(dim.max(1))
+                    .with_min_len(4096)
+                    .map(|e| dot(&ea, e))
+                    .collect()
+            } else {
+                // Sparse rows in column order: the same sum as the dense sequential cosine.
+                kp.sparse_offsets
+                    .windows(2)
+                    .map(|w| {
+                        let (lo, hi) = (w[0] as usize, w[1] as usize);
+                        kp.sparse_cols[lo..hi]
+                            .iter()
+                            .zip(&kp.sparse_vals[lo..hi])
+                            .map(|(&c, &x)| ea.get(usize::from(c)).copied().unwrap_or(0.0) * x)
+                            .sum()
+                    })
+                    .collect()
+            };
             let is_name = tag.key() == "name";
             let hn: Option<Vec<bool>> = (tag.key() == "addr:housenumber").then(|| {
                 kp.values
@@ -501,53 +574,172 @@ fn pca(o: &[f32], n: usize, d: usize, rank: usize) -> (Vec<f32>, Vec<f32>) {
     (mu.iter().map(|&x| x as f32).collect(), basis)
 }
 
-/// Scores bundles `lo..hi` against every annotation into `res` (`[K, hi − lo]`); returns
-/// the number of pairs evaluated exactly. One dispatch per chunk: the slice helpers below
-/// inline into it and are vectorised for the selected instruction set.
+/// Survivors per annotation (bundle indices in `lo..hi` whose logit's upper bound reaches
+/// `prune_below`). One dispatch per chunk: the slice helpers below inline into it and are
+/// vectorised for the selected instruction set.
 #[multiversion(targets("x86_64+avx2+fma"))]
-fn score_chunk(
+fn bound_chunk(
     map: &FastMap,
     head: &PlainHead,
     anns: &[PreparedAnnotation],
     prune_below: f32,
     lo: usize,
     hi: usize,
-    res: &mut [f32],
-) -> usize {
-    let (d, h, r) = (map.d, map.h, map.rank);
-    let len = hi - lo;
-    let mut exact = 0;
+) -> Vec<Vec<u32>> {
+    let (h, r) = (map.h, map.rank);
+    let mut keep = vec![Vec::new(); anns.len()];
     let mut tmp = vec![0.0f32; h];
+    let zero = vec![0.0f32; h];
     for b in lo..hi {
         let u = &map.u[b * h..(b + 1) * h];
         let y = &map.y[b * r..(b + 1) * r];
-        let o = &map.o[b * d..(b + 1) * d];
+        let rho = map.rho[b];
         for (i, a) in anns.iter().enumerate() {
             let cross = if a.shared[b] {
                 &a.cross[b * CROSS_FEATURES..(b + 1) * CROSS_FEATURES]
             } else {
                 &[]
             };
-            if prune_below > f32::NEG_INFINITY {
+            let ub = if r <= 2 {
+                // The common case in one fused pass (no stores).
+                let (y0, y1) = (
+                    y.first().copied().unwrap_or(0.0),
+                    y.get(1).copied().unwrap_or(0.0),
+                );
+                let a0 = if r > 0 { &a.a_mat[..h] } else { &zero[..] };
+                let a1 = if r > 1 { &a.a_mat[h..2 * h] } else { &zero[..] };
+                let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
+                let rows = Rows {
+                    u,
+                    base: &a.base,
+                    a0,
+                    a1,
+                    e: &a.e,
+                    w2: &head.w2,
+                };
+                if cross.is_empty() {
+                    fused_bound::<false>(&rows, y0, y1, rho, [0.0; 4], &head.w_c_t, fma)
+                } else {
+                    let c = [cross[0], cross[1], cross[2], cross[3]];
+                    fused_bound::<true>(&rows, y0, y1, rho, c, &head.w_c_t, fma)
+                }
+            } else {
                 add2(&mut tmp, &a.base, u);
                 for (t, &yt) in y.iter().enumerate() {
                     axpy(&mut tmp, yt, &a.a_mat[t * h..(t + 1) * h]);
                 }
                 add_cross(&mut tmp, cross, &head.w_c_t, h);
-                if relu_out(&tmp, &a.e, map.rho[b], &head.w2) + head.b2 < prune_below {
-                    continue;
-                }
+                relu_out(&tmp, &a.e, rho, &head.w2)
+            } + head.b2;
+            if ub >= prune_below {
+                keep[i].push(b as u32);
             }
-            exact += 1;
-            add2(&mut tmp, &a.v, u);
-            for (kk, &ok) in o.iter().enumerate() {
-                axpy(&mut tmp, ok, &a.mt[kk * h..(kk + 1) * h]);
-            }
-            add_cross(&mut tmp, cross, &head.w_c_t, h);
-            res[i * len + (b - lo)] = sigmoid(relu_out(&tmp, &a.zero, 0.0, &head.w2) + head.b2);
         }
     }
-    exact
+    keep
+}
+
+/// The per-unit rows the fused bound reads (all `[h]`).
+struct Rows<'a> {
+    u: &'a [f32],
+    base: &'a [f32],
+    a0: &'a [f32],
+    a1: &'a [f32],
+    e: &'a [f32],
+    w2: &'a [f32],
+}
+
+/// `Σⱼ w₂ⱼ·relu(uⱼ + baseⱼ + y₀a₀ⱼ + y₁a₁ⱼ + Σ_f c_f·W_c[f]ⱼ + eⱼρ)` in 8 lanes, the cross
+/// term only when `CROSS`.
+#[inline(always)]
+fn fused_bound<const CROSS: bool>(
+    r: &Rows<'_>,
+    y0: f32,
+    y1: f32,
+    rho: f32,
+    c: [f32; 4],
+    w_c_t: &[f32],
+    fma: bool,
+) -> f32 {
+    // Fused multiply-adds where the selected target has them (one rounding instead of
+    // two; `f32::mul_add` without hardware FMA would be a slow library call).
+    let madd = |a: f32, b: f32, acc: f32| if fma { a.mul_add(b, acc) } else { a * b + acc };
+    let h = r.u.len();
+    let (wc0, wc1, wc2, wc3) = if CROSS && w_c_t.len() >= 4 * h {
+        (
+            &w_c_t[..h],
+            &w_c_t[h..2 * h],
+            &w_c_t[2 * h..3 * h],
+            &w_c_t[3 * h..4 * h],
+        )
+    } else {
+        (r.u, r.u, r.u, r.u)
+    };
+    let mut acc = [0.0f32; 8];
+    let n8 = h / 8 * 8;
+    for s in (0..n8).step_by(8) {
+        let (u, b, a0, a1, e, w) = (
+            &r.u[s..s + 8],
+            &r.base[s..s + 8],
+            &r.a0[s..s + 8],
+            &r.a1[s..s + 8],
+            &r.e[s..s + 8],
+            &r.w2[s..s + 8],
+        );
+        let (q0, q1, q2, q3) = (
+            &wc0[s..s + 8],
+            &wc1[s..s + 8],
+            &wc2[s..s + 8],
+            &wc3[s..s + 8],
+        );
+        for l in 0..8 {
+            let mut z = madd(y1, a1[l], madd(y0, a0[l], u[l] + b[l]));
+            if CROSS {
+                z = madd(
+                    c[3],
+                    q3[l],
+                    madd(c[2], q2[l], madd(c[1], q1[l], madd(c[0], q0[l], z))),
+                );
+            }
+            let z = madd(e[l], rho, z);
+            acc[l] = madd(w[l], z.max(0.0), acc[l]);
+        }
+    }
+    let mut tail = 0.0;
+    for j in n8..h {
+        let mut z = r.u[j] + r.base[j] + y0 * r.a0[j] + y1 * r.a1[j];
+        if CROSS {
+            z += c[0] * wc0[j] + c[1] * wc1[j] + c[2] * wc2[j] + c[3] * wc3[j];
+        }
+        tail += r.w2[j] * (z + r.e[j] * rho).max(0.0);
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// The exact logit of annotation `a` and bundle `b` given `z = M·o_b` (`[h]`).
+fn exact_logit(
+    map: &FastMap,
+    head: &PlainHead,
+    a: &PreparedAnnotation,
+    b: usize,
+    z: &[f32],
+) -> f32 {
+    let h = map.h;
+    let u = &map.u[b * h..(b + 1) * h];
+    let mut tmp = vec![0.0f32; h];
+    add2(&mut tmp, &a.v, u);
+    for (t, &zj) in tmp.iter_mut().zip(z) {
+        *t += zj;
+    }
+    if a.shared[b] {
+        add_cross(
+            &mut tmp,
+            &a.cross[b * CROSS_FEATURES..(b + 1) * CROSS_FEATURES],
+            &head.w_c_t,
+            h,
+        );
+    }
+    relu_out(&tmp, &a.zero, 0.0, &head.w2) + head.b2
 }
 
 #[inline(always)]

@@ -229,7 +229,7 @@ pub enum MapCacheStatus {
 }
 
 /// Cache file format.
-const CACHE_MAGIC: &str = "loci-matcher-map-cache-v1";
+const CACHE_MAGIC: &str = "loci-matcher-map-cache-v2";
 
 #[derive(Serialize, Deserialize)]
 struct CacheFile {
