@@ -11,7 +11,7 @@ use loci_expert_oracle::OracleExpert;
 use loci_extractor_replay::{Missing, ReplayExtractor};
 use loci_extractor_sim::{SimOptions, SimulatedExtractor};
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
-use loci_matcher_learned::saved::LearnedMatcher;
+use loci_matcher_learned::saved::{LearnedMatcher, MapCacheStatus};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -111,8 +111,13 @@ impl MsmArgs {
     }
 
     /// The matcher. A learned matcher caches its map side next to `map_file` when given
-    /// (`<map>.matcher-cache`, rebuilt when the model or the map change).
-    pub fn matcher(&self, map_file: Option<&std::path::Path>) -> Result<Arc<dyn Matcher>> {
+    /// (`<map>.matcher-cache`, rebuilt when the model or the map change) and, given the
+    /// bundles it will score against, prepares that map side now and says where it came from.
+    pub fn matcher(
+        &self,
+        map_file: Option<&std::path::Path>,
+        bundles: Option<&[loci_core::TagBundle]>,
+    ) -> Result<Arc<dyn Matcher>> {
         Ok(match self.matcher {
             MatcherKind::TagSimilarity => Arc::new(TagSimilarityMatcher::new()),
             MatcherKind::Coarse => Arc::new(CoarseClassMatcher),
@@ -136,6 +141,25 @@ impl MsmArgs {
                     m.header().encoder.id,
                     m.header().best_epoch
                 );
+                if let Some(b) = bundles {
+                    let t = std::time::Instant::now();
+                    m.prepare(b)?;
+                    let how = match m.cache_status() {
+                        MapCacheStatus::Loaded(f) => format!("read from {}", f.display()),
+                        MapCacheStatus::Written(f) => {
+                            format!("computed, cached in {}", f.display())
+                        }
+                        MapCacheStatus::WriteFailed(f, e) => {
+                            format!("computed; could not cache it in {}: {e}", f.display())
+                        }
+                        MapCacheStatus::Computed | MapCacheStatus::None => "computed".into(),
+                    };
+                    eprintln!(
+                        "matcher: map side of {} bundles {how} ({:.1} s)",
+                        b.len(),
+                        t.elapsed().as_secs_f64()
+                    );
+                }
                 Arc::new(m)
             }
         })
@@ -277,13 +301,10 @@ pub fn build_observers(
         }),
         ObservationSource::Msm => {
             let index = index.unwrap_or_else(|| Arc::new(MsmIndex::from_map(map, patches)));
-            let expert = MsmExpert::with_index(
-                index,
-                Arc::new(map.bundles().to_vec()),
-                obs.msm.matcher(map_file)?,
-                obs.msm.options(),
-            )
-            .context("configuring the MSM expert")?;
+            let bundles = Arc::new(map.bundles().to_vec());
+            let matcher = obs.msm.matcher(map_file, Some(&bundles))?;
+            let expert = MsmExpert::with_index(index, bundles, matcher, obs.msm.options())
+                .context("configuring the MSM expert")?;
             Some(Observers {
                 extractor: Some(obs.extractor.build(map, patches.side_m())?),
                 experts: vec![Arc::new(expert)],

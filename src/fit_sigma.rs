@@ -50,7 +50,12 @@ struct FitOutput {
 pub fn run(args: FitSigmaArgs) -> Result<()> {
     let map = Arc::new(load_map(&args.map)?);
     let patches = args.grid.patches(&map)?;
-    let expert = MsmExpert::new(&map, &patches, args.msm.matcher(None)?, args.msm.options())?;
+    let expert = MsmExpert::new(
+        &map,
+        &patches,
+        args.msm.matcher(None, None)?,
+        args.msm.options(),
+    )?;
     // (panorama, position in the map frame, annotations)
     let labelled: Vec<(String, PointM, Vec<Annotation>)> = match args.extractor.extractor {
         ExtractorKind::Replay => {
