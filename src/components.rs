@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use loci_core::{CellGrid, CellPatchMap, Extractor, LandmarkMap, Matcher, PatchGrid};
+use loci_core::{CellGrid, CellPatchMap, Expert, Extractor, LandmarkMap, Matcher, PatchGrid};
 use loci_eval::Observers;
 use loci_expert_msm::{
     Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmExpert, MsmIndex, MsmOptions,
@@ -26,6 +26,8 @@ pub enum ObservationSource {
     Msm,
     /// Simulated position fix around the truth (a bound, not a method).
     Oracle,
+    /// Only the experts given with `--expert-plugin` (annotations from `--extractor`).
+    Plugins,
 }
 
 /// Which matcher scores annotations against map bundles.
@@ -48,6 +50,8 @@ pub enum ExtractorKind {
     Simulated,
     /// Stored annotations from `--annotations FILE` (JSONL), by panorama id.
     Replay,
+    /// An extractor plugin (`--extractor-plugin LIB`, options `--extractor-plugin-options`).
+    Plugin,
 }
 
 /// What to do with panoramas missing from the annotation file.
@@ -202,6 +206,12 @@ pub struct ExtractorArgs {
     /// Simulator: seed.
     #[arg(long, default_value_t = 0)]
     pub sim_seed: u64,
+    /// Extractor plugin library for `--extractor plugin`.
+    #[arg(long)]
+    pub extractor_plugin: Option<PathBuf>,
+    /// Its options, a JSON object.
+    #[arg(long, default_value = "{}")]
+    pub extractor_plugin_options: String,
 }
 
 impl ExtractorArgs {
@@ -219,6 +229,8 @@ impl ExtractorArgs {
             sim_p_keep_housenumber: sim.p_keep_housenumber,
             sim_p_keep_other_tag: sim.p_keep_other_tag,
             sim_seed: sim.seed,
+            extractor_plugin: None,
+            extractor_plugin_options: "{}".into(),
         }
     }
 
@@ -238,8 +250,33 @@ impl ExtractorArgs {
     }
 
     /// The extractor.
-    pub fn build(&self, map: &Arc<LandmarkMap>, patch_side_m: f64) -> Result<Arc<dyn Extractor>> {
+    pub fn build(
+        &self,
+        map: &Arc<LandmarkMap>,
+        patch_side_m: f64,
+        context: &loci_plugin::PluginContext,
+    ) -> Result<Arc<dyn Extractor>> {
         Ok(match self.extractor {
+            ExtractorKind::Plugin => {
+                let Some(path) = &self.extractor_plugin else {
+                    bail!("--extractor plugin needs --extractor-plugin LIB");
+                };
+                let lib = loci_plugin::PluginLibrary::open(path)?;
+                let e = lib.extractor(&loci_plugin::PluginConfig {
+                    context: context.clone(),
+                    options: plugin_options(
+                        &self.extractor_plugin_options,
+                        "--extractor-plugin-options",
+                    )?,
+                })?;
+                eprintln!(
+                    "extractor plugin: {} {} from {}",
+                    lib.meta().name,
+                    lib.meta().version,
+                    path.display()
+                );
+                Arc::new(e)
+            }
             ExtractorKind::Simulated => Arc::new(SimulatedExtractor::new(
                 map.clone(),
                 self.sim_options(patch_side_m),
@@ -278,6 +315,73 @@ pub struct ObservationArgs {
     pub msm: MsmArgs,
     #[command(flatten)]
     pub extractor: ExtractorArgs,
+    /// Expert plugin libraries (repeatable); their experts are multiplied with the others.
+    #[arg(long)]
+    pub expert_plugin: Vec<PathBuf>,
+    /// Options of each `--expert-plugin`, a JSON object, in the same order (default `{}`).
+    #[arg(long)]
+    pub expert_plugin_options: Vec<String>,
+}
+
+/// The context every plugin receives: the map file, the patch grid and the cell grid.
+pub fn plugin_context(
+    map_file: Option<&std::path::Path>,
+    patches: &PatchGrid,
+    grid: &CellGrid,
+) -> loci_plugin::PluginContext {
+    loci_plugin::PluginContext {
+        map_path: map_file.map(|p| p.to_owned()),
+        patch_side_m: Some(patches.side_m()),
+        patch_centres_m: patches.centres().iter().map(|c| [c.x, c.y]).collect(),
+        cell_origin_m: Some([grid.origin_m.x, grid.origin_m.y]),
+        cell_size_m: Some(grid.cell_size_m),
+        cell_cols_rows: Some([grid.cols, grid.rows]),
+    }
+}
+
+fn plugin_options(text: &str, flag: &str) -> Result<serde_json::Value> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).with_context(|| format!("{flag}: not JSON: {text}"))?;
+    if !v.is_object() {
+        bail!("{flag}: expected a JSON object, got {text}");
+    }
+    Ok(v)
+}
+
+/// The experts of `--expert-plugin`, configured with the context.
+pub fn plugin_experts(
+    obs: &ObservationArgs,
+    context: &loci_plugin::PluginContext,
+) -> Result<Vec<Arc<dyn Expert>>> {
+    if obs.expert_plugin_options.len() > obs.expert_plugin.len() {
+        bail!(
+            "{} --expert-plugin-options for {} --expert-plugin",
+            obs.expert_plugin_options.len(),
+            obs.expert_plugin.len()
+        );
+    }
+    let mut out: Vec<Arc<dyn Expert>> = Vec::new();
+    for (i, path) in obs.expert_plugin.iter().enumerate() {
+        let options = plugin_options(
+            obs.expert_plugin_options
+                .get(i)
+                .map_or("{}", String::as_str),
+            "--expert-plugin-options",
+        )?;
+        let lib = loci_plugin::PluginLibrary::open(path)?;
+        let e = lib.expert(&loci_plugin::PluginConfig {
+            context: context.clone(),
+            options,
+        })?;
+        eprintln!(
+            "expert plugin: {} {} from {}",
+            lib.meta().name,
+            lib.meta().version,
+            path.display()
+        );
+        out.push(Arc::new(e));
+    }
+    Ok(out)
 }
 
 /// Builds the observers for a run; `index` is reused when given (it depends only on the map
@@ -291,26 +395,51 @@ pub fn build_observers(
     index: Option<Arc<MsmIndex>>,
 ) -> Result<Option<Observers>> {
     let cells = || Arc::new(CellPatchMap::build(grid, patches));
-    Ok(match obs.observations {
-        ObservationSource::None => None,
-        ObservationSource::Oracle => Some(Observers {
-            extractor: None,
-            experts: vec![Arc::new(OracleExpert::new(patches, obs.oracle_sigma_m)?)],
-            cells: cells(),
-            patches: patches.len(),
-        }),
+    let context = plugin_context(map_file, patches, grid);
+    // Every component is configured before the experiment starts; the first that fails
+    // stops it with its name.
+    let plugin_experts = plugin_experts(obs, &context)?;
+    let mut experts: Vec<Arc<dyn Expert>> = Vec::new();
+    let mut extractor = None;
+    match obs.observations {
+        ObservationSource::None => {}
+        ObservationSource::Oracle => {
+            experts.push(Arc::new(OracleExpert::new(patches, obs.oracle_sigma_m)?));
+        }
         ObservationSource::Msm => {
             let index = index.unwrap_or_else(|| Arc::new(MsmIndex::from_map(map, patches)));
             let bundles = Arc::new(map.bundles().to_vec());
             let matcher = obs.msm.matcher(map_file, Some(&bundles))?;
             let expert = MsmExpert::with_index(index, bundles, matcher, obs.msm.options())
                 .context("configuring the MSM expert")?;
-            Some(Observers {
-                extractor: Some(obs.extractor.build(map, patches.side_m())?),
-                experts: vec![Arc::new(expert)],
-                cells: cells(),
-                patches: patches.len(),
-            })
+            experts.push(Arc::new(expert));
+            extractor = Some(obs.extractor.build(map, patches.side_m(), &context)?);
         }
-    })
+        ObservationSource::Plugins => {
+            if plugin_experts.is_empty() {
+                bail!("--observations plugins needs at least one --expert-plugin LIB");
+            }
+            extractor = Some(obs.extractor.build(map, patches.side_m(), &context)?);
+        }
+    }
+    experts.extend(plugin_experts);
+    if experts.is_empty() {
+        return Ok(None);
+    }
+    for e in &experts {
+        if e.patches() != patches.len() {
+            bail!(
+                "expert `{}` scores {} patches but the experiment has {}",
+                e.describe(),
+                e.patches(),
+                patches.len()
+            );
+        }
+    }
+    Ok(Some(Observers {
+        extractor,
+        experts,
+        cells: cells(),
+        patches: patches.len(),
+    }))
 }

@@ -159,6 +159,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     seed: args.seed,
                     ..SimOptions::default()
                 }),
+                expert_plugin: Vec::new(),
+                expert_plugin_options: Vec::new(),
             },
             prior: PriorKind::Uniform,
             prior_sigma_m: 50.0,

@@ -76,6 +76,9 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                 })
                 .collect()
         }
+        ExtractorKind::Plugin => {
+            bail!("fit-sigma needs positions: use --extractor replay (with lat/lon) or simulated")
+        }
         ExtractorKind::Simulated => {
             let graph = RoadGraph::from_map(&map, &map.extent_m());
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
@@ -86,7 +89,9 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                     args.map.display()
                 );
             }
-            let extractor = args.extractor.build(&map, patches.side_m())?;
+            let extractor = args
+                .extractor
+                .build(&map, patches.side_m(), &Default::default())?;
             points
                 .par_iter()
                 .enumerate()

@@ -13,6 +13,7 @@ mod fit_sigma;
 mod map_cmd;
 mod matcher_cmd;
 mod paths_cmd;
+mod plugin_cmd;
 mod progress;
 mod run_cmd;
 mod setup;
@@ -41,7 +42,7 @@ enum Command {
     /// Run the filter over a path set and write the metrics.
     Run(run_cmd::RunArgs),
     /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
-    /// `loci`, `coarse` and `odometry` side by side.
+    /// `loci`, `loci-baseline`, `coarse` and `odometry` side by side.
     Demo(demo::DemoArgs),
     /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
     Simulate(simulate_cmd::SimulateArgs),
@@ -50,6 +51,9 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Dynamic plugins (experts, extractors, matchers, filters).
+    #[command(subcommand)]
+    Plugin(plugin_cmd::PluginCommand),
 }
 
 fn main() -> std::process::ExitCode {
@@ -63,6 +67,7 @@ fn main() -> std::process::ExitCode {
         Command::FitSigma(a) => fit_sigma::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
         Command::Bench(c) => bench::run(c),
+        Command::Plugin(c) => plugin_cmd::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

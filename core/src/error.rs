@@ -146,6 +146,9 @@ pub enum FilterError {
         /// Odometry north, metres.
         dy_m: f64,
     },
+    /// A filter implemented elsewhere (a plugin) failed.
+    #[error(transparent)]
+    Component(#[from] ComponentError),
     /// A parameter is out of range.
     #[error("`{name}` = {value} is out of range: {why}")]
     BadParameter {

@@ -21,6 +21,7 @@
 //! reference the tests compare against.
 
 pub mod assign;
+pub mod plugin;
 pub mod sigma;
 
 use assign::assign_with_dummies;

@@ -1,0 +1,94 @@
+//! The MSM expert as a dynamic plugin: this crate also builds as a `cdylib` exporting it
+//! through the loci-plugin ABI (`libloci_expert_msm.so`), so the framework can load it like
+//! any third-party expert. Options (strict): `matcher` (`"tag-similarity"` or `"coarse"`),
+//! `threshold`, `sigma_l`, `aggregation` (`"sum"`, `"max"`, `"log-odds"`); the context must
+//! name the map file and the patch grid.
+
+use crate::{Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmExpert, MsmOptions};
+use loci_core::{LandmarkMap, Matcher, PatchGrid, PointM};
+use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
+use loci_plugin::{Configure, PluginConfig};
+use serde::Deserialize;
+use std::sync::Arc;
+
+/// Matchers the plugin build can use.
+pub const PLUGIN_MATCHERS: [&str; 2] = ["tag-similarity", "coarse"];
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Options {
+    #[serde(default = "default_matcher")]
+    matcher: String,
+    #[serde(default = "default_threshold")]
+    threshold: f32,
+    #[serde(default = "default_sigma_l")]
+    sigma_l: f64,
+    #[serde(default = "default_aggregation")]
+    aggregation: String,
+}
+
+fn default_matcher() -> String {
+    "tag-similarity".into()
+}
+fn default_threshold() -> f32 {
+    DEFAULT_THRESHOLD
+}
+fn default_sigma_l() -> f64 {
+    DEFAULT_SIGMA_L
+}
+fn default_aggregation() -> String {
+    "sum".into()
+}
+
+impl Configure for MsmExpert {
+    fn configure(config: &PluginConfig) -> Result<Self, String> {
+        let o: Options = config.options()?;
+        let ctx = &config.context;
+        let map_path = ctx
+            .map_path
+            .as_ref()
+            .ok_or("the context names no map file (`map_path`)")?;
+        let map = LandmarkMap::load(map_path).map_err(|e| e.to_string())?;
+        let side = ctx
+            .patch_side_m
+            .ok_or("the context has no `patch_side_m`")?;
+        let centres: Vec<PointM> = ctx
+            .patch_centres_m
+            .iter()
+            .map(|&[x, y]| PointM::new(x, y))
+            .collect();
+        let patches = PatchGrid::from_centres(centres, side).map_err(|e| e.to_string())?;
+        let matcher: Arc<dyn Matcher> = match o.matcher.as_str() {
+            "tag-similarity" => Arc::new(TagSimilarityMatcher::new()),
+            "coarse" => Arc::new(CoarseClassMatcher),
+            other => {
+                return Err(format!(
+                    "unknown matcher `{other}` (known: {})",
+                    PLUGIN_MATCHERS.join(", ")
+                ));
+            }
+        };
+        let aggregation: Aggregation = o
+            .aggregation
+            .parse()
+            .map_err(|e| format!("aggregation: {e}"))?;
+        MsmExpert::new(
+            &map,
+            &patches,
+            matcher,
+            MsmOptions {
+                threshold: o.threshold,
+                sigma_l: o.sigma_l,
+                aggregation,
+            },
+        )
+        .map_err(|e| e.to_string())
+    }
+}
+
+loci_plugin::export_expert!(
+    MsmExpert,
+    "msm",
+    env!("CARGO_PKG_VERSION"),
+    "MSM expert: matcher scores → per-patch Hungarian assignment with dummies, uniqueness weights, Gaussian likelihood (eq. 5)"
+);

@@ -1,0 +1,23 @@
+//! # loci-plugin
+//!
+//! Dynamic plugins for LOCI-rs: experts, extractors, matchers and filters built as shared
+//! libraries (`cdylib`) and loaded at run time.
+//!
+//! Key design decision: **one small versioned C ABI, data as JSON or flat `f32` buffers.**
+//! A plugin exports three symbols ([`abi`]); the host calls `loci_plugin_abi_version` first
+//! and refuses another major version before touching anything else. Structured inputs cross
+//! as JSON in the formats of [`wire`], so the ABI does not change when a Rust struct gains a
+//! field; the bulk data (likelihoods, scores) crosses as buffers owned by the host. A plugin
+//! author writes an ordinary Rust implementation of the core trait plus [`sdk::Configure`]
+//! and exports it with one macro ([`export_expert!`] and friends); every exported entry point
+//! catches panics and returns them as errors. The host ([`host`]) wraps instances in types
+//! that implement the core traits, so the framework uses a plugin exactly like a built-in.
+
+pub mod abi;
+pub mod host;
+pub mod sdk;
+pub mod wire;
+
+pub use host::{PluginError, PluginLibrary, PluginMeta};
+pub use sdk::Configure;
+pub use wire::{PluginConfig, PluginContext};

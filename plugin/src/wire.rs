@@ -1,0 +1,140 @@
+//! The JSON shapes that cross the plugin boundary, and the configuration a plugin receives.
+
+use loci_core::{Annotation, Confidence, LatLon, Panorama, PointM, TagBundle};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// What the host knows about the experiment, given to every plugin at `configure`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PluginContext {
+    /// The landmark map file (`.lmap`) of the experiment, when there is one.
+    #[serde(default)]
+    pub map_path: Option<PathBuf>,
+    /// Patch side, metres (experts score these patches).
+    #[serde(default)]
+    pub patch_side_m: Option<f64>,
+    /// Patch centres in the map frame, metres, in patch index order.
+    #[serde(default)]
+    pub patch_centres_m: Vec<[f64; 2]>,
+    /// The filter's cell grid: south-west corner, metres.
+    #[serde(default)]
+    pub cell_origin_m: Option<[f64; 2]>,
+    /// Cell side, metres.
+    #[serde(default)]
+    pub cell_size_m: Option<f64>,
+    /// Cell columns and rows.
+    #[serde(default)]
+    pub cell_cols_rows: Option<[usize; 2]>,
+}
+
+/// `configure`'s argument: the context and the component's own options (the option table of
+/// a Lua experiment, or `{}`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PluginConfig {
+    /// The context.
+    #[serde(default)]
+    pub context: PluginContext,
+    /// The component's options; the plugin parses them strictly.
+    #[serde(default)]
+    pub options: serde_json::Value,
+}
+
+impl PluginConfig {
+    /// The options parsed strictly into `T` (`null` counts as `{}`).
+    pub fn options<T: serde::de::DeserializeOwned>(&self) -> Result<T, String> {
+        let v = if self.options.is_null() {
+            serde_json::Value::Object(Default::default())
+        } else {
+            self.options.clone()
+        };
+        serde_json::from_value(v).map_err(|e| format!("options: {e}"))
+    }
+}
+
+/// A tag bundle on the wire: `{"key": "value", …}`.
+pub type WireTags = BTreeMap<String, String>;
+
+/// Tags of a bundle.
+pub fn tags_of(b: &TagBundle) -> WireTags {
+    b.iter()
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect()
+}
+
+/// An annotation on the wire.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WireAnnotation {
+    /// Its tags (pruned to the vocabulary on arrival).
+    pub tags: WireTags,
+    /// The extractor's confidence.
+    #[serde(default)]
+    pub confidence: Option<Confidence>,
+}
+
+impl From<&Annotation> for WireAnnotation {
+    fn from(a: &Annotation) -> Self {
+        WireAnnotation {
+            tags: tags_of(&a.tags),
+            confidence: a.confidence,
+        }
+    }
+}
+
+impl From<&WireAnnotation> for Annotation {
+    fn from(a: &WireAnnotation) -> Self {
+        Annotation {
+            tags: TagBundle::pruned(a.tags.iter()),
+            confidence: a.confidence,
+        }
+    }
+}
+
+/// A panorama on the wire.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WirePanorama {
+    /// Identifier.
+    pub id: String,
+    /// Image path.
+    #[serde(default)]
+    pub image_path: Option<PathBuf>,
+    /// Recorded position.
+    #[serde(default)]
+    pub recorded_position: Option<LatLon>,
+    /// True position (simulators only), metres.
+    #[serde(default)]
+    pub true_position_m: Option<[f64; 2]>,
+}
+
+impl From<&Panorama> for WirePanorama {
+    fn from(p: &Panorama) -> Self {
+        WirePanorama {
+            id: p.id.clone(),
+            image_path: p.image_path.clone(),
+            recorded_position: p.recorded_position,
+            true_position_m: p.true_position_m.map(|q| [q.x, q.y]),
+        }
+    }
+}
+
+impl From<&WirePanorama> for Panorama {
+    fn from(p: &WirePanorama) -> Self {
+        Panorama {
+            id: p.id.clone(),
+            image_path: p.image_path.clone(),
+            recorded_position: p.recorded_position,
+            true_position_m: p.true_position_m.map(|[x, y]| PointM::new(x, y)),
+        }
+    }
+}
+
+/// An observation on the wire.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WireObservation {
+    /// The panorama.
+    pub panorama: WirePanorama,
+    /// Its annotations.
+    pub annotations: Vec<WireAnnotation>,
+}
