@@ -4,32 +4,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn loci(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run loci")
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = loci(args);
-    assert!(
-        out.status.success(),
-        "loci {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-/// Runs a command that must fail; returns its stderr.
-fn fails(args: &[&str]) -> String {
-    let out = loci(args);
-    assert!(!out.status.success(), "loci {args:?} should fail");
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
+mod common;
+use common::{fails, loci, ok};
 
 fn pbf() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("data/helsinki.osm.pbf")

@@ -1,25 +1,8 @@
 //! `loci matcher pairs|train|eval` end to end on the Helsinki extract, small settings.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::{Command, Output};
-
-fn loci(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = loci(args);
-    assert!(
-        out.status.success(),
-        "loci {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+mod common;
+use common::{loci, ok};
 
 #[test]
 fn pairs_train_eval_and_their_bad_inputs() {

@@ -6,7 +6,10 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
+
+mod common;
+use common::ok;
 use std::sync::OnceLock;
 
 const PLUGINS: [(&str, &str); 6] = [
@@ -50,32 +53,8 @@ fn lib(name: &str) -> String {
     plugin_dir().join(file).display().to_string()
 }
 
-fn loci(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap()
-}
-
-fn ok(args: &[&str]) -> Output {
-    let out = loci(args);
-    assert!(
-        out.status.success(),
-        "loci {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
 fn fails(args: &[&str], needle: &str) {
-    let out = loci(args);
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "loci {args:?} should fail cleanly"
-    );
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = common::fails(args);
     assert!(err.contains(needle), "loci {args:?}: {err}");
 }
 

@@ -1,0 +1,35 @@
+//! Helpers shared by the integration tests: run the `loci` binary from the repository root.
+#![allow(dead_code)] // Each test file uses its own subset.
+
+use std::process::{Command, Output};
+
+/// Runs `loci` with `args` in the repository root.
+pub fn loci(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run loci")
+}
+
+/// Runs a command that must succeed.
+pub fn ok(args: &[&str]) -> Output {
+    let out = loci(args);
+    assert!(
+        out.status.success(),
+        "loci {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs a command that must fail cleanly (exit code 1, no crash); returns its stderr.
+pub fn fails(args: &[&str]) -> String {
+    let out = loci(args);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "loci {args:?} should fail with exit code 1"
+    );
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
