@@ -12,8 +12,9 @@ use crate::setup::GridArgs;
 use anyhow::Result;
 use clap::Args;
 use loci_core::grid::{DEFAULT_CELL_SIZE_M, DEFAULT_PATCH_SIDE_M};
-use loci_eval::metrics::{MeanCi, Series, write_curves_svg, write_json};
+use loci_eval::metrics::{MeanCi, write_json};
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
+use loci_eval::plot::convergence_figure;
 use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmIndex};
 use loci_extractor_sim::SimOptions;
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
@@ -53,6 +54,8 @@ struct MethodSummary {
     final_error_m: MeanCi,
     mass_50_by_distance: Vec<f64>,
     mass_100_by_distance: Vec<f64>,
+    mass_50_ci95_by_distance: Vec<f64>,
+    mass_100_ci95_by_distance: Vec<f64>,
     seconds: f64,
 }
 
@@ -195,6 +198,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
                         final_error_m: s.final_error_m,
                         mass_50_by_distance: s.mass_within.mean[1].clone(),
                         mass_100_by_distance: s.mass_within.mean[2].clone(),
+                        mass_50_ci95_by_distance: s.mass_within.ci95[1].clone(),
+                        mass_100_ci95_by_distance: s.mass_within.ci95[2].clone(),
                         seconds: o.seconds,
                     },
                 )
@@ -227,26 +232,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         },
     };
     write_json(&args.out.join("summary.json"), &summary)?;
-    let colours = ["#d62728", "#1f77b4", "#7f7f7f"];
-    let series: Vec<Series<'_>> = outputs
-        .iter()
-        .zip(colours)
-        .map(|((name, _, o), colour)| Series {
-            label: name.to_string(),
-            colour,
-            mean: &o.summary.mass_within.mean[2],
-            ci95: &o.summary.mass_within.ci95[2],
-        })
-        .collect();
-    write_curves_svg(
-        &args.out.join("mass_within_100m.svg"),
-        &format!(
-            "{}: probability mass within 100 m (mean ± 1.96·SEM)",
-            map.source()
-        ),
-        &distance_m,
-        &series,
-    )?;
+    // The paper's convergence figure, drawn from the summary just written.
+    let summary_value = serde_json::to_value(&summary)?;
+    let (panels, title) =
+        crate::plot_cmd::panels_of(&summary_value, &args.out.join("summary.json"))?;
+    for file in ["convergence.png", "convergence.svg"] {
+        convergence_figure(&args.out.join(file), &title, &panels)?;
+    }
 
     println!(
         "\n{} paths of {:.0} m on {} ({} landmarks, {:.2} km², uniform prior over {} cells)",

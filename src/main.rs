@@ -13,6 +13,7 @@ mod fit_sigma;
 mod map_cmd;
 mod matcher_cmd;
 mod paths_cmd;
+mod plot_cmd;
 mod plugin_cmd;
 mod progress;
 mod run_cmd;
@@ -51,6 +52,8 @@ enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// The convergence figure (mass within 50/100 m vs distance) of a demo or run summary.
+    Plot(plot_cmd::PlotArgs),
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
     Plugin(plugin_cmd::PluginCommand),
@@ -68,6 +71,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(a) => simulate_cmd::run(a),
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
+        Command::Plot(a) => plot_cmd::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -66,10 +66,48 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
         "coarse/steps.csv",
         "loci-baseline/paths.csv",
         "odometry/summary.json",
-        "mass_within_100m.svg",
+        "convergence.png",
+        "convergence.svg",
     ] {
         assert!(dir.path().join(f).exists(), "{f}");
     }
+    // `loci plot` redraws the figure from the summary; a file that is not a summary is an
+    // error naming it.
+    let svg = dir.path().join("again.svg");
+    let out = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .arg("plot")
+        .arg(dir.path().join("summary.json"))
+        .arg("-o")
+        .arg(&svg)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&svg).unwrap();
+    for m in [
+        "loci-baseline",
+        "coarse",
+        "odometry",
+        "within 50 m",
+        "within 100 m",
+    ] {
+        assert!(text.contains(m), "{m}");
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .arg("plot")
+        .arg(dir.path().join("paths.json"))
+        .arg("-o")
+        .arg(dir.path().join("bad.png"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not a `loci demo` or `loci run` summary")
+    );
+    assert!(!dir.path().join("bad.png").exists());
 }
 
 #[test]

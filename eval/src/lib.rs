@@ -12,6 +12,7 @@
 pub mod error;
 pub mod metrics;
 pub mod paths;
+pub mod plot;
 pub mod roads;
 pub mod runner;
 

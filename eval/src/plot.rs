@@ -1,0 +1,196 @@
+//! The paper's convergence figure with plotters: probability mass within 50 m and within
+//! 100 m of the truth against distance travelled, one line per method (mean over paths) with
+//! its 95 % band (± 1.96·SEM), side by side. PNG or SVG by the file extension; text is drawn
+//! with the embedded DejaVu Sans, so no system fonts are needed. Written atomically.
+
+use crate::error::EvalError;
+use plotters::prelude::*;
+use std::path::Path;
+
+/// One method's curve at one radius.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Curve {
+    /// Legend label.
+    pub label: String,
+    /// Distance travelled, metres.
+    pub distance_m: Vec<f64>,
+    /// Mean mass at each distance, in [0, 1].
+    pub mean: Vec<f64>,
+    /// 1.96·SEM at each distance (same length as `mean`; zeros for one path).
+    pub ci95: Vec<f64>,
+}
+
+/// One panel: a radius and its curves.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Panel {
+    /// Radius, metres (the panel's title says "within {radius} m").
+    pub radius_m: f64,
+    /// Curves, in legend order.
+    pub curves: Vec<Curve>,
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(127, 127, 127),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(23, 190, 207),
+];
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let bytes: &'static [u8] = include_bytes!("../../data/fonts/DejaVuSans.ttf");
+        // Registration fails only for bytes that are not a font; the bytes are fixed.
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+    });
+}
+
+fn plot_err(path: &Path, e: impl std::fmt::Display) -> EvalError {
+    EvalError::Io {
+        path: path.to_owned(),
+        source: std::io::Error::other(e.to_string()),
+    }
+}
+
+/// Writes the figure to `path` (`.png` or `.svg`), `title` above the panels.
+pub fn convergence_figure(path: &Path, title: &str, panels: &[Panel]) -> Result<(), EvalError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let tmp = path.with_extension(format!("tmp.{}", ext.clone().unwrap_or_default()));
+    let size = (560 * panels.len().max(1) as u32, 460);
+    register_font();
+    match ext.as_deref() {
+        Some("png") => {
+            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+            draw(&root, title, panels).map_err(|e| plot_err(path, e))?;
+            root.present().map_err(|e| plot_err(path, e))?;
+        }
+        Some("svg") => {
+            let root = SVGBackend::new(&tmp, size).into_drawing_area();
+            draw(&root, title, panels).map_err(|e| plot_err(path, e))?;
+            root.present().map_err(|e| plot_err(path, e))?;
+        }
+        _ => {
+            return Err(plot_err(
+                path,
+                "unknown plot format: the file must end in .png or .svg",
+            ));
+        }
+    }
+    std::fs::rename(&tmp, path).map_err(|source| EvalError::Io {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    panels: &[Panel],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 18))?;
+    let areas = root.split_evenly((1, panels.len().max(1)));
+    for (area, panel) in areas.iter().zip(panels) {
+        let x_max = panel
+            .curves
+            .iter()
+            .flat_map(|c| c.distance_m.last().copied())
+            .fold(1.0, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .caption(
+                format!("probability mass within {} m", panel.radius_m),
+                ("sans-serif", 15),
+            )
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(48)
+            .build_cartesian_2d(0.0..x_max, 0.0..1.0)?;
+        chart
+            .configure_mesh()
+            .x_desc("distance travelled (m)")
+            .y_desc("mass")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.1}"))
+            .label_style(("sans-serif", 12))
+            .draw()?;
+        for (i, c) in panel.curves.iter().enumerate() {
+            let colour = PALETTE[i % PALETTE.len()];
+            let n = c.distance_m.len().min(c.mean.len()).min(c.ci95.len());
+            let upper: Vec<(f64, f64)> = (0..n)
+                .map(|k| (c.distance_m[k], (c.mean[k] + c.ci95[k]).min(1.0)))
+                .collect();
+            let lower: Vec<(f64, f64)> = (0..n)
+                .rev()
+                .map(|k| (c.distance_m[k], (c.mean[k] - c.ci95[k]).max(0.0)))
+                .collect();
+            let band: Vec<(f64, f64)> = upper.into_iter().chain(lower).collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18))))?;
+            chart
+                .draw_series(LineSeries::new(
+                    (0..n).map(|k| (c.distance_m[k], c.mean[k])),
+                    colour.stroke_width(2),
+                ))?
+                .label(c.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn panels() -> Vec<Panel> {
+        let d: Vec<f64> = (0..50).map(|k| 10.0 * k as f64).collect();
+        let curve = |label: &str, rate: f64| Curve {
+            label: label.into(),
+            distance_m: d.clone(),
+            mean: d.iter().map(|x| 1.0 - (-x * rate).exp()).collect(),
+            ci95: vec![0.05; d.len()],
+        };
+        [50.0, 100.0]
+            .iter()
+            .map(|&r| Panel {
+                radius_m: r,
+                curves: vec![curve("loci", 0.01), curve("coarse", 0.003)],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn png_and_svg_are_written_and_other_formats_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let png = dir.path().join("c.png");
+        convergence_figure(&png, "test", &panels()).unwrap();
+        let bytes = std::fs::read(&png).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        let svg = dir.path().join("c.svg");
+        convergence_figure(&svg, "test", &panels()).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        assert!(text.contains("<svg") && text.contains("coarse") && text.contains("within 100 m"));
+        let err = convergence_figure(&dir.path().join("c.pdf"), "t", &panels())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains(".png or .svg"), "{err}");
+        // Nothing but the two figures is left behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    }
+}

@@ -1,0 +1,115 @@
+//! `loci plot SUMMARY.json -o FILE.png|svg`: the paper's convergence figure (mass within 50
+//! and 100 m vs distance travelled, mean with its 95 % band, one line per method) from a
+//! `loci demo` summary (every method) or a `loci run` summary (one method).
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use loci_eval::plot::{Curve, Panel, convergence_figure};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+#[derive(Args)]
+pub struct PlotArgs {
+    /// `summary.json` of `loci demo` or of `loci run`.
+    pub summary: PathBuf,
+    /// Output figure; the extension picks the format (`.png` or `.svg`).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Figure title (default: from the summary).
+    #[arg(long)]
+    pub title: Option<String>,
+}
+
+fn floats(v: &Value, what: &str, file: &Path) -> Result<Vec<f64>> {
+    v.as_array()
+        .with_context(|| format!("{}: `{what}` is not a list", file.display()))?
+        .iter()
+        .map(|x| {
+            x.as_f64()
+                .with_context(|| format!("{}: `{what}` holds a non-number", file.display()))
+        })
+        .collect()
+}
+
+/// The panels of a summary file.
+pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
+    if let Some(methods) = summary.get("methods").and_then(Value::as_object) {
+        let d = floats(&summary["distance_m"], "distance_m", file)?;
+        let mut panels = vec![
+            Panel {
+                radius_m: 50.0,
+                curves: Vec::new(),
+            },
+            Panel {
+                radius_m: 100.0,
+                curves: Vec::new(),
+            },
+        ];
+        // Demo order: the methods as the demo lists them (a BTreeMap sorts them), best first.
+        let order = ["loci", "loci-baseline", "coarse", "odometry"];
+        let mut names: Vec<&String> = methods.keys().collect();
+        names.sort_by_key(|n| order.iter().position(|o| o == n).unwrap_or(order.len()));
+        for name in names {
+            let m = &methods[name];
+            for (panel, r) in panels.iter_mut().zip([50, 100]) {
+                let mean = floats(
+                    &m[format!("mass_{r}_by_distance")],
+                    "mass_by_distance",
+                    file,
+                )?;
+                let ci95 = match m.get(format!("mass_{r}_ci95_by_distance")) {
+                    Some(v) => floats(v, "mass_ci95_by_distance", file)?,
+                    None => vec![0.0; mean.len()],
+                };
+                panel.curves.push(Curve {
+                    label: name.clone(),
+                    distance_m: d[..mean.len().min(d.len())].to_vec(),
+                    mean,
+                    ci95,
+                });
+            }
+        }
+        let title = summary["map"]["source"]
+            .as_str()
+            .map_or("convergence".into(), |s| format!("{s}: convergence"));
+        return Ok((panels, title));
+    }
+    if let Some(m) = summary.get("mass_within") {
+        let d = floats(&m["distance_m"], "distance_m", file)?;
+        let label = summary["config"]["observers"]
+            .as_str()
+            .unwrap_or("run")
+            .to_owned();
+        // Radii 25, 50, 100 m: panels for 50 and 100.
+        let panels = [(1usize, 50.0), (2, 100.0)]
+            .iter()
+            .map(|&(i, r)| {
+                Ok(Panel {
+                    radius_m: r,
+                    curves: vec![Curve {
+                        label: label.clone(),
+                        distance_m: d.clone(),
+                        mean: floats(&m["mean"][i], "mean", file)?,
+                        ci95: floats(&m["ci95"][i], "ci95", file)?,
+                    }],
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        return Ok((panels, label));
+    }
+    bail!(
+        "{}: not a `loci demo` or `loci run` summary (no `methods`, no `mass_within`)",
+        file.display()
+    )
+}
+
+pub fn run(a: PlotArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&a.summary)
+        .with_context(|| format!("cannot read {}", a.summary.display()))?;
+    let v: Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not JSON", a.summary.display()))?;
+    let (panels, title) = panels_of(&v, &a.summary)?;
+    convergence_figure(&a.output, a.title.as_deref().unwrap_or(&title), &panels)?;
+    eprintln!("wrote {}", a.output.display());
+    Ok(())
+}
