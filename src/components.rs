@@ -321,6 +321,14 @@ pub struct ObservationArgs {
     /// Options of each `--expert-plugin`, a JSON object, in the same order (default `{}`).
     #[arg(long)]
     pub expert_plugin_options: Vec<String>,
+    /// Product-of-experts weights, in expert order (built-in first, then plugins); set by
+    /// Lua experiments (`weight` of each expert).
+    #[arg(skip)]
+    pub weights: Vec<f32>,
+    /// A per-step fusion rule (a Lua function in an experiment file).
+    #[arg(skip)]
+    #[serde(skip)]
+    pub rule: Option<Arc<dyn loci_eval::runner::FusionRule>>,
 }
 
 /// The context every plugin receives: the map file, the patch grid and the cell grid.
@@ -441,5 +449,7 @@ pub fn build_observers(
         experts,
         cells: cells(),
         patches: patches.len(),
+        weights: obs.weights.clone(),
+        rule: obs.rule.clone(),
     }))
 }

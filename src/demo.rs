@@ -164,6 +164,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
                 }),
                 expert_plugin: Vec::new(),
                 expert_plugin_options: Vec::new(),
+                weights: Vec::new(),
+                rule: None,
             },
             prior: PriorKind::Uniform,
             prior_sigma_m: 50.0,

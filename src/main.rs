@@ -9,6 +9,7 @@ mod bench;
 mod components;
 mod demo;
 mod encoders;
+mod experiment;
 mod fit_sigma;
 mod map_cmd;
 mod matcher_cmd;
@@ -40,7 +41,8 @@ enum Command {
     Matcher(matcher_cmd::MatcherCommand),
     /// Make evaluation paths (random walks on the road graph, or trajectory windows).
     Paths(paths_cmd::PathsArgs),
-    /// Run the filter over a path set and write the metrics.
+    /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua
+    /// [--dry-run]` runs a Lua experiment file instead; see scripts/README.md).
     Run(run_cmd::RunArgs),
     /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
     /// `loci`, `loci-baseline`, `coarse` and `odometry` side by side.
@@ -54,12 +56,28 @@ enum Command {
     Bench(bench::BenchCommand),
     /// The convergence figure (mass within 50/100 m vs distance) of a demo or run summary.
     Plot(plot_cmd::PlotArgs),
+    /// Print the resolved configuration of a Lua experiment file as JSON.
+    PrintConfig {
+        /// The experiment script.
+        experiment: std::path::PathBuf,
+    },
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
     Plugin(plugin_cmd::PluginCommand),
 }
 
 fn main() -> std::process::ExitCode {
+    // `loci run EXPERIMENT.lua [--dry-run]`: a Lua experiment instead of flags.
+    let argv: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    if argv.len() >= 3
+        && argv[1] == "run"
+        && std::path::Path::new(&argv[2])
+            .extension()
+            .is_some_and(|e| e == "lua")
+    {
+        let a = experiment::LuaRunArgs::parse_from(argv[1..].iter());
+        return finish(experiment::run(a));
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Map(c) => map_cmd::run(c),
@@ -72,7 +90,12 @@ fn main() -> std::process::ExitCode {
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
+        Command::PrintConfig { experiment } => experiment::print_config(&experiment),
     };
+    finish(result)
+}
+
+fn finish(result: anyhow::Result<()>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

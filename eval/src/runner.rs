@@ -22,12 +22,50 @@ pub struct Observers {
     pub cells: Arc<CellPatchMap>,
     /// Number of patches every expert must score.
     pub patches: usize,
+    /// Per-expert exponents of the product of experts (tempering), in `experts` order;
+    /// missing entries are 1. The fused patch log-likelihood is `Σ_e w_e · ll_e`.
+    pub weights: Vec<f32>,
+    /// A rule that decides the weights per step from per-expert summaries (replaces
+    /// `weights` for the steps where it answers).
+    pub rule: Option<Arc<dyn FusionRule>>,
+}
+
+/// What a fusion rule sees of one expert at one step.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct ExpertSummary {
+    /// Registry name (`Expert::name`).
+    pub name: String,
+    /// Whether the expert had anything to say.
+    pub informative: bool,
+    /// Largest patch log-likelihood (−∞ when none is finite).
+    pub max_ll: f32,
+    /// Mean of the finite patch log-likelihoods (0 when none).
+    pub mean_ll: f32,
+}
+
+/// What a fusion rule sees of one step.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct StepContext {
+    /// Path id.
+    pub path_id: usize,
+    /// Step index on the path.
+    pub step: usize,
+    /// Annotations the extractor returned.
+    pub annotations: usize,
+    /// One summary per expert, in `experts` order.
+    pub experts: Vec<ExpertSummary>,
+}
+
+/// Decides the product-of-experts weights per step (e.g. a Lua function).
+pub trait FusionRule: Send + Sync + std::fmt::Debug {
+    /// One weight per expert (≥ 0, finite), in `ctx.experts` order.
+    fn weights(&self, ctx: &StepContext) -> Result<Vec<f32>, String>;
 }
 
 /// Scratch buffers of one worker, sized once.
 struct Scratch {
     patch_sum: Vec<f32>,
-    patch_one: Vec<f32>,
+    per_expert: Vec<f32>,
     cell_ll: Vec<f32>,
 }
 
@@ -48,6 +86,8 @@ impl Observers {
     fn cell_log_likelihood(
         &self,
         panorama: &Panorama,
+        path_id: usize,
+        step: usize,
         scratch: &mut Scratch,
     ) -> Result<bool, ComponentError> {
         let annotations: Vec<Annotation> = match &self.extractor {
@@ -58,33 +98,104 @@ impl Observers {
             panorama,
             annotations: &annotations,
         };
-        scratch.patch_sum.fill(0.0);
-        let mut informative = false;
-        for e in &self.experts {
-            if e.patches() != self.patches {
+        let p = self.patches;
+        scratch.per_expert.resize(self.experts.len() * p, 0.0);
+        let mut informative = vec![false; self.experts.len()];
+        for (i, e) in self.experts.iter().enumerate() {
+            if e.patches() != p {
                 return Err(ComponentError::new(
                     e.name(),
                     format!(
-                        "scores {} patches but the run's patch grid has {}",
-                        e.patches(),
-                        self.patches
+                        "scores {} patches but the run's patch grid has {p}",
+                        e.patches()
                     ),
                 ));
             }
-            if e.log_likelihood(&obs, &mut scratch.patch_one)? == Evidence::Informative {
-                informative = true;
-                for (s, v) in scratch.patch_sum.iter_mut().zip(&scratch.patch_one) {
+            let out = &mut scratch.per_expert[i * p..(i + 1) * p];
+            informative[i] = e.log_likelihood(&obs, out)? == Evidence::Informative;
+        }
+        if !informative.iter().any(|&x| x) {
+            return Ok(false);
+        }
+        let mut weights: Vec<f32> = (0..self.experts.len())
+            .map(|i| self.weights.get(i).copied().unwrap_or(1.0))
+            .collect();
+        if let Some(rule) = &self.rule {
+            let ctx = StepContext {
+                path_id,
+                step,
+                annotations: annotations.len(),
+                experts: self
+                    .experts
+                    .iter()
+                    .enumerate()
+                    .map(|(i, e)| {
+                        summary(
+                            e.name(),
+                            informative[i],
+                            &scratch.per_expert[i * p..(i + 1) * p],
+                        )
+                    })
+                    .collect(),
+            };
+            weights = rule
+                .weights(&ctx)
+                .map_err(|m| ComponentError::new("fusion rule", m))?;
+            if weights.len() != self.experts.len()
+                || weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+            {
+                return Err(ComponentError::new(
+                    "fusion rule",
+                    format!(
+                        "returned weights {weights:?} for {} experts; each must be finite and >= 0",
+                        self.experts.len()
+                    ),
+                ));
+            }
+        }
+        scratch.patch_sum.fill(0.0);
+        let mut used = false;
+        for (i, &w) in weights.iter().enumerate() {
+            if !informative[i] || w == 0.0 {
+                continue;
+            }
+            used = true;
+            let ll = &scratch.per_expert[i * p..(i + 1) * p];
+            if w == 1.0 {
+                for (s, v) in scratch.patch_sum.iter_mut().zip(ll) {
                     *s += v;
+                }
+            } else {
+                for (s, v) in scratch.patch_sum.iter_mut().zip(ll) {
+                    // −∞ stays −∞ for any w > 0.
+                    *s += w * v;
                 }
             }
         }
-        if !informative {
+        if !used {
             return Ok(false);
         }
         self.cells
             .max_to_cells(&scratch.patch_sum, &mut scratch.cell_ll)
             .map_err(|e| ComponentError::new("fusion", e.to_string()))?;
         Ok(true)
+    }
+}
+
+fn summary(name: &str, informative: bool, ll: &[f32]) -> ExpertSummary {
+    let (mut max, mut sum, mut n) = (f32::NEG_INFINITY, 0.0f64, 0usize);
+    for &v in ll {
+        if v.is_finite() {
+            max = max.max(v);
+            sum += f64::from(v);
+            n += 1;
+        }
+    }
+    ExpertSummary {
+        name: name.to_owned(),
+        informative,
+        max_ll: max,
+        mean_ll: if n > 0 { (sum / n as f64) as f32 } else { 0.0 },
     }
 }
 
@@ -121,13 +232,13 @@ fn run_path(
                 recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
                 true_position_m: Some(truth),
             };
-            observed =
-                obs.cell_log_likelihood(&pano, scratch)
-                    .map_err(|source| EvalError::Component {
-                        path_id: path.id,
-                        step: k,
-                        source,
-                    })?;
+            observed = obs
+                .cell_log_likelihood(&pano, path.id, k, scratch)
+                .map_err(|source| EvalError::Component {
+                    path_id: path.id,
+                    step: k,
+                    source,
+                })?;
             if observed {
                 filter.update(&scratch.cell_ll).map_err(fail(k))?;
             }
@@ -167,7 +278,7 @@ pub fn run_paths(
         .map_init(
             || Scratch {
                 patch_sum: vec![0.0; patches],
-                patch_one: vec![0.0; patches],
+                per_expert: Vec::new(),
                 cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
             },
             |scratch, path| {

@@ -1,0 +1,2 @@
+-- Odometry only: no experts.
+return merge(include "../base/helsinki.lua", { output = "out/helsinki/odometry", experts = {} })

@@ -1,0 +1,2 @@
+-- Odometry only: no experts.
+return merge(include "../base/monaco.lua", { output = "out/monaco/odometry", experts = {} })
