@@ -43,6 +43,8 @@ pub struct DemoArgs {
     /// Mean simulated annotations per panorama (paper dataset table: 0.4–3.7; Chicago 2.5).
     #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
     pub annotations_per_panorama: f64,
+    #[command(flatten)]
+    pub rerun: crate::rerun_log::RerunArgs,
 }
 
 #[derive(Serialize)]
@@ -140,6 +142,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
     };
     let patches = grid.patches(&map)?;
     let index = Arc::new(MsmIndex::from_map(&map, &patches));
+    let rec = crate::rerun_log::Recording::open(&args.rerun)?;
+    if let Some(r) = &rec {
+        r.log_map(&map)?;
+    }
     let mut outputs: Vec<(&str, &str, RunOutput)> = Vec::new();
     for (name, description, source, matcher) in METHODS {
         let run_args = RunArgs {
@@ -172,8 +178,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
             sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
             curve_step_m: 10.0,
             grid: grid.clone(),
+            rerun: args.rerun.clone(),
         };
-        let out = crate::run_cmd::execute(&run_args, &map, &set, Some(index.clone()))?;
+        let out = crate::run_cmd::execute(
+            &run_args,
+            &map,
+            &set,
+            Some(index.clone()),
+            rec.as_ref().map(|r| (r, name)),
+        )?;
         outputs.push((name, description, out));
     }
 
@@ -240,6 +253,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
         crate::plot_cmd::panels_of(&summary_value, &args.out.join("summary.json"))?;
     for file in ["convergence.png", "convergence.svg"] {
         convergence_figure(&args.out.join(file), &title, &panels)?;
+    }
+    if let Some(r) = &rec {
+        r.finish();
     }
 
     println!(

@@ -617,12 +617,15 @@ pub struct LuaRunArgs {
     /// running anything.
     #[arg(long)]
     pub dry_run: bool,
+    #[command(flatten)]
+    pub rerun: crate::rerun_log::RerunArgs,
 }
 
 /// Runs (or dry-runs) an experiment file.
 pub fn run(a: LuaRunArgs) -> Result<()> {
     let e = load(&a.experiment)?;
-    let args = e.run_args()?;
+    let mut args = e.run_args()?;
+    args.rerun = a.rerun.clone();
     if a.dry_run {
         eprintln!(
             "{}: ok ({} scripts; {} experts; output {})",

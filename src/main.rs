@@ -17,6 +17,7 @@ mod paths_cmd;
 mod plot_cmd;
 mod plugin_cmd;
 mod progress;
+mod rerun_log;
 mod run_cmd;
 mod setup;
 mod simulate_cmd;
@@ -43,7 +44,7 @@ enum Command {
     Paths(paths_cmd::PathsArgs),
     /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua
     /// [--dry-run]` runs a Lua experiment file instead; see scripts/README.md).
-    Run(run_cmd::RunArgs),
+    Run(Box<run_cmd::RunArgs>),
     /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
     /// `loci`, `loci-baseline`, `coarse` and `odometry` side by side.
     Demo(demo::DemoArgs),
@@ -83,7 +84,7 @@ fn main() -> std::process::ExitCode {
         Command::Map(c) => map_cmd::run(c),
         Command::Matcher(c) => matcher_cmd::run(c),
         Command::Paths(a) => paths_cmd::run(a),
-        Command::Run(a) => run_cmd::run(a),
+        Command::Run(a) => run_cmd::run(*a),
         Command::Demo(a) => demo::run(a),
         Command::FitSigma(a) => fit_sigma::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),

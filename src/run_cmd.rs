@@ -8,7 +8,8 @@ use loci_core::{Filter, FilterError, LandmarkMap};
 use loci_eval::metrics::{
     MeanCi, write_json, write_mass_plot_svg, write_path_csv, write_steps_csv,
 };
-use loci_eval::{EvalPath, PathSet, Summary, run_paths, summarize};
+use loci_eval::runner::run_paths_logged;
+use loci_eval::{EvalPath, PathSet, Summary, summarize};
 use loci_expert_msm::MsmIndex;
 use loci_filter_histogram::{
     DEFAULT_MIN_BLUR_CELLS, DEFAULT_SIGMA_N_M_PER_SQRT_M, HistogramFilter, HistogramOptions, Prior,
@@ -54,6 +55,8 @@ pub struct RunArgs {
     pub curve_step_m: f64,
     #[command(flatten)]
     pub grid: GridArgs,
+    #[command(flatten)]
+    pub rerun: crate::rerun_log::RerunArgs,
 }
 
 #[derive(Serialize)]
@@ -97,6 +100,7 @@ pub fn execute(
     map: &Arc<LandmarkMap>,
     set: &PathSet,
     index: Option<Arc<MsmIndex>>,
+    rerun: Option<(&crate::rerun_log::Recording, &str)>,
 ) -> Result<RunOutput> {
     if args.curve_step_m.is_nan() || args.curve_step_m <= 0.0 {
         bail!("--curve-step-m must be > 0");
@@ -130,9 +134,22 @@ pub fn execute(
     let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
-    let results = run_paths(set, grid.len(), &make_filter, observers.as_ref(), &|| {
-        bar.inc(1)
-    });
+    let logger = match rerun {
+        Some((rec, method)) => {
+            Some(rec.logger(method, grid, *map.frame(), args.rerun.rerun_beliefs)?)
+        }
+        None => None,
+    };
+    let results = run_paths_logged(
+        set,
+        grid.len(),
+        &make_filter,
+        observers.as_ref(),
+        logger
+            .as_ref()
+            .map(|l| l as &dyn loci_eval::runner::StepLogger),
+        &|| bar.inc(1),
+    );
     bar.finish_and_clear();
     let results = results?;
     let seconds = t0.elapsed().as_secs_f64();
@@ -194,7 +211,14 @@ pub fn fmt_ci(m: &MeanCi) -> String {
 pub fn run(args: RunArgs) -> Result<()> {
     let map = Arc::new(load_map(&args.map)?);
     let set = PathSet::load(&args.paths)?;
-    execute(&args, &map, &set, None)?;
+    let rec = crate::rerun_log::Recording::open(&args.rerun)?;
+    if let Some(r) = &rec {
+        r.log_map(&map)?;
+    }
+    execute(&args, &map, &set, None, rec.as_ref().map(|r| (r, "run")))?;
+    if let Some(r) = &rec {
+        r.finish();
+    }
     eprintln!("wrote {}", args.output.display());
     Ok(())
 }

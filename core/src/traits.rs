@@ -174,4 +174,10 @@ pub trait Filter: Send + Sync {
     fn estimate(&self) -> Estimate;
     /// Probability mass of cells whose centre lies within `radius_m` of `point_m`.
     fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64;
+    /// The belief as one log-probability per cell (row-major over the grid) written into
+    /// `out`, for logging and plots; `false` (the default) when the filter has none to give.
+    fn log_belief(&self, out: &mut Vec<f32>) -> bool {
+        let _ = out;
+        false
+    }
 }

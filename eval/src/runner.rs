@@ -82,14 +82,15 @@ impl Observers {
         }
     }
 
-    /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative.
+    /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative,
+    /// and the panorama's annotations.
     fn cell_log_likelihood(
         &self,
         panorama: &Panorama,
         path_id: usize,
         step: usize,
         scratch: &mut Scratch,
-    ) -> Result<bool, ComponentError> {
+    ) -> Result<(bool, Vec<Annotation>), ComponentError> {
         let annotations: Vec<Annotation> = match &self.extractor {
             Some(x) => x.extract(panorama)?,
             None => Vec::new(),
@@ -115,7 +116,7 @@ impl Observers {
             informative[i] = e.log_likelihood(&obs, out)? == Evidence::Informative;
         }
         if !informative.iter().any(|&x| x) {
-            return Ok(false);
+            return Ok((false, annotations));
         }
         let mut weights: Vec<f32> = (0..self.experts.len())
             .map(|i| self.weights.get(i).copied().unwrap_or(1.0))
@@ -173,12 +174,12 @@ impl Observers {
             }
         }
         if !used {
-            return Ok(false);
+            return Ok((false, annotations));
         }
         self.cells
             .max_to_cells(&scratch.patch_sum, &mut scratch.cell_ll)
             .map_err(|e| ComponentError::new("fusion", e.to_string()))?;
-        Ok(true)
+        Ok((true, annotations))
     }
 }
 
@@ -208,9 +209,12 @@ fn run_path(
     path: &EvalPath,
     make_filter: &FilterFactory<'_>,
     observers: Option<&Observers>,
+    logger: Option<&dyn StepLogger>,
     scratch: &mut Scratch,
 ) -> Result<PathMetrics, EvalError> {
     let n = path.positions_m.len();
+    let wants_belief = logger.is_some_and(|l| l.wants_belief(path.id));
+    let mut belief = Vec::new();
     let fail = |step: usize| {
         move |source| EvalError::Filter {
             path_id: path.id,
@@ -224,6 +228,7 @@ fn run_path(
     for k in 0..n {
         let truth = path.position(k);
         let mut observed = false;
+        let mut annotations = Vec::new();
         if let Some(obs) = observers {
             let ll = path.latlon_deg[k];
             let pano = Panorama {
@@ -232,7 +237,7 @@ fn run_path(
                 recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
                 true_position_m: Some(truth),
             };
-            observed = obs
+            (observed, annotations) = obs
                 .cell_log_likelihood(&pano, path.id, k, scratch)
                 .map_err(|source| EvalError::Component {
                     path_id: path.id,
@@ -252,6 +257,17 @@ fn run_path(
             error_mode_m: (est.mode_m - truth).norm(),
             observed,
         });
+        if let Some(l) = logger {
+            let has_belief = wants_belief && filter.log_belief(&mut belief);
+            l.step(&StepView {
+                path_id: path.id,
+                record: &records[k],
+                truth_m: truth,
+                estimate: est,
+                annotations: &annotations,
+                log_belief: has_belief.then_some(&belief[..]),
+            });
+        }
         if k + 1 < n {
             filter.predict(path.odometry(k)).map_err(fail(k))?;
             distance_m += path.step_length_m(k);
@@ -272,6 +288,45 @@ pub fn run_paths(
     observers: Option<&Observers>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<PathMetrics>, EvalError> {
+    run_paths_logged(set, cells, make_filter, observers, None, progress)
+}
+
+/// What a [`StepLogger`] sees of one step (after the observation update, before the motion
+/// update — the state the step's metrics describe).
+pub struct StepView<'a> {
+    /// Path id.
+    pub path_id: usize,
+    /// The step's metrics.
+    pub record: &'a StepRecord,
+    /// True position, metres.
+    pub truth_m: loci_core::PointM,
+    /// The filter's estimate.
+    pub estimate: loci_core::Estimate,
+    /// The panorama's annotations.
+    pub annotations: &'a [Annotation],
+    /// Per-cell log-probabilities (row-major), when the logger asked for them and the
+    /// filter can give them.
+    pub log_belief: Option<&'a [f32]>,
+}
+
+/// Receives every step of a run (e.g. to stream it to Rerun). Called from worker threads.
+pub trait StepLogger: Send + Sync {
+    /// Whether the belief of `path_id` should be copied out at every step (costly on large
+    /// grids).
+    fn wants_belief(&self, path_id: usize) -> bool;
+    /// One step.
+    fn step(&self, view: &StepView<'_>);
+}
+
+/// [`run_paths`] with a [`StepLogger`].
+pub fn run_paths_logged(
+    set: &PathSet,
+    cells: usize,
+    make_filter: &FilterFactory<'_>,
+    observers: Option<&Observers>,
+    logger: Option<&dyn StepLogger>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<PathMetrics>, EvalError> {
     let patches = observers.map_or(0, |o| o.patches);
     set.paths
         .par_iter()
@@ -282,7 +337,7 @@ pub fn run_paths(
                 cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
             },
             |scratch, path| {
-                let r = run_path(path, make_filter, observers, scratch);
+                let r = run_path(path, make_filter, observers, logger, scratch);
                 progress();
                 r
             },

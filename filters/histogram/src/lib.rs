@@ -410,6 +410,11 @@ impl Filter for HistogramFilter {
         self.update_from(cell_ll, "observation")
     }
 
+    fn log_belief(&self, out: &mut Vec<f32>) -> bool {
+        self.copy_log_probabilities(out);
+        true
+    }
+
     fn estimate(&self) -> Estimate {
         let g = self.grid;
         let cols = g.cols;

@@ -1,0 +1,395 @@
+//! Streaming runs to Rerun: `--rerun FILE.rrd` (save) and `--rerun-connect [URL]` (a live
+//! viewer) on `run`, `demo` and Lua experiments.
+//!
+//! Layout (entity paths), on the timelines `step` and `distance_m` (metres travelled):
+//! - `map/landmarks/{points,polylines,polygons}` (static): the map landmarks in metres, batched
+//!   by geometry, each labelled with its tags; `geo/landmarks` the same points in lat/lon for
+//!   the map view;
+//! - `{method}/paths/{id}/truth`, `/estimate` (points), `/truth_trail`, `/estimate_trail`
+//!   (line strips), `/belief` (the belief as a heatmap image over the map extent, for the first
+//!   `--rerun-beliefs` paths), `/annotations` (the panorama's annotations as text),
+//!   `/mass_within_50m`, `/mass_within_100m`, `/error_m` (scalars);
+//!   `geo/{method}/paths/{id}/truth`, `/estimate` in lat/lon.
+
+use clap::Args;
+use std::path::PathBuf;
+
+/// Rerun options shared by `run`, `demo` and Lua experiments.
+#[derive(Args, Clone, Debug, Default)]
+pub struct RerunArgs {
+    /// Save a Rerun recording (`.rrd`).
+    #[arg(long)]
+    pub rerun: Option<PathBuf>,
+    /// Stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
+    pub rerun_connect: Option<String>,
+    /// Paths whose belief heatmap is logged at every step (the first N).
+    #[arg(long, default_value_t = 3)]
+    pub rerun_beliefs: usize,
+}
+
+impl RerunArgs {
+    /// Whether any Rerun output was asked for.
+    #[cfg_attr(feature = "rerun", allow(dead_code))]
+    pub fn enabled(&self) -> bool {
+        self.rerun.is_some() || self.rerun_connect.is_some()
+    }
+}
+
+#[cfg(feature = "rerun")]
+mod imp {
+    use super::RerunArgs;
+    use anyhow::{Context, Result};
+    use loci_core::{CellGrid, Geometry, LandmarkMap, LocalFrame};
+    use loci_eval::runner::{StepLogger, StepView};
+    use std::collections::HashMap;
+    use std::sync::Mutex;
+
+    /// A recording stream (file or viewer).
+    #[derive(Clone)]
+    pub struct Recording {
+        rec: rerun::RecordingStream,
+        what: String,
+    }
+
+    impl Recording {
+        /// Opens the recording asked for, or `None`.
+        pub fn open(args: &RerunArgs) -> Result<Option<Recording>> {
+            if let Some(path) = &args.rerun {
+                let rec = rerun::RecordingStreamBuilder::new("loci")
+                    .save(path)
+                    .with_context(|| format!("cannot write Rerun recording {}", path.display()))?;
+                return Ok(Some(Recording {
+                    rec,
+                    what: path.display().to_string(),
+                }));
+            }
+            if let Some(url) = &args.rerun_connect {
+                let rec = rerun::RecordingStreamBuilder::new("loci")
+                    .connect_grpc_opts(url.clone())
+                    .with_context(|| format!("cannot connect to a Rerun viewer at {url}"))?;
+                return Ok(Some(Recording {
+                    rec,
+                    what: url.clone(),
+                }));
+            }
+            Ok(None)
+        }
+
+        /// Logs the map landmarks (static).
+        pub fn log_map(&self, map: &LandmarkMap) -> Result<()> {
+            let label = |b: u32| -> String {
+                map.bundles()[b as usize]
+                    .iter()
+                    .map(|(k, v)| format!("{k}={v}"))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            };
+            let (mut pts, mut pt_labels) = (Vec::new(), Vec::new());
+            let (mut lines, mut line_labels) = (Vec::new(), Vec::new());
+            let (mut polys, mut poly_labels) = (Vec::new(), Vec::new());
+            let mut geo = Vec::new();
+            for l in map.landmarks() {
+                match &l.geometry {
+                    Geometry::Point(p) => {
+                        pts.push([p.x as f32, p.y as f32]);
+                        pt_labels.push(label(l.bundle));
+                        let g = map.frame().to_geo(*p);
+                        geo.push((g.lat_deg, g.lon_deg));
+                    }
+                    Geometry::Polyline(v) => {
+                        lines.push(
+                            v.iter()
+                                .map(|p| [p.x as f32, p.y as f32])
+                                .collect::<Vec<_>>(),
+                        );
+                        line_labels.push(label(l.bundle));
+                    }
+                    Geometry::Polygons(ps) => {
+                        for poly in ps {
+                            polys.push(
+                                poly.exterior
+                                    .iter()
+                                    .map(|p| [p.x as f32, p.y as f32])
+                                    .collect::<Vec<_>>(),
+                            );
+                            poly_labels.push(label(l.bundle));
+                        }
+                    }
+                }
+            }
+            let r = &self.rec;
+            r.log_static(
+                "map/landmarks/points",
+                &rerun::Points2D::new(pts)
+                    .with_labels(pt_labels)
+                    .with_radii([2.0f32]),
+            )?;
+            r.log_static(
+                "map/landmarks/polylines",
+                &rerun::LineStrips2D::new(lines).with_labels(line_labels),
+            )?;
+            r.log_static(
+                "map/landmarks/polygons",
+                &rerun::LineStrips2D::new(polys).with_labels(poly_labels),
+            )?;
+            r.log_static("geo/landmarks", &rerun::GeoPoints::from_lat_lon(geo))?;
+            Ok(())
+        }
+
+        /// A step logger for one method's run.
+        pub fn logger(
+            &self,
+            method: &str,
+            grid: CellGrid,
+            frame: LocalFrame,
+            beliefs: usize,
+        ) -> Result<RerunLogger> {
+            // The belief image: pixel (0, 0) is the north-west cell; one pixel per cell
+            // (or per block of cells on large grids), placed over the map extent.
+            let block = ((grid.cols * grid.rows) as f64 / 512.0 / 512.0)
+                .sqrt()
+                .ceil()
+                .max(1.0) as usize;
+            let top = grid.origin_m.y + grid.rows as f64 * grid.cell_size_m;
+            for id in 0..beliefs {
+                self.rec.log_static(
+                    format!("{method}/paths/{id}/belief"),
+                    &rerun::Transform3D::from_translation_scale(
+                        [grid.origin_m.x as f32, top as f32, 0.0],
+                        rerun::Scale3D::from([
+                            (grid.cell_size_m * block as f64) as f32,
+                            -(grid.cell_size_m * block as f64) as f32,
+                            1.0,
+                        ]),
+                    ),
+                )?;
+            }
+            Ok(RerunLogger {
+                rec: self.rec.clone(),
+                method: method.to_owned(),
+                grid,
+                block,
+                frame,
+                beliefs,
+                trails: Mutex::new(HashMap::new()),
+            })
+        }
+
+        /// Flushes; a viewer that is gone is a warning, not an error.
+        pub fn finish(&self) {
+            if let Err(e) = self
+                .rec
+                .flush_with_timeout(std::time::Duration::from_secs(10))
+            {
+                eprintln!("warning: Rerun recording {}: {e}", self.what);
+            } else {
+                eprintln!("rerun: logged to {}", self.what);
+            }
+        }
+    }
+
+    /// The true and estimated trajectories of one path so far, metres.
+    type Trails = (Vec<[f32; 2]>, Vec<[f32; 2]>);
+
+    /// Logs every step of one method's run.
+    pub struct RerunLogger {
+        rec: rerun::RecordingStream,
+        method: String,
+        grid: CellGrid,
+        block: usize,
+        frame: LocalFrame,
+        beliefs: usize,
+        trails: Mutex<HashMap<usize, Trails>>,
+    }
+
+    impl RerunLogger {
+        fn heatmap(&self, log_belief: &[f32]) -> (Vec<u8>, [u32; 2]) {
+            let (g, b) = (&self.grid, self.block);
+            let (w, h) = (g.cols.div_ceil(b), g.rows.div_ceil(b));
+            let mut px = vec![0.0f32; w * h];
+            for r in 0..g.rows {
+                for c in 0..g.cols {
+                    let p = log_belief[r * g.cols + c].exp();
+                    // Image row 0 is north.
+                    let (ir, ic) = ((g.rows - 1 - r) / b, c / b);
+                    let v = &mut px[ir * w + ic];
+                    *v = v.max(p);
+                }
+            }
+            let max = px.iter().copied().fold(0.0f32, f32::max);
+            let bytes = px
+                .iter()
+                .map(|&v| {
+                    if max > 0.0 {
+                        (255.0 * v / max).round() as u8
+                    } else {
+                        0
+                    }
+                })
+                .collect();
+            (bytes, [w as u32, h as u32])
+        }
+
+        fn log(&self, v: &StepView<'_>) -> Result<(), rerun::RecordingStreamError> {
+            let r = &self.rec;
+            r.set_time_sequence("step", v.record.step as i64);
+            r.set_time_sequence("distance_m", v.record.distance_m.round() as i64);
+            let base = format!("{}/paths/{}", self.method, v.path_id);
+            let truth = [v.truth_m.x as f32, v.truth_m.y as f32];
+            let est = [v.estimate.mean_m.x as f32, v.estimate.mean_m.y as f32];
+            r.log(
+                format!("{base}/truth"),
+                &rerun::Points2D::new([truth])
+                    .with_colors([rerun::Color::from_rgb(40, 160, 40)])
+                    .with_radii([6.0f32]),
+            )?;
+            r.log(
+                format!("{base}/estimate"),
+                &rerun::Points2D::new([est])
+                    .with_colors([rerun::Color::from_rgb(214, 39, 40)])
+                    .with_radii([6.0f32]),
+            )?;
+            let (tt, et) = {
+                // A poisoned lock only means another logging thread panicked: keep going.
+                let mut trails = match self.trails.lock() {
+                    Ok(g) => g,
+                    Err(p) => p.into_inner(),
+                };
+                let t = trails.entry(v.path_id).or_default();
+                if v.record.step == 0 {
+                    t.0.clear();
+                    t.1.clear();
+                }
+                t.0.push(truth);
+                t.1.push(est);
+                (t.0.clone(), t.1.clone())
+            };
+            r.log(
+                format!("{base}/truth_trail"),
+                &rerun::LineStrips2D::new([tt]),
+            )?;
+            r.log(
+                format!("{base}/estimate_trail"),
+                &rerun::LineStrips2D::new([et]),
+            )?;
+            r.log(
+                format!("{base}/mass_within_50m"),
+                &rerun::Scalars::single(v.record.mass_within[1]),
+            )?;
+            r.log(
+                format!("{base}/mass_within_100m"),
+                &rerun::Scalars::single(v.record.mass_within[2]),
+            )?;
+            r.log(
+                format!("{base}/error_m"),
+                &rerun::Scalars::single(v.record.error_mean_m),
+            )?;
+            let text: Vec<String> = v
+                .annotations
+                .iter()
+                .map(|a| {
+                    a.tags
+                        .iter()
+                        .map(|(k, val)| format!("{k}={val}"))
+                        .collect::<Vec<_>>()
+                        .join("; ")
+                })
+                .collect();
+            r.log(
+                format!("{base}/annotations"),
+                &rerun::TextDocument::new(if text.is_empty() {
+                    "(no annotations)".to_owned()
+                } else {
+                    text.join("\n")
+                }),
+            )?;
+            let (gt, ge) = (
+                self.frame.to_geo(v.truth_m),
+                self.frame.to_geo(v.estimate.mean_m),
+            );
+            r.log(
+                format!("geo/{base}/truth"),
+                &rerun::GeoPoints::from_lat_lon([(gt.lat_deg, gt.lon_deg)]),
+            )?;
+            r.log(
+                format!("geo/{base}/estimate"),
+                &rerun::GeoPoints::from_lat_lon([(ge.lat_deg, ge.lon_deg)]),
+            )?;
+            if let Some(b) = v.log_belief {
+                let (bytes, size) = self.heatmap(b);
+                r.log(
+                    format!("{base}/belief"),
+                    &rerun::Image::from_l8(bytes, size),
+                )?;
+            }
+            Ok(())
+        }
+    }
+
+    impl StepLogger for RerunLogger {
+        fn wants_belief(&self, path_id: usize) -> bool {
+            path_id < self.beliefs
+        }
+
+        fn step(&self, view: &StepView<'_>) {
+            if let Err(e) = self.log(view) {
+                eprintln!(
+                    "warning: Rerun logging failed at path {} step {}: {e}",
+                    view.path_id, view.record.step
+                );
+            }
+        }
+    }
+}
+
+#[cfg(feature = "rerun")]
+pub use imp::Recording;
+
+/// Without the `rerun` feature there is no recording; asking for one is an error that says
+/// how to get it.
+#[cfg(not(feature = "rerun"))]
+pub enum Recording {}
+
+#[cfg(not(feature = "rerun"))]
+impl Recording {
+    /// An error when Rerun output was asked for.
+    pub fn open(args: &RerunArgs) -> anyhow::Result<Option<Recording>> {
+        if args.enabled() {
+            anyhow::bail!("this loci was built without Rerun support (cargo feature `rerun`)");
+        }
+        Ok(None)
+    }
+    /// Unreachable (no value exists).
+    pub fn log_map(&self, _map: &loci_core::LandmarkMap) -> anyhow::Result<()> {
+        match *self {}
+    }
+    /// Unreachable (no value exists).
+    pub fn logger(
+        &self,
+        _method: &str,
+        _grid: loci_core::CellGrid,
+        _frame: loci_core::LocalFrame,
+        _beliefs: usize,
+    ) -> anyhow::Result<NoLogger> {
+        match *self {}
+    }
+    /// Unreachable (no value exists).
+    pub fn finish(&self) {
+        match *self {}
+    }
+}
+
+/// Stand-in logger type without the `rerun` feature.
+#[cfg(not(feature = "rerun"))]
+pub enum NoLogger {}
+
+#[cfg(not(feature = "rerun"))]
+impl loci_eval::runner::StepLogger for NoLogger {
+    fn wants_belief(&self, _path_id: usize) -> bool {
+        match *self {}
+    }
+    fn step(&self, _view: &loci_eval::runner::StepView<'_>) {
+        match *self {}
+    }
+}
