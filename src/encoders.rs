@@ -85,12 +85,8 @@ pub fn for_header(
 
 /// Loads a saved model with the encoder its header names.
 pub fn load_matcher(weights: &Path, embeddings: Option<&Path>) -> Result<LearnedMatcher> {
-    let hp = saved::header_path(weights);
-    let text =
-        std::fs::read_to_string(&hp).with_context(|| format!("cannot read {}", hp.display()))?;
-    let header: ModelHeader = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a model header", hp.display()))?;
-    let encoder = for_header(&header, &hp, embeddings)?;
+    let header = saved::read_header(weights)?;
+    let encoder = for_header(&header, &saved::header_path(weights), embeddings)?;
     let loaded = saved::load(weights, encoder.as_ref())?;
     Ok(LearnedMatcher::new(loaded, encoder)?)
 }

@@ -325,12 +325,12 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
             )
         })?,
     };
-    let hp = saved::header_path(&model);
-    let header: saved::ModelHeader = serde_json::from_str(
-        &std::fs::read_to_string(&hp).with_context(|| format!("cannot read {}", hp.display()))?,
-    )
-    .with_context(|| format!("{}: not a model header", hp.display()))?;
-    let encoder = crate::encoders::for_header(&header, &hp, a.embeddings.as_deref())?;
+    let header = saved::read_header(&model)?;
+    let encoder = crate::encoders::for_header(
+        &header,
+        &saved::header_path(&model),
+        a.embeddings.as_deref(),
+    )?;
     let loaded = saved::load(&model, encoder.as_ref())?;
     let records = match (&a.pairs, &a.map) {
         (Some(p), _) => read(p, a.bad_lines)?,

@@ -159,21 +159,7 @@ fn bad_scripts_fail_with_messages_naming_what_and_where() {
 fn a_lua_experiment_runs_with_weights_and_a_fusion_rule() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).display().to_string();
-    let (map, paths) = (p("h.lmap"), p("paths.json"));
-    ok(&["map", "build", "data/helsinki.osm.pbf", "-o", &map]);
-    ok(&[
-        "paths",
-        "--map",
-        &map,
-        "-o",
-        &paths,
-        "--count",
-        "3",
-        "--length-m",
-        "500",
-        "--seed",
-        "5",
-    ]);
+    let (map, paths) = common::helsinki_map_and_paths(dir.path(), 3, 500.0, 5);
     let script = |name: &str, body: &str| {
         let f = p(name);
         std::fs::write(

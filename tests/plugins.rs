@@ -91,21 +91,7 @@ fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
 fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).display().to_string();
-    let (map, paths) = (p("h.lmap"), p("paths.json"));
-    ok(&["map", "build", "data/helsinki.osm.pbf", "-o", &map]);
-    ok(&[
-        "paths",
-        "--map",
-        &map,
-        "-o",
-        &paths,
-        "--count",
-        "4",
-        "--length-m",
-        "600",
-        "--seed",
-        "3",
-    ]);
+    let (map, paths) = common::helsinki_map_and_paths(dir.path(), 4, 600.0, 3);
     let run = |out: &str, extra: &[&str]| {
         let mut args = vec!["run", "--map", &map, "--paths", &paths, "-o", out];
         args.extend_from_slice(extra);

@@ -33,3 +33,30 @@ pub fn fails(args: &[&str]) -> String {
     );
     String::from_utf8_lossy(&out.stderr).into_owned()
 }
+
+/// Builds the bundled Helsinki map and `count` random paths of `length_m` into `dir`;
+/// returns the map and path-file paths.
+pub fn helsinki_map_and_paths(
+    dir: &std::path::Path,
+    count: usize,
+    length_m: f64,
+    seed: u64,
+) -> (String, String) {
+    let map = dir.join("h.lmap").display().to_string();
+    let paths = dir.join("paths.json").display().to_string();
+    ok(&["map", "build", "data/helsinki.osm.pbf", "-o", &map]);
+    ok(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &paths,
+        "--count",
+        &count.to_string(),
+        "--length-m",
+        &length_m.to_string(),
+        "--seed",
+        &seed.to_string(),
+    ]);
+    (map, paths)
+}

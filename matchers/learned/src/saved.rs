@@ -155,6 +155,17 @@ pub struct LoadedModel {
     pub varmap: VarMap,
 }
 
+/// Reads the JSON header beside `weights` (it names the value encoder the model needs).
+pub fn read_header(weights: &Path) -> Result<ModelHeader, SavedModelError> {
+    let hp = header_path(weights);
+    let file_err = |message: String| SavedModelError::File {
+        path: hp.clone(),
+        message,
+    };
+    let text = std::fs::read_to_string(&hp).map_err(|e| file_err(e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| file_err(format!("not a model header: {e}")))
+}
+
 /// Loads `weights` and its header, checking the header against `encoder`.
 pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, SavedModelError> {
     let hp = header_path(weights);
@@ -162,9 +173,7 @@ pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, S
         path: path.to_owned(),
         message,
     };
-    let text = std::fs::read_to_string(&hp).map_err(|e| file_err(&hp, e.to_string()))?;
-    let header: ModelHeader = serde_json::from_str(&text)
-        .map_err(|e| file_err(&hp, format!("not a model header: {e}")))?;
+    let header = read_header(weights)?;
     if header.format != MODEL_FORMAT || header.version != MODEL_VERSION {
         return Err(file_err(
             &hp,
@@ -395,42 +404,6 @@ impl LearnedMatcher {
     /// The value encoder's id.
     pub fn encoder_id(&self) -> &str {
         self.encoder.id()
-    }
-
-    /// Loads a model, choosing its encoder from the header: `hashed-ngrams-v1-<dim>` is
-    /// rebuilt; a `file:` encoder needs `embeddings`.
-    pub fn from_file(
-        weights: &Path,
-        embeddings: Option<&Path>,
-    ) -> Result<LearnedMatcher, SavedModelError> {
-        let hp = header_path(weights);
-        let text = std::fs::read_to_string(&hp).map_err(|e| SavedModelError::File {
-            path: hp.clone(),
-            message: e.to_string(),
-        })?;
-        let header: ModelHeader =
-            serde_json::from_str(&text).map_err(|e| SavedModelError::File {
-                path: hp.clone(),
-                message: format!("not a model header: {e}"),
-            })?;
-        let id = header.encoder.id.as_str();
-        let encoder: Arc<dyn ValueEncoder> = if let Some(dim) = id.strip_prefix("hashed-ngrams-v1-")
-        {
-            let dim = dim.parse().map_err(|_| SavedModelError::File {
-                path: hp.clone(),
-                message: format!("bad encoder id {id:?}"),
-            })?;
-            Arc::new(crate::encoder::HashedNgramEncoder::new(dim))
-        } else if let Some(file) = embeddings {
-            Arc::new(crate::encoder::FileEncoder::read(file, None).map_err(ModelError::from)?)
-        } else {
-            return Err(SavedModelError::File {
-                path: hp,
-                message: format!("the model uses value encoder `{id}`; give its embeddings file"),
-            });
-        };
-        let loaded = load(weights, encoder.as_ref())?;
-        Ok(LearnedMatcher::new(loaded, encoder)?)
     }
 
     /// The model header.
