@@ -1,5 +1,6 @@
 //! Choosing and building observation components from command-line options.
 
+use crate::registry::Registry;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use loci_core::{CellGrid, CellPatchMap, Expert, Extractor, LandmarkMap, Matcher, PatchGrid};
@@ -12,6 +13,7 @@ use loci_extractor_replay::{Missing, ReplayExtractor};
 use loci_extractor_sim::{SimOptions, SimulatedExtractor};
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
 use loci_matcher_learned::saved::{LearnedMatcher, MapCacheStatus};
+use loci_plugin::abi::Kind;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -40,6 +42,8 @@ pub enum MatcherKind {
     Coarse,
     /// The learned correspondence classifier (`--model FILE.safetensors`).
     Learned,
+    /// A matcher plugin (`--matcher-plugin NAME|LIB`, options `--matcher-plugin-options`).
+    Plugin,
 }
 
 /// Where annotations come from.
@@ -98,6 +102,12 @@ pub struct MsmArgs {
     /// Value embeddings for a model trained with a file encoder.
     #[arg(long)]
     pub embeddings: Option<PathBuf>,
+    /// Matcher plugin for `--matcher plugin`: a registered name or a library path.
+    #[arg(long)]
+    pub matcher_plugin: Option<PathBuf>,
+    /// Its options, a JSON object.
+    #[arg(long, default_value = "{}")]
+    pub matcher_plugin_options: String,
 }
 
 impl MsmArgs {
@@ -119,10 +129,32 @@ impl MsmArgs {
     /// bundles it will score against, prepares that map side now and says where it came from.
     pub fn matcher(
         &self,
+        registry: &Registry,
+        context: &loci_plugin::PluginContext,
         map_file: Option<&std::path::Path>,
         bundles: Option<&[loci_core::TagBundle]>,
     ) -> Result<Arc<dyn Matcher>> {
         Ok(match self.matcher {
+            MatcherKind::Plugin => {
+                let Some(spec) = &self.matcher_plugin else {
+                    bail!("--matcher plugin needs --matcher-plugin NAME|LIB");
+                };
+                let lib = registry.plugin(Kind::Matcher, spec)?;
+                let m = lib.matcher(&loci_plugin::PluginConfig {
+                    context: context.clone(),
+                    options: plugin_options(
+                        &self.matcher_plugin_options,
+                        "--matcher-plugin-options",
+                    )?,
+                })?;
+                eprintln!(
+                    "matcher plugin: {} {} from {}",
+                    lib.meta().name,
+                    lib.meta().version,
+                    lib.path().display()
+                );
+                Arc::new(m)
+            }
             MatcherKind::TagSimilarity => Arc::new(TagSimilarityMatcher::new()),
             MatcherKind::Coarse => Arc::new(CoarseClassMatcher),
             MatcherKind::Learned => {
@@ -206,7 +238,7 @@ pub struct ExtractorArgs {
     /// Simulator: seed.
     #[arg(long, default_value_t = 0)]
     pub sim_seed: u64,
-    /// Extractor plugin library for `--extractor plugin`.
+    /// Extractor plugin for `--extractor plugin`: a registered name or a library path.
     #[arg(long)]
     pub extractor_plugin: Option<PathBuf>,
     /// Its options, a JSON object.
@@ -252,16 +284,17 @@ impl ExtractorArgs {
     /// The extractor.
     pub fn build(
         &self,
+        registry: &Registry,
         map: &Arc<LandmarkMap>,
         patch_side_m: f64,
         context: &loci_plugin::PluginContext,
     ) -> Result<Arc<dyn Extractor>> {
         Ok(match self.extractor {
             ExtractorKind::Plugin => {
-                let Some(path) = &self.extractor_plugin else {
-                    bail!("--extractor plugin needs --extractor-plugin LIB");
+                let Some(spec) = &self.extractor_plugin else {
+                    bail!("--extractor plugin needs --extractor-plugin NAME|LIB");
                 };
-                let lib = loci_plugin::PluginLibrary::open(path)?;
+                let lib = registry.plugin(Kind::Extractor, spec)?;
                 let e = lib.extractor(&loci_plugin::PluginConfig {
                     context: context.clone(),
                     options: plugin_options(
@@ -273,7 +306,7 @@ impl ExtractorArgs {
                     "extractor plugin: {} {} from {}",
                     lib.meta().name,
                     lib.meta().version,
-                    path.display()
+                    lib.path().display()
                 );
                 Arc::new(e)
             }
@@ -315,7 +348,12 @@ pub struct ObservationArgs {
     pub msm: MsmArgs,
     #[command(flatten)]
     pub extractor: ExtractorArgs,
-    /// Expert plugin libraries (repeatable); their experts are multiplied with the others.
+    /// Plugin libraries to register by the name they report (repeatable; also every library
+    /// in the directories of `LOCI_PLUGIN_PATH`).
+    #[arg(long = "plugin")]
+    pub plugins: Vec<PathBuf>,
+    /// Expert plugins, each a registered name or a library path (repeatable); their experts
+    /// are multiplied with the others.
     #[arg(long)]
     pub expert_plugin: Vec<PathBuf>,
     /// Options of each `--expert-plugin`, a JSON object, in the same order (default `{}`).
@@ -359,6 +397,7 @@ fn plugin_options(text: &str, flag: &str) -> Result<serde_json::Value> {
 /// The experts of `--expert-plugin`, configured with the context.
 pub fn plugin_experts(
     obs: &ObservationArgs,
+    registry: &Registry,
     context: &loci_plugin::PluginContext,
 ) -> Result<Vec<Arc<dyn Expert>>> {
     if obs.expert_plugin_options.len() > obs.expert_plugin.len() {
@@ -376,7 +415,7 @@ pub fn plugin_experts(
                 .map_or("{}", String::as_str),
             "--expert-plugin-options",
         )?;
-        let lib = loci_plugin::PluginLibrary::open(path)?;
+        let lib = registry.plugin(Kind::Expert, path)?;
         let e = lib.expert(&loci_plugin::PluginConfig {
             context: context.clone(),
             options,
@@ -385,7 +424,7 @@ pub fn plugin_experts(
             "expert plugin: {} {} from {}",
             lib.meta().name,
             lib.meta().version,
-            path.display()
+            lib.path().display()
         );
         out.push(Arc::new(e));
     }
@@ -406,7 +445,8 @@ pub fn build_observers(
     let context = plugin_context(map_file, patches, grid);
     // Every component is configured before the experiment starts; the first that fails
     // stops it with its name.
-    let plugin_experts = plugin_experts(obs, &context)?;
+    let registry = Registry::new(&obs.plugins)?;
+    let plugin_experts = plugin_experts(obs, &registry, &context)?;
     let mut experts: Vec<Arc<dyn Expert>> = Vec::new();
     let mut extractor = None;
     match obs.observations {
@@ -417,17 +457,25 @@ pub fn build_observers(
         ObservationSource::Msm => {
             let index = index.unwrap_or_else(|| Arc::new(MsmIndex::from_map(map, patches)));
             let bundles = Arc::new(map.bundles().to_vec());
-            let matcher = obs.msm.matcher(map_file, Some(&bundles))?;
+            let matcher = obs
+                .msm
+                .matcher(&registry, &context, map_file, Some(&bundles))?;
             let expert = MsmExpert::with_index(index, bundles, matcher, obs.msm.options())
                 .context("configuring the MSM expert")?;
             experts.push(Arc::new(expert));
-            extractor = Some(obs.extractor.build(map, patches.side_m(), &context)?);
+            extractor = Some(
+                obs.extractor
+                    .build(&registry, map, patches.side_m(), &context)?,
+            );
         }
         ObservationSource::Plugins => {
             if plugin_experts.is_empty() {
                 bail!("--observations plugins needs at least one --expert-plugin LIB");
             }
-            extractor = Some(obs.extractor.build(map, patches.side_m(), &context)?);
+            extractor = Some(
+                obs.extractor
+                    .build(&registry, map, patches.side_m(), &context)?,
+            );
         }
     }
     experts.extend(plugin_experts);

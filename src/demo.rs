@@ -162,12 +162,15 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     aggregation: AggregationKind::Sum,
                     model: None,
                     embeddings: None,
+                    matcher_plugin: None,
+                    matcher_plugin_options: "{}".into(),
                 },
                 extractor: ExtractorArgs::simulated(&SimOptions {
                     mean_annotations_per_panorama: args.annotations_per_panorama,
                     seed: args.seed,
                     ..SimOptions::default()
                 }),
+                plugins: Vec::new(),
                 expert_plugin: Vec::new(),
                 expert_plugin_options: Vec::new(),
                 weights: Vec::new(),

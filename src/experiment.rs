@@ -18,10 +18,12 @@
 use crate::components::{
     AggregationKind, ExtractorKind, MatcherKind, MissingKind, ObservationSource,
 };
+use crate::registry::Registry;
 use crate::run_cmd::{PriorKind, RunArgs};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use loci_eval::runner::{FusionRule, StepContext};
+use loci_plugin::abi::Kind;
 use mlua::{Function, Lua, LuaSerdeExt, RegistryKey, Table, Value};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -48,10 +50,14 @@ pub struct ExperimentFile {
     pub filter: FilterTable,
     /// Where annotations come from (default: the simulator).
     #[serde(default)]
-    pub extractor: Option<ExtractorTable>,
+    pub extractor: Option<ExtractorEntry>,
+    /// Plugin libraries to register by the name they report, so that `type = "NAME"` can
+    /// choose them (paths relative to the working directory, like every other path).
+    #[serde(default)]
+    pub plugins: Vec<PathBuf>,
     /// The experts of the product (empty: odometry only).
     #[serde(default)]
-    pub experts: Vec<ExpertTable>,
+    pub experts: Vec<ExpertEntry>,
     /// Fusion options besides the per-expert weights (`rule`, a Lua function, is taken out
     /// before parsing).
     #[serde(default)]
@@ -146,6 +152,14 @@ pub enum MatcherTable {
     TagSimilarity {},
     /// Category keys only.
     Coarse {},
+    /// A matcher plugin.
+    Plugin {
+        /// A registered plugin name or a library path.
+        library: PathBuf,
+        /// Its options.
+        #[serde(default)]
+        options: Option<serde_json::Value>,
+    },
 }
 
 /// One entry of `experts = { … }`.
@@ -174,7 +188,7 @@ pub enum ExpertTable {
     },
     /// An expert plugin.
     Plugin {
-        /// The library.
+        /// A registered plugin name or a library path.
         library: PathBuf,
         /// Its options.
         #[serde(default)]
@@ -182,6 +196,89 @@ pub enum ExpertTable {
         /// Exponent in the product of experts.
         weight: Option<f32>,
     },
+}
+
+/// A plugin chosen by its registered name: `{ type = "road-prior", options = { … }, weight
+/// = 0.5 }` (`weight` only for experts).
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct NamedTable {
+    /// The registered name.
+    #[serde(rename = "type")]
+    pub name: String,
+    /// Its options, a table the plugin parses itself.
+    #[serde(default)]
+    pub options: Option<serde_json::Value>,
+    /// Exponent in the product of experts (experts only).
+    #[serde(default)]
+    pub weight: Option<f32>,
+}
+
+/// Reads a table whose `type` is one of `built_in` into `B`, any other into a [`NamedTable`]
+/// (resolved later against the registry).
+fn built_in_or_named<'de, D, B>(d: D, built_in: &[&str]) -> Result<Result<B, NamedTable>, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    B: serde::de::DeserializeOwned,
+{
+    use serde::de::Error;
+    let v = serde_json::Value::deserialize(d)?;
+    let ty = match v.get("type") {
+        Some(serde_json::Value::String(t)) => t.clone(),
+        Some(_) => return Err(D::Error::custom("`type` must be a string")),
+        None => return Err(D::Error::custom("missing `type`")),
+    };
+    if built_in.contains(&ty.as_str()) {
+        serde_json::from_value::<B>(v)
+            .map(Ok)
+            .map_err(|e| D::Error::custom(format!("type = {ty:?}: {e}")))
+    } else {
+        serde_json::from_value::<NamedTable>(v)
+            .map(Err)
+            .map_err(|e| D::Error::custom(format!("type = {ty:?} (a plugin): {e}")))
+    }
+}
+
+/// One entry of `experts`: a built-in expert table or a plugin chosen by name.
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum ExpertEntry {
+    /// `msm`, `oracle` or `plugin`.
+    BuiltIn(ExpertTable),
+    /// A registered plugin.
+    Named(NamedTable),
+}
+
+impl<'de> Deserialize<'de> for ExpertEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(
+            match built_in_or_named::<D, ExpertTable>(d, &["msm", "oracle", "plugin"])? {
+                Ok(b) => ExpertEntry::BuiltIn(b),
+                Err(n) => ExpertEntry::Named(n),
+            },
+        )
+    }
+}
+
+/// `extractor`: a built-in extractor table or a plugin chosen by name.
+#[derive(Clone, Debug, Serialize)]
+#[serde(untagged)]
+pub enum ExtractorEntry {
+    /// `simulated`, `replay` or `plugin`.
+    BuiltIn(ExtractorTable),
+    /// A registered plugin.
+    Named(NamedTable),
+}
+
+impl<'de> Deserialize<'de> for ExtractorEntry {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        Ok(
+            match built_in_or_named::<D, ExtractorTable>(d, &["simulated", "replay", "plugin"])? {
+                Ok(b) => ExtractorEntry::BuiltIn(b),
+                Err(n) => ExtractorEntry::Named(n),
+            },
+        )
+    }
 }
 
 /// A loaded script: its parsed table, the files it read, and the Lua state holding its
@@ -255,6 +352,50 @@ fn lua_indices(path: &str) -> String {
     }
     out.push_str(rest);
     out
+}
+
+/// For an "unknown field `k`" error, where `k = …` is written: ` (written at a.lua:7)`.
+/// The parsed table no longer knows its lines, so this looks for the key in the sources.
+fn locate_unknown_key(message: &str, sources: &[PathBuf]) -> String {
+    let Some(rest) = message.strip_prefix("unknown field `").or_else(|| {
+        message
+            .find("unknown field `")
+            .map(|i| &message[i + "unknown field `".len()..])
+    }) else {
+        return String::new();
+    };
+    let Some(key) = rest.split('`').next() else {
+        return String::new();
+    };
+    let mut at = Vec::new();
+    for src in sources {
+        let Ok(text) = std::fs::read_to_string(src) else {
+            continue;
+        };
+        for (n, line) in text.lines().enumerate() {
+            let code = line.split("--").next().unwrap_or("");
+            let mut from = 0;
+            while let Some(i) = code[from..].find(key) {
+                let start = from + i;
+                let end = start + key.len();
+                let before_ok = code[..start]
+                    .chars()
+                    .next_back()
+                    .is_none_or(|c| !(c.is_alphanumeric() || c == '_'));
+                let after = code[end..].trim_start();
+                if before_ok && after.starts_with('=') && !after.starts_with("==") {
+                    at.push(format!("{}:{}", src.display(), n + 1));
+                    break;
+                }
+                from = end;
+            }
+        }
+    }
+    if at.is_empty() {
+        String::new()
+    } else {
+        format!(" (written at {})", at.join(", "))
+    }
 }
 
 /// Loads `path`: runs it with `include` and `merge` defined, checks that it returns a
@@ -349,26 +490,38 @@ pub fn load(path: &Path) -> Result<LoadedExperiment> {
         f.raw_set("rule", "<lua function>").map_err(lua_err)?;
         rule = Some(key);
     }
+    let sources = sources.lock().map(|s| s.clone()).unwrap_or_default();
     let de = mlua::serde::Deserializer::new(Value::Table(table));
     let file: ExperimentFile = serde_path_to_error::deserialize(de).map_err(|e| {
         let at = lua_indices(&e.path().to_string());
+        let inner = e.inner().to_string();
         anyhow::anyhow!(
-            "{}: {}{}",
+            "{}: {}{inner}{}",
             path.display(),
             if at == "." {
                 String::new()
             } else {
                 format!("at `{at}`: ")
             },
-            e.inner()
+            locate_unknown_key(&inner, &sources)
         )
     })?;
-    let sources = sources.lock().map(|s| s.clone()).unwrap_or_default();
     Ok(LoadedExperiment {
         file,
         sources,
         rule: rule.map(|k| (lua, k)),
     })
+}
+
+/// The library of the registered plugin `name` of `kind`.
+fn named_library(registry: &Registry, kind: Kind, name: &str) -> Result<PathBuf> {
+    let e = registry
+        .get(kind, name)
+        .map_err(|err| anyhow::anyhow!("type = {name:?}: {err}"))?;
+    match &e.factory {
+        crate::registry::Factory::Plugin(l) => Ok(l.path().to_owned()),
+        crate::registry::Factory::BuiltIn => bail!("{} `{name}` is built in", kind.name()),
+    }
 }
 
 /// Parses a CLI-style choice with the list of known values.
@@ -429,8 +582,23 @@ impl LoadedExperiment {
         if let Some(v) = f.curve_step_m {
             a.curve_step_m = v;
         }
+        let registry = Registry::new(&f.plugins)?;
+        a.observations.plugins = f.plugins.clone();
         let x = &mut a.observations.extractor;
-        match &f.extractor {
+        let extractor = match &f.extractor {
+            Some(ExtractorEntry::Named(n)) => {
+                if n.weight.is_some() {
+                    bail!("extractor: `weight` is an expert option");
+                }
+                Some(ExtractorTable::Plugin {
+                    library: named_library(&registry, Kind::Extractor, &n.name)?,
+                    options: n.options.clone(),
+                })
+            }
+            Some(ExtractorEntry::BuiltIn(t)) => Some(t.clone()),
+            None => None,
+        };
+        match &extractor {
             None => {}
             Some(ExtractorTable::Simulated {
                 seed,
@@ -469,7 +637,16 @@ impl LoadedExperiment {
         o.observations = ObservationSource::None;
         let (mut builtin_weight, mut plugin_weights) = (None, Vec::new());
         for (i, e) in f.experts.iter().enumerate() {
-            match e {
+            let e = match e {
+                ExpertEntry::BuiltIn(t) => t.clone(),
+                ExpertEntry::Named(n) => ExpertTable::Plugin {
+                    library: named_library(&registry, Kind::Expert, &n.name)
+                        .with_context(|| format!("experts[{}]", i + 1))?,
+                    options: n.options.clone(),
+                    weight: n.weight,
+                },
+            };
+            match &e {
                 ExpertTable::Msm {
                     matcher,
                     threshold,
@@ -496,6 +673,20 @@ impl LoadedExperiment {
                             o.msm.matcher = MatcherKind::TagSimilarity
                         }
                         Some(MatcherTable::Coarse {}) => o.msm.matcher = MatcherKind::Coarse,
+                        Some(MatcherTable::Plugin { library, options }) => {
+                            o.msm.matcher = MatcherKind::Plugin;
+                            // A name is checked now, so a dry run catches it.
+                            if !crate::registry::is_path(library) {
+                                registry
+                                    .plugin(Kind::Matcher, library)
+                                    .with_context(|| format!("experts[{}].matcher", i + 1))?;
+                            }
+                            o.msm.matcher_plugin = Some(library.clone());
+                            o.msm.matcher_plugin_options = options
+                                .clone()
+                                .unwrap_or_else(|| serde_json::json!({}))
+                                .to_string();
+                        }
                     }
                     o.msm.threshold = threshold.unwrap_or(o.msm.threshold);
                     o.msm.sigma_l = sigma_l.unwrap_or(o.msm.sigma_l);

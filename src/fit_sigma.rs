@@ -53,7 +53,17 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     let expert = MsmExpert::new(
         &map,
         &patches,
-        args.msm.matcher(None, None)?,
+        args.msm.matcher(
+            &crate::registry::Registry::built_in(),
+            &loci_plugin::PluginContext {
+                map_path: Some(args.map.clone()),
+                patch_side_m: Some(patches.side_m()),
+                patch_centres_m: patches.centres().iter().map(|c| [c.x, c.y]).collect(),
+                ..Default::default()
+            },
+            None,
+            None,
+        )?,
         args.msm.options(),
     )?;
     // (panorama, position in the map frame, annotations)
@@ -89,9 +99,12 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                     args.map.display()
                 );
             }
-            let extractor = args
-                .extractor
-                .build(&map, patches.side_m(), &Default::default())?;
+            let extractor = args.extractor.build(
+                &crate::registry::Registry::built_in(),
+                &map,
+                patches.side_m(),
+                &Default::default(),
+            )?;
             points
                 .par_iter()
                 .enumerate()

@@ -17,6 +17,7 @@ mod paths_cmd;
 mod plot_cmd;
 mod plugin_cmd;
 mod progress;
+mod registry;
 mod rerun_log;
 mod run_cmd;
 mod setup;

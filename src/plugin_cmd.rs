@@ -1,5 +1,6 @@
 //! `loci plugin info LIB`: what a plugin library is, checked the way a run would load it.
 
+use crate::registry::{Factory, Registry};
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use loci_plugin::PluginLibrary;
@@ -10,6 +11,19 @@ pub enum PluginCommand {
     /// Print a plugin's name, version, kind and ABI version (exit 1 with the reason when the
     /// file is not a compatible LOCI plugin).
     Info(InfoArgs),
+    /// List every component a run can choose by name: the built-ins, the plugins in the
+    /// directories of `LOCI_PLUGIN_PATH`, and those given with `--plugin`.
+    List(ListArgs),
+}
+
+#[derive(Args)]
+pub struct ListArgs {
+    /// Plugin libraries to register (repeatable).
+    #[arg(long = "plugin")]
+    pub plugins: Vec<PathBuf>,
+    /// Print one JSON array.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]
@@ -35,6 +49,49 @@ pub fn run(c: PluginCommand) -> Result<()> {
                 println!("abi version  {}", m.abi_version);
                 println!("description  {}", m.description);
                 println!("library      {}", a.library.display());
+            }
+            Ok(())
+        }
+        PluginCommand::List(a) => {
+            let r = Registry::new(&a.plugins)?;
+            if a.json {
+                let v: Vec<serde_json::Value> = r
+                    .entries()
+                    .iter()
+                    .map(|e| {
+                        serde_json::json!({
+                            "kind": e.kind.name(),
+                            "name": e.name,
+                            "origin": match &e.factory {
+                                Factory::BuiltIn => "built-in".to_owned(),
+                                Factory::Plugin(_) => "plugin".to_owned(),
+                            },
+                            "library": match &e.factory {
+                                Factory::BuiltIn => None,
+                                Factory::Plugin(l) => Some(l.path().display().to_string()),
+                            },
+                            "summary": e.summary,
+                        })
+                    })
+                    .collect();
+                println!("{}", serde_json::to_string(&v)?);
+            } else {
+                for e in r.entries() {
+                    let (origin, library) = match &e.factory {
+                        Factory::BuiltIn => ("built in".to_owned(), String::new()),
+                        Factory::Plugin(l) => (
+                            format!("plugin {}", l.meta().version),
+                            format!("  [{}]", l.path().display()),
+                        ),
+                    };
+                    println!(
+                        "{:<10} {:<16} {:<14} {}{library}",
+                        e.kind.name(),
+                        e.name,
+                        origin,
+                        e.summary
+                    );
+                }
             }
             Ok(())
         }

@@ -7,7 +7,9 @@
 //!   the map view;
 //! - `{method}/paths/{id}/truth`, `/estimate` (points), `/truth_trail`, `/estimate_trail`
 //!   (line strips), `/belief` (the belief as a heatmap image over the map extent, for the first
-//!   `--rerun-beliefs` paths), `/annotations` (the panorama's annotations as text),
+//!   `--rerun-beliefs` paths), `/annotations` (the panorama's annotations as text, each with
+//!   how many landmarks it matched), `/matched_landmarks` (points at the map landmarks the
+//!   annotations matched, coloured by annotation, labelled with tags and score; best 256),
 //!   `/mass_within_50m`, `/mass_within_100m`, `/error_m` (scalars);
 //!   `geo/{method}/paths/{id}/truth`, `/estimate` in lat/lon.
 
@@ -141,10 +143,19 @@ mod imp {
         pub fn logger(
             &self,
             method: &str,
+            map: &LandmarkMap,
             grid: CellGrid,
-            frame: LocalFrame,
             beliefs: usize,
         ) -> Result<RerunLogger> {
+            let frame = *map.frame();
+            // Where each bundle's landmarks are (one point per landmark), for the matches.
+            let mut bundle_points = vec![Vec::new(); map.bundles().len()];
+            for l in map.landmarks() {
+                if let Some(p) = representative_point(&l.geometry) {
+                    bundle_points[l.bundle as usize].push([p.x as f32, p.y as f32]);
+                }
+            }
+            let bundle_labels = map.bundles().iter().map(bundle_text).collect();
             // The belief image: pixel (0, 0) is the north-west cell; one pixel per cell
             // (or per block of cells on large grids), placed over the map extent.
             let block = ((grid.cols * grid.rows) as f64 / 512.0 / 512.0)
@@ -173,6 +184,8 @@ mod imp {
                 frame,
                 beliefs,
                 trails: Mutex::new(HashMap::new()),
+                bundle_points,
+                bundle_labels,
             })
         }
 
@@ -201,6 +214,50 @@ mod imp {
         frame: LocalFrame,
         beliefs: usize,
         trails: Mutex<HashMap<usize, Trails>>,
+        /// Per bundle, a point per landmark carrying it (metres).
+        bundle_points: Vec<Vec<[f32; 2]>>,
+        /// Per bundle, its tags as text.
+        bundle_labels: Vec<String>,
+    }
+
+    /// Most matched landmarks drawn per step (best scores first).
+    const MAX_MATCHED_LANDMARKS: usize = 256;
+
+    /// Colours of annotations 1, 2, … (and their matched landmarks).
+    const PALETTE: [[u8; 3]; 8] = [
+        [31, 119, 180],
+        [255, 127, 14],
+        [148, 103, 189],
+        [23, 190, 207],
+        [227, 119, 194],
+        [188, 189, 34],
+        [140, 86, 75],
+        [127, 127, 127],
+    ];
+
+    fn bundle_text(b: &loci_core::TagBundle) -> String {
+        b.iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+
+    /// A point for a landmark: the point itself, a polyline's middle vertex, a polygon's
+    /// vertex mean.
+    fn representative_point(g: &Geometry) -> Option<loci_core::PointM> {
+        match g {
+            Geometry::Point(p) => Some(*p),
+            Geometry::Polyline(v) => v.get(v.len() / 2).copied(),
+            Geometry::Polygons(ps) => {
+                let ring = &ps.first()?.exterior;
+                if ring.is_empty() {
+                    return None;
+                }
+                let n = ring.len() as f64;
+                let (x, y) = ring.iter().fold((0.0, 0.0), |(x, y), p| (x + p.x, y + p.y));
+                Some(loci_core::PointM::new(x / n, y / n))
+            }
+        }
     }
 
     impl RerunLogger {
@@ -288,14 +345,50 @@ mod imp {
             let text: Vec<String> = v
                 .annotations
                 .iter()
-                .map(|a| {
-                    a.tags
-                        .iter()
-                        .map(|(k, val)| format!("{k}={val}"))
-                        .collect::<Vec<_>>()
-                        .join("; ")
+                .enumerate()
+                .map(|(i, a)| {
+                    let mine = v.matches.iter().filter(|m| m.annotation == i);
+                    let (n, best) = mine.fold((0usize, 0.0f32), |(n, b), m| {
+                        (
+                            n + self.bundle_points[m.bundle as usize].len(),
+                            b.max(m.score),
+                        )
+                    });
+                    let tags = bundle_text(&a.tags);
+                    if n == 0 {
+                        format!("{}. {tags}  (no match)", i + 1)
+                    } else {
+                        format!(
+                            "{}. {tags}  → {n} landmarks matched (best {best:.2})",
+                            i + 1
+                        )
+                    }
                 })
                 .collect();
+            let (mut pts, mut labels, mut colors) = (Vec::new(), Vec::new(), Vec::new());
+            'all: for m in v.matches {
+                let [cr, cg, cb] = PALETTE[m.annotation % PALETTE.len()];
+                for p in &self.bundle_points[m.bundle as usize] {
+                    if pts.len() == MAX_MATCHED_LANDMARKS {
+                        break 'all;
+                    }
+                    pts.push(*p);
+                    labels.push(format!(
+                        "{}. {} ({:.2})",
+                        m.annotation + 1,
+                        self.bundle_labels[m.bundle as usize],
+                        m.score
+                    ));
+                    colors.push(rerun::Color::from_rgb(cr, cg, cb));
+                }
+            }
+            r.log(
+                format!("{base}/matched_landmarks"),
+                &rerun::Points2D::new(pts)
+                    .with_labels(labels)
+                    .with_colors(colors)
+                    .with_radii([4.0f32]),
+            )?;
             r.log(
                 format!("{base}/annotations"),
                 &rerun::TextDocument::new(if text.is_empty() {

@@ -135,9 +135,7 @@ pub fn execute(
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let logger = match rerun {
-        Some((rec, method)) => {
-            Some(rec.logger(method, grid, *map.frame(), args.rerun.rerun_beliefs)?)
-        }
+        Some((rec, method)) => Some(rec.logger(method, map, grid, args.rerun.rerun_beliefs)?),
         None => None,
     };
     let results = run_paths_logged(

@@ -86,7 +86,9 @@ fn bad_scripts_fail_with_messages_naming_what_and_where() {
     );
     let err = fails(&["run", &f, "--dry-run"]);
     assert!(
-        err.contains("experts[1]") && err.contains("unknown field `treshold`"),
+        err.contains("experts[1]")
+            && err.contains("unknown field `treshold`")
+            && err.contains("deep.lua:1"),
         "{err}"
     );
     // Unknown component type lists the known ones.

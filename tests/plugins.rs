@@ -179,6 +179,111 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
         "{observers}"
     );
 
+    // The registry: the same plugin chosen by its name — registered with `--plugin`, found
+    // on LOCI_PLUGIN_PATH, or named by `type` in a Lua experiment — as by its path.
+    let road = lib("loci-plugin-road-prior");
+    let msm_tag = ["--observations", "msm", "--matcher", "tag-similarity"];
+    let by_path = run(
+        &p("road-path"),
+        &with(&msm_tag, &["--expert-plugin", &road]),
+    );
+    let by_name = run(
+        &p("road-name"),
+        &with(
+            &msm_tag,
+            &["--plugin", &road, "--expert-plugin", "road-prior"],
+        ),
+    );
+    assert_eq!(by_path, by_name);
+    assert_ne!(by_path, builtin);
+    let plugin_dir = Path::new(&road).parent().unwrap().display().to_string();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(["plugin", "list", "--json"])
+        .env("LOCI_PLUGIN_PATH", &plugin_dir)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let listed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let names: Vec<(String, String, String)> = listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            (
+                e["kind"].as_str().unwrap().to_owned(),
+                e["name"].as_str().unwrap().to_owned(),
+                e["origin"].as_str().unwrap().to_owned(),
+            )
+        })
+        .collect();
+    for (kind, name, origin) in [
+        ("expert", "msm", "built-in"),
+        ("matcher", "learned", "built-in"),
+        ("expert", "road-prior", "plugin"),
+        ("expert", "fix-prior", "plugin"),
+        ("extractor", "replay-plugin", "plugin"),
+    ] {
+        assert!(
+            names.contains(&(kind.into(), name.into(), origin.into())),
+            "{kind} {name} {origin} not in {names:?}"
+        );
+    }
+    // The MSM plugin reuses a built-in name and the ABI-2.0 fixture is refused: both are
+    // skipped with a warning, not registered.
+    let warnings = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        warnings.contains("`msm` is already registered (built in)")
+            && warnings.contains("ABI version 2.0"),
+        "{warnings}"
+    );
+    assert_eq!(names.iter().filter(|n| n.1 == "msm").count(), 1);
+    let script = p("road.lua");
+    std::fs::write(
+        &script,
+        format!(
+            r#"return {{
+  map = "{map}", paths = "{paths}", output = "{out}",
+  plugins = {{ "{road}" }},
+  experts = {{ {{ type = "msm", matcher = {{ type = "tag-similarity" }} }}, {{ type = "road-prior" }} }},
+}}"#,
+            out = p("road-lua")
+        ),
+    )
+    .unwrap();
+    ok(&["run", &script]);
+    let by_lua = std::fs::read_to_string(dir.path().join("road-lua/steps.csv")).unwrap();
+    assert_eq!(by_path, by_lua);
+    // Unknown names list the known ones, built-ins and plugins, with where they come from.
+    let never = p("never");
+    let err = common::fails(&with(
+        &["run", "--map", &map, "--paths", &paths, "-o", &never],
+        &with(
+            &msm_tag,
+            &["--plugin", &road, "--expert-plugin", "road-pryor"],
+        ),
+    ));
+    assert!(
+        err.contains("unknown expert `road-pryor`") && err.contains("road-prior (plugin"),
+        "{err}"
+    );
+    std::fs::write(
+        &script,
+        format!(
+            r#"return {{ map = "{map}", paths = "{paths}", output = "{out}", plugins = {{ "{road}" }},
+  experts = {{ {{ type = "road-pryor" }} }} }}"#,
+            out = never
+        ),
+    )
+    .unwrap();
+    let err = common::fails(&["print-config", &script]);
+    assert!(
+        err.contains("unknown expert `road-pryor`")
+            && err.contains("msm (built in)")
+            && err.contains("road-prior (plugin 0.1.0"),
+        "{err}"
+    );
+
     // Bad plugins: a panic in observe, a failed configure, strict options, a wrong kind.
     let bad = p("bad");
     let base = [
@@ -190,11 +295,6 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
         "-o",
         bad.as_str(),
     ];
-    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
-        let mut v = base.to_vec();
-        v.extend_from_slice(extra);
-        v
-    }
     let panics = lib("loci-test-plugin-panics");
     fails(
         &with(
@@ -247,4 +347,10 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
         !dir.path().join("bad").exists(),
         "a failed start writes nothing"
     );
+}
+
+fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = base.to_vec();
+    v.extend_from_slice(extra);
+    v
 }

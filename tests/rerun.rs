@@ -28,12 +28,20 @@ fn demo_recording_decodes_with_rerun_crates() {
     ]);
     let file = std::io::BufReader::new(std::fs::File::open(&rrd).unwrap());
     let mut entities = BTreeSet::new();
+    // Most instances in one component column of a `matched_landmarks` chunk.
+    let mut matched_points = 0;
     // entity → distinct values on the `step` timeline
     let mut steps: BTreeMap<String, BTreeSet<i64>> = BTreeMap::new();
     for msg in re_log_encoding::DecoderApp::decode_eager(file).unwrap() {
         if let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg.unwrap() {
             let chunk = re_chunk::Chunk::from_arrow_msg(&arrow).unwrap();
             let path = chunk.entity_path().to_string();
+            if path.starts_with("/loci/") && path.ends_with("/matched_landmarks") {
+                for a in chunk.components().list_arrays() {
+                    let o = a.value_offsets();
+                    matched_points = matched_points.max(o[o.len() - 1] - o[0]);
+                }
+            }
             if let Some(col) = chunk.timelines().get(&"step".into()) {
                 steps
                     .entry(path.clone())
@@ -53,6 +61,7 @@ fn demo_recording_decodes_with_rerun_crates() {
         "/loci-baseline/paths/1/mass_within_100m",
         "/odometry/paths/0/error_m",
         "/loci/paths/0/annotations",
+        "/loci/paths/0/matched_landmarks",
         "/geo/loci/paths/0/truth",
     ] {
         assert!(entities.contains(e), "{e} missing; have {entities:?}");
@@ -67,4 +76,6 @@ fn demo_recording_decodes_with_rerun_crates() {
         assert_eq!(*s.iter().next().unwrap(), 0);
     }
     assert_eq!(steps["/loci/paths/0/belief"].len(), path0_steps);
+    // The annotations' matches are drawn at map landmarks.
+    assert!(matched_points > 0, "no matched landmark was logged");
 }

@@ -32,6 +32,6 @@ pub use grid::{CellGrid, CellPatchMap, Csr, PatchGrid, PatchLandmarks, PatchLayo
 pub use map::{Landmark, LandmarkInput, LandmarkMap, MapCounts, OsmKind, OsmRef};
 pub use tags::{Tag, TagBundle, VOCABULARY};
 pub use traits::{
-    Annotation, Confidence, Estimate, Evidence, Expert, Extractor, Filter, Matcher, Observation,
-    Panorama,
+    Annotation, BundleMatch, Confidence, Estimate, Evidence, Expert, Extractor, Filter, Matcher,
+    Observation, Panorama,
 };

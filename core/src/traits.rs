@@ -128,6 +128,17 @@ pub enum Evidence {
     Uninformative,
 }
 
+/// One annotation–bundle correspondence an expert used (for logging and inspection).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BundleMatch {
+    /// Index into the observation's annotations.
+    pub annotation: usize,
+    /// Index into [`crate::LandmarkMap::bundles`].
+    pub bundle: u32,
+    /// The matcher's score, in [0, 1].
+    pub score: f32,
+}
+
 /// An observation model over overhead patches (one term of the product of experts).
 pub trait Expert: Send + Sync {
     /// Registry name, e.g. `"msm"` or `"wag"`.
@@ -146,6 +157,13 @@ pub trait Expert: Send + Sync {
         observation: &Observation<'_>,
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError>;
+    /// The map bundles the observation's annotations matched, best first — what a viewer
+    /// draws next to the annotations. Default: none (experts that do not match annotations).
+    /// Called only when a step logger is attached, so it may redo work of
+    /// [`Expert::log_likelihood`].
+    fn matches(&self, _observation: &Observation<'_>) -> Result<Vec<BundleMatch>, ComponentError> {
+        Ok(Vec::new())
+    }
 }
 
 /// Point estimates of a belief, metres in the map frame.

@@ -82,6 +82,24 @@ impl Observers {
         }
     }
 
+    /// Every expert's [`Expert::matches`] for the annotations of `panorama`, best first.
+    fn matches(
+        &self,
+        panorama: &Panorama,
+        annotations: &[Annotation],
+    ) -> Result<Vec<loci_core::BundleMatch>, ComponentError> {
+        let obs = Observation {
+            panorama,
+            annotations,
+        };
+        let mut out = Vec::new();
+        for e in &self.experts {
+            out.extend(e.matches(&obs)?);
+        }
+        out.sort_by(|x, y| y.score.total_cmp(&x.score));
+        Ok(out)
+    }
+
     /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative,
     /// and the panorama's annotations.
     fn cell_log_likelihood(
@@ -229,6 +247,7 @@ fn run_path(
         let truth = path.position(k);
         let mut observed = false;
         let mut annotations = Vec::new();
+        let mut matches = Vec::new();
         if let Some(obs) = observers {
             let ll = path.latlon_deg[k];
             let pano = Panorama {
@@ -237,13 +256,17 @@ fn run_path(
                 recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
                 true_position_m: Some(truth),
             };
+            let component = |source| EvalError::Component {
+                path_id: path.id,
+                step: k,
+                source,
+            };
             (observed, annotations) = obs
                 .cell_log_likelihood(&pano, path.id, k, scratch)
-                .map_err(|source| EvalError::Component {
-                    path_id: path.id,
-                    step: k,
-                    source,
-                })?;
+                .map_err(component)?;
+            if logger.is_some() && !annotations.is_empty() {
+                matches = obs.matches(&pano, &annotations).map_err(component)?;
+            }
             if observed {
                 filter.update(&scratch.cell_ll).map_err(fail(k))?;
             }
@@ -265,6 +288,7 @@ fn run_path(
                 truth_m: truth,
                 estimate: est,
                 annotations: &annotations,
+                matches: &matches,
                 log_belief: has_belief.then_some(&belief[..]),
             });
         }
@@ -304,6 +328,8 @@ pub struct StepView<'a> {
     pub estimate: loci_core::Estimate,
     /// The panorama's annotations.
     pub annotations: &'a [Annotation],
+    /// The map bundles they matched, best first (from [`Expert::matches`]).
+    pub matches: &'a [loci_core::BundleMatch],
     /// Per-cell log-probabilities (row-major), when the logger asked for them and the
     /// filter can give them.
     pub log_belief: Option<&'a [f32]>,

@@ -26,8 +26,8 @@ pub mod sigma;
 
 use assign::assign_with_dummies;
 use loci_core::{
-    ComponentError, Csr, Evidence, Expert, LandmarkMap, Matcher, Observation, PatchGrid,
-    PatchLandmarks, TagBundle,
+    BundleMatch, ComponentError, Csr, Evidence, Expert, LandmarkMap, Matcher, Observation,
+    PatchGrid, PatchLandmarks, TagBundle,
 };
 use std::sync::Arc;
 
@@ -536,6 +536,39 @@ impl Expert for MsmExpert {
         }
         let scores = self.patch_scores(observation)?;
         Ok(log_likelihood(&scores, self.opts.sigma_l, patch_ll))
+    }
+
+    /// Every pair scoring at least the matching threshold, best first.
+    fn matches(&self, observation: &Observation<'_>) -> Result<Vec<BundleMatch>, ComponentError> {
+        let kept: Vec<usize> = (0..observation.annotations.len())
+            .filter(|&i| !observation.annotations[i].tags.is_empty())
+            .collect();
+        let b = self.bundles.len();
+        if kept.is_empty() || b == 0 {
+            return Ok(Vec::new());
+        }
+        let anns: Vec<TagBundle> = kept
+            .iter()
+            .map(|&i| observation.annotations[i].tags.clone())
+            .collect();
+        let mut scores = vec![0.0f32; anns.len() * b];
+        self.matcher
+            .score_at_least(&anns, &self.bundles, self.opts.threshold, &mut scores)?;
+        validate(self.matcher.name(), &scores, b)?;
+        let mut out = Vec::new();
+        for (r, &annotation) in kept.iter().enumerate() {
+            for (j, &score) in scores[r * b..(r + 1) * b].iter().enumerate() {
+                if score >= self.opts.threshold {
+                    out.push(BundleMatch {
+                        annotation,
+                        bundle: j as u32,
+                        score,
+                    });
+                }
+            }
+        }
+        out.sort_by(|x, y| y.score.total_cmp(&x.score));
+        Ok(out)
     }
 }
 

@@ -207,3 +207,43 @@ fn bad_matcher_scores_are_errors_naming_the_matcher_and_empty_annotations_are_sk
     );
     assert!(e.log_likelihood(&obs, &mut [0.0; 3]).is_err());
 }
+
+#[test]
+fn matches_are_the_pairs_at_or_above_the_threshold_best_first_with_original_indices() {
+    let bundles = Arc::new(vec![
+        TagBundle::pruned([("amenity", "cafe"), ("name", "A")]),
+        TagBundle::pruned([("amenity", "cafe"), ("name", "B")]),
+        TagBundle::pruned([("highway", "residential"), ("name", "X")]),
+    ]);
+    // Annotation 0 has no tags (skipped); 1 and 2 are scored, one row each.
+    let anns = vec![
+        Annotation {
+            tags: TagBundle::default(),
+            confidence: None,
+        },
+        Annotation {
+            tags: TagBundle::pruned([("name", "A")]),
+            confidence: None,
+        },
+        Annotation {
+            tags: TagBundle::pruned([("name", "X")]),
+            confidence: None,
+        },
+    ];
+    let pano = Panorama::default();
+    let obs = Observation {
+        panorama: &pano,
+        annotations: &anns,
+    };
+    let e = MsmExpert::with_index(
+        Arc::new(small_index()),
+        bundles,
+        Arc::new(Fixed(vec![0.85, 0.79, 0.1, 0.0, 0.2, 0.95], "fixed")),
+        MsmOptions::default(),
+    )
+    .unwrap();
+    let m = e.matches(&obs).unwrap();
+    let got: Vec<(usize, u32)> = m.iter().map(|x| (x.annotation, x.bundle)).collect();
+    assert_eq!(got, vec![(2, 2), (1, 0)]);
+    assert_eq!(m[0].score, 0.95);
+}
