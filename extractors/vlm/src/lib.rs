@@ -10,4 +10,6 @@
 //! of every cache key and output record, so editing a prompt can never be mistaken for a
 //! rerun of the old one.
 
+pub mod answer;
 pub mod pinhole;
+pub mod prompt;

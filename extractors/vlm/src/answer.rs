@@ -1,0 +1,371 @@
+//! The VLMs' answers: parsed strictly, validated against what the prompts ask for, and turned
+//! into annotations (pruned to the 108-key vocabulary, with what was dropped reported) or
+//! correspondence labels. A validation error is a sentence meant to be fed back to the model.
+
+use loci_core::{Annotation, Confidence, TagBundle};
+use serde::{Deserialize, Serialize};
+
+/// The primary keys the extraction prompt allows (loci-facts: VLM prompts and outputs).
+pub const PRIMARY_KEYS: [&str; 16] = [
+    "amenity",
+    "shop",
+    "building",
+    "tourism",
+    "leisure",
+    "highway",
+    "man_made",
+    "historic",
+    "natural",
+    "office",
+    "craft",
+    "railway",
+    "power",
+    "landuse",
+    "emergency",
+    "public_transport",
+];
+
+/// `{key, value}`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KeyValue {
+    /// OSM key.
+    pub key: String,
+    /// OSM value.
+    pub value: String,
+}
+
+/// A box in one view, 0–1000 scaled, (0, 0) top left.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundingBox {
+    /// The view: 0, 90, 180 or 270.
+    pub yaw_angle: i64,
+    /// Top.
+    pub ymin: f64,
+    /// Left.
+    pub xmin: f64,
+    /// Bottom.
+    pub ymax: f64,
+    /// Right.
+    pub xmax: f64,
+}
+
+/// One landmark of an extraction answer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarkAnswer {
+    /// Its primary tag (one of [`PRIMARY_KEYS`]).
+    pub primary_tag: KeyValue,
+    /// Further tags.
+    #[serde(default)]
+    pub additional_tags: Vec<KeyValue>,
+    /// `high`, `medium` or `low`.
+    pub confidence: String,
+    /// Where it is in the views.
+    #[serde(default)]
+    pub bounding_boxes: Vec<BoundingBox>,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+}
+
+/// The extraction answer (the schema of `prompts/extraction/v1/schema.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtractionAnswer {
+    /// The kind of place.
+    pub location_type: String,
+    /// The landmarks.
+    pub landmarks: Vec<LandmarkAnswer>,
+}
+
+/// What pruning to the vocabulary dropped from one answer.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Dropped {
+    /// `key=value` tags whose key is not in the vocabulary.
+    pub tags: Vec<String>,
+    /// Landmarks left with no vocabulary tag at all.
+    pub landmarks: usize,
+}
+
+/// Strips a Markdown code fence around JSON, which models add when no schema is enforced.
+pub fn strip_fence(text: &str) -> &str {
+    let t = text.trim();
+    let Some(rest) = t.strip_prefix("```") else {
+        return t;
+    };
+    let rest = rest.strip_prefix("json").unwrap_or(rest);
+    rest.strip_suffix("```").unwrap_or(rest).trim()
+}
+
+fn json_error(e: &serde_json::Error) -> String {
+    format!(
+        "the answer is not valid JSON for the schema (line {}, column {}): {e}",
+        e.line(),
+        e.column()
+    )
+}
+
+impl ExtractionAnswer {
+    /// Parses and validates an answer text.
+    pub fn parse(text: &str) -> Result<ExtractionAnswer, String> {
+        let a: ExtractionAnswer =
+            serde_json::from_str(strip_fence(text)).map_err(|e| json_error(&e))?;
+        a.validate()?;
+        Ok(a)
+    }
+
+    /// Checks the enumerations and ranges the schema states.
+    pub fn validate(&self) -> Result<(), String> {
+        for (i, l) in self.landmarks.iter().enumerate() {
+            let at = format!("landmarks[{i}]");
+            if !PRIMARY_KEYS.contains(&l.primary_tag.key.as_str()) {
+                return Err(format!(
+                    "{at}.primary_tag.key = {:?} is not allowed; use one of {}",
+                    l.primary_tag.key,
+                    PRIMARY_KEYS.join(", ")
+                ));
+            }
+            if l.primary_tag.value.trim().is_empty() {
+                return Err(format!("{at}.primary_tag.value is empty"));
+            }
+            if !["high", "medium", "low"].contains(&l.confidence.as_str()) {
+                return Err(format!(
+                    "{at}.confidence = {:?} must be \"high\", \"medium\" or \"low\"",
+                    l.confidence
+                ));
+            }
+            for (j, b) in l.bounding_boxes.iter().enumerate() {
+                let at = format!("{at}.bounding_boxes[{j}]");
+                if ![0, 90, 180, 270].contains(&b.yaw_angle) {
+                    return Err(format!(
+                        "{at}.yaw_angle = {} must be 0, 90, 180 or 270",
+                        b.yaw_angle
+                    ));
+                }
+                let inside = |v: f64| (0.0..=1000.0).contains(&v);
+                if ![b.ymin, b.xmin, b.ymax, b.xmax].into_iter().all(inside)
+                    || b.ymin > b.ymax
+                    || b.xmin > b.xmax
+                {
+                    return Err(format!(
+                        "{at} = ({}, {}, {}, {}) must satisfy 0 <= min <= max <= 1000",
+                        b.ymin, b.xmin, b.ymax, b.xmax
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The annotations, each the landmark's primary and additional tags pruned to the
+    /// vocabulary (landmarks left empty are dropped), and what was dropped.
+    pub fn annotations(&self) -> (Vec<Annotation>, Dropped) {
+        let mut dropped = Dropped::default();
+        let mut out = Vec::new();
+        for l in &self.landmarks {
+            let pairs: Vec<(&str, &str)> = std::iter::once(&l.primary_tag)
+                .chain(&l.additional_tags)
+                .map(|kv| (kv.key.as_str(), kv.value.as_str()))
+                .collect();
+            let (tags, report) = TagBundle::from_pairs(pairs.iter().copied());
+            for k in &report.dropped_keys {
+                let v = pairs.iter().find(|p| p.0 == k).map_or("", |p| p.1);
+                dropped.tags.push(format!("{k}={v}"));
+            }
+            if tags.is_empty() {
+                dropped.landmarks += 1;
+                continue;
+            }
+            out.push(Annotation {
+                tags,
+                confidence: Some(match l.confidence.as_str() {
+                    "high" => Confidence::High,
+                    "medium" => Confidence::Medium,
+                    _ => Confidence::Low,
+                }),
+            });
+        }
+        (out, dropped)
+    }
+}
+
+/// A negative of the teacher's answer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Negative {
+    /// Set 2 id (from 1).
+    pub set_2_id: usize,
+    /// `hard` or `easy`.
+    pub difficulty: String,
+}
+
+/// The teacher's answer for one Set 1 entry.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeacherMatch {
+    /// Set 1 id (from 1).
+    pub set_1_id: usize,
+    /// Matching Set 2 ids (from 1).
+    pub set_2_matches: Vec<usize>,
+    /// 1 (common) to 5 (unique).
+    pub uniqueness_score: u8,
+    /// Up to two negatives.
+    #[serde(default)]
+    pub negatives: Vec<Negative>,
+}
+
+/// The teacher's answer (the schema of `prompts/teacher/v1/schema.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeacherAnswer {
+    /// One entry per Set 1 landmark.
+    pub matches: Vec<TeacherMatch>,
+}
+
+impl TeacherAnswer {
+    /// Parses an answer and validates it for sets of `set_1` and `set_2` entries.
+    pub fn parse(text: &str, set_1: usize, set_2: usize) -> Result<TeacherAnswer, String> {
+        let a: TeacherAnswer =
+            serde_json::from_str(strip_fence(text)).map_err(|e| json_error(&e))?;
+        a.validate(set_1, set_2)?;
+        Ok(a)
+    }
+
+    /// Ids in range (from 1), each Set 1 id once, uniqueness 1–5, at most two negatives of
+    /// `hard`/`easy`, none of them also a match.
+    pub fn validate(&self, set_1: usize, set_2: usize) -> Result<(), String> {
+        let mut seen = vec![false; set_1 + 1];
+        for (i, m) in self.matches.iter().enumerate() {
+            let at = format!("matches[{i}]");
+            if m.set_1_id == 0 || m.set_1_id > set_1 {
+                return Err(format!(
+                    "{at}.set_1_id = {} is not a Set 1 id (1 to {set_1})",
+                    m.set_1_id
+                ));
+            }
+            if std::mem::replace(&mut seen[m.set_1_id], true) {
+                return Err(format!("{at}: Set 1 id {} answered twice", m.set_1_id));
+            }
+            if let Some(&bad) = m.set_2_matches.iter().find(|&&j| j == 0 || j > set_2) {
+                return Err(format!(
+                    "{at}.set_2_matches has {bad}, not a Set 2 id (1 to {set_2})"
+                ));
+            }
+            if !(1..=5).contains(&m.uniqueness_score) {
+                return Err(format!(
+                    "{at}.uniqueness_score = {} must be 1 to 5",
+                    m.uniqueness_score
+                ));
+            }
+            if m.negatives.len() > 2 {
+                return Err(format!(
+                    "{at} has {} negatives, at most 2 are allowed",
+                    m.negatives.len()
+                ));
+            }
+            for n in &m.negatives {
+                if n.set_2_id == 0 || n.set_2_id > set_2 {
+                    return Err(format!(
+                        "{at}: negative {} is not a Set 2 id (1 to {set_2})",
+                        n.set_2_id
+                    ));
+                }
+                if !["hard", "easy"].contains(&n.difficulty.as_str()) {
+                    return Err(format!(
+                        "{at}: negative difficulty {:?} must be \"hard\" or \"easy\"",
+                        n.difficulty
+                    ));
+                }
+                if m.set_2_matches.contains(&n.set_2_id) {
+                    return Err(format!(
+                        "{at}: Set 2 id {} is both a match and a negative",
+                        n.set_2_id
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"```json
+{"location_type": "urban street",
+ "landmarks": [
+  {"primary_tag": {"key": "amenity", "value": "cafe"},
+   "additional_tags": [{"key": "name", "value": "Starbucks"}, {"key": "wifi", "value": "yes"}],
+   "confidence": "high",
+   "bounding_boxes": [{"yaw_angle": 90, "ymin": 100, "xmin": 200, "ymax": 400, "xmax": 500}],
+   "description": "a café"},
+  {"primary_tag": {"key": "highway", "value": "residential"},
+   "additional_tags": [{"key": "name", "value": "Main Street"}],
+   "confidence": "medium", "bounding_boxes": [], "description": "street sign"}
+ ]}
+```"#;
+
+    #[test]
+    fn a_good_answer_becomes_pruned_annotations_with_a_drop_report() {
+        let a = ExtractionAnswer::parse(GOOD).unwrap_or_else(|e| panic!("{e}"));
+        let (anns, dropped) = a.annotations();
+        assert_eq!(anns.len(), 2);
+        assert_eq!(
+            anns[0].tags,
+            TagBundle::pruned([("amenity", "cafe"), ("name", "Starbucks")])
+        );
+        assert_eq!(anns[1].confidence, Some(Confidence::Medium));
+        // `wifi` is not one of the 108 keys.
+        assert_eq!(dropped.tags, vec!["wifi=yes".to_string()]);
+    }
+
+    #[test]
+    fn schema_violations_are_sentences_naming_the_field() {
+        let bad = GOOD.replace(
+            "\"amenity\", \"value\": \"cafe\"",
+            "\"cuisine\", \"value\": \"x\"",
+        );
+        let e = ExtractionAnswer::parse(&bad).err().unwrap_or_default();
+        assert!(
+            e.contains("landmarks[0].primary_tag.key = \"cuisine\""),
+            "{e}"
+        );
+        let bad = GOOD.replace("\"yaw_angle\": 90", "\"yaw_angle\": 45");
+        let e = ExtractionAnswer::parse(&bad).err().unwrap_or_default();
+        assert!(e.contains("yaw_angle = 45"), "{e}");
+        let bad = GOOD.replace("\"high\"", "\"certain\"");
+        assert!(ExtractionAnswer::parse(&bad).is_err());
+        let e = ExtractionAnswer::parse("{\"location_type\": \"x\", \"landmarks\": [")
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("not valid JSON"), "{e}");
+        let e = ExtractionAnswer::parse("{\"landmarks\": []}")
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("location_type"), "{e}");
+    }
+
+    #[test]
+    fn teacher_answers_are_checked_against_the_set_sizes() {
+        let ok = r#"{"matches": [{"set_1_id": 1, "set_2_matches": [2], "uniqueness_score": 4,
+            "negatives": [{"set_2_id": 1, "difficulty": "easy"}]}]}"#;
+        assert!(TeacherAnswer::parse(ok, 1, 2).is_ok());
+        let e = TeacherAnswer::parse(ok, 1, 1).err().unwrap_or_default();
+        assert!(e.contains("set_2_matches has 2"), "{e}");
+        let e = TeacherAnswer::parse(&ok.replace("\"easy\"", "\"medium\""), 1, 2)
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("difficulty"), "{e}");
+        let e = TeacherAnswer::parse(&ok.replace("\"set_2_id\": 1", "\"set_2_id\": 2"), 1, 2)
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("both a match and a negative"), "{e}");
+        let e = TeacherAnswer::parse(&ok.replace(": 4", ": 9"), 1, 2)
+            .err()
+            .unwrap_or_default();
+        assert!(e.contains("uniqueness_score = 9"), "{e}");
+    }
+}
