@@ -10,6 +10,7 @@ mod components;
 mod demo;
 mod encoders;
 mod experiment;
+mod extract_cmd;
 mod fit_sigma;
 mod map_cmd;
 mod matcher_cmd;
@@ -49,6 +50,8 @@ enum Command {
     /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
     /// `loci`, `loci-baseline`, `coarse` and `odometry` side by side.
     Demo(demo::DemoArgs),
+    /// VLM landmark extraction over panoramas (resumable; appends annotation JSONL).
+    Extract(Box<extract_cmd::ExtractArgs>),
     /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
     Simulate(simulate_cmd::SimulateArgs),
     /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
@@ -89,6 +92,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::FitSigma(a) => fit_sigma::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
+        Command::Extract(a) => extract_cmd::run(*a),
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),

@@ -2,20 +2,20 @@
 //! line (JSONL), written by VLM extraction runs and replayed by `loci run`.
 //!
 //! ```json
-//! {"panorama_id": "pano-0042", "lat_deg": 60.1702, "lon_deg": 24.9411, "status": "ok",
+//! {"panorama_id": "pano-0042", "lat_deg": 60.1702, "lon_deg": 24.9411, "status": "done",
 //!  "annotations": [
 //!    {"tags": {"amenity": "cafe", "name": "Kahvila Sävy"}, "confidence": "high"},
-//!    {"tags": {"highway": "residential", "name": "Annankatu"}}],
-//!  "model": "gemini-3-flash", "prompt_version": "extract-v1"}
+//!    {"highway": "residential", "name": "Annankatu"}],
+//!  "model": "gemini-3-flash", "prompt_version": "extraction-v1+3f2a9c1e"}
 //! ```
 //!
 //! * `panorama_id` (required): matches the panorama ids of the path file (trajectory rows'
 //!   `id` column) or the ids an extraction run was given.
 //! * `lat_deg`, `lon_deg` (optional): where the panorama was taken; used by `loci fit-sigma`.
-//! * `status` (optional, default `"ok"`): `"ok"` or `"failed"`; failed records carry no
-//!   annotations and never replace an `ok` record of the same panorama.
-//! * `annotations` (default empty): each with `tags`, an object of `key: value` strings, and
-//!   an optional `confidence` (`high|medium|low`).
+//! * `status` (optional, default `"done"`): `"done"` (also read as `"ok"`) or `"failed"`;
+//!   failed records carry no annotations and never replace a done record of the same panorama.
+//! * `annotations` (default empty): each either a plain tag object `{key: value, …}` (what
+//!   `loci extract` writes) or `{"tags": {key: value, …}, "confidence": "high|medium|low", …}`.
 //! * Any other field (model, prompt version, token usage, latency, ids) is allowed and kept.
 //!
 //! Tags are pruned to the 108-key vocabulary on reading; an annotation left with no tag is
@@ -34,13 +34,14 @@ use std::path::{Path, PathBuf};
 pub enum RecordStatus {
     /// The extractor answered.
     #[default]
+    #[serde(rename = "done", alias = "ok")]
     Ok,
     /// The extractor failed for good (after retries).
     Failed,
 }
 
-/// One annotation as stored: raw tags, before pruning.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// One annotation as stored: raw tags, before pruning. Reads both forms of the module docs.
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StoredAnnotation {
     /// `key: value` tags as the extractor wrote them.
     pub tags: BTreeMap<String, String>,
@@ -50,6 +51,47 @@ pub struct StoredAnnotation {
     /// Other fields (bounding boxes, descriptions), kept as they are.
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
+}
+
+impl<'de> Deserialize<'de> for StoredAnnotation {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut m = serde_json::Map::<String, serde_json::Value>::deserialize(d)?;
+        if let Some(serde_json::Value::Object(_)) = m.get("tags") {
+            let tags = match m.remove("tags") {
+                Some(t) => serde_json::from_value(t).map_err(D::Error::custom)?,
+                None => BTreeMap::new(),
+            };
+            let confidence = match m.remove("confidence") {
+                None | Some(serde_json::Value::Null) => None,
+                Some(c) => Some(serde_json::from_value(c).map_err(D::Error::custom)?),
+            };
+            return Ok(StoredAnnotation {
+                tags,
+                confidence,
+                extra: m,
+            });
+        }
+        // A plain tag object: every value a string.
+        let mut tags = BTreeMap::new();
+        for (k, v) in m {
+            match v {
+                serde_json::Value::String(v) => {
+                    tags.insert(k, v);
+                }
+                other => {
+                    return Err(D::Error::custom(format!(
+                        "annotation tag `{k}` must be a string, got {other}"
+                    )));
+                }
+            }
+        }
+        Ok(StoredAnnotation {
+            tags,
+            confidence: None,
+            extra: serde_json::Map::new(),
+        })
+    }
 }
 
 /// One line of an annotation file.
@@ -189,12 +231,14 @@ mod tests {
                 r#"{"panorama_id":"p2","annotations":[]}"#,
                 "\n",
                 r#"{"panorama_id":"p3","status":"failed"}"#,
+                "\n",
+                r#"{"panorama_id":"p4","status":"done","annotations":[{"highway":"residential","name":"Annankatu","fixme":"x"}]}"#,
                 "\n"
             ),
         )
         .unwrap();
         let set = AnnotationSet::read(&f).unwrap();
-        assert_eq!(set.records, 4);
+        assert_eq!(set.records, 5);
         assert_eq!(set.dropped_empty, 1);
         assert_eq!(set.failed, vec!["p3".to_string()]);
         let p1 = &set.by_panorama["p1"];
@@ -203,6 +247,23 @@ mod tests {
         assert_eq!(p1[0].confidence, Some(Confidence::High));
         assert!(set.by_panorama["p2"].is_empty());
         assert_eq!(set.all[1].extra["model"], "m");
+        // The plain tag-object form, with status "done".
+        let p4 = &set.by_panorama["p4"];
+        assert_eq!(
+            p4[0].tags.to_string(),
+            "highway=residential; name=Annankatu"
+        );
+        assert_eq!(p4[0].confidence, None);
+        std::fs::write(
+            &f,
+            "{\"panorama_id\":\"x\",\"annotations\":[{\"name\":3}]}\n",
+        )
+        .unwrap();
+        let err = AnnotationSet::read(&f).unwrap_err().to_string();
+        assert!(
+            err.contains("a.jsonl:1") && err.contains("`name` must be a string"),
+            "{err}"
+        );
 
         std::fs::write(&f, "{\"panorama_id\":\"x\"}\n{\"annotations\":[]}\n").unwrap();
         let err = AnnotationSet::read(&f).unwrap_err().to_string();

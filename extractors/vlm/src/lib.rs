@@ -11,5 +11,9 @@
 //! rerun of the old one.
 
 pub mod answer;
+pub mod backend;
+pub mod batch;
+pub mod client;
+pub mod extract;
 pub mod pinhole;
 pub mod prompt;

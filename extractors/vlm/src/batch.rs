@@ -1,0 +1,598 @@
+//! Resumable batch extraction: panoramas in, one JSONL record per panorama out.
+//!
+//! Invariants: each record is written whole, as one `write` of one line, by one writer; a
+//! run starts by cutting off a partial last line (what a killed run can leave) and skipping
+//! every panorama that already has a record for the same model and prompt version, so a
+//! kill -9 loses nothing answered and a rerun duplicates nothing. Failed records are final
+//! too unless `retry_failed` is set (then a later done record supersedes them on reading).
+
+use crate::answer::LandmarkAnswer;
+use crate::backend::Usage;
+use crate::client::VlmClient;
+use crate::extract::{ViewOptions, encode_views, extract};
+use crate::pinhole::Panorama;
+use crate::prompt::Prompt;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Errors of a batch (per-panorama failures are records, not errors).
+#[derive(Debug, thiserror::Error)]
+pub enum BatchError {
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A line of a panorama list or of an existing output is malformed.
+    #[error("{}:{line}: {message}", path.display())]
+    BadLine {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// No panoramas.
+    #[error("{}: no panoramas found (a directory of `<id>,<lat>,<lon>,.jpg` files or a CSV `path,lat,lon`)", path.display())]
+    Empty {
+        /// The input.
+        path: PathBuf,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> BatchError + '_ {
+    move |source| BatchError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// One panorama to extract.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PanoramaInput {
+    /// Its id.
+    pub id: String,
+    /// The image file.
+    pub path: PathBuf,
+    /// Latitude, degrees, when known.
+    pub lat_deg: Option<f64>,
+    /// Longitude, degrees, when known.
+    pub lon_deg: Option<f64>,
+}
+
+/// The panoramas of a directory in the VIGOR naming (`<id>,<lat>,<lon>,.jpg`; other image
+/// files are taken with their stem as id and no position) or of a CSV file with columns
+/// `path,lat,lon` and optionally `id` (header required; relative paths are relative to the
+/// CSV). Sorted by id.
+pub fn list_panoramas(spec: &Path) -> Result<Vec<PanoramaInput>, BatchError> {
+    let mut out = Vec::new();
+    if spec.is_dir() {
+        for e in std::fs::read_dir(spec).map_err(io(spec))? {
+            let p = e.map_err(io(spec))?.path();
+            let ext = p
+                .extension()
+                .map(|e| e.to_string_lossy().to_ascii_lowercase())
+                .unwrap_or_default();
+            if !p.is_file() || !["jpg", "jpeg", "png"].contains(&ext.as_str()) {
+                continue;
+            }
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let parts: Vec<&str> = stem.split(',').collect();
+            let vigor = (parts.len() >= 3)
+                .then(|| Some((parts[1].parse::<f64>().ok()?, parts[2].parse::<f64>().ok()?)))
+                .flatten();
+            out.push(match vigor {
+                Some((lat, lon)) => PanoramaInput {
+                    id: parts[0].to_owned(),
+                    path: p,
+                    lat_deg: Some(lat),
+                    lon_deg: Some(lon),
+                },
+                None => PanoramaInput {
+                    id: stem,
+                    path: p,
+                    lat_deg: None,
+                    lon_deg: None,
+                },
+            });
+        }
+    } else {
+        let text = std::fs::read_to_string(spec).map_err(io(spec))?;
+        let base = spec.parent().unwrap_or(Path::new("."));
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let header: Vec<String> = match lines.next() {
+            Some((_, h)) => h
+                .split(',')
+                .map(|c| c.trim().to_ascii_lowercase())
+                .collect(),
+            None => {
+                return Err(BatchError::Empty {
+                    path: spec.to_owned(),
+                });
+            }
+        };
+        let col = |name: &str| header.iter().position(|c| c == name);
+        let bad = |line: usize, message: String| BatchError::BadLine {
+            path: spec.to_owned(),
+            line,
+            message,
+        };
+        let Some(path_col) = col("path") else {
+            return Err(bad(1, format!("no `path` column in the header {header:?}")));
+        };
+        let (lat_col, lon_col, id_col) = (col("lat"), col("lon"), col("id"));
+        for (n, l) in lines {
+            let cells: Vec<&str> = l.split(',').map(str::trim).collect();
+            let get = |c: Option<usize>| {
+                c.and_then(|c| cells.get(c).copied())
+                    .filter(|s| !s.is_empty())
+            };
+            let Some(p) = get(Some(path_col)) else {
+                return Err(bad(n + 1, "no path".into()));
+            };
+            let num = |c: Option<usize>, what: &str| -> Result<Option<f64>, BatchError> {
+                get(c)
+                    .map(|s| {
+                        s.parse::<f64>()
+                            .map_err(|_| bad(n + 1, format!("{what} {s:?} is not a number")))
+                    })
+                    .transpose()
+            };
+            let path = base.join(p);
+            let id = get(id_col).map(str::to_owned).unwrap_or_else(|| {
+                path.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            });
+            out.push(PanoramaInput {
+                id,
+                path,
+                lat_deg: num(lat_col, "lat")?,
+                lon_deg: num(lon_col, "lon")?,
+            });
+        }
+    }
+    if out.is_empty() {
+        return Err(BatchError::Empty {
+            path: spec.to_owned(),
+        });
+    }
+    out.sort_by(|a, b| a.id.cmp(&b.id));
+    Ok(out)
+}
+
+/// One output line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExtractRecord {
+    /// Panorama id.
+    pub panorama_id: String,
+    /// Latitude, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lat_deg: Option<f64>,
+    /// Longitude, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lon_deg: Option<f64>,
+    /// `done` or `failed`.
+    pub status: String,
+    /// Tag objects, pruned to the vocabulary (empty when failed).
+    pub annotations: Vec<BTreeMap<String, String>>,
+    /// The answer's place type.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub location_type: Option<String>,
+    /// The answer's landmarks as given (confidence, boxes, descriptions, unpruned tags).
+    #[serde(default)]
+    pub landmarks: Vec<LandmarkAnswer>,
+    /// `key=value` tags dropped for being outside the vocabulary.
+    #[serde(default)]
+    pub dropped_tags: Vec<String>,
+    /// Backend kind.
+    pub backend: String,
+    /// Model name.
+    pub model: String,
+    /// Prompt version.
+    pub prompt_version: String,
+    /// Tokens used.
+    pub usage: Usage,
+    /// Seconds from the first request to the last answer.
+    pub latency_s: f64,
+    /// HTTP attempts.
+    pub http_attempts: u32,
+    /// Answers asked for.
+    pub answer_attempts: u32,
+    /// Why it failed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The panorama image.
+    pub image: PathBuf,
+}
+
+/// What an existing output says before a run.
+#[derive(Clone, Debug, Default)]
+pub struct Resume {
+    /// Panorama ids to skip.
+    pub skip: HashSet<String>,
+    /// Bytes of a partial last line that were cut off.
+    pub cut_bytes: u64,
+    /// Records already in the file.
+    pub records: usize,
+}
+
+/// Reads an existing output (cutting off a partial last line) and lists the panoramas that
+/// have a record for `model` and `prompt_version` (done ones, and failed ones unless
+/// `retry_failed`).
+pub fn resume(
+    out: &Path,
+    model: &str,
+    prompt_version: &str,
+    retry_failed: bool,
+) -> Result<Resume, BatchError> {
+    let mut r = Resume::default();
+    let bytes = match std::fs::read(out) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(r),
+        Err(e) => return Err(io(out)(e)),
+    };
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    if whole < bytes.len() {
+        r.cut_bytes = (bytes.len() - whole) as u64;
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(out)
+            .map_err(io(out))?;
+        f.set_len(whole as u64).map_err(io(out))?;
+        f.sync_all().map_err(io(out))?;
+    }
+    let text = String::from_utf8_lossy(&bytes[..whole]);
+    for (n, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| BatchError::BadLine {
+            path: out.to_owned(),
+            line: n + 1,
+            message: format!("not a JSON record: {e}"),
+        })?;
+        r.records += 1;
+        let same = v["model"].as_str() == Some(model)
+            && v["prompt_version"].as_str() == Some(prompt_version);
+        let status = v["status"].as_str().unwrap_or("");
+        if same
+            && (status == "done" || (status == "failed" && !retry_failed))
+            && let Some(id) = v["panorama_id"].as_str()
+        {
+            r.skip.insert(id.to_owned());
+        }
+    }
+    Ok(r)
+}
+
+/// Receives the progress of a batch (called from the writer, in record order).
+pub trait Progress: Send + Sync {
+    /// A record was written; `in_flight` requests are on the wire.
+    fn record(&self, record: &ExtractRecord, in_flight: usize);
+}
+
+/// Latency and token statistics of a run (paper §Runtime Statistics).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct BatchSummary {
+    /// Panoramas listed.
+    pub panoramas: usize,
+    /// Skipped: already in the output.
+    pub skipped: usize,
+    /// Done in this run.
+    pub done: usize,
+    /// Failed in this run.
+    pub failed: usize,
+    /// Tokens of this run.
+    pub usage: Usage,
+    /// Estimated cost, when prices are configured.
+    pub cost: Option<f64>,
+    /// Median seconds per panorama (answered ones).
+    pub latency_median_s: Option<f64>,
+    /// 90th percentile.
+    pub latency_p90_s: Option<f64>,
+    /// Median tokens (input + output) per answered panorama.
+    pub tokens_per_panorama_median: Option<f64>,
+    /// Mean tokens per answered panorama.
+    pub tokens_per_panorama_mean: Option<f64>,
+    /// Vocabulary-dropped tags, by key, over this run.
+    pub dropped_keys: BTreeMap<String, usize>,
+}
+
+/// Statistics of every record of an output for one model and prompt version — the paper's
+/// runtime statistics over the whole annotation set, however many runs it took.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct FileStatistics {
+    /// Done records.
+    pub done: usize,
+    /// Failed records.
+    pub failed: usize,
+    /// Tokens over all records.
+    pub usage: Usage,
+    /// Median seconds per answered panorama.
+    pub latency_median_s: Option<f64>,
+    /// 90th percentile.
+    pub latency_p90_s: Option<f64>,
+    /// Median tokens (input + output) per answered panorama.
+    pub tokens_per_panorama_median: Option<f64>,
+    /// Mean tokens per answered panorama.
+    pub tokens_per_panorama_mean: Option<f64>,
+    /// Mean annotations per answered panorama.
+    pub annotations_per_panorama_mean: Option<f64>,
+}
+
+/// [`FileStatistics`] of `out` for `model` and `prompt_version` (the last record of each
+/// panorama counts).
+pub fn file_statistics(
+    out: &Path,
+    model: &str,
+    prompt_version: &str,
+) -> Result<FileStatistics, BatchError> {
+    let text = std::fs::read_to_string(out).map_err(io(out))?;
+    let mut last: BTreeMap<String, ExtractRecord> = BTreeMap::new();
+    for (n, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let r: ExtractRecord = serde_json::from_str(line).map_err(|e| BatchError::BadLine {
+            path: out.to_owned(),
+            line: n + 1,
+            message: format!("not an extraction record: {e}"),
+        })?;
+        if r.model == model && r.prompt_version == prompt_version {
+            last.insert(r.panorama_id.clone(), r);
+        }
+    }
+    let mut s = FileStatistics::default();
+    let (mut lat, mut tok, mut anns) = (Vec::new(), Vec::new(), 0usize);
+    for r in last.values() {
+        s.usage += r.usage;
+        if r.status == "done" {
+            s.done += 1;
+            lat.push(r.latency_s);
+            tok.push((r.usage.input_tokens + r.usage.output_tokens) as f64);
+            anns += r.annotations.len();
+        } else {
+            s.failed += 1;
+        }
+    }
+    s.latency_median_s = quantile(&lat, 0.5);
+    s.latency_p90_s = quantile(&lat, 0.9);
+    s.tokens_per_panorama_median = quantile(&tok, 0.5);
+    s.tokens_per_panorama_mean =
+        (!tok.is_empty()).then(|| tok.iter().sum::<f64>() / tok.len() as f64);
+    s.annotations_per_panorama_mean = (s.done > 0).then(|| anns as f64 / s.done as f64);
+    Ok(s)
+}
+
+/// The q-quantile (nearest rank) of `v`.
+pub fn quantile(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let i = ((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1;
+    Some(s[i])
+}
+
+/// Extracts every panorama of `inputs` not in `skip`, appending to `out`.
+pub async fn run_batch(
+    client: Arc<VlmClient>,
+    prompt: Arc<Prompt>,
+    inputs: Vec<PanoramaInput>,
+    skip: &HashSet<String>,
+    out: &Path,
+    views: ViewOptions,
+    progress: Arc<dyn Progress>,
+) -> Result<BatchSummary, BatchError> {
+    let mut summary = BatchSummary {
+        panoramas: inputs.len(),
+        ..Default::default()
+    };
+    let todo: Vec<PanoramaInput> = inputs
+        .into_iter()
+        .filter(|p| !skip.contains(&p.id))
+        .collect();
+    summary.skipped = summary.panoramas - todo.len();
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out)
+        .map_err(io(out))?;
+    // Views are rendered just ahead of the requests: at most twice the in-flight limit of
+    // panoramas are between reading and writing.
+    let window = client.config().max_in_flight * 2;
+    let mut tasks = tokio::task::JoinSet::new();
+    let mut queue = todo.into_iter();
+    let (mut latencies, mut tokens) = (Vec::new(), Vec::new());
+    loop {
+        while tasks.len() < window {
+            let Some(p) = queue.next() else { break };
+            let (client, prompt) = (client.clone(), prompt.clone());
+            tasks.spawn(one(client, prompt, p, views));
+        }
+        let Some(joined) = tasks.join_next().await else {
+            break;
+        };
+        let record = match joined {
+            Ok(r) => r,
+            // A task that panicked: nothing to write for it is worse than stopping.
+            Err(e) => {
+                return Err(BatchError::Io {
+                    path: out.to_owned(),
+                    source: std::io::Error::other(format!("an extraction task failed: {e}")),
+                });
+            }
+        };
+        let mut line =
+            serde_json::to_string(&record).map_err(|e| io(out)(std::io::Error::other(e)))?;
+        line.push('\n');
+        file.write_all(line.as_bytes()).map_err(io(out))?;
+        file.flush().map_err(io(out))?;
+        if record.status == "done" {
+            summary.done += 1;
+            latencies.push(record.latency_s);
+            tokens.push((record.usage.input_tokens + record.usage.output_tokens) as f64);
+        } else {
+            summary.failed += 1;
+        }
+        summary.usage += record.usage;
+        for t in &record.dropped_tags {
+            let k = t.split('=').next().unwrap_or("").to_owned();
+            *summary.dropped_keys.entry(k).or_default() += 1;
+        }
+        progress.record(&record, client.in_flight());
+    }
+    file.sync_all().map_err(io(out))?;
+    summary.cost = client.config().cost(summary.usage);
+    summary.latency_median_s = quantile(&latencies, 0.5);
+    summary.latency_p90_s = quantile(&latencies, 0.9);
+    summary.tokens_per_panorama_median = quantile(&tokens, 0.5);
+    summary.tokens_per_panorama_mean =
+        (!tokens.is_empty()).then(|| tokens.iter().sum::<f64>() / tokens.len() as f64);
+    Ok(summary)
+}
+
+async fn one(
+    client: Arc<VlmClient>,
+    prompt: Arc<Prompt>,
+    p: PanoramaInput,
+    views: ViewOptions,
+) -> ExtractRecord {
+    let cfg = client.config();
+    let mut record = ExtractRecord {
+        panorama_id: p.id.clone(),
+        lat_deg: p.lat_deg,
+        lon_deg: p.lon_deg,
+        status: "failed".into(),
+        annotations: Vec::new(),
+        location_type: None,
+        landmarks: Vec::new(),
+        dropped_tags: Vec::new(),
+        backend: cfg.backend.name().into(),
+        model: cfg.model.clone(),
+        prompt_version: prompt.version().into(),
+        usage: Usage::default(),
+        latency_s: 0.0,
+        http_attempts: 0,
+        answer_attempts: 0,
+        error: None,
+        image: p.path.clone(),
+    };
+    let path = p.path.clone();
+    let images = tokio::task::spawn_blocking(move || {
+        Panorama::open(&path).and_then(|pano| encode_views(&pano, &views))
+    })
+    .await;
+    let images = match images {
+        Ok(Ok(i)) => i,
+        Ok(Err(e)) => {
+            record.error = Some(e.to_string());
+            return record;
+        }
+        Err(e) => {
+            record.error = Some(format!("rendering the views failed: {e}"));
+            return record;
+        }
+    };
+    let t = std::time::Instant::now();
+    let x = extract(&client, &prompt, images).await;
+    record.latency_s = t.elapsed().as_secs_f64();
+    record.usage = x.usage;
+    record.http_attempts = x.http_attempts;
+    record.answer_attempts = x.answer_attempts;
+    record.error = x.error;
+    if let Some(a) = x.answer {
+        record.status = "done".into();
+        record.location_type = Some(a.location_type.clone());
+        record.annotations = x
+            .annotations
+            .iter()
+            .map(|a| {
+                a.tags
+                    .iter()
+                    .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                    .collect()
+            })
+            .collect();
+        record.landmarks = a.landmarks;
+        record.dropped_tags = x.dropped.tags;
+    }
+    record
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vigor_names_and_csv_lists_are_read() {
+        let dir = std::env::temp_dir().join(format!("loci-batch-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap_or_default();
+        for f in ["abc,60.17,24.94,.jpg", "other.png", "notes.txt"] {
+            std::fs::write(dir.join(f), b"x").unwrap_or_default();
+        }
+        let l = list_panoramas(&dir).unwrap_or_default();
+        assert_eq!(l.len(), 2);
+        assert_eq!(
+            (l[0].id.as_str(), l[0].lat_deg, l[0].lon_deg),
+            ("abc", Some(60.17), Some(24.94))
+        );
+        assert_eq!((l[1].id.as_str(), l[1].lat_deg), ("other", None));
+        let csv = dir.join("list.csv");
+        std::fs::write(&csv, "path,lat,lon\nother.png,1.5,2.5\n").unwrap_or_default();
+        let l = list_panoramas(&csv).unwrap_or_default();
+        assert_eq!((l[0].id.as_str(), l[0].lat_deg), ("other", Some(1.5)));
+        assert_eq!(l[0].path, dir.join("other.png"));
+        std::fs::write(&csv, "path,lat,lon\nother.png,north,2.5\n").unwrap_or_default();
+        let e = list_panoramas(&csv)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("list.csv:2") && e.contains("\"north\""), "{e}");
+        // A partial last line is cut off; records of other prompt versions do not count.
+        let out = dir.join("out.jsonl");
+        std::fs::write(
+            &out,
+            "{\"panorama_id\":\"a\",\"status\":\"done\",\"model\":\"m\",\"prompt_version\":\"p\"}\n{\"panorama_id\":\"b\",\"status\":\"failed\",\"model\":\"m\",\"prompt_version\":\"p\"}\n{\"panorama_id\":\"c\",\"status\":\"done\",\"model\":\"m\",\"prompt_version\":\"q\"}\n{\"panorama_id\":\"d\",\"sta",
+        )
+        .unwrap_or_default();
+        let r = resume(&out, "m", "p", false).unwrap_or_default();
+        assert_eq!(r.cut_bytes, 23);
+        assert_eq!(r.records, 3);
+        let mut skip: Vec<_> = r.skip.into_iter().collect();
+        skip.sort();
+        assert_eq!(skip, vec!["a", "b"]);
+        assert!(
+            std::fs::read_to_string(&out)
+                .unwrap_or_default()
+                .ends_with("\"q\"}\n")
+        );
+        let r = resume(&out, "m", "p", true).unwrap_or_default();
+        assert_eq!(r.skip.len(), 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn quantiles_are_nearest_rank() {
+        let v = [5.0, 1.0, 3.0, 2.0, 4.0, 6.0, 7.0, 8.0, 9.0, 10.0];
+        assert_eq!(quantile(&v, 0.5), Some(5.0));
+        assert_eq!(quantile(&v, 0.9), Some(9.0));
+        assert_eq!(quantile(&[], 0.5), None);
+    }
+}

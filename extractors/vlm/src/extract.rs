@@ -1,0 +1,128 @@
+//! One panorama through a VLM: four JPEG views, the extraction prompt, the answer validated
+//! and, when invalid, sent back with its error up to `max_answer_retries` times.
+
+use crate::answer::{Dropped, ExtractionAnswer};
+use crate::backend::{EncodedImage, Feedback, Usage, VlmRequest};
+use crate::client::VlmClient;
+use crate::pinhole::{DEFAULT_VIEW_PX, Panorama, PanoramaError};
+use crate::prompt::Prompt;
+use loci_core::Annotation;
+
+/// How views are rendered and encoded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewOptions {
+    /// Side of each view, px; `None`: 1024 for panoramas up to 4096 px wide, else 2048
+    /// (loci-facts: 1024 for VIGOR, 2048 for higher-resolution panoramas).
+    pub side_px: Option<u32>,
+    /// JPEG quality, 1–100.
+    pub jpeg_quality: u8,
+}
+
+impl Default for ViewOptions {
+    fn default() -> Self {
+        ViewOptions {
+            side_px: None,
+            jpeg_quality: 90,
+        }
+    }
+}
+
+impl ViewOptions {
+    /// The side used for `pano`.
+    pub fn side_for(&self, pano: &Panorama) -> u32 {
+        self.side_px.unwrap_or(if pano.image().width() > 4096 {
+            2 * DEFAULT_VIEW_PX
+        } else {
+            DEFAULT_VIEW_PX
+        })
+    }
+}
+
+/// The four views of `pano` as JPEG images, in yaw order 0°, 90°, 180°, 270°.
+pub fn encode_views(
+    pano: &Panorama,
+    opts: &ViewOptions,
+) -> Result<Vec<EncodedImage>, PanoramaError> {
+    let side = opts.side_for(pano);
+    pano.four_views(side)?
+        .into_iter()
+        .map(|v| {
+            let mut bytes = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, opts.jpeg_quality)
+                .encode_image(&v)
+                .map_err(|e| PanoramaError::BadView(format!("JPEG encoding failed: {e}")))?;
+            Ok(EncodedImage {
+                mime: "image/jpeg",
+                bytes,
+            })
+        })
+        .collect()
+}
+
+/// What one extraction gave.
+#[derive(Clone, Debug, Default)]
+pub struct Extraction {
+    /// The valid answer, when there is one.
+    pub answer: Option<ExtractionAnswer>,
+    /// Its annotations, pruned to the vocabulary.
+    pub annotations: Vec<Annotation>,
+    /// What pruning dropped.
+    pub dropped: Dropped,
+    /// Tokens over every call.
+    pub usage: Usage,
+    /// HTTP attempts over every call.
+    pub http_attempts: u32,
+    /// Answers asked for (1 + answers sent back).
+    pub answer_attempts: u32,
+    /// Why it failed, when it did.
+    pub error: Option<String>,
+}
+
+/// Asks the backend for the landmarks of `images`; validation errors are fed back.
+pub async fn extract(client: &VlmClient, prompt: &Prompt, images: Vec<EncodedImage>) -> Extraction {
+    let mut req = VlmRequest {
+        prompt: prompt.render_extraction(),
+        images,
+        schema: prompt.schema().clone(),
+        feedback: Vec::new(),
+    };
+    let mut out = Extraction::default();
+    let max = client.config().max_answer_retries + 1;
+    loop {
+        out.answer_attempts += 1;
+        match client.call(&req).await {
+            Err((e, attempts)) => {
+                out.http_attempts += attempts;
+                out.error = Some(client.redact(&e.to_string()));
+                return out;
+            }
+            Ok(a) => {
+                out.http_attempts += a.attempts;
+                out.usage += a.usage;
+                match ExtractionAnswer::parse(&a.text) {
+                    Ok(answer) => {
+                        let (annotations, dropped) = answer.annotations();
+                        out.annotations = annotations;
+                        out.dropped = dropped;
+                        out.answer = Some(answer);
+                        out.error = None;
+                        return out;
+                    }
+                    Err(error) => {
+                        out.error = Some(format!(
+                            "answer {} of {max} rejected: {error}",
+                            out.answer_attempts
+                        ));
+                        if out.answer_attempts >= max {
+                            return out;
+                        }
+                        req.feedback.push(Feedback {
+                            answer: a.text,
+                            error,
+                        });
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,452 @@
+//! `loci extract` against a VLM server on loopback (tests/vlm_server): the exact requests of
+//! both APIs, faults on a fixed fraction of requests, a kill -9 in the middle of a batch and
+//! a restart, bad panoramas, and a key that never leaves its header.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+mod vlm_server;
+
+use base64::Engine;
+use image::{Rgb, RgbImage};
+use loci_extractor_vlm::extract::{ViewOptions, encode_views};
+use loci_extractor_vlm::pinhole::Panorama;
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+use vlm_server::{Api, Fault, Server};
+
+const KEY: &str = "sk-loci-test-8c1f3a77";
+const KEY_VAR: &str = "LOCI_TEST_VLM_KEY";
+const MODEL: &str = "test-vlm-1";
+const VIEW_PX: u32 = 16;
+
+fn loci_cmd(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_loci"));
+    c.args(args)
+        .env(KEY_VAR, KEY)
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    loci_cmd(args).output().unwrap()
+}
+
+/// `n` small distinct panoramas in the VIGOR naming, and the server's key for each (the
+/// base64 of its first view, rendered exactly as `loci extract` renders it).
+fn panoramas(dir: &Path, n: usize) -> (Vec<String>, HashMap<String, usize>) {
+    std::fs::create_dir_all(dir).unwrap();
+    let mut ids = Vec::new();
+    let mut keys = HashMap::new();
+    for i in 0..n {
+        let id = format!("pano{i:04}");
+        let img = RgbImage::from_fn(64, 32, |x, y| {
+            Rgb([
+                (i % 256) as u8,
+                (i / 256 * 60) as u8,
+                ((x * 4 + y * 2) % 256) as u8,
+            ])
+        });
+        let path = dir.join(format!(
+            "{id},{:.6},{:.6},.jpg",
+            60.17 + i as f64 * 1e-4,
+            24.94
+        ));
+        img.save(&path).unwrap();
+        ids.push(id);
+        keys.insert(first_view_key(&path), i);
+    }
+    (ids, keys)
+}
+
+fn first_view_key(path: &Path) -> String {
+    let pano = Panorama::open(path).unwrap();
+    let views = encode_views(
+        &pano,
+        &ViewOptions {
+            side_px: Some(VIEW_PX),
+            ..ViewOptions::default()
+        },
+    )
+    .unwrap();
+    base64::engine::general_purpose::STANDARD.encode(&views[0].bytes)
+}
+
+/// A valid extraction answer with one out-of-vocabulary tag (`wifi`).
+fn answer(_: usize) -> serde_json::Value {
+    serde_json::json!({
+        "location_type": "urban street",
+        "landmarks": [{
+            "primary_tag": {"key": "amenity", "value": "cafe"},
+            "additional_tags": [{"key": "name", "value": "Kahvila Sävy"}, {"key": "wifi", "value": "yes"}],
+            "confidence": "high",
+            "bounding_boxes": [{"yaw_angle": 90, "ymin": 100, "xmin": 200, "ymax": 600, "xmax": 500}],
+            "description": "a café with a green awning"
+        }, {
+            "primary_tag": {"key": "highway", "value": "residential"},
+            "additional_tags": [{"key": "name", "value": "Annankatu"}],
+            "confidence": "medium", "bounding_boxes": [], "description": "street sign"
+        }]
+    })
+}
+
+fn records(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+const ALWAYS_500: usize = 11;
+const ALWAYS_INVALID: usize = 23;
+const UNAUTHORIZED: usize = 35;
+const ALWAYS_HTML: usize = 47;
+
+/// Faults on 7 of every 12 panoramas' first request, and four that never succeed.
+fn plan(i: usize, attempt: u32) -> Fault {
+    match i {
+        ALWAYS_500 => return Fault::ServerError,
+        ALWAYS_INVALID => return Fault::SchemaViolation,
+        UNAUTHORIZED => return Fault::Unauthorized,
+        ALWAYS_HTML => return Fault::Html,
+        2 if attempt == 0 => return Fault::TooMany(1),
+        _ => {}
+    }
+    if attempt > 0 {
+        return Fault::None;
+    }
+    match i % 12 {
+        1 => Fault::ServerError,
+        2 => Fault::TooMany(0),
+        3 => Fault::Hang(2.5),
+        4 => Fault::Truncated,
+        5 => Fault::SchemaViolation,
+        6 => Fault::Drop,
+        7 => Fault::Html,
+        _ => Fault::None,
+    }
+}
+
+fn extract_args<'a>(
+    dir: &'a str,
+    base_url: &'a str,
+    out: &'a str,
+    backend: &'a str,
+) -> Vec<&'a str> {
+    vec![
+        "extract",
+        "--panoramas",
+        dir,
+        "--backend",
+        backend,
+        "--base-url",
+        base_url,
+        "--model",
+        MODEL,
+        "--api-key-env",
+        KEY_VAR,
+        "--view-px",
+        "16",
+        "--timeout-s",
+        "1",
+        "--max-in-flight",
+        "8",
+        "--max-retries",
+        "3",
+        "--backoff-initial-s",
+        "0.05",
+        "--max-answer-retries",
+        "2",
+        "--price-input-per-mtok",
+        "0.5",
+        "--price-output-per-mtok",
+        "3",
+        "-o",
+        out,
+    ]
+}
+
+#[test]
+fn a_faulty_openai_compatible_batch_survives_a_kill_and_ends_with_one_record_per_panorama() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("panoramas");
+    let n = 240;
+    let (ids, keys) = panoramas(&dir, n);
+    // Two bad inputs: not an image, and not 2:1.
+    std::fs::write(dir.join("broken,60.1,24.9,.jpg"), b"not a jpeg").unwrap();
+    RgbImage::new(90, 30)
+        .save(dir.join("wide,60.1,24.9,.jpg"))
+        .unwrap();
+    let server = Server::start(
+        Api::Openai,
+        KEY,
+        MODEL,
+        keys,
+        Box::new(plan),
+        Box::new(answer),
+    );
+    let base = server.base_url();
+    let out = tmp.path().join("annotations.jsonl");
+    let (d, o) = (dir.display().to_string(), out.display().to_string());
+    let args = extract_args(&d, &base, &o, "openai-compatible");
+
+    // A run killed (SIGKILL) once 80 records are written.
+    let mut child = loci_cmd(&args)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    loop {
+        let lines = std::fs::read_to_string(&out).map_or(0, |t| t.lines().count());
+        if lines >= 80 || t0.elapsed() > Duration::from_secs(120) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let before = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        before.lines().count() >= 80 && before.lines().count() < n,
+        "the kill came too late"
+    );
+
+    // The restart finishes the batch; a third run has nothing to do.
+    let second = run(&args);
+    let stderr = String::from_utf8_lossy(&second.stderr).into_owned();
+    assert!(second.status.success(), "{stderr}");
+    let after = std::fs::read_to_string(&out).unwrap();
+    let whole_before = &before[..before.rfind('\n').map_or(0, |i| i + 1)];
+    assert!(
+        after.starts_with(whole_before),
+        "nothing written before the kill is lost"
+    );
+    let third = run(&args);
+    assert!(third.status.success());
+    assert!(String::from_utf8_lossy(&third.stderr).contains("0 to do"));
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), after);
+
+    // Exactly one record per panorama, done or failed.
+    let recs = records(&out);
+    let mut by_id: BTreeMap<String, serde_json::Value> = BTreeMap::new();
+    for r in &recs {
+        let id = r["panorama_id"].as_str().unwrap().to_owned();
+        assert!(by_id.insert(id.clone(), r.clone()).is_none(), "{id} twice");
+    }
+    assert_eq!(by_id.len(), n + 2);
+    let failed: HashSet<String> = by_id
+        .iter()
+        .filter(|(_, r)| r["status"] == "failed")
+        .map(|(id, _)| id.clone())
+        .collect();
+    let expected: HashSet<String> = ["broken", "wide"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([ALWAYS_500, ALWAYS_INVALID, UNAUTHORIZED, ALWAYS_HTML].map(|i| ids[i].clone()))
+        .collect();
+    assert_eq!(failed, expected);
+    for r in by_id.values() {
+        assert!(r["status"] == "done" || r["status"] == "failed");
+        assert_eq!(r["model"], MODEL);
+        assert!(
+            r["prompt_version"]
+                .as_str()
+                .unwrap()
+                .starts_with("extraction-v1+")
+        );
+    }
+    let err = |id: &str| by_id[id]["error"].as_str().unwrap_or("").to_owned();
+    assert!(
+        err("broken").contains("cannot read the panorama image"),
+        "{}",
+        err("broken")
+    );
+    assert!(
+        err("wide").contains("90×30 px is not 2:1"),
+        "{}",
+        err("wide")
+    );
+    let e500 = &by_id[&ids[ALWAYS_500]];
+    assert!(err(&ids[ALWAYS_500]).contains("HTTP 500"));
+    assert_eq!(e500["http_attempts"], 4, "1 try + 3 retries");
+    let invalid = &by_id[&ids[ALWAYS_INVALID]];
+    assert_eq!(invalid["answer_attempts"], 3, "1 answer + 2 sent back");
+    assert!(err(&ids[ALWAYS_INVALID]).contains("rejected"));
+    assert!(err(&ids[UNAUTHORIZED]).contains("HTTP 401"));
+    assert_eq!(
+        by_id[&ids[UNAUTHORIZED]]["http_attempts"], 1,
+        "401 is not retried"
+    );
+    let html = err(&ids[ALWAYS_HTML]);
+    assert!(
+        html.contains("HTTP 200") && html.contains("<html><head><title>502"),
+        "{html}"
+    );
+
+    // Done records: annotations pruned to the vocabulary, the drop reported, usage kept.
+    let ok = &by_id["pano0000"];
+    assert_eq!(
+        ok["annotations"],
+        serde_json::json!([{"amenity": "cafe", "name": "Kahvila Sävy"}, {"highway": "residential", "name": "Annankatu"}])
+    );
+    assert_eq!(ok["dropped_tags"], serde_json::json!(["wifi=yes"]));
+    assert_eq!(ok["usage"]["input_tokens"], 1200);
+    assert_eq!(ok["lat_deg"], 60.17);
+
+    // The server saw only well-formed requests, with feedback exactly after rejected
+    // answers — except where the kill cut a panorama between its rejection and its retry.
+    let seen = server.state.seen.lock().unwrap();
+    assert_eq!(seen.unknown, 0);
+    let mut restarted = HashSet::new();
+    for v in &seen.violations {
+        let cut = v.contains("no feedback after a rejected answer");
+        assert!(cut, "{v}");
+        let idx: usize = v["panorama ".len()..]
+            .split(':')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        restarted.insert(idx);
+    }
+    assert!(restarted.len() <= 16, "{restarted:?}");
+    for i in (5..n).step_by(12) {
+        let r = &by_id[&ids[i]];
+        assert!(
+            r["answer_attempts"] == 2 || (restarted.contains(&i) && r["answer_attempts"] == 1),
+            "panorama {i}: {r}"
+        );
+    }
+    // Retry-After: 1 is honoured.
+    let p2 = &seen.requests[&2];
+    assert!(p2.len() >= 2);
+    assert!(
+        p2[1].0 - p2[0].0 >= Duration::from_millis(950),
+        "{:?}",
+        p2[1].0 - p2[0].0
+    );
+    // Every fault class was served.
+    let served: HashSet<String> = seen
+        .requests
+        .values()
+        .flatten()
+        .map(|(_, f)| format!("{f:?}").split('(').next().unwrap().to_owned())
+        .collect();
+    for f in [
+        "ServerError",
+        "TooMany",
+        "Hang",
+        "Truncated",
+        "SchemaViolation",
+        "Drop",
+        "Html",
+        "Unauthorized",
+    ] {
+        assert!(served.contains(f), "{f} never served: {served:?}");
+    }
+    drop(seen);
+
+    // The key is nowhere but in the request headers.
+    let summary = std::fs::read_to_string(format!("{o}.summary.json")).unwrap();
+    for text in [&after, &summary, &stderr] {
+        assert!(!text.contains(KEY), "the key leaked");
+    }
+    let s: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    assert_eq!(s["this_run"]["done"], 0, "the third run had nothing to do");
+    let s = &s["file"];
+    assert_eq!(s["done"], n - 4);
+    assert_eq!(s["failed"], 6);
+    assert_eq!(s["tokens_per_panorama_median"], 1350.0);
+    assert_eq!(s["annotations_per_panorama_mean"], 2.0);
+    assert!(s["latency_median_s"].as_f64().unwrap() > 0.0);
+    assert!(s["latency_p90_s"].as_f64().unwrap() >= s["latency_median_s"].as_f64().unwrap());
+    assert!(
+        stderr.contains("latency per panorama median") && stderr.contains("wifi ×"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn gemini_requests_carry_inline_images_the_schema_and_the_key_header() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("p");
+    let (ids, keys) = panoramas(&dir, 24);
+    let plan = |i: usize, attempt: u32| match (i, attempt) {
+        (3, _) => Fault::Html,
+        (5, 0) => Fault::SchemaViolation,
+        (7, 0) => Fault::TooMany(0),
+        _ => Fault::None,
+    };
+    let server = Server::start(
+        Api::Gemini,
+        KEY,
+        MODEL,
+        keys,
+        Box::new(plan),
+        Box::new(answer),
+    );
+    let base = server.base_url();
+    let out = tmp.path().join("g.jsonl");
+    let (d, o) = (dir.display().to_string(), out.display().to_string());
+    let out_ = run(&extract_args(&d, &base, &o, "gemini"));
+    let stderr = String::from_utf8_lossy(&out_.stderr).into_owned();
+    assert!(out_.status.success(), "{stderr}");
+    let recs = records(&out);
+    assert_eq!(recs.len(), 24);
+    let seen = server.state.seen.lock().unwrap();
+    assert!(seen.violations.is_empty(), "{:?}", seen.violations);
+    let by_id: HashMap<&str, &serde_json::Value> = recs
+        .iter()
+        .map(|r| (r["panorama_id"].as_str().unwrap(), r))
+        .collect();
+    assert_eq!(by_id[ids[5].as_str()]["answer_attempts"], 2);
+    assert_eq!(
+        by_id[ids[0].as_str()]["usage"]["output_tokens"],
+        150,
+        "thinking tokens count"
+    );
+    let e = by_id[ids[3].as_str()]["error"].as_str().unwrap();
+    assert!(
+        e.contains("HTTP 200") && e.contains("502 Bad Gateway") && !e.contains(KEY),
+        "{e}"
+    );
+    assert!(!std::fs::read_to_string(&out).unwrap().contains(KEY));
+}
+
+#[test]
+fn a_missing_key_variable_or_backend_fails_before_any_request() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("p");
+    let (_, keys) = panoramas(&dir, 3);
+    let server = Server::start(
+        Api::Openai,
+        KEY,
+        MODEL,
+        keys,
+        Box::new(|_, _| Fault::None),
+        Box::new(answer),
+    );
+    let base = server.base_url();
+    let out = tmp.path().join("x.jsonl");
+    let (d, o) = (dir.display().to_string(), out.display().to_string());
+    let mut args = extract_args(&d, &base, &o, "openai-compatible");
+    let i = args.iter().position(|a| *a == KEY_VAR).unwrap();
+    args[i] = "LOCI_TEST_UNSET_VARIABLE";
+    let err = common::fails(&args);
+    assert!(
+        err.contains("LOCI_TEST_UNSET_VARIABLE") && err.contains("not set"),
+        "{err}"
+    );
+    let mut args = extract_args(&d, &base, &o, "claude");
+    args.truncate(args.len());
+    let err = common::fails(&args);
+    assert!(
+        err.contains("unknown backend `claude`") && err.contains("gemini"),
+        "{err}"
+    );
+    assert_eq!(server.state.seen.lock().unwrap().total, 0);
+    assert!(!out.exists());
+    let _ = PathBuf::new();
+}
