@@ -33,8 +33,18 @@ fn run(args: &[&str]) -> Output {
     loci_cmd(args).output().unwrap()
 }
 
-/// `n` small distinct panoramas in the VIGOR naming, and the server's key for each (the
-/// base64 of its first view, rendered exactly as `loci extract` renders it).
+/// A small panorama that shows `i` in binary: 8 black or white stripes a row, two rows, so
+/// that no two differ only by what JPEG quantisation erases.
+fn striped(i: usize, tint: u8) -> RgbImage {
+    RgbImage::from_fn(64, 32, |x, y| {
+        let bit = (y as usize / 16) * 8 + x as usize / 8;
+        let on = (i >> bit) & 1 == 1;
+        Rgb([if on { 230 } else { 20 }, tint, if on { 200 } else { 40 }])
+    })
+}
+
+/// `n` small distinct panoramas in the VIGOR naming, and the server's key for each (its
+/// four views, rendered exactly as `loci extract` renders them).
 fn panoramas(dir: &Path, n: usize) -> (Vec<String>, HashMap<String, usize>) {
     std::fs::create_dir_all(dir).unwrap();
     let mut ids = Vec::new();
@@ -55,12 +65,15 @@ fn panoramas(dir: &Path, n: usize) -> (Vec<String>, HashMap<String, usize>) {
         ));
         img.save(&path).unwrap();
         ids.push(id);
-        keys.insert(first_view_key(&path), i);
+        assert!(
+            keys.insert(views_key(&path), i).is_none(),
+            "two panoramas look alike"
+        );
     }
     (ids, keys)
 }
 
-fn first_view_key(path: &Path) -> String {
+fn views_key(path: &Path) -> String {
     let pano = Panorama::open(path).unwrap();
     let views = encode_views(
         &pano,
@@ -70,7 +83,11 @@ fn first_view_key(path: &Path) -> String {
         },
     )
     .unwrap();
-    base64::engine::general_purpose::STANDARD.encode(&views[0].bytes)
+    views
+        .iter()
+        .map(|v| base64::engine::general_purpose::STANDARD.encode(&v.bytes))
+        .collect::<Vec<_>>()
+        .join("|")
 }
 
 /// A valid extraction answer with one out-of-vocabulary tag (`wifi`).
@@ -449,4 +466,136 @@ fn a_missing_key_variable_or_backend_fails_before_any_request() {
     assert_eq!(server.state.seen.lock().unwrap().total, 0);
     assert!(!out.exists());
     let _ = PathBuf::new();
+}
+
+/// An extraction answer for stored annotations: each annotation's first tag with a primary
+/// key becomes its primary tag (annotations without one cannot be expressed).
+fn answer_for(annotations: &[serde_json::Value]) -> serde_json::Value {
+    use loci_extractor_vlm::answer::PRIMARY_KEYS;
+    let landmarks: Vec<serde_json::Value> = annotations
+        .iter()
+        .filter_map(|a| {
+            let tags = a["tags"].as_object()?;
+            let primary = PRIMARY_KEYS.iter().find(|k| tags.contains_key(**k))?;
+            let additional: Vec<serde_json::Value> = tags
+                .iter()
+                .filter(|(k, _)| k.as_str() != *primary)
+                .map(|(k, v)| serde_json::json!({"key": k, "value": v}))
+                .collect();
+            Some(serde_json::json!({
+                "primary_tag": {"key": primary, "value": tags[*primary]},
+                "additional_tags": additional,
+                "confidence": "high",
+                "bounding_boxes": [],
+                "description": ""
+            }))
+        })
+        .collect();
+    serde_json::json!({"location_type": "street", "landmarks": landmarks})
+}
+
+#[test]
+fn annotations_extracted_through_the_server_feed_loci_run_and_the_msm_expert() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 2, 400.0, 7);
+    // What the panoramas of these paths show: the simulator's annotations.
+    let sim = tmp.path().join("sim.jsonl");
+    common::ok(&[
+        "simulate",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &sim.display().to_string(),
+    ]);
+    let sim_records = records(&sim);
+    // One panorama image per pose, in the VIGOR naming; the server answers for each the
+    // annotations the simulator gave it.
+    let dir = tmp.path().join("panoramas");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut keys = HashMap::new();
+    let mut answers = Vec::new();
+    let mut expressible = Vec::new();
+    for (i, r) in sim_records.iter().enumerate() {
+        let img = striped(i, 150);
+        let path = dir.join(format!(
+            "{},{},{},.jpg",
+            r["panorama_id"].as_str().unwrap(),
+            r["lat_deg"],
+            r["lon_deg"]
+        ));
+        img.save(&path).unwrap();
+        assert!(
+            keys.insert(views_key(&path), i).is_none(),
+            "two panoramas look alike"
+        );
+        let anns = r["annotations"].as_array().cloned().unwrap_or_default();
+        answers.push(answer_for(&anns));
+        // The same annotations as a replay file, restricted to those an answer can carry.
+        let kept: Vec<serde_json::Value> = anns
+            .into_iter()
+            .filter(|a| {
+                loci_extractor_vlm::answer::PRIMARY_KEYS
+                    .iter()
+                    .any(|k| a["tags"].get(*k).is_some())
+            })
+            .collect();
+        let mut r = r.clone();
+        r["annotations"] = serde_json::Value::Array(kept);
+        expressible.push(r.to_string());
+    }
+    let kept_file = tmp.path().join("expressible.jsonl");
+    std::fs::write(&kept_file, expressible.join("\n") + "\n").unwrap();
+    let answers = std::sync::Arc::new(answers);
+    let a2 = answers.clone();
+    let server = Server::start(
+        Api::Openai,
+        KEY,
+        MODEL,
+        keys,
+        Box::new(|_, _| Fault::None),
+        Box::new(move |i| a2[i].clone()),
+    );
+    let base = server.base_url();
+    let out = tmp.path().join("extracted.jsonl");
+    let (d, o) = (dir.display().to_string(), out.display().to_string());
+    let r = run(&extract_args(&d, &base, &o, "openai-compatible"));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert_eq!(records(&out).len(), sim_records.len());
+    assert!(server.state.seen.lock().unwrap().violations.is_empty());
+
+    // loci run with the MSM expert on the extracted annotations equals the run on the
+    // annotations they came from.
+    let run_on = |anns: &Path, name: &str| {
+        let o = tmp.path().join(name).display().to_string();
+        common::ok(&[
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            &o,
+            "--observations",
+            "msm",
+            "--matcher",
+            "tag-similarity",
+            "--extractor",
+            "replay",
+            "--annotations",
+            &anns.display().to_string(),
+        ]);
+        std::fs::read_to_string(Path::new(&o).join("steps.csv")).unwrap()
+    };
+    let from_vlm = run_on(&out, "from-vlm");
+    let from_sim = run_on(&kept_file, "from-sim");
+    assert_eq!(from_vlm, from_sim);
+    // …and the expert observed something.
+    let observed = from_vlm
+        .lines()
+        .skip(1)
+        .filter(|l| l.trim_end().ends_with(",1"))
+        .count();
+    assert!(observed > 10, "{observed} observed steps:\n{from_vlm}");
 }

@@ -45,7 +45,7 @@ pub struct Seen {
     pub requests: HashMap<usize, Vec<(Instant, Fault)>>,
     /// Requests that broke a rule.
     pub violations: Vec<String>,
-    /// Requests whose first image it did not know.
+    /// Requests whose images it did not know.
     pub unknown: usize,
     /// Requests in all.
     pub total: usize,
@@ -74,7 +74,8 @@ pub struct Server {
 }
 
 impl Server {
-    /// Starts a server for `api` that knows the panoramas by the base64 of their first view.
+    /// Starts a server for `api` that knows the panoramas by the base64 of their four views
+    /// joined with `|`.
     pub fn start(
         api: Api,
         key: &str,
@@ -254,7 +255,7 @@ async fn handle(
     if !schema_ok {
         problems.push("no answer schema".into());
     }
-    let index = images.first().and_then(|i| st.by_image.get(i)).copied();
+    let index = st.by_image.get(&images.join("|")).copied();
     let (fault, attempt) = {
         let mut seen = st.seen.lock().unwrap();
         seen.total += 1;
