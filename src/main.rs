@@ -12,6 +12,7 @@ mod encoders;
 mod experiment;
 mod extract_cmd;
 mod fit_sigma;
+mod label_cmd;
 mod map_cmd;
 mod matcher_cmd;
 mod paths_cmd;
@@ -52,6 +53,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// VLM landmark extraction over panoramas (resumable; appends annotation JSONL).
     Extract(Box<extract_cmd::ExtractArgs>),
+    /// The VLM teacher: label correspondences between annotations and nearby map bundles
+    /// (resumable; appends matcher pairs JSONL).
+    Label(Box<label_cmd::LabelArgs>),
     /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
     Simulate(simulate_cmd::SimulateArgs),
     /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
@@ -93,6 +97,7 @@ fn main() -> std::process::ExitCode {
         Command::FitSigma(a) => fit_sigma::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
         Command::Extract(a) => extract_cmd::run(*a),
+        Command::Label(a) => label_cmd::run(*a),
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),

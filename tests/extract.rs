@@ -91,7 +91,7 @@ fn views_key(path: &Path) -> String {
 }
 
 /// A valid extraction answer with one out-of-vocabulary tag (`wifi`).
-fn answer(_: usize) -> serde_json::Value {
+fn answer(_: usize, _: &str) -> serde_json::Value {
     serde_json::json!({
         "location_type": "urban street",
         "landmarks": [{
@@ -555,7 +555,7 @@ fn annotations_extracted_through_the_server_feed_loci_run_and_the_msm_expert() {
         MODEL,
         keys,
         Box::new(|_, _| Fault::None),
-        Box::new(move |i| a2[i].clone()),
+        Box::new(move |i, _| a2[i].clone()),
     );
     let base = server.base_url();
     let out = tmp.path().join("extracted.jsonl");
@@ -598,4 +598,153 @@ fn annotations_extracted_through_the_server_feed_loci_run_and_the_msm_expert() {
         .filter(|l| l.trim_end().ends_with(",1"))
         .count();
     assert!(observed > 10, "{observed} observed steps:\n{from_vlm}");
+}
+
+/// The sets of a teacher prompt: the numbered lines under `# Set 1` and `# Set 2`.
+fn teacher_sets(prompt: &str) -> (Vec<String>, Vec<String>) {
+    let section = |title: &str| -> Vec<String> {
+        let start = prompt.find(title).unwrap() + title.len();
+        let rest = &prompt[start..];
+        let end = rest.find("\n# ").unwrap_or(rest.len());
+        rest[..end]
+            .lines()
+            .filter_map(|l| l.split_once(". ").map(|(_, t)| t.to_owned()))
+            .collect()
+    };
+    (section("# Set 1 (panorama)"), section("# Set 2 (map)"))
+}
+
+/// A teacher that matches identical tag lines and lists one easy negative (an entry that
+/// shares no key) and one hard negative (same first key, other value).
+fn oracle_teacher(_: usize, prompt: &str) -> serde_json::Value {
+    let (s1, s2) = teacher_sets(prompt);
+    let keys = |t: &str| -> Vec<String> {
+        t.split("; ")
+            .map(|kv| kv.split('=').next().unwrap().to_owned())
+            .collect()
+    };
+    let matches: Vec<serde_json::Value> = s1
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let m: Vec<usize> = (0..s2.len()).filter(|&j| &s2[j] == a).map(|j| j + 1).collect();
+            let ka = keys(a);
+            let mut negatives = Vec::new();
+            if let Some(j) = (0..s2.len()).find(|&j| keys(&s2[j]).iter().all(|k| !ka.contains(k))) {
+                negatives.push(serde_json::json!({"set_2_id": j + 1, "difficulty": "easy"}));
+            }
+            if let Some(j) = (0..s2.len()).find(|&j| {
+                &s2[j] != a && keys(&s2[j]).first() == ka.first() && !m.contains(&(j + 1))
+            }) {
+                negatives.push(serde_json::json!({"set_2_id": j + 1, "difficulty": "hard"}));
+            }
+            serde_json::json!({"set_1_id": i + 1, "set_2_matches": m, "uniqueness_score": 3, "negatives": negatives})
+        })
+        .collect();
+    serde_json::json!({ "matches": matches })
+}
+
+#[test]
+fn the_teacher_turns_located_annotations_into_matcher_pairs_resumably() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 2, 300.0, 11);
+    let sim = tmp.path().join("sim.jsonl").display().to_string();
+    common::ok(&["simulate", "--map", &map, "--paths", &paths, "-o", &sim]);
+    let plan = |i: usize, attempt: u32| match (i, attempt) {
+        (1, 0) => Fault::ServerError,
+        (2, _) => Fault::SchemaViolation,
+        (3, 0) => Fault::SchemaViolation,
+        (4, 0) => Fault::TooMany(0),
+        _ => Fault::None,
+    };
+    let server = Server::start(
+        Api::Gemini,
+        KEY,
+        MODEL,
+        HashMap::new(),
+        Box::new(plan),
+        Box::new(oracle_teacher),
+    );
+    let base = server.base_url();
+    let pairs = tmp.path().join("pairs.jsonl");
+    let p = pairs.display().to_string();
+    let args = [
+        "label",
+        "--annotations",
+        &sim,
+        "--map",
+        &map,
+        "--backend",
+        "gemini",
+        "--base-url",
+        &base,
+        "--model",
+        MODEL,
+        "--api-key-env",
+        KEY_VAR,
+        "--max-retries",
+        "3",
+        "--backoff-initial-s",
+        "0.05",
+        "--max-answer-retries",
+        "2",
+        "-o",
+        &p,
+    ];
+    let first = run(&args);
+    let stderr = String::from_utf8_lossy(&first.stderr).into_owned();
+    assert!(first.status.success(), "{stderr}");
+    let log = records(&tmp.path().join("pairs.jsonl.log.jsonl"));
+    let labelled = records(Path::new(&sim))
+        .iter()
+        .filter(|r| r["annotations"].as_array().is_some_and(|a| !a.is_empty()))
+        .count();
+    assert_eq!(log.len(), labelled);
+    // The always-invalid teacher answer (panoramas with the same two sets share it).
+    let failed: Vec<_> = log.iter().filter(|r| r["status"] == "failed").collect();
+    assert!(!failed.is_empty());
+    for f in failed {
+        assert_eq!(f["answer_attempts"], 3, "{f}");
+        assert!(f["error"].as_str().unwrap().contains("rejected"), "{f}");
+    }
+    assert!(
+        log.iter().any(|r| r["answer_attempts"] == 2),
+        "an answer sent back once"
+    );
+    // The pairs are the matcher's training format; positives are identical tag sets here.
+    let file = loci_matcher_learned::pairs::read_pairs(
+        &pairs,
+        loci_matcher_learned::pairs::BadLines::Fail,
+    )
+    .unwrap();
+    let pos: Vec<_> = file.pairs.iter().filter(|p| p.label == 1).collect();
+    assert!(pos.len() > 20, "{} positives", pos.len());
+    assert!(pos.iter().all(|p| p.pano_tags == p.map_tags));
+    assert!(
+        file.pairs
+            .iter()
+            .any(|p| p.difficulty == loci_matcher_learned::pairs::Difficulty::Easy)
+    );
+    assert!(
+        file.pairs
+            .iter()
+            .any(|p| p.difficulty == loci_matcher_learned::pairs::Difficulty::Hard)
+    );
+    let total: u64 = log.iter().map(|r| r["positives"].as_u64().unwrap()).sum();
+    assert_eq!(total as usize, pos.len());
+    assert!(
+        file.pairs[0].extra["map_osm"]
+            .as_array()
+            .is_some_and(|a| !a.is_empty())
+    );
+    let seen = server.state.seen.lock().unwrap();
+    assert!(seen.violations.is_empty(), "{:?}", seen.violations);
+    drop(seen);
+    // A rerun has nothing to do and changes nothing.
+    let before = std::fs::read_to_string(&pairs).unwrap();
+    let again = run(&args);
+    assert!(again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("0 to do"));
+    assert_eq!(std::fs::read_to_string(&pairs).unwrap(), before);
+    assert!(!before.contains(KEY) && !stderr.contains(KEY));
 }

@@ -36,7 +36,8 @@ pub enum Fault {
 }
 
 type Plan = dyn Fn(usize, u32) -> Fault + Send + Sync;
-type Answer = dyn Fn(usize) -> serde_json::Value + Send + Sync;
+/// The answer for panorama `index` given the request's prompt text.
+type Answer = dyn Fn(usize, &str) -> serde_json::Value + Send + Sync;
 
 /// What the server saw.
 #[derive(Default)]
@@ -56,6 +57,8 @@ pub struct State {
     key: String,
     model: String,
     by_image: HashMap<String, usize>,
+    /// Teacher requests (no images) are told apart by their prompt, numbered on arrival.
+    by_prompt: Mutex<HashMap<String, usize>>,
     plan: Box<Plan>,
     answer: Box<Answer>,
     pub seen: Mutex<Seen>,
@@ -89,6 +92,7 @@ impl Server {
             key: key.into(),
             model: model.into(),
             by_image,
+            by_prompt: Mutex::new(HashMap::new()),
             plan,
             answer,
             seen: Mutex::new(Seen::default()),
@@ -185,6 +189,13 @@ async fn handle(
             .map(str::to_owned)
     };
     let body: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+    let prompt = match st.api {
+        Api::Openai => body["messages"][0]["content"][0]["text"].as_str(),
+        Api::Gemini => body["contents"][0]["parts"][0]["text"].as_str(),
+    }
+    .unwrap_or("")
+    .to_owned();
+    let teacher = prompt.contains("# Set 1 (panorama)");
     let (images, has_feedback, schema_ok) = match st.api {
         Api::Openai => {
             if path != "/v1/chat/completions" {
@@ -215,7 +226,12 @@ async fn handle(
                     .as_str()
                     .is_some_and(|c| c.contains("rejected"));
             let schema = &body["response_format"]["json_schema"]["schema"];
-            (images, feedback, schema["required"][1] == "landmarks")
+            let required = if teacher {
+                schema["required"][0] == "matches"
+            } else {
+                schema["required"][1] == "landmarks"
+            };
+            (images, feedback, required)
         }
         Api::Gemini => {
             let want = format!("/v1beta/models/{}:generateContent", st.model);
@@ -249,13 +265,23 @@ async fn handle(
             )
         }
     };
-    if images.len() != 4 {
-        problems.push(format!("{} images, expected 4", images.len()));
+    let expected_images = if teacher { 0 } else { 4 };
+    if images.len() != expected_images {
+        problems.push(format!(
+            "{} images, expected {expected_images}",
+            images.len()
+        ));
     }
     if !schema_ok {
         problems.push("no answer schema".into());
     }
-    let index = st.by_image.get(&images.join("|")).copied();
+    let index = if teacher {
+        let mut m = st.by_prompt.lock().unwrap();
+        let next = m.len();
+        Some(*m.entry(prompt.clone()).or_insert(next))
+    } else {
+        st.by_image.get(&images.join("|")).copied()
+    };
     let (fault, attempt) = {
         let mut seen = st.seen.lock().unwrap();
         seen.total += 1;
@@ -274,7 +300,9 @@ async fn handle(
         let previous = list.last().map(|x| x.1);
         let fault = (st.plan)(index, attempt);
         list.push((Instant::now(), fault));
-        if previous == Some(Fault::SchemaViolation) && !has_feedback {
+        // (Teacher prompts of two panoramas with the same sets are one index here, so a
+        // missing feedback is only checked for extraction.)
+        if previous == Some(Fault::SchemaViolation) && !has_feedback && !teacher {
             problems.push(format!(
                 "panorama {index}: no feedback after a rejected answer"
             ));
@@ -290,7 +318,7 @@ async fn handle(
         (fault, attempt)
     };
     let _ = attempt;
-    let answer = (st.answer)(index.unwrap_or(0)).to_string();
+    let answer = (st.answer)(index.unwrap_or(0), &prompt).to_string();
     Ok(match fault {
         Fault::None => response(200, "application/json", wrap(st.api, &answer)),
         Fault::TooMany(s) => {
@@ -322,9 +350,8 @@ async fn handle(
             response(200, "application/json", w[..w.len() / 2].to_owned())
         }
         Fault::SchemaViolation => {
-            // `place_type` is not a field of the schema, `location_type` is required.
-            let bad = answer.replacen("\"location_type\":", "\"place_type\":", 1);
-            response(200, "application/json", wrap(st.api, &bad))
+            // Valid JSON, but neither schema's object.
+            response(200, "application/json", wrap(st.api, "{\"answer\": []}"))
         }
         Fault::Drop => return Err(std::io::Error::other("dropping the connection")),
         Fault::Html => response(

@@ -78,15 +78,36 @@ pub struct Extraction {
     pub error: Option<String>,
 }
 
-/// Asks the backend for the landmarks of `images`; validation errors are fed back.
-pub async fn extract(client: &VlmClient, prompt: &Prompt, images: Vec<EncodedImage>) -> Extraction {
-    let mut req = VlmRequest {
-        prompt: prompt.render_extraction(),
-        images,
-        schema: prompt.schema().clone(),
-        feedback: Vec::new(),
+/// The outcome of [`ask`]: a validated answer or why there is none, with the cost.
+#[derive(Clone, Debug)]
+pub struct Asked<T> {
+    /// The validated answer.
+    pub answer: Option<T>,
+    /// Tokens over every call.
+    pub usage: Usage,
+    /// HTTP attempts over every call.
+    pub http_attempts: u32,
+    /// Answers asked for (1 + answers sent back).
+    pub answer_attempts: u32,
+    /// Why there is no answer.
+    pub error: Option<String>,
+}
+
+/// Sends `req` and validates the answer with `parse`; an invalid answer is sent back with
+/// its error, up to the client's `max_answer_retries` times. Never silently drops: the
+/// outcome has an answer or an error.
+pub async fn ask<T>(
+    client: &VlmClient,
+    mut req: VlmRequest,
+    parse: impl Fn(&str) -> Result<T, String>,
+) -> Asked<T> {
+    let mut out = Asked {
+        answer: None,
+        usage: Usage::default(),
+        http_attempts: 0,
+        answer_attempts: 0,
+        error: None,
     };
-    let mut out = Extraction::default();
     let max = client.config().max_answer_retries + 1;
     loop {
         out.answer_attempts += 1;
@@ -99,11 +120,8 @@ pub async fn extract(client: &VlmClient, prompt: &Prompt, images: Vec<EncodedIma
             Ok(a) => {
                 out.http_attempts += a.attempts;
                 out.usage += a.usage;
-                match ExtractionAnswer::parse(&a.text) {
+                match parse(&a.text) {
                     Ok(answer) => {
-                        let (annotations, dropped) = answer.annotations();
-                        out.annotations = annotations;
-                        out.dropped = dropped;
                         out.answer = Some(answer);
                         out.error = None;
                         return out;
@@ -125,4 +143,29 @@ pub async fn extract(client: &VlmClient, prompt: &Prompt, images: Vec<EncodedIma
             }
         }
     }
+}
+
+/// Asks the backend for the landmarks of `images`; validation errors are fed back.
+pub async fn extract(client: &VlmClient, prompt: &Prompt, images: Vec<EncodedImage>) -> Extraction {
+    let req = VlmRequest {
+        prompt: prompt.render_extraction(),
+        images,
+        schema: prompt.schema().clone(),
+        feedback: Vec::new(),
+    };
+    let asked = ask(client, req, ExtractionAnswer::parse).await;
+    let mut out = Extraction {
+        usage: asked.usage,
+        http_attempts: asked.http_attempts,
+        answer_attempts: asked.answer_attempts,
+        error: asked.error,
+        ..Default::default()
+    };
+    if let Some(answer) = asked.answer {
+        let (annotations, dropped) = answer.annotations();
+        out.annotations = annotations;
+        out.dropped = dropped;
+        out.answer = Some(answer);
+    }
+    out
 }

@@ -15,5 +15,6 @@ pub mod backend;
 pub mod batch;
 pub mod client;
 pub mod extract;
+pub mod label;
 pub mod pinhole;
 pub mod prompt;
