@@ -56,6 +56,9 @@ pub enum ExtractorKind {
     Replay,
     /// An extractor plugin (`--extractor-plugin LIB`, options `--extractor-plugin-options`).
     Plugin,
+    /// A VLM asked live (`--vlm-config FILE.json`, images from `--panorama-dir`); for
+    /// evaluations prefer `loci extract` once, then `replay`.
+    Vlm,
 }
 
 /// What to do with panoramas missing from the annotation file.
@@ -244,6 +247,16 @@ pub struct ExtractorArgs {
     /// Its options, a JSON object.
     #[arg(long, default_value = "{}")]
     pub extractor_plugin_options: String,
+    /// Backend config (JSON, the keys of `loci extract --config`) for `--extractor vlm`.
+    #[arg(long)]
+    pub vlm_config: Option<PathBuf>,
+    /// Panorama images for `--extractor vlm`: a directory in the VIGOR naming or a CSV.
+    #[arg(long)]
+    pub panorama_dir: Option<PathBuf>,
+    /// Side of the pinhole views for `--extractor vlm`, px (default: 1024, 2048 for
+    /// panoramas wider than 4096).
+    #[arg(long)]
+    pub vlm_view_px: Option<u32>,
 }
 
 impl ExtractorArgs {
@@ -263,6 +276,9 @@ impl ExtractorArgs {
             sim_seed: sim.seed,
             extractor_plugin: None,
             extractor_plugin_options: "{}".into(),
+            vlm_config: None,
+            panorama_dir: None,
+            vlm_view_px: None,
         }
     }
 
@@ -309,6 +325,29 @@ impl ExtractorArgs {
                     lib.path().display()
                 );
                 Arc::new(e)
+            }
+            ExtractorKind::Vlm => {
+                let Some(file) = &self.vlm_config else {
+                    bail!("--extractor vlm needs --vlm-config FILE.json");
+                };
+                let text = std::fs::read_to_string(file)
+                    .with_context(|| format!("cannot read {}", file.display()))?;
+                let cfg: loci_extractor_vlm::client::BackendConfig = serde_json::from_str(&text)
+                    .with_context(|| format!("{}: bad backend config", file.display()))?;
+                eprintln!(
+                    "extractor: VLM {} over {} (asked live at every step)",
+                    cfg.model,
+                    cfg.backend.name()
+                );
+                Arc::new(loci_extractor_vlm::VlmExtractor::new(
+                    cfg,
+                    loci_extractor_vlm::prompt::Prompt::extraction(),
+                    self.panorama_dir.as_deref(),
+                    loci_extractor_vlm::extract::ViewOptions {
+                        side_px: self.vlm_view_px,
+                        ..Default::default()
+                    },
+                )?)
             }
             ExtractorKind::Simulated => Arc::new(SimulatedExtractor::new(
                 map.clone(),

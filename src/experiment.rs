@@ -135,6 +135,13 @@ pub enum ExtractorTable {
         #[serde(default)]
         options: Option<serde_json::Value>,
     },
+    /// A VLM asked live.
+    Vlm {
+        /// The backend config (JSON).
+        config: PathBuf,
+        /// The panorama images (directory or CSV).
+        panoramas: Option<PathBuf>,
+    },
 }
 
 /// `matcher = { type = …, … }` of an MSM expert.
@@ -273,7 +280,10 @@ pub enum ExtractorEntry {
 impl<'de> Deserialize<'de> for ExtractorEntry {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         Ok(
-            match built_in_or_named::<D, ExtractorTable>(d, &["simulated", "replay", "plugin"])? {
+            match built_in_or_named::<D, ExtractorTable>(
+                d,
+                &["simulated", "replay", "plugin", "vlm"],
+            )? {
                 Ok(b) => ExtractorEntry::BuiltIn(b),
                 Err(n) => ExtractorEntry::Named(n),
             },
@@ -621,6 +631,11 @@ impl LoadedExperiment {
                 if let Some(m) = missing {
                     x.missing_annotations = choice::<MissingKind>("extractor.missing", m)?;
                 }
+            }
+            Some(ExtractorTable::Vlm { config, panoramas }) => {
+                x.extractor = ExtractorKind::Vlm;
+                x.vlm_config = Some(config.clone());
+                x.panorama_dir = panoramas.clone();
             }
             Some(ExtractorTable::Plugin { library, options }) => {
                 x.extractor = ExtractorKind::Plugin;

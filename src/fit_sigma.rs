@@ -86,8 +86,10 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                 })
                 .collect()
         }
-        ExtractorKind::Plugin => {
-            bail!("fit-sigma needs positions: use --extractor replay (with lat/lon) or simulated")
+        ExtractorKind::Plugin | ExtractorKind::Vlm => {
+            bail!(
+                "fit-sigma needs positions: use --extractor replay (with lat/lon, e.g. from loci extract) or simulated"
+            )
         }
         ExtractorKind::Simulated => {
             let graph = RoadGraph::from_map(&map, &map.extent_m());

@@ -78,6 +78,11 @@ const BUILT_IN: &[(Kind, &str, &str)] = &[
         "stored annotations from an annotation JSONL file, by panorama id",
     ),
     (
+        Kind::Extractor,
+        "vlm",
+        "a VLM over an OpenAI-compatible or Gemini HTTP API, asked live (loci extract + replay for evaluations)",
+    ),
+    (
         Kind::Matcher,
         "learned",
         "the learned correspondence classifier (default: the shipped Helsinki model)",

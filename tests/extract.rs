@@ -468,6 +468,36 @@ fn a_missing_key_variable_or_backend_fails_before_any_request() {
     let _ = PathBuf::new();
 }
 
+/// Builds the VLM extractor plugin (in its own target directory, so it never waits on the
+/// cargo that runs the tests) and returns the library.
+fn vlm_plugin() -> String {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let target = root.join("target").join("plugin-tests");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(root)
+        .args([
+            "build",
+            "--offline",
+            "-p",
+            "loci-plugin-vlm",
+            "--target-dir",
+        ])
+        .arg(&target)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    target
+        .join("debug")
+        .join("libloci_plugin_vlm.so")
+        .display()
+        .to_string()
+}
+
 /// An extraction answer for stored annotations: each annotation's first tag with a primary
 /// key becomes its primary tag (annotations without one cannot be expressed).
 fn answer_for(annotations: &[serde_json::Value]) -> serde_json::Value {
@@ -591,6 +621,66 @@ fn annotations_extracted_through_the_server_feed_loci_run_and_the_msm_expert() {
     let from_vlm = run_on(&out, "from-vlm");
     let from_sim = run_on(&kept_file, "from-sim");
     assert_eq!(from_vlm, from_sim);
+
+    // The same VLM asked live during the run: the built-in `vlm` extractor, and its
+    // plugin build loaded through the plugin ABI.
+    let cfg = tmp.path().join("vlm.json");
+    let backend = serde_json::json!({
+        "backend": "openai-compatible", "base_url": base, "model": MODEL, "api_key_env": KEY_VAR,
+        "max_in_flight": 2
+    });
+    std::fs::write(&cfg, backend.to_string()).unwrap();
+    let live = |name: &str, extractor: &[&str]| {
+        let o = tmp.path().join(name).display().to_string();
+        let mut args = vec![
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            &o,
+            "--observations",
+            "msm",
+            "--matcher",
+            "tag-similarity",
+        ];
+        args.extend_from_slice(extractor);
+        let r = run(&args);
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        std::fs::read_to_string(Path::new(&o).join("steps.csv")).unwrap()
+    };
+    let c = cfg.display().to_string();
+    let built_in = live(
+        "live",
+        &[
+            "--extractor",
+            "vlm",
+            "--vlm-config",
+            &c,
+            "--panorama-dir",
+            &d,
+            "--vlm-view-px",
+            "16",
+        ],
+    );
+    assert_eq!(built_in, from_vlm);
+    let plugin = vlm_plugin();
+    let options =
+        serde_json::json!({"backend": backend, "panoramas": d, "view_px": 16}).to_string();
+    let from_plugin = live(
+        "live-plugin",
+        &[
+            "--extractor",
+            "plugin",
+            "--extractor-plugin",
+            &plugin,
+            "--extractor-plugin-options",
+            &options,
+        ],
+    );
+    assert_eq!(from_plugin, from_vlm);
+    assert!(server.state.seen.lock().unwrap().violations.is_empty());
     // …and the expert observed something.
     let observed = from_vlm
         .lines()

@@ -15,6 +15,9 @@ pub mod backend;
 pub mod batch;
 pub mod client;
 pub mod extract;
+pub mod extractor;
 pub mod label;
 pub mod pinhole;
 pub mod prompt;
+
+pub use extractor::VlmExtractor;
