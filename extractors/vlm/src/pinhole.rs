@@ -143,12 +143,18 @@ impl Panorama {
         fov_deg: f64,
         side_px: u32,
     ) -> Result<RgbImage, PanoramaError> {
-        let camera = Pinhole::new(yaw_deg, fov_deg, side_px)?;
+        let table = directions(fov_deg, side_px)?;
+        Ok(self.view_from(&table, yaw_deg, side_px))
+    }
+
+    /// A view from the ray directions of a camera at yaw 0 ([`directions`]): a camera at
+    /// yaw ψ sees the same directions turned by ψ in azimuth.
+    fn view_from(&self, table: &[(f64, f64)], yaw_deg: f64, side_px: u32) -> RgbImage {
         let mut out = RgbImage::new(side_px, side_px);
         for j in 0..side_px {
             for i in 0..side_px {
-                let (az, el) = camera.direction_of(i as f64 + 0.5, j as f64 + 0.5);
-                let (u, v) = self.pixel_of(az, el);
+                let (az, el) = table[(j * side_px + i) as usize];
+                let (u, v) = self.pixel_of(az + yaw_deg, el);
                 let c = self.sample(u, v);
                 out.put_pixel(
                     i,
@@ -161,16 +167,29 @@ impl Panorama {
                 );
             }
         }
-        Ok(out)
+        out
     }
 
     /// The four 90° views at yaw 0°, 90°, 180°, 270° (north, east, south, west).
     pub fn four_views(&self, side_px: u32) -> Result<Vec<RgbImage>, PanoramaError> {
-        VIEW_YAWS_DEG
+        let table = directions(VIEW_FOV_DEG, side_px)?;
+        Ok(VIEW_YAWS_DEG
             .iter()
-            .map(|&y| self.view(y, VIEW_FOV_DEG, side_px))
-            .collect()
+            .map(|&y| self.view_from(&table, y, side_px))
+            .collect())
     }
+}
+
+/// (azimuth, elevation) in degrees of every pixel centre of a camera at yaw 0, row-major.
+fn directions(fov_deg: f64, side_px: u32) -> Result<Vec<(f64, f64)>, PanoramaError> {
+    let camera = Pinhole::new(0.0, fov_deg, side_px)?;
+    let mut t = Vec::with_capacity((side_px as usize).pow(2));
+    for j in 0..side_px {
+        for i in 0..side_px {
+            t.push(camera.direction_of(i as f64 + 0.5, j as f64 + 0.5));
+        }
+    }
+    Ok(t)
 }
 
 /// A horizontal pinhole camera: yaw, field of view and size.
