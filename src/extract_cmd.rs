@@ -19,7 +19,7 @@ pub struct BackendArgs {
     /// README). Flags override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Backend: `openai-compatible` or `gemini`.
+    /// Backend: `openai-compatible`, `gemini`, or a config file (`FILE.json`, as `--config`).
     #[arg(long)]
     pub backend: Option<String>,
     /// Base URL (default: the backend's public API).
@@ -69,7 +69,17 @@ pub struct BackendArgs {
 impl BackendArgs {
     /// The config file merged with the flags.
     pub fn config(&self) -> Result<BackendConfig> {
-        let mut v = match &self.config {
+        // `--backend FILE.json` names a config file, like `--config`.
+        let (backend, config) = match &self.backend {
+            Some(b) if b.ends_with(".json") || std::path::Path::new(b).is_file() => {
+                if self.config.is_some() {
+                    anyhow::bail!("--backend {b} is a config file and --config gives another");
+                }
+                (None, Some(PathBuf::from(b)))
+            }
+            _ => (self.backend.clone(), self.config.clone()),
+        };
+        let mut v = match &config {
             Some(p) => {
                 let text = std::fs::read_to_string(p)
                     .with_context(|| format!("cannot read backend config {}", p.display()))?;
@@ -88,10 +98,10 @@ impl BackendArgs {
             }
         };
         use serde_json::json;
-        if let Some(b) = &self.backend {
+        if let Some(b) = &backend {
             BackendKind::from_name(b).map_err(anyhow::Error::msg)?;
         }
-        set("backend", self.backend.clone().map(|x| json!(x)));
+        set("backend", backend.clone().map(|x| json!(x)));
         set("base_url", self.base_url.clone().map(|x| json!(x)));
         set("model", self.model.clone().map(|x| json!(x)));
         set("api_key_env", self.api_key_env.clone().map(|x| json!(x)));
@@ -129,8 +139,7 @@ impl BackendArgs {
         if v.get("model").is_none() {
             anyhow::bail!("no model: give --model NAME or `model` in --config");
         }
-        let what = self
-            .config
+        let what = config
             .as_ref()
             .map_or("the backend options".to_owned(), |p| {
                 p.display().to_string()

@@ -463,6 +463,28 @@ fn a_missing_key_variable_or_backend_fails_before_any_request() {
         err.contains("unknown backend `claude`") && err.contains("gemini"),
         "{err}"
     );
+    // A config file, given as `--backend FILE.json` or `--config`: strict keys.
+    let cfg = tmp.path().join("b.json");
+    std::fs::write(
+        &cfg,
+        serde_json::json!({"backend": "gemini", "base_url": base, "model": MODEL,
+            "api_key_env": "LOCI_TEST_UNSET_VARIABLE"})
+        .to_string(),
+    )
+    .unwrap();
+    let c = cfg.display().to_string();
+    let err = common::fails(&["extract", "--panoramas", &d, "--backend", &c, "-o", &o]);
+    assert!(err.contains("LOCI_TEST_UNSET_VARIABLE"), "{err}");
+    std::fs::write(
+        &cfg,
+        r#"{"backend": "gemini", "model": "m", "max_in_fligth": 2}"#,
+    )
+    .unwrap();
+    let err = common::fails(&["extract", "--panoramas", &d, "--config", &c, "-o", &o]);
+    assert!(
+        err.contains("unknown field `max_in_fligth`") && err.contains("b.json"),
+        "{err}"
+    );
     assert_eq!(server.state.seen.lock().unwrap().total, 0);
     assert!(!out.exists());
     let _ = PathBuf::new();

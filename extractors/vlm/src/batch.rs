@@ -47,7 +47,7 @@ pub enum BatchError {
     },
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> BatchError + '_ {
+pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> BatchError + '_ {
     move |source| BatchError::Io {
         path: path.to_owned(),
         source,
@@ -219,6 +219,30 @@ pub struct ExtractRecord {
     pub image: PathBuf,
 }
 
+/// Reads a JSONL file that a killed run may have left with a partial last line, cuts that
+/// line off on disk, and returns the whole lines and the number of bytes cut (a missing
+/// file is empty).
+pub fn cut_partial_line(path: &Path) -> Result<(String, u64), BatchError> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((String::new(), 0)),
+        Err(e) => return Err(io(path)(e)),
+    };
+    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    if whole < bytes.len() {
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(io(path))?;
+        f.set_len(whole as u64).map_err(io(path))?;
+        f.sync_all().map_err(io(path))?;
+    }
+    Ok((
+        String::from_utf8_lossy(&bytes[..whole]).into_owned(),
+        (bytes.len() - whole) as u64,
+    ))
+}
+
 /// What an existing output says before a run.
 #[derive(Clone, Debug, Default)]
 pub struct Resume {
@@ -240,22 +264,8 @@ pub fn resume(
     retry_failed: bool,
 ) -> Result<Resume, BatchError> {
     let mut r = Resume::default();
-    let bytes = match std::fs::read(out) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(r),
-        Err(e) => return Err(io(out)(e)),
-    };
-    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    if whole < bytes.len() {
-        r.cut_bytes = (bytes.len() - whole) as u64;
-        let f = std::fs::OpenOptions::new()
-            .write(true)
-            .open(out)
-            .map_err(io(out))?;
-        f.set_len(whole as u64).map_err(io(out))?;
-        f.sync_all().map_err(io(out))?;
-    }
-    let text = String::from_utf8_lossy(&bytes[..whole]);
+    let (text, cut) = cut_partial_line(out)?;
+    r.cut_bytes = cut;
     for (n, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;

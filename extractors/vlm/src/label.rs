@@ -11,7 +11,7 @@
 
 use crate::answer::TeacherAnswer;
 use crate::backend::{Usage, VlmRequest};
-use crate::batch::{BatchError, quantile};
+use crate::batch::{BatchError, cut_partial_line, io, quantile};
 use crate::client::VlmClient;
 use crate::extract::ask;
 use crate::prompt::Prompt;
@@ -121,31 +121,6 @@ pub fn pairs_of(
     out
 }
 
-fn cut_partial_line(path: &Path) -> Result<(String, u64), BatchError> {
-    let io = |source| BatchError::Io {
-        path: path.to_owned(),
-        source,
-    };
-    let bytes = match std::fs::read(path) {
-        Ok(b) => b,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((String::new(), 0)),
-        Err(e) => return Err(io(e)),
-    };
-    let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    if whole < bytes.len() {
-        let f = std::fs::OpenOptions::new()
-            .write(true)
-            .open(path)
-            .map_err(io)?;
-        f.set_len(whole as u64).map_err(io)?;
-        f.sync_all().map_err(io)?;
-    }
-    Ok((
-        String::from_utf8_lossy(&bytes[..whole]).into_owned(),
-        (bytes.len() - whole) as u64,
-    ))
-}
-
 /// The panoramas already labelled by `model` with `prompt_version` (in the log — failed
 /// ones only unless `retry_failed` — or with pairs in the pair file); partial last lines
 /// of both files are cut off first.
@@ -226,10 +201,7 @@ pub async fn run_label(
             .create(true)
             .append(true)
             .open(p)
-            .map_err(|source| BatchError::Io {
-                path: p.to_owned(),
-                source,
-            })
+            .map_err(io(p))
     };
     let (mut pf, mut lf) = (open(pairs)?, open(log)?);
     let mut summary = LabelSummary::default();
@@ -307,28 +279,14 @@ pub async fn run_label(
                 text.push_str(&l.to_string());
                 text.push('\n');
             }
-            pf.write_all(text.as_bytes())
-                .map_err(|source| BatchError::Io {
-                    path: pairs.to_owned(),
-                    source,
-                })?;
-            pf.flush().map_err(|source| BatchError::Io {
-                path: pairs.to_owned(),
-                source,
-            })?;
+            pf.write_all(text.as_bytes()).map_err(io(pairs))?;
+            pf.flush().map_err(io(pairs))?;
             rec.status = "done".into();
             latencies.push(latency_s);
         }
         let line = serde_json::to_string(&rec).unwrap_or_default() + "\n";
-        lf.write_all(line.as_bytes())
-            .map_err(|source| BatchError::Io {
-                path: log.to_owned(),
-                source,
-            })?;
-        lf.flush().map_err(|source| BatchError::Io {
-            path: log.to_owned(),
-            source,
-        })?;
+        lf.write_all(line.as_bytes()).map_err(io(log))?;
+        lf.flush().map_err(io(log))?;
         if rec.status == "done" {
             summary.done += 1;
         } else {
