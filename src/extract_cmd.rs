@@ -176,7 +176,6 @@ struct Bar {
     bar: indicatif::ProgressBar,
     done: AtomicUsize,
     failed: AtomicUsize,
-    tokens: AtomicU64,
     cfg: BackendConfig,
     input_tokens: AtomicU64,
     output_tokens: AtomicU64,
@@ -194,21 +193,20 @@ impl Progress for Bar {
                 r.error.as_deref().unwrap_or("unknown error")
             ));
         }
-        self.input_tokens
-            .fetch_add(r.usage.input_tokens, Ordering::Relaxed);
-        self.output_tokens
-            .fetch_add(r.usage.output_tokens, Ordering::Relaxed);
-        let t = self.tokens.fetch_add(
-            r.usage.input_tokens + r.usage.output_tokens,
-            Ordering::Relaxed,
-        ) + r.usage.input_tokens
-            + r.usage.output_tokens;
+        let usage = loci_extractor_vlm::backend::Usage {
+            input_tokens: self
+                .input_tokens
+                .fetch_add(r.usage.input_tokens, Ordering::Relaxed)
+                + r.usage.input_tokens,
+            output_tokens: self
+                .output_tokens
+                .fetch_add(r.usage.output_tokens, Ordering::Relaxed)
+                + r.usage.output_tokens,
+        };
+        let t = usage.input_tokens + usage.output_tokens;
         let cost = self
             .cfg
-            .cost(loci_extractor_vlm::backend::Usage {
-                input_tokens: self.input_tokens.load(Ordering::Relaxed),
-                output_tokens: self.output_tokens.load(Ordering::Relaxed),
-            })
+            .cost(usage)
             .map_or(String::new(), |c| format!(" · ${c:.2}"));
         self.bar.set_message(format!(
             "done {} · failed {} · in flight {in_flight} · {t} tokens{cost}",
@@ -268,7 +266,6 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         bar: bar.clone(),
         done: AtomicUsize::new(0),
         failed: AtomicUsize::new(0),
-        tokens: AtomicU64::new(0),
         cfg: cfg.clone(),
         input_tokens: AtomicU64::new(0),
         output_tokens: AtomicU64::new(0),
