@@ -2,20 +2,19 @@
 //! observations → four methods (learned, tag-similarity and coarse matchers, odometry) → the
 //! paper-style table, `summary.json`, per-path CSVs and a comparison plot.
 
-use crate::components::{
-    AggregationKind, ExtractorArgs, MatcherKind, MsmArgs, ObservationArgs, ObservationSource,
-};
+use crate::builtins::names;
+use crate::flags::RerunArgs;
 use crate::map_cmd::BuildArgs;
 use crate::paths_cmd::PathsArgs;
-use crate::run_cmd::{PriorKind, RunArgs, RunOutput, fmt_ci};
-use crate::setup::GridArgs;
+use crate::registry::{Registry, Shared};
+use crate::run_cmd::{RunOutput, fmt_ci};
+use crate::setup::{cells_of, patches_of};
 use anyhow::Result;
 use clap::Args;
-use loci_core::grid::{DEFAULT_CELL_SIZE_M, DEFAULT_PATCH_SIDE_M};
+use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_eval::metrics::{MeanCi, write_json};
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
-use loci_eval::plot::convergence_figure;
-use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmIndex};
+use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_extractor_sim::SimOptions;
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
 use serde::Serialize;
@@ -29,7 +28,12 @@ pub struct DemoArgs {
     #[arg(long, default_value = "data/helsinki.osm.pbf")]
     pub map: PathBuf,
     /// Output directory.
-    #[arg(long, default_value = "out/demo")]
+    #[arg(
+        short = 'o',
+        long = "output",
+        visible_alias = "out",
+        default_value = "out/demo"
+    )]
     pub out: PathBuf,
     /// Number of random-walk paths.
     #[arg(long, default_value_t = 50)]
@@ -44,7 +48,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
     pub annotations_per_panorama: f64,
     #[command(flatten)]
-    pub rerun: crate::rerun_log::RerunArgs,
+    pub rerun: RerunArgs,
 }
 
 #[derive(Serialize)]
@@ -69,11 +73,9 @@ struct DemoConfig {
     step_m: f64,
     seed: u64,
     sigma_n_m_per_sqrt_m: f64,
-    threshold: f32,
-    sigma_l: f64,
     annotations_per_panorama: f64,
-    extractor: &'static str,
-    prior: &'static str,
+    /// The resolved configuration of every method (each also in its own summary.json).
+    experiments: BTreeMap<&'static str, ExperimentConfig>,
 }
 
 #[derive(Serialize)]
@@ -84,33 +86,56 @@ struct DemoSummary {
     config: DemoConfig,
 }
 
-/// The methods: name, description, observation source and matcher.
-const METHODS: [(&str, &str, ObservationSource, MatcherKind); 4] = [
+/// The methods: name, description, and the MSM expert's matcher (`None`: odometry only).
+const METHODS: [(&str, &str, Option<&str>); 4] = [
     (
         "loci",
         "MSM expert with the learned correspondence classifier (shipped Helsinki model)",
-        ObservationSource::Msm,
-        MatcherKind::Learned,
+        Some(names::LEARNED),
     ),
     (
         "loci-baseline",
         "MSM expert with instance-level semantics (tag-similarity matcher)",
-        ObservationSource::Msm,
-        MatcherKind::TagSimilarity,
+        Some(names::TAG_SIMILARITY),
     ),
     (
         "coarse",
         "MSM expert restricted to coarse classes (category keys only)",
-        ObservationSource::Msm,
-        MatcherKind::Coarse,
+        Some(names::COARSE),
     ),
-    (
-        "odometry",
-        "no observations",
-        ObservationSource::None,
-        MatcherKind::TagSimilarity,
-    ),
+    ("odometry", "no observations", None),
 ];
+
+/// The demo's configuration of one method: the defaults of every component, the simulated
+/// VLM with the demo's seed and annotation rate, and the method's matcher.
+fn method_config(
+    args: &DemoArgs,
+    name: &str,
+    matcher: Option<&str>,
+    map_path: &std::path::Path,
+    paths_path: &std::path::Path,
+    registry: &Registry,
+) -> Result<ExperimentConfig> {
+    let mut c = ExperimentConfig::new(
+        map_path.to_owned(),
+        paths_path.to_owned(),
+        args.out.join(name),
+    );
+    c.name = Some(name.to_owned());
+    if let Some(m) = matcher {
+        c.extractor = Some(
+            ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR)
+                .with("seed", args.seed)
+                .with("mean_annotations", args.annotations_per_panorama),
+        );
+        c.experts.push(ExpertConfig::new(
+            ComponentConfig::new(names::MSM).with("matcher", serde_json::json!({ "type": m })),
+        ));
+    }
+    c.logging = args.rerun.to_config();
+    registry.resolve_config(&mut c)?;
+    Ok(c)
+}
 
 pub fn run(args: DemoArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)?;
@@ -134,67 +159,39 @@ pub fn run(args: DemoArgs) -> Result<()> {
         sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
         seed: args.seed,
     })?;
-    let grid = GridArgs {
-        patch_side_m: DEFAULT_PATCH_SIDE_M,
-        patch_stride_m: None,
-        patch_centres: None,
-        cell_size_m: DEFAULT_CELL_SIZE_M,
-    };
-    let patches = grid.patches(&map)?;
-    let index = Arc::new(MsmIndex::from_map(&map, &patches));
-    let rec = crate::rerun_log::Recording::open(&args.rerun)?;
+    let registry = Registry::new(&[])?;
+    let configs = METHODS
+        .iter()
+        .map(|(name, _, matcher)| {
+            Ok((
+                *name,
+                method_config(&args, name, *matcher, &map_path, &paths_path, &registry)?,
+            ))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let grid = &configs[0].1.grid;
+    let patches = patches_of(grid, &map)?;
+    // One MSM index for the three MSM methods.
+    let shared = Shared::default();
+    let rec = crate::rerun_log::Recording::open(&args.rerun.to_config())?;
     if let Some(r) = &rec {
         r.log_map(&map)?;
     }
     let mut outputs: Vec<(&str, &str, RunOutput)> = Vec::new();
-    for (name, description, source, matcher) in METHODS {
-        let run_args = RunArgs {
-            map: map_path.clone(),
-            paths: paths_path.clone(),
-            output: args.out.join(name),
-            observations: ObservationArgs {
-                observations: source,
-                oracle_sigma_m: 50.0,
-                msm: MsmArgs {
-                    matcher,
-                    threshold: DEFAULT_THRESHOLD,
-                    sigma_l: DEFAULT_SIGMA_L,
-                    aggregation: AggregationKind::Sum,
-                    model: None,
-                    embeddings: None,
-                    matcher_plugin: None,
-                    matcher_plugin_options: "{}".into(),
-                },
-                extractor: ExtractorArgs::simulated(&SimOptions {
-                    mean_annotations_per_panorama: args.annotations_per_panorama,
-                    seed: args.seed,
-                    ..SimOptions::default()
-                }),
-                plugins: Vec::new(),
-                expert_plugin: Vec::new(),
-                expert_plugin_options: Vec::new(),
-                weights: Vec::new(),
-                rule: None,
-            },
-            prior: PriorKind::Uniform,
-            prior_sigma_m: 50.0,
-            sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
-            curve_step_m: 10.0,
-            grid: grid.clone(),
-            rerun: args.rerun.clone(),
-        };
+    for ((name, description, _), (_, config)) in METHODS.iter().zip(&configs) {
         let out = crate::run_cmd::execute(
-            &run_args,
+            config,
+            &registry,
             &map,
             &set,
-            Some(index.clone()),
-            rec.as_ref().map(|r| (r, name)),
+            &shared,
+            rec.as_ref().map(|r| (r, *name)),
         )?;
         outputs.push((name, description, out));
     }
 
     let counts = map.counts();
-    let cells = grid.cells(&map)?;
+    let cells = cells_of(grid, &map)?;
     let distance_m = outputs
         .iter()
         .map(|o| &o.2.summary.mass_within.distance_m)
@@ -242,18 +239,18 @@ pub fn run(args: DemoArgs) -> Result<()> {
             step_m: DEFAULT_STEP_M,
             seed: args.seed,
             sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
-            threshold: DEFAULT_THRESHOLD,
-            sigma_l: DEFAULT_SIGMA_L,
             annotations_per_panorama: args.annotations_per_panorama,
-            extractor: "simulated (paper human-evaluation rates)",
-            prior: "uniform",
+            experiments: configs.iter().cloned().collect(),
         },
     };
     write_json(&args.out.join("summary.json"), &summary)?;
-    // The paper's convergence figure, drawn from the summary just written.
-    let summary_value = serde_json::to_value(&summary)?;
-    let (panels, title) =
-        crate::plot_cmd::panels_of(&summary_value, &args.out.join("summary.json"))?;
+    // The paper's convergence figure, one line per method.
+    let runs: Vec<(&str, &loci_eval::metrics::MassCurves)> = outputs
+        .iter()
+        .map(|(name, _, o)| (*name, &o.summary.mass_within))
+        .collect();
+    let panels = mass_panels(&runs);
+    let title = format!("{}: convergence", map.source());
     for file in ["convergence.png", "convergence.svg"] {
         convergence_figure(&args.out.join(file), &title, &panels)?;
     }

@@ -217,12 +217,10 @@ impl Progress for Bar {
     }
 }
 
-/// Writes `value` as pretty JSON to `path` through a temporary file.
+/// Writes `value` as pretty JSON to `path` atomically (temporary file, fsync, rename).
 pub fn write_json_atomically(path: &Path, value: &impl serde::Serialize) -> Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(value)? + "\n")
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    loci_core::io::write_json_atomically(path, value)
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 

@@ -1,12 +1,13 @@
 //! `loci fit-sigma`: σ of eq. 5 by half-normal maximum likelihood on labelled observations.
 
-use crate::components::{ExtractorArgs, ExtractorKind, MsmArgs};
-use crate::setup::{GridArgs, load_map};
+use crate::flags::{ExtractorArgs, GridArgs, MsmArgs};
+use crate::registry::{BuildContext, Registry, Shared};
+use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_core::{Annotation, AnnotationSet, LatLon, Observation, Panorama, PointM};
 use loci_eval::RoadGraph;
-use loci_expert_msm::{MsmExpert, sigma::fit_sigma};
+use loci_expert_msm::sigma::fit_sigma;
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -29,12 +30,29 @@ pub struct FitSigmaArgs {
     pub json: bool,
     #[command(flatten)]
     pub msm: MsmArgs,
-    /// Labelled observations: `--extractor replay --annotations FILE` uses the records'
-    /// `lat_deg`/`lon_deg` as the truth; `--extractor simulated` simulates at road positions.
+    /// Labelled observations: with `--annotations FILE` the records' annotations at their
+    /// `lat_deg`/`lon_deg` (the truth); otherwise the `--extractor` (one that reads true
+    /// positions, i.e. the simulator) at random road positions.
     #[command(flatten)]
     pub extractor: ExtractorArgs,
     #[command(flatten)]
     pub grid: GridArgs,
+}
+
+impl FitSigmaArgs {
+    /// The MSM expert's options from the flags, resolved.
+    fn msm_options(&self, registry: &Registry) -> Result<crate::builtins::MsmExpertOptions> {
+        let c = loci_config::ComponentConfig::new(crate::builtins::names::MSM)
+            .with(
+                "matcher",
+                serde_json::to_value(self.msm.matcher_component(registry)?)?,
+            )
+            .with("threshold", self.msm.threshold)
+            .with("sigma_l", self.msm.sigma_l)
+            .with("aggregation", self.msm.aggregation.clone());
+        let c = registry.resolve(loci_plugin::abi::Kind::Expert, &c, "--observations msm")?;
+        crate::registry::typed(&c.options, "--observations msm")
+    }
 }
 
 #[derive(Serialize)]
@@ -50,28 +68,15 @@ struct FitOutput {
 pub fn run(args: FitSigmaArgs) -> Result<()> {
     let map = Arc::new(load_map(&args.map)?);
     let patches = args.grid.patches(&map)?;
-    let expert = MsmExpert::new(
-        &map,
-        &patches,
-        args.msm.matcher(
-            &crate::registry::Registry::built_in(),
-            &loci_plugin::PluginContext {
-                map_path: Some(args.map.clone()),
-                patch_side_m: Some(patches.side_m()),
-                patch_centres_m: patches.centres().iter().map(|c| [c.x, c.y]).collect(),
-                ..Default::default()
-            },
-            None,
-            None,
-        )?,
-        args.msm.options(),
-    )?;
+    let grid = args.grid.cells(&map)?;
+    let registry = Registry::new(&[])?;
+    let shared = Shared::default();
+    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
+    let msm = args.msm_options(&registry)?;
+    let expert = crate::builtins::msm_expert(&msm, &ctx)?;
     // (panorama, position in the map frame, annotations)
-    let labelled: Vec<(String, PointM, Vec<Annotation>)> = match args.extractor.extractor {
-        ExtractorKind::Replay => {
-            let Some(file) = &args.extractor.annotations else {
-                bail!("--extractor replay needs --annotations FILE");
-            };
+    let labelled: Vec<(String, PointM, Vec<Annotation>)> = match &args.extractor.annotations {
+        Some(file) => {
             let set = AnnotationSet::read(file)?;
             set.all
                 .iter()
@@ -86,12 +91,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                 })
                 .collect()
         }
-        ExtractorKind::Plugin | ExtractorKind::Vlm => {
-            bail!(
-                "fit-sigma needs positions: use --extractor replay (with lat/lon, e.g. from loci extract) or simulated"
-            )
-        }
-        ExtractorKind::Simulated => {
+        None => {
             let graph = RoadGraph::from_map(&map, &map.extent_m());
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
             let points = graph.sample_points(args.simulate, &mut rng);
@@ -101,12 +101,20 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                     args.map.display()
                 );
             }
-            let extractor = args.extractor.build(
-                &crate::registry::Registry::built_in(),
-                &map,
-                patches.side_m(),
-                &Default::default(),
+            let flags = crate::flags::ComponentFlags {
+                msm: args.msm.clone(),
+                extractor: args.extractor.clone(),
+                filter: crate::flags::default_filter_args(),
+                oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
+            };
+            let mut x = registry.options_from_flags(
+                loci_plugin::abi::Kind::Extractor,
+                &args.extractor.extractor,
+                &flags,
+                &serde_json::Map::new(),
             )?;
+            x = registry.resolve(loci_plugin::abi::Kind::Extractor, &x, "--extractor")?;
+            let extractor = registry.build_extractor(&x, &ctx)?;
             points
                 .par_iter()
                 .enumerate()

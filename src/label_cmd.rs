@@ -3,7 +3,8 @@
 //! patches — writing correspondence pairs for `loci matcher train`.
 
 use crate::extract_cmd::{BackendArgs, write_json_atomically};
-use crate::setup::{GridArgs, load_map};
+use crate::flags::GridArgs;
+use crate::setup::load_map;
 use anyhow::{Context, Result};
 use clap::Args;
 use loci_core::{AnnotationSet, LatLon, TagBundle};

@@ -1,18 +1,23 @@
-//! `loci`: the LOCI-rs command-line tool.
+//! `loci`: the LOCI-rs command-line tool, the composition root of the workspace.
 //!
-//! Subcommands: `map build`, `map stats`, `paths`, `run`, `demo`, `fit-sigma`, `bench filter`,
-//! `bench patches`. Every
-//! command writes its outputs atomically and exits non-zero with a message naming the file
-//! and the element or row at fault.
+//! Commands: `map build|stats`, `paths`, `run` (flags, or an experiment file: `loci run
+//! FILE.lua|FILE.json [--dry-run] [--print-config [lua]]`), `print-config`, `demo`,
+//! `simulate`, `fit-sigma`, `extract`, `label`, `matcher pairs|train|eval`, `bench
+//! filter|patches|matcher|views`, `plot`, `plugin info|list`. Every front end of a run
+//! (flags, Lua, JSON, the demo) produces one [`loci_config::ExperimentConfig`], resolved
+//! against the component registry (`registry`, with every built-in registered in
+//! `builtins`); `run_cmd` consumes it. Every command writes its outputs atomically and exits
+//! with code 1 and a message naming the file and the element or row at fault.
 
 mod bench;
-mod components;
+mod builtins;
 mod demo;
 mod encoders;
-mod experiment;
 mod extract_cmd;
 mod fit_sigma;
+mod flags;
 mod label_cmd;
+mod lua;
 mod map_cmd;
 mod matcher_cmd;
 mod paths_cmd;
@@ -45,9 +50,9 @@ enum Command {
     Matcher(matcher_cmd::MatcherCommand),
     /// Make evaluation paths (random walks on the road graph, or trajectory windows).
     Paths(paths_cmd::PathsArgs),
-    /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua
-    /// [--dry-run]` runs a Lua experiment file instead; see scripts/README.md).
-    Run(Box<run_cmd::RunArgs>),
+    /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua|.json
+    /// [--dry-run]` runs an experiment file instead; see scripts/README.md).
+    Run(Box<flags::RunFlags>),
     /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
     /// `loci`, `loci-baseline`, `coarse` and `odometry` side by side.
     Demo(demo::DemoArgs),
@@ -65,10 +70,14 @@ enum Command {
     Bench(bench::BenchCommand),
     /// The convergence figure (mass within 50/100 m vs distance) of a demo or run summary.
     Plot(plot_cmd::PlotArgs),
-    /// Print the resolved configuration of a Lua experiment file as JSON.
+    /// Print the resolved configuration of an experiment file (Lua script or JSON) as JSON,
+    /// or with `--lua` as a Lua script.
     PrintConfig {
-        /// The experiment script.
+        /// The experiment: a Lua script or a JSON configuration.
         experiment: std::path::PathBuf,
+        /// Print a Lua script that returns the configuration instead of JSON.
+        #[arg(long)]
+        lua: bool,
     },
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
@@ -76,16 +85,11 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    // `loci run EXPERIMENT.lua [--dry-run]`: a Lua experiment instead of flags.
+    // `loci run EXPERIMENT.lua|.json [--dry-run]`: an experiment file instead of flags.
     let argv: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    if argv.len() >= 3
-        && argv[1] == "run"
-        && std::path::Path::new(&argv[2])
-            .extension()
-            .is_some_and(|e| e == "lua")
-    {
-        let a = experiment::LuaRunArgs::parse_from(argv[1..].iter());
-        return finish(experiment::run(a));
+    if argv.len() >= 3 && argv[1] == "run" && lua::is_experiment_file(&argv[2]) {
+        let a = lua::LuaRunArgs::parse_from(argv[1..].iter());
+        return finish(lua::run(a));
     }
     let cli = Cli::parse();
     let result = match cli.command {
@@ -101,7 +105,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
-        Command::PrintConfig { experiment } => experiment::print_config(&experiment),
+        Command::PrintConfig { experiment, lua } => lua::print_config(&experiment, lua),
     };
     finish(result)
 }

@@ -1,6 +1,7 @@
 //! `loci map build` and `loci map stats`.
 
-use crate::setup::{GridArgs, load_map};
+use crate::flags::GridArgs;
+use crate::setup::load_map;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use loci_core::{GeoBox, PatchLandmarks};
@@ -26,7 +27,7 @@ pub struct BuildArgs {
     /// Overhead-imagery extent W,S,E,N in degrees [default: the file's bounding box].
     #[arg(long, allow_hyphen_values = true)]
     pub bbox: Option<String>,
-    /// Landmarks are kept in the extent grown by this fraction per side (loci-facts.md: 0.1).
+    /// Landmarks are kept in the extent grown by this fraction per side (docs/method.md: 0.1).
     #[arg(long, default_value_t = 0.1)]
     pub margin_fraction: f64,
 }

@@ -3,8 +3,8 @@
 use crate::setup::load_map;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
+use loci_extractor_sim::pairs::{GenOptions, generate_pairs, split_west_east};
 use loci_matcher_learned::encoder::{CachedEncoder, FileEncoder, HashedNgramEncoder, ValueEncoder};
-use loci_matcher_learned::generate::{GenOptions, generate_pairs, split_west_east};
 use loci_matcher_learned::metrics::{prf_at, roc_auc};
 use loci_matcher_learned::model::{Dims, ValueTable};
 use loci_matcher_learned::pairs::{BadLines, PairRecord, read_pairs, write_pairs};

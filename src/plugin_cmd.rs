@@ -1,6 +1,6 @@
 //! `loci plugin info LIB`: what a plugin library is, checked the way a run would load it.
 
-use crate::registry::{Factory, Registry};
+use crate::registry::{Origin, Registry};
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use loci_plugin::PluginLibrary;
@@ -55,31 +55,13 @@ pub fn run(c: PluginCommand) -> Result<()> {
         PluginCommand::List(a) => {
             let r = Registry::new(&a.plugins)?;
             if a.json {
-                let v: Vec<serde_json::Value> = r
-                    .entries()
-                    .iter()
-                    .map(|e| {
-                        serde_json::json!({
-                            "kind": e.kind.name(),
-                            "name": e.name,
-                            "origin": match &e.factory {
-                                Factory::BuiltIn => "built-in".to_owned(),
-                                Factory::Plugin(_) => "plugin".to_owned(),
-                            },
-                            "library": match &e.factory {
-                                Factory::BuiltIn => None,
-                                Factory::Plugin(l) => Some(l.path().display().to_string()),
-                            },
-                            "summary": e.summary,
-                        })
-                    })
-                    .collect();
+                let v: Vec<serde_json::Value> = r.entries().iter().map(|e| e.to_json()).collect();
                 println!("{}", serde_json::to_string(&v)?);
             } else {
                 for e in r.entries() {
-                    let (origin, library) = match &e.factory {
-                        Factory::BuiltIn => ("built in".to_owned(), String::new()),
-                        Factory::Plugin(l) => (
+                    let (origin, library) = match &e.origin {
+                        Origin::BuiltIn => ("built in".to_owned(), String::new()),
+                        Origin::Plugin(l) => (
                             format!("plugin {}", l.meta().version),
                             format!("  [{}]", l.path().display()),
                         ),
@@ -91,6 +73,14 @@ pub fn run(c: PluginCommand) -> Result<()> {
                         origin,
                         e.summary
                     );
+                    for (k, doc) in &e.docs {
+                        let default = e
+                            .defaults
+                            .as_ref()
+                            .and_then(|d| d.get(k))
+                            .map_or(String::new(), |v| format!(" = {v}"));
+                        println!("{:<10}   {k}{default} — {doc}", "");
+                    }
                 }
             }
             Ok(())

@@ -1,31 +1,174 @@
-//! One name → factory registry for every component a run can use: the built-ins and the
-//! plugins.
+//! The component registry: every extractor, matcher, expert and filter a run can use, by
+//! name — the built-ins and the plugins — with its options schema and its constructor.
 //!
-//! Built-in components are registered by name with the code that builds them
-//! ([`Factory::BuiltIn`]); plugin libraries are registered under the name they report
-//! (`loci plugin info`), from `--plugin LIB` (or `plugins = { … }` in a Lua experiment) and
-//! from every library in the directories of `LOCI_PLUGIN_PATH` (colon-separated). Wherever a
-//! component is chosen by name — `--expert-plugin NAME`, `--extractor-plugin NAME`,
-//! `--matcher-plugin NAME`, `type = "NAME"` in Lua — the name is looked up here, and an
-//! unknown name lists every known component of that kind with where it comes from.
+//! Each entry owns: a kind and a name (unique per kind), a one-line summary, its options
+//! (a serde type for built-ins, the JSON schema a plugin reports for plugins) with their
+//! defaults and one documentation line each, how command-line flags map onto those options,
+//! and the code that builds it. Everything else asks the registry: the flags and Lua front
+//! ends resolve a [`ComponentConfig`] here (unknown name → the known ones are listed;
+//! unknown option → its key path), `loci plugin list` prints the entries, and a run builds
+//! its components here. Adding a component is one registration
+//! ([`Registry::register`]); no component name is spelled anywhere else.
 //!
-//! Rules: names are unique per kind; built-in names are reserved (a plugin on the search path
-//! that reuses one is skipped with a warning and stays reachable by its path, which is how
-//! the MSM expert's own plugin build is tested against the built-in); a library given
-//! explicitly that clashes is an error naming both sources.
+//! Plugin libraries are registered under the name they report (`loci plugin info`), from
+//! `--plugin LIB` (or `plugins = { … }` in an experiment) and from every library in the
+//! directories of `LOCI_PLUGIN_PATH` (colon-separated). Rules: names are unique per kind;
+//! built-in names are reserved (a plugin on the search path that reuses one is skipped with a
+//! warning and stays reachable by its path through the `plugin` component, which is how the
+//! MSM expert's own plugin build is tested against the built-in); a library given explicitly
+//! that clashes is an error naming both sources.
 
-use anyhow::{Result, bail};
-use loci_plugin::PluginLibrary;
+use anyhow::{Context, Result, anyhow, bail};
+use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
+use loci_core::{
+    CellGrid, Expert, Extractor, Filter, FilterError, LandmarkMap, Matcher, PatchGrid, TagBundle,
+};
+use loci_eval::EvalPath;
 use loci_plugin::abi::Kind;
+use loci_plugin::{PluginContext, PluginLibrary};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde_json::{Map, Value};
+use std::any::{Any, TypeId};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
-/// How a registered component is made.
-pub enum Factory {
-    /// Built into this binary; its options are the typed options of `run` / Lua.
+/// Makes one filter per path (its prior may depend on the path).
+pub type FilterMaker = Arc<dyn Fn(&EvalPath) -> Result<Box<dyn Filter>, FilterError> + Send + Sync>;
+
+/// What a constructor returns, by kind.
+pub enum Built {
+    /// An expert.
+    Expert(Arc<dyn Expert>),
+    /// An extractor.
+    Extractor(Arc<dyn Extractor>),
+    /// A matcher.
+    Matcher(Arc<dyn Matcher>),
+    /// A filter factory.
+    Filter(FilterMaker),
+}
+
+/// Values built once per map and shared by the components of one or several runs (e.g. the
+/// MSM expert's landmark index), keyed by type.
+#[derive(Default)]
+pub struct Shared {
+    values: Mutex<HashMap<TypeId, Arc<dyn Any + Send + Sync>>>,
+}
+
+impl Shared {
+    /// The shared `T`, made by `make` the first time (`make` must not use this `Shared`).
+    pub fn get_or_insert<T: Any + Send + Sync>(&self, make: impl FnOnce() -> T) -> Arc<T> {
+        // A poisoned lock means another constructor panicked; the map itself is intact.
+        let mut m = self
+            .values
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(v) = m.get(&TypeId::of::<T>())
+            && let Ok(t) = v.clone().downcast::<T>()
+        {
+            return t;
+        }
+        let t = Arc::new(make());
+        m.insert(TypeId::of::<T>(), t.clone());
+        t
+    }
+}
+
+/// Everything a constructor may use.
+pub struct BuildContext<'a> {
+    /// The registry (to build nested components, e.g. the MSM expert's matcher).
+    pub registry: &'a Registry,
+    /// The map.
+    pub map: &'a Arc<LandmarkMap>,
+    /// Its file, when it came from one (caches live beside it; plugins receive it).
+    pub map_file: Option<&'a Path>,
+    /// The patch grid every expert scores.
+    pub patches: &'a PatchGrid,
+    /// The filter's cell grid.
+    pub grid: &'a CellGrid,
+    /// The map's unique tag bundles, one allocation shared by every matcher and expert (a
+    /// learned matcher prepares its map side for exactly this slice).
+    pub bundles: Arc<Vec<TagBundle>>,
+    /// What every plugin receives.
+    pub plugin_context: PluginContext,
+    /// Values shared between components and runs.
+    pub shared: &'a Shared,
+}
+
+impl<'a> BuildContext<'a> {
+    /// The context for `map` with these grids.
+    pub fn new(
+        registry: &'a Registry,
+        map: &'a Arc<LandmarkMap>,
+        map_file: Option<&'a Path>,
+        patches: &'a PatchGrid,
+        grid: &'a CellGrid,
+        shared: &'a Shared,
+    ) -> BuildContext<'a> {
+        let bundles = shared.get_or_insert(|| BundlesOf(Arc::new(map.bundles().to_vec())));
+        BuildContext {
+            registry,
+            map,
+            map_file,
+            patches,
+            grid,
+            bundles: bundles.0.clone(),
+            plugin_context: PluginContext {
+                map_path: map_file.map(Path::to_path_buf),
+                patch_side_m: Some(patches.side_m()),
+                patch_centres_m: patches.centres().iter().map(|c| [c.x, c.y]).collect(),
+                cell_origin_m: Some([grid.origin_m.x, grid.origin_m.y]),
+                cell_size_m: Some(grid.cell_size_m),
+                cell_cols_rows: Some([grid.cols, grid.rows]),
+            },
+            shared,
+        }
+    }
+}
+
+struct BundlesOf(Arc<Vec<TagBundle>>);
+
+/// The typed options of a built-in component.
+pub trait ComponentOptions: Serialize + DeserializeOwned + Default + 'static {
+    /// One line per option, in declaration order: its name and what it means, with its
+    /// unit and where its default comes from. (A unit test checks the names against the
+    /// fields.)
+    const DOCS: &'static [(&'static str, &'static str)];
+    /// Checks that need several options together, and resolves nested components; `at` is
+    /// the key path of these options for messages.
+    fn resolve(&mut self, registry: &Registry, at: &str) -> Result<()> {
+        let _ = (registry, at);
+        Ok(())
+    }
+}
+
+/// The parsed command-line values a component's options may come from.
+pub type FlagsFn =
+    dyn Fn(&crate::flags::ComponentFlags, &Registry) -> Result<Map<String, Value>> + Send + Sync;
+type ResolveFn =
+    dyn Fn(Map<String, Value>, &Registry, &str) -> Result<Map<String, Value>> + Send + Sync;
+type BuildFn = dyn Fn(&Map<String, Value>, &BuildContext<'_>) -> Result<Built> + Send + Sync;
+
+/// Where an entry comes from.
+pub enum Origin {
+    /// Built into this binary.
     BuiltIn,
-    /// A plugin library; its options are a JSON object it parses itself.
+    /// A plugin library.
     Plugin(Arc<PluginLibrary>),
+}
+
+/// What [`Registry::register`] needs besides the options type and the constructor.
+pub struct Spec {
+    /// Its kind.
+    pub kind: Kind,
+    /// The name it is chosen by.
+    pub name: &'static str,
+    /// One line.
+    pub summary: &'static str,
+    /// Experts only: whether it reads the panorama's annotations (an extractor runs only
+    /// when some expert does).
+    pub needs_annotations: bool,
 }
 
 /// One registered component.
@@ -36,17 +179,54 @@ pub struct Entry {
     pub name: String,
     /// One line.
     pub summary: String,
-    /// How it is made.
-    pub factory: Factory,
+    /// Where it comes from.
+    pub origin: Origin,
+    /// Experts: whether it reads annotations.
+    pub needs_annotations: bool,
+    /// Its options at their defaults (`None` for a plugin that declares no schema).
+    pub defaults: Option<Map<String, Value>>,
+    /// One documentation line per option.
+    pub docs: Vec<(String, String)>,
+    from_flags: Option<Box<FlagsFn>>,
+    resolve: Box<ResolveFn>,
+    build: Box<BuildFn>,
 }
 
 impl Entry {
     /// `built in` or `plugin 0.1.0, target/release/libx.so`.
     pub fn origin(&self) -> String {
-        match &self.factory {
-            Factory::BuiltIn => "built in".into(),
-            Factory::Plugin(l) => format!("plugin {}, {}", l.meta().version, l.path().display()),
+        match &self.origin {
+            Origin::BuiltIn => "built in".into(),
+            Origin::Plugin(l) => format!("plugin {}, {}", l.meta().version, l.path().display()),
         }
+    }
+
+    /// The entry as `loci plugin list --json` prints it.
+    pub fn to_json(&self) -> Value {
+        let (origin, library, version) = match &self.origin {
+            Origin::BuiltIn => ("built-in", None, None),
+            Origin::Plugin(l) => (
+                "plugin",
+                Some(l.path().display().to_string()),
+                Some(l.meta().version.clone()),
+            ),
+        };
+        let mut v = serde_json::json!({
+            "kind": self.kind.name(),
+            "name": self.name,
+            "origin": origin,
+            "library": library,
+            "version": version,
+            "summary": self.summary,
+            "options": self.defaults,
+            "option_docs": self.docs.iter().map(|(k, d)| serde_json::json!({"name": k, "doc": d})).collect::<Vec<_>>(),
+        });
+        if self.kind == Kind::Expert
+            && let Some(o) = v.as_object_mut()
+        {
+            o.insert("needs_annotations".into(), self.needs_annotations.into());
+        }
+        v
     }
 }
 
@@ -54,55 +234,6 @@ impl Entry {
 pub struct Registry {
     entries: Vec<Entry>,
 }
-
-/// The built-in components: (kind, name, summary).
-const BUILT_IN: &[(Kind, &str, &str)] = &[
-    (
-        Kind::Expert,
-        "msm",
-        "MSM expert: extractor → matcher → Hungarian patch scores → Gaussian likelihood (eq. 5)",
-    ),
-    (
-        Kind::Expert,
-        "oracle",
-        "simulated position fix around the truth (a bound, not a method)",
-    ),
-    (
-        Kind::Extractor,
-        "simulated",
-        "the VLM simulator (paper human-evaluation rates; needs true positions)",
-    ),
-    (
-        Kind::Extractor,
-        "replay",
-        "stored annotations from an annotation JSONL file, by panorama id",
-    ),
-    (
-        Kind::Extractor,
-        "vlm",
-        "a VLM over an OpenAI-compatible or Gemini HTTP API, asked live (loci extract + replay for evaluations)",
-    ),
-    (
-        Kind::Matcher,
-        "learned",
-        "the learned correspondence classifier (default: the shipped Helsinki model)",
-    ),
-    (
-        Kind::Matcher,
-        "tag-similarity",
-        "names, categories and house numbers (instance-level semantics)",
-    ),
-    (
-        Kind::Matcher,
-        "coarse",
-        "category keys only (what a rasterized OSM map keeps)",
-    ),
-    (
-        Kind::Filter,
-        "histogram",
-        "histogram Bayes filter over the cell grid",
-    ),
-];
 
 /// The environment variable naming plugin directories.
 pub const PLUGIN_PATH_VAR: &str = "LOCI_PLUGIN_PATH";
@@ -121,20 +252,45 @@ pub fn is_path(spec: &Path) -> bool {
         || spec.is_file()
 }
 
+/// `at.path` from a serde path (`.` is the root).
+fn join_at(at: &str, path: &str) -> String {
+    if path == "." || path.is_empty() {
+        at.to_owned()
+    } else if path.starts_with('[') {
+        format!("{at}{path}")
+    } else {
+        format!("{at}.{path}")
+    }
+}
+
+/// Deserialises `options` into `O` strictly, with the key path in the error.
+pub fn typed<O: DeserializeOwned>(options: &Map<String, Value>, at: &str) -> Result<O> {
+    serde_path_to_error::deserialize(Value::Object(options.clone())).map_err(|e| {
+        let path = e.path().to_string();
+        anyhow!("at `{}`: {}", join_at(at, &path), e.inner())
+    })
+}
+
+fn to_map<T: Serialize>(t: &T) -> Result<Map<String, Value>> {
+    match serde_json::to_value(t)? {
+        Value::Object(m) => Ok(m),
+        other => bail!("options must serialise to an object, got {other}"),
+    }
+}
+
 impl Registry {
+    /// An empty registry (tests; [`Registry::built_in`] is what runs use).
+    pub fn empty() -> Registry {
+        Registry {
+            entries: Vec::new(),
+        }
+    }
+
     /// The built-ins alone.
     pub fn built_in() -> Registry {
-        Registry {
-            entries: BUILT_IN
-                .iter()
-                .map(|&(kind, name, summary)| Entry {
-                    kind,
-                    name: name.into(),
-                    summary: summary.into(),
-                    factory: Factory::BuiltIn,
-                })
-                .collect(),
-        }
+        let mut r = Registry::empty();
+        crate::builtins::register_all(&mut r);
+        r
     }
 
     /// The built-ins, the libraries of `LOCI_PLUGIN_PATH` and then `libraries` (an error in
@@ -150,6 +306,51 @@ impl Registry {
             r.add_library(lib)?;
         }
         Ok(r)
+    }
+
+    /// Registers a built-in component with options `O` and constructor `build`;
+    /// `from_flags` maps the command line's flags onto its options (components without
+    /// flags of their own take `None`). A second entry of the same kind and name is refused.
+    pub fn register<O, B>(&mut self, spec: Spec, from_flags: Option<Box<FlagsFn>>, build: B)
+    where
+        O: ComponentOptions,
+        B: Fn(O, &BuildContext<'_>) -> Result<Built> + Send + Sync + 'static,
+    {
+        if self.position(spec.kind, spec.name).is_some() {
+            // Built-in registrations are code in this binary; a clash is a bug caught by the
+            // registry's tests, never input.
+            eprintln!(
+                "warning: {} `{}` registered twice; keeping the first",
+                spec.kind.name(),
+                spec.name
+            );
+            return;
+        }
+        let defaults = to_map(&O::default()).ok();
+        let resolve = |options: Map<String, Value>, r: &Registry, at: &str| {
+            let mut o: O = typed(&options, at)?;
+            o.resolve(r, at)?;
+            to_map(&o)
+        };
+        let build = move |options: &Map<String, Value>, ctx: &BuildContext<'_>| {
+            let o: O = typed(options, "options")?;
+            build(o, ctx)
+        };
+        self.entries.push(Entry {
+            kind: spec.kind,
+            name: spec.name.to_owned(),
+            summary: spec.summary.to_owned(),
+            origin: Origin::BuiltIn,
+            needs_annotations: spec.needs_annotations,
+            defaults,
+            docs: O::DOCS
+                .iter()
+                .map(|(k, d)| ((*k).to_owned(), (*d).to_owned()))
+                .collect(),
+            from_flags,
+            resolve: Box::new(resolve),
+            build: Box::new(build),
+        });
     }
 
     /// Registers every plugin library in `dir`; anything that is not one, or whose name is
@@ -178,16 +379,16 @@ impl Registry {
         }
     }
 
-    /// Opens `path` (ABI checked) and registers it under its name.
+    /// Opens `path` (ABI and options schema checked) and registers it under its name.
     pub fn add_library(&mut self, path: &Path) -> Result<&Entry> {
-        let lib = PluginLibrary::open(path)?;
+        let lib = Arc::new(PluginLibrary::open(path)?);
         let (kind, name) = (lib.kind(), lib.meta().name.clone());
         if let Some(e) = self
             .entries
             .iter()
             .find(|e| e.kind == kind && e.name == name)
         {
-            if let Factory::Plugin(l) = &e.factory
+            if let Origin::Plugin(l) = &e.origin
                 && same_file(l.path(), path)
             {
                 let i = self.position(kind, &name).unwrap_or(0);
@@ -200,12 +401,7 @@ impl Registry {
                 e.origin()
             );
         }
-        self.entries.push(Entry {
-            kind,
-            name,
-            summary: lib.meta().description.clone(),
-            factory: Factory::Plugin(Arc::new(lib)),
-        });
+        self.entries.push(plugin_entry(lib));
         let i = self.entries.len() - 1;
         Ok(&self.entries[i])
     }
@@ -247,7 +443,7 @@ impl Registry {
         if !self
             .entries
             .iter()
-            .any(|e| e.kind == kind && matches!(e.factory, Factory::Plugin(_)))
+            .any(|e| e.kind == kind && matches!(e.origin, Origin::Plugin(_)))
         {
             s.push_str(&format!(
                 "; no {} plugins registered (load one with --plugin LIB, `plugins = {{ … }}` in Lua, or {PLUGIN_PATH_VAR})",
@@ -261,17 +457,267 @@ impl Registry {
     /// plugin name. A built-in name is an error that says how to choose the built-in.
     pub fn plugin(&self, kind: Kind, spec: &Path) -> Result<Arc<PluginLibrary>> {
         if is_path(spec) {
+            // Any library; its kind is checked when the component is built.
             return Ok(Arc::new(PluginLibrary::open(spec)?));
         }
         let name = spec.to_string_lossy();
         let e = self.get(kind, &name)?;
-        match &e.factory {
-            Factory::Plugin(l) => Ok(l.clone()),
-            Factory::BuiltIn => bail!(
+        match &e.origin {
+            Origin::Plugin(l) => Ok(l.clone()),
+            Origin::BuiltIn => bail!(
                 "{} `{name}` is built in, not a plugin; choose it directly (e.g. `type = \"{name}\"` in Lua)",
                 kind.name()
             ),
         }
+    }
+
+    /// The options of component `name` of `kind` from the command line's flags: its own
+    /// flags for a built-in, `plugin_options` (a JSON object) for a plugin.
+    pub fn options_from_flags(
+        &self,
+        kind: Kind,
+        name: &str,
+        flags: &crate::flags::ComponentFlags,
+        plugin_options: &Map<String, Value>,
+    ) -> Result<ComponentConfig> {
+        let e = self.get(kind, name)?;
+        let options = match &e.from_flags {
+            Some(f) => f(flags, self)?,
+            None => plugin_options.clone(),
+        };
+        Ok(ComponentConfig {
+            type_name: name.to_owned(),
+            options,
+        })
+    }
+
+    /// `c` with its options validated strictly and completed with their defaults; `at` is
+    /// its key path (`experts[2]`) for messages.
+    pub fn resolve(&self, kind: Kind, c: &ComponentConfig, at: &str) -> Result<ComponentConfig> {
+        let e = self
+            .get(kind, &c.type_name)
+            .map_err(|err| anyhow!("at `{at}`: {err:#}"))?;
+        let options = (e.resolve)(c.options.clone(), self, &join_at(at, "options"))?;
+        Ok(ComponentConfig {
+            type_name: c.type_name.clone(),
+            options,
+        })
+    }
+
+    /// Resolves every component of `config` in place (filter, extractor, experts), adds the
+    /// default extractor when an expert needs annotations and none is given, and checks the
+    /// configuration's numbers. What `loci print-config` prints and a run consumes.
+    pub fn resolve_config(&self, config: &mut ExperimentConfig) -> Result<()> {
+        config.check()?;
+        config.filter = self.resolve(Kind::Filter, &config.filter, "filter")?;
+        let mut needs_annotations = false;
+        for (i, e) in config.experts.iter_mut().enumerate() {
+            let at = format!("experts[{}]", i + 1);
+            let r = self.resolve(Kind::Expert, &e.component(), &at)?;
+            needs_annotations |= self.get(Kind::Expert, &r.type_name)?.needs_annotations;
+            *e = ExpertConfig {
+                type_name: r.type_name,
+                weight: e.weight,
+                options: r.options,
+            };
+        }
+        if config.extractor.is_none() && needs_annotations {
+            config.extractor = Some(ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR));
+        }
+        if let Some(x) = &config.extractor {
+            config.extractor = Some(self.resolve(Kind::Extractor, x, "extractor")?);
+        }
+        Ok(())
+    }
+
+    /// Whether any expert of a (resolved) configuration reads annotations.
+    pub fn needs_annotations(&self, config: &ExperimentConfig) -> bool {
+        config.experts.iter().any(|e| {
+            self.get(Kind::Expert, &e.type_name)
+                .is_ok_and(|x| x.needs_annotations)
+        })
+    }
+
+    fn build(&self, kind: Kind, c: &ComponentConfig, ctx: &BuildContext<'_>) -> Result<Built> {
+        let e = self.get(kind, &c.type_name)?;
+        (e.build)(&c.options, ctx)
+            .with_context(|| format!("building {} `{}`", kind.name(), c.type_name))
+    }
+
+    /// Builds expert `c`.
+    pub fn build_expert(
+        &self,
+        c: &ComponentConfig,
+        ctx: &BuildContext<'_>,
+    ) -> Result<Arc<dyn Expert>> {
+        match self.build(Kind::Expert, c, ctx)? {
+            Built::Expert(e) => Ok(e),
+            _ => bail!(
+                "expert `{}`: its constructor built another kind",
+                c.type_name
+            ),
+        }
+    }
+
+    /// Builds extractor `c`.
+    pub fn build_extractor(
+        &self,
+        c: &ComponentConfig,
+        ctx: &BuildContext<'_>,
+    ) -> Result<Arc<dyn Extractor>> {
+        match self.build(Kind::Extractor, c, ctx)? {
+            Built::Extractor(e) => Ok(e),
+            _ => bail!(
+                "extractor `{}`: its constructor built another kind",
+                c.type_name
+            ),
+        }
+    }
+
+    /// Builds matcher `c`.
+    pub fn build_matcher(
+        &self,
+        c: &ComponentConfig,
+        ctx: &BuildContext<'_>,
+    ) -> Result<Arc<dyn Matcher>> {
+        match self.build(Kind::Matcher, c, ctx)? {
+            Built::Matcher(m) => Ok(m),
+            _ => bail!(
+                "matcher `{}`: its constructor built another kind",
+                c.type_name
+            ),
+        }
+    }
+
+    /// Builds filter `c` (a factory of one filter per path).
+    pub fn build_filter(&self, c: &ComponentConfig, ctx: &BuildContext<'_>) -> Result<FilterMaker> {
+        match self.build(Kind::Filter, c, ctx)? {
+            Built::Filter(f) => Ok(f),
+            _ => bail!(
+                "filter `{}`: its constructor built another kind",
+                c.type_name
+            ),
+        }
+    }
+}
+
+/// Validates plugin options against a reported schema: unknown keys are errors, missing
+/// ones take their defaults. Without a schema the options pass through.
+pub fn resolve_plugin_options(
+    lib: &PluginLibrary,
+    options: Map<String, Value>,
+    at: &str,
+) -> Result<Map<String, Value>> {
+    let Some(schema) = &lib.meta().options_schema else {
+        return Ok(options);
+    };
+    for k in options.keys() {
+        if !schema.contains_key(k) {
+            let known: Vec<&str> = schema.keys().map(String::as_str).collect();
+            bail!(
+                "at `{at}`: unknown field `{k}` for plugin `{}` ({}), expected one of {}",
+                lib.meta().name,
+                lib.path().display(),
+                known.join(", ")
+            );
+        }
+    }
+    let mut out = Map::new();
+    for (k, spec) in schema {
+        let v = options
+            .get(k)
+            .cloned()
+            .unwrap_or_else(|| spec.get("default").cloned().unwrap_or(Value::Null));
+        out.insert(k.clone(), v);
+    }
+    Ok(out)
+}
+
+/// Builds the component of `kind` that `lib` holds, with `options` (a library of another
+/// kind is an error naming both).
+pub fn build_plugin(
+    kind: Kind,
+    lib: &Arc<PluginLibrary>,
+    options: &Map<String, Value>,
+    ctx: &BuildContext<'_>,
+) -> Result<Built> {
+    let config = loci_plugin::PluginConfig {
+        context: ctx.plugin_context.clone(),
+        options: Value::Object(options.clone()),
+    };
+    let m = lib.meta();
+    eprintln!(
+        "{} plugin: {} {} from {}",
+        m.kind,
+        m.name,
+        m.version,
+        lib.path().display()
+    );
+    Ok(match kind {
+        Kind::Expert => Built::Expert(Arc::new(lib.expert(&config)?)),
+        Kind::Extractor => Built::Extractor(Arc::new(lib.extractor(&config)?)),
+        Kind::Matcher => Built::Matcher(Arc::new(lib.matcher(&config)?)),
+        Kind::Filter => {
+            // One instance per path; configured once now so that bad options fail before
+            // the run starts.
+            lib.filter(&config)?;
+            let lib = lib.clone();
+            Built::Filter(Arc::new(move |_path: &EvalPath| {
+                lib.filter(&config)
+                    .map(|f| Box::new(f) as Box<dyn Filter>)
+                    .map_err(|e| {
+                        FilterError::Component(loci_core::ComponentError::new(
+                            &lib.meta().name,
+                            e.to_string(),
+                        ))
+                    })
+            }))
+        }
+    })
+}
+
+fn plugin_entry(lib: Arc<PluginLibrary>) -> Entry {
+    let meta = lib.meta();
+    let defaults = meta.options_schema.as_ref().map(|s| {
+        s.iter()
+            .map(|(k, spec)| {
+                (
+                    k.clone(),
+                    spec.get("default").cloned().unwrap_or(Value::Null),
+                )
+            })
+            .collect()
+    });
+    let docs = meta
+        .options_schema
+        .as_ref()
+        .map(|s| {
+            s.iter()
+                .map(|(k, spec)| {
+                    (
+                        k.clone(),
+                        spec.get("doc")
+                            .and_then(Value::as_str)
+                            .unwrap_or("")
+                            .to_owned(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let (l1, l2) = (lib.clone(), lib.clone());
+    Entry {
+        kind: lib.kind(),
+        name: meta.name.clone(),
+        summary: meta.description.clone(),
+        // A plugin is assumed to read annotations (the ABI does not say).
+        needs_annotations: true,
+        defaults,
+        docs,
+        from_flags: None,
+        resolve: Box::new(move |options, _r, at| resolve_plugin_options(&l1, options, at)),
+        build: Box::new(move |options, ctx| build_plugin(l2.kind(), &l2, options, ctx)),
+        origin: Origin::Plugin(lib),
     }
 }
 
@@ -283,47 +729,4 @@ fn same_file(a: &Path, b: &Path) -> bool {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn unknown_names_list_the_known_ones_with_their_origin() {
-        let r = Registry::built_in();
-        let e = r.get(Kind::Expert, "msn").err().map(|e| e.to_string());
-        let e = e.unwrap_or_default();
-        assert!(e.contains("unknown expert `msn`"), "{e}");
-        assert!(e.contains("msm (built in), oracle (built in)"), "{e}");
-        assert!(e.contains("no expert plugins registered"), "{e}");
-        assert!(r.get(Kind::Matcher, "coarse").is_ok());
-        assert!(r.get(Kind::Expert, "coarse").is_err());
-    }
-
-    #[test]
-    fn a_built_in_name_is_not_a_plugin() {
-        let r = Registry::built_in();
-        let e = r.plugin(Kind::Expert, Path::new("oracle")).err();
-        let e = e.map(|e| e.to_string()).unwrap_or_default();
-        assert!(e.contains("expert `oracle` is built in"), "{e}");
-    }
-
-    #[test]
-    fn paths_and_names_are_told_apart() {
-        assert!(is_path(Path::new("target/release/libx.so")));
-        assert!(is_path(Path::new(&format!(
-            "libx.{}",
-            std::env::consts::DLL_EXTENSION
-        ))));
-        assert!(!is_path(Path::new("road-prior")));
-    }
-
-    #[test]
-    fn a_missing_library_is_named() {
-        let mut r = Registry::built_in();
-        let e = r.add_library(Path::new("/nonexistent/libnope.so")).err();
-        let e = e.map(|e| e.to_string()).unwrap_or_default();
-        assert!(
-            e.contains("/nonexistent/libnope.so: no such plugin file"),
-            "{e}"
-        );
-    }
-}
+mod tests;

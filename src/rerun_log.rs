@@ -13,35 +13,18 @@
 //!   `/mass_within_50m`, `/mass_within_100m`, `/error_m` (scalars);
 //!   `geo/{method}/paths/{id}/truth`, `/estimate` in lat/lon.
 
-use clap::Args;
-use std::path::PathBuf;
+use loci_config::LoggingConfig;
 
-/// Rerun options shared by `run`, `demo` and Lua experiments.
-#[derive(Args, Clone, Debug, Default)]
-pub struct RerunArgs {
-    /// Save a Rerun recording (`.rrd`).
-    #[arg(long)]
-    pub rerun: Option<PathBuf>,
-    /// Stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy).
-    #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
-    pub rerun_connect: Option<String>,
-    /// Paths whose belief heatmap is logged at every step (the first N).
-    #[arg(long, default_value_t = 3)]
-    pub rerun_beliefs: usize,
-}
-
-impl RerunArgs {
-    /// Whether any Rerun output was asked for.
-    #[cfg_attr(feature = "rerun", allow(dead_code))]
-    pub fn enabled(&self) -> bool {
-        self.rerun.is_some() || self.rerun_connect.is_some()
-    }
+/// Whether any Rerun output was asked for.
+#[cfg_attr(feature = "rerun", allow(dead_code))]
+fn enabled(logging: &LoggingConfig) -> bool {
+    logging.rerun.is_some() || logging.rerun_connect.is_some()
 }
 
 #[cfg(feature = "rerun")]
 mod imp {
-    use super::RerunArgs;
     use anyhow::{Context, Result};
+    use loci_config::LoggingConfig;
     use loci_core::{CellGrid, Geometry, LandmarkMap, LocalFrame};
     use loci_eval::runner::{StepLogger, StepView};
     use std::collections::HashMap;
@@ -56,7 +39,7 @@ mod imp {
 
     impl Recording {
         /// Opens the recording asked for, or `None`.
-        pub fn open(args: &RerunArgs) -> Result<Option<Recording>> {
+        pub fn open(args: &LoggingConfig) -> Result<Option<Recording>> {
             if let Some(path) = &args.rerun {
                 let rec = rerun::RecordingStreamBuilder::new("loci")
                     .save(path)
@@ -223,17 +206,12 @@ mod imp {
     /// Most matched landmarks drawn per step (best scores first).
     const MAX_MATCHED_LANDMARKS: usize = 256;
 
-    /// Colours of annotations 1, 2, … (and their matched landmarks).
-    const PALETTE: [[u8; 3]; 8] = [
-        [31, 119, 180],
-        [255, 127, 14],
-        [148, 103, 189],
-        [23, 190, 207],
-        [227, 119, 194],
-        [188, 189, 34],
-        [140, 86, 75],
-        [127, 127, 127],
-    ];
+    /// Colours of annotations 1, 2, … (and their matched landmarks): the project's one
+    /// palette, the same as the figures'.
+    const PALETTE: [[u8; 3]; 8] = loci_eval::plot::PALETTE_RGB;
+    /// Truth in green and the estimate in red, as in the figures' palette.
+    const TRUTH_RGB: [u8; 3] = loci_eval::plot::PALETTE_RGB[2];
+    const ESTIMATE_RGB: [u8; 3] = loci_eval::plot::PALETTE_RGB[0];
 
     fn bundle_text(b: &loci_core::TagBundle) -> String {
         b.iter()
@@ -298,13 +276,21 @@ mod imp {
             r.log(
                 format!("{base}/truth"),
                 &rerun::Points2D::new([truth])
-                    .with_colors([rerun::Color::from_rgb(40, 160, 40)])
+                    .with_colors([rerun::Color::from_rgb(
+                        TRUTH_RGB[0],
+                        TRUTH_RGB[1],
+                        TRUTH_RGB[2],
+                    )])
                     .with_radii([6.0f32]),
             )?;
             r.log(
                 format!("{base}/estimate"),
                 &rerun::Points2D::new([est])
-                    .with_colors([rerun::Color::from_rgb(214, 39, 40)])
+                    .with_colors([rerun::Color::from_rgb(
+                        ESTIMATE_RGB[0],
+                        ESTIMATE_RGB[1],
+                        ESTIMATE_RGB[2],
+                    )])
                     .with_radii([6.0f32]),
             )?;
             let (tt, et) = {
@@ -447,8 +433,8 @@ pub enum Recording {}
 #[cfg(not(feature = "rerun"))]
 impl Recording {
     /// An error when Rerun output was asked for.
-    pub fn open(args: &RerunArgs) -> anyhow::Result<Option<Recording>> {
-        if args.enabled() {
+    pub fn open(args: &LoggingConfig) -> anyhow::Result<Option<Recording>> {
+        if enabled(args) {
             anyhow::bail!("this loci was built without Rerun support (cargo feature `rerun`)");
         }
         Ok(None)
@@ -461,8 +447,8 @@ impl Recording {
     pub fn logger(
         &self,
         _method: &str,
+        _map: &loci_core::LandmarkMap,
         _grid: loci_core::CellGrid,
-        _frame: loci_core::LocalFrame,
         _beliefs: usize,
     ) -> anyhow::Result<NoLogger> {
         match *self {}

@@ -1,74 +1,25 @@
-//! `loci run`: the filter over a path set, with an observation source, to metrics files.
+//! `loci run`: one experiment — a resolved [`ExperimentConfig`], from flags, a Lua script or
+//! a JSON configuration — over its path set, to metrics files.
 
-use crate::components::{ObservationArgs, build_observers};
-use crate::setup::{GridArgs, load_map};
-use anyhow::{Context, Result, bail};
-use clap::{Args, ValueEnum};
-use loci_core::{Filter, FilterError, LandmarkMap};
-use loci_eval::metrics::{
-    MeanCi, write_json, write_mass_plot_svg, write_path_csv, write_steps_csv,
-};
+use crate::flags::RunFlags;
+use crate::registry::{BuildContext, Registry, Shared};
+use crate::setup::{cells_of, load_map, patches_of};
+use anyhow::{Context, Result};
+use loci_config::ExperimentConfig;
+use loci_core::LandmarkMap;
+use loci_eval::metrics::{MeanCi, write_json, write_path_csv, write_steps_csv};
+use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_eval::runner::run_paths_logged;
-use loci_eval::{EvalPath, PathSet, Summary, summarize};
-use loci_expert_msm::MsmIndex;
-use loci_filter_histogram::{
-    DEFAULT_MIN_BLUR_CELLS, DEFAULT_SIGMA_N_M_PER_SQRT_M, HistogramFilter, HistogramOptions, Prior,
-};
+use loci_eval::{Observers, PathSet, Summary, summarize};
 use serde::Serialize;
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// The initial belief.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PriorKind {
-    /// Uniform over the whole grid (the paper's setting).
-    Uniform,
-    /// Gaussian around each path's true start (tracking studies).
-    Start,
-}
-
-#[derive(Args, Clone)]
-pub struct RunArgs {
-    /// Map file.
-    #[arg(long)]
-    pub map: PathBuf,
-    /// Path file made by `loci paths` for this map.
-    #[arg(long)]
-    pub paths: PathBuf,
-    /// Output directory (paths.csv, steps.csv, summary.json, mass_within.svg).
-    #[arg(short, long)]
-    pub output: PathBuf,
-    #[command(flatten)]
-    pub observations: ObservationArgs,
-    /// Initial belief.
-    #[arg(long, value_enum, default_value_t = PriorKind::Uniform)]
-    pub prior: PriorKind,
-    /// σ of the `start` prior, metres.
-    #[arg(long, default_value_t = 50.0)]
-    pub prior_sigma_m: f64,
-    /// Motion blur σ_n of the filter, m/√m (paper: 0.141).
-    #[arg(long, default_value_t = DEFAULT_SIGMA_N_M_PER_SQRT_M)]
-    pub sigma_n_m_per_sqrt_m: f64,
-    /// Spacing of the mass-within curves in summary.json and the plot, metres.
-    #[arg(long, default_value_t = 10.0)]
-    pub curve_step_m: f64,
-    #[command(flatten)]
-    pub grid: GridArgs,
-    #[command(flatten)]
-    pub rerun: crate::rerun_log::RerunArgs,
-}
-
+/// What `summary.json` says about the run besides its metrics.
 #[derive(Serialize)]
-struct RunConfig<'a> {
-    map: &'a Path,
-    paths: &'a Path,
+struct RunRecord<'a> {
+    /// The resolved configuration that ran.
+    experiment: &'a ExperimentConfig,
     observers: String,
-    observations: &'a ObservationArgs,
-    prior: PriorKind,
-    prior_sigma_m: Option<f64>,
-    sigma_n_m_per_sqrt_m: f64,
-    min_blur_cells: f64,
     cell_size_m: f64,
     cells: usize,
     patch_side_m: f64,
@@ -80,7 +31,7 @@ struct RunConfig<'a> {
 
 #[derive(Serialize)]
 struct SummaryFile<'a> {
-    config: RunConfig<'a>,
+    config: RunRecord<'a>,
     #[serde(flatten)]
     summary: &'a Summary,
 }
@@ -93,55 +44,81 @@ pub struct RunOutput {
     pub seconds: f64,
 }
 
-/// Runs and writes the outputs. `index` reuses a precomputed MSM index for this map and
-/// patch grid.
+/// Builds the observation side of a resolved configuration: its experts, the extractor when
+/// one of them reads annotations, their weights and the fusion rule.
+pub fn build_observers(
+    config: &ExperimentConfig,
+    registry: &Registry,
+    ctx: &BuildContext<'_>,
+) -> Result<Option<Observers>> {
+    // Every component is configured before the experiment starts; the first that fails
+    // stops it with its name.
+    let mut experts = Vec::with_capacity(config.experts.len());
+    for (i, e) in config.experts.iter().enumerate() {
+        let x = registry
+            .build_expert(&e.component(), ctx)
+            .with_context(|| format!("experts[{}]", i + 1))?;
+        if x.patches() != ctx.patches.len() {
+            anyhow::bail!(
+                "expert `{}` scores {} patches but the experiment has {}",
+                x.describe(),
+                x.patches(),
+                ctx.patches.len()
+            );
+        }
+        experts.push(x);
+    }
+    if experts.is_empty() {
+        return Ok(None);
+    }
+    let extractor = match (&config.extractor, registry.needs_annotations(config)) {
+        (Some(x), true) => Some(registry.build_extractor(x, ctx).context("extractor")?),
+        _ => None,
+    };
+    let weights: Vec<f32> = config.experts.iter().map(|e| e.weight).collect();
+    let rule = match &config.fusion.rule {
+        Some(r) => Some(crate::lua::fusion_rule(r, &weights)?),
+        None => None,
+    };
+    Ok(Some(Observers {
+        extractor,
+        experts,
+        cells: Arc::new(loci_core::CellPatchMap::build(ctx.grid, ctx.patches)),
+        patches: ctx.patches.len(),
+        weights,
+        rule,
+    }))
+}
+
+/// Runs a resolved configuration on `map` and `set` and writes its outputs. `shared` holds
+/// what several runs on the same map may share (the demo's MSM index).
 pub fn execute(
-    args: &RunArgs,
+    config: &ExperimentConfig,
+    registry: &Registry,
     map: &Arc<LandmarkMap>,
     set: &PathSet,
-    index: Option<Arc<MsmIndex>>,
+    shared: &Shared,
     rerun: Option<(&crate::rerun_log::Recording, &str)>,
 ) -> Result<RunOutput> {
-    if args.curve_step_m.is_nan() || args.curve_step_m <= 0.0 {
-        bail!("--curve-step-m must be > 0");
-    }
-    let grid = args.grid.cells(map)?;
-    set.check_against(map.frame(), &grid.bounds(), &args.paths)?;
-    let opts = HistogramOptions {
-        sigma_n_m_per_sqrt_m: args.sigma_n_m_per_sqrt_m,
-        min_blur_cells: DEFAULT_MIN_BLUR_CELLS,
-    };
-    let (prior, prior_sigma) = (args.prior, args.prior_sigma_m);
-    let make_filter = move |p: &EvalPath| -> Result<Box<dyn Filter>, FilterError> {
-        let prior = match prior {
-            PriorKind::Uniform => Prior::Uniform,
-            PriorKind::Start => Prior::Gaussian {
-                centre_m: p.position(0),
-                sigma_m: prior_sigma,
-            },
-        };
-        Ok(Box::new(HistogramFilter::new(grid, opts, prior)?))
-    };
-    let patches = args.grid.patches(map)?;
-    let observers = build_observers(
-        &args.observations,
-        Some(&args.map),
-        map,
-        &patches,
-        &grid,
-        index,
-    )?;
+    let grid = cells_of(&config.grid, map)?;
+    set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
+    let patches = patches_of(&config.grid, map)?;
+    let ctx = BuildContext::new(registry, map, Some(&config.map), &patches, &grid, shared);
+    let make_filter = registry
+        .build_filter(&config.filter, &ctx)
+        .context("filter")?;
+    let observers = build_observers(config, registry, &ctx)?;
     let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let logger = match rerun {
-        Some((rec, method)) => Some(rec.logger(method, map, grid, args.rerun.rerun_beliefs)?),
+        Some((rec, method)) => Some(rec.logger(method, map, grid, config.logging.rerun_beliefs)?),
         None => None,
     };
     let results = run_paths_logged(
         set,
         grid.len(),
-        &make_filter,
+        &|p| make_filter(p),
         observers.as_ref(),
         logger
             .as_ref()
@@ -151,27 +128,22 @@ pub fn execute(
     bar.finish_and_clear();
     let results = results?;
     let seconds = t0.elapsed().as_secs_f64();
-    let summary = summarize(&results, args.curve_step_m);
+    let summary = summarize(&results, config.outputs.curve_step_m);
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
     let observed_steps: usize = results
         .iter()
         .map(|r| r.records.iter().filter(|s| s.observed).count())
         .sum();
 
-    std::fs::create_dir_all(&args.output)
-        .with_context(|| format!("creating output directory {}", args.output.display()))?;
-    write_path_csv(&args.output.join("paths.csv"), &results)?;
-    write_steps_csv(&args.output.join("steps.csv"), &results)?;
+    let out = &config.output;
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("creating output directory {}", out.display()))?;
+    write_path_csv(&out.join("paths.csv"), &results)?;
+    write_steps_csv(&out.join("steps.csv"), &results)?;
     let file = SummaryFile {
-        config: RunConfig {
-            map: &args.map,
-            paths: &args.paths,
+        config: RunRecord {
+            experiment: config,
             observers: describe.clone(),
-            observations: &args.observations,
-            prior: args.prior,
-            prior_sigma_m: (args.prior == PriorKind::Start).then_some(args.prior_sigma_m),
-            sigma_n_m_per_sqrt_m: args.sigma_n_m_per_sqrt_m,
-            min_blur_cells: DEFAULT_MIN_BLUR_CELLS,
             cell_size_m: grid.cell_size_m,
             cells: grid.len(),
             patch_side_m: patches.side_m(),
@@ -182,11 +154,15 @@ pub fn execute(
         },
         summary: &summary,
     };
-    write_json(&args.output.join("summary.json"), &file)?;
-    write_mass_plot_svg(
-        &args.output.join("mass_within.svg"),
-        &summary.mass_within,
-        &format!("{} — observations: {describe}", map.source()),
+    write_json(&out.join("summary.json"), &file)?;
+    let title = match &config.name {
+        Some(n) => format!("{n} — {}", map.source()),
+        None => map.source().to_owned(),
+    };
+    convergence_figure(
+        &out.join("mass_within.svg"),
+        &title,
+        &mass_panels(&[(&describe, &summary.mass_within)]),
     )?;
     eprintln!(
         "{describe}: {} paths in {seconds:.1} s ({observed_steps} of {steps} steps observed) — final error {} m, EDC50 {} m, EDC100 {} m",
@@ -206,17 +182,47 @@ pub fn fmt_ci(m: &MeanCi) -> String {
     }
 }
 
-pub fn run(args: RunArgs) -> Result<()> {
-    let map = Arc::new(load_map(&args.map)?);
-    let set = PathSet::load(&args.paths)?;
-    let rec = crate::rerun_log::Recording::open(&args.rerun)?;
+/// Loads the inputs of a resolved configuration, runs it and writes its outputs (and its
+/// Rerun recording when its logging asks for one).
+pub fn run_config(config: &ExperimentConfig, registry: &Registry) -> Result<()> {
+    let map = Arc::new(load_map(&config.map)?);
+    let set = PathSet::load(&config.paths)?;
+    let rec = crate::rerun_log::Recording::open(&config.logging)?;
     if let Some(r) = &rec {
         r.log_map(&map)?;
     }
-    execute(&args, &map, &set, None, rec.as_ref().map(|r| (r, "run")))?;
+    let method = config.name.as_deref().unwrap_or("run");
+    execute(
+        config,
+        registry,
+        &map,
+        &set,
+        &Shared::default(),
+        rec.as_ref().map(|r| (r, method)),
+    )?;
     if let Some(r) = &rec {
         r.finish();
     }
-    eprintln!("wrote {}", args.output.display());
+    eprintln!("wrote {}", config.output.display());
     Ok(())
+}
+
+/// Prints a resolved configuration as JSON, or as a Lua script with `format = "lua"`.
+pub fn print_config(config: &ExperimentConfig, format: &str) {
+    if format == "lua" {
+        print!("{}", config.to_lua());
+    } else {
+        println!("{}", config.to_json_pretty());
+    }
+}
+
+/// `loci run` with flags.
+pub fn run(flags: RunFlags) -> Result<()> {
+    let registry = Registry::new(&flags.observations.plugins)?;
+    let config = flags.to_config(&registry)?;
+    if let Some(format) = &flags.print_config {
+        print_config(&config, format);
+        return Ok(());
+    }
+    run_config(&config, &registry)
 }

@@ -1,7 +1,8 @@
 //! `loci simulate`: the VLM simulator's annotations for every pose of a path set, written
 //! in the annotation file format (so they can be inspected, edited and replayed).
 
-use crate::components::ExtractorArgs;
+use crate::builtins::SimulatedOptions;
+use crate::flags::ExtractorArgs;
 use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;
@@ -36,7 +37,10 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let map = Arc::new(load_map(&args.map)?);
     let set = PathSet::load(&args.paths)?;
     set.check_against(map.frame(), &map.extent_m(), &args.paths)?;
-    let sim = SimulatedExtractor::new(map.clone(), args.extractor.sim_options(args.patch_side_m))?;
+    let sim = SimulatedExtractor::new(
+        map.clone(),
+        SimulatedOptions::from_flags(&args.extractor).to_sim_options(args.patch_side_m),
+    )?;
     let records: Vec<AnnotationRecord> = set
         .paths
         .par_iter()

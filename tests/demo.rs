@@ -4,6 +4,7 @@
 //! classes (`coarse`) and than odometry alone.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
 use std::process::Command;
 
 #[test]
@@ -130,4 +131,87 @@ fn demo_on_a_city_without_landmarks_says_so() {
         err.contains("no-landmarks.osm.pbf") && err.contains("no landmarks in region"),
         "{err}"
     );
+}
+
+/// One experiment, four front ends: the demo's methods, the same runs from flags, from Lua
+/// scripts and from the JSON configurations the demo records give byte-identical steps.
+#[test]
+fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |p: &str| dir.path().join(p).display().to_string();
+    common::ok(&[
+        "demo",
+        "--paths",
+        "3",
+        "--length-m",
+        "600",
+        "--seed",
+        "2",
+        "-o",
+        &d("demo"),
+    ]);
+    let (map, paths) = (d("demo/map.lmap"), d("demo/paths.json"));
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("demo/summary.json")).unwrap(),
+    )
+    .unwrap();
+    let steps = |p: &str| std::fs::read(dir.path().join(p).join("steps.csv")).unwrap();
+    for (method, matcher) in [
+        ("loci", Some("learned")),
+        ("loci-baseline", Some("tag-similarity")),
+        ("coarse", Some("coarse")),
+        ("odometry", None),
+    ] {
+        let demo = steps(&format!("demo/{method}"));
+        assert!(demo.len() > 100, "{method}");
+        // Flags.
+        let out = d(&format!("flags-{method}"));
+        let mut args = vec![
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            &out,
+            "--sim-seed",
+            "2",
+        ];
+        if let Some(m) = matcher {
+            args.extend(["--observations", "msm", "--matcher", m]);
+        }
+        common::ok(&args);
+        assert!(demo == steps(&format!("flags-{method}")), "{method}: flags");
+        // Lua.
+        let experts = match matcher {
+            Some(m) => format!(r#"{{ {{ type = "msm", matcher = {{ type = "{m}" }} }} }}"#),
+            None => "{}".into(),
+        };
+        let script = d(&format!("{method}.lua"));
+        std::fs::write(
+            &script,
+            format!(
+                r#"return {{ map = "{map}", paths = "{paths}", output = "{}",
+  extractor = {{ type = "simulated", seed = 2 }}, experts = {experts} }}"#,
+                d(&format!("lua-{method}"))
+            ),
+        )
+        .unwrap();
+        common::ok(&["run", &script]);
+        assert!(demo == steps(&format!("lua-{method}")), "{method}: Lua");
+        // The resolved configuration the demo recorded, as a JSON experiment file.
+        let mut config = summary["config"]["experiments"][method].clone();
+        config["output"] = serde_json::json!(d(&format!("json-{method}")));
+        let json = d(&format!("{method}.json"));
+        std::fs::write(&json, serde_json::to_string_pretty(&config).unwrap()).unwrap();
+        common::ok(&["run", &json]);
+        assert!(demo == steps(&format!("json-{method}")), "{method}: JSON");
+        // The flags' printed configuration is the demo's (up to the output folder and name).
+        let mut printed: serde_json::Value =
+            serde_json::from_slice(&common::ok(&[&args[..], &["--print-config"]].concat()).stdout)
+                .unwrap();
+        printed["output"] = config["output"].clone();
+        printed["name"] = config["name"].clone();
+        assert_eq!(printed, config, "{method}: printed configuration");
+    }
 }

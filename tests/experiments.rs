@@ -26,34 +26,58 @@ fn every_script_under_scripts_dry_runs_and_prints_its_config() {
         &mut files,
     );
     assert!(files.len() >= 15, "{files:?}");
-    for f in &files {
+    let tmp = tempfile::tempdir().unwrap();
+    for (i, f) in files.iter().enumerate() {
         let f = f.display().to_string();
         ok(&["run", &f, "--dry-run"]);
         let out = ok(&["print-config", &f]);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        assert!(
-            v["run"]["output"].as_str().unwrap().starts_with("out/"),
-            "{f}"
+        assert!(v["output"].as_str().unwrap().starts_with("out/"), "{f}");
+        // Round trips: the printed JSON and the printed Lua script resolve to the same
+        // configuration (what runs is the resolved configuration).
+        let json = tmp.path().join(format!("{i}.json"));
+        std::fs::write(&json, &out.stdout).unwrap();
+        let again = ok(&["print-config", &json.display().to_string()]);
+        assert_eq!(
+            serde_json::from_slice::<serde_json::Value>(&again.stdout).unwrap(),
+            v,
+            "{f} via JSON"
         );
+        let lua = tmp.path().join(format!("{i}.lua"));
+        std::fs::write(&lua, ok(&["print-config", &f, "--lua"]).stdout).unwrap();
+        let again = ok(&["print-config", &lua.display().to_string()]);
+        // (A fusion rule stays a reference to the script that holds the function.)
+        let w: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+        assert_eq!(w, v, "{f} via Lua");
     }
     // The deltas resolve as intended.
     let cfg = |f: &str| -> serde_json::Value {
         serde_json::from_slice(&ok(&["print-config", f]).stdout).unwrap()
     };
     let c = cfg("scripts/helsinki/coarse.lua");
-    assert_eq!(c["run"]["observations"]["msm"]["matcher"], "coarse");
-    assert_eq!(c["run"]["grid"]["cell_size_m"], 20.0);
+    assert_eq!(c["experts"][0]["type"], "msm");
+    assert_eq!(c["experts"][0]["options"]["matcher"]["type"], "coarse");
+    assert_eq!(c["grid"]["cell_size_m"], 20.0);
+    assert_eq!(c["experts"][0]["options"]["threshold"], 0.8);
     let r = cfg("scripts/helsinki/loci-road-prior.lua");
-    assert_eq!(
-        r["run"]["observations"]["weights"],
-        serde_json::json!([1.0, 0.5])
+    assert_eq!(r["experts"][0]["weight"], 1.0);
+    assert_eq!(r["experts"][1]["weight"], 0.5);
+    let dry = ok(&["run", "scripts/helsinki/loci-road-prior.lua", "--dry-run"]);
+    assert!(
+        String::from_utf8_lossy(&dry.stderr).contains("(3 scripts; 2 experts;"),
+        "{}",
+        String::from_utf8_lossy(&dry.stderr)
     );
-    assert_eq!(r["sources"].as_array().unwrap().len(), 3);
     let m = cfg("scripts/monaco/loci.lua");
-    assert_eq!(m["run"]["map"], "out/monaco/map.lmap");
-    assert_eq!(m["run"]["observations"]["msm"]["matcher"], "learned");
+    assert_eq!(m["map"], "out/monaco/map.lmap");
+    assert_eq!(m["experts"][0]["options"]["matcher"]["type"], "learned");
     let o = cfg("scripts/helsinki/odometry.lua");
-    assert_eq!(o["run"]["observations"]["observations"], "none");
+    assert_eq!(o["experts"], serde_json::json!([]));
+    let rule = cfg("scripts/helsinki/loci-fusion-rule.lua");
+    assert_eq!(
+        rule["fusion"]["rule"]["script"],
+        "scripts/helsinki/loci-fusion-rule.lua"
+    );
 }
 
 #[test]
@@ -136,14 +160,21 @@ fn bad_scripts_fail_with_messages_naming_what_and_where() {
         err.contains("cyclic include") && err.contains("a.lua → ") && err.contains("b.lua"),
         "{err}"
     );
-    // Two built-in experts.
+    // Any experts multiply, built in or not; a bad weight names its expert.
     let f = write(
         "two.lua",
-        r#"return merge(include "base.lua", { experts = { { type = "msm" }, { type = "oracle" } } })"#,
+        r#"return merge(include "base.lua", { experts = { { type = "msm" }, { type = "oracle", weight = 0.5 } } })"#,
+    );
+    let two: serde_json::Value = serde_json::from_slice(&ok(&["print-config", &f]).stdout).unwrap();
+    assert_eq!(two["experts"][1]["type"], "oracle");
+    assert_eq!(two["experts"][1]["options"]["sigma_m"], 50.0);
+    let f = write(
+        "weight.lua",
+        r#"return merge(include "base.lua", { experts = { { type = "msm" }, { type = "oracle", weight = -1 } } })"#,
     );
     let err = fails(&["print-config", &f]);
     assert!(
-        err.contains("experts[2]") && err.contains("only one built-in expert"),
+        err.contains("experts[2]") && err.contains("weight"),
         "{err}"
     );
     // Includes resolve relative to the including file, from any working directory.
@@ -154,7 +185,7 @@ fn bad_scripts_fail_with_messages_naming_what_and_where() {
     );
     let out = ok(&["print-config", &f]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["run"]["output"], "out/child");
+    assert_eq!(v["output"], "out/child");
 }
 
 #[test]
@@ -207,6 +238,15 @@ fn a_lua_experiment_runs_with_weights_and_a_fusion_rule() {
     )
     .unwrap();
     assert_eq!(s["config"]["observed_steps"], 0);
+    // Printed, converted back and run: the same result, the rule included.
+    let mut printed: serde_json::Value =
+        serde_json::from_slice(&ok(&["print-config", &silent]).stdout).unwrap();
+    assert_eq!(printed["fusion"]["rule"]["script"], silent.as_str());
+    printed["output"] = p("silent-json").into();
+    let json = p("silent.json");
+    std::fs::write(&json, printed.to_string()).unwrap();
+    ok(&["run", &json]);
+    assert_eq!(steps("silent-json"), steps("silent"));
     // Tempering changes the result; a rule naming an unknown expert is an error.
     let tempered = script(
         "tempered.lua",

@@ -12,7 +12,7 @@ mod common;
 use common::ok;
 use std::sync::OnceLock;
 
-const PLUGINS: [(&str, &str); 6] = [
+const PLUGINS: [(&str, &str); 7] = [
     ("loci-expert-msm", "libloci_expert_msm.so"),
     ("loci-plugin-template", "libloci_plugin_template.so"),
     ("loci-plugin-road-prior", "libloci_plugin_road_prior.so"),
@@ -22,6 +22,10 @@ const PLUGINS: [(&str, &str); 6] = [
         "libloci_test_plugin_abi_mismatch.so",
     ),
     ("loci-test-plugin-panics", "libloci_test_plugin_panics.so"),
+    (
+        "loci-test-plugin-bad-schema",
+        "libloci_test_plugin_bad_schema.so",
+    ),
 ];
 
 /// Builds the plugin libraries once; returns their directory.
@@ -70,17 +74,48 @@ fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
         let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(m["name"], name);
         assert_eq!(m["kind"], kind);
-        assert_eq!(m["abi_version"], "1.0");
+        assert_eq!(m["abi_version"], "1.1");
         assert_eq!(m["version"], env!("CARGO_PKG_VERSION"));
     }
     fails(
         &["plugin", "info", &lib("loci-test-plugin-abi-mismatch")],
-        "plugin ABI version 2.0 is incompatible with this host's 1.0",
+        "plugin ABI version 2.0 is incompatible with this host's 1.1",
     );
     fails(
         &["plugin", "info", "README.md"],
         "not a loadable plugin library",
     );
+    // A plugin whose options schema is not valid JSON is refused when it is registered,
+    // with its path.
+    let bad = lib("loci-test-plugin-bad-schema");
+    let err = common::fails(&["plugin", "list", "--plugin", &bad]);
+    assert!(
+        err.contains(&bad) && err.contains("options schema is not valid"),
+        "{err}"
+    );
+    // The road prior declares its options: listed with their defaults, checked strictly.
+    let road = lib("loci-plugin-road-prior");
+    let out = ok(&["plugin", "list", "--plugin", &road, "--json"]);
+    let listed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let entry = listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["name"] == "road-prior")
+        .unwrap();
+    assert_eq!(
+        entry["options"],
+        serde_json::json!({"sigma_m": 15.0, "cap_m": 60.0})
+    );
+    let msm = listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["name"] == "msm")
+        .unwrap();
+    assert_eq!(msm["options"]["threshold"], 0.8);
+    assert_eq!(msm["options"]["sigma_l"], 0.4673);
+    assert!(msm["option_docs"].as_array().unwrap().len() == 4);
     fails(
         &["plugin", "info", "no/such/plugin.so"],
         "no such plugin file",

@@ -157,7 +157,7 @@ fn ring_segments(ring: &[PointM]) -> impl Iterator<Item = (PointM, PointM)> + '_
     (0..n).map(move |i| (ring[i], ring[(i + 1) % n]))
 }
 
-/// The geometry of one landmark (loci-facts.md: node → point; way → polygon when closed with
+/// The geometry of one landmark (docs/method.md: node → point; way → polygon when closed with
 /// at least 4 coordinates, else polyline; multipolygon relation → polygons with holes).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Geometry {

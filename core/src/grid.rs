@@ -8,7 +8,7 @@
 //! * [`PatchLandmarks`]: which landmarks each patch holds (exact geometry/footprint
 //!   intersection, so a long street belongs to many patches).
 //! * [`CellPatchMap`]: which patches cover each cell centre; the observation log-likelihood of
-//!   a cell is the maximum over them, and a cell under no patch gets −∞ (loci-facts.md).
+//!   a cell is the maximum over them, and a cell under no patch gets −∞ (docs/method.md).
 
 use crate::error::GridError;
 use crate::frame::{LatLon, LocalFrame, PointM};

@@ -27,6 +27,18 @@ where
     Ok(())
 }
 
+/// Writes `value` as pretty-printed JSON with a final newline, atomically (see
+/// [`write_atomically`]).
+pub fn write_json_atomically<T: serde::Serialize + ?Sized>(
+    path: &Path,
+    value: &T,
+) -> std::io::Result<()> {
+    write_atomically(path, |w| {
+        serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
+        w.write_all(b"\n")
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

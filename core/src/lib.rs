@@ -19,8 +19,11 @@ pub mod error;
 pub mod frame;
 pub mod geometry;
 pub mod grid;
+pub mod hash;
 pub mod io;
 pub mod map;
+pub mod motion;
+pub mod pairs;
 pub mod tags;
 pub mod traits;
 

@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The 108 keys of the correspondence classifier's key vocabulary, in index order
-/// (loci-facts.md, "Landmarks from OpenStreetMap"). The index of a key is its position here;
+/// (docs/method.md, "Landmarks from OpenStreetMap"). The index of a key is its position here;
 /// tags with any other key are pruned on both the map side and the panorama side.
 pub const VOCABULARY: [&str; 108] = [
     "access",
@@ -121,7 +121,7 @@ pub const VOCABULARY: [&str; 108] = [
 ];
 
 /// Keys that make an OSM element a landmark: an element is kept when it carries at least one
-/// of them (loci-facts.md). Some (`geological`, `military`) are not in [`VOCABULARY`]; such an
+/// of them (docs/method.md). Some (`geological`, `military`) are not in [`VOCABULARY`]; such an
 /// element is still a landmark candidate but is dropped if its pruned bundle ends up empty.
 pub const PRIMARY_KEYS: [&str; 18] = [
     "amenity",
@@ -174,7 +174,7 @@ pub fn is_category_key(key: &str) -> bool {
 }
 
 /// Parses a house number as an inclusive range: `"12"` → (12, 12), `"10-14"` → (10, 14).
-/// Anything else (`"12A"`, `"12;14"`, empty) is `None` (loci-facts.md, cross features).
+/// Anything else (`"12A"`, `"12;14"`, empty) is `None` (docs/method.md, cross features).
 pub fn parse_housenumber(s: &str) -> Option<(u64, u64)> {
     let s = s.trim();
     let num = |t: &str| -> Option<u64> {
@@ -191,7 +191,7 @@ pub fn parse_housenumber(s: &str) -> Option<(u64, u64)> {
 }
 
 /// House-number compatibility: true iff both parse (as numbers or ranges `a-b`) and the
-/// ranges overlap (loci-facts.md, the fourth cross feature).
+/// ranges overlap (docs/method.md, the fourth cross feature).
 pub fn housenumbers_compatible(a: &str, b: &str) -> bool {
     match (parse_housenumber(a), parse_housenumber(b)) {
         (Some((a0, a1)), Some((b0, b1))) => a0 <= b1 && b0 <= a1,

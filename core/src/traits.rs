@@ -157,12 +157,19 @@ pub trait Expert: Send + Sync {
         observation: &Observation<'_>,
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError>;
-    /// The map bundles the observation's annotations matched, best first — what a viewer
-    /// draws next to the annotations. Default: none (experts that do not match annotations).
-    /// Called only when a step logger is attached, so it may redo work of
-    /// [`Expert::log_likelihood`].
-    fn matches(&self, _observation: &Observation<'_>) -> Result<Vec<BundleMatch>, ComponentError> {
-        Ok(Vec::new())
+    /// [`Expert::log_likelihood`] that also appends to `matches` the map bundles the
+    /// observation's annotations matched, best first — what a viewer draws next to the
+    /// annotations. The run calls it instead of `log_likelihood` only when a step logger is
+    /// attached. Experts that match annotations (the MSM expert) override it so that one
+    /// scoring pass gives both; the default adds no matches.
+    fn observe(
+        &self,
+        observation: &Observation<'_>,
+        patch_ll: &mut [f32],
+        matches: &mut Vec<BundleMatch>,
+    ) -> Result<Evidence, ComponentError> {
+        let _ = matches;
+        self.log_likelihood(observation, patch_ll)
     }
 }
 
@@ -188,10 +195,12 @@ pub trait Filter: Send + Sync {
     /// defined up to a constant). Errors on a NaN/+∞ value, a length mismatch, or when the
     /// likelihood is −∞ wherever the belief has mass.
     fn update(&mut self, cell_ll: &[f32]) -> Result<(), FilterError>;
-    /// Mean and mode of the belief.
-    fn estimate(&self) -> Estimate;
-    /// Probability mass of cells whose centre lies within `radius_m` of `point_m`.
-    fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64;
+    /// Mean and mode of the belief. Errors (a plugin's failure) stop the run; they never
+    /// become numbers.
+    fn estimate(&self) -> Result<Estimate, FilterError>;
+    /// Probability mass of cells whose centre lies within `radius_m` of `point_m`, in
+    /// [0, 1]; errors as for [`Filter::estimate`].
+    fn mass_within(&self, point_m: PointM, radius_m: f64) -> Result<f64, FilterError>;
     /// The belief as one log-probability per cell (row-major over the grid) written into
     /// `out`, for logging and plots; `false` (the default) when the filter has none to give.
     fn log_belief(&self, out: &mut Vec<f32>) -> bool {

@@ -40,7 +40,7 @@ pub const DEFAULT_STEP_M: f64 = 10.0;
 pub const MIN_STEP_M: f64 = 5.0;
 /// Default path length, metres (paper: 3 km windows for recorded trajectories).
 pub const DEFAULT_LENGTH_M: f64 = 3000.0;
-/// Turn-model temperature (loci-facts.md: softmax over heading cosine, temperature 0.1).
+/// Turn-model temperature (docs/method.md: softmax over heading cosine, temperature 0.1).
 pub const DEFAULT_TURN_TEMPERATURE: f64 = 0.1;
 
 /// One evaluation path.
@@ -272,7 +272,7 @@ impl Default for WalkOptions {
             length_m: DEFAULT_LENGTH_M,
             step_m: DEFAULT_STEP_M,
             turn_temperature: DEFAULT_TURN_TEMPERATURE,
-            sigma_n_m_per_sqrt_m: loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            sigma_n_m_per_sqrt_m: loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M,
             seed: 0,
         }
     }
@@ -401,7 +401,7 @@ pub fn resample(pts: &[PointM], step_m: f64, length_m: f64) -> Vec<PointM> {
     out
 }
 
-/// Random walks over the road graph (see [`WalkOptions`] and loci-facts.md's turn model:
+/// Random walks over the road graph (see [`WalkOptions`] and docs/method.md's turn model:
 /// softmax over the cosine between heading and neighbour direction, no revisits while
 /// avoidable). Each walk starts on the largest connected component.
 pub fn random_walks(
@@ -555,7 +555,7 @@ impl Default for WindowOptions {
             count: 1000,
             length_m: DEFAULT_LENGTH_M,
             min_spacing_m: MIN_STEP_M,
-            sigma_n_m_per_sqrt_m: loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            sigma_n_m_per_sqrt_m: loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M,
             seed: 0,
         }
     }

@@ -29,16 +29,54 @@ pub struct Panel {
     pub curves: Vec<Curve>,
 }
 
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(214, 39, 40),
-    RGBColor(31, 119, 180),
-    RGBColor(44, 160, 44),
-    RGBColor(127, 127, 127),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(23, 190, 207),
+/// The one palette of the project's figures and Rerun recordings (sRGB), in the order
+/// methods, annotations and series are coloured: the first method is red, the second blue, …
+pub const PALETTE_RGB: [[u8; 3]; 8] = [
+    [214, 39, 40],
+    [31, 119, 180],
+    [44, 160, 44],
+    [127, 127, 127],
+    [255, 127, 14],
+    [148, 103, 189],
+    [140, 86, 75],
+    [23, 190, 207],
 ];
+
+/// Colour `i` of [`PALETTE_RGB`] (cycling).
+pub fn palette(i: usize) -> [u8; 3] {
+    PALETTE_RGB[i % PALETTE_RGB.len()]
+}
+
+const PALETTE: [RGBColor; 8] = {
+    let mut out = [RGBColor(0, 0, 0); 8];
+    let mut i = 0;
+    while i < 8 {
+        let [r, g, b] = PALETTE_RGB[i];
+        out[i] = RGBColor(r, g, b);
+        i += 1;
+    }
+    out
+};
+
+/// The figure's two panels (mass within 50 m and within 100 m) for runs given as (legend
+/// label, their mass-within curves), in legend order.
+pub fn mass_panels(runs: &[(&str, &crate::metrics::MassCurves)]) -> Vec<Panel> {
+    [(1usize, 50.0), (2usize, 100.0)]
+        .iter()
+        .map(|&(i, radius_m)| Panel {
+            radius_m,
+            curves: runs
+                .iter()
+                .map(|(label, c)| Curve {
+                    label: (*label).to_owned(),
+                    distance_m: c.distance_m.clone(),
+                    mean: c.mean[i].clone(),
+                    ci95: c.ci95[i].clone(),
+                })
+                .collect(),
+        })
+        .collect()
+}
 
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();

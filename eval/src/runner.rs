@@ -1,5 +1,5 @@
 //! The evaluation loop: for every path, per step — observation update, record metrics,
-//! then motion (loci-facts.md, "Evaluation") — in parallel over paths.
+//! then motion (docs/method.md, "Evaluation") — in parallel over paths.
 
 use crate::error::EvalError;
 use crate::metrics::{PathMetrics, RADII_M, StepRecord};
@@ -82,32 +82,16 @@ impl Observers {
         }
     }
 
-    /// Every expert's [`Expert::matches`] for the annotations of `panorama`, best first.
-    fn matches(
-        &self,
-        panorama: &Panorama,
-        annotations: &[Annotation],
-    ) -> Result<Vec<loci_core::BundleMatch>, ComponentError> {
-        let obs = Observation {
-            panorama,
-            annotations,
-        };
-        let mut out = Vec::new();
-        for e in &self.experts {
-            out.extend(e.matches(&obs)?);
-        }
-        out.sort_by(|x, y| y.score.total_cmp(&x.score));
-        Ok(out)
-    }
-
     /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative,
-    /// and the panorama's annotations.
+    /// and the panorama's annotations. With `matches`, every expert also reports the map
+    /// bundles its annotations matched ([`Expert::observe`], scored once), sorted best first.
     fn cell_log_likelihood(
         &self,
         panorama: &Panorama,
         path_id: usize,
         step: usize,
         scratch: &mut Scratch,
+        mut matches: Option<&mut Vec<loci_core::BundleMatch>>,
     ) -> Result<(bool, Vec<Annotation>), ComponentError> {
         let annotations: Vec<Annotation> = match &self.extractor {
             Some(x) => x.extract(panorama)?,
@@ -131,7 +115,14 @@ impl Observers {
                 ));
             }
             let out = &mut scratch.per_expert[i * p..(i + 1) * p];
-            informative[i] = e.log_likelihood(&obs, out)? == Evidence::Informative;
+            let evidence = match matches.as_deref_mut() {
+                Some(m) => e.observe(&obs, out, m)?,
+                None => e.log_likelihood(&obs, out)?,
+            };
+            informative[i] = evidence == Evidence::Informative;
+        }
+        if let Some(m) = matches {
+            m.sort_by(|x, y| y.score.total_cmp(&x.score));
         }
         if !informative.iter().any(|&x| x) {
             return Ok((false, annotations));
@@ -262,20 +253,27 @@ fn run_path(
                 source,
             };
             (observed, annotations) = obs
-                .cell_log_likelihood(&pano, path.id, k, scratch)
+                .cell_log_likelihood(
+                    &pano,
+                    path.id,
+                    k,
+                    scratch,
+                    logger.is_some().then_some(&mut matches),
+                )
                 .map_err(component)?;
-            if logger.is_some() && !annotations.is_empty() {
-                matches = obs.matches(&pano, &annotations).map_err(component)?;
-            }
             if observed {
                 filter.update(&scratch.cell_ll).map_err(fail(k))?;
             }
         }
-        let est = filter.estimate();
+        let est = filter.estimate().map_err(fail(k))?;
+        let mut mass_within = [0.0; RADII_M.len()];
+        for (m, r) in mass_within.iter_mut().zip(RADII_M) {
+            *m = filter.mass_within(truth, r).map_err(fail(k))?;
+        }
         records.push(StepRecord {
             step: k,
             distance_m,
-            mass_within: RADII_M.map(|r| filter.mass_within(truth, r)),
+            mass_within,
             error_mean_m: (est.mean_m - truth).norm(),
             error_mode_m: (est.mode_m - truth).norm(),
             observed,

@@ -10,7 +10,7 @@
 //! the file again. Assembly is pure functions over records ([`assemble`]), so it is tested on
 //! hand-made element fixtures.
 //!
-//! Selection follows loci-facts.md: an element is a landmark when it has one of the primary
+//! Selection follows docs/method.md: an element is a landmark when it has one of the primary
 //! keys; its tags are pruned to the 108-key vocabulary and it is dropped when nothing is left;
 //! a node becomes a point, a way a polygon when closed with at least four coordinates (else
 //! a polyline), a multipolygon relation polygons with holes; a way or relation is kept when

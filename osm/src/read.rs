@@ -14,7 +14,7 @@ pub struct BuildOptions {
     /// or the bounding box of all its nodes when the header has none.
     pub bbox: Option<GeoBox>,
     /// Landmarks are kept in the extent grown by this fraction on each side
-    /// (loci-facts.md: "the overhead-imagery extent plus a 10 % margin on each side").
+    /// (docs/method.md: "the overhead-imagery extent plus a 10 % margin on each side").
     pub margin_fraction: f64,
 }
 

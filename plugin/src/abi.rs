@@ -5,7 +5,9 @@
 //!   and only call a host makes before it has checked compatibility;
 //! - `loci_plugin_info() -> PluginInfo` — kind, name, version, description;
 //! - `unsafe loci_plugin_create(config: LociStr, handle: *mut *mut c_void, table: *mut *const
-//!   VTable) -> Status` — configures one instance from a JSON [`crate::PluginConfig`].
+//!   VTable) -> Status` — configures one instance from a JSON [`crate::PluginConfig`];
+//! - optionally (ABI 1.1) `loci_plugin_options_schema() -> LociStr` — the options the plugin
+//!   accepts with their defaults, a static JSON object (see `sdk::Configure::OPTIONS_SCHEMA`).
 //!
 //! Evolution within a major version is append-only: new entry points go at the end of
 //! [`VTable`], whose first field is its size, so a host reads only the entries the plugin
@@ -24,7 +26,7 @@ use std::ffi::c_void;
 pub const ABI_MAJOR: u32 = 1;
 /// Minor version: a host accepts plugins of its major version with any minor version; it
 /// reads only the [`VTable`] entries the table's `size` covers.
-pub const ABI_MINOR: u32 = 0;
+pub const ABI_MINOR: u32 = 1;
 /// `major << 16 | minor`.
 pub const ABI_VERSION: u32 = (ABI_MAJOR << 16) | ABI_MINOR;
 
@@ -41,6 +43,8 @@ pub const SYMBOL_ABI_VERSION: &[u8] = b"loci_plugin_abi_version";
 pub const SYMBOL_INFO: &[u8] = b"loci_plugin_info";
 /// See the module docs.
 pub const SYMBOL_CREATE: &[u8] = b"loci_plugin_create";
+/// Optional symbol (ABI 1.1): the plugin's options schema.
+pub const SYMBOL_OPTIONS_SCHEMA: &[u8] = b"loci_plugin_options_schema";
 
 /// A borrowed UTF-8 string or byte range.
 #[repr(C)]

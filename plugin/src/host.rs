@@ -8,7 +8,7 @@
 
 use crate::abi::{
     ABI_MAJOR, ABI_VERSION, Handle, Kind, LociBuf, LociStr, PluginInfo, STATUS_OK, STATUS_PANIC,
-    SYMBOL_ABI_VERSION, SYMBOL_CREATE, SYMBOL_INFO, Status, VTable,
+    SYMBOL_ABI_VERSION, SYMBOL_CREATE, SYMBOL_INFO, SYMBOL_OPTIONS_SCHEMA, Status, VTable,
 };
 use crate::wire::{PluginConfig, WireAnnotation, WireObservation, WirePanorama, tags_of};
 use loci_core::{
@@ -107,6 +107,9 @@ pub struct PluginMeta {
     pub abi_version: String,
     /// One line.
     pub description: String,
+    /// The options it accepts, `{"name": {"default": …, "doc": …}}`, when it declares them
+    /// (ABI 1.1 `loci_plugin_options_schema`); `None` when it declares none.
+    pub options_schema: Option<serde_json::Map<String, serde_json::Value>>,
 }
 
 /// An opened plugin library.
@@ -192,9 +195,24 @@ impl PluginLibrary {
             kind: kind.name(),
             abi_version: format!("{}.{}", info.abi_version >> 16, info.abi_version & 0xffff),
             description: text(info.description)?,
+            options_schema: None,
         };
         if meta.name.is_empty() {
             return Err(bad("empty name".into()));
+        }
+        let mut meta = meta;
+        // SAFETY: an optional symbol of ABI 1.1 with the signature declared here.
+        if let Ok(schema) =
+            unsafe { lib.get::<extern "C" fn() -> crate::abi::LociStr>(SYMBOL_OPTIONS_SCHEMA) }
+        {
+            let text =
+                read_str(schema()).ok_or_else(|| bad("the options schema is not UTF-8".into()))?;
+            if !text.trim().is_empty() {
+                meta.options_schema = Some(
+                    parse_options_schema(&text)
+                        .map_err(|m| bad(format!("its options schema is not valid: {m}")))?,
+                );
+            }
         }
         Ok(PluginLibrary {
             lib: Arc::new(lib),
@@ -368,6 +386,30 @@ impl Drop for Instance {
         // SAFETY: the handle is live and destroyed exactly once, here.
         unsafe { (self.table().destroy)(self.handle) };
     }
+}
+
+/// Parses an options schema: a JSON object whose every value is an object with a
+/// `default` (any JSON) and an optional string `doc`.
+pub fn parse_options_schema(
+    text: &str,
+) -> Result<serde_json::Map<String, serde_json::Value>, String> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))?;
+    let serde_json::Value::Object(m) = v else {
+        return Err(format!("expected a JSON object of options, got {v}"));
+    };
+    for (k, spec) in &m {
+        let ok = spec.as_object().is_some_and(|o| {
+            o.contains_key("default")
+                && o.get("doc").is_none_or(serde_json::Value::is_string)
+                && o.keys().all(|k| k == "default" || k == "doc")
+        });
+        if !ok {
+            return Err(format!(
+                "option `{k}`: expected {{\"default\": …, \"doc\": \"…\"}}, got {spec}"
+            ));
+        }
+    }
+    Ok(m)
 }
 
 /// A plugin expert as an [`Expert`].
@@ -552,21 +594,47 @@ impl Filter for PluginFilter {
             // SAFETY: the instance's own handle; the buffers passed are ours and outlive the call.
             .check(unsafe { f(self.0.handle, cell_ll.as_ptr(), cell_ll.len()) })?)
     }
-    fn estimate(&self) -> Estimate {
+    fn estimate(&self) -> Result<Estimate, FilterError> {
+        let f = self
+            .0
+            .table()
+            .filter_estimate
+            .ok_or_else(|| self.0.missing("filter_estimate"))?;
         let mut out = [f64::NAN; 4];
-        if let Some(f) = self.0.table().filter_estimate {
-            // SAFETY: the instance's own handle; the buffers passed are ours and outlive the call.
-            let _ = self.0.check(unsafe { f(self.0.handle, out.as_mut_ptr()) });
+        // SAFETY: the instance's own handle; the buffer passed is ours, 4 f64 as the ABI says.
+        self.0
+            .check(unsafe { f(self.0.handle, out.as_mut_ptr()) })?;
+        if out.iter().any(|v| !v.is_finite()) {
+            return Err(ComponentError::new(
+                &self.0.name,
+                format!("filter_estimate returned a non-finite estimate {out:?}"),
+            )
+            .into());
         }
-        Estimate {
+        Ok(Estimate {
             mean_m: PointM::new(out[0], out[1]),
             mode_m: PointM::new(out[2], out[3]),
-        }
-    }
-    fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64 {
-        self.0.table().filter_mass_within.map_or(f64::NAN, |f| {
-            // SAFETY: the instance's handle.
-            unsafe { f(self.0.handle, point_m.x, point_m.y, radius_m) }
         })
+    }
+    fn mass_within(&self, point_m: PointM, radius_m: f64) -> Result<f64, FilterError> {
+        let f = self
+            .0
+            .table()
+            .filter_mass_within
+            .ok_or_else(|| self.0.missing("filter_mass_within"))?;
+        // SAFETY: the instance's handle.
+        let m = unsafe { f(self.0.handle, point_m.x, point_m.y, radius_m) };
+        // The ABI entry returns NaN when the plugin failed or panicked.
+        if !(0.0..=1.0 + 1e-6).contains(&m) {
+            return Err(ComponentError::new(
+                &self.0.name,
+                format!(
+                    "filter_mass_within({:.1}, {:.1}, r = {radius_m} m) failed (returned {m}; NaN means the plugin reported an error or panicked)",
+                    point_m.x, point_m.y
+                ),
+            )
+            .into());
+        }
+        Ok(m)
     }
 }

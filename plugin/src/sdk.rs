@@ -19,6 +19,13 @@ use std::sync::Mutex;
 
 /// Building a component from its [`PluginConfig`].
 pub trait Configure: Sized + Send + Sync + 'static {
+    /// The options this plugin accepts, as a JSON object `{"name": {"default": value, "doc":
+    /// "one line"}, …}` (ABI 1.1, exported as `loci_plugin_options_schema`). When it is not
+    /// empty the host validates a configuration's options against it — an unknown key is an
+    /// error naming it — fills in the defaults (so `loci print-config` shows them) and lists
+    /// them in `loci plugin list`. Empty (the default): options are passed through as given.
+    /// A schema that is not valid JSON makes the host refuse the library.
+    const OPTIONS_SCHEMA: &'static str = "";
     /// Configures an instance; the error names what is wrong with the options or context.
     fn configure(config: &PluginConfig) -> Result<Self, String>;
 }
@@ -382,7 +389,7 @@ pub unsafe extern "C" fn filter_estimate<T: Filter>(h: Handle, out: *mut f64) ->
         if out.is_null() {
             return Err("null output".into());
         }
-        let e = with_filter::<T, _>(h, |f| f.estimate())?;
+        let e = with_filter::<T, _>(h, |f| f.estimate())?.map_err(|e| e.to_string())?;
         // SAFETY: the host passes a buffer of 4 f64.
         let out = unsafe { std::slice::from_raw_parts_mut(out, 4) };
         out.copy_from_slice(&[e.mean_m.x, e.mean_m.y, e.mode_m.x, e.mode_m.y]);
@@ -398,6 +405,8 @@ pub unsafe extern "C" fn filter_estimate<T: Filter>(h: Handle, out: *mut f64) ->
 pub unsafe extern "C" fn filter_mass_within<T: Filter>(h: Handle, x: f64, y: f64, r: f64) -> f64 {
     catch_unwind(AssertUnwindSafe(|| {
         with_filter::<T, _>(h, |f| f.mass_within(loci_core::PointM::new(x, y), r))
+            .ok()
+            .and_then(Result::ok)
             .unwrap_or(f64::NAN)
     }))
     .unwrap_or(f64::NAN)
@@ -426,12 +435,14 @@ pub const fn base_table(
 }
 
 impl<T: Extractor + Configure> Configure for Wrap<T> {
+    const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         T::configure(c).map(Wrap)
     }
 }
 
 impl<T: Matcher + Configure> Configure for MatcherCell<T> {
+    const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         Ok(MatcherCell {
             matcher: T::configure(c)?,
@@ -441,6 +452,7 @@ impl<T: Matcher + Configure> Configure for MatcherCell<T> {
 }
 
 impl<T: Filter + Configure> Configure for FilterCell<T> {
+    const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         T::configure(c).map(|f| FilterCell(Mutex::new(f)))
     }
@@ -480,6 +492,17 @@ macro_rules! __export_common {
                     ptr: DESCRIPTION.as_ptr(),
                     len: DESCRIPTION.len(),
                 },
+            }
+        }
+
+        /// The options schema of this plugin (JSON; empty when it declares none).
+        #[allow(unsafe_code)]
+        #[unsafe(no_mangle)]
+        pub extern "C" fn loci_plugin_options_schema() -> $crate::abi::LociStr {
+            const SCHEMA: &str = <$inner as $crate::sdk::Configure>::OPTIONS_SCHEMA;
+            $crate::abi::LociStr {
+                ptr: SCHEMA.as_ptr(),
+                len: SCHEMA.len(),
             }
         }
 

@@ -89,6 +89,10 @@ impl Buckets {
 }
 
 impl Configure for RoadPrior {
+    const OPTIONS_SCHEMA: &'static str = r#"{
+        "sigma_m": {"default": 15.0, "doc": "σ of the Gaussian in the distance to the nearest road, metres"},
+        "cap_m": {"default": 60.0, "doc": "distances are capped here (patches farther from every road), metres"}
+    }"#;
     fn configure(config: &PluginConfig) -> Result<Self, String> {
         let o: Options = config.options()?;
         if !(o.sigma_m > 0.0 && o.cap_m > 0.0) {

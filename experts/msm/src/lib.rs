@@ -1,6 +1,6 @@
 //! # loci-expert-msm
 //!
-//! The LOCI metric-semantic-map expert (paper §Approach C–D; loci-facts.md "From scores to a
+//! The LOCI metric-semantic-map expert (paper §Approach C–D; docs/method.md "From scores to a
 //! likelihood"). For one panorama:
 //!
 //! 1. a [`Matcher`] scores every annotation against every unique tag bundle of the map
@@ -478,25 +478,65 @@ impl MsmExpert {
         self.matcher.name()
     }
 
+    fn check_output(&self, patch_ll: &[f32]) -> Result<(), ComponentError> {
+        if patch_ll.len() != self.index.patches() {
+            return Err(ComponentError::new(
+                NAME,
+                format!(
+                    "output has {} patches, expected {}",
+                    patch_ll.len(),
+                    self.index.patches()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Patch scores of an observation (annotations with empty bundles are skipped).
     pub fn patch_scores(
         &self,
         observation: &Observation<'_>,
     ) -> Result<SparseScores, ComponentError> {
-        let anns: Vec<TagBundle> = observation
-            .annotations
+        self.patch_scores_with(observation, None)
+    }
+
+    /// [`MsmExpert::patch_scores`], appending to `matches` (when given) every pair that
+    /// scored at least the threshold, with the annotation's index in `observation`.
+    fn patch_scores_with(
+        &self,
+        observation: &Observation<'_>,
+        matches: Option<&mut Vec<BundleMatch>>,
+    ) -> Result<SparseScores, ComponentError> {
+        let kept: Vec<usize> = (0..observation.annotations.len())
+            .filter(|&i| !observation.annotations[i].tags.is_empty())
+            .collect();
+        let anns: Vec<TagBundle> = kept
             .iter()
-            .filter(|a| !a.tags.is_empty())
-            .map(|a| a.tags.clone())
+            .map(|&i| observation.annotations[i].tags.clone())
             .collect();
         let b = self.bundles.len();
-        let mut scores = vec![0.0f32; anns.len() * b];
         if anns.is_empty() || b == 0 {
             return Ok(SparseScores::default());
         }
+        let mut scores = vec![0.0f32; anns.len() * b];
         self.matcher
             .score_at_least(&anns, &self.bundles, self.opts.threshold, &mut scores)?;
         validate(self.matcher.name(), &scores, b)?;
+        if let Some(out) = matches {
+            let start = out.len();
+            for (r, &annotation) in kept.iter().enumerate() {
+                for (j, &score) in scores[r * b..(r + 1) * b].iter().enumerate() {
+                    if score >= self.opts.threshold {
+                        out.push(BundleMatch {
+                            annotation,
+                            bundle: j as u32,
+                            score,
+                        });
+                    }
+                }
+            }
+            out[start..].sort_by(|x, y| y.score.total_cmp(&x.score));
+        }
         Ok(sparse_patch_scores(
             &self.index,
             &scores,
@@ -524,51 +564,22 @@ impl Expert for MsmExpert {
         observation: &Observation<'_>,
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError> {
-        if patch_ll.len() != self.index.patches() {
-            return Err(ComponentError::new(
-                NAME,
-                format!(
-                    "output has {} patches, expected {}",
-                    patch_ll.len(),
-                    self.index.patches()
-                ),
-            ));
-        }
+        self.check_output(patch_ll)?;
         let scores = self.patch_scores(observation)?;
         Ok(log_likelihood(&scores, self.opts.sigma_l, patch_ll))
     }
 
-    /// Every pair scoring at least the matching threshold, best first.
-    fn matches(&self, observation: &Observation<'_>) -> Result<Vec<BundleMatch>, ComponentError> {
-        let kept: Vec<usize> = (0..observation.annotations.len())
-            .filter(|&i| !observation.annotations[i].tags.is_empty())
-            .collect();
-        let b = self.bundles.len();
-        if kept.is_empty() || b == 0 {
-            return Ok(Vec::new());
-        }
-        let anns: Vec<TagBundle> = kept
-            .iter()
-            .map(|&i| observation.annotations[i].tags.clone())
-            .collect();
-        let mut scores = vec![0.0f32; anns.len() * b];
-        self.matcher
-            .score_at_least(&anns, &self.bundles, self.opts.threshold, &mut scores)?;
-        validate(self.matcher.name(), &scores, b)?;
-        let mut out = Vec::new();
-        for (r, &annotation) in kept.iter().enumerate() {
-            for (j, &score) in scores[r * b..(r + 1) * b].iter().enumerate() {
-                if score >= self.opts.threshold {
-                    out.push(BundleMatch {
-                        annotation,
-                        bundle: j as u32,
-                        score,
-                    });
-                }
-            }
-        }
-        out.sort_by(|x, y| y.score.total_cmp(&x.score));
-        Ok(out)
+    /// [`Expert::log_likelihood`] plus every pair scoring at least the matching threshold
+    /// (best first, original annotation indices), from the same score matrix.
+    fn observe(
+        &self,
+        observation: &Observation<'_>,
+        patch_ll: &mut [f32],
+        matches: &mut Vec<BundleMatch>,
+    ) -> Result<Evidence, ComponentError> {
+        self.check_output(patch_ll)?;
+        let scores = self.patch_scores_with(observation, Some(matches))?;
+        Ok(log_likelihood(&scores, self.opts.sigma_l, patch_ll))
     }
 }
 

@@ -242,7 +242,13 @@ fn matches_are_the_pairs_at_or_above_the_threshold_best_first_with_original_indi
         MsmOptions::default(),
     )
     .unwrap();
-    let m = e.matches(&obs).unwrap();
+    let n = e.patches();
+    let (mut ll, mut ll_observed, mut m) = (vec![0.0; n], vec![0.0; n], Vec::new());
+    let a = e.log_likelihood(&obs, &mut ll).unwrap();
+    let b = e.observe(&obs, &mut ll_observed, &mut m).unwrap();
+    // One scoring pass gives both: the same likelihood and the kept pairs.
+    assert_eq!(a, b);
+    assert_eq!(ll, ll_observed);
     let got: Vec<(usize, u32)> = m.iter().map(|x| (x.annotation, x.bundle)).collect();
     assert_eq!(got, vec![(2, 2), (1, 0)]);
     assert_eq!(m[0].score, 0.95);

@@ -13,6 +13,9 @@ use loci_core::{ComponentError, Evidence, Expert, Observation, PatchGrid, PointM
 
 /// Registry name of the oracle expert.
 pub const NAME: &str = "oracle";
+/// Default σ of the simulated position fix, metres (an upper bound for comparisons, not a
+/// number from the paper).
+pub const DEFAULT_SIGMA_M: f64 = 50.0;
 
 /// The oracle expert (see the crate docs).
 pub struct OracleExpert {

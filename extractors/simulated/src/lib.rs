@@ -26,6 +26,7 @@
 //! Everything is deterministic per seed, panorama id and position.
 
 pub mod noise;
+pub mod pairs;
 
 use loci_core::tags::is_category_key;
 use loci_core::{

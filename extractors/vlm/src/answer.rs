@@ -5,7 +5,7 @@
 use loci_core::{Annotation, Confidence, TagBundle};
 use serde::{Deserialize, Serialize};
 
-/// The primary keys the extraction prompt allows (loci-facts: VLM prompts and outputs).
+/// The primary keys the extraction prompt allows (docs/method.md: VLM prompts and outputs).
 pub const PRIMARY_KEYS: [&str; 16] = [
     "amenity",
     "shop",

@@ -12,7 +12,7 @@ use loci_core::Annotation;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ViewOptions {
     /// Side of each view, px; `None`: 1024 for panoramas up to 4096 px wide, else 2048
-    /// (loci-facts: 1024 for VIGOR, 2048 for higher-resolution panoramas).
+    /// (docs/method.md: 1024 for VIGOR, 2048 for higher-resolution panoramas).
     pub side_px: Option<u32>,
     /// JPEG quality, 1–100.
     pub jpeg_quality: u8,

@@ -23,7 +23,7 @@ pub const VIEW_YAWS_DEG: [f64; 4] = [0.0, 90.0, 180.0, 270.0];
 /// Field of view of each view (paper §Approach A: four square 90° views), degrees.
 pub const VIEW_FOV_DEG: f64 = 90.0;
 
-/// Default view side for VIGOR-sized panoramas (loci-facts: 1024 px; 2048 for larger ones).
+/// Default view side for VIGOR-sized panoramas (docs/method.md: 1024 px; 2048 for larger ones).
 pub const DEFAULT_VIEW_PX: u32 = 1024;
 
 /// Errors reading or projecting a panorama.

@@ -71,18 +71,13 @@ pub struct Prompt {
     schema: serde_json::Value,
 }
 
-/// FNV-1a, 64 bits: a stable content hash for versions (not for security).
+/// The workspace's stable hash over `parts`, each followed by a separator.
 fn fnv1a64(parts: &[&[u8]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut h = loci_core::hash::StableHash::new();
     for p in parts {
-        for &b in *p {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        h ^= 0xff;
-        h = h.wrapping_mul(0x0100_0000_01b3);
+        h.part(p);
     }
-    h
+    h.finish()
 }
 
 impl Prompt {

@@ -32,12 +32,14 @@ use fastmath::fast_exp;
 use loci_core::{CellGrid, Estimate, Filter, FilterError, PointM, VectorM};
 use rayon::prelude::*;
 
-/// Odometry noise and motion blur, m/√m (paper §Path Experiment Setup: σ_n = 0.141 m/√m,
-/// "1 m error standard deviation for 50 m of travel"; the reference code defaults to 0.05).
-pub const DEFAULT_SIGMA_N_M_PER_SQRT_M: f64 = 0.141;
+/// Odometry noise and motion blur, m/√m (defined with the noise model in `loci-core`).
+pub use loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M;
 
-/// Blur below this many cells is skipped (loci-facts.md, "Motion").
+/// Blur below this many cells is skipped (docs/method.md, "Motion").
 pub const DEFAULT_MIN_BLUR_CELLS: f64 = 0.1;
+/// Default σ of the Gaussian start prior ([`Prior::Gaussian`]), metres (for tracking
+/// studies; the paper starts from a uniform prior).
+pub const DEFAULT_PRIOR_SIGMA_M: f64 = 50.0;
 
 /// Elements per chunk of the flat passes (fits in L2 with room to spare).
 const FLAT_CHUNK: usize = 16 * 1024;
@@ -392,30 +394,9 @@ impl HistogramFilter {
             .map(|c| fastmath::sum_exp(c, log_z))
             .sum()
     }
-}
 
-impl Filter for HistogramFilter {
-    fn name(&self) -> &str {
-        "histogram"
-    }
-
-    fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
-        let d_m = odometry_m.norm();
-        let sigma_cells = self.opts.sigma_n_m_per_sqrt_m * d_m.sqrt() / self.grid.cell_size_m;
-        let blur = (sigma_cells >= self.opts.min_blur_cells).then_some(sigma_cells);
-        self.predict_with_blur(odometry_m, blur)
-    }
-
-    fn update(&mut self, cell_ll: &[f32]) -> Result<(), FilterError> {
-        self.update_from(cell_ll, "observation")
-    }
-
-    fn log_belief(&self, out: &mut Vec<f32>) -> bool {
-        self.copy_log_probabilities(out);
-        true
-    }
-
-    fn estimate(&self) -> Estimate {
+    /// Mean and mode of the belief (infallible here; [`Filter::estimate`] wraps it).
+    pub fn estimate(&self) -> Estimate {
         let g = self.grid;
         let cols = g.cols;
         let log_z = self.log_z;
@@ -449,7 +430,9 @@ impl Filter for HistogramFilter {
         }
     }
 
-    fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64 {
+    /// Mass of the cells whose centre lies within `radius_m` of `point_m` (infallible here;
+    /// [`Filter::mass_within`] wraps it).
+    pub fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64 {
         let g = self.grid;
         let cs = g.cell_size_m;
         let to_idx = |v: f64, o: f64, n: usize| -> (usize, usize) {
@@ -471,6 +454,36 @@ impl Filter for HistogramFilter {
             }
         }
         mass
+    }
+}
+
+impl Filter for HistogramFilter {
+    fn name(&self) -> &str {
+        "histogram"
+    }
+
+    fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
+        let d_m = odometry_m.norm();
+        let sigma_cells = self.opts.sigma_n_m_per_sqrt_m * d_m.sqrt() / self.grid.cell_size_m;
+        let blur = (sigma_cells >= self.opts.min_blur_cells).then_some(sigma_cells);
+        self.predict_with_blur(odometry_m, blur)
+    }
+
+    fn update(&mut self, cell_ll: &[f32]) -> Result<(), FilterError> {
+        self.update_from(cell_ll, "observation")
+    }
+
+    fn log_belief(&self, out: &mut Vec<f32>) -> bool {
+        self.copy_log_probabilities(out);
+        true
+    }
+
+    fn estimate(&self) -> Result<Estimate, FilterError> {
+        Ok(HistogramFilter::estimate(self))
+    }
+
+    fn mass_within(&self, point_m: PointM, radius_m: f64) -> Result<f64, FilterError> {
+        Ok(HistogramFilter::mass_within(self, point_m, radius_m))
     }
 }
 

@@ -1,5 +1,5 @@
 //! Value encoders: a value string → a unit vector. The classifier embeds every tag value
-//! by its string alone (loci-facts.md: the key is not part of the text).
+//! by its string alone (docs/method.md: the key is not part of the text).
 //!
 //! * [`HashedNgramEncoder`] (`hashed-ngrams-v1-<dim>`): deterministic and model-free —
 //!   character 3-grams (with word-boundary marks) and whole words of the lower-cased,
@@ -94,14 +94,11 @@ fn l2_normalize(v: &mut [f32]) {
     }
 }
 
-/// FNV-1a, 64 bit.
+/// The workspace's stable hash (FNV-1a), seeded.
 fn fnv(bytes: &[u8], seed: u64) -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64 ^ seed;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
+    loci_core::hash::StableHash::seeded(seed)
+        .bytes(bytes)
+        .finish()
 }
 
 /// The hashed character n-gram encoder (see the module docs).

@@ -1,4 +1,4 @@
-//! The classifier's four cross features (loci-facts.md, in order): the max and the mean
+//! The classifier's four cross features (docs/method.md, in order): the max and the mean
 //! value cosine over keys present in both bundles (0 if none), the cosine of the two `name`
 //! values (0 if either lacks one), and house-number compatibility (1 iff both parse as a
 //! number or range and overlap; "12A" gives 0).

@@ -1,4 +1,4 @@
-//! The correspondence classifier, exactly as the paper and loci-facts.md describe it.
+//! The correspondence classifier, exactly as the paper and docs/method.md describe it.
 //!
 //! Shared tag-bundle encoder: per tag, a key embedding (108 × 32) concatenated with a linear
 //! projection of the value embedding (D → 128, no activation) → Linear(160 → 64) → ReLU →
@@ -20,7 +20,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
-/// Layer widths (loci-facts.md; `value_in` follows the value encoder).
+/// Layer widths (docs/method.md; `value_in` follows the value encoder).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Dims {
     /// Key vocabulary size (108).

@@ -1,4 +1,4 @@
-//! Training on CPU with candle (loci-facts.md "Training"): binary cross-entropy on logits,
+//! Training on CPU with candle (docs/method.md "Training"): binary cross-entropy on logits,
 //! AdamW (weight decay 0.01), batch 512, 20 epochs, lr 3e-4 with 5 % linear warm-up then
 //! cosine decay, gradient clipping at global norm 1.0, dropout 0.1, the checkpoint with the
 //! best validation ROC-AUC kept. Seeded: initialisation, shuffling and dropout masks come
@@ -18,7 +18,7 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
-/// Training hyper-parameters (paper §Approach Details and loci-facts.md defaults).
+/// Training hyper-parameters (paper §Approach Details and docs/method.md defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     /// Epochs (20).
@@ -275,8 +275,8 @@ pub fn train(
 mod tests {
     use super::*;
     use crate::encoder::HashedNgramEncoder;
-    use crate::generate::{GenOptions, generate_pairs, split_west_east};
     use crate::testutil::town;
+    use loci_extractor_sim::pairs::{GenOptions, generate_pairs, split_west_east};
     use std::sync::Arc;
 
     #[test]

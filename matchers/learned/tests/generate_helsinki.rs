@@ -3,8 +3,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use loci_core::{Matcher, TagBundle};
+use loci_extractor_sim::pairs::{GenOptions, generate_pairs, split_west_east};
 use loci_matcher_baseline::TagSimilarityMatcher;
-use loci_matcher_learned::generate::{GenOptions, generate_pairs, split_west_east};
 use loci_matcher_learned::metrics::roc_auc;
 use loci_matcher_learned::pairs::Difficulty;
 use std::path::Path;

@@ -3,20 +3,18 @@
 //! id and width, the training configuration and the per-epoch metrics. Loading checks the
 //! header against the encoder in use; a model trained with another encoder is an error.
 //!
-//! [`LearnedMatcher`] is the classifier as a [`Matcher`].
+//! Modules: this one is the file format; `matcher` is [`LearnedMatcher`], the classifier as a
+//! [`Matcher`]; `cache` is its map-side cache file next to the map.
 
-use crate::encoder::{CachedEncoder, ValueEncoder};
-use crate::fast::{FastMap, PlainHead, ScoreStats};
-use crate::model::{Classifier, Dims, ModelError, init_vars, side_of_bundles};
+use crate::encoder::ValueEncoder;
+use crate::model::{Classifier, Dims, ModelError, init_vars};
 use crate::train::{EpochLog, TrainConfig, Trained};
 use candle_core::Device;
 use candle_nn::VarMap;
 use loci_core::tags::VOCABULARY;
-use loci_core::{ComponentError, Matcher, TagBundle};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
 
 /// Registry name of the learned matcher.
 pub const NAME: &str = "learned";
@@ -222,330 +220,21 @@ pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, S
     })
 }
 
-/// Where the map side came from on its last preparation (for logs).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum MapCacheStatus {
-    /// Not prepared yet.
-    None,
-    /// Computed; no cache file configured.
-    Computed,
-    /// Read from the cache file.
-    Loaded(PathBuf),
-    /// Computed and written to the cache file.
-    Written(PathBuf),
-    /// Computed; the cache file could not be written (the reason).
-    WriteFailed(PathBuf, String),
-}
+mod cache;
+mod matcher;
 
-/// Cache file format.
-const CACHE_MAGIC: &str = "loci-matcher-map-cache-v2";
-
-#[derive(Serialize, Deserialize)]
-struct CacheFile {
-    magic: String,
-    model: u64,
-    bundles: u64,
-    map: FastMap,
-}
-
-/// The learned classifier as a [`Matcher`], built for city-wide scoring ([`crate::fast`]):
-/// the map side (pooled bundle descriptors, their share of the head's first layer, a PCA
-/// split and an inverted key index) is computed once per set of map bundles, optionally
-/// cached in a file next to the map ([`LearnedMatcher::with_map_cache`], keyed by the model's
-/// weights and the bundles' content); per panorama only the annotations are encoded.
-/// [`Matcher::score_at_least`] skips pairs that provably score below the threshold.
-pub struct LearnedMatcher {
-    loaded: LoadedModel,
-    encoder: CachedEncoder,
-    head: PlainHead,
-    model_key: u64,
-    rank: usize,
-    cache_file: Option<PathBuf>,
-    prepared: Mutex<Option<(SliceKey, Arc<FastMap>)>>,
-    status: Mutex<MapCacheStatus>,
-    last: Mutex<ScoreStats>,
-}
-
-/// Identifies a bundle slice cheaply: address, length and a content hash of up to 256
-/// evenly spaced bundles (the full content hash keys the cache file).
-#[derive(Clone, Copy, PartialEq, Eq)]
-struct SliceKey {
-    ptr: usize,
-    len: usize,
-    sample: u64,
-}
-
-/// 64-bit FNV-1a, stable across builds (cache keys).
-struct Fnv(u64);
-
-impl Fnv {
-    fn new() -> Fnv {
-        Fnv(0xcbf2_9ce4_8422_2325)
-    }
-    fn bytes(&mut self, b: &[u8]) {
-        for &x in b {
-            self.0 ^= u64::from(x);
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-    fn bundle(&mut self, b: &TagBundle) {
-        for t in b.tags() {
-            self.bytes(&[t.key_index]);
-            self.bytes(t.value.as_bytes());
-            self.bytes(&[0xff]);
-        }
-        self.bytes(&[0xfe]);
-    }
-}
-
-fn slice_key(bundles: &[TagBundle]) -> SliceKey {
-    let mut h = Fnv::new();
-    let step = bundles.len().div_ceil(256).max(1);
-    for b in bundles.iter().step_by(step) {
-        h.bundle(b);
-    }
-    SliceKey {
-        ptr: bundles.as_ptr() as usize,
-        len: bundles.len(),
-        sample: h.0,
-    }
-}
-
-fn content_key(bundles: &[TagBundle]) -> u64 {
-    let mut h = Fnv::new();
-    h.bytes(&(bundles.len() as u64).to_le_bytes());
-    for b in bundles {
-        h.bundle(b);
-    }
-    h.0
-}
-
-fn model_key(loaded: &LoadedModel, encoder: &dyn ValueEncoder, rank: usize) -> u64 {
-    let mut h = Fnv::new();
-    h.bytes(encoder.id().as_bytes());
-    h.bytes(&(rank as u64).to_le_bytes());
-    if let Ok(data) = loaded.varmap.data().lock() {
-        let mut names: Vec<&String> = data.keys().collect();
-        names.sort();
-        for name in names {
-            h.bytes(name.as_bytes());
-            if let Ok(v) = data[name]
-                .as_tensor()
-                .flatten_all()
-                .and_then(|t| t.to_vec1::<f32>())
-            {
-                for x in v {
-                    h.bytes(&x.to_bits().to_le_bytes());
-                }
-            }
-        }
-    }
-    h.0
-}
-
-impl LearnedMatcher {
-    /// A matcher from a loaded model and the encoder it was trained with.
-    pub fn new(
-        loaded: LoadedModel,
-        encoder: Arc<dyn ValueEncoder>,
-    ) -> Result<LearnedMatcher, ModelError> {
-        let head = PlainHead::fold(&loaded.model)?;
-        let rank = crate::fast::DEFAULT_RANK;
-        let model_key = model_key(&loaded, encoder.as_ref(), rank);
-        Ok(LearnedMatcher {
-            loaded,
-            encoder: CachedEncoder::new(encoder),
-            head,
-            model_key,
-            rank,
-            cache_file: None,
-            prepared: Mutex::new(None),
-            status: Mutex::new(MapCacheStatus::None),
-            last: Mutex::new(ScoreStats::default()),
-        })
-    }
-
-    /// Sets the rank of the map descriptors' PCA split used by the bound
-    /// ([`crate::fast::DEFAULT_RANK`] by default); clears any prepared map side.
-    pub fn with_rank(mut self, rank: usize) -> LearnedMatcher {
-        self.rank = rank;
-        self.model_key = model_key(&self.loaded, self.encoder.inner(), rank);
-        self.prepared = Mutex::new(None);
-        self
-    }
-
-    /// Caches the map side in `file` (read when its keys match the model and the bundles,
-    /// rewritten atomically otherwise).
-    pub fn with_map_cache(mut self, file: PathBuf) -> LearnedMatcher {
-        self.cache_file = Some(file);
-        self
-    }
-
-    /// The conventional cache file of a map file: `<map>.matcher-cache`.
-    pub fn cache_file_for(map: &Path) -> PathBuf {
-        let mut s = map.as_os_str().to_owned();
-        s.push(".matcher-cache");
-        PathBuf::from(s)
-    }
-
-    /// Where the map side came from on its last preparation.
-    pub fn cache_status(&self) -> MapCacheStatus {
-        self.status
-            .lock()
-            .map(|s| s.clone())
-            .unwrap_or(MapCacheStatus::None)
-    }
-
-    /// Counts from the last scoring call.
-    pub fn last_stats(&self) -> ScoreStats {
-        self.last.lock().map(|s| *s).unwrap_or_default()
-    }
-
-    /// The value encoder's id.
-    pub fn encoder_id(&self) -> &str {
-        self.encoder.id()
-    }
-
-    /// The model header.
-    pub fn header(&self) -> &ModelHeader {
-        &self.loaded.header
-    }
-
-    fn set_status(&self, s: MapCacheStatus) {
-        if let Ok(mut slot) = self.status.lock() {
-            *slot = s;
-        }
-    }
-
-    /// The map side of `bundles` (prepared, read from the cache file, or reused).
-    pub fn prepare(&self, bundles: &[TagBundle]) -> Result<Arc<FastMap>, ModelError> {
-        let key = slice_key(bundles);
-        let mut slot = self
-            .prepared
-            .lock()
-            .map_err(|e| ModelError::Store(e.to_string()))?;
-        if let Some((k, p)) = slot.as_ref()
-            && *k == key
-        {
-            return Ok(p.clone());
-        }
-        let content = content_key(bundles);
-        if let Some(file) = &self.cache_file
-            && let Some(map) = read_cache(file, self.model_key, content)
-        {
-            let map = Arc::new(map);
-            *slot = Some((key, map.clone()));
-            self.set_status(MapCacheStatus::Loaded(file.clone()));
-            return Ok(map);
-        }
-        let dev = Device::Cpu;
-        let mut o = Vec::with_capacity(bundles.len() * self.head.d);
-        for chunk in bundles.chunks(4096) {
-            let refs: Vec<&TagBundle> = chunk.iter().collect();
-            let t = self
-                .loaded
-                .model
-                .encode_side(&side_of_bundles(&refs, &self.encoder, &dev)?)?;
-            o.extend(t.flatten_all()?.to_vec1::<f32>()?);
-        }
-        let map = Arc::new(FastMap::new(
-            &self.head,
-            bundles,
-            o,
-            &self.encoder,
-            self.rank,
-        )?);
-        let status = match &self.cache_file {
-            None => MapCacheStatus::Computed,
-            Some(file) => match write_cache(file, self.model_key, content, &map) {
-                Ok(()) => MapCacheStatus::Written(file.clone()),
-                Err(e) => MapCacheStatus::WriteFailed(file.clone(), e),
-            },
-        };
-        self.set_status(status);
-        *slot = Some((key, map.clone()));
-        Ok(map)
-    }
-
-    fn score_inner(
-        &self,
-        annotations: &[TagBundle],
-        bundles: &[TagBundle],
-        threshold: f32,
-        out: &mut [f32],
-    ) -> Result<(), ModelError> {
-        let map = self.prepare(bundles)?;
-        let a_refs: Vec<&TagBundle> = annotations.iter().collect();
-        let p = self
-            .loaded
-            .model
-            .encode_side(&side_of_bundles(&a_refs, &self.encoder, &Device::Cpu)?)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
-        let stats = map.score(&self.head, annotations, &p, &self.encoder, threshold, out)?;
-        if let Ok(mut last) = self.last.lock() {
-            *last = stats;
-        }
-        Ok(())
-    }
-}
-
-fn read_cache(file: &Path, model: u64, bundles: u64) -> Option<FastMap> {
-    let f = std::fs::File::open(file).ok()?;
-    let c: CacheFile = bincode::deserialize_from(std::io::BufReader::new(f)).ok()?;
-    (c.magic == CACHE_MAGIC && c.model == model && c.bundles == bundles).then_some(c.map)
-}
-
-fn write_cache(file: &Path, model: u64, bundles: u64, map: &FastMap) -> Result<(), String> {
-    let c = CacheFile {
-        magic: CACHE_MAGIC.into(),
-        model,
-        bundles,
-        map: map.clone(),
-    };
-    loci_core::io::write_atomically(file, |w| {
-        bincode::serialize_into(&mut *w, &c).map_err(std::io::Error::other)
-    })
-    .map_err(|e| e.to_string())
-}
-
-impl Matcher for LearnedMatcher {
-    fn name(&self) -> &str {
-        NAME
-    }
-
-    fn score(
-        &self,
-        annotations: &[TagBundle],
-        bundles: &[TagBundle],
-        scores: &mut [f32],
-    ) -> Result<(), ComponentError> {
-        self.score_at_least(annotations, bundles, 0.0, scores)
-    }
-
-    fn score_at_least(
-        &self,
-        annotations: &[TagBundle],
-        bundles: &[TagBundle],
-        threshold: f32,
-        scores: &mut [f32],
-    ) -> Result<(), ComponentError> {
-        loci_core::traits::check_scores_len(NAME, annotations.len(), bundles.len(), scores)?;
-        if annotations.is_empty() || bundles.is_empty() {
-            return Ok(());
-        }
-        self.score_inner(annotations, bundles, threshold, scores)
-            .map_err(|e| ComponentError::new(NAME, e.to_string()))
-    }
-}
+pub use cache::MapCacheStatus;
+pub use matcher::LearnedMatcher;
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::encoder::HashedNgramEncoder;
-    use crate::generate::{GenOptions, generate_pairs};
+    use crate::encoder::{CachedEncoder, HashedNgramEncoder};
     use crate::model::ValueTable;
     use crate::train::{encode_pairs, predict, train};
+    use loci_core::{Matcher, TagBundle};
+    use loci_extractor_sim::pairs::{GenOptions, generate_pairs};
+    use std::sync::Arc;
 
     #[test]
     fn save_load_round_trip_encoder_check_and_matcher_agreement() {

@@ -13,10 +13,10 @@
 //! The observation side is always a simulated observation, the map side a map bundle, as
 //! in real data.
 
-use crate::pairs::{Difficulty, PairRecord};
+use crate::{SimOptions, noise, report, selection_weight};
+use loci_core::pairs::{Difficulty, PairRecord};
 use loci_core::tags::{housenumbers_compatible, is_category_key};
 use loci_core::{LandmarkMap, RectM, TagBundle};
-use loci_extractor_sim::{SimOptions, noise, report, selection_weight};
 use loci_matcher_baseline::names;
 use rand::{Rng, SeedableRng};
 use std::collections::HashMap;

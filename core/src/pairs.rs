@@ -124,7 +124,7 @@ pub fn read_pairs(path: &Path, bad: BadLines) -> Result<PairFile, PairsError> {
 
 /// Writes pairs as JSONL, atomically.
 pub fn write_pairs(path: &Path, pairs: &[PairRecord]) -> Result<(), PairsError> {
-    loci_core::io::write_atomically(path, |w| {
+    crate::io::write_atomically(path, |w| {
         for p in pairs {
             serde_json::to_writer(&mut *w, p).map_err(std::io::Error::other)?;
             w.write_all(b"\n")?;

@@ -1,0 +1,56 @@
+//! `loci bench …`: benchmarks, one module each — `filter` (one histogram-filter step),
+//! `patches` (MSM patch scoring), `matcher` (the learned matcher), `views` (the VLM
+//! extraction input). Each reports medians over repeats, as text or `--json`.
+
+mod filter;
+mod matcher;
+mod patches;
+mod views;
+
+use anyhow::Result;
+use clap::Subcommand;
+pub use filter::FilterBenchArgs;
+pub use matcher::MatcherBenchArgs;
+pub use patches::PatchBenchArgs;
+pub use views::ViewsBenchArgs;
+
+#[derive(Subcommand)]
+pub enum BenchCommand {
+    /// Time one filter step: a non-integer shift in both axes, a Gaussian blur of σ = 1
+    /// cell, adding a per-cell log-likelihood, log-sum-exp normalisation, and the mass
+    /// within 100 m of a point.
+    Filter(FilterBenchArgs),
+    /// Time the MSM expert's patch scoring for one panorama from a given score matrix:
+    /// uniqueness counts over the whole map, the sparse Hungarian step, aggregation and
+    /// eq. 5 over all patches.
+    Patches(PatchBenchArgs),
+    /// Time the learned matcher: K annotations scored against B unique map bundles (tag
+    /// sets drawn from the bundled Helsinki map, names varied to make B distinct bundles),
+    /// cross features included; the one-time map-side preparation is reported separately.
+    Matcher(MatcherBenchArgs),
+    /// Time the extraction input: decoding a panorama, rendering the four pinhole views and
+    /// encoding them as JPEG (what `loci extract` does per panorama before its request).
+    Views(ViewsBenchArgs),
+}
+
+/// The median of `v` (sorted in place); NaN for an empty slice.
+pub(crate) fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+pub fn run(cmd: BenchCommand) -> Result<()> {
+    match cmd {
+        BenchCommand::Filter(a) => filter::run(&a),
+        BenchCommand::Patches(a) => patches::run(&a),
+        BenchCommand::Matcher(a) => matcher::run(&a),
+        BenchCommand::Views(a) => views::run(&a),
+    }
+}

@@ -1,0 +1,439 @@
+//! Parsed command-line flags for components, kept apart from the validated configuration.
+//!
+//! Flags are one front end among several: [`RunFlags::to_config`] turns them into the same
+//! [`ExperimentConfig`] a Lua script or the demo produces. Component names are never spelled
+//! here: `--observations`, `--matcher`, `--extractor` and `--filter` take any registered name,
+//! and each registration says which flags fill its options (`Registry::options_from_flags`).
+//! Flag defaults are the components' own default constants, so `--help` shows them.
+
+use crate::registry::{Registry, is_path};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig, GridConfig, LoggingConfig};
+use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD};
+use loci_extractor_sim::SimOptions;
+use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
+use loci_plugin::abi::Kind;
+use serde_json::{Map, Value};
+use std::path::PathBuf;
+
+/// The name `--observations` takes for "only the `--expert-plugin` experts".
+pub const OBSERVATIONS_PLUGINS: &str = "plugins";
+/// The name `--observations` takes for "odometry only".
+pub const OBSERVATIONS_NONE: &str = "none";
+/// What `--matcher`, `--extractor`, `--expert-plugin` … take for a plugin given by path or
+/// name in their `…-plugin` flag.
+pub const PLUGIN: &str = "plugin";
+
+/// MSM expert flags.
+#[derive(Args, Clone, Debug)]
+pub struct MsmArgs {
+    /// Matcher: a registered name (`loci plugin list`), e.g. learned, tag-similarity,
+    /// coarse, or `plugin` with `--matcher-plugin`.
+    #[arg(long, default_value = crate::builtins::DEFAULT_MATCHER)]
+    pub matcher: String,
+    /// Hungarian matching threshold (paper §Approach Details: 0.8).
+    #[arg(long, default_value_t = DEFAULT_THRESHOLD)]
+    pub threshold: f32,
+    /// σ_l of the landmark likelihood, eq. 5 (paper: 0.4673, fit on Seattle).
+    #[arg(long, default_value_t = DEFAULT_SIGMA_L)]
+    pub sigma_l: f64,
+    /// How kept matches are combined into a patch score: sum (paper), max, log-odds.
+    #[arg(long, default_value = "sum")]
+    pub aggregation: String,
+    /// Trained model for `--matcher learned` (its `.json` header beside it; default: the
+    /// shipped Helsinki model, models/loci-matcher-helsinki.safetensors).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Value embeddings for a model trained with a file encoder.
+    #[arg(long)]
+    pub embeddings: Option<PathBuf>,
+    /// Matcher plugin for `--matcher plugin`: a registered name or a library path.
+    #[arg(long)]
+    pub matcher_plugin: Option<PathBuf>,
+    /// Its options, a JSON object.
+    #[arg(long, default_value = "{}")]
+    pub matcher_plugin_options: String,
+}
+
+/// Extractor flags (the simulator's rates default to the paper's human evaluation).
+#[derive(Args, Clone, Debug)]
+pub struct ExtractorArgs {
+    /// Extractor: a registered name, e.g. simulated, replay, vlm, or `plugin` with
+    /// `--extractor-plugin`.
+    #[arg(long, default_value = loci_config::DEFAULT_EXTRACTOR)]
+    pub extractor: String,
+    /// Annotation file (JSONL) for `--extractor replay`.
+    #[arg(long)]
+    pub annotations: Option<PathBuf>,
+    /// Panoramas missing from the annotation file: error or empty.
+    #[arg(long, default_value = "error")]
+    pub missing_annotations: String,
+    /// Simulator: mean annotations per panorama (paper dataset table, Chicago: 2.5).
+    #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
+    pub sim_mean_annotations: f64,
+    /// Simulator: share of valid annotations (paper human evaluation: 0.809).
+    #[arg(long, default_value_t = SimOptions::default().p_valid)]
+    pub sim_p_valid: f64,
+    /// Simulator: share valid with a minor tag mistake (0.046).
+    #[arg(long, default_value_t = SimOptions::default().p_minor)]
+    pub sim_p_minor: f64,
+    /// Simulator: share invalid, hallucinated or not present (0.145).
+    #[arg(long, default_value_t = SimOptions::default().p_invalid)]
+    pub sim_p_invalid: f64,
+    /// Simulator: probability of noise in a read name.
+    #[arg(long, default_value_t = SimOptions::default().p_name_noise)]
+    pub sim_p_name_noise: f64,
+    /// Simulator: probability that a mapped house number is reported.
+    #[arg(long, default_value_t = SimOptions::default().p_keep_housenumber)]
+    pub sim_p_keep_housenumber: f64,
+    /// Simulator: probability that each other non-category, non-name tag is reported.
+    #[arg(long, default_value_t = SimOptions::default().p_keep_other_tag)]
+    pub sim_p_keep_other_tag: f64,
+    /// Simulator: seed.
+    #[arg(long, default_value_t = SimOptions::default().seed)]
+    pub sim_seed: u64,
+    /// Extractor plugin for `--extractor plugin`: a registered name or a library path.
+    #[arg(long)]
+    pub extractor_plugin: Option<PathBuf>,
+    /// Its options (or those of the plugin `--extractor NAME`), a JSON object.
+    #[arg(long, default_value = "{}")]
+    pub extractor_plugin_options: String,
+    /// Backend config (JSON, the keys of `loci extract --config`) for `--extractor vlm`.
+    #[arg(long)]
+    pub vlm_config: Option<PathBuf>,
+    /// Panorama images for `--extractor vlm`: a directory in the VIGOR naming or a CSV.
+    #[arg(long)]
+    pub panorama_dir: Option<PathBuf>,
+    /// Side of the pinhole views for `--extractor vlm`, px (default: 1024, 2048 for
+    /// panoramas wider than 4096).
+    #[arg(long)]
+    pub vlm_view_px: Option<u32>,
+}
+
+/// Filter flags.
+#[derive(Args, Clone, Debug)]
+pub struct FilterArgs {
+    /// Filter: a registered name (built in: histogram) or a filter plugin's name.
+    #[arg(long, default_value = loci_config::DEFAULT_FILTER)]
+    pub filter: String,
+    /// Options of a filter plugin, a JSON object.
+    #[arg(long, default_value = "{}")]
+    pub filter_options: String,
+    /// Initial belief: uniform (the paper's setting) or start (Gaussian around each path's
+    /// true start, for tracking studies).
+    #[arg(long, default_value = "uniform")]
+    pub prior: String,
+    /// σ of the `start` prior, metres.
+    #[arg(long, default_value_t = loci_filter_histogram::DEFAULT_PRIOR_SIGMA_M)]
+    pub prior_sigma_m: f64,
+    /// Motion blur σ_n of the filter, m/√m (paper §Approach D: 0.141).
+    #[arg(long, default_value_t = DEFAULT_SIGMA_N_M_PER_SQRT_M)]
+    pub sigma_n_m_per_sqrt_m: f64,
+}
+
+/// Every flag group a component's options may come from (what a registration's
+/// `from_flags` reads).
+#[derive(Clone, Debug)]
+pub struct ComponentFlags {
+    /// MSM expert and matcher flags.
+    pub msm: MsmArgs,
+    /// Extractor flags.
+    pub extractor: ExtractorArgs,
+    /// Filter flags.
+    pub filter: FilterArgs,
+    /// σ of the oracle's position fix, metres.
+    pub oracle_sigma_m: f64,
+}
+
+/// All observation flags of `run`.
+#[derive(Args, Clone, Debug)]
+pub struct ObservationArgs {
+    /// Observation source: none (odometry only), an expert's registered name (msm,
+    /// oracle, …), or plugins (only the `--expert-plugin` experts).
+    #[arg(long, default_value = OBSERVATIONS_NONE)]
+    pub observations: String,
+    /// σ of the oracle's simulated position fix, metres.
+    #[arg(long, default_value_t = loci_expert_oracle::DEFAULT_SIGMA_M)]
+    pub oracle_sigma_m: f64,
+    #[command(flatten)]
+    pub msm: MsmArgs,
+    #[command(flatten)]
+    pub extractor: ExtractorArgs,
+    /// Plugin libraries to register by the name they report (repeatable; also every library
+    /// in the directories of `LOCI_PLUGIN_PATH`).
+    #[arg(long = "plugin")]
+    pub plugins: Vec<PathBuf>,
+    /// Expert plugins, each a registered name or a library path (repeatable); their experts
+    /// are multiplied with the others.
+    #[arg(long)]
+    pub expert_plugin: Vec<PathBuf>,
+    /// Options of each `--expert-plugin`, a JSON object, in the same order (default `{}`).
+    #[arg(long)]
+    pub expert_plugin_options: Vec<String>,
+}
+
+/// A JSON object from a flag.
+pub fn json_object(text: &str, flag: &str) -> Result<Map<String, Value>> {
+    let v: Value =
+        serde_json::from_str(text).with_context(|| format!("{flag}: not JSON: {text}"))?;
+    match v {
+        Value::Object(m) => Ok(m),
+        _ => bail!("{flag}: expected a JSON object, got {text}"),
+    }
+}
+
+/// A plugin chosen by `spec` (a registered name or a library path) as a component: the
+/// plugin itself when registered by name, else the `plugin` component with `library`.
+pub fn plugin_component(
+    registry: &Registry,
+    kind: Kind,
+    spec: &std::path::Path,
+    options: Map<String, Value>,
+) -> Result<ComponentConfig> {
+    if is_path(spec) {
+        return Ok(ComponentConfig::new(PLUGIN)
+            .with("library", spec.display().to_string())
+            .with("options", Value::Object(options)));
+    }
+    let name = spec.to_string_lossy().into_owned();
+    // A name must be a registered plugin (a built-in name is refused with a hint).
+    registry.plugin(kind, spec)?;
+    Ok(ComponentConfig {
+        type_name: name,
+        options,
+    })
+}
+
+impl ObservationArgs {
+    /// The flag groups as the registrations read them.
+    pub fn component_flags(&self, filter: &FilterArgs) -> ComponentFlags {
+        ComponentFlags {
+            msm: self.msm.clone(),
+            extractor: self.extractor.clone(),
+            filter: filter.clone(),
+            oracle_sigma_m: self.oracle_sigma_m,
+        }
+    }
+
+    /// The extractor these flags choose, as a component.
+    pub fn extractor_component(
+        &self,
+        registry: &Registry,
+        flags: &ComponentFlags,
+    ) -> Result<ComponentConfig> {
+        let x = &self.extractor;
+        let options = json_object(&x.extractor_plugin_options, "--extractor-plugin-options")?;
+        if x.extractor == PLUGIN {
+            let Some(spec) = &x.extractor_plugin else {
+                bail!("--extractor plugin needs --extractor-plugin NAME|LIB");
+            };
+            return plugin_component(registry, Kind::Extractor, spec, options);
+        }
+        registry.options_from_flags(Kind::Extractor, &x.extractor, flags, &options)
+    }
+
+    /// The experts these flags choose: the `--observations` expert (unless none/plugins),
+    /// then every `--expert-plugin`, in that order, each at weight 1.
+    pub fn experts(
+        &self,
+        registry: &Registry,
+        flags: &ComponentFlags,
+    ) -> Result<Vec<ExpertConfig>> {
+        if self.expert_plugin_options.len() > self.expert_plugin.len() {
+            bail!(
+                "{} --expert-plugin-options for {} --expert-plugin",
+                self.expert_plugin_options.len(),
+                self.expert_plugin.len()
+            );
+        }
+        let mut experts = Vec::new();
+        let source = self.observations.as_str();
+        if source != OBSERVATIONS_NONE && source != OBSERVATIONS_PLUGINS {
+            let c = registry
+                .options_from_flags(Kind::Expert, source, flags, &Map::new())
+                .with_context(|| format!("--observations {source}"))?;
+            experts.push(ExpertConfig::new(c));
+        }
+        for (i, spec) in self.expert_plugin.iter().enumerate() {
+            let options = json_object(
+                self.expert_plugin_options
+                    .get(i)
+                    .map_or("{}", String::as_str),
+                "--expert-plugin-options",
+            )?;
+            experts.push(ExpertConfig::new(plugin_component(
+                registry,
+                Kind::Expert,
+                spec,
+                options,
+            )?));
+        }
+        if source == OBSERVATIONS_PLUGINS && self.expert_plugin.is_empty() {
+            bail!("--observations plugins needs at least one --expert-plugin NAME|LIB");
+        }
+        Ok(experts)
+    }
+}
+
+impl MsmArgs {
+    /// The matcher these flags choose, as a component.
+    pub fn matcher_component(&self, registry: &Registry) -> Result<ComponentConfig> {
+        let options = json_object(&self.matcher_plugin_options, "--matcher-plugin-options")?;
+        if self.matcher == PLUGIN {
+            let Some(spec) = &self.matcher_plugin else {
+                bail!("--matcher plugin needs --matcher-plugin NAME|LIB");
+            };
+            return plugin_component(registry, Kind::Matcher, spec, options);
+        }
+        let flags = ComponentFlags {
+            msm: self.clone(),
+            extractor: default_extractor_args(),
+            filter: default_filter_args(),
+            oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
+        };
+        registry.options_from_flags(Kind::Matcher, &self.matcher, &flags, &options)
+    }
+}
+
+fn default_extractor_args() -> ExtractorArgs {
+    #[derive(clap::Parser)]
+    struct P {
+        #[command(flatten)]
+        x: ExtractorArgs,
+    }
+    <P as clap::Parser>::parse_from(["x"]).x
+}
+
+/// The filter flags at their defaults.
+pub fn default_filter_args() -> FilterArgs {
+    #[derive(clap::Parser)]
+    struct P {
+        #[command(flatten)]
+        f: FilterArgs,
+    }
+    <P as clap::Parser>::parse_from(["x"]).f
+}
+
+/// Patch and cell geometry flags.
+#[derive(Args, Clone, Debug)]
+pub struct GridArgs {
+    /// Side of the square overhead patches, metres (paper §Dataset: 640 px at zoom 20 ≈ 73 m).
+    #[arg(long, default_value_t = loci_core::grid::DEFAULT_PATCH_SIDE_M)]
+    pub patch_side_m: f64,
+    /// Distance between patch centres, metres [default: half the side, 50 % overlap].
+    #[arg(long)]
+    pub patch_stride_m: Option<f64>,
+    /// Patch centres from a file (VIGOR `satellite_<lat>_<lon>.png` names or `lat,lon`
+    /// lines) instead of the lattice.
+    #[arg(long)]
+    pub patch_centres: Option<PathBuf>,
+    /// Side of the histogram filter's cells, metres (paper §Approach D: ~20 m).
+    #[arg(long, default_value_t = loci_core::grid::DEFAULT_CELL_SIZE_M)]
+    pub cell_size_m: f64,
+}
+
+impl GridArgs {
+    /// The grid configuration.
+    pub fn to_config(&self) -> GridConfig {
+        GridConfig {
+            patch_side_m: self.patch_side_m,
+            patch_stride_m: self.patch_stride_m,
+            patch_centres: self.patch_centres.clone(),
+            cell_size_m: self.cell_size_m,
+        }
+    }
+}
+
+/// Rerun flags shared by `run`, `demo` and Lua experiments.
+#[derive(Args, Clone, Debug, Default)]
+pub struct RerunArgs {
+    /// Save a Rerun recording (`.rrd`).
+    #[arg(long)]
+    pub rerun: Option<PathBuf>,
+    /// Stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
+    pub rerun_connect: Option<String>,
+    /// Paths whose belief heatmap is logged at every step (the first N).
+    #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_BELIEFS)]
+    pub rerun_beliefs: usize,
+}
+
+impl RerunArgs {
+    /// The logging configuration.
+    pub fn to_config(&self) -> LoggingConfig {
+        LoggingConfig {
+            rerun: self.rerun.clone(),
+            rerun_connect: self.rerun_connect.clone(),
+            rerun_beliefs: self.rerun_beliefs,
+        }
+    }
+
+    /// Overrides `logging` with the flags that were given (a Lua run's `--rerun`).
+    pub fn apply_to(&self, logging: &mut LoggingConfig) {
+        if self.rerun.is_some() {
+            logging.rerun = self.rerun.clone();
+        }
+        if self.rerun_connect.is_some() {
+            logging.rerun_connect = self.rerun_connect.clone();
+        }
+        if self.rerun_beliefs != loci_config::DEFAULT_RERUN_BELIEFS {
+            logging.rerun_beliefs = self.rerun_beliefs;
+        }
+    }
+}
+
+/// `loci run` with flags.
+#[derive(Args, Clone, Debug)]
+pub struct RunFlags {
+    /// Map file.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Path file made by `loci paths` for this map.
+    #[arg(long)]
+    pub paths: PathBuf,
+    /// Output directory (paths.csv, steps.csv, summary.json, mass_within.svg).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    #[command(flatten)]
+    pub observations: ObservationArgs,
+    #[command(flatten)]
+    pub filter: FilterArgs,
+    /// Spacing of the mass-within curves in summary.json and the plot, metres.
+    #[arg(long, default_value_t = loci_config::DEFAULT_CURVE_STEP_M)]
+    pub curve_step_m: f64,
+    #[command(flatten)]
+    pub grid: GridArgs,
+    #[command(flatten)]
+    pub rerun: RerunArgs,
+    /// Print the resolved configuration (JSON) instead of running; `--print-config lua`
+    /// prints it as a Lua experiment script.
+    #[arg(long, num_args = 0..=1, default_missing_value = "json", value_parser = ["json", "lua"])]
+    pub print_config: Option<String>,
+}
+
+impl RunFlags {
+    /// The experiment these flags describe, resolved against `registry`.
+    pub fn to_config(&self, registry: &Registry) -> Result<ExperimentConfig> {
+        let flags = self.observations.component_flags(&self.filter);
+        let mut c =
+            ExperimentConfig::new(self.map.clone(), self.paths.clone(), self.output.clone());
+        c.grid = self.grid.to_config();
+        c.plugins = self.observations.plugins.clone();
+        let filter_options = json_object(&self.filter.filter_options, "--filter-options")?;
+        c.filter = registry.options_from_flags(
+            Kind::Filter,
+            &self.filter.filter,
+            &flags,
+            &filter_options,
+        )?;
+        c.experts = self.observations.experts(registry, &flags)?;
+        if registry.needs_annotations(&c) {
+            c.extractor = Some(self.observations.extractor_component(registry, &flags)?);
+        }
+        c.outputs.curve_step_m = self.curve_step_m;
+        c.logging = self.rerun.to_config();
+        registry.resolve_config(&mut c)?;
+        Ok(c)
+    }
+}
