@@ -8,7 +8,7 @@
 //!
 //! Run with `cargo run --release --example compose_an_expert`.
 
-use loci_core::grid::{DEFAULT_CELL_SIZE_M, DEFAULT_PATCH_SIDE_M};
+use loci_core::grid::DEFAULT_PATCH_SIDE_M;
 use loci_core::{
     CellGrid, CellPatchMap, Evidence, Expert, Filter, Observation, Panorama, PatchGrid,
 };
@@ -26,7 +26,9 @@ fn main() -> anyhow::Result<()> {
         DEFAULT_PATCH_SIDE_M,
         DEFAULT_PATCH_SIDE_M / 2.0,
     )?;
-    let cells = CellGrid::covering(map.extent_m(), DEFAULT_CELL_SIZE_M)?;
+    // Cells of a quarter of the patch side on the patch lattice: each patch is 4 × 4 cells.
+    let cells = CellGrid::on_patch_lattice(&patches)
+        .ok_or_else(|| anyhow::anyhow!("the patch grid is a lattice"))?;
     let cell_of_patch = CellPatchMap::build(&cells, &patches);
     println!(
         "{} landmarks, {} patches, {} cells",

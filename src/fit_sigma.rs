@@ -7,7 +7,7 @@ use anyhow::{Result, bail};
 use clap::Args;
 use loci_core::{Annotation, AnnotationSet, LatLon, Observation, Panorama, PointM};
 use loci_eval::RoadGraph;
-use loci_expert_msm::sigma::fit_sigma;
+use loci_expert_msm::sigma::{fit_sigma, residuals};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -60,6 +60,8 @@ struct FitOutput {
     matcher: String,
     observations: usize,
     informative: usize,
+    /// Residuals fitted: one per containing (positive or semi-positive) patch.
+    samples: usize,
     true_patch_scored_zero: usize,
     sigma_l: f64,
     sigma_l_excluding_zero: f64,
@@ -133,7 +135,11 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
         bail!("no labelled observations (annotation records need lat_deg and lon_deg)");
     }
     let bar = crate::progress::bar(labelled.len() as u64, "scoring");
-    let residuals: Vec<Option<f64>> = labelled
+    // The reference's samples: every positive and semi-positive patch of each observation
+    // (every patch whose footprint contains its position), one residual r = 1 − s_p / max
+    // each; observations whose patch scores are constant (all zero: nothing to fit) are
+    // dropped.
+    let residuals: Vec<Vec<f64>> = labelled
         .par_iter()
         .map(|(id, at, anns)| {
             let pano = Panorama {
@@ -146,20 +152,11 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
             });
             bar.inc(1);
             let scores = scores?;
-            let max = scores.max();
-            if max <= 0.0 {
-                return Ok(None);
-            }
-            // The true patch: the nearest centre among the patches containing the position.
-            let truth = patches.containing(*at).into_iter().min_by(|&a, &b| {
-                let da = (patches.centres()[a as usize] - at).norm();
-                let db = (patches.centres()[b as usize] - at).norm();
-                da.total_cmp(&db)
-            });
-            Ok(truth.map(|p| 1.0 - f64::from(scores.get(p) / max)))
+            Ok(residuals(&scores, &patches.containing(*at), patches.len()))
         })
         .collect::<Result<_, loci_core::ComponentError>>()?;
     bar.finish_and_clear();
+    let informative = residuals.iter().filter(|r| !r.is_empty()).count();
     let r: Vec<f64> = residuals.iter().flatten().copied().collect();
     let Some(fit) = fit_sigma(&r) else {
         bail!(
@@ -170,7 +167,8 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     let out = FitOutput {
         matcher: expert.matcher_name().to_owned(),
         observations: labelled.len(),
-        informative: fit.n_all,
+        informative,
+        samples: fit.n_all,
         true_patch_scored_zero: fit.n_all - fit.n_nonzero,
         sigma_l: fit.sigma_all,
         sigma_l_excluding_zero: fit.sigma_excluding_zero,
@@ -179,15 +177,15 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         println!(
-            "{} observations, {} informative ({} with the true patch at score 0), matcher {}",
-            out.observations, out.informative, out.true_patch_scored_zero, out.matcher
+            "{} observations, {} informative, {} positive and semi-positive patches ({} scored 0), matcher {}",
+            out.observations, out.informative, out.samples, out.true_patch_scored_zero, out.matcher
         );
         println!(
-            "sigma_l = {:.4} (all informative observations)",
+            "sigma_l = {:.4} (every positive and semi-positive patch)",
             out.sigma_l
         );
         println!(
-            "sigma_l = {:.4} (excluding true patches that scored 0, the paper's choice)",
+            "sigma_l = {:.4} (excluding patches that scored 0, the paper's choice)",
             out.sigma_l_excluding_zero
         );
     }

@@ -328,9 +328,12 @@ pub struct GridArgs {
     /// lines) instead of the lattice.
     #[arg(long)]
     pub patch_centres: Option<PathBuf>,
-    /// Side of the histogram filter's cells, metres (paper §Approach D: ~20 m).
-    #[arg(long, default_value_t = loci_core::grid::DEFAULT_CELL_SIZE_M)]
-    pub cell_size_m: f64,
+    /// Side of the filter's cells, metres [default: a quarter of the patch side on the patch
+    /// lattice, 18.25 m for 73 m patches, so each patch covers exactly 4 × 4 cells (the
+    /// reference); the paper says ~20 m]. Another value covers the map with cells of that
+    /// side, not aligned with the patches.
+    #[arg(long)]
+    pub cell_size_m: Option<f64>,
 }
 
 impl GridArgs {

@@ -103,6 +103,9 @@ pub fn execute(
     let grid = cells_of(&config.grid, map)?;
     set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
     let patches = patches_of(&config.grid, map)?;
+    if let Some(note) = crate::setup::cell_alignment_note(&config.grid, &grid, &patches) {
+        eprintln!("{note}");
+    }
     let ctx = BuildContext::new(registry, map, Some(&config.map), &patches, &grid, shared);
     let make_filter = registry
         .build_filter(&config.filter, &ctx)

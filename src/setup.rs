@@ -24,9 +24,39 @@ pub fn patches_of(g: &GridConfig, map: &LandmarkMap) -> Result<PatchGrid> {
     }
 }
 
-/// The filter's cell grid of `g` for `map`.
+/// The filter's cell grid of `g` for `map`: by default a quarter of the patch side on the
+/// patch lattice (every patch exactly 4 × 4 cells); explicit patch centres, an odd stride or
+/// an explicit `cell_size_m` cover the map's extent instead.
 pub fn cells_of(g: &GridConfig, map: &LandmarkMap) -> Result<CellGrid> {
-    Ok(CellGrid::covering(map.extent_m(), g.cell_size_m)?)
+    match g.cell_size_m {
+        None => {
+            let patches = patches_of(g, map)?;
+            match CellGrid::on_patch_lattice(&patches) {
+                Some(c) => Ok(c),
+                None => Ok(CellGrid::covering(map.extent_m(), 0.25 * g.patch_side_m)?),
+            }
+        }
+        Some(cs) => Ok(CellGrid::covering(map.extent_m(), cs)?),
+    }
+}
+
+/// What an explicit, non-aligned cell size costs, for a note before a run: `None` when the
+/// cells are on the patch lattice.
+pub fn cell_alignment_note(g: &GridConfig, grid: &CellGrid, patches: &PatchGrid) -> Option<String> {
+    g.cell_size_m?;
+    if let Some(aligned) = CellGrid::on_patch_lattice(patches)
+        && aligned == *grid
+    {
+        return None;
+    }
+    let uncovered = loci_core::CellPatchMap::build(grid, patches).uncovered_cells();
+    Some(format!(
+        "note: {} m cells are not on the {} m patch lattice: patches cover cells unevenly (a patch edge splits cells) and {uncovered} of {} cells lie under no patch and get −∞ from every observation; the default (no --cell-size-m: a quarter of the side on the lattice, {} m) has neither",
+        grid.cell_size_m,
+        patches.side_m(),
+        grid.len(),
+        0.25 * patches.side_m()
+    ))
 }
 
 impl GridArgs {

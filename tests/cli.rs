@@ -50,9 +50,10 @@ fn helsinki_map_counts_match_the_independent_count() {
     // Area of the header box (24.93518..24.95341 E, 60.16416..60.17911 N): ~1.01 km × 1.66 km.
     let area = got["area_km2"].as_f64().unwrap();
     assert!((area - 1.69).abs() < 0.02, "{area}");
-    // Cells of 20 m over that extent; a lattice of 73 m patches at 36.5 m stride.
-    assert_eq!(got["cells"], 51 * 84);
+    // A lattice of 73 m patches at 36.5 m stride, and cells of a quarter patch on it: 2 per
+    // stride plus 2, so that each patch covers exactly 4 × 4 cells.
     assert_eq!(got["patches"], 27 * 45);
+    assert_eq!(got["cells"], (2 * 26 + 4) * (2 * 44 + 4));
 }
 
 #[test]
@@ -94,7 +95,38 @@ fn paths_and_runs_write_their_outputs() {
     assert_eq!(csv.lines().count(), 7);
     assert!(csv.starts_with("path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m"));
     let steps = std::fs::read_to_string(out.join("steps.csv")).unwrap();
-    assert_eq!(steps.lines().count(), 1 + 6 * 101);
+    // A header, then per path the prior's row (step −1) and one row per pose.
+    assert_eq!(steps.lines().count(), 1 + 6 * (1 + 101));
+    assert!(steps.lines().nth(1).unwrap().starts_with("0,-1,0,"));
+    // paths.csv's EDC columns are the right-endpoint sums over steps.csv's post-observation
+    // rows (the acceptance check's rule), to 1e-6 relative.
+    let mut rows: std::collections::BTreeMap<usize, Vec<(f64, [f64; 3])>> = Default::default();
+    for line in steps.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        if f[1] == "-1" {
+            continue;
+        }
+        let m = [f[3], f[4], f[5]].map(|x| x.parse::<f64>().unwrap());
+        rows.entry(f[0].parse().unwrap())
+            .or_default()
+            .push((f[2].parse().unwrap(), m));
+    }
+    for line in csv.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let r = &rows[&f[0].parse::<usize>().unwrap()];
+        for (i, col) in [4, 5, 6].into_iter().enumerate() {
+            let want: f64 = r
+                .windows(2)
+                .map(|w| (1.0 - w[1].1[i]) * (w[1].0 - w[0].0))
+                .sum();
+            let got: f64 = f[col].parse().unwrap();
+            assert!(
+                (got - want).abs() <= 1e-6 * want.abs().max(1e-9),
+                "path {}: edc column {col} {got} vs {want}",
+                f[0]
+            );
+        }
+    }
     assert!(
         std::fs::read_to_string(out.join("mass_within.svg"))
             .unwrap()

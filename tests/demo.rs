@@ -60,7 +60,7 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
         let curve = s["methods"][m]["mass_100_by_distance"].as_array().unwrap();
         assert_eq!(curve.len(), s["distance_m"].as_array().unwrap().len());
     }
-    assert_eq!(s["map"]["landmarks"], 9033);
+    assert_eq!(s["map"]["landmarks"], 9039);
     assert_eq!(s["config"]["paths"], 12);
     for f in [
         "loci/paths.csv",

@@ -57,7 +57,10 @@ fn every_script_under_scripts_dry_runs_and_prints_its_config() {
     let c = cfg("scripts/helsinki/coarse.lua");
     assert_eq!(c["experts"][0]["type"], "msm");
     assert_eq!(c["experts"][0]["options"]["matcher"]["type"], "coarse");
-    assert_eq!(c["grid"]["cell_size_m"], 20.0);
+    assert!(
+        c["grid"]["cell_size_m"].is_null(),
+        "the lattice-aligned default"
+    );
     assert_eq!(c["experts"][0]["options"]["threshold"], 0.8);
     let r = cfg("scripts/helsinki/loci-road-prior.lua");
     assert_eq!(r["experts"][0]["weight"], 1.0);

@@ -68,7 +68,12 @@ fn demo_recording_decodes_with_rerun_crates() {
     }
     // Every step of every path is on the timeline: the steps of path 0 from its CSV.
     let csv = std::fs::read_to_string(out.join("loci/steps.csv")).unwrap();
-    let path0_steps = csv.lines().skip(1).filter(|l| l.starts_with("0,")).count();
+    // (The prior's row, step −1, is not logged: the timeline holds the observed steps.)
+    let path0_steps = csv
+        .lines()
+        .skip(1)
+        .filter(|l| l.starts_with("0,") && !l.starts_with("0,-1,"))
+        .count();
     assert!(path0_steps > 10);
     for m in ["loci", "loci-baseline", "coarse", "odometry"] {
         let s = &steps[&format!("/{m}/paths/0/mass_within_50m")];

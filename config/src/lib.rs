@@ -23,7 +23,7 @@
 //! [`ComponentConfig::from_table`] also accepts the Cartographer-style flat form that Lua
 //! scripts use, `{type = "msm", threshold = 0.8}`.
 
-use loci_core::grid::{DEFAULT_CELL_SIZE_M, DEFAULT_PATCH_SIDE_M};
+use loci_core::grid::DEFAULT_PATCH_SIDE_M;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::path::PathBuf;
@@ -148,16 +148,16 @@ pub struct GridConfig {
     /// lines) instead of the lattice.
     #[serde(default)]
     pub patch_centres: Option<PathBuf>,
-    /// Side of the filter's cells, metres (paper §Approach D: ~20 m).
-    #[serde(default = "default_cell_size_m")]
-    pub cell_size_m: f64,
+    /// Side of the filter's cells, metres. `None` (the default): a quarter of the patch side
+    /// on the patch lattice, so that every patch covers exactly 4 × 4 cells (the reference:
+    /// 160 px cells for 640 px patches, 18.25 m for 73 m; the paper says "~20 m",
+    /// §Path Experiment Setup). A value covers the map's extent with cells of that side.
+    #[serde(default)]
+    pub cell_size_m: Option<f64>,
 }
 
 fn default_patch_side_m() -> f64 {
     DEFAULT_PATCH_SIDE_M
-}
-fn default_cell_size_m() -> f64 {
-    DEFAULT_CELL_SIZE_M
 }
 
 impl Default for GridConfig {
@@ -166,7 +166,7 @@ impl Default for GridConfig {
             patch_side_m: DEFAULT_PATCH_SIDE_M,
             patch_stride_m: None,
             patch_centres: None,
-            cell_size_m: DEFAULT_CELL_SIZE_M,
+            cell_size_m: None,
         }
     }
 }
@@ -464,7 +464,9 @@ impl ExperimentConfig {
         if let Some(s) = self.grid.patch_stride_m {
             positive("grid.patch_stride_m", s)?;
         }
-        positive("grid.cell_size_m", self.grid.cell_size_m)?;
+        if let Some(c) = self.grid.cell_size_m {
+            positive("grid.cell_size_m", c)?;
+        }
         positive("outputs.curve_step_m", self.outputs.curve_step_m)?;
         for (i, e) in self.experts.iter().enumerate() {
             e.check(&format!("experts[{}]", i + 1))?;
@@ -616,7 +618,7 @@ mod tests {
         let c: ExperimentConfig =
             serde_json::from_value(json!({"map": "m", "paths": "p", "output": "o"})).unwrap();
         assert_eq!(c.grid.patch_side_m, 73.0);
-        assert_eq!(c.grid.cell_size_m, 20.0);
+        assert_eq!(c.grid.cell_size_m, None);
         assert_eq!(c.filter.type_name, "histogram");
         assert_eq!(c.outputs.curve_step_m, 10.0);
         assert!(c.experts.is_empty() && c.extractor.is_none());
@@ -680,7 +682,7 @@ mod tests {
     #[test]
     fn bad_numbers_are_named() {
         let mut c = sample();
-        c.grid.cell_size_m = 0.0;
+        c.grid.cell_size_m = Some(0.0);
         let e = c.check().unwrap_err().to_string();
         assert!(e.contains("grid.cell_size_m"), "{e}");
     }

@@ -20,8 +20,11 @@ use std::path::Path;
 /// Default patch side, metres: 640 px at Web Mercator zoom 20 at Chicago's latitude
 /// (paper §Dataset, "Panoramas and Overhead Data").
 pub const DEFAULT_PATCH_SIDE_M: f64 = 73.0;
-/// Default cell side of the histogram filter, metres (paper §Path Experiment Setup, "~20 m").
-pub const DEFAULT_CELL_SIZE_M: f64 = 20.0;
+/// The paper's cell side, metres (§Path Experiment Setup: "~20 m"). The default grid is the
+/// reference's instead — a quarter of the patch side on the patch lattice
+/// ([`CellGrid::on_patch_lattice`], 18.25 m for 73 m patches); this constant is for callers
+/// that want the paper's round number (benchmarks).
+pub const PAPER_CELL_SIZE_M: f64 = 20.0;
 
 /// Square cells over a rectangle. Cell `(row, col)` has its centre at
 /// `origin + ((col + 0.5)·s, (row + 0.5)·s)`; its flat index is `row · cols + col`.
@@ -57,6 +60,42 @@ impl CellGrid {
             cell_size_m,
             cols,
             rows,
+        })
+    }
+
+    /// Cells of a quarter of the patch side on the patch lattice (the reference's grid: 160 px
+    /// cells for 640 px patches): the grid starts at the south-west corner of the first
+    /// patch and ends at the north-east corner of the last, so every patch covers exactly
+    /// 4 × 4 cells and every cell lies under a patch. `None` when `patches` is not a lattice
+    /// whose stride is a whole number of quarter sides (explicit centres, odd strides).
+    pub fn on_patch_lattice(patches: &PatchGrid) -> Option<CellGrid> {
+        let PatchLayout::Lattice {
+            first_centre_m,
+            stride_m,
+            cols,
+            rows,
+        } = *patches.layout()
+        else {
+            return None;
+        };
+        let cell = 0.25 * patches.side_m();
+        let per_stride = stride_m / cell;
+        if !(per_stride >= 0.5 && (per_stride - per_stride.round()).abs() < 1e-9)
+            || cols == 0
+            || rows == 0
+        {
+            return None;
+        }
+        let per_stride = per_stride.round() as usize;
+        let count = |n: usize| (n - 1) * per_stride + 4;
+        Some(CellGrid {
+            origin_m: PointM::new(
+                first_centre_m.x - 0.5 * patches.side_m(),
+                first_centre_m.y - 0.5 * patches.side_m(),
+            ),
+            cell_size_m: cell,
+            cols: count(cols),
+            rows: count(rows),
         })
     }
 
@@ -505,6 +544,60 @@ mod tests {
         assert!(last.max.x >= 1000.0 && last.max.y >= 500.0);
         // An interior point is covered by exactly 4 patches unless it is on a lattice line.
         assert_eq!(p.containing(PointM::new(400.1, 200.3)).len(), 4);
+    }
+
+    #[test]
+    fn cells_on_the_patch_lattice_are_quarter_patches_exactly_4_by_4_per_patch() {
+        let p = PatchGrid::lattice(extent(1000.0, 500.0), 73.0, 36.5).unwrap();
+        let g = CellGrid::on_patch_lattice(&p).unwrap();
+        assert_eq!(g.cell_size_m, 18.25);
+        assert_eq!(g.origin_m, PointM::new(0.0, 0.0));
+        let PatchLayout::Lattice { cols, rows, .. } = *p.layout() else {
+            panic!("lattice expected")
+        };
+        assert_eq!((g.cols, g.rows), (2 * (cols - 1) + 4, 2 * (rows - 1) + 4));
+        // The grid is exactly the patches' hull.
+        let hull = p.footprint(p.len() - 1);
+        assert!((g.bounds().max.x - hull.max.x).abs() < 1e-9);
+        assert!((g.bounds().max.y - hull.max.y).abs() < 1e-9);
+        // Every patch covers exactly 4 × 4 cells: the cells whose centre its footprint holds.
+        let cells = CellPatchMap::build(&g, &p);
+        let mut per_patch = vec![0usize; p.len()];
+        for i in 0..cells.cells() {
+            for &q in cells.patches_of(i) {
+                per_patch[q as usize] += 1;
+            }
+        }
+        assert!(per_patch.iter().all(|&n| n == 16), "{per_patch:?}");
+        // And no cell inside the hull is under no patch.
+        assert_eq!(cells.uncovered_cells(), 0);
+        // 20 m cells over the extent: not aligned, and cells at the edge under no patch.
+        let coarse = CellGrid::covering(extent(1000.0, 500.0), 20.0).unwrap();
+        let m = CellPatchMap::build(&coarse, &p);
+        let counts: std::collections::BTreeSet<usize> = (0..p.len())
+            .map(|q| {
+                (0..m.cells())
+                    .filter(|&i| m.patches_of(i).contains(&(q as u32)))
+                    .count()
+            })
+            .collect();
+        assert!(
+            counts.len() > 1,
+            "20 m cells cover patches unevenly: {counts:?}"
+        );
+        // Explicit centres and odd strides have no lattice grid.
+        assert!(
+            CellGrid::on_patch_lattice(
+                &PatchGrid::from_centres(vec![PointM::new(5.0, 5.0)], 73.0).unwrap()
+            )
+            .is_none()
+        );
+        assert!(
+            CellGrid::on_patch_lattice(
+                &PatchGrid::lattice(extent(300.0, 300.0), 73.0, 30.0).unwrap()
+            )
+            .is_none()
+        );
     }
 
     #[test]

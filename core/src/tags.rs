@@ -123,7 +123,7 @@ pub const VOCABULARY: [&str; 108] = [
 /// Keys that make an OSM element a landmark: an element is kept when it carries at least one
 /// of them (docs/method.md). Some (`geological`, `military`) are not in [`VOCABULARY`]; such an
 /// element is still a landmark candidate but is dropped if its pruned bundle ends up empty.
-pub const PRIMARY_KEYS: [&str; 18] = [
+pub const PRIMARY_KEYS: [&str; 19] = [
     "amenity",
     "building",
     "craft",
@@ -142,6 +142,7 @@ pub const PRIMARY_KEYS: [&str; 18] = [
     "railway",
     "shop",
     "tourism",
+    "waterway",
 ];
 
 /// Category keys: what a rendered (rasterized) OSM map keeps of a landmark — its kind, never

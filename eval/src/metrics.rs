@@ -2,11 +2,17 @@
 //!
 //! * Final error: distance between the mean estimate after the last observation and the
 //!   truth.
-//! * EDC_δ = Σ_k (1 − m_k)·Δd_k, where m_k is the probability mass within δ of the truth after
-//!   the observation of step k (cells whose centre is within δ) and Δd_k the true distance
-//!   travelled from pose k to pose k+1 (0 for the last pose): a left Riemann sum of the
-//!   paper's integral, bounded by the path length.
-//! * Mass within 25/50/100 m after every step.
+//! * EDC_δ = Σ_{j=0}^{L−2} (1 − a_{j+1})·(D_{j+1} − D_j), where a_j is the probability mass
+//!   within δ of pose j's truth after the observation at pose j (cells whose centre is within
+//!   δ) and D_j the true distance travelled to pose j: each step weighted by the mass at its
+//!   end (a right Riemann sum of the paper's eq. 7, as the reference computes it), bounded by
+//!   the path length. The reference measures a_{j+1}… around pose j+1's truth after observing
+//!   pose j (an off-by-one of its own); here a_j is always measured around pose j's truth.
+//! * Mass within 25/50/100 m after every observation, and of the prior before the first
+//!   (`steps.csv` row `step = -1`, `observed = 0`, distance 0); the metrics use only the
+//!   post-observation rows.
+//! * Numbers in `paths.csv` and `steps.csv` are written in Rust's shortest round-trip form, so
+//!   the EDC columns of `paths.csv` can be recomputed from `steps.csv` exactly.
 //! * Aggregates: mean ± 1.96·SEM over paths (normal-approximation 95 % interval).
 
 use crate::error::EvalError;
@@ -46,16 +52,19 @@ pub struct PathMetrics {
     pub final_error_m: f64,
     /// EDC for each of [`RADII_M`], metres.
     pub edc_m: [f64; 3],
-    /// Per-step records.
+    /// Per-step records, after each observation.
     #[serde(skip)]
     pub records: Vec<StepRecord>,
+    /// The prior's record (before the first observation; `steps.csv` step −1), when recorded.
+    #[serde(skip)]
+    pub prior: Option<StepRecord>,
 }
 
 impl PathMetrics {
     /// Computes the path metrics from per-step records and step lengths
     /// (`step_lengths_m[k]` = true distance from pose k to k+1).
     pub fn from_records(path_id: usize, records: Vec<StepRecord>, step_lengths_m: &[f64]) -> Self {
-        let edc_m = edc(&records, step_lengths_m);
+        let edc_m = edc(&records);
         PathMetrics {
             path_id,
             steps: records.len(),
@@ -63,16 +72,25 @@ impl PathMetrics {
             final_error_m: records.last().map_or(f64::NAN, |r| r.error_mean_m),
             edc_m,
             records,
+            prior: None,
         }
+    }
+
+    /// With the prior's record (written first in `steps.csv`, as step −1).
+    pub fn with_prior(mut self, prior: StepRecord) -> Self {
+        self.prior = Some(prior);
+        self
     }
 }
 
-/// EDC_δ for each of [`RADII_M`] (see the module docs).
-pub fn edc(records: &[StepRecord], step_lengths_m: &[f64]) -> [f64; 3] {
+/// EDC_δ for each of [`RADII_M`] over post-observation records (see the module docs): the
+/// right-endpoint sum Σ_j (1 − a_{j+1})·(D_{j+1} − D_j), with D from the records'
+/// `distance_m`.
+pub fn edc(records: &[StepRecord]) -> [f64; 3] {
     let mut out = [0.0; 3];
-    for (k, r) in records.iter().enumerate() {
-        let dd = step_lengths_m.get(k).copied().unwrap_or(0.0);
-        for (o, m) in out.iter_mut().zip(r.mass_within) {
+    for pair in records.windows(2) {
+        let dd = pair[1].distance_m - pair[0].distance_m;
+        for (o, m) in out.iter_mut().zip(pair[1].mass_within) {
             *o += (1.0 - m.clamp(0.0, 1.0)) * dd;
         }
     }
@@ -202,7 +220,7 @@ pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErro
         for p in paths {
             writeln!(
                 w,
-                "{},{},{:.3},{:.3},{:.3},{:.3},{:.3}",
+                "{},{},{},{},{},{},{}",
                 p.path_id, p.steps, p.length_m, p.final_error_m, p.edc_m[0], p.edc_m[1], p.edc_m[2]
             )?;
         }
@@ -219,12 +237,13 @@ pub fn write_steps_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErr
             "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed"
         )?;
         for p in paths {
-            for r in &p.records {
+            let prior = p.prior.iter().map(|r| (-1i64, r));
+            let rows = p.records.iter().map(|r| (r.step as i64, r));
+            for (step, r) in prior.chain(rows) {
                 writeln!(
                     w,
-                    "{},{},{:.3},{:.6e},{:.6e},{:.6e},{:.3},{:.3},{}",
+                    "{},{step},{},{},{},{},{},{},{}",
                     p.path_id,
-                    r.step,
                     r.distance_m,
                     r.mass_within[0],
                     r.mass_within[1],
@@ -261,23 +280,31 @@ mod tests {
     }
 
     #[test]
-    fn edc_on_a_hand_computed_case() {
-        // Four poses 10, 20, 30 m apart. Masses within 100 m: 0, 0.5, 1, 1.
-        // EDC_100 = (1-0)·10 + (1-0.5)·20 + (1-1)·30 + (1-1)·0 = 20.
-        // Within 25 m: 0, 0, 0.25, 0.9 → 10 + 20 + 0.75·30 = 52.5.
+    fn edc_on_a_hand_computed_path_of_four_poses() {
+        // Poses at D = 0, 10, 30, 60 m. Each step is weighted by the mass at its end:
+        // within 100 m the masses are 0, 0.5, 1, 1 → (1−0.5)·10 + (1−1)·20 + (1−1)·30 = 5;
+        // within 25 m 0, 0, 0.25, 0.9 → 1·10 + 0.75·20 + 0.1·30 = 28;
+        // within 50 m 0, 0.2, 0.6, 1 → 0.8·10 + 0.4·20 + 0·30 = 16.
+        // (The left-endpoint rule would give 20, 52.5 and 34.)
         let records = vec![
             rec(0, 0.0, [0.0, 0.0, 0.0]),
             rec(1, 10.0, [0.0, 0.2, 0.5]),
             rec(2, 30.0, [0.25, 0.6, 1.0]),
             rec(3, 60.0, [0.9, 1.0, 1.0]),
         ];
-        let e = edc(&records, &[10.0, 20.0, 30.0]);
-        assert!((e[2] - 20.0).abs() < 1e-12);
-        assert!((e[0] - 52.5).abs() < 1e-12);
-        assert!((e[1] - (10.0 + 0.8 * 20.0 + 0.4 * 30.0)).abs() < 1e-12);
+        let e = edc(&records);
+        assert!((e[2] - 5.0).abs() < 1e-12, "{e:?}");
+        assert!((e[0] - 28.0).abs() < 1e-12, "{e:?}");
+        assert!((e[1] - 16.0).abs() < 1e-12, "{e:?}");
         // A belief that never converges costs the whole path length.
-        let never: Vec<StepRecord> = (0..4).map(|k| rec(k, 0.0, [0.0; 3])).collect();
-        assert_eq!(edc(&never, &[10.0, 20.0, 30.0]), [60.0; 3]);
+        let never: Vec<StepRecord> = [0.0, 10.0, 30.0, 60.0]
+            .iter()
+            .enumerate()
+            .map(|(k, &d)| rec(k, d, [0.0; 3]))
+            .collect();
+        assert_eq!(edc(&never), [60.0; 3]);
+        // One pose travels nothing.
+        assert_eq!(edc(&records[..1]), [0.0; 3]);
     }
 
     #[test]

@@ -233,6 +233,26 @@ fn run_path(
     };
     let mut filter = make_filter(path).map_err(fail(0))?;
     let mut records = Vec::with_capacity(n);
+    // The prior, before any observation, around the first pose (steps.csv step −1).
+    let prior = match path.positions_m.first() {
+        Some(_) => {
+            let truth = path.position(0);
+            let est = filter.estimate().map_err(fail(0))?;
+            let mut mass_within = [0.0; RADII_M.len()];
+            for (m, r) in mass_within.iter_mut().zip(RADII_M) {
+                *m = filter.mass_within(truth, r).map_err(fail(0))?;
+            }
+            Some(StepRecord {
+                step: 0,
+                distance_m: 0.0,
+                mass_within,
+                error_mean_m: (est.mean_m - truth).norm(),
+                error_mode_m: (est.mode_m - truth).norm(),
+                observed: false,
+            })
+        }
+        None => None,
+    };
     let mut distance_m = 0.0;
     for k in 0..n {
         let truth = path.position(k);
@@ -298,7 +318,11 @@ fn run_path(
     let lengths: Vec<f64> = (0..n.saturating_sub(1))
         .map(|k| path.step_length_m(k))
         .collect();
-    Ok(PathMetrics::from_records(path.id, records, &lengths))
+    let metrics = PathMetrics::from_records(path.id, records, &lengths);
+    Ok(match prior {
+        Some(p) => metrics.with_prior(p),
+        None => metrics,
+    })
 }
 
 /// Runs every path of `set` in parallel and returns the metrics in path order.

@@ -10,7 +10,8 @@ return {
   output = "out/helsinki/odometry",
   grid = {
     patch_side_m = 73,   -- paper §Dataset: 640 px at zoom 20
-    cell_size_m = 20,    -- paper §Approach D: ~20 m cells
+    -- cells: by default a quarter of the patch side on the patch lattice (18.25 m, each
+    -- patch exactly 4 × 4 cells, as the reference; the paper says ~20 m)
   },
   filter = {
     type = "histogram",

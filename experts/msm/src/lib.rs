@@ -93,6 +93,8 @@ impl Default for MsmOptions {
 pub struct MsmIndex {
     landmark_bundle: Vec<u32>,
     bundle_landmarks: Csr,
+    /// Per bundle: its landmarks that lie in at least one patch (what N_i counts).
+    bundle_in_patches: Vec<u32>,
     landmark_patches: Csr,
     patch_landmarks: Csr,
 }
@@ -124,9 +126,18 @@ impl MsmIndex {
                 v.push(l as u32);
             }
         }
+        let bundle_in_patches = lists
+            .iter()
+            .map(|ls| {
+                ls.iter()
+                    .filter(|&&l| !landmark_patches.get(l as usize).is_empty())
+                    .count() as u32
+            })
+            .collect();
         MsmIndex {
             landmark_bundle,
             bundle_landmarks: Csr::from_lists(lists),
+            bundle_in_patches,
             landmark_patches,
             patch_landmarks,
         }
@@ -231,13 +242,21 @@ fn hits(scores: &[f32], k: usize, b: usize, t: f32) -> Vec<Vec<u32>> {
         .collect()
 }
 
-/// Uniqueness counts (N_i) and weights from the hits.
+/// Uniqueness counts (N_i) and weights from the hits. N_i counts the map landmarks at or
+/// above the threshold that lie in some patch — the reference's city-wide matrix has a
+/// column per patched landmark, so landmarks only in the map's margin do not count.
 fn uniqueness(index: &MsmIndex, hits: &[Vec<u32>]) -> (Vec<u32>, Vec<f32>) {
     let counts: Vec<u32> = hits
         .iter()
         .map(|h| {
             h.iter()
-                .map(|&j| index.bundle_landmarks.get(j as usize).len() as u32)
+                .map(|&j| {
+                    index
+                        .bundle_in_patches
+                        .get(j as usize)
+                        .copied()
+                        .unwrap_or(0)
+                })
                 .sum()
         })
         .collect();
@@ -383,14 +402,17 @@ pub fn dense_patch_scores(
     }
 }
 
-/// Writes eq. 5 for `scores` into `patch_ll` (length = patches); returns
-/// [`Evidence::Uninformative`] when no patch scored.
+/// Writes eq. 5 for `scores` into `patch_ll` (length = patches): log p = −½·(r/σ_l)² with
+/// r = 1 − s_p / max_q s_q — the reference's form, the Gaussian whose maximum-likelihood σ is
+/// the half-normal fit of [`sigma::fit_sigma`] (the paper typesets it without the ½, which
+/// would count every observation twice). Returns [`Evidence::Uninformative`] when no patch
+/// scored.
 pub fn log_likelihood(scores: &SparseScores, sigma_l: f64, patch_ll: &mut [f32]) -> Evidence {
     let max = scores.max();
     if max <= 0.0 {
         return Evidence::Uninformative;
     }
-    let k = (1.0 / (sigma_l * sigma_l)) as f32;
+    let k = (0.5 / (sigma_l * sigma_l)) as f32;
     patch_ll.fill(-k);
     for &(p, s) in &scores.scores {
         if let Some(o) = patch_ll.get_mut(p as usize) {

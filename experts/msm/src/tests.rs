@@ -30,12 +30,12 @@ fn hand_worked_patch_scores_weights_and_likelihood() {
     }
     let mut ll = vec![0.0f32; 4];
     assert_eq!(log_likelihood(&s, 0.5, &mut ll), Evidence::Informative);
-    // Eq. 5: −(1 − s/max)²/σ²; best patches 0, unscored patches −1/σ² = −4.
+    // Eq. 5 with the reference's ½: −½·((1 − s/max)/σ)². Best patches 0; patch 0 by hand:
+    // r = 1 − 0.45/1.4 = 0.678571…, −½·r²/0.25 = −0.920918…; unscored patches −½/σ² = −2.
     assert_eq!(ll[1], 0.0);
     assert_eq!(ll[2], 0.0);
-    let r = 1.0 - 0.45 / 1.4;
-    assert!((ll[0] - (-(r * r) / 0.25)).abs() < 1e-6);
-    assert_eq!(ll[3], -4.0);
+    assert!((ll[0] - (-0.920_918)).abs() < 1e-5, "{}", ll[0]);
+    assert_eq!(ll[3], -2.0);
 
     // Max aggregation: patch 1 = max(0.45, 0.95).
     let m = sparse_patch_scores(
@@ -252,4 +252,17 @@ fn matches_are_the_pairs_at_or_above_the_threshold_best_first_with_original_indi
     let got: Vec<(usize, u32)> = m.iter().map(|x| (x.annotation, x.bundle)).collect();
     assert_eq!(got, vec![(2, 2), (1, 0)]);
     assert_eq!(m[0].score, 0.95);
+}
+
+#[test]
+fn uniqueness_counts_only_landmarks_that_lie_in_some_patch() {
+    // As `small_index`, plus l4 of bundle 0 in the map's margin, under no patch: N_0 stays
+    // 2 landmarks of bundle 0 + 1 of bundle 1 = 3 (weight 0.5), not 4.
+    let by_landmark = Csr::from_lists(vec![vec![0, 1], vec![2], vec![1], vec![1, 2], vec![]]);
+    let by_patch = Csr::from_lists(vec![vec![0], vec![0, 2, 3], vec![1, 3], vec![]]);
+    let index = MsmIndex::from_parts(vec![0, 0, 1, 2, 0], 3, by_patch, by_landmark);
+    let scores = [0.9, 0.85, 0.1, 0.2, 0.3, 0.95];
+    let s = sparse_patch_scores(&index, &scores, 2, &MsmOptions::default());
+    assert_eq!(s.matches_per_annotation, vec![3, 1]);
+    assert_eq!(s.weights, vec![0.5, 1.0]);
 }

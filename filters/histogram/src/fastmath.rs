@@ -102,11 +102,11 @@ pub fn exp_into(src: &[f32], shift: f32, dst: &mut [f32]) {
     }
 }
 
-/// ln(x) − offset in place.
+/// max(ln x, floor) in place (a zero or subnormal x gives `floor`).
 #[multiversion(targets("x86_64+avx2+fma"))]
-pub fn ln_in_place(xs: &mut [f32], offset: f32) {
+pub fn ln_in_place_floored(xs: &mut [f32], floor: f32) {
     for v in xs {
-        *v = fast_ln(*v) - offset;
+        *v = fast_ln(*v).max(floor);
     }
 }
 

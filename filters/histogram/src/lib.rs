@@ -37,6 +37,14 @@ pub use loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M;
 
 /// Blur below this many cells is skipped (docs/method.md, "Motion").
 pub const DEFAULT_MIN_BLUR_CELLS: f64 = 0.1;
+/// After every motion update a cell's log-weight is at least ln(1e-40) relative to the most
+/// probable cell before the update: the reference floors probabilities at 1e-40, so that a
+/// belief that converged on a wrong mode can recover when later observations disagree.
+/// Without the floor, cells more than ~87 nats below the maximum would underflow f32 and
+/// become −∞ for ever. The floor adds at most cells × 1e-40 of mass. (Cells the likelihood
+/// rules out, −∞, stay −∞ until the next motion update.)
+pub const LOG_FLOOR_RELATIVE: f32 = -92.103_4;
+
 /// Default σ of the Gaussian start prior ([`Prior::Gaussian`]), metres (for tracking
 /// studies; the paper starts from a uniform prior).
 pub const DEFAULT_PRIOR_SIGMA_M: f64 = 50.0;
@@ -304,11 +312,15 @@ impl HistogramFilter {
                     }
                     sum += fastmath::sum(d_row);
                     max = max.max(fastmath::max(d_row));
-                    fastmath::ln_in_place(d_row, 0.0);
+                    fastmath::ln_in_place_floored(d_row, LOG_FLOOR_RELATIVE);
                 }
                 (sum, max)
             })
-            .reduce(|| (0.0, 0.0), |x, y| (x.0 + y.0, x.1.max(y.1)));
+            // Collected in chunk order and summed sequentially: the same bits for any
+            // scheduling (a parallel `reduce` would add in a different order per run).
+            .collect::<Vec<(f64, f32)>>()
+            .into_iter()
+            .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)));
         if !(total > 0.0 && lin_max > 0.0) {
             return Err(FilterError::MassLeftGrid {
                 dx_m: odometry_m.x,
@@ -392,6 +404,8 @@ impl HistogramFilter {
         self.w
             .par_chunks(FLAT_CHUNK)
             .map(|c| fastmath::sum_exp(c, log_z))
+            .collect::<Vec<f64>>()
+            .iter()
             .sum()
     }
 
@@ -408,17 +422,17 @@ impl HistogramFilter {
                 let (sw, sx, best, c) = fastmath::row_moments(row, log_z);
                 (sx, sw * r as f64, sw, best, r * cols + c)
             })
-            .reduce(
-                || (0.0, 0.0, 0.0, f32::NEG_INFINITY, 0),
-                |a, b| {
-                    let (best, best_i) = if b.3 > a.3 || (b.3 == a.3 && b.4 < a.4) {
-                        (b.3, b.4)
-                    } else {
-                        (a.3, a.4)
-                    };
-                    (a.0 + b.0, a.1 + b.1, a.2 + b.2, best, best_i)
-                },
-            );
+            // In row order, summed sequentially: deterministic for any scheduling.
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((0.0, 0.0, 0.0, f32::NEG_INFINITY, 0), |a, b| {
+                let (best, best_i) = if b.3 > a.3 || (b.3 == a.3 && b.4 < a.4) {
+                    (b.3, b.4)
+                } else {
+                    (a.3, a.4)
+                };
+                (a.0 + b.0, a.1 + b.1, a.2 + b.2, best, best_i)
+            });
         let sw = sw.max(f64::MIN_POSITIVE);
         let mean_m = PointM::new(
             g.origin_m.x + (sx / sw + 0.5) * g.cell_size_m,

@@ -117,8 +117,11 @@ fn mass_leaving_the_grid_is_lost_and_total_is_renormalised() {
     let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
     f.predict_with_blur(VectorM::new(5.0 * 20.0, 0.0), None)
         .unwrap();
-    // Columns 0..5 received nothing; the rest share the mass.
-    assert_eq!(p(&f, 3, 4), 0.0);
+    // Columns 0..5 received nothing but the floor (1e-40 of the most probable cell, so a
+    // later observation can still bring mass back); the rest share the mass.
+    let floor = p(&f, 3, 4);
+    assert!(floor > 0.0 && floor < 1e-40, "{floor}");
+    assert!((floor / (1.0 / 50.0) - 1e-40).abs() < 1e-44, "{floor}");
     assert!((p(&f, 3, 7) - 1.0 / 50.0).abs() < 1e-6);
     let mut f = delta(g, 5, 5);
     let err = f
