@@ -36,7 +36,7 @@ def main():
     rank = {name: i for i, name in enumerate(order)}
     meta = json.loads(
         subprocess.run(
-            ["cargo", "metadata", "--no-deps", "--format-version", "1", "--offline"],
+            ["cargo", "metadata", "--no-deps", "--format-version", "1"],
             cwd=ROOT,
             check=True,
             capture_output=True,

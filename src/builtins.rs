@@ -43,6 +43,8 @@ pub mod names {
     pub const TAG_SIMILARITY: &str = "tag-similarity";
     /// The coarse-class matcher.
     pub const COARSE: &str = "coarse";
+    /// The WAG image expert.
+    pub const WAG: &str = "wag";
 }
 
 /// The matcher of the MSM expert when none is given.
@@ -86,6 +88,22 @@ pub fn register_all(r: &mut Registry) {
                 o.sigma_m,
             )?)))
         },
+    );
+    r.register::<WagOptions, _>(
+        Spec {
+            kind: Kind::Expert,
+            name: names::WAG,
+            summary: "WAG image expert: panorama vs overhead-patch embeddings, cosine similarity, eq. 6",
+            needs_annotations: false,
+        },
+        flags(|f, _| {
+            Ok(WagOptions {
+                patch_embeddings: f.wag.wag_patch_embeddings.clone(),
+                panorama_embeddings: f.wag.wag_panorama_embeddings.clone(),
+                sigma: f.wag.sigma_wag,
+            })
+        }),
+        |o, ctx| Ok(Built::Expert(Arc::new(wag_expert(&o, ctx)?))),
     );
     register_plugin_ref::<ExpertKind>(r, "an expert plugin given by library path or name");
 
@@ -375,6 +393,82 @@ impl Default for OracleOptions {
 impl ComponentOptions for OracleOptions {
     const DOCS: &'static [(&'static str, &'static str)] =
         &[("sigma_m", "σ of the simulated position fix, metres (50)")];
+}
+
+/// Options of the WAG image expert.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WagOptions {
+    /// Patch embeddings `.npy` `[P, D]` in the run's patch order (required).
+    pub patch_embeddings: Option<PathBuf>,
+    /// Panorama embeddings `.npy` `[N, D]` with ids in `<file>.csv` (required).
+    pub panorama_embeddings: Option<PathBuf>,
+    /// σ_WAG of eq. 6.
+    pub sigma: f64,
+}
+
+impl Default for WagOptions {
+    fn default() -> Self {
+        WagOptions {
+            patch_embeddings: None,
+            panorama_embeddings: None,
+            sigma: loci_expert_wag::DEFAULT_SIGMA_WAG,
+        }
+    }
+}
+
+impl ComponentOptions for WagOptions {
+    const DOCS: &'static [(&'static str, &'static str)] = &[
+        (
+            "patch_embeddings",
+            "overhead-patch embeddings, .npy float32 [patches, dim] in the run's patch order (`loci wag patches` lists the order) (required)",
+        ),
+        (
+            "panorama_embeddings",
+            "panorama embeddings, .npy float32 [panoramas, dim], with `<file>.csv` naming each row's panorama_id (required)",
+        ),
+        (
+            "sigma",
+            "σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle; WAG+OSM 0.2462, LOCI-EF 0.1876)",
+        ),
+    ];
+    fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
+        if self.patch_embeddings.is_none() || self.panorama_embeddings.is_none() {
+            bail!(
+                "at `{at}`: wag needs `patch_embeddings` and `panorama_embeddings` (.npy files; --wag-patch-embeddings, --wag-panorama-embeddings)"
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The WAG expert for `o`; its patch embeddings must be one per patch of the run.
+pub fn wag_expert(o: &WagOptions, ctx: &BuildContext<'_>) -> Result<loci_expert_wag::WagExpert> {
+    let (Some(pf), Some(qf)) = (&o.patch_embeddings, &o.panorama_embeddings) else {
+        bail!("wag needs `patch_embeddings` and `panorama_embeddings`");
+    };
+    let patches = loci_expert_wag::Embeddings::from_npy(pf)?;
+    if patches.rows() != ctx.patches.len() {
+        bail!(
+            "{}: {} patch embeddings but the run's patch grid has {} patches (embed the patches `loci wag patches` lists, in that order)",
+            pf.display(),
+            patches.rows(),
+            ctx.patches.len()
+        );
+    }
+    let panoramas = loci_expert_wag::PanoramaEmbeddings::read(qf)?;
+    eprintln!(
+        "wag: {} patch embeddings and {} panorama embeddings of dimension {}, σ = {}",
+        patches.rows(),
+        panoramas.len(),
+        patches.dim(),
+        o.sigma
+    );
+    Ok(loci_expert_wag::WagExpert::new(
+        Arc::new(patches),
+        Arc::new(panoramas),
+        o.sigma,
+    )?)
 }
 
 /// Options of the VLM simulator (defaults: the paper's human evaluation).

@@ -108,6 +108,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                 extractor: args.extractor.clone(),
                 filter: crate::flags::default_filter_args(),
                 oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
+                wag: crate::flags::default_wag_args(),
             };
             let mut x = registry.options_from_flags(
                 loci_plugin::abi::Kind::Extractor,

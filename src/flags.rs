@@ -132,6 +132,22 @@ pub struct FilterArgs {
     pub sigma_n_m_per_sqrt_m: f64,
 }
 
+/// WAG image expert flags.
+#[derive(Args, Clone, Debug)]
+pub struct WagArgs {
+    /// Patch embeddings for `--observations wag`: `.npy` float32 `[patches, dim]` in the
+    /// run's patch order (`loci wag patches` lists it).
+    #[arg(long)]
+    pub wag_patch_embeddings: Option<PathBuf>,
+    /// Panorama embeddings for `--observations wag`: `.npy` float32 `[panoramas, dim]` with
+    /// `<file>.csv` naming each row's `panorama_id`.
+    #[arg(long)]
+    pub wag_panorama_embeddings: Option<PathBuf>,
+    /// σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle).
+    #[arg(long, default_value_t = loci_expert_wag::DEFAULT_SIGMA_WAG)]
+    pub sigma_wag: f64,
+}
+
 /// Every flag group a component's options may come from (what a registration's
 /// `from_flags` reads).
 #[derive(Clone, Debug)]
@@ -144,13 +160,16 @@ pub struct ComponentFlags {
     pub filter: FilterArgs,
     /// σ of the oracle's position fix, metres.
     pub oracle_sigma_m: f64,
+    /// WAG expert flags.
+    pub wag: WagArgs,
 }
 
 /// All observation flags of `run`.
 #[derive(Args, Clone, Debug)]
 pub struct ObservationArgs {
-    /// Observation source: none (odometry only), an expert's registered name (msm,
-    /// oracle, …), or plugins (only the `--expert-plugin` experts).
+    /// Observation source: none (odometry only), an expert's registered name (msm, wag,
+    /// oracle, …) or several joined by commas (`msm,wag`: their product), or plugins (only
+    /// the `--expert-plugin` experts).
     #[arg(long, default_value = OBSERVATIONS_NONE)]
     pub observations: String,
     /// σ of the oracle's simulated position fix, metres.
@@ -160,6 +179,8 @@ pub struct ObservationArgs {
     pub msm: MsmArgs,
     #[command(flatten)]
     pub extractor: ExtractorArgs,
+    #[command(flatten)]
+    pub wag: WagArgs,
     /// Plugin libraries to register by the name they report (repeatable; also every library
     /// in the directories of `LOCI_PLUGIN_PATH`).
     #[arg(long = "plugin")]
@@ -213,6 +234,7 @@ impl ObservationArgs {
             extractor: self.extractor.clone(),
             filter: filter.clone(),
             oracle_sigma_m: self.oracle_sigma_m,
+            wag: self.wag.clone(),
         }
     }
 
@@ -250,10 +272,12 @@ impl ObservationArgs {
         let mut experts = Vec::new();
         let source = self.observations.as_str();
         if source != OBSERVATIONS_NONE && source != OBSERVATIONS_PLUGINS {
-            let c = registry
-                .options_from_flags(Kind::Expert, source, flags, &Map::new())
-                .with_context(|| format!("--observations {source}"))?;
-            experts.push(ExpertConfig::new(c));
+            for name in source.split(',').map(str::trim) {
+                let c = registry
+                    .options_from_flags(Kind::Expert, name, flags, &Map::new())
+                    .with_context(|| format!("--observations {source}"))?;
+                experts.push(ExpertConfig::new(c));
+            }
         }
         for (i, spec) in self.expert_plugin.iter().enumerate() {
             let options = json_object(
@@ -291,6 +315,7 @@ impl MsmArgs {
             extractor: default_extractor_args(),
             filter: default_filter_args(),
             oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
+            wag: default_wag_args(),
         };
         registry.options_from_flags(Kind::Matcher, &self.matcher, &flags, &options)
     }
@@ -303,6 +328,16 @@ fn default_extractor_args() -> ExtractorArgs {
         x: ExtractorArgs,
     }
     <P as clap::Parser>::parse_from(["x"]).x
+}
+
+/// The WAG flags at their defaults.
+pub fn default_wag_args() -> WagArgs {
+    #[derive(clap::Parser)]
+    struct P {
+        #[command(flatten)]
+        w: WagArgs,
+    }
+    <P as clap::Parser>::parse_from(["x"]).w
 }
 
 /// The filter flags at their defaults.

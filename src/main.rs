@@ -2,8 +2,8 @@
 //!
 //! Commands: `map build|stats`, `paths`, `run` (flags, or an experiment file: `loci run
 //! FILE.lua|FILE.json [--dry-run] [--print-config [lua]]`), `print-config`, `demo`,
-//! `simulate`, `fit-sigma`, `extract`, `label`, `matcher pairs|train|eval`, `bench
-//! filter|patches|matcher|views`, `plot`, `plugin info|list`. Every front end of a run
+//! `simulate`, `fit-sigma`, `extract`, `label`, `matcher pairs|train|eval`, `wag patches`,
+//! `bench filter|patches|matcher|views|wag`, `plot`, `plugin info|list`. Every front end of a run
 //! (flags, Lua, JSON, the demo) produces one [`loci_config::ExperimentConfig`], resolved
 //! against the component registry (`registry`, with every built-in registered in
 //! `builtins`); `run_cmd` consumes it. Every command writes its outputs atomically and exits
@@ -29,6 +29,7 @@ mod rerun_log;
 mod run_cmd;
 mod setup;
 mod simulate_cmd;
+mod wag_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -79,6 +80,9 @@ enum Command {
         #[arg(long)]
         lua: bool,
     },
+    /// The WAG image expert's inputs: `loci wag patches` lists the patches to embed.
+    #[command(subcommand)]
+    Wag(wag_cmd::WagCommand),
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
     Plugin(plugin_cmd::PluginCommand),
@@ -104,6 +108,7 @@ fn main() -> std::process::ExitCode {
         Command::Label(a) => label_cmd::run(*a),
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
+        Command::Wag(c) => wag_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
         Command::PrintConfig { experiment, lua } => lua::print_config(&experiment, lua),
     };

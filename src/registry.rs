@@ -602,7 +602,9 @@ impl Registry {
 }
 
 /// Validates plugin options against a reported schema: unknown keys are errors, missing
-/// ones take their defaults. Without a schema the options pass through.
+/// ones take their defaults — except options whose default is `null` (required ones), which
+/// are left for the plugin to name when they are missing. Without a schema the options pass
+/// through.
 pub fn resolve_plugin_options(
     lib: &PluginLibrary,
     options: Map<String, Value>,
@@ -624,11 +626,16 @@ pub fn resolve_plugin_options(
     }
     let mut out = Map::new();
     for (k, spec) in schema {
-        let v = options
-            .get(k)
-            .cloned()
-            .unwrap_or_else(|| spec.get("default").cloned().unwrap_or(Value::Null));
-        out.insert(k.clone(), v);
+        match options.get(k) {
+            Some(v) => {
+                out.insert(k.clone(), v.clone());
+            }
+            None => {
+                if let Some(d) = spec.get("default").filter(|d| !d.is_null()) {
+                    out.insert(k.clone(), d.clone());
+                }
+            }
+        }
     }
     Ok(out)
 }

@@ -23,7 +23,9 @@ pub trait Configure: Sized + Send + Sync + 'static {
     /// "one line"}, …}` (ABI 1.1, exported as `loci_plugin_options_schema`). When it is not
     /// empty the host validates a configuration's options against it — an unknown key is an
     /// error naming it — fills in the defaults (so `loci print-config` shows them) and lists
-    /// them in `loci plugin list`. Empty (the default): options are passed through as given.
+    /// them in `loci plugin list`. A `null` default marks a required option (left out when
+    /// not given, so `configure` names it). Empty (the default): options are passed through as
+    /// given.
     /// A schema that is not valid JSON makes the host refuse the library.
     const OPTIONS_SCHEMA: &'static str = "";
     /// Configures an instance; the error names what is wrong with the options or context.

@@ -1,11 +1,12 @@
 //! `loci bench …`: benchmarks, one module each — `filter` (one histogram-filter step),
 //! `patches` (MSM patch scoring), `matcher` (the learned matcher), `views` (the VLM
-//! extraction input). Each reports medians over repeats, as text or `--json`.
+//! extraction input), `wag` (the image expert). Each reports medians over repeats, as text or `--json`.
 
 mod filter;
 mod matcher;
 mod patches;
 mod views;
+mod wag;
 
 use anyhow::Result;
 use clap::Subcommand;
@@ -13,6 +14,7 @@ pub use filter::FilterBenchArgs;
 pub use matcher::MatcherBenchArgs;
 pub use patches::PatchBenchArgs;
 pub use views::ViewsBenchArgs;
+pub use wag::WagBenchArgs;
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
@@ -31,6 +33,9 @@ pub enum BenchCommand {
     /// Time the extraction input: decoding a panorama, rendering the four pinhole views and
     /// encoding them as JPEG (what `loci extract` does per panorama before its request).
     Views(ViewsBenchArgs),
+    /// Time the WAG image expert for one panorama: cosine similarities against P patch
+    /// embeddings of dimension D and eq. 6 (the encoder excluded).
+    Wag(WagBenchArgs),
 }
 
 /// The median of `v` (sorted in place); NaN for an empty slice.
@@ -52,5 +57,6 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Patches(a) => patches::run(&a),
         BenchCommand::Matcher(a) => matcher::run(&a),
         BenchCommand::Views(a) => views::run(&a),
+        BenchCommand::Wag(a) => wag::run(&a),
     }
 }

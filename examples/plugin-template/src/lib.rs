@@ -22,6 +22,11 @@ struct Options {
 }
 
 impl Configure for FixPrior {
+    // What `loci plugin list` shows and the host checks; `null`: required.
+    const OPTIONS_SCHEMA: &'static str = r#"{
+        "centre_m": {"default": null, "doc": "the prior's centre [x, y] in the map's metric frame, metres (required)"},
+        "sigma_m": {"default": null, "doc": "its standard deviation, metres (required, > 0)"}
+    }"#;
     fn configure(config: &PluginConfig) -> Result<Self, String> {
         let o: Options = config.options()?;
         if !(o.sigma_m > 0.0 && o.sigma_m.is_finite()) {

@@ -27,6 +27,10 @@ struct Options {
 }
 
 impl Configure for ReplayPlugin {
+    const OPTIONS_SCHEMA: &'static str = r#"{
+        "annotations": {"default": null, "doc": "the annotation JSONL file (required)"},
+        "missing": {"default": "error", "doc": "panoramas missing from the file: error or empty"}
+    }"#;
     fn configure(config: &PluginConfig) -> Result<Self, String> {
         let o: Options = config.options()?;
         let missing = match o.missing.as_str() {

@@ -41,6 +41,13 @@ fn default_aggregation() -> String {
 }
 
 impl Configure for MsmExpert {
+    // The defaults are the crate's constants (a test checks they agree).
+    const OPTIONS_SCHEMA: &'static str = r#"{
+        "matcher": {"default": "tag-similarity", "doc": "tag-similarity or coarse (the plugin build has no learned matcher)"},
+        "threshold": {"default": 0.8, "doc": "Hungarian matching threshold in (0, 1] (paper §Approach Details: 0.8)"},
+        "sigma_l": {"default": 0.4673, "doc": "σ_l of eq. 5 (paper: 0.4673, fit on Seattle)"},
+        "aggregation": {"default": "sum", "doc": "how kept matches make a patch score: sum (paper), max, log-odds"}
+    }"#;
     fn configure(config: &PluginConfig) -> Result<Self, String> {
         let o: Options = config.options()?;
         let ctx = &config.context;
@@ -92,3 +99,22 @@ loci_plugin::export_expert!(
     env!("CARGO_PKG_VERSION"),
     "MSM expert: matcher scores → per-patch Hungarian assignment with dummies, uniqueness weights, Gaussian likelihood (eq. 5)"
 );
+
+#[cfg(test)]
+mod schema_tests {
+    use super::*;
+
+    #[test]
+    fn the_declared_defaults_are_the_crates() {
+        let v: serde_json::Value =
+            serde_json::from_str(<MsmExpert as Configure>::OPTIONS_SCHEMA).unwrap();
+        assert_eq!(v["matcher"]["default"], default_matcher());
+        assert_eq!(v["aggregation"]["default"], default_aggregation());
+        assert_eq!(
+            v["threshold"]["default"].as_f64().unwrap() as f32,
+            DEFAULT_THRESHOLD
+        );
+        assert_eq!(v["sigma_l"]["default"].as_f64().unwrap(), DEFAULT_SIGMA_L);
+        assert_eq!(v.as_object().unwrap().len(), 4);
+    }
+}
