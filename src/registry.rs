@@ -49,8 +49,9 @@ pub enum Built {
     Filter(FilterMaker),
 }
 
-/// Values built once per map and shared by the components of one or several runs (e.g. the
-/// MSM expert's landmark index), keyed by type.
+/// Values built once per map and patch grid and shared by the components of one or several
+/// runs on them (e.g. the MSM expert's landmark index), keyed by type. One `Shared` must not
+/// serve two maps or grids (the demo keeps one for its methods; a run makes its own).
 #[derive(Default)]
 pub struct Shared {
     values: Mutex<HashMap<TypeId, Arc<dyn Any + Send + Sync>>>,

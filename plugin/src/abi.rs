@@ -1,4 +1,5 @@
-//! The C ABI: `repr(C)` data, one function table, three exported symbols.
+//! The C ABI: `repr(C)` data, one function table, three exported symbols and an optional
+//! fourth (the options schema, ABI 1.1).
 //!
 //! A plugin library exports
 //! - `loci_plugin_abi_version() -> u32` — [`ABI_VERSION`] (`major << 16 | minor`), the first

@@ -460,7 +460,8 @@ impl<T: Filter + Configure> Configure for FilterCell<T> {
     }
 }
 
-/// The three exported symbols for type `$t` of kind `$kind` with table `$table`.
+/// The exported symbols (the three required ones and the options schema) for type `$t` of
+/// kind `$kind` with table `$table`.
 #[doc(hidden)]
 #[macro_export]
 macro_rules! __export_common {
