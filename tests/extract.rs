@@ -331,9 +331,15 @@ fn a_faulty_openai_compatible_batch_survives_a_kill_and_ends_with_one_record_per
     assert!(restarted.len() <= 16, "{restarted:?}");
     for i in (5..n).step_by(12) {
         let r = &by_id[&ids[i]];
+        // One answer attempt is right after a restart: either the kill cut the panorama between
+        // its rejection and its retry (a violation above), or it came after the valid retry was
+        // served but before the record was written, so the rerun asked afresh (the server then
+        // saw more than the two requests one run needs).
+        let served = seen.requests.get(&i).map_or(0, Vec::len);
         assert!(
-            r["answer_attempts"] == 2 || (restarted.contains(&i) && r["answer_attempts"] == 1),
-            "panorama {i}: {r}"
+            r["answer_attempts"] == 2
+                || ((restarted.contains(&i) || served > 2) && r["answer_attempts"] == 1),
+            "panorama {i} ({served} requests served): {r}"
         );
     }
     // Retry-After: 1 is honoured.
