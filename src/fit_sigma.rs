@@ -106,9 +106,9 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
             let flags = crate::flags::ComponentFlags {
                 msm: args.msm.clone(),
                 extractor: args.extractor.clone(),
-                filter: crate::flags::default_filter_args(),
+                filter: crate::flags::defaults()?,
                 oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
-                wag: crate::flags::default_wag_args(),
+                wag: crate::flags::defaults()?,
             };
             let mut x = registry.options_from_flags(
                 loci_plugin::abi::Kind::Extractor,

@@ -312,42 +312,21 @@ impl MsmArgs {
         }
         let flags = ComponentFlags {
             msm: self.clone(),
-            extractor: default_extractor_args(),
-            filter: default_filter_args(),
+            extractor: defaults()?,
+            filter: defaults()?,
             oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
-            wag: default_wag_args(),
+            wag: defaults()?,
         };
         registry.options_from_flags(Kind::Matcher, &self.matcher, &flags, &options)
     }
 }
 
-fn default_extractor_args() -> ExtractorArgs {
-    #[derive(clap::Parser)]
-    struct P {
-        #[command(flatten)]
-        x: ExtractorArgs,
-    }
-    <P as clap::Parser>::parse_from(["x"]).x
-}
-
-/// The WAG flags at their defaults.
-pub fn default_wag_args() -> WagArgs {
-    #[derive(clap::Parser)]
-    struct P {
-        #[command(flatten)]
-        w: WagArgs,
-    }
-    <P as clap::Parser>::parse_from(["x"]).w
-}
-
-/// The filter flags at their defaults.
-pub fn default_filter_args() -> FilterArgs {
-    #[derive(clap::Parser)]
-    struct P {
-        #[command(flatten)]
-        f: FilterArgs,
-    }
-    <P as clap::Parser>::parse_from(["x"]).f
+/// A flag group at its defaults (as if none of its flags were given).
+pub fn defaults<T: Args + clap::FromArgMatches>() -> Result<T> {
+    let m = T::augment_args(clap::Command::new("defaults"))
+        .try_get_matches_from(["defaults"])
+        .context("the flags' defaults")?;
+    Ok(T::from_arg_matches(&m)?)
 }
 
 /// Patch and cell geometry flags.
