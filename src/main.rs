@@ -16,6 +16,7 @@ mod encoders;
 mod extract_cmd;
 mod fit_sigma;
 mod flags;
+mod imagery_cmd;
 mod label_cmd;
 mod lua;
 mod map_cmd;
@@ -80,6 +81,10 @@ enum Command {
         #[arg(long)]
         lua: bool,
     },
+    /// Overhead imagery: `loci imagery crop` renders a north-up crop, `loci imagery info`
+    /// describes a GeoTIFF, mosaic, tile folder or VIGOR folder.
+    #[command(subcommand)]
+    Imagery(imagery_cmd::ImageryCommand),
     /// The WAG image expert's inputs: `loci wag patches` lists the patches to embed.
     #[command(subcommand)]
     Wag(wag_cmd::WagCommand),
@@ -109,6 +114,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
         Command::Wag(c) => wag_cmd::run(c),
+        Command::Imagery(c) => imagery_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
         Command::PrintConfig { experiment, lua } => lua::print_config(&experiment, lua),
     };
