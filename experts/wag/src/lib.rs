@@ -18,6 +18,7 @@
 //! over patches) and eq. 6. Embedding overhead imagery and panoramas with an ONNX encoder is a
 //! separate stage that writes the same files.
 
+pub mod encoder;
 pub mod npy;
 
 use loci_core::{ComponentError, Evidence, Expert, Observation};

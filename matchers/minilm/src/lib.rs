@@ -11,8 +11,9 @@
 //! absent so callers can fall back to the built-in hashed encoder and say so.
 
 use loci_matcher_learned::encoder::{EncoderError, ValueEncoder};
+use loci_onnx::ort;
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 
 /// Encoder id stored with trained models.
 pub const ID: &str = "minilm-l6-v2-int8";
@@ -84,18 +85,8 @@ impl ModelFiles {
     }
 }
 
-/// ONNX Runtime allows one environment per process: the first encoder loads the library and
-/// creates it, later ones reuse it (whatever runtime path they name).
 fn environment(runtime: &Path) -> Result<ort::environment::Environment, String> {
-    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
-    ENV.get_or_init(|| {
-        ort::init_from(runtime)
-            .map_err(|e| e.to_string())?
-            .with_name("loci")
-            .build()
-            .map_err(|e| e.to_string())
-    })
-    .clone()
+    loci_onnx::environment(runtime)
 }
 
 /// all-MiniLM-L6-v2 as a [`ValueEncoder`].
