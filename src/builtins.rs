@@ -100,6 +100,7 @@ pub fn register_all(r: &mut Registry) {
             Ok(WagOptions {
                 patch_embeddings: f.wag.wag_patch_embeddings.clone(),
                 panorama_embeddings: f.wag.wag_panorama_embeddings.clone(),
+                panorama_model: f.wag.wag_panorama_model.clone(),
                 sigma: f.wag.sigma_wag,
             })
         }),
@@ -399,10 +400,12 @@ impl ComponentOptions for OracleOptions {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct WagOptions {
-    /// Patch embeddings `.npy` `[P, D]` in the run's patch order (required).
+    /// Patch embeddings: a `.wag` store or `.npy` `[P, D]` in the run's patch order (required).
     pub patch_embeddings: Option<PathBuf>,
-    /// Panorama embeddings `.npy` `[N, D]` with ids in `<file>.csv` (required).
+    /// Panorama embeddings `.npy` `[N, D]` with ids in `<file>.csv`.
     pub panorama_embeddings: Option<PathBuf>,
+    /// Panorama encoder (ONNX + sidecar) for panoramas not in `panorama_embeddings`.
+    pub panorama_model: Option<PathBuf>,
     /// σ_WAG of eq. 6.
     pub sigma: f64,
 }
@@ -412,6 +415,7 @@ impl Default for WagOptions {
         WagOptions {
             patch_embeddings: None,
             panorama_embeddings: None,
+            panorama_model: None,
             sigma: loci_expert_wag::DEFAULT_SIGMA_WAG,
         }
     }
@@ -421,11 +425,15 @@ impl ComponentOptions for WagOptions {
     const DOCS: &'static [(&'static str, &'static str)] = &[
         (
             "patch_embeddings",
-            "overhead-patch embeddings, .npy float32 [patches, dim] in the run's patch order (`loci wag patches` lists the order) (required)",
+            "overhead-patch embeddings: a .wag store from `loci wag embed`, or .npy float32 [patches, dim] in the run's patch order (`loci wag patches` lists the order) (required)",
         ),
         (
             "panorama_embeddings",
-            "panorama embeddings, .npy float32 [panoramas, dim], with `<file>.csv` naming each row's panorama_id (required)",
+            "panorama embeddings, .npy float32 [panoramas, dim], with `<file>.csv` naming each row's panorama_id (`loci wag embed-panoramas`); this or panorama_model is required",
+        ),
+        (
+            "panorama_model",
+            "panorama encoder, ONNX with its `<model>.onnx.json` sidecar: encodes the pictures of panoramas not in panorama_embeddings",
         ),
         (
             "sigma",
@@ -433,9 +441,11 @@ impl ComponentOptions for WagOptions {
         ),
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
-        if self.patch_embeddings.is_none() || self.panorama_embeddings.is_none() {
+        if self.patch_embeddings.is_none()
+            || (self.panorama_embeddings.is_none() && self.panorama_model.is_none())
+        {
             bail!(
-                "at `{at}`: wag needs `patch_embeddings` and `panorama_embeddings` (.npy files; --wag-patch-embeddings, --wag-panorama-embeddings)"
+                "at `{at}`: wag needs `patch_embeddings` and `panorama_embeddings` or `panorama_model` (--wag-patch-embeddings, --wag-panorama-embeddings, --wag-panorama-model)"
             );
         }
         Ok(())
@@ -444,10 +454,11 @@ impl ComponentOptions for WagOptions {
 
 /// The WAG expert for `o`; its patch embeddings must be one per patch of the run.
 pub fn wag_expert(o: &WagOptions, ctx: &BuildContext<'_>) -> Result<loci_expert_wag::WagExpert> {
-    let (Some(pf), Some(qf)) = (&o.patch_embeddings, &o.panorama_embeddings) else {
-        bail!("wag needs `patch_embeddings` and `panorama_embeddings`");
+    let Some(pf) = &o.patch_embeddings else {
+        bail!("wag needs `patch_embeddings`");
     };
-    let patches = loci_expert_wag::Embeddings::from_npy(pf)?;
+    let hash = loci_expert_wag::embed::patches_hash(ctx.map.frame(), ctx.patches);
+    let patches = loci_expert_wag::Embeddings::from_file(pf, Some(&hash))?;
     if patches.rows() != ctx.patches.len() {
         bail!(
             "{}: {} patch embeddings but the run's patch grid has {} patches (embed the patches `loci wag patches` lists, in that order)",
@@ -456,17 +467,34 @@ pub fn wag_expert(o: &WagOptions, ctx: &BuildContext<'_>) -> Result<loci_expert_
             ctx.patches.len()
         );
     }
-    let panoramas = loci_expert_wag::PanoramaEmbeddings::read(qf)?;
+    let panoramas = match &o.panorama_embeddings {
+        Some(qf) => Some(Arc::new(loci_expert_wag::PanoramaEmbeddings::read(qf)?)),
+        None => None,
+    };
+    let encoder = match &o.panorama_model {
+        Some(m) => Some(Arc::new(loci_expert_wag::encoder::ImageEncoder::load(
+            m,
+            &crate::encoders::onnx_runtime()?,
+            std::thread::available_parallelism().map_or(1, |n| n.get()),
+        )?)),
+        None => None,
+    };
     eprintln!(
-        "wag: {} patch embeddings and {} panorama embeddings of dimension {}, σ = {}",
+        "wag: {} patch embeddings of dimension {} ({} without imagery), {} panorama embeddings{}, σ = {}",
         patches.rows(),
-        panoramas.len(),
         patches.dim(),
+        patches.missing().len(),
+        panoramas.as_ref().map_or(0, |p| p.len()),
+        encoder
+            .as_ref()
+            .map(|e| format!(", panorama encoder {}", e.model().display()))
+            .unwrap_or_default(),
         o.sigma
     );
-    Ok(loci_expert_wag::WagExpert::new(
+    Ok(loci_expert_wag::WagExpert::with_sources(
         Arc::new(patches),
-        Arc::new(panoramas),
+        panoramas,
+        encoder,
         o.sigma,
     )?)
 }

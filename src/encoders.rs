@@ -58,6 +58,33 @@ pub fn minilm() -> Result<Arc<dyn ValueEncoder>> {
     Ok(Arc::new(MiniLmEncoder::load(&files)?))
 }
 
+/// ONNX Runtime's library in the models folder, fetched through `models/fetch.sh` first when
+/// missing (and the user is told).
+pub fn onnx_runtime() -> Result<PathBuf> {
+    let dir = models_dir();
+    let lib = dir.join("onnxruntime/libonnxruntime.so");
+    if !lib.is_file() {
+        let script = dir.join("fetch.sh");
+        eprintln!(
+            "ONNX Runtime missing ({}); fetching it with {}",
+            lib.display(),
+            script.display()
+        );
+        let status = std::process::Command::new("bash")
+            .arg(&script)
+            .status()
+            .with_context(|| format!("cannot run {}", script.display()))?;
+        if !status.success() || !lib.is_file() {
+            bail!(
+                "{} failed ({status}); {} is still missing",
+                script.display(),
+                lib.display()
+            );
+        }
+    }
+    Ok(lib)
+}
+
 /// The encoder named by a model header's encoder id.
 pub fn for_header(
     header: &ModelHeader,

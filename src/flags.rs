@@ -135,10 +135,14 @@ pub struct FilterArgs {
 /// WAG image expert flags.
 #[derive(Args, Clone, Debug)]
 pub struct WagArgs {
-    /// Patch embeddings for `--observations wag`: `.npy` float32 `[patches, dim]` in the
-    /// run's patch order (`loci wag patches` lists it).
+    /// Patch embeddings for `--observations wag`: a `.wag` store (`loci wag embed`) or `.npy`
+    /// float32 `[patches, dim]` in the run's patch order (`loci wag patches` lists it).
     #[arg(long)]
     pub wag_patch_embeddings: Option<PathBuf>,
+    /// Panorama encoder (ONNX + `<model>.onnx.json`) for panoramas without a precomputed
+    /// embedding: their pictures are encoded during the run.
+    #[arg(long)]
+    pub wag_panorama_model: Option<PathBuf>,
     /// Panorama embeddings for `--observations wag`: `.npy` float32 `[panoramas, dim]` with
     /// `<file>.csv` naming each row's `panorama_id`.
     #[arg(long)]

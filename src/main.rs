@@ -85,7 +85,8 @@ enum Command {
     /// describes a GeoTIFF, mosaic, tile folder or VIGOR folder.
     #[command(subcommand)]
     Imagery(imagery_cmd::ImageryCommand),
-    /// The WAG image expert's inputs: `loci wag patches` lists the patches to embed.
+    /// The WAG image expert's inputs: `loci wag patches` lists the patches to embed, `loci wag
+    /// embed` embeds a map's overhead imagery, `loci wag embed-panoramas` the panoramas.
     #[command(subcommand)]
     Wag(wag_cmd::WagCommand),
     /// Dynamic plugins (experts, extractors, matchers, filters).

@@ -18,8 +18,10 @@
 //! over patches) and eq. 6. Embedding overhead imagery and panoramas with an ONNX encoder is a
 //! separate stage that writes the same files.
 
+pub mod embed;
 pub mod encoder;
 pub mod npy;
+pub mod store;
 
 use loci_core::{ComponentError, Evidence, Expert, Observation};
 use multiversion::multiversion;
@@ -42,6 +44,15 @@ pub enum WagError {
     /// An embedding file.
     #[error(transparent)]
     Npy(#[from] npy::NpyError),
+    /// Overhead imagery.
+    #[error(transparent)]
+    Imagery(#[from] loci_imagery::ImageryError),
+    /// An ONNX encoder.
+    #[error(transparent)]
+    Encoder(#[from] encoder::EncoderError),
+    /// Imagery that does not cover the patches.
+    #[error("{0}")]
+    Coverage(String),
     /// Embeddings that cannot be used.
     #[error("{}: {message}", path.display())]
     Bad {
@@ -52,17 +63,21 @@ pub enum WagError {
     },
 }
 
-/// L2-normalised embeddings, one row per item, row-major.
+/// L2-normalised embeddings, one row per item, row-major. A row of NaNs in the input marks
+/// an item without an embedding (a patch the imagery does not cover): it is kept as
+/// *missing*, and its similarity is NaN (no evidence; see [`log_likelihood_in_place`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Embeddings {
     rows: usize,
     dim: usize,
     data: Vec<f32>,
+    missing: Vec<usize>,
 }
 
 impl Embeddings {
-    /// From a row-major `rows × dim` buffer; every row is L2-normalised. Errors on a length
-    /// mismatch, a zero dimension, a non-finite value or an all-zero row (naming the row).
+    /// From a row-major `rows × dim` buffer; every row is L2-normalised, rows of NaNs are
+    /// missing. Errors on a length mismatch, a zero dimension, a non-finite value in a row
+    /// that is not all NaN, or an all-zero row (naming the row).
     pub fn new(rows: usize, dim: usize, mut data: Vec<f32>) -> Result<Embeddings, String> {
         if dim == 0 {
             return Err("embeddings have dimension 0".into());
@@ -73,7 +88,13 @@ impl Embeddings {
                 data.len()
             ));
         }
+        let mut missing = Vec::new();
         for (r, row) in data.chunks_exact_mut(dim).enumerate() {
+            if row.iter().all(|v| v.is_nan()) {
+                missing.push(r);
+                row.fill(0.0);
+                continue;
+            }
             if let Some(c) = row.iter().position(|v| !v.is_finite()) {
                 return Err(format!("row {r} has a non-finite value at column {c}"));
             }
@@ -89,7 +110,46 @@ impl Embeddings {
                 *v = (f64::from(*v) / norm) as f32;
             }
         }
-        Ok(Embeddings { rows, dim, data })
+        Ok(Embeddings {
+            rows,
+            dim,
+            data,
+            missing,
+        })
+    }
+
+    /// From a `.npy` `[rows, dim]` or a `.wag` store (recognised by its magic). A `.wag`
+    /// store must be complete and, when `patches_hash` is given, made for that patch grid.
+    pub fn from_file(path: &Path, patches_hash: Option<&str>) -> Result<Embeddings, WagError> {
+        let mut magic = [0u8; 8];
+        let is_store = std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
+            .is_ok()
+            && &magic == store::MAGIC;
+        if !is_store {
+            return Embeddings::from_npy(path);
+        }
+        let (h, data) = store::read(path)?;
+        if let Some(want) = patches_hash
+            && h.patches_hash != want
+        {
+            return Err(WagError::Bad {
+                path: path.to_owned(),
+                message: format!(
+                    "was embedded for another patch grid (hash {}, {} patches of {} m) than this run's (hash {want}); embed this map's patches with `loci wag embed`",
+                    h.patches_hash, h.patches, h.patch_side_m
+                ),
+            });
+        }
+        Embeddings::new(h.patches, h.dim, data).map_err(|message| WagError::Bad {
+            path: path.to_owned(),
+            message,
+        })
+    }
+
+    /// Rows without an embedding, ascending.
+    pub fn missing(&self) -> &[usize] {
+        &self.missing
     }
 
     /// From a `.npy` file `[rows, dim]`.
@@ -111,8 +171,11 @@ impl Embeddings {
         self.dim
     }
 
-    /// Row `i` (unit length).
+    /// Row `i` (unit length; `None` for a missing row or out of range).
     pub fn row(&self, i: usize) -> Option<&[f32]> {
+        if self.missing.binary_search(&i).is_ok() {
+            return None;
+        }
         self.data.get(i * self.dim..(i + 1) * self.dim)
     }
 }
@@ -140,7 +203,8 @@ fn dot_rows(rows: &[f32], q: &[f32], out: &mut [f32]) {
 }
 
 /// Cosine similarities of the unit query `q` with every row of `patches` into `out` (length
-/// `patches.rows()`), in parallel over chunks of rows. Errors on a length mismatch.
+/// `patches.rows()`), in parallel over chunks of rows; NaN for missing rows. Errors on a
+/// length mismatch.
 pub fn similarities(patches: &Embeddings, q: &[f32], out: &mut [f32]) -> Result<(), String> {
     if q.len() != patches.dim {
         return Err(format!(
@@ -159,11 +223,16 @@ pub fn similarities(patches: &Embeddings, q: &[f32], out: &mut [f32]) -> Result<
     out.par_chunks_mut(CHUNK_ROWS)
         .zip(patches.data.par_chunks(CHUNK_ROWS * patches.dim))
         .for_each(|(o, rows)| dot_rows(rows, q, o));
+    for &m in &patches.missing {
+        out[m] = f32::NAN;
+    }
     Ok(())
 }
 
 /// Eq. 6 with the ½: `patch_ll[p] = −½·((max − s_p)/σ)²` from the similarities `s` (in
-/// place: `s` becomes the log-likelihood). Uninformative when no similarity is finite.
+/// place: `s` becomes the log-likelihood). A patch without a finite similarity (no imagery)
+/// gets the mean log-likelihood of the others: the image expert says nothing about it either
+/// way. Uninformative when no similarity is finite.
 pub fn log_likelihood_in_place(s: &mut [f32], sigma: f64) -> Evidence {
     let max = s
         .iter()
@@ -174,13 +243,23 @@ pub fn log_likelihood_in_place(s: &mut [f32], sigma: f64) -> Evidence {
         return Evidence::Uninformative;
     }
     let k = (0.5 / (sigma * sigma)) as f32;
+    let (mut sum, mut finite, mut absent) = (0.0f64, 0usize, 0usize);
     for v in s.iter_mut() {
         let r = max - *v;
-        *v = if r.is_finite() {
-            -k * r * r
+        if r.is_finite() {
+            *v = -k * r * r;
+            sum += f64::from(*v);
+            finite += 1;
         } else {
-            f32::NEG_INFINITY
-        };
+            *v = f32::NAN;
+            absent += 1;
+        }
+    }
+    if absent > 0 {
+        let neutral = (sum / finite as f64) as f32;
+        for v in s.iter_mut().filter(|v| v.is_nan()) {
+            *v = neutral;
+        }
     }
     Evidence::Informative
 }
@@ -269,9 +348,13 @@ impl PanoramaEmbeddings {
 }
 
 /// The WAG expert (see the crate docs).
+///
+/// A panorama's embedding comes from the panorama-embeddings file when it has the
+/// panorama's id, else from the panorama encoder applied to the panorama's picture.
 pub struct WagExpert {
     patches: Arc<Embeddings>,
-    panoramas: Arc<PanoramaEmbeddings>,
+    panoramas: Option<Arc<PanoramaEmbeddings>>,
+    encoder: Option<Arc<encoder::ImageEncoder>>,
     sigma: f64,
 }
 
@@ -283,29 +366,112 @@ impl WagExpert {
         panoramas: Arc<PanoramaEmbeddings>,
         sigma: f64,
     ) -> Result<WagExpert, ComponentError> {
+        WagExpert::with_sources(patches, Some(panoramas), None, sigma)
+    }
+
+    /// An expert with precomputed panorama embeddings, a panorama encoder, or both (the
+    /// file first). Errors when neither is given, σ is not positive and finite, or a
+    /// dimension differs from the patches'.
+    pub fn with_sources(
+        patches: Arc<Embeddings>,
+        panoramas: Option<Arc<PanoramaEmbeddings>>,
+        encoder: Option<Arc<encoder::ImageEncoder>>,
+        sigma: f64,
+    ) -> Result<WagExpert, ComponentError> {
         if !(sigma.is_finite() && sigma > 0.0) {
             return Err(ComponentError::new(
                 NAME,
                 format!("sigma must be a positive finite number, got {sigma}"),
             ));
         }
-        if patches.dim() != panoramas.dim() {
+        if panoramas.is_none() && encoder.is_none() {
+            return Err(ComponentError::new(
+                NAME,
+                "needs panorama embeddings or a panorama encoder",
+            ));
+        }
+        if let Some(p) = &panoramas
+            && patches.dim() != p.dim()
+        {
             return Err(ComponentError::new(
                 NAME,
                 format!(
                     "patch embeddings have dimension {} but the panorama embeddings of {} have {}",
                     patches.dim(),
-                    panoramas.file.display(),
-                    panoramas.dim()
+                    p.file.display(),
+                    p.dim()
+                ),
+            ));
+        }
+        if let Some(e) = &encoder
+            && patches.dim() != e.dim()
+        {
+            return Err(ComponentError::new(
+                NAME,
+                format!(
+                    "patch embeddings have dimension {} but the panorama encoder {} gives {}",
+                    patches.dim(),
+                    e.model().display(),
+                    e.dim()
                 ),
             ));
         }
         Ok(WagExpert {
             patches,
             panoramas,
+            encoder,
             sigma,
         })
     }
+
+    /// The embedding of a panorama (see the type's docs).
+    fn embedding(
+        &self,
+        panorama: &loci_core::Panorama,
+    ) -> Result<std::borrow::Cow<'_, [f32]>, ComponentError> {
+        let id = &panorama.id;
+        if let Some(q) = self.panoramas.as_ref().and_then(|p| p.get(id)) {
+            return Ok(std::borrow::Cow::Borrowed(q));
+        }
+        let from_file = self.panoramas.as_ref().map(|p| {
+            format!(
+                "no embedding for panorama {id:?} in {} ({} panoramas)",
+                p.file.display(),
+                p.len()
+            )
+        });
+        let (Some(enc), Some(path)) = (&self.encoder, &panorama.image_path) else {
+            return Err(ComponentError::new(
+                NAME,
+                from_file.unwrap_or_else(|| format!("panorama {id:?} has no picture to encode")),
+            ));
+        };
+        let picture = read_picture(path).map_err(|m| ComponentError::new(NAME, m))?;
+        let q = enc
+            .encode_picture(&picture)
+            .map_err(|e| ComponentError::new(NAME, e.to_string()))?;
+        Ok(std::borrow::Cow::Owned(q))
+    }
+}
+
+/// Largest panorama side decoded, pixels.
+const MAX_PICTURE_SIDE_PX: u32 = 16_384;
+
+/// Reads a picture with decoding limits (pictures are untrusted input).
+pub fn read_picture(path: &Path) -> Result<image::RgbImage, String> {
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|e| format!("{}: {e}", path.display()))?
+        .with_guessed_format()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_PICTURE_SIDE_PX);
+    limits.max_image_height = Some(MAX_PICTURE_SIDE_PX);
+    limits.max_alloc = Some(1 << 30);
+    reader.limits(limits);
+    Ok(reader
+        .decode()
+        .map_err(|e| format!("{}: not a decodable picture: {e}", path.display()))?
+        .to_rgb8())
 }
 
 impl Expert for WagExpert {
@@ -322,18 +488,8 @@ impl Expert for WagExpert {
         observation: &Observation<'_>,
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError> {
-        let id = &observation.panorama.id;
-        let q = self.panoramas.get(id).ok_or_else(|| {
-            ComponentError::new(
-                NAME,
-                format!(
-                    "no embedding for panorama {id:?} in {} ({} panoramas)",
-                    self.panoramas.file.display(),
-                    self.panoramas.len()
-                ),
-            )
-        })?;
-        similarities(&self.patches, q, patch_ll).map_err(|m| ComponentError::new(NAME, m))?;
+        let q = self.embedding(observation.panorama)?;
+        similarities(&self.patches, &q, patch_ll).map_err(|m| ComponentError::new(NAME, m))?;
         Ok(log_likelihood_in_place(patch_ll, self.sigma))
     }
 }

@@ -15,11 +15,28 @@ fn eq_6_with_the_half_against_hand_worked_values() {
     assert!((s[2] - (-0.5)).abs() < 1e-5, "{}", s[2]);
     let r = 0.4f64 / 0.1809;
     assert!((f64::from(s[1]) - (-0.5 * r * r)).abs() < 1e-4, "{}", s[1]);
-    let mut none = vec![f32::NEG_INFINITY; 3];
+    let mut none = vec![f32::NAN; 3];
     assert_eq!(
         log_likelihood_in_place(&mut none, 0.1809),
         Evidence::Uninformative
     );
+    // A patch without a similarity (no imagery) gets the mean of the others: (0 + −½)/2.
+    let mut s = vec![0.9f32, f32::NAN, 0.9 - 0.1809];
+    assert_eq!(
+        log_likelihood_in_place(&mut s, 0.1809),
+        Evidence::Informative
+    );
+    assert!((s[1] - (-0.25)).abs() < 1e-5, "{}", s[1]);
+}
+
+#[test]
+fn nan_rows_are_missing_and_score_nan() {
+    let e = Embeddings::new(3, 2, vec![3.0, 4.0, f32::NAN, f32::NAN, 0.0, 1.0]).unwrap();
+    assert_eq!(e.missing(), &[1]);
+    assert!(e.row(1).is_none());
+    let mut out = vec![0.0; 3];
+    similarities(&e, &[0.0, 1.0], &mut out).unwrap();
+    assert!((out[0] - 0.8).abs() < 1e-6 && out[1].is_nan() && (out[2] - 1.0).abs() < 1e-6);
 }
 
 fn random_unit(rng: &mut rand_chacha::ChaCha8Rng, rows: usize, dim: usize) -> Embeddings {
