@@ -45,6 +45,8 @@ pub mod names {
     pub const COARSE: &str = "coarse";
     /// The WAG image expert.
     pub const WAG: &str = "wag";
+    /// The simulated image expert.
+    pub const WAG_SIM: &str = "wag-sim";
 }
 
 /// The matcher of the MSM expert when none is given.
@@ -87,6 +89,26 @@ pub fn register_all(r: &mut Registry) {
                 ctx.patches,
                 o.sigma_m,
             )?)))
+        },
+    );
+    r.register::<SimImageOptions, _>(
+        Spec {
+            kind: Kind::Expert,
+            name: names::WAG_SIM,
+            summary: "simulated image expert: WAG-like similarities from the truth (peak, correlated confusion, noise), eq. 6 (a simulator, not a method)",
+            needs_annotations: false,
+        },
+        flags(|f, _| {
+            Ok(SimImageOptions {
+                sigma: f.wag.sigma_wag,
+                seed: f.extractor.sim_seed,
+                ..SimImageOptions::default()
+            })
+        }),
+        |o, ctx| {
+            Ok(Built::Expert(Arc::new(
+                loci_expert_wag::simulated::SimImageExpert::new(ctx.patches, o.params())?,
+            )))
         },
     );
     r.register::<WagOptions, _>(
@@ -394,6 +416,89 @@ impl Default for OracleOptions {
 impl ComponentOptions for OracleOptions {
     const DOCS: &'static [(&'static str, &'static str)] =
         &[("sigma_m", "σ of the simulated position fix, metres (50)")];
+}
+
+/// Options of the simulated image expert (defaults: `loci_expert_wag::simulated`'s
+/// calibration, docs/image-expert.md).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimImageOptions {
+    /// Seed of the appearance field and the noise.
+    pub seed: u64,
+    /// Height of the peak at the truth.
+    pub peak: f64,
+    /// Width of the peak, metres.
+    pub peak_length_m: f64,
+    /// Weight of the appearance (self-similarity) term.
+    pub confusion: f64,
+    /// Correlation length of the appearance field, metres.
+    pub confusion_length_m: f64,
+    /// Per-patch noise σ.
+    pub noise: f64,
+    /// σ_WAG of eq. 6.
+    pub sigma: f64,
+}
+
+impl Default for SimImageOptions {
+    fn default() -> Self {
+        let p = loci_expert_wag::simulated::SimImageParams::default();
+        SimImageOptions {
+            seed: p.seed,
+            peak: p.peak,
+            peak_length_m: p.peak_length_m,
+            confusion: p.confusion,
+            confusion_length_m: p.confusion_length_m,
+            noise: p.noise,
+            sigma: p.sigma,
+        }
+    }
+}
+
+impl SimImageOptions {
+    /// The simulator's parameters.
+    pub fn params(&self) -> loci_expert_wag::simulated::SimImageParams {
+        loci_expert_wag::simulated::SimImageParams {
+            seed: self.seed,
+            peak: self.peak,
+            peak_length_m: self.peak_length_m,
+            confusion: self.confusion,
+            confusion_length_m: self.confusion_length_m,
+            noise: self.noise,
+            sigma: self.sigma,
+        }
+    }
+}
+
+impl ComponentOptions for SimImageOptions {
+    const DOCS: &'static [(&'static str, &'static str)] = &[
+        (
+            "seed",
+            "seed of the appearance field and of the noise (per panorama id)",
+        ),
+        (
+            "peak",
+            "height of the similarity peak at the true position (cosine units)",
+        ),
+        (
+            "peak_length_m",
+            "Gaussian width of the peak, metres (patches holding the truth off-centre get part: semi-positives)",
+        ),
+        (
+            "confusion",
+            "weight of the appearance similarity ⟨a(patch), a(truth)⟩ (self-similar areas)",
+        ),
+        (
+            "confusion_length_m",
+            "correlation length of the random appearance field, metres (how slowly confusion changes along a path)",
+        ),
+        ("noise", "σ of independent per-patch noise"),
+        ("sigma", "σ_WAG of eq. 6 (paper §Baselines: 0.1809)"),
+    ];
+    fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
+        self.params()
+            .validate()
+            .map_err(|m| anyhow::anyhow!("at `{at}`: {m}"))
+    }
 }
 
 /// Options of the WAG image expert.

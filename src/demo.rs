@@ -1,6 +1,8 @@
-//! `loci demo`: the paper's landmark study on any city — map build → paths → simulated
-//! observations → four methods (learned, tag-similarity and coarse matchers, odometry) → the
-//! paper-style table, `summary.json`, per-path CSVs and a comparison plot.
+//! `loci demo`: the paper's study on any city — map build → paths → simulated observations
+//! (the VLM simulator for landmarks, the simulated image expert for overhead imagery) → the
+//! methods of Table IV (`wag`, `wag+coarse`, `loci`) and the landmark ablations
+//! (`loci-landmarks-only`, `loci-baseline`, `coarse`, `odometry`) → the paper-style table,
+//! `summary.json`, per-path CSVs and a comparison plot.
 
 use crate::builtins::names;
 use crate::flags::RerunArgs;
@@ -49,6 +51,9 @@ pub struct DemoArgs {
     pub annotations_per_panorama: f64,
     #[command(flatten)]
     pub rerun: RerunArgs,
+    /// Leave out the methods with the (simulated) image expert: the landmark study only.
+    #[arg(long)]
+    pub no_image_expert: bool,
 }
 
 #[derive(Serialize)]
@@ -86,32 +91,68 @@ struct DemoSummary {
     config: DemoConfig,
 }
 
-/// The methods: name, description, and the MSM expert's matcher (`None`: odometry only).
-const METHODS: [(&str, &str, Option<&str>); 4] = [
-    (
-        "loci",
-        "MSM expert with the learned correspondence classifier (shipped Helsinki model)",
-        Some(names::LEARNED),
-    ),
-    (
-        "loci-baseline",
-        "MSM expert with instance-level semantics (tag-similarity matcher)",
-        Some(names::TAG_SIMILARITY),
-    ),
-    (
-        "coarse",
-        "MSM expert restricted to coarse classes (category keys only)",
-        Some(names::COARSE),
-    ),
-    ("odometry", "no observations", None),
+/// One method of the demo.
+struct Method {
+    name: &'static str,
+    description: &'static str,
+    /// The simulated image expert takes part.
+    image: bool,
+    /// The MSM expert's matcher, when the MSM expert takes part.
+    matcher: Option<&'static str>,
+}
+
+/// The methods: Table IV's (image expert alone, × coarse-class MSM, × LOCI's MSM), then the
+/// landmark-only ablations and odometry.
+const METHODS: [Method; 7] = [
+    Method {
+        name: "wag",
+        description: "image expert alone (simulated WAG, eq. 6)",
+        image: true,
+        matcher: None,
+    },
+    Method {
+        name: "wag+coarse",
+        description: "image expert × MSM expert on coarse classes (the WAG+OSM baseline's role)",
+        image: true,
+        matcher: Some(names::COARSE),
+    },
+    Method {
+        name: "loci",
+        description: "image expert × MSM expert with the learned correspondence classifier (LOCI)",
+        image: true,
+        matcher: Some(names::LEARNED),
+    },
+    Method {
+        name: "loci-landmarks-only",
+        description: "MSM expert with the learned correspondence classifier alone",
+        image: false,
+        matcher: Some(names::LEARNED),
+    },
+    Method {
+        name: "loci-baseline",
+        description: "MSM expert with instance-level semantics (tag-similarity matcher) alone",
+        image: false,
+        matcher: Some(names::TAG_SIMILARITY),
+    },
+    Method {
+        name: "coarse",
+        description: "MSM expert restricted to coarse classes (category keys only) alone",
+        image: false,
+        matcher: Some(names::COARSE),
+    },
+    Method {
+        name: "odometry",
+        description: "no observations",
+        image: false,
+        matcher: None,
+    },
 ];
 
 /// The demo's configuration of one method: the defaults of every component, the simulated
 /// VLM with the demo's seed and annotation rate, and the method's matcher.
 fn method_config(
     args: &DemoArgs,
-    name: &str,
-    matcher: Option<&str>,
+    method: &Method,
     map_path: &std::path::Path,
     paths_path: &std::path::Path,
     registry: &Registry,
@@ -119,10 +160,15 @@ fn method_config(
     let mut c = ExperimentConfig::new(
         map_path.to_owned(),
         paths_path.to_owned(),
-        args.out.join(name),
+        args.out.join(method.name),
     );
-    c.name = Some(name.to_owned());
-    if let Some(m) = matcher {
+    c.name = Some(method.name.to_owned());
+    if method.image {
+        c.experts.push(ExpertConfig::new(
+            ComponentConfig::new(names::WAG_SIM).with("seed", args.seed),
+        ));
+    }
+    if let Some(m) = method.matcher {
         c.extractor = Some(
             ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR)
                 .with("seed", args.seed)
@@ -160,35 +206,41 @@ pub fn run(args: DemoArgs) -> Result<()> {
         seed: args.seed,
     })?;
     let registry = Registry::new(&[])?;
-    let configs = METHODS
+    let methods: Vec<&Method> = METHODS
         .iter()
-        .map(|(name, _, matcher)| {
+        .filter(|m| !(args.no_image_expert && m.image))
+        .collect();
+    let configs = methods
+        .iter()
+        .map(|m| {
             Ok((
-                *name,
-                method_config(&args, name, *matcher, &map_path, &paths_path, &registry)?,
+                m.name,
+                method_config(&args, m, &map_path, &paths_path, &registry)?,
             ))
         })
         .collect::<Result<Vec<_>>>()?;
     let grid = &configs[0].1.grid;
     let patches = patches_of(grid, &map)?;
-    // One MSM index for the three MSM methods.
+    // One MSM index for every MSM method.
     let shared = Shared::default();
     let rec = crate::rerun_log::Recording::open(&args.rerun.to_config())?;
     if let Some(r) = &rec {
         r.log_map(&map)?;
     }
     let mut outputs: Vec<(&str, &str, RunOutput)> = Vec::new();
-    for ((name, description, _), (_, config)) in METHODS.iter().zip(&configs) {
+    let started = std::time::Instant::now();
+    for (m, (_, config)) in methods.iter().zip(&configs) {
         let out = crate::run_cmd::execute(
             config,
             &registry,
             &map,
             &set,
             &shared,
-            rec.as_ref().map(|r| (r, *name)),
+            rec.as_ref().map(|r| (r, m.name)),
         )?;
-        outputs.push((name, description, out));
+        outputs.push((m.name, m.description, out));
     }
+    let wall_s = started.elapsed().as_secs_f64();
 
     let counts = map.counts();
     let cells = cells_of(grid, &map)?;
@@ -268,13 +320,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         cells.len()
     );
     println!(
-        "{:<14} {:>20} {:>20} {:>20}",
+        "{:<20} {:>20} {:>20} {:>20}",
         "method", "EDC100 (m)", "EDC50 (m)", "final error (m)"
     );
     for (name, _, o) in &outputs {
         let s = &o.summary;
         println!(
-            "{:<14} {:>20} {:>20} {:>20}",
+            "{:<20} {:>20} {:>20} {:>20}",
             name,
             fmt_ci(&s.edc_100_m),
             fmt_ci(&s.edc_50_m),
@@ -282,7 +334,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
         );
     }
     println!(
-        "(mean ± 1.96·SEM over paths; outputs in {})",
+        "(mean ± 1.96·SEM over paths; {:.0} s for {} methods; outputs in {})",
+        wall_s,
+        outputs.len(),
         args.out.display()
     );
     Ok(())

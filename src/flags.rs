@@ -90,7 +90,8 @@ pub struct ExtractorArgs {
     /// Simulator: probability that each other non-category, non-name tag is reported.
     #[arg(long, default_value_t = SimOptions::default().p_keep_other_tag)]
     pub sim_p_keep_other_tag: f64,
-    /// Simulator: seed.
+    /// Seed of the simulated observations: the VLM simulator and the simulated image expert
+    /// (`wag-sim`).
     #[arg(long, default_value_t = SimOptions::default().seed)]
     pub sim_seed: u64,
     /// Extractor plugin for `--extractor plugin`: a registered name or a library path.

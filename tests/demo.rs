@@ -1,7 +1,8 @@
-//! The paper's key ablation on the bundled Helsinki extract, end to end through the binary:
-//! instance-level semantics — with the shipped learned matcher (`loci`) and with the
-//! tag-similarity matcher (`loci-baseline`) — must converge clearly faster than coarse
-//! classes (`coarse`) and than odometry alone.
+//! The paper's key ablations on the bundled Helsinki extract, end to end through the binary:
+//! instance-level semantics — with the shipped learned matcher (`loci-landmarks-only`) and
+//! with the tag-similarity matcher (`loci-baseline`) — must converge clearly faster than
+//! coarse classes (`coarse`) and than odometry alone; and Table IV's structure: the image
+//! expert multiplied with LOCI's MSM expert (`loci`) beats the image expert alone (`wag`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
@@ -37,7 +38,7 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
             .unwrap();
     let edc = |m: &str, k: &str| s["methods"][m][k]["mean"].as_f64().unwrap();
     let (loci, coarse, odo) = (
-        edc("loci", "edc_100_m"),
+        edc("loci-landmarks-only", "edc_100_m"),
         edc("coarse", "edc_100_m"),
         edc("odometry", "edc_100_m"),
     );
@@ -47,15 +48,32 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
         "EDC100 loci {loci} vs coarse {coarse}"
     );
     assert!(loci < 0.1 * odo, "EDC100 loci {loci} vs odometry {odo}");
-    assert!(edc("loci", "edc_50_m") < edc("coarse", "edc_50_m"));
+    assert!(edc("loci-landmarks-only", "edc_50_m") < edc("coarse", "edc_50_m"));
     let baseline = edc("loci-baseline", "edc_100_m");
     assert!(
         baseline < 0.75 * coarse,
         "EDC100 loci-baseline {baseline} vs coarse {coarse}"
     );
-    assert!(edc("loci", "final_error_m") < 0.2 * edc("odometry", "final_error_m"));
+    assert!(edc("loci-landmarks-only", "final_error_m") < 0.2 * edc("odometry", "final_error_m"));
+    // Table IV's structure: the product of experts beats either alone (seed 1: wag 55 m,
+    // wag+coarse 13 m, loci 5 m, loci-landmarks-only 22 m when this test was written).
+    let (wag, full) = (edc("wag", "edc_100_m"), edc("loci", "edc_100_m"));
+    assert!(full < 0.5 * wag, "EDC100 loci {full} vs wag {wag}");
+    assert!(
+        full < loci,
+        "EDC100 loci {full} vs loci-landmarks-only {loci}"
+    );
+    assert!(edc("wag+coarse", "edc_100_m") < wag);
     // The documented shape of summary.json.
-    for m in ["loci", "loci-baseline", "coarse", "odometry"] {
+    for m in [
+        "wag",
+        "wag+coarse",
+        "loci",
+        "loci-landmarks-only",
+        "loci-baseline",
+        "coarse",
+        "odometry",
+    ] {
         assert!(s["methods"][m]["edc_100_m"]["ci95"].is_number());
         let curve = s["methods"][m]["mass_100_by_distance"].as_array().unwrap();
         assert_eq!(curve.len(), s["distance_m"].as_array().unwrap().len());
@@ -64,6 +82,8 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     assert_eq!(s["config"]["paths"], 12);
     for f in [
         "loci/paths.csv",
+        "wag/steps.csv",
+        "loci-landmarks-only/summary.json",
         "coarse/steps.csv",
         "loci-baseline/paths.csv",
         "odometry/summary.json",
@@ -156,11 +176,13 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
     )
     .unwrap();
     let steps = |p: &str| std::fs::read(dir.path().join(p).join("steps.csv")).unwrap();
-    for (method, matcher) in [
-        ("loci", Some("learned")),
-        ("loci-baseline", Some("tag-similarity")),
-        ("coarse", Some("coarse")),
-        ("odometry", None),
+    for (method, image, matcher) in [
+        ("loci", true, Some("learned")),
+        ("wag", true, None),
+        ("loci-landmarks-only", false, Some("learned")),
+        ("loci-baseline", false, Some("tag-similarity")),
+        ("coarse", false, Some("coarse")),
+        ("odometry", false, None),
     ] {
         let demo = steps(&format!("demo/{method}"));
         assert!(demo.len() > 100, "{method}");
@@ -177,15 +199,25 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
             "--sim-seed",
             "2",
         ];
-        if let Some(m) = matcher {
-            args.extend(["--observations", "msm", "--matcher", m]);
+        match (image, matcher) {
+            (true, Some(m)) => args.extend(["--observations", "wag-sim,msm", "--matcher", m]),
+            (true, None) => args.extend(["--observations", "wag-sim"]),
+            (false, Some(m)) => args.extend(["--observations", "msm", "--matcher", m]),
+            (false, None) => {}
         }
         common::ok(&args);
         assert!(demo == steps(&format!("flags-{method}")), "{method}: flags");
         // Lua.
+        let image_expert = if image {
+            r#"{ type = "wag-sim", seed = 2 }, "#
+        } else {
+            ""
+        };
         let experts = match matcher {
-            Some(m) => format!(r#"{{ {{ type = "msm", matcher = {{ type = "{m}" }} }} }}"#),
-            None => "{}".into(),
+            Some(m) => {
+                format!(r#"{{ {image_expert}{{ type = "msm", matcher = {{ type = "{m}" }} }} }}"#)
+            }
+            None => format!("{{ {image_expert} }}"),
         };
         let script = d(&format!("{method}.lua"));
         std::fs::write(

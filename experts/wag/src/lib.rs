@@ -21,6 +21,7 @@
 pub mod embed;
 pub mod encoder;
 pub mod npy;
+pub mod simulated;
 pub mod store;
 
 use loci_core::{ComponentError, Evidence, Expert, Observation};
