@@ -123,6 +123,7 @@ pub fn register_all(r: &mut Registry) {
                 patch_embeddings: f.wag.wag_patch_embeddings.clone(),
                 panorama_embeddings: f.wag.wag_panorama_embeddings.clone(),
                 panorama_model: f.wag.wag_panorama_model.clone(),
+                storage: f.wag.wag_storage.clone(),
                 sigma: f.wag.sigma_wag,
             })
         }),
@@ -511,6 +512,8 @@ pub struct WagOptions {
     pub panorama_embeddings: Option<PathBuf>,
     /// Panorama encoder (ONNX + sidecar) for panoramas not in `panorama_embeddings`.
     pub panorama_model: Option<PathBuf>,
+    /// Patch storage: auto, f32 or int8.
+    pub storage: String,
     /// σ_WAG of eq. 6.
     pub sigma: f64,
 }
@@ -521,6 +524,7 @@ impl Default for WagOptions {
             patch_embeddings: None,
             panorama_embeddings: None,
             panorama_model: None,
+            storage: "auto".into(),
             sigma: loci_expert_wag::DEFAULT_SIGMA_WAG,
         }
     }
@@ -541,11 +545,17 @@ impl ComponentOptions for WagOptions {
             "panorama encoder, ONNX with its `<model>.onnx.json` sidecar: encodes the pictures of panoramas not in panorama_embeddings",
         ),
         (
+            "storage",
+            "patch embeddings in memory: f32, int8 (a quarter of the memory traffic, rankings kept) or auto (int8 above 64 MiB of f32)",
+        ),
+        (
             "sigma",
             "σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle; WAG+OSM 0.2462, LOCI-EF 0.1876)",
         ),
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
+        loci_expert_wag::Storage::parse(&self.storage)
+            .map_err(|m| anyhow::anyhow!("at `{at}`: {m}"))?;
         if self.patch_embeddings.is_none()
             || (self.panorama_embeddings.is_none() && self.panorama_model.is_none())
         {
@@ -584,11 +594,16 @@ pub fn wag_expert(o: &WagOptions, ctx: &BuildContext<'_>) -> Result<loci_expert_
         )?)),
         None => None,
     };
+    let missing = patches.missing().len();
+    let storage = loci_expert_wag::Storage::parse(&o.storage).map_err(anyhow::Error::msg)?;
+    let patches = loci_expert_wag::PatchMatrix::new(patches, storage);
     eprintln!(
-        "wag: {} patch embeddings of dimension {} ({} without imagery), {} panorama embeddings{}, σ = {}",
+        "wag: {} patch embeddings of dimension {} ({}, {:.0} MB; {} without imagery), {} panorama embeddings{}, σ = {}",
         patches.rows(),
         patches.dim(),
-        patches.missing().len(),
+        patches.storage_name(),
+        patches.bytes() as f64 / 1e6,
+        missing,
         panoramas.as_ref().map_or(0, |p| p.len()),
         encoder
             .as_ref()

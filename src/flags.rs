@@ -144,6 +144,10 @@ pub struct WagArgs {
     /// embedding: their pictures are encoded during the run.
     #[arg(long)]
     pub wag_panorama_model: Option<PathBuf>,
+    /// Patch embeddings in memory: `f32`, `int8` (a quarter of the memory traffic) or `auto`
+    /// (int8 above 64 MiB of f32).
+    #[arg(long, default_value = "auto")]
+    pub wag_storage: String,
     /// Panorama embeddings for `--observations wag`: `.npy` float32 `[panoramas, dim]` with
     /// `<file>.csv` naming each row's `panorama_id`.
     #[arg(long)]

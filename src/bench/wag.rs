@@ -5,7 +5,9 @@
 use super::median;
 use anyhow::{Result, bail};
 use clap::Args;
-use loci_expert_wag::{DEFAULT_SIGMA_WAG, Embeddings, log_likelihood_in_place, similarities};
+use loci_expert_wag::{
+    DEFAULT_SIGMA_WAG, Embeddings, PatchMatrix, Storage, log_likelihood_in_place,
+};
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use std::time::Instant;
@@ -21,6 +23,9 @@ pub struct WagBenchArgs {
     /// Timed panoramas (after 2 warm-up ones).
     #[arg(long, default_value_t = 20)]
     pub repeats: usize,
+    /// Patch storage: `int8` (the expert's choice at this size), `f32` or `auto`.
+    #[arg(long, default_value = "int8")]
+    pub storage: String,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -50,7 +55,11 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
         .ok_or_else(|| anyhow::anyhow!("--patches × --dim is too large"))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let data: Vec<f32> = (0..values).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let e = Embeddings::new(a.patches, a.dim, data).map_err(anyhow::Error::msg)?;
+    let storage = Storage::parse(&a.storage).map_err(anyhow::Error::msg)?;
+    let e = PatchMatrix::new(
+        Embeddings::new(a.patches, a.dim, data).map_err(anyhow::Error::msg)?,
+        storage,
+    );
     let queries: Vec<Vec<f32>> = (0..a.repeats + 2)
         .map(|_| {
             let q: Vec<f32> = (0..a.dim).map(|_| rng.random_range(-1.0..1.0)).collect();
@@ -63,7 +72,7 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
     let mut sink = 0.0f32;
     for (i, q) in queries.iter().enumerate() {
         let t0 = Instant::now();
-        similarities(&e, q, &mut out).map_err(anyhow::Error::msg)?;
+        e.similarities(q, &mut out).map_err(anyhow::Error::msg)?;
         let t1 = Instant::now();
         log_likelihood_in_place(&mut out, DEFAULT_SIGMA_WAG);
         let t2 = Instant::now();
@@ -75,12 +84,12 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
         }
     }
     let ms = median(&mut total);
-    let mb = values as f64 * 4.0 / 1e6;
+    let mb = e.bytes() as f64 / 1e6;
     let r = WagBench {
         patches: a.patches,
         dim: a.dim,
         threads: rayon::current_num_threads(),
-        storage: "f32",
+        storage: e.storage_name(),
         embeddings_mb: mb,
         ms_per_panorama: ms,
         similarities_ms: median(&mut sim),
@@ -91,10 +100,11 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "wag: {} patches × {} ({:.0} MB f32, {} threads): {:.2} ms per panorama (similarities {:.2} ms at {:.1} GB/s, eq. 6 {:.2} ms) [{sink:.1}]",
+            "wag: {} patches × {} ({:.0} MB {}, {} threads): {:.2} ms per panorama (similarities {:.2} ms at {:.1} GB/s, eq. 6 {:.2} ms) [{sink:.1}]",
             r.patches,
             r.dim,
             r.embeddings_mb,
+            r.storage,
             r.threads,
             r.ms_per_panorama,
             r.similarities_ms,

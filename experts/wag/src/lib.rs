@@ -184,22 +184,248 @@ impl Embeddings {
 #[multiversion(targets("x86_64+avx2+fma"))]
 fn dot_rows(rows: &[f32], q: &[f32], out: &mut [f32]) {
     let d = q.len();
+    let body = d / 16 * 16;
     for (o, row) in out.iter_mut().zip(rows.chunks_exact(d)) {
-        // Eight independent accumulators let the compiler vectorise and pipeline the sum.
-        let mut acc = [0.0f32; 8];
-        let mut i = 0;
-        while i + 8 <= d {
-            for k in 0..8 {
-                acc[k] += row[i + k] * q[i + k];
+        // Sixteen independent accumulators let the compiler vectorise and pipeline the sum.
+        let mut acc = [0.0f32; 16];
+        for (r16, q16) in row[..body].chunks_exact(16).zip(q[..body].chunks_exact(16)) {
+            for k in 0..16 {
+                acc[k] += r16[k] * q16[k];
             }
-            i += 8;
         }
         let mut s = acc.iter().sum::<f32>();
-        while i < d {
-            s += row[i] * q[i];
-            i += 1;
+        for (r, qv) in row[body..].iter().zip(&q[body..]) {
+            s += r * qv;
         }
         *o = s;
+    }
+}
+
+/// How patch embeddings are held in memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Storage {
+    /// f32 when the f32 matrix is at most [`AUTO_INT8_ABOVE_BYTES`], int8 above.
+    #[default]
+    Auto,
+    /// 4 bytes per value.
+    F32,
+    /// 1 byte per value: each row symmetrically quantised with its own scale
+    /// (`value ≈ scale_row · q`, q ∈ [−127, 127]); the query is quantised to i16 and the
+    /// products summed exactly in integers, then scaled. A quarter of the memory traffic;
+    /// cosine errors are ≤ ½·scale_row·Σ|q_i| (≈ 10⁻³ for unit rows of dimension 384), far
+    /// below σ_WAG, and rankings are kept (tested).
+    Int8,
+}
+
+/// The f32 matrix size above which [`Storage::Auto`] chooses int8 (64 MiB: ~44k patches of
+/// dimension 384).
+pub const AUTO_INT8_ABOVE_BYTES: usize = 64 << 20;
+
+impl Storage {
+    /// Parses `auto`, `f32` or `int8`.
+    pub fn parse(text: &str) -> Result<Storage, String> {
+        match text {
+            "auto" => Ok(Storage::Auto),
+            "f32" => Ok(Storage::F32),
+            "int8" => Ok(Storage::Int8),
+            other => Err(format!("storage `{other}` is not one of auto, f32, int8")),
+        }
+    }
+
+    /// The concrete storage for a `rows × dim` matrix.
+    pub fn resolve(self, rows: usize, dim: usize) -> Storage {
+        match self {
+            Storage::Auto if rows.saturating_mul(dim).saturating_mul(4) > AUTO_INT8_ABOVE_BYTES => {
+                Storage::Int8
+            }
+            Storage::Auto => Storage::F32,
+            s => s,
+        }
+    }
+}
+
+/// Patch embeddings quantised to int8 with one scale per row (see [`Storage::Int8`]).
+#[derive(Clone, Debug)]
+pub struct Int8Embeddings {
+    rows: usize,
+    dim: usize,
+    values: Vec<i8>,
+    scales: Vec<f32>,
+    missing: Vec<usize>,
+}
+
+impl Int8Embeddings {
+    /// Quantises unit rows.
+    pub fn from_f32(e: &Embeddings) -> Int8Embeddings {
+        let mut values = vec![0i8; e.data.len()];
+        let mut scales = vec![0.0f32; e.rows];
+        values
+            .par_chunks_mut(e.dim)
+            .zip(e.data.par_chunks(e.dim))
+            .zip(scales.par_iter_mut())
+            .for_each(|((q, row), scale)| {
+                let m = row.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+                if m > 0.0 {
+                    *scale = m / 127.0;
+                    for (qi, &v) in q.iter_mut().zip(row) {
+                        *qi = (v / *scale).round().clamp(-127.0, 127.0) as i8;
+                    }
+                }
+            });
+        Int8Embeddings {
+            rows: e.rows,
+            dim: e.dim,
+            values,
+            scales,
+            missing: e.missing.clone(),
+        }
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Dimension.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Bytes held by the values and scales.
+    pub fn bytes(&self) -> usize {
+        self.values.len() + 4 * self.scales.len()
+    }
+}
+
+/// Values per block of integer accumulation: 256 · 127 · 32767 < 2³¹, so an i32 sum of a
+/// block cannot overflow.
+const I8_BLOCK: usize = 256;
+
+#[multiversion(targets("x86_64+avx2+fma"))]
+fn dot_rows_i8(rows: &[i8], scales: &[f32], q: &[i16], q_scale: f32, out: &mut [f32]) {
+    let d = q.len();
+    for ((o, row), &scale) in out.iter_mut().zip(rows.chunks_exact(d)).zip(scales) {
+        // i8 × i16 products summed in i32 lanes (vpmaddwd on AVX2), per block.
+        let mut total = 0i64;
+        for (rb, qb) in row.chunks(I8_BLOCK).zip(q.chunks(I8_BLOCK)) {
+            let mut acc = [0i32; 32];
+            let body = rb.len() / 32 * 32;
+            for (r32, q32) in rb[..body].chunks_exact(32).zip(qb[..body].chunks_exact(32)) {
+                for k in 0..32 {
+                    acc[k] += i32::from(r32[k]) * i32::from(q32[k]);
+                }
+            }
+            let mut s: i32 = acc.iter().sum();
+            for (r, qv) in rb[body..].iter().zip(&qb[body..]) {
+                s += i32::from(*r) * i32::from(*qv);
+            }
+            total += i64::from(s);
+        }
+        *o = total as f32 * scale * q_scale;
+    }
+}
+
+/// The query quantised to i16 with one scale (relative error ≤ 1/65534 of its largest value).
+fn quantise_query(q: &[f32]) -> (Vec<i16>, f32) {
+    let m = q.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+    if !(m > 0.0 && m.is_finite()) {
+        return (vec![0; q.len()], 0.0);
+    }
+    let scale = m / 32767.0;
+    let qi = q
+        .iter()
+        .map(|&v| (v / scale).round().clamp(-32767.0, 32767.0) as i16)
+        .collect();
+    (qi, scale)
+}
+
+/// [`similarities`] for int8 patch embeddings.
+pub fn similarities_int8(
+    patches: &Int8Embeddings,
+    q: &[f32],
+    out: &mut [f32],
+) -> Result<(), String> {
+    if q.len() != patches.dim {
+        return Err(format!(
+            "the panorama embedding has dimension {}, the patch embeddings {}",
+            q.len(),
+            patches.dim
+        ));
+    }
+    if out.len() != patches.rows {
+        return Err(format!(
+            "output has {} entries for {} patches",
+            out.len(),
+            patches.rows
+        ));
+    }
+    let (qi, q_scale) = quantise_query(q);
+    out.par_chunks_mut(CHUNK_ROWS)
+        .zip(patches.values.par_chunks(CHUNK_ROWS * patches.dim))
+        .zip(patches.scales.par_chunks(CHUNK_ROWS))
+        .for_each(|((o, rows), scales)| dot_rows_i8(rows, scales, &qi, q_scale, o));
+    for &m in &patches.missing {
+        out[m] = f32::NAN;
+    }
+    Ok(())
+}
+
+/// Patch embeddings in the storage chosen for them.
+#[derive(Clone, Debug)]
+pub enum PatchMatrix {
+    /// f32 rows.
+    F32(Embeddings),
+    /// int8 rows.
+    Int8(Int8Embeddings),
+}
+
+impl PatchMatrix {
+    /// `e` in `storage` (resolved for its size).
+    pub fn new(e: Embeddings, storage: Storage) -> PatchMatrix {
+        match storage.resolve(e.rows, e.dim) {
+            Storage::Int8 => PatchMatrix::Int8(Int8Embeddings::from_f32(&e)),
+            _ => PatchMatrix::F32(e),
+        }
+    }
+
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        match self {
+            PatchMatrix::F32(e) => e.rows(),
+            PatchMatrix::Int8(e) => e.rows(),
+        }
+    }
+
+    /// Dimension.
+    pub fn dim(&self) -> usize {
+        match self {
+            PatchMatrix::F32(e) => e.dim(),
+            PatchMatrix::Int8(e) => e.dim(),
+        }
+    }
+
+    /// `"f32"` or `"int8"`.
+    pub fn storage_name(&self) -> &'static str {
+        match self {
+            PatchMatrix::F32(_) => "f32",
+            PatchMatrix::Int8(_) => "int8",
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        match self {
+            PatchMatrix::F32(e) => 4 * e.data.len(),
+            PatchMatrix::Int8(e) => e.bytes(),
+        }
+    }
+
+    /// Cosine similarities of the unit query with every row (NaN for missing rows).
+    pub fn similarities(&self, q: &[f32], out: &mut [f32]) -> Result<(), String> {
+        match self {
+            PatchMatrix::F32(e) => similarities(e, q, out),
+            PatchMatrix::Int8(e) => similarities_int8(e, q, out),
+        }
     }
 }
 
@@ -353,7 +579,7 @@ impl PanoramaEmbeddings {
 /// A panorama's embedding comes from the panorama-embeddings file when it has the
 /// panorama's id, else from the panorama encoder applied to the panorama's picture.
 pub struct WagExpert {
-    patches: Arc<Embeddings>,
+    patches: Arc<PatchMatrix>,
     panoramas: Option<Arc<PanoramaEmbeddings>>,
     encoder: Option<Arc<encoder::ImageEncoder>>,
     sigma: f64,
@@ -367,6 +593,7 @@ impl WagExpert {
         panoramas: Arc<PanoramaEmbeddings>,
         sigma: f64,
     ) -> Result<WagExpert, ComponentError> {
+        let patches = Arc::new(PatchMatrix::F32(Arc::unwrap_or_clone(patches)));
         WagExpert::with_sources(patches, Some(panoramas), None, sigma)
     }
 
@@ -374,7 +601,7 @@ impl WagExpert {
     /// file first). Errors when neither is given, σ is not positive and finite, or a
     /// dimension differs from the patches'.
     pub fn with_sources(
-        patches: Arc<Embeddings>,
+        patches: Arc<PatchMatrix>,
         panoramas: Option<Arc<PanoramaEmbeddings>>,
         encoder: Option<Arc<encoder::ImageEncoder>>,
         sigma: f64,
@@ -490,7 +717,9 @@ impl Expert for WagExpert {
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError> {
         let q = self.embedding(observation.panorama)?;
-        similarities(&self.patches, &q, patch_ll).map_err(|m| ComponentError::new(NAME, m))?;
+        self.patches
+            .similarities(&q, patch_ll)
+            .map_err(|m| ComponentError::new(NAME, m))?;
         Ok(log_likelihood_in_place(patch_ll, self.sigma))
     }
 }

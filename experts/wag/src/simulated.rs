@@ -277,28 +277,27 @@ mod tests {
         );
         e.log_likelihood(&obs, &mut b).unwrap();
         assert_eq!(a, b);
-        // The best patch is within a patch of the truth for most panoramas.
-        let mut hits = 0;
-        for i in 0..50 {
-            let pano = Panorama {
-                id: format!("q{i}"),
-                true_position_m: Some(truth),
-                ..Default::default()
-            };
-            e.log_likelihood(
-                &Observation {
-                    panorama: &pano,
-                    annotations: &[],
-                },
-                &mut a,
-            )
-            .unwrap();
-            let best = (0..a.len()).max_by(|&x, &y| a[x].total_cmp(&a[y])).unwrap();
-            if (g.centres()[best] - truth).norm() < 73.0 {
-                hits += 1;
-            }
+        // One view is weak evidence (as a real WAG's is), but on average over places the
+        // patch nearest the truth scores about `peak`·exp(−d²/2ℓ²) + `confusion`·⟨a, a⟩ above
+        // the typical patch (⟨a(t), a(t)⟩ has mean 1 over places).
+        let mut lift = 0.0;
+        let n = 40;
+        for i in 0..n {
+            let t = PointM::new(300.0 + 61.0 * i as f64, 2700.0 - 53.0 * i as f64);
+            let nearest = (0..g.len())
+                .min_by(|&x, &y| {
+                    (g.centres()[x] - t)
+                        .norm()
+                        .total_cmp(&(g.centres()[y] - t).norm())
+                })
+                .unwrap();
+            e.similarities(&format!("q{i}"), t, &mut a);
+            let mut sorted = a.clone();
+            sorted.sort_by(f32::total_cmp);
+            lift += f64::from(a[nearest] - sorted[sorted.len() / 2]) / f64::from(n);
         }
-        assert!(hits > 25, "{hits}/50");
+        let p = SimImageParams::default();
+        assert!(lift > 0.6 * (p.peak + p.confusion), "lift {lift}");
         let real = Panorama {
             id: "real".into(),
             ..Default::default()

@@ -199,3 +199,47 @@ fn the_expert_reads_its_files_and_peaks_at_the_matching_patch() {
         "{err}"
     );
 }
+
+#[test]
+fn int8_storage_keeps_similarities_within_a_thousandth_and_the_ranking() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    for (rows, dim) in [(5000, 384), (3000, 13), (700, 600)] {
+        let e = random_unit(&mut rng, rows, dim);
+        let q8 = Int8Embeddings::from_f32(&e);
+        for _ in 0..5 {
+            let q = random_unit(&mut rng, 1, dim);
+            let q = q.row(0).unwrap();
+            let (mut a, mut b) = (vec![0.0; rows], vec![0.0; rows]);
+            similarities(&e, q, &mut a).unwrap();
+            similarities_int8(&q8, q, &mut b).unwrap();
+            let worst = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max);
+            // The bound ½·scale_row·Σ|q_i| is ≈ 10⁻³ at dimension 384, larger for short rows.
+            let bound = if dim >= 384 { 2e-3 } else { 1e-2 };
+            assert!(worst < bound, "{rows}×{dim}: max |Δs| {worst}");
+            let top = |s: &[f32]| {
+                let mut i: Vec<usize> = (0..s.len()).collect();
+                i.sort_by(|&x, &y| s[y].total_cmp(&s[x]));
+                i.truncate(10);
+                i
+            };
+            let (ta, tb) = (top(&a), top(&b));
+            assert_eq!(ta[0], tb[0], "{rows}×{dim}: argmax");
+            assert!(
+                ta.iter().filter(|i| tb.contains(i)).count() >= 9,
+                "{rows}×{dim}: top-10"
+            );
+        }
+    }
+    // Missing rows stay NaN; Auto picks int8 only for big matrices.
+    let e = Embeddings::new(2, 2, vec![1.0, 0.0, f32::NAN, f32::NAN]).unwrap();
+    let mut out = vec![0.0; 2];
+    similarities_int8(&Int8Embeddings::from_f32(&e), &[1.0, 0.0], &mut out).unwrap();
+    assert!((out[0] - 1.0).abs() < 1e-3 && out[1].is_nan());
+    assert_eq!(Storage::Auto.resolve(1000, 384), Storage::F32);
+    assert_eq!(Storage::Auto.resolve(494_209, 384), Storage::Int8);
+    assert!(Storage::parse("f16").is_err());
+}
