@@ -1,6 +1,7 @@
-//! `loci fit-sigma`: σ of eq. 5 by half-normal maximum likelihood on labelled observations.
+//! `loci fit-sigma`: σ of eq. 5 (`--expert msm`) or of eq. 6 (`--expert wag`, `wag-sim`) by
+//! half-normal maximum likelihood on labelled observations.
 
-use crate::flags::{ExtractorArgs, GridArgs, MsmArgs};
+use crate::flags::{ExtractorArgs, GridArgs, MsmArgs, WagArgs};
 use crate::registry::{BuildContext, Registry, Shared};
 use crate::setup::load_map;
 use anyhow::{Result, bail};
@@ -19,6 +20,17 @@ pub struct FitSigmaArgs {
     /// Map file.
     #[arg(long)]
     pub map: PathBuf,
+    /// Whose σ: `msm` (σ_l of eq. 5), `wag` (σ_WAG of eq. 6 on real embeddings, with
+    /// `--positions`) or `wag-sim` (σ_WAG of the simulated image expert at random road
+    /// positions).
+    #[arg(long, default_value = "msm")]
+    pub expert: String,
+    /// `--expert wag`: the true positions of the embedded panoramas, CSV
+    /// `panorama_id,lat_deg,lon_deg`.
+    #[arg(long)]
+    pub positions: Option<PathBuf>,
+    #[command(flatten)]
+    pub wag: WagArgs,
     /// With the simulator: number of observations at random road positions.
     #[arg(long, default_value_t = 2000)]
     pub simulate: usize,
@@ -67,7 +79,140 @@ struct FitOutput {
     sigma_l_excluding_zero: f64,
 }
 
+#[derive(Serialize)]
+struct WagFitOutput {
+    expert: String,
+    observations: usize,
+    /// Residuals `max_j s_j − s_p` fitted: one per containing patch.
+    samples: usize,
+    sigma_wag: f64,
+}
+
+/// Reads `panorama_id,lat_deg,lon_deg` (header required), naming the line of any error.
+fn read_positions(path: &std::path::Path) -> Result<Vec<(String, LatLon)>> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+    let mut lines = text.lines();
+    if lines.next().map(str::trim) != Some("panorama_id,lat_deg,lon_deg") {
+        bail!(
+            "{}: line 1 must be the header `panorama_id,lat_deg,lon_deg`",
+            path.display()
+        );
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        let p = match f.as_slice() {
+            [id, lat, lon] if !id.is_empty() => lat
+                .parse()
+                .ok()
+                .zip(lon.parse().ok())
+                .map(|(a, b)| (id.to_string(), LatLon::new(a, b)))
+                .filter(|(_, p)| p.is_valid()),
+            _ => None,
+        };
+        match p {
+            Some(p) => out.push(p),
+            None => bail!(
+                "{}: line {}: expected `panorama_id,lat_deg,lon_deg` with a valid position, got {line:?}",
+                path.display(),
+                i + 2
+            ),
+        }
+    }
+    Ok(out)
+}
+
+/// σ_WAG of eq. 6 (`--expert wag|wag-sim`).
+fn run_wag(args: &FitSigmaArgs) -> Result<()> {
+    let map = Arc::new(load_map(&args.map)?);
+    let patches = args.grid.patches(&map)?;
+    let grid = args.grid.cells(&map)?;
+    let registry = Registry::new(&[])?;
+    let shared = Shared::default();
+    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
+    // (panorama, true position) and a function giving its similarities.
+    let mut sims = vec![0.0f32; patches.len()];
+    let mut all = Vec::new();
+    let observations;
+    if args.expert == crate::builtins::names::WAG {
+        let Some(file) = &args.positions else {
+            bail!("--expert wag needs --positions FILE (panorama_id,lat_deg,lon_deg)");
+        };
+        let o = crate::builtins::WagOptions {
+            patch_embeddings: args.wag.wag_patch_embeddings.clone(),
+            panorama_embeddings: args.wag.wag_panorama_embeddings.clone(),
+            panorama_model: args.wag.wag_panorama_model.clone(),
+            storage: args.wag.wag_storage.clone(),
+            sigma: args.wag.sigma_wag,
+        };
+        let expert = crate::builtins::wag_expert(&o, &ctx)?;
+        let positions = read_positions(file)?;
+        observations = positions.len();
+        for (id, at) in positions {
+            let pano = Panorama {
+                id,
+                ..Default::default()
+            };
+            expert.similarities_of(&pano, &mut sims)?;
+            let at = map.frame().to_local(at);
+            all.extend(loci_expert_wag::residuals(&sims, &patches.containing(at)));
+        }
+    } else {
+        let params = loci_expert_wag::simulated::SimImageParams {
+            sigma: args.wag.sigma_wag,
+            seed: args.extractor.sim_seed,
+            ..Default::default()
+        };
+        let expert = loci_expert_wag::simulated::SimImageExpert::new(&patches, params)?;
+        let graph = RoadGraph::from_map(&map, &map.extent_m());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+        let points = graph.sample_points(args.simulate, &mut rng);
+        if points.is_empty() {
+            bail!(
+                "{}: the map has no roads to place simulated observations on",
+                args.map.display()
+            );
+        }
+        observations = points.len();
+        for (i, p) in points.iter().enumerate() {
+            expert.similarities(&format!("calibration-{i}"), *p, &mut sims);
+            all.extend(loci_expert_wag::residuals(&sims, &patches.containing(*p)));
+        }
+    }
+    let Some(sigma) = loci_expert_wag::fit_sigma(&all) else {
+        bail!("no residuals: no observation lies inside a patch with a similarity");
+    };
+    let out = WagFitOutput {
+        expert: args.expert.clone(),
+        observations,
+        samples: all.len(),
+        sigma_wag: sigma,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!(
+            "{} observations, {} positive and semi-positive patches ({})",
+            out.observations, out.samples, out.expert
+        );
+        println!(
+            "sigma_wag = {:.4} (half-normal maximum likelihood of max_j s_j − s_p)",
+            out.sigma_wag
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: FitSigmaArgs) -> Result<()> {
+    match args.expert.as_str() {
+        "msm" => {}
+        "wag" | "wag-sim" => return run_wag(&args),
+        other => bail!("--expert `{other}` is not one of msm, wag, wag-sim"),
+    }
     let map = Arc::new(load_map(&args.map)?);
     let patches = args.grid.patches(&map)?;
     let grid = args.grid.cells(&map)?;

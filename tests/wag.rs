@@ -45,8 +45,12 @@ fn wag_localises_and_multiplies_with_the_msm_expert() {
     let set: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
     let (mut ids, mut data) = (String::from("panorama_id\n"), Vec::new());
+    let mut positions = String::from("panorama_id,lat_deg,lon_deg\n");
     for path in set["paths"].as_array().unwrap() {
         let id = path["id"].as_u64().unwrap();
+        for (k, ll) in path["latlon_deg"].as_array().unwrap().iter().enumerate() {
+            positions.push_str(&format!("path{id}-step{k},{},{}\n", ll[0], ll[1]));
+        }
         for (k, pos) in path["positions_m"].as_array().unwrap().iter().enumerate() {
             let (x, y) = (pos[0].as_f64().unwrap(), pos[1].as_f64().unwrap());
             let nearest = (0..centres.len())
@@ -70,6 +74,28 @@ fn wag_localises_and_multiplies_with_the_msm_expert() {
     )
     .unwrap();
     std::fs::write(p("panoramas.npy.csv"), ids).unwrap();
+    std::fs::write(p("positions.csv"), positions).unwrap();
+    // σ_WAG by half-normal maximum likelihood on the true panorama–patch pairs.
+    let fit = ok(&[
+        "fit-sigma",
+        "--map",
+        &map,
+        "--expert",
+        "wag",
+        "--positions",
+        &p("positions.csv"),
+        "--wag-patch-embeddings",
+        &p("patches.npy"),
+        "--wag-panorama-embeddings",
+        &p("panoramas.npy"),
+        "--json",
+    ]);
+    let fit: serde_json::Value = serde_json::from_slice(&fit.stdout).unwrap();
+    let sigma = fit["sigma_wag"].as_f64().unwrap();
+    // The nearest patch's own embedding plus noise: the true patch is (nearly) the best, the
+    // semi-positives are unrelated random patches, about 1 below the best.
+    assert!(sigma > 0.2 && sigma < 1.2, "{fit}");
+    assert!(fit["samples"].as_u64().unwrap() >= fit["observations"].as_u64().unwrap());
     let base = [
         "run",
         "--map",
@@ -97,6 +123,17 @@ fn wag_localises_and_multiplies_with_the_msm_expert() {
     };
     let odo = run(&p("odometry"), &[]);
     let wag = run(&p("wag"), &["--observations", "wag"]);
+    // int8 storage localises the same way.
+    let wag8 = run(
+        &p("wag-int8"),
+        &["--observations", "wag", "--wag-storage", "int8"],
+    );
+    let edc8 = wag8["edc_100_m"]["mean"].as_f64().unwrap();
+    let edc32 = wag["edc_100_m"]["mean"].as_f64().unwrap();
+    assert!(
+        (edc8 - edc32).abs() <= 0.1 * edc32 + 20.0,
+        "int8 {edc8} vs f32 {edc32}"
+    );
     let edc = |s: &serde_json::Value| s["edc_100_m"]["mean"].as_f64().unwrap();
     assert!(
         edc(&wag) < 0.3 * edc(&odo),

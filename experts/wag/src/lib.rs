@@ -726,3 +726,44 @@ impl Expert for WagExpert {
 
 #[cfg(test)]
 mod tests;
+
+/// The residuals σ_WAG is fitted on (paper §Baselines: "maximum likelihood fit on true
+/// panorama–satellite patch pairs"): `max_j s_j − s_p` for every patch p whose footprint
+/// holds the panorama (positives and semi-positives, as for the MSM expert's σ). Patches
+/// without a similarity are skipped.
+pub fn residuals(similarities: &[f32], containing: &[u32]) -> Vec<f64> {
+    let max = similarities
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    if max == f32::NEG_INFINITY {
+        return Vec::new();
+    }
+    containing
+        .iter()
+        .filter_map(|&p| similarities.get(p as usize))
+        .filter(|s| s.is_finite())
+        .map(|&s| f64::from(max - s))
+        .collect()
+}
+
+/// The half-normal maximum-likelihood σ of residuals: `sqrt(mean r²)`; `None` when empty.
+pub fn fit_sigma(residuals: &[f64]) -> Option<f64> {
+    (!residuals.is_empty())
+        .then(|| (residuals.iter().map(|r| r * r).sum::<f64>() / residuals.len() as f64).sqrt())
+}
+
+impl WagExpert {
+    /// The cosine similarities of every patch for a panorama (before eq. 6).
+    pub fn similarities_of(
+        &self,
+        panorama: &loci_core::Panorama,
+        out: &mut [f32],
+    ) -> Result<(), ComponentError> {
+        let q = self.embedding(panorama)?;
+        self.patches
+            .similarities(&q, out)
+            .map_err(|m| ComponentError::new(NAME, m))
+    }
+}

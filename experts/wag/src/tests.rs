@@ -243,3 +243,15 @@ fn int8_storage_keeps_similarities_within_a_thousandth_and_the_ranking() {
     assert_eq!(Storage::Auto.resolve(494_209, 384), Storage::Int8);
     assert!(Storage::parse("f16").is_err());
 }
+
+#[test]
+fn sigma_residuals_are_the_gaps_to_the_best_patch_of_the_containing_patches() {
+    let s = [0.9f32, 0.5, f32::NAN, 0.7];
+    assert_eq!(residuals(&s, &[1, 2, 3]).len(), 2);
+    let r = residuals(&s, &[1, 3]);
+    assert!((r[0] - 0.4).abs() < 1e-6 && (r[1] - 0.2).abs() < 1e-6);
+    let sigma = fit_sigma(&r).unwrap();
+    assert!((sigma - (0.1f64).sqrt()).abs() < 1e-6);
+    assert!(fit_sigma(&[]).is_none());
+    assert!(residuals(&[f32::NAN], &[0]).is_empty());
+}
