@@ -66,7 +66,7 @@ enum Command {
     /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
     Simulate(simulate_cmd::SimulateArgs),
     /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
-    FitSigma(fit_sigma::FitSigmaArgs),
+    FitSigma(Box<fit_sigma::FitSigmaArgs>),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -108,7 +108,7 @@ fn main() -> std::process::ExitCode {
         Command::Paths(a) => paths_cmd::run(a),
         Command::Run(a) => run_cmd::run(*a),
         Command::Demo(a) => demo::run(a),
-        Command::FitSigma(a) => fit_sigma::run(a),
+        Command::FitSigma(a) => fit_sigma::run(*a),
         Command::Simulate(a) => simulate_cmd::run(a),
         Command::Extract(a) => extract_cmd::run(*a),
         Command::Label(a) => label_cmd::run(*a),
