@@ -12,8 +12,9 @@ mod common;
 use common::ok;
 use std::sync::OnceLock;
 
-const PLUGINS: [(&str, &str); 7] = [
+const PLUGINS: [(&str, &str); 8] = [
     ("loci-expert-msm", "libloci_expert_msm.so"),
+    ("loci-plugin-wag", "libloci_plugin_wag.so"),
     ("loci-plugin-template", "libloci_plugin_template.so"),
     ("loci-plugin-road-prior", "libloci_plugin_road_prior.so"),
     ("loci-plugin-replay", "libloci_plugin_replay.so"),
@@ -66,6 +67,7 @@ fn fails(args: &[&str], needle: &str) {
 fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
     for (crate_name, name, kind) in [
         ("loci-expert-msm", "msm", "expert"),
+        ("loci-plugin-wag", "wag", "expert"),
         ("loci-plugin-template", "fix-prior", "expert"),
         ("loci-plugin-road-prior", "road-prior", "expert"),
         ("loci-plugin-replay", "replay-plugin", "extractor"),
@@ -152,6 +154,84 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
     );
     assert_eq!(builtin, plugin);
     assert!(builtin.lines().count() > 40);
+    // The WAG expert: built in vs its cdylib build, on random embeddings of every patch and
+    // panorama, f32 and int8.
+    ok(&["wag", "patches", "--map", &map, "-o", &p("centres.csv")]);
+    let patches = std::fs::read_to_string(p("centres.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
+    let mut ids = String::from("panorama_id\n");
+    for path in set["paths"].as_array().unwrap() {
+        for k in 0..path["positions_m"].as_array().unwrap().len() {
+            ids.push_str(&format!("path{}-step{k}\n", path["id"]));
+        }
+    }
+    let panoramas = ids.lines().count() - 1;
+    let dim = 16;
+    let values = |n: usize, seed: u32| -> Vec<f32> {
+        (0..n * dim)
+            .map(|i| {
+                ((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) % 1000) as f32 / 500.0
+                    - 1.0
+            })
+            .collect()
+    };
+    loci_expert_wag::npy::write(
+        Path::new(&p("patches.npy")),
+        &loci_expert_wag::npy::Array2 {
+            rows: patches,
+            dim,
+            data: values(patches, 1),
+        },
+    )
+    .unwrap();
+    loci_expert_wag::npy::write(
+        Path::new(&p("panos.npy")),
+        &loci_expert_wag::npy::Array2 {
+            rows: panoramas,
+            dim,
+            data: values(panoramas, 7),
+        },
+    )
+    .unwrap();
+    std::fs::write(p("panos.npy.csv"), ids).unwrap();
+    for storage in ["f32", "int8"] {
+        let builtin = run(
+            &p(&format!("wag-builtin-{storage}")),
+            &[
+                "--observations",
+                "wag",
+                "--wag-patch-embeddings",
+                &p("patches.npy"),
+                "--wag-panorama-embeddings",
+                &p("panos.npy"),
+                "--wag-storage",
+                storage,
+            ],
+        );
+        let options = format!(
+            r#"{{"patch_embeddings": "{}", "panorama_embeddings": "{}", "storage": "{storage}"}}"#,
+            p("patches.npy"),
+            p("panos.npy")
+        );
+        let plugin = run(
+            &p(&format!("wag-plugin-{storage}")),
+            &[
+                "--observations",
+                "plugins",
+                "--expert-plugin",
+                &lib("loci-plugin-wag"),
+                "--expert-plugin-options",
+                &options,
+            ],
+        );
+        assert_eq!(builtin, plugin, "wag {storage}");
+        assert!(builtin.lines().count() > 40);
+    }
     // The replay extractor: built in vs plugin, on annotations written by the simulator.
     let anns = p("anns.jsonl");
     ok(&["simulate", "--map", &map, "--paths", &paths, "-o", &anns]);

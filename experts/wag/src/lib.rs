@@ -21,6 +21,7 @@
 pub mod embed;
 pub mod encoder;
 pub mod npy;
+pub mod plugin;
 pub mod simulated;
 pub mod store;
 
