@@ -348,7 +348,7 @@ pub struct GridArgs {
     #[arg(long)]
     pub patch_stride_m: Option<f64>,
     /// Patch centres from a file (VIGOR `satellite_<lat>_<lon>.png` names or `lat,lon`
-    /// lines) instead of the lattice.
+    /// lines) or a VIGOR satellite folder, instead of the lattice.
     #[arg(long)]
     pub patch_centres: Option<PathBuf>,
     /// Side of the filter's cells, metres [default: a quarter of the patch side on the patch

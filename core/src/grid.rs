@@ -480,12 +480,34 @@ pub fn parse_vigor_satellite_name(name: &str) -> Option<LatLon> {
 
 /// Reads patch centres from a text file: one per line, either a VIGOR satellite file name
 /// (`satellite_<lat>_<lon>.png`, any directory prefix) or `lat,lon` in degrees. Blank lines
-/// and lines starting with `#` are skipped; a header line `lat,lon` is allowed.
+/// and lines starting with `#` are skipped; a header line `lat,lon` is allowed. A folder is
+/// read as a VIGOR satellite folder: the centres of its `satellite_<lat>_<lon>.*` files, in
+/// file-name order (the order `loci wag embed` uses for that folder's patches).
 pub fn read_patch_centres(path: &Path, frame: &LocalFrame) -> Result<Vec<PointM>, GridError> {
-    let text = std::fs::read_to_string(path).map_err(|source| GridError::Io {
+    let io = |source| GridError::Io {
         path: path.to_owned(),
         source,
-    })?;
+    };
+    if path.is_dir() {
+        let mut names = Vec::new();
+        for e in std::fs::read_dir(path).map_err(io)? {
+            let e = e.map_err(io)?;
+            if let Some(n) = e.file_name().to_str() {
+                names.push(n.to_owned());
+            }
+        }
+        names.sort();
+        let out: Vec<PointM> = names
+            .iter()
+            .filter_map(|n| parse_vigor_satellite_name(n))
+            .map(|p| frame.to_local(p))
+            .collect();
+        if out.is_empty() {
+            return Err(GridError::NoPatches);
+        }
+        return Ok(out);
+    }
+    let text = std::fs::read_to_string(path).map_err(io)?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -520,6 +542,20 @@ mod tests {
 
     fn extent(w: f64, h: f64) -> RectM {
         RectM::new(PointM::new(0.0, 0.0), PointM::new(w, h))
+    }
+
+    #[test]
+    fn a_vigor_folder_gives_its_centres_in_file_name_order() {
+        let dir = tempfile::tempdir().unwrap();
+        for n in ["satellite_60.17_24.94.png", "satellite_60.16_24.93.png", "notes.txt"] {
+            std::fs::write(dir.path().join(n), b"").unwrap();
+        }
+        let frame = LocalFrame::new(LatLon::new(60.16, 24.93));
+        let c = read_patch_centres(dir.path(), &frame).unwrap();
+        assert_eq!(c.len(), 2);
+        assert!(c[0].coords.norm() < 1e-6, "{:?}", c[0]);
+        let empty = tempfile::tempdir().unwrap();
+        assert!(read_patch_centres(empty.path(), &frame).is_err());
     }
 
     #[test]
