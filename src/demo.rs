@@ -26,8 +26,9 @@ use std::sync::Arc;
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// OpenStreetMap PBF file of the city.
-    #[arg(long, default_value = "data/helsinki.osm.pbf")]
+    /// OpenStreetMap PBF file of the city or county [default: the bundled Liechtenstein
+    /// extract, 312 km²; `data/helsinki.osm.pbf` is the small alternative, 1.7 km²].
+    #[arg(long, default_value = "data/liechtenstein.osm.pbf")]
     pub map: PathBuf,
     /// Output directory.
     #[arg(
@@ -37,8 +38,9 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of random-walk paths.
-    #[arg(long, default_value_t = 50)]
+    /// Number of random-walk paths (20: on Liechtenstein the methods' 95 % intervals separate
+    /// and the demo takes about 5 minutes on 2 cores).
+    #[arg(long, default_value_t = 20)]
     pub paths: usize,
     /// Length of each path, metres.
     #[arg(long, default_value_t = 3000.0)]

@@ -14,6 +14,8 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     let out = Command::new(env!("CARGO_BIN_EXE_loci"))
         .args([
             "demo",
+            "--map",
+            "data/helsinki.osm.pbf",
             "--paths",
             "12",
             "--length-m",
@@ -161,6 +163,8 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
     let d = |p: &str| dir.path().join(p).display().to_string();
     common::ok(&[
         "demo",
+        "--map",
+        "data/helsinki.osm.pbf",
         "--paths",
         "3",
         "--length-m",

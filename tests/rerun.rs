@@ -15,6 +15,8 @@ fn demo_recording_decodes_with_rerun_crates() {
     let out = dir.path().join("demo");
     ok(&[
         "demo",
+        "--map",
+        "data/helsinki.osm.pbf",
         "--paths",
         "2",
         "--length-m",

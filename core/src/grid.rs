@@ -547,7 +547,11 @@ mod tests {
     #[test]
     fn a_vigor_folder_gives_its_centres_in_file_name_order() {
         let dir = tempfile::tempdir().unwrap();
-        for n in ["satellite_60.17_24.94.png", "satellite_60.16_24.93.png", "notes.txt"] {
+        for n in [
+            "satellite_60.17_24.94.png",
+            "satellite_60.16_24.93.png",
+            "notes.txt",
+        ] {
             std::fs::write(dir.path().join(n), b"").unwrap();
         }
         let frame = LocalFrame::new(LatLon::new(60.16, 24.93));
