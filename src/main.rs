@@ -16,6 +16,7 @@ mod encoders;
 mod extract_cmd;
 mod fit_sigma;
 mod flags;
+mod footprint;
 mod imagery_cmd;
 mod label_cmd;
 mod lua;

@@ -1,4 +1,4 @@
-//! `loci map build` and `loci map stats`.
+//! `loci map build`, `loci map stats` and `loci map compose`.
 
 use crate::flags::GridArgs;
 use crate::setup::load_map;
@@ -15,6 +15,97 @@ pub enum MapCommand {
     Build(BuildArgs),
     /// Print the paper's dataset-table figures for a map.
     Stats(StatsArgs),
+    /// Build a synthetic county from real maps: copies of the sources ("tiles") packed side
+    /// by side, 200 m apart, never overlapping, until the extent reaches `--target-km2` and
+    /// the map holds `--target-landmarks`. Geometry stays real (each landmark moved by its tile's offset).
+    /// Tiles: copies of the source with the largest extent until the area target can be met,
+    /// then of the densest source until the landmark target is. Names are made unique per
+    /// copy: in the k-th copy (k ≥ 2) of a source the values of `name`, `short_name`,
+    /// `addr:street`, `brand`, `operator`, `ref`, `inscription` and `description` get the
+    /// suffix ` #k`; house numbers and landmarks without those keys are unchanged. Writes
+    /// the map and `<output>.tiles.json` (every tile's source, copy, offset and extent).
+    Compose(ComposeArgs),
+}
+
+#[derive(Args)]
+pub struct ComposeArgs {
+    /// Source maps: `.lmap` files or `.osm.pbf` files (built in memory), comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "data/liechtenstein.osm.pbf,data/helsinki.osm.pbf"
+    )]
+    pub tiles: Vec<PathBuf>,
+    /// Target area of the extent, km² (Veluwe, the paper's largest environment: 628).
+    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_km2)]
+    pub target_km2: f64,
+    /// Target number of landmarks (Veluwe: 420,000).
+    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_landmarks)]
+    pub target_landmarks: usize,
+    /// Target number of unique tag bundles (Veluwe: ≥ 120,000): more tiles of the source with
+    /// the most named bundles are added until it is reached.
+    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_bundles)]
+    pub target_bundles: usize,
+    /// Output map file.
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+/// Reads a source map: an `.lmap`, or an `.osm.pbf` built in memory with the default
+/// options.
+pub fn read_source(path: &std::path::Path) -> Result<loci_core::LandmarkMap> {
+    let is_pbf = path.to_string_lossy().ends_with(".pbf");
+    if !is_pbf {
+        return load_map(path);
+    }
+    let opts = BuildOptions {
+        bbox: None,
+        margin_fraction: 0.1,
+    };
+    let (map, _) = build_map(path, &opts)?;
+    Ok(map)
+}
+
+/// Builds the composite for `a` (without writing it).
+pub fn compose_map(
+    tiles: &[PathBuf],
+    target_km2: f64,
+    target_landmarks: usize,
+    target_bundles: usize,
+) -> Result<(loci_core::LandmarkMap, Vec<loci_eval::compose::Tile>)> {
+    let sources = tiles
+        .iter()
+        .map(|p| read_source(p).with_context(|| format!("source map {}", p.display())))
+        .collect::<Result<Vec<_>>>()?;
+    let opts = loci_eval::compose::ComposeOptions {
+        target_km2,
+        target_landmarks,
+        target_bundles,
+        ..Default::default()
+    };
+    crate::footprint::check(&sources, &opts)?;
+    loci_eval::compose::compose(&sources, &opts).map_err(anyhow::Error::msg)
+}
+
+fn compose(a: &ComposeArgs) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    let (map, tiles) = compose_map(&a.tiles, a.target_km2, a.target_landmarks, a.target_bundles)?;
+    map.save(&a.output)?;
+    let side = a.output.with_extension("tiles.json");
+    loci_core::io::write_json_atomically(&side, &tiles)
+        .with_context(|| format!("cannot write {}", side.display()))?;
+    let c = map.counts();
+    eprintln!(
+        "{}: {} tiles, {:.1} km², {} landmarks, {} unique tag bundles ({:.1} s); tiles in {}",
+        a.output.display(),
+        tiles.len(),
+        c.area_km2,
+        c.landmarks,
+        c.unique_tag_bundles,
+        t0.elapsed().as_secs_f64(),
+        side.display()
+    );
+    Ok(())
 }
 
 #[derive(Args)]
@@ -199,5 +290,6 @@ pub fn run(cmd: MapCommand) -> Result<()> {
     match cmd {
         MapCommand::Build(a) => build(&a).map(|_| ()),
         MapCommand::Stats(a) => stats(&a),
+        MapCommand::Compose(a) => compose(&a),
     }
 }

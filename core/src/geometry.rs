@@ -218,6 +218,23 @@ impl Geometry {
         }
     }
 
+    /// The same geometry moved by `offset_m` (every vertex, holes included).
+    pub fn translated(&self, offset_m: crate::VectorM) -> Geometry {
+        let mv = |v: &[PointM]| v.iter().map(|p| p + offset_m).collect::<Vec<_>>();
+        match self {
+            Geometry::Point(p) => Geometry::Point(p + offset_m),
+            Geometry::Polyline(v) => Geometry::Polyline(mv(v)),
+            Geometry::Polygons(ps) => Geometry::Polygons(
+                ps.iter()
+                    .map(|p| Polygon {
+                        exterior: mv(&p.exterior),
+                        holes: p.holes.iter().map(|h| mv(h)).collect(),
+                    })
+                    .collect(),
+            ),
+        }
+    }
+
     /// A representative position: the point, the middle vertex of a polyline, or the
     /// vertex mean of the first polygon's exterior.
     pub fn anchor(&self) -> Option<PointM> {

@@ -9,6 +9,7 @@
 //! the path set is made, from a stream seeded per path; every method evaluated on a path
 //! file sees exactly the same odometry, so differences between methods are never noise.
 
+pub mod compose;
 pub mod error;
 pub mod metrics;
 pub mod paths;
