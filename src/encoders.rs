@@ -23,6 +23,16 @@ pub fn models_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
 }
 
+/// A file of the repository (`data/…`): relative to the current directory when it exists
+/// there, else in the repository this binary was built from.
+pub fn repo_file(rel: &str) -> PathBuf {
+    let local = PathBuf::from(rel);
+    if local.exists() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
 /// The shipped model, when it exists (looked up in [`models_dir`]).
 pub fn default_model() -> Option<PathBuf> {
     let name = Path::new(DEFAULT_MODEL).file_name()?;

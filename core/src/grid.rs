@@ -14,6 +14,7 @@ use crate::error::GridError;
 use crate::frame::{LatLon, LocalFrame, PointM};
 use crate::geometry::RectM;
 use crate::map::LandmarkMap;
+use rayon::prelude::*;
 use rstar::{AABB, RTree, primitives::GeomWithData};
 use std::path::Path;
 
@@ -401,13 +402,82 @@ impl PatchLandmarks {
     }
 }
 
+/// The maximum rule on a patch lattice's own cells, separably: per patch row, the maximum
+/// over the patch columns covering each cell column; then per cell row, the maximum over the
+/// patch rows covering it. Gives exactly the lists' maximum (a test compares them).
+fn max_on_lattice(l: &LatticeCells, patch_ll: &[f32], cell_ll: &mut [f32]) {
+    let s = l.per_stride.max(1);
+    // Patch index ranges covering cell index i along an axis: s·p ≤ i < s·p + 4.
+    let range = |i: usize, n: usize| -> (usize, usize) {
+        let lo = (i + 1).saturating_sub(4).div_ceil(s);
+        let hi = (i / s).min(n.saturating_sub(1));
+        (lo, hi)
+    };
+    let mut by_col = vec![f32::NEG_INFINITY; l.patch_rows * l.cols];
+    by_col
+        .par_chunks_mut(l.cols)
+        .enumerate()
+        .for_each(|(pr, out)| {
+            let row = &patch_ll[pr * l.patch_cols..(pr + 1) * l.patch_cols];
+            for (c, o) in out.iter_mut().enumerate() {
+                let (lo, hi) = range(c, l.patch_cols);
+                let mut m = f32::NEG_INFINITY;
+                for v in row.iter().take(hi + 1).skip(lo) {
+                    m = m.max(*v);
+                }
+                *o = m;
+            }
+        });
+    cell_ll
+        .par_chunks_mut(l.cols)
+        .enumerate()
+        .take(l.rows)
+        .for_each(|(r, out)| {
+            let (lo, hi) = range(r, l.patch_rows);
+            out.fill(f32::NEG_INFINITY);
+            for pr in lo..=hi.min(l.patch_rows.saturating_sub(1)) {
+                if pr > hi {
+                    break;
+                }
+                for (o, v) in out.iter_mut().zip(&by_col[pr * l.cols..(pr + 1) * l.cols]) {
+                    *o = o.max(*v);
+                }
+            }
+        });
+}
+
+/// Cells per parallel task of [`CellPatchMap::max_to_cells`].
+const MAX_CELLS_CHUNK: usize = 1 << 15;
+
 /// For each cell of a [`CellGrid`], the patches whose footprint contains the cell centre.
 #[derive(Clone, Debug)]
 pub struct CellPatchMap {
     cells: Csr,
+    /// One more than the largest patch index in `cells` (0 when empty): the length a
+    /// patch log-likelihood slice must have at least.
+    patches_needed: usize,
+    /// When the cells are the patch lattice's own (`CellGrid::on_patch_lattice`): the
+    /// lattice, for a separable maximum.
+    lattice: Option<LatticeCells>,
+}
+
+/// A patch lattice and its own cell grid: patch (pr, pc) covers cell rows
+/// `[s·pr, s·pr + 4)` and columns `[s·pc, s·pc + 4)`, s = cells per stride.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct LatticeCells {
+    patch_cols: usize,
+    patch_rows: usize,
+    per_stride: usize,
+    cols: usize,
+    rows: usize,
 }
 
 impl CellPatchMap {
+    /// Bytes held (offsets and items).
+    pub fn bytes(&self) -> usize {
+        4 * (self.cells.offsets.len() + self.cells.items.len())
+    }
+
     /// Builds the mapping; work is proportional to the number of cells.
     pub fn build(grid: &CellGrid, patches: &PatchGrid) -> CellPatchMap {
         let mut offsets = Vec::with_capacity(grid.len() + 1);
@@ -419,8 +489,29 @@ impl CellPatchMap {
                 offsets.push(items.len() as u32);
             }
         }
+        let patches_needed = items.iter().max().map_or(0, |&m| m as usize + 1);
+        let lattice = match (patches.layout(), CellGrid::on_patch_lattice(patches)) {
+            (
+                PatchLayout::Lattice {
+                    cols,
+                    rows,
+                    stride_m,
+                    ..
+                },
+                Some(own),
+            ) if own == *grid => Some(LatticeCells {
+                patch_cols: *cols,
+                patch_rows: *rows,
+                per_stride: (stride_m / grid.cell_size_m).round() as usize,
+                cols: grid.cols,
+                rows: grid.rows,
+            }),
+            _ => None,
+        };
         CellPatchMap {
             cells: Csr { offsets, items },
+            patches_needed,
+            lattice,
         }
     }
 
@@ -452,18 +543,36 @@ impl CellPatchMap {
                 found: cell_ll.len(),
             });
         }
-        for (i, out) in cell_ll.iter_mut().enumerate() {
-            let mut m = f32::NEG_INFINITY;
-            for &p in self.cells.get(i) {
-                let v = *patch_ll.get(p as usize).ok_or(GridError::LengthMismatch {
-                    what: "patch log-likelihood",
-                    expected: p as usize + 1,
-                    found: patch_ll.len(),
-                })?;
-                m = m.max(v);
-            }
-            *out = m;
+        if patch_ll.len() < self.patches_needed {
+            return Err(GridError::LengthMismatch {
+                what: "patch log-likelihood",
+                expected: self.patches_needed,
+                found: patch_ll.len(),
+            });
         }
+        if let Some(l) = self.lattice {
+            max_on_lattice(&l, patch_ll, cell_ll);
+            return Ok(());
+        }
+        // Every index is below `patches_needed` (checked above), so the indexing below cannot
+        // fail; cells are independent, so chunks run in parallel.
+        let offsets = &self.cells.offsets;
+        let items = &self.cells.items;
+        cell_ll
+            .par_chunks_mut(MAX_CELLS_CHUNK)
+            .enumerate()
+            .for_each(|(ci, chunk)| {
+                let first = ci * MAX_CELLS_CHUNK;
+                for (j, out) in chunk.iter_mut().enumerate() {
+                    let i = first + j;
+                    let (a, b) = (offsets[i] as usize, offsets[i + 1] as usize);
+                    let mut m = f32::NEG_INFINITY;
+                    for &p in &items[a..b] {
+                        m = m.max(patch_ll[p as usize]);
+                    }
+                    *out = m;
+                }
+            });
         Ok(())
     }
 }
@@ -542,6 +651,31 @@ mod tests {
 
     fn extent(w: f64, h: f64) -> RectM {
         RectM::new(PointM::new(0.0, 0.0), PointM::new(w, h))
+    }
+
+    #[test]
+    fn the_separable_lattice_maximum_equals_the_lists_maximum() {
+        for (w, h, stride) in [
+            (1000.0, 700.0, 36.5),
+            (300.0, 150.0, 18.25),
+            (73.0, 73.0, 36.5),
+        ] {
+            let patches = PatchGrid::lattice(extent(w, h), 73.0, stride).unwrap();
+            let grid = CellGrid::on_patch_lattice(&patches).unwrap();
+            let fast = CellPatchMap::build(&grid, &patches);
+            assert!(fast.lattice.is_some());
+            let slow = CellPatchMap {
+                lattice: None,
+                ..fast.clone()
+            };
+            let ll: Vec<f32> = (0..patches.len())
+                .map(|i| ((i as u32).wrapping_mul(2_654_435_761) % 1000) as f32 / -10.0)
+                .collect();
+            let (mut a, mut b) = (vec![0.0; grid.len()], vec![0.0; grid.len()]);
+            fast.max_to_cells(&ll, &mut a).unwrap();
+            slow.max_to_cells(&ll, &mut b).unwrap();
+            assert_eq!(a, b, "{w}×{h} stride {stride}");
+        }
     }
 
     #[test]

@@ -63,10 +63,35 @@ pub trait FusionRule: Send + Sync + std::fmt::Debug {
 }
 
 /// Scratch buffers of one worker, sized once.
+#[derive(Default)]
 struct Scratch {
     patch_sum: Vec<f32>,
     per_expert: Vec<f32>,
     cell_ll: Vec<f32>,
+}
+
+/// Where one observation's time went, seconds (for `loci bench step`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// The extractor.
+    pub extract_s: f64,
+    /// Each expert's log-likelihood, by `Expert::describe`, in order.
+    pub experts_s: Vec<(String, f64)>,
+    /// The weighted sum of the experts (and the fusion rule, when there is one).
+    pub fusion_s: f64,
+    /// Patch → cell maximum.
+    pub cells_s: f64,
+}
+
+/// The buffers [`Observers::observe_timed`] works in (sized on first use, then reused).
+#[derive(Default)]
+pub struct StepBuffers(Scratch);
+
+impl StepBuffers {
+    /// The cell log-likelihood of the last informative observation.
+    pub fn cell_ll(&self) -> &[f32] {
+        &self.0.cell_ll
+    }
 }
 
 impl Observers {
@@ -82,9 +107,28 @@ impl Observers {
         }
     }
 
+    /// Exactly what a run does to observe `panorama` (extractor, experts, fusion, patch →
+    /// cell maximum), timing each stage into `times`. Returns whether any expert was
+    /// informative; the cell log-likelihood is then in `buffers.cell_ll()`.
+    pub fn observe_timed(
+        &self,
+        panorama: &Panorama,
+        path_id: usize,
+        step: usize,
+        buffers: &mut StepBuffers,
+        times: &mut StageTimes,
+    ) -> Result<bool, ComponentError> {
+        let b = &mut buffers.0;
+        b.patch_sum.resize(self.patches, 0.0);
+        b.cell_ll.resize(self.cells.cells(), 0.0);
+        self.cell_log_likelihood(panorama, path_id, step, b, None, Some(times))
+            .map(|(informative, _)| informative)
+    }
+
     /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative,
     /// and the panorama's annotations. With `matches`, every expert also reports the map
     /// bundles its annotations matched ([`Expert::observe`], scored once), sorted best first.
+    /// With `times`, each stage's wall time is recorded.
     fn cell_log_likelihood(
         &self,
         panorama: &Panorama,
@@ -92,11 +136,25 @@ impl Observers {
         step: usize,
         scratch: &mut Scratch,
         mut matches: Option<&mut Vec<loci_core::BundleMatch>>,
+        mut times: Option<&mut StageTimes>,
     ) -> Result<(bool, Vec<Annotation>), ComponentError> {
+        let mut clock = std::time::Instant::now();
+        let mut lap = || {
+            let now = std::time::Instant::now();
+            let s = (now - clock).as_secs_f64();
+            clock = now;
+            s
+        };
         let annotations: Vec<Annotation> = match &self.extractor {
             Some(x) => x.extract(panorama)?,
             None => Vec::new(),
         };
+        if let Some(t) = times.as_deref_mut() {
+            t.extract_s = lap();
+            t.experts_s.clear();
+        } else {
+            lap();
+        }
         let obs = Observation {
             panorama,
             annotations: &annotations,
@@ -120,6 +178,10 @@ impl Observers {
                 None => e.log_likelihood(&obs, out)?,
             };
             informative[i] = evidence == Evidence::Informative;
+            let s = lap();
+            if let Some(t) = times.as_deref_mut() {
+                t.experts_s.push((e.describe(), s));
+            }
         }
         if let Some(m) = matches {
             m.sort_by(|x, y| y.score.total_cmp(&x.score));
@@ -182,12 +244,18 @@ impl Observers {
                 }
             }
         }
+        if let Some(t) = times.as_deref_mut() {
+            t.fusion_s = lap();
+        }
         if !used {
             return Ok((false, annotations));
         }
         self.cells
             .max_to_cells(&scratch.patch_sum, &mut scratch.cell_ll)
             .map_err(|e| ComponentError::new("fusion", e.to_string()))?;
+        if let Some(t) = times {
+            t.cells_s = lap();
+        }
         Ok((true, annotations))
     }
 }
@@ -279,6 +347,7 @@ fn run_path(
                     k,
                     scratch,
                     logger.is_some().then_some(&mut matches),
+                    None,
                 )
                 .map_err(component)?;
             if observed {

@@ -5,6 +5,7 @@
 mod filter;
 mod matcher;
 mod patches;
+mod step;
 mod views;
 mod wag;
 
@@ -13,6 +14,7 @@ use clap::Subcommand;
 pub use filter::FilterBenchArgs;
 pub use matcher::MatcherBenchArgs;
 pub use patches::PatchBenchArgs;
+pub use step::StepBenchArgs;
 pub use views::ViewsBenchArgs;
 pub use wag::WagBenchArgs;
 
@@ -36,6 +38,11 @@ pub enum BenchCommand {
     /// Time the WAG image expert for one panorama: cosine similarities against P patch
     /// embeddings of dimension D and eq. 6 (the encoder excluded).
     Wag(WagBenchArgs),
+    /// Time the whole per-panorama step at county scale, stage by stage (extractor, each
+    /// expert, fusion, patch → cell maximum, filter update, metrics, predict), on a composite
+    /// of real maps (`loci map compose`'s default: Veluwe's 628 km² and 420k landmarks) or
+    /// `--map`; setup, peak RSS and bytes per landmark, patch and cell reported separately.
+    Step(Box<StepBenchArgs>),
 }
 
 /// The median of `v` (sorted in place); NaN for an empty slice.
@@ -58,5 +65,6 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Matcher(a) => matcher::run(&a),
         BenchCommand::Views(a) => views::run(&a),
         BenchCommand::Wag(a) => wag::run(&a),
+        BenchCommand::Step(a) => step::run(&a),
     }
 }

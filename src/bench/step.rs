@@ -1,0 +1,291 @@
+//! `loci bench step`: the whole per-panorama step at county scale, stage by stage — the
+//! simulated extractor, the experts of the demo's `loci` method (the simulated image expert
+//! and the MSM expert with the learned matcher over every bundle), fusion, patch → cell
+//! maximum, filter update, metrics and predict — on a composite of real maps (`loci map
+//! compose`) or any map, along random walks. Each step is exactly `loci run`'s (the same
+//! `Observers` and the same order); setup is reported separately.
+
+use super::median;
+use crate::registry::{BuildContext, Registry, Shared};
+use crate::setup::{cells_of, patches_of};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
+use loci_core::Panorama;
+use loci_eval::metrics::RADII_M;
+use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, WalkOptions, random_walks};
+use loci_eval::runner::{StageTimes, StepBuffers};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct StepBenchArgs {
+    /// The map: an `.lmap` or `.osm.pbf` [default: a composite of the bundled Liechtenstein
+    /// and Helsinki extracts at the targets below, built in memory].
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Composite: target area, km² (Veluwe: 628).
+    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_km2)]
+    pub target_km2: f64,
+    /// Composite: target landmarks (Veluwe: 420,000).
+    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_landmarks)]
+    pub target_landmarks: usize,
+    /// Composite: target unique tag bundles (Veluwe: ≥ 120,000).
+    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_bundles)]
+    pub target_bundles: usize,
+    /// Timed panoramas (after 3 warm-up steps), along random walks of 100 steps each.
+    #[arg(long, default_value_t = 200)]
+    pub panoramas: usize,
+    /// Seed of the walks and the simulated observations.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Leave out the image expert (the landmark pipeline alone).
+    #[arg(long)]
+    pub no_image_expert: bool,
+    /// Also write the walks (a `paths.json`, for `loci run` on the same panoramas).
+    #[arg(long)]
+    pub write_paths: Option<PathBuf>,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct StepBench {
+    ms_per_step: f64,
+    p95_ms: f64,
+    stages: BTreeMap<String, f64>,
+    cells: usize,
+    patches: usize,
+    landmarks: usize,
+    bundles: usize,
+    area_km2: f64,
+    panoramas: usize,
+    threads: usize,
+    peak_rss_mb: Option<f64>,
+    setup_s: f64,
+    setup: BTreeMap<String, f64>,
+    /// Resident memory the map added (geometry, bundles, R-tree), per landmark.
+    bytes_per_landmark: f64,
+    /// Resident memory building the experts added (patch grid, MSM index, the matcher's map
+    /// side, the simulated image field), less the cell structures, per patch.
+    bytes_per_patch: f64,
+    /// The cell → patch lists and one run's filter arrays (f32 log-weights and scratch), per
+    /// cell.
+    bytes_per_cell: f64,
+    /// Final error of each walk (the mean estimate), metres: what `loci run` gives on the
+    /// same paths.
+    final_error_m: Vec<f64>,
+}
+
+/// Steps per walk.
+const STEPS_PER_WALK: usize = 100;
+/// Warm-up steps, not timed.
+const WARMUP: usize = 3;
+
+pub fn run(a: &StepBenchArgs) -> Result<()> {
+    if a.panoramas == 0 {
+        bail!("--panoramas must be >= 1");
+    }
+    let mut setup = BTreeMap::new();
+    let t_all = Instant::now();
+    let rss_start = crate::footprint::current_rss_mb().unwrap_or(0.0);
+    let t = Instant::now();
+    let map = Arc::new(match &a.map {
+        Some(p) => {
+            crate::map_cmd::read_source(p).with_context(|| format!("map {}", p.display()))?
+        }
+        None => {
+            let sources = [
+                crate::encoders::repo_file("data/liechtenstein.osm.pbf"),
+                crate::encoders::repo_file("data/helsinki.osm.pbf"),
+            ];
+            crate::map_cmd::compose_map(
+                &sources,
+                a.target_km2,
+                a.target_landmarks,
+                a.target_bundles,
+            )?
+            .0
+        }
+    });
+    setup.insert("map_s".to_owned(), t.elapsed().as_secs_f64());
+    let rss_map = crate::footprint::current_rss_mb();
+
+    let registry = Registry::new(&[])?;
+    let mut config = ExperimentConfig::new(PathBuf::new(), PathBuf::new(), PathBuf::new());
+    if !a.no_image_expert {
+        config.experts.push(ExpertConfig::new(
+            ComponentConfig::new(crate::builtins::names::WAG_SIM).with("seed", a.seed),
+        ));
+    }
+    config.experts.push(ExpertConfig::new(ComponentConfig::new(
+        crate::builtins::names::MSM,
+    )));
+    config.extractor =
+        Some(ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR).with("seed", a.seed));
+    registry.resolve_config(&mut config)?;
+
+    let t = Instant::now();
+    let grid = cells_of(&config.grid, &map)?;
+    let patches = patches_of(&config.grid, &map)?;
+    setup.insert("grids_s".to_owned(), t.elapsed().as_secs_f64());
+    let shared = Shared::default();
+    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
+    let t = Instant::now();
+    let make_filter = registry
+        .build_filter(&config.filter, &ctx)
+        .context("filter")?;
+    let observers =
+        crate::run_cmd::build_observers(&config, &registry, &ctx)?.context("no experts")?;
+    setup.insert(
+        "experts_and_cell_patch_map_s".to_owned(),
+        t.elapsed().as_secs_f64(),
+    );
+    let rss_setup = crate::footprint::current_rss_mb();
+
+    let t = Instant::now();
+    let graph = loci_eval::RoadGraph::from_map(&map, &grid.bounds());
+    let walks = a.panoramas.div_ceil(STEPS_PER_WALK).max(1);
+    let set = random_walks(
+        &graph,
+        map.frame(),
+        &WalkOptions {
+            count: walks,
+            length_m: DEFAULT_STEP_M * (STEPS_PER_WALK + WARMUP) as f64,
+            step_m: DEFAULT_STEP_M,
+            turn_temperature: DEFAULT_TURN_TEMPERATURE,
+            sigma_n_m_per_sqrt_m: loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            seed: a.seed,
+        },
+    )
+    .map_err(|e| match e {
+        loci_eval::EvalError::NoRoads => anyhow::anyhow!(
+            "{}: the map has no road graph edges to walk on (bench step needs highway ways)",
+            map.source()
+        ),
+        e => e.into(),
+    })?;
+    setup.insert("walks_s".to_owned(), t.elapsed().as_secs_f64());
+    if let Some(p) = &a.write_paths {
+        set.save(p)?;
+    }
+    let setup_s = t_all.elapsed().as_secs_f64();
+
+    // The steps, exactly as loci_eval's run loop does them.
+    let mut buffers = StepBuffers::default();
+    let mut stage: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut totals = Vec::new();
+    let mut final_error_m = Vec::new();
+    let bar = crate::progress::bar(a.panoramas as u64, "steps");
+    let mut timed = 0usize;
+    for path in &set.paths {
+        let mut filter = make_filter(path)?;
+        let n = path.positions_m.len();
+        let mut last_error = f64::NAN;
+        for k in 0..n {
+            let t0 = Instant::now();
+            let truth = path.position(k);
+            let ll = path.latlon_deg[k];
+            let pano = Panorama {
+                id: path.panorama_id(k),
+                image_path: None,
+                recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
+                true_position_m: Some(truth),
+            };
+            let mut times = StageTimes::default();
+            let informative =
+                observers.observe_timed(&pano, path.id, k, &mut buffers, &mut times)?;
+            let t1 = Instant::now();
+            if informative {
+                filter.update(buffers.cell_ll())?;
+            }
+            let t2 = Instant::now();
+            let est = filter.estimate()?;
+            for r in RADII_M {
+                std::hint::black_box(filter.mass_within(truth, r)?);
+            }
+            last_error = (est.mean_m - truth).norm();
+            let t3 = Instant::now();
+            if k + 1 < n {
+                filter.predict(path.odometry(k))?;
+            }
+            let t4 = Instant::now();
+            if k >= WARMUP && timed < a.panoramas {
+                timed += 1;
+                bar.inc(1);
+                let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+                totals.push(ms(t4 - t0));
+                let mut push = |name: String, v: f64| stage.entry(name).or_default().push(v);
+                push("extract".into(), times.extract_s * 1e3);
+                for (name, s) in &times.experts_s {
+                    push(format!("expert:{name}"), s * 1e3);
+                }
+                push("fusion".into(), times.fusion_s * 1e3);
+                push("patch_to_cell_max".into(), times.cells_s * 1e3);
+                push("filter_update".into(), ms(t2 - t1));
+                push("metrics".into(), ms(t3 - t2));
+                push("filter_predict".into(), ms(t4 - t3));
+            }
+        }
+        final_error_m.push(last_error);
+    }
+    bar.finish_and_clear();
+    let mut sorted = totals.clone();
+    sorted.sort_by(f64::total_cmp);
+    let p95 = sorted
+        .get(((sorted.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
+        .copied()
+        .unwrap_or(f64::NAN);
+    let counts = map.counts();
+    let rss = crate::footprint::peak_rss_mb();
+    let map_bytes = (rss_map.unwrap_or(0.0) - rss_start).max(0.0) * 1e6;
+    let setup_bytes = (rss_setup.unwrap_or(0.0) - rss_map.unwrap_or(0.0)).max(0.0) * 1e6;
+    let cell_bytes = observers.cells.bytes() as f64 + 8.0 * grid.len() as f64;
+    let r = StepBench {
+        ms_per_step: median(&mut totals),
+        p95_ms: p95,
+        stages: stage
+            .into_iter()
+            .map(|(k, mut v)| (k, median(&mut v)))
+            .collect(),
+        cells: grid.len(),
+        patches: patches.len(),
+        landmarks: counts.landmarks,
+        bundles: counts.unique_tag_bundles,
+        area_km2: counts.area_km2,
+        panoramas: timed,
+        threads: rayon::current_num_threads(),
+        peak_rss_mb: rss,
+        setup_s,
+        setup,
+        bytes_per_landmark: map_bytes / counts.landmarks.max(1) as f64,
+        bytes_per_patch: (setup_bytes - cell_bytes).max(0.0) / patches.len().max(1) as f64,
+        bytes_per_cell: cell_bytes / grid.len().max(1) as f64,
+        final_error_m,
+    };
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "step: {:.1} ms median, {:.1} ms p95 over {} panoramas ({} cells, {} patches, {} landmarks, {} bundles, {:.0} km²; setup {:.1} s; peak RSS {:.0} MB)",
+            r.ms_per_step,
+            r.p95_ms,
+            r.panoramas,
+            r.cells,
+            r.patches,
+            r.landmarks,
+            r.bundles,
+            r.area_km2,
+            r.setup_s,
+            r.peak_rss_mb.unwrap_or(f64::NAN)
+        );
+        for (k, v) in &r.stages {
+            println!("  {k:<40} {v:8.2} ms");
+        }
+    }
+    Ok(())
+}
