@@ -107,7 +107,7 @@ pub fn register_all(r: &mut Registry) {
         }),
         |o, ctx| {
             Ok(Built::Expert(Arc::new(
-                loci_expert_wag::simulated::SimImageExpert::new(ctx.patches, o.params())?,
+                loci_expert_wag::simulated::SimImageExpert::new(ctx.patches, o)?,
             )))
         },
     );
@@ -419,56 +419,9 @@ impl ComponentOptions for OracleOptions {
         &[("sigma_m", "σ of the simulated position fix, metres (50)")];
 }
 
-/// Options of the simulated image expert (defaults: `loci_expert_wag::simulated`'s
-/// calibration, docs/image-expert.md).
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SimImageOptions {
-    /// Seed of the appearance field and the noise.
-    pub seed: u64,
-    /// Height of the peak at the truth.
-    pub peak: f64,
-    /// Width of the peak, metres.
-    pub peak_length_m: f64,
-    /// Weight of the appearance (self-similarity) term.
-    pub confusion: f64,
-    /// Correlation length of the appearance field, metres.
-    pub confusion_length_m: f64,
-    /// Per-patch noise σ.
-    pub noise: f64,
-    /// σ_WAG of eq. 6.
-    pub sigma: f64,
-}
-
-impl Default for SimImageOptions {
-    fn default() -> Self {
-        let p = loci_expert_wag::simulated::SimImageParams::default();
-        SimImageOptions {
-            seed: p.seed,
-            peak: p.peak,
-            peak_length_m: p.peak_length_m,
-            confusion: p.confusion,
-            confusion_length_m: p.confusion_length_m,
-            noise: p.noise,
-            sigma: p.sigma,
-        }
-    }
-}
-
-impl SimImageOptions {
-    /// The simulator's parameters.
-    pub fn params(&self) -> loci_expert_wag::simulated::SimImageParams {
-        loci_expert_wag::simulated::SimImageParams {
-            seed: self.seed,
-            peak: self.peak,
-            peak_length_m: self.peak_length_m,
-            confusion: self.confusion,
-            confusion_length_m: self.confusion_length_m,
-            noise: self.noise,
-            sigma: self.sigma,
-        }
-    }
-}
+/// Options of the simulated image expert: its parameters themselves (defaults:
+/// `loci_expert_wag::simulated`'s calibration, docs/image-expert.md).
+pub type SimImageOptions = loci_expert_wag::simulated::SimImageParams;
 
 impl ComponentOptions for SimImageOptions {
     const DOCS: &'static [(&'static str, &'static str)] = &[
@@ -496,8 +449,7 @@ impl ComponentOptions for SimImageOptions {
         ("sigma", "σ_WAG of eq. 6 (paper §Baselines: 0.1809)"),
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
-        self.params()
-            .validate()
+        self.validate()
             .map_err(|m| anyhow::anyhow!("at `{at}`: {m}"))
     }
 }

@@ -36,6 +36,16 @@ pub struct ComposeArgs {
         default_value = "data/liechtenstein.osm.pbf,data/helsinki.osm.pbf"
     )]
     pub tiles: Vec<PathBuf>,
+    #[command(flatten)]
+    pub targets: ComposeTargets,
+    /// Output map file.
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+/// The composite's targets (shared by `map compose` and `bench step`).
+#[derive(Args, Clone, Debug)]
+pub struct ComposeTargets {
     /// Target area of the extent, km² (Veluwe, the paper's largest environment: 628).
     #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_km2)]
     pub target_km2: f64,
@@ -43,12 +53,9 @@ pub struct ComposeArgs {
     #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_landmarks)]
     pub target_landmarks: usize,
     /// Target number of unique tag bundles (Veluwe: ≥ 120,000): more tiles of the source with
-    /// the most named bundles are added until it is reached.
+    /// the most named bundles per km² are added until it is reached.
     #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_bundles)]
     pub target_bundles: usize,
-    /// Output map file.
-    #[arg(short, long)]
-    pub output: PathBuf,
 }
 
 /// Reads a source map: an `.lmap`, or an `.osm.pbf` built in memory with the default
@@ -69,18 +76,16 @@ pub fn read_source(path: &std::path::Path) -> Result<loci_core::LandmarkMap> {
 /// Builds the composite for `a` (without writing it).
 pub fn compose_map(
     tiles: &[PathBuf],
-    target_km2: f64,
-    target_landmarks: usize,
-    target_bundles: usize,
+    t: &ComposeTargets,
 ) -> Result<(loci_core::LandmarkMap, Vec<loci_eval::compose::Tile>)> {
     let sources = tiles
         .iter()
         .map(|p| read_source(p).with_context(|| format!("source map {}", p.display())))
         .collect::<Result<Vec<_>>>()?;
     let opts = loci_eval::compose::ComposeOptions {
-        target_km2,
-        target_landmarks,
-        target_bundles,
+        target_km2: t.target_km2,
+        target_landmarks: t.target_landmarks,
+        target_bundles: t.target_bundles,
         ..Default::default()
     };
     crate::footprint::check(&sources, &opts)?;
@@ -89,7 +94,7 @@ pub fn compose_map(
 
 fn compose(a: &ComposeArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
-    let (map, tiles) = compose_map(&a.tiles, a.target_km2, a.target_landmarks, a.target_bundles)?;
+    let (map, tiles) = compose_map(&a.tiles, &a.targets)?;
     map.save(&a.output)?;
     let side = a.output.with_extension("tiles.json");
     loci_core::io::write_json_atomically(&side, &tiles)

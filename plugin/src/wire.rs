@@ -29,6 +29,31 @@ pub struct PluginContext {
     pub cell_cols_rows: Option<[usize; 2]>,
 }
 
+impl PluginContext {
+    /// Loads the map the context names; errors say what is missing or wrong, as a plugin's
+    /// `configure` reports them.
+    pub fn load_map(&self) -> Result<loci_core::LandmarkMap, String> {
+        let path = self
+            .map_path
+            .as_ref()
+            .ok_or("the context names no map file (`map_path`)")?;
+        loci_core::LandmarkMap::load(path).map_err(|e| e.to_string())
+    }
+
+    /// The patch grid of the context (side and centres, in patch order).
+    pub fn patch_grid(&self) -> Result<loci_core::PatchGrid, String> {
+        let side = self
+            .patch_side_m
+            .ok_or("the context has no `patch_side_m`")?;
+        let centres: Vec<PointM> = self
+            .patch_centres_m
+            .iter()
+            .map(|&[x, y]| PointM::new(x, y))
+            .collect();
+        loci_core::PatchGrid::from_centres(centres, side).map_err(|e| e.to_string())
+    }
+}
+
 /// `configure`'s argument: the context and the component's own options (the option table of
 /// a Lua experiment, or `{}`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -27,15 +27,9 @@ pub struct StepBenchArgs {
     /// and Helsinki extracts at the targets below, built in memory].
     #[arg(long)]
     pub map: Option<PathBuf>,
-    /// Composite: target area, km² (Veluwe: 628).
-    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_km2)]
-    pub target_km2: f64,
-    /// Composite: target landmarks (Veluwe: 420,000).
-    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_landmarks)]
-    pub target_landmarks: usize,
-    /// Composite: target unique tag bundles (Veluwe: ≥ 120,000).
-    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_bundles)]
-    pub target_bundles: usize,
+    /// The composite's targets (without `--map`).
+    #[command(flatten)]
+    pub targets: crate::map_cmd::ComposeTargets,
     /// Timed panoramas (after 3 warm-up steps), along random walks of 100 steps each.
     #[arg(long, default_value_t = 200)]
     pub panoramas: usize,
@@ -103,13 +97,7 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
                 crate::encoders::repo_file("data/liechtenstein.osm.pbf"),
                 crate::encoders::repo_file("data/helsinki.osm.pbf"),
             ];
-            crate::map_cmd::compose_map(
-                &sources,
-                a.target_km2,
-                a.target_landmarks,
-                a.target_bundles,
-            )?
-            .0
+            crate::map_cmd::compose_map(&sources, &a.targets)?.0
         }
     });
     setup.insert("map_s".to_owned(), t.elapsed().as_secs_f64());

@@ -5,7 +5,7 @@
 //! name the map file and the patch grid.
 
 use crate::{Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmExpert, MsmOptions};
-use loci_core::{LandmarkMap, Matcher, PatchGrid, PointM};
+use loci_core::Matcher;
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
 use loci_plugin::{Configure, PluginConfig};
 use serde::Deserialize;
@@ -50,21 +50,8 @@ impl Configure for MsmExpert {
     }"#;
     fn configure(config: &PluginConfig) -> Result<Self, String> {
         let o: Options = config.options()?;
-        let ctx = &config.context;
-        let map_path = ctx
-            .map_path
-            .as_ref()
-            .ok_or("the context names no map file (`map_path`)")?;
-        let map = LandmarkMap::load(map_path).map_err(|e| e.to_string())?;
-        let side = ctx
-            .patch_side_m
-            .ok_or("the context has no `patch_side_m`")?;
-        let centres: Vec<PointM> = ctx
-            .patch_centres_m
-            .iter()
-            .map(|&[x, y]| PointM::new(x, y))
-            .collect();
-        let patches = PatchGrid::from_centres(centres, side).map_err(|e| e.to_string())?;
+        let map = config.context.load_map()?;
+        let patches = config.context.patch_grid()?;
         let matcher: Arc<dyn Matcher> = match o.matcher.as_str() {
             "tag-similarity" => Arc::new(TagSimilarityMatcher::new()),
             "coarse" => Arc::new(CoarseClassMatcher),

@@ -340,26 +340,26 @@ fn quantise_query(q: &[f32]) -> (Vec<i16>, f32) {
     (qi, scale)
 }
 
+/// The query must have the patches' dimension and the output one entry per patch.
+fn check_shapes(q: usize, out: usize, dim: usize, rows: usize) -> Result<(), String> {
+    if q != dim {
+        return Err(format!(
+            "the panorama embedding has dimension {q}, the patch embeddings {dim}"
+        ));
+    }
+    if out != rows {
+        return Err(format!("output has {out} entries for {rows} patches"));
+    }
+    Ok(())
+}
+
 /// [`similarities`] for int8 patch embeddings.
 pub fn similarities_int8(
     patches: &Int8Embeddings,
     q: &[f32],
     out: &mut [f32],
 ) -> Result<(), String> {
-    if q.len() != patches.dim {
-        return Err(format!(
-            "the panorama embedding has dimension {}, the patch embeddings {}",
-            q.len(),
-            patches.dim
-        ));
-    }
-    if out.len() != patches.rows {
-        return Err(format!(
-            "output has {} entries for {} patches",
-            out.len(),
-            patches.rows
-        ));
-    }
+    check_shapes(q.len(), out.len(), patches.dim, patches.rows)?;
     let (qi, q_scale) = quantise_query(q);
     out.par_chunks_mut(CHUNK_ROWS)
         .zip(patches.values.par_chunks(CHUNK_ROWS * patches.dim))
@@ -434,20 +434,7 @@ impl PatchMatrix {
 /// `patches.rows()`), in parallel over chunks of rows; NaN for missing rows. Errors on a
 /// length mismatch.
 pub fn similarities(patches: &Embeddings, q: &[f32], out: &mut [f32]) -> Result<(), String> {
-    if q.len() != patches.dim {
-        return Err(format!(
-            "the panorama embedding has dimension {}, the patch embeddings {}",
-            q.len(),
-            patches.dim
-        ));
-    }
-    if out.len() != patches.rows {
-        return Err(format!(
-            "output has {} entries for {} patches",
-            out.len(),
-            patches.rows
-        ));
-    }
+    check_shapes(q.len(), out.len(), patches.dim, patches.rows)?;
     out.par_chunks_mut(CHUNK_ROWS)
         .zip(patches.data.par_chunks(CHUNK_ROWS * patches.dim))
         .for_each(|(o, rows)| dot_rows(rows, q, o));

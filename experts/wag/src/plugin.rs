@@ -7,7 +7,6 @@
 //! (the patch embeddings must have been made for it).
 
 use crate::{Embeddings, PanoramaEmbeddings, PatchMatrix, Storage, WagExpert};
-use loci_core::{LandmarkMap, PatchGrid, PointM};
 use loci_plugin::{Configure, PluginConfig};
 use serde::Deserialize;
 use std::path::PathBuf;
@@ -47,21 +46,8 @@ impl Configure for WagExpert {
     }"#;
     fn configure(config: &PluginConfig) -> Result<Self, String> {
         let o: Options = config.options()?;
-        let ctx = &config.context;
-        let map_path = ctx
-            .map_path
-            .as_ref()
-            .ok_or("the context names no map file (`map_path`)")?;
-        let map = LandmarkMap::load(map_path).map_err(|e| e.to_string())?;
-        let side = ctx
-            .patch_side_m
-            .ok_or("the context has no `patch_side_m`")?;
-        let centres: Vec<PointM> = ctx
-            .patch_centres_m
-            .iter()
-            .map(|&[x, y]| PointM::new(x, y))
-            .collect();
-        let patches = PatchGrid::from_centres(centres, side).map_err(|e| e.to_string())?;
+        let map = config.context.load_map()?;
+        let patches = config.context.patch_grid()?;
         let hash = crate::embed::patches_hash(map.frame(), &patches);
         let e =
             Embeddings::from_file(&o.patch_embeddings, Some(&hash)).map_err(|e| e.to_string())?;

@@ -33,8 +33,10 @@ pub const APPEARANCE_DIM: usize = 4;
 /// Random Fourier features per appearance dimension.
 const FEATURES: usize = 48;
 
-/// Parameters of the simulated image expert (see the module docs).
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Parameters of the simulated image expert (see the module docs); also its registry options
+/// (strict: unknown keys are refused, missing ones take the defaults).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SimImageParams {
     /// Seed of the appearance field and the noise.
     pub seed: u64,
