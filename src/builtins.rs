@@ -118,15 +118,7 @@ pub fn register_all(r: &mut Registry) {
             summary: "WAG image expert: panorama vs overhead-patch embeddings, cosine similarity, eq. 6",
             needs_annotations: false,
         },
-        flags(|f, _| {
-            Ok(WagOptions {
-                patch_embeddings: f.wag.wag_patch_embeddings.clone(),
-                panorama_embeddings: f.wag.wag_panorama_embeddings.clone(),
-                panorama_model: f.wag.wag_panorama_model.clone(),
-                storage: f.wag.wag_storage.clone(),
-                sigma: f.wag.sigma_wag,
-            })
-        }),
+        flags(|f, _| Ok(f.wag.options())),
         |o, ctx| Ok(Built::Expert(Arc::new(wag_expert(&o, ctx)?))),
     );
     register_plugin_ref::<ExpertKind>(r, "an expert plugin given by library path or name");

@@ -126,6 +126,20 @@ fn read_positions(path: &std::path::Path) -> Result<Vec<(String, LatLon)>> {
     Ok(out)
 }
 
+/// `--simulate` random positions on the map's roads (seeded by `--seed`).
+fn road_points(args: &FitSigmaArgs, map: &loci_core::LandmarkMap) -> Result<Vec<PointM>> {
+    let graph = RoadGraph::from_map(map, &map.extent_m());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let points = graph.sample_points(args.simulate, &mut rng);
+    if points.is_empty() {
+        bail!(
+            "{}: the map has no roads to place simulated observations on",
+            args.map.display()
+        );
+    }
+    Ok(points)
+}
+
 /// σ_WAG of eq. 6 (`--expert wag|wag-sim`).
 fn run_wag(args: &FitSigmaArgs) -> Result<()> {
     let map = Arc::new(load_map(&args.map)?);
@@ -142,13 +156,7 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
         let Some(file) = &args.positions else {
             bail!("--expert wag needs --positions FILE (panorama_id,lat_deg,lon_deg)");
         };
-        let o = crate::builtins::WagOptions {
-            patch_embeddings: args.wag.wag_patch_embeddings.clone(),
-            panorama_embeddings: args.wag.wag_panorama_embeddings.clone(),
-            panorama_model: args.wag.wag_panorama_model.clone(),
-            storage: args.wag.wag_storage.clone(),
-            sigma: args.wag.sigma_wag,
-        };
+        let o = args.wag.options();
         let expert = crate::builtins::wag_expert(&o, &ctx)?;
         let positions = read_positions(file)?;
         observations = positions.len();
@@ -168,15 +176,7 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
             ..Default::default()
         };
         let expert = loci_expert_wag::simulated::SimImageExpert::new(&patches, params)?;
-        let graph = RoadGraph::from_map(&map, &map.extent_m());
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-        let points = graph.sample_points(args.simulate, &mut rng);
-        if points.is_empty() {
-            bail!(
-                "{}: the map has no roads to place simulated observations on",
-                args.map.display()
-            );
-        }
+        let points = road_points(args, &map)?;
         observations = points.len();
         for (i, p) in points.iter().enumerate() {
             expert.similarities(&format!("calibration-{i}"), *p, &mut sims);
@@ -239,15 +239,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                 .collect()
         }
         None => {
-            let graph = RoadGraph::from_map(&map, &map.extent_m());
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-            let points = graph.sample_points(args.simulate, &mut rng);
-            if points.is_empty() {
-                bail!(
-                    "{}: the map has no roads to place simulated observations on",
-                    args.map.display()
-                );
-            }
+            let points = road_points(&args, &map)?;
             let flags = crate::flags::ComponentFlags {
                 msm: args.msm.clone(),
                 extractor: args.extractor.clone(),

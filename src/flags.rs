@@ -157,6 +157,19 @@ pub struct WagArgs {
     pub sigma_wag: f64,
 }
 
+impl WagArgs {
+    /// The WAG expert's options these flags give.
+    pub fn options(&self) -> crate::builtins::WagOptions {
+        crate::builtins::WagOptions {
+            patch_embeddings: self.wag_patch_embeddings.clone(),
+            panorama_embeddings: self.wag_panorama_embeddings.clone(),
+            panorama_model: self.wag_panorama_model.clone(),
+            storage: self.wag_storage.clone(),
+            sigma: self.sigma_wag,
+        }
+    }
+}
+
 /// Every flag group a component's options may come from (what a registration's
 /// `from_flags` reads).
 #[derive(Clone, Debug)]

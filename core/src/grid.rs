@@ -402,48 +402,43 @@ impl PatchLandmarks {
     }
 }
 
-/// The maximum rule on a patch lattice's own cells, separably: per patch row, the maximum
-/// over the patch columns covering each cell column; then per cell row, the maximum over the
-/// patch rows covering it. Gives exactly the lists' maximum (a test compares them).
+/// The maximum rule on a patch lattice's own cells, from the lattice itself: cell row r lies
+/// under the patch rows `lo(r)..=hi(r)` (at most 2 for the default 50 % overlap), so per cell
+/// row the maximum over those patch rows is taken per patch column, then spread over the 4
+/// cell columns each patch covers — a few sequential passes, no lists, no division per cell,
+/// and only one patch row of scratch per worker. Gives exactly the lists' maximum (a test
+/// compares them).
 fn max_on_lattice(l: &LatticeCells, patch_ll: &[f32], cell_ll: &mut [f32]) {
     let s = l.per_stride.max(1);
-    // Patch index ranges covering cell index i along an axis: s·p ≤ i < s·p + 4.
-    let range = |i: usize, n: usize| -> (usize, usize) {
-        let lo = (i + 1).saturating_sub(4).div_ceil(s);
-        let hi = (i / s).min(n.saturating_sub(1));
-        (lo, hi)
-    };
-    let mut by_col = vec![f32::NEG_INFINITY; l.patch_rows * l.cols];
-    by_col
-        .par_chunks_mut(l.cols)
-        .enumerate()
-        .for_each(|(pr, out)| {
-            let row = &patch_ll[pr * l.patch_cols..(pr + 1) * l.patch_cols];
-            for (c, o) in out.iter_mut().enumerate() {
-                let (lo, hi) = range(c, l.patch_cols);
-                let mut m = f32::NEG_INFINITY;
-                for v in row.iter().take(hi + 1).skip(lo) {
-                    m = m.max(*v);
-                }
-                *o = m;
-            }
-        });
     cell_ll
         .par_chunks_mut(l.cols)
         .enumerate()
         .take(l.rows)
-        .for_each(|(r, out)| {
-            let (lo, hi) = range(r, l.patch_rows);
-            out.fill(f32::NEG_INFINITY);
-            for pr in lo..=hi.min(l.patch_rows.saturating_sub(1)) {
-                if pr > hi {
-                    break;
+        .for_each_init(
+            || vec![f32::NEG_INFINITY; l.patch_cols],
+            |by_patch_col, (r, out)| {
+                // Patch rows p covering cell row r: s·p ≤ r < s·p + 4.
+                let lo = (r + 1).saturating_sub(4).div_ceil(s);
+                let hi = (r / s).min(l.patch_rows.saturating_sub(1));
+                by_patch_col.fill(f32::NEG_INFINITY);
+                for pr in lo..=hi {
+                    let row = patch_ll
+                        .get(pr * l.patch_cols..(pr + 1) * l.patch_cols)
+                        .unwrap_or(&[]);
+                    for (m, v) in by_patch_col.iter_mut().zip(row) {
+                        *m = m.max(*v);
+                    }
                 }
-                for (o, v) in out.iter_mut().zip(&by_col[pr * l.cols..(pr + 1) * l.cols]) {
-                    *o = o.max(*v);
+                out.fill(f32::NEG_INFINITY);
+                for (pc, &v) in by_patch_col.iter().enumerate() {
+                    let first = s * pc;
+                    let last = (first + 4).min(out.len());
+                    for o in out.iter_mut().take(last).skip(first) {
+                        *o = o.max(v);
+                    }
                 }
-            }
-        });
+            },
+        );
 }
 
 /// Cells per parallel task of [`CellPatchMap::max_to_cells`].

@@ -36,5 +36,5 @@ pub use map::{Landmark, LandmarkInput, LandmarkMap, MapCounts, OsmKind, OsmRef};
 pub use tags::{Tag, TagBundle, VOCABULARY};
 pub use traits::{
     Annotation, BundleMatch, Confidence, Estimate, Evidence, Expert, Extractor, Filter, Matcher,
-    Observation, Panorama,
+    Observation, Panorama, check_patch_output,
 };

@@ -51,6 +51,38 @@ pub struct Panorama {
     pub true_position_m: Option<PointM>,
 }
 
+impl Panorama {
+    /// The true position, for a simulator named `component`: an error naming the panorama and
+    /// the component when there is none (a real panorama), so that a simulator can never run
+    /// on real data.
+    pub fn true_position_for(&self, component: &str) -> Result<PointM, ComponentError> {
+        self.true_position_m.ok_or_else(|| {
+            ComponentError::new(
+                component,
+                format!(
+                    "panorama {:?} has no true position; `{component}` is a simulator and only runs on simulated paths",
+                    self.id
+                ),
+            )
+        })
+    }
+}
+
+/// Checks that an expert's output buffer has one entry per patch it scores.
+pub fn check_patch_output(
+    component: &str,
+    patch_ll: &[f32],
+    patches: usize,
+) -> Result<(), ComponentError> {
+    if patch_ll.len() != patches {
+        return Err(ComponentError::new(
+            component,
+            format!("output has {} patches, expected {patches}", patch_ll.len()),
+        ));
+    }
+    Ok(())
+}
+
 /// Turns a panorama into landmark annotations.
 pub trait Extractor: Send + Sync {
     /// Registry name, e.g. `"simulated"` or `"openai-chat"`.

@@ -171,8 +171,7 @@ pub fn compose(
         for &i in order {
             used[i] = true;
         }
-        for (i, s) in sources.iter().enumerate().filter(|(i, _)| used[*i]) {
-            let _ = i;
+        for (s, _) in sources.iter().zip(&used).filter(|(_, u)| **u) {
             unnamed.extend(s.bundles().iter().filter(|b| !named(b)));
         }
         unnamed.len() + order.iter().map(|&i| named_count[i]).sum::<usize>()
@@ -393,11 +392,9 @@ mod tests {
             }
         }
         // Named bundles are unique per copy; unnamed ones are shared.
-        let named = 50 + 25;
         let copies_a = tiles.iter().filter(|t| t.source == 0).count();
         let copies_b = tiles.iter().filter(|t| t.source == 1).count();
         assert_eq!(c.unique_tag_bundles, 1 + 50 * copies_a + 25 * copies_b);
-        assert!(named > 0);
         assert!(compose(&[], &opts).is_err());
         assert!(
             compose(

@@ -322,23 +322,12 @@ impl Imagery {
             .validate()
             .map_err(ImageryError::Request)?;
         let meta = std::fs::metadata(path).map_err(io_err(path))?;
-        let mut crss: Vec<Crs> = Vec::new();
-        let mut crs_index = |code: u16, file: &Path| -> Result<usize, ImageryError> {
-            if let Some(i) = crss.iter().position(|c| c.code() == code) {
-                return Ok(i);
-            }
-            let c = Crs::epsg(code).map_err(|message| ImageryError::UnknownCrs {
-                path: file.to_owned(),
-                message,
-            })?;
-            crss.push(c);
-            Ok(crss.len() - 1)
-        };
+        let mut crss = CrsTable::default();
         let mut items = Vec::new();
         let layout;
         if meta.is_file() {
             layout = Layout::GeoTiff;
-            items.push(geotiff_item(path, options, &mut crs_index)?);
+            items.push(geotiff_item(path, options, &mut crss)?);
         } else {
             let entries = sorted_entries(path)?;
             let vigor: Vec<&PathBuf> = entries
@@ -357,7 +346,7 @@ impl Imagery {
                 .collect();
             if !vigor.is_empty() {
                 layout = Layout::Vigor;
-                let merc = crs_index(3857, path)?;
+                let merc = crss.index(3857, path)?;
                 let res_m = 2.0 * MERCATOR_HALF_M / (256.0 * f64::from(1u32 << VIGOR_ZOOM));
                 for p in vigor {
                     let centre = p
@@ -368,7 +357,7 @@ impl Imagery {
                     let (w, h) = image::image_dimensions(p)
                         .map_err(|e| bad(p, format!("not a readable picture: {e}")))?;
                     check_picture_side(p, w, h)?;
-                    let (cx, cy) = crss[merc].from_wgs84(centre).map_err(|m| bad(p, m))?;
+                    let (cx, cy) = crss.get(merc).from_wgs84(centre).map_err(|m| bad(p, m))?;
                     let model_from_pixel = Affine {
                         x0: cx - f64::from(w) / 2.0 * res_m,
                         xu: res_m,
@@ -402,7 +391,7 @@ impl Imagery {
                         )
                     })?;
                 layout = Layout::Xyz { zoom: zoom as u8 };
-                let merc = crs_index(3857, path)?;
+                let merc = crss.index(3857, path)?;
                 let n = f64::from(1u32 << zoom);
                 let tile_m = 2.0 * MERCATOR_HALF_M / n;
                 let mut size: Option<(u32, u32)> = None;
@@ -446,7 +435,7 @@ impl Imagery {
                         };
                         let (cx, cy) =
                             model_from_pixel.apply(f64::from(w) / 2.0, f64::from(h) / 2.0);
-                        let centre = crss[merc].to_wgs84(cx, cy).map_err(|m| bad(&tile, m))?;
+                        let centre = crss.get(merc).to_wgs84(cx, cy).map_err(|m| bad(&tile, m))?;
                         items.push(picture_item(&tile, merc, model_from_pixel, w, h, centre)?);
                     }
                 }
@@ -455,7 +444,7 @@ impl Imagery {
                 let mut tiffs = Vec::new();
                 walk_tiffs(path, &mut tiffs, 0)?;
                 for t in &tiffs {
-                    items.push(geotiff_item(t, options, &mut crs_index)?);
+                    items.push(geotiff_item(t, options, &mut crss)?);
                 }
             }
         }
@@ -473,7 +462,7 @@ impl Imagery {
             f64::NEG_INFINITY,
         ];
         for (i, item) in items.iter().enumerate() {
-            let b = item_bounds(item, &crss[item.crs])?;
+            let b = item_bounds(item, crss.get(item.crs))?;
             bounds = [
                 bounds[0].min(b[0]),
                 bounds[1].min(b[1]),
@@ -488,7 +477,7 @@ impl Imagery {
         Ok(Imagery {
             root: path.to_owned(),
             layout,
-            crss,
+            crss: crss.0,
             items,
             tree: RTree::bulk_load(rects),
             cache: Mutex::new(Cache::default()),
@@ -824,10 +813,34 @@ fn picture_item(
     })
 }
 
+/// The distinct CRSs of a source's rasters, each built once.
+#[derive(Default)]
+struct CrsTable(Vec<Crs>);
+
+impl CrsTable {
+    /// The index of EPSG `code`, built on first use; an unknown code names `file`.
+    fn index(&mut self, code: u16, file: &Path) -> Result<usize, ImageryError> {
+        if let Some(i) = self.0.iter().position(|c| c.code() == code) {
+            return Ok(i);
+        }
+        let c = Crs::epsg(code).map_err(|message| ImageryError::UnknownCrs {
+            path: file.to_owned(),
+            message,
+        })?;
+        self.0.push(c);
+        Ok(self.0.len() - 1)
+    }
+
+    /// CRS `i` (an index [`CrsTable::index`] returned).
+    fn get(&self, i: usize) -> &Crs {
+        &self.0[i]
+    }
+}
+
 fn geotiff_item(
     path: &Path,
     options: &ImageryOptions,
-    crs_index: &mut impl FnMut(u16, &Path) -> Result<usize, ImageryError>,
+    crss: &mut CrsTable,
 ) -> Result<Item, ImageryError> {
     if !has_ext(path, &["tif", "tiff"]) {
         return Err(bad(
@@ -845,7 +858,7 @@ fn geotiff_item(
             });
         }
     };
-    let crs = crs_index(code, path)?;
+    let crs = crss.index(code, path)?;
     let pixel_from_model = header
         .model_from_pixel
         .inverse()
@@ -853,12 +866,7 @@ fn geotiff_item(
     let (cx, cy) = header
         .model_from_pixel
         .apply(header.width as f64 / 2.0, header.height as f64 / 2.0);
-    // The centre in WGS84 needs the CRS; computed by the caller's index below.
-    let crs_obj = Crs::epsg(code).map_err(|message| ImageryError::UnknownCrs {
-        path: path.to_owned(),
-        message,
-    })?;
-    let centre = crs_obj.to_wgs84(cx, cy).map_err(|m| bad(path, m))?;
+    let centre = crss.get(crs).to_wgs84(cx, cy).map_err(|m| bad(path, m))?;
     Ok(Item {
         path: path.to_owned(),
         decode: Decode::GeoTiff,

@@ -53,26 +53,8 @@ impl Expert for OracleExpert {
         observation: &Observation<'_>,
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError> {
-        let pano = observation.panorama;
-        let truth = pano.true_position_m.ok_or_else(|| {
-            ComponentError::new(
-                NAME,
-                format!(
-                    "panorama {:?} has no true position; the oracle only runs on simulated paths",
-                    pano.id
-                ),
-            )
-        })?;
-        if patch_ll.len() != self.centres.len() {
-            return Err(ComponentError::new(
-                NAME,
-                format!(
-                    "output has {} patches, expected {}",
-                    patch_ll.len(),
-                    self.centres.len()
-                ),
-            ));
-        }
+        let truth = observation.panorama.true_position_for(NAME)?;
+        loci_core::check_patch_output(NAME, patch_ll, self.centres.len())?;
         let k = 1.0 / (2.0 * self.sigma_m * self.sigma_m);
         for (o, c) in patch_ll.iter_mut().zip(&self.centres) {
             *o = (-(c - truth).norm_squared() * k) as f32;

@@ -20,7 +20,7 @@
 //! defaults are calibrated (see `docs/image-expert.md`) so that WAG alone converges about as
 //! slowly as the paper's WAG in large environments.
 
-use crate::{NAME as _WAG, log_likelihood_in_place};
+use crate::log_likelihood_in_place;
 use loci_core::hash::StableHash;
 use loci_core::{ComponentError, Evidence, Expert, Observation, PatchGrid, PointM};
 use rand::{Rng, SeedableRng};
@@ -196,25 +196,8 @@ impl Expert for SimImageExpert {
         patch_ll: &mut [f32],
     ) -> Result<Evidence, ComponentError> {
         let pano = observation.panorama;
-        let truth = pano.true_position_m.ok_or_else(|| {
-            ComponentError::new(
-                NAME,
-                format!(
-                    "panorama {:?} has no true position; the simulated image expert only runs on simulated paths (use `{_WAG}` with real embeddings)",
-                    pano.id
-                ),
-            )
-        })?;
-        if patch_ll.len() != self.centres.len() {
-            return Err(ComponentError::new(
-                NAME,
-                format!(
-                    "output has {} patches, expected {}",
-                    patch_ll.len(),
-                    self.centres.len()
-                ),
-            ));
-        }
+        let truth = pano.true_position_for(NAME)?;
+        loci_core::check_patch_output(NAME, patch_ll, self.centres.len())?;
         self.similarities(&pano.id, truth, patch_ll);
         Ok(log_likelihood_in_place(patch_ll, self.params.sigma))
     }
