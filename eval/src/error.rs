@@ -56,6 +56,16 @@ pub enum EvalError {
         /// y of the pose, metres.
         y_m: f64,
     },
+    /// A results file (`paths.csv`, `steps.csv`) is malformed; line 1 is the header.
+    #[error("{}: line {line}: {message}", path.display())]
+    BadResults {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
     /// The map has no usable road graph.
     #[error("the map has no connected highway ways inside its extent to walk on")]
     NoRoads,

@@ -213,10 +213,7 @@ fn io_err(path: &Path) -> impl Fn(std::io::Error) -> EvalError + '_ {
 /// Writes `paths.csv` (one row per path) atomically.
 pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
-        writeln!(
-            w,
-            "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m"
-        )?;
+        writeln!(w, "{PATHS_HEADER}")?;
         for p in paths {
             writeln!(
                 w,
@@ -232,10 +229,7 @@ pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErro
 /// Writes `steps.csv` (one row per path and step) atomically.
 pub fn write_steps_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
-        writeln!(
-            w,
-            "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed"
-        )?;
+        writeln!(w, "{STEPS_HEADER}")?;
         for p in paths {
             let prior = p.prior.iter().map(|r| (-1i64, r));
             let rows = p.records.iter().map(|r| (r.step as i64, r));
@@ -257,6 +251,174 @@ pub fn write_steps_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErr
         Ok(())
     })
     .map_err(io_err(path))
+}
+
+const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
+const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed";
+
+/// Reads `paths.csv` and `steps.csv` as [`write_path_csv`] and [`write_steps_csv`] wrote
+/// them, back into the per-path metrics, exactly: numbers are written in shortest
+/// round-trip form, so writing the result again reproduces both files byte for byte and
+/// [`summarize`] gives the same summary (what `loci sweep merge` relies on). Strict: the
+/// headers, every field, rows grouped by path in the order of `paths.csv`, a prior row
+/// (`step = -1`) only first, steps counted as `paths.csv` says.
+pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
+    let read = |p: &Path| std::fs::read_to_string(p).map_err(io_err(p));
+    let bad = |path: &Path, line: usize, message: String| EvalError::BadResults {
+        path: path.to_owned(),
+        line,
+        message,
+    };
+    let num = |path: &Path, line: usize, name: &str, s: &str| -> Result<f64, EvalError> {
+        s.parse::<f64>()
+            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a number")))
+    };
+    let int = |path: &Path, line: usize, name: &str, s: &str| -> Result<usize, EvalError> {
+        s.parse::<usize>()
+            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a count")))
+    };
+    let text = read(paths_csv)?;
+    let mut lines = text.lines();
+    if lines.next() != Some(PATHS_HEADER) {
+        return Err(bad(
+            paths_csv,
+            1,
+            format!("expected the header {PATHS_HEADER}"),
+        ));
+    }
+    let mut out: Vec<PathMetrics> = Vec::new();
+    for (i, l) in lines.enumerate() {
+        let line = i + 2;
+        let f: Vec<&str> = l.split(',').collect();
+        if f.len() != 7 {
+            return Err(bad(
+                paths_csv,
+                line,
+                format!("{} fields, expected 7", f.len()),
+            ));
+        }
+        out.push(PathMetrics {
+            path_id: int(paths_csv, line, "path_id", f[0])?,
+            steps: int(paths_csv, line, "steps", f[1])?,
+            length_m: num(paths_csv, line, "length_m", f[2])?,
+            final_error_m: num(paths_csv, line, "final_error_m", f[3])?,
+            edc_m: [
+                num(paths_csv, line, "edc_25_m", f[4])?,
+                num(paths_csv, line, "edc_50_m", f[5])?,
+                num(paths_csv, line, "edc_100_m", f[6])?,
+            ],
+            records: Vec::new(),
+            prior: None,
+        });
+    }
+    let text = read(steps_csv)?;
+    let mut lines = text.lines();
+    if lines.next() != Some(STEPS_HEADER) {
+        return Err(bad(
+            steps_csv,
+            1,
+            format!("expected the header {STEPS_HEADER}"),
+        ));
+    }
+    let mut current = 0usize;
+    for (i, l) in lines.enumerate() {
+        let line = i + 2;
+        let f: Vec<&str> = l.split(',').collect();
+        if f.len() != 9 {
+            return Err(bad(
+                steps_csv,
+                line,
+                format!("{} fields, expected 9", f.len()),
+            ));
+        }
+        let path_id = int(steps_csv, line, "path_id", f[0])?;
+        // Rows come grouped by path, in paths.csv's order.
+        if let Some(p) = out.get(current)
+            && p.path_id != path_id
+        {
+            if p.records.len() != p.steps {
+                return Err(bad(
+                    steps_csv,
+                    line,
+                    format!(
+                        "path {} has {} step rows, paths.csv says {}",
+                        p.path_id,
+                        p.records.len(),
+                        p.steps
+                    ),
+                ));
+            }
+            current += 1;
+        }
+        let Some(p) = out.get_mut(current).filter(|p| p.path_id == path_id) else {
+            return Err(bad(
+                steps_csv,
+                line,
+                format!(
+                    "path {path_id} is out of order or not in {}",
+                    paths_csv.display()
+                ),
+            ));
+        };
+        let record = StepRecord {
+            step: 0,
+            distance_m: num(steps_csv, line, "distance_m", f[2])?,
+            mass_within: [
+                num(steps_csv, line, "mass_within_25m", f[3])?,
+                num(steps_csv, line, "mass_within_50m", f[4])?,
+                num(steps_csv, line, "mass_within_100m", f[5])?,
+            ],
+            error_mean_m: num(steps_csv, line, "error_mean_m", f[6])?,
+            error_mode_m: num(steps_csv, line, "error_mode_m", f[7])?,
+            observed: match f[8] {
+                "0" => false,
+                "1" => true,
+                o => {
+                    return Err(bad(
+                        steps_csv,
+                        line,
+                        format!("observed: {o:?} is not 0 or 1"),
+                    ));
+                }
+            },
+        };
+        if f[1] == "-1" {
+            if p.prior.is_some() || !p.records.is_empty() {
+                return Err(bad(
+                    steps_csv,
+                    line,
+                    format!("path {path_id}: a prior row (step -1) after its first row"),
+                ));
+            }
+            p.prior = Some(StepRecord { step: 0, ..record });
+        } else {
+            let step = int(steps_csv, line, "step", f[1])?;
+            if p.records.len() >= p.steps {
+                return Err(bad(
+                    steps_csv,
+                    line,
+                    format!(
+                        "path {path_id} has more than the {} steps paths.csv gives",
+                        p.steps
+                    ),
+                ));
+            }
+            p.records.push(StepRecord { step, ..record });
+        }
+    }
+    if let Some(p) = out.iter().find(|p| p.records.len() != p.steps) {
+        return Err(bad(
+            steps_csv,
+            text.lines().count(),
+            format!(
+                "path {} has {} step rows, paths.csv says {}",
+                p.path_id,
+                p.records.len(),
+                p.steps
+            ),
+        ));
+    }
+    Ok(out)
 }
 
 /// Writes a JSON document atomically.
@@ -305,6 +467,61 @@ mod tests {
         assert_eq!(edc(&never), [60.0; 3]);
         // One pose travels nothing.
         assert_eq!(edc(&records[..1]), [0.0; 3]);
+    }
+
+    #[test]
+    fn results_read_back_exactly_and_write_the_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        // Awkward numbers: thirds, tiny, huge, NaN, negative zero's sign does not matter.
+        let r = |step: usize, d: f64| StepRecord {
+            step,
+            distance_m: d,
+            mass_within: [1.0 / 3.0, 2.0f64.sqrt() / 7.0, 0.1 + 0.2],
+            error_mean_m: 1e-300 + d,
+            error_mode_m: 12345.678901234567,
+            observed: step.is_multiple_of(2),
+        };
+        let paths = vec![
+            PathMetrics::from_records(7, vec![r(0, 0.0), r(1, 10.1), r(2, 33.3)], &[10.1, 23.2])
+                .with_prior(StepRecord {
+                    step: 0,
+                    ..r(0, 0.0)
+                }),
+            PathMetrics::from_records(3, vec![r(0, 0.0)], &[]),
+            PathMetrics::from_records(9, vec![r(0, 0.0), r(1, f64::NAN)], &[f64::NAN]),
+        ];
+        let (pc, sc) = (dir.path().join("paths.csv"), dir.path().join("steps.csv"));
+        write_path_csv(&pc, &paths).unwrap();
+        write_steps_csv(&sc, &paths).unwrap();
+        let back = read_results(&pc, &sc).unwrap();
+        assert_eq!(back.len(), 3);
+        assert_eq!(back[0], paths[0]);
+        assert_eq!(back[1], paths[1]);
+        let (pc2, sc2) = (dir.path().join("p2.csv"), dir.path().join("s2.csv"));
+        write_path_csv(&pc2, &back).unwrap();
+        write_steps_csv(&sc2, &back).unwrap();
+        assert_eq!(std::fs::read(&pc).unwrap(), std::fs::read(&pc2).unwrap());
+        assert_eq!(std::fs::read(&sc).unwrap(), std::fs::read(&sc2).unwrap());
+        let a = serde_json::to_string(&summarize(&paths[..2], 5.0)).unwrap();
+        let b = serde_json::to_string(&summarize(&back[..2], 5.0)).unwrap();
+        assert_eq!(a, b);
+
+        // Damaged files are named with their line.
+        let text = std::fs::read_to_string(&sc).unwrap();
+        std::fs::write(&sc2, text.replacen(",1\n", ",2\n", 1)).unwrap();
+        let e = read_results(&pc, &sc2).unwrap_err().to_string();
+        assert!(e.contains("s2.csv: line 2: observed: \"2\""), "{e}");
+        let mut lines: Vec<&str> = text.lines().collect();
+        lines.remove(3);
+        std::fs::write(&sc2, lines.join("\n") + "\n").unwrap();
+        let e = read_results(&pc, &sc2).unwrap_err().to_string();
+        assert!(
+            e.contains("path 7 has 2 step rows, paths.csv says 3"),
+            "{e}"
+        );
+        std::fs::write(&pc2, "path_id,steps\n").unwrap();
+        let e = read_results(&pc2, &sc).unwrap_err().to_string();
+        assert!(e.contains("p2.csv: line 1: expected the header"), "{e}");
     }
 
     #[test]
