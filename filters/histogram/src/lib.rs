@@ -32,6 +32,9 @@ use fastmath::fast_exp;
 use loci_core::{CellGrid, Estimate, Filter, FilterError, PointM, VectorM};
 use rayon::prelude::*;
 
+/// Row chunks of the parallel predict (see [`HistogramFilter::new`]).
+const ROW_CHUNKS: usize = 128;
+
 /// Odometry noise and motion blur, m/√m (defined with the noise model in `loci-core`).
 pub use loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M;
 
@@ -180,9 +183,11 @@ impl HistogramFilter {
             });
         }
         let n = grid.len();
-        // About 8 chunks per worker thread keeps both cores busy without tiny tasks.
-        let target_chunks = (rayon::current_num_threads() * 8).max(1);
-        let rows_per_chunk = grid.rows.div_ceil(target_chunks).max(1);
+        // A fixed number of row chunks, set by the grid alone: the per-chunk partial sums are
+        // added in chunk order, so the same chunks give the same bits on any number of
+        // threads (a sweep's tasks on 1 CPU each reproduce a run on 16). 128 chunks keep up
+        // to ~16 threads busy without tiny tasks.
+        let rows_per_chunk = grid.rows.div_ceil(ROW_CHUNKS).max(1);
         let chunks = grid.rows.div_ceil(rows_per_chunk);
         let mut f = HistogramFilter {
             grid,

@@ -205,3 +205,41 @@ fn estimates_and_mass_within() {
         .count();
     assert!((u.mass_within(corner, 100.0) - inside as f64 / g.len() as f64).abs() < 1e-9);
 }
+
+#[test]
+fn the_same_steps_give_the_same_bits_on_any_number_of_threads() {
+    // A grid with more rows than chunks, an uneven likelihood and blurred, shifted moves:
+    // every parallel reduction is exercised.
+    let g = grid(97, 301, 20.0);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut f =
+                HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+            let mut out = Vec::new();
+            for step in 0..6 {
+                let ll: Vec<f32> = (0..g.len())
+                    .map(|i| ((i * 7919 + step * 104_729) % 1000) as f32 / 250.0 - 2.0)
+                    .collect();
+                f.update(&ll).unwrap();
+                f.predict(loci_core::VectorM::new(37.3, -11.9)).unwrap();
+                let e = f.estimate();
+                out.push((
+                    e.mean_m.x.to_bits(),
+                    e.mean_m.y.to_bits(),
+                    f.mass_within(e.mean_m, 100.0).to_bits(),
+                ));
+            }
+            let belief: Vec<u32> = (0..g.len())
+                .map(|i| f.log_probability(i).to_bits())
+                .collect();
+            (out, belief)
+        })
+    };
+    let one = run(1);
+    assert_eq!(one, run(2));
+    assert_eq!(one, run(5));
+}
