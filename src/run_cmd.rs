@@ -7,26 +7,52 @@ use crate::setup::{cells_of, load_map, patches_of};
 use anyhow::{Context, Result};
 use loci_config::ExperimentConfig;
 use loci_core::LandmarkMap;
-use loci_eval::metrics::{MeanCi, write_json, write_path_csv, write_steps_csv};
+use loci_eval::metrics::{MeanCi, PathMetrics, write_json, write_path_csv, write_steps_csv};
 use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_eval::runner::run_paths_logged;
 use loci_eval::{Observers, PathSet, Summary, summarize};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::sync::Arc;
 
-/// What `summary.json` says about the run besides its metrics.
+/// What `summary.json` says about a run besides its configuration and metrics: the same for
+/// every subset of a path set (so `loci sweep merge` can write the summary of the whole).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunFacts {
+    /// The observation side (experts, their weights, the extractor).
+    pub observers: String,
+    /// The map's source (its PBF), as the figure's title names it.
+    pub map_source: String,
+    /// Filter cell side, metres.
+    pub cell_size_m: f64,
+    /// Filter cells.
+    pub cells: usize,
+    /// Patch side, metres.
+    pub patch_side_m: f64,
+    /// Patches.
+    pub patches: usize,
+}
+
+/// `summary.json`'s `config`.
 #[derive(Serialize)]
 struct RunRecord<'a> {
     /// The resolved configuration that ran.
     experiment: &'a ExperimentConfig,
-    observers: String,
-    cell_size_m: f64,
-    cells: usize,
-    patch_side_m: f64,
-    patches: usize,
-    seconds: f64,
+    #[serde(flatten)]
+    facts: &'a RunFacts,
     observed_steps: usize,
     steps: usize,
+}
+
+/// A merge of part of a sweep (`loci sweep merge --partial`): what is missing.
+#[derive(Clone, Debug, Serialize)]
+pub struct PartialNote {
+    /// Tasks of the experiment whose outputs are missing.
+    pub missing_tasks: Vec<usize>,
+    /// Paths of the experiment the summary does not cover.
+    pub missing_paths: usize,
+    /// Paths of the experiment in all.
+    pub planned_paths: usize,
 }
 
 #[derive(Serialize)]
@@ -34,6 +60,73 @@ struct SummaryFile<'a> {
     config: RunRecord<'a>,
     #[serde(flatten)]
     summary: &'a Summary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    partial: Option<&'a PartialNote>,
+}
+
+/// `timing.json`: wall time is kept out of `summary.json`, so that the summary of a run is a
+/// function of its configuration and paths alone (a sweep's merge is byte-identical to it).
+#[derive(Serialize)]
+struct TimingFile {
+    /// Wall time of the filter runs, seconds (summed over tasks for a merged sweep).
+    seconds: f64,
+    paths: usize,
+    steps: usize,
+    /// Sweep tasks merged (1 for a plain run).
+    tasks: usize,
+}
+
+/// The files of a run (`paths.csv`, `steps.csv`, `summary.json`, `timing.json`,
+/// `mass_within.svg`) in `out`, each written atomically; returns the summary.
+pub fn write_run_outputs(
+    out: &Path,
+    config: &ExperimentConfig,
+    facts: &RunFacts,
+    results: &[PathMetrics],
+    seconds: f64,
+    tasks: usize,
+    partial: Option<&PartialNote>,
+) -> Result<Summary> {
+    let summary = summarize(results, config.outputs.curve_step_m);
+    let steps: usize = results.iter().map(|r| r.records.len()).sum();
+    let observed_steps: usize = results
+        .iter()
+        .map(|r| r.records.iter().filter(|s| s.observed).count())
+        .sum();
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("creating output directory {}", out.display()))?;
+    write_path_csv(&out.join("paths.csv"), results)?;
+    write_steps_csv(&out.join("steps.csv"), results)?;
+    let file = SummaryFile {
+        config: RunRecord {
+            experiment: config,
+            facts,
+            observed_steps,
+            steps,
+        },
+        summary: &summary,
+        partial,
+    };
+    write_json(&out.join("summary.json"), &file)?;
+    write_json(
+        &out.join("timing.json"),
+        &TimingFile {
+            seconds,
+            paths: results.len(),
+            steps,
+            tasks,
+        },
+    )?;
+    let title = match &config.name {
+        Some(n) => format!("{n} — {}", facts.map_source),
+        None => facts.map_source.clone(),
+    };
+    convergence_figure(
+        &out.join("mass_within.svg"),
+        &title,
+        &mass_panels(&[(&facts.observers, &summary.mass_within)]),
+    )?;
+    Ok(summary)
 }
 
 /// What a run produced.
@@ -131,42 +224,20 @@ pub fn execute(
     bar.finish_and_clear();
     let results = results?;
     let seconds = t0.elapsed().as_secs_f64();
-    let summary = summarize(&results, config.outputs.curve_step_m);
+    let facts = RunFacts {
+        observers: describe.clone(),
+        map_source: map.source().to_owned(),
+        cell_size_m: grid.cell_size_m,
+        cells: grid.len(),
+        patch_side_m: patches.side_m(),
+        patches: patches.len(),
+    };
+    let summary = write_run_outputs(&config.output, config, &facts, &results, seconds, 1, None)?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
     let observed_steps: usize = results
         .iter()
         .map(|r| r.records.iter().filter(|s| s.observed).count())
         .sum();
-
-    let out = &config.output;
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("creating output directory {}", out.display()))?;
-    write_path_csv(&out.join("paths.csv"), &results)?;
-    write_steps_csv(&out.join("steps.csv"), &results)?;
-    let file = SummaryFile {
-        config: RunRecord {
-            experiment: config,
-            observers: describe.clone(),
-            cell_size_m: grid.cell_size_m,
-            cells: grid.len(),
-            patch_side_m: patches.side_m(),
-            patches: patches.len(),
-            seconds,
-            observed_steps,
-            steps,
-        },
-        summary: &summary,
-    };
-    write_json(&out.join("summary.json"), &file)?;
-    let title = match &config.name {
-        Some(n) => format!("{n} — {}", map.source()),
-        None => map.source().to_owned(),
-    };
-    convergence_figure(
-        &out.join("mass_within.svg"),
-        &title,
-        &mass_panels(&[(&describe, &summary.mass_within)]),
-    )?;
     eprintln!(
         "{describe}: {} paths in {seconds:.1} s ({observed_steps} of {steps} steps observed) — final error {} m, EDC50 {} m, EDC100 {} m",
         summary.paths,
