@@ -3,7 +3,8 @@
 //! Commands: `map build|stats`, `paths`, `run` (flags, or an experiment file: `loci run
 //! FILE.lua|FILE.json [--dry-run] [--print-config [lua]]`), `print-config`, `demo`,
 //! `simulate`, `fit-sigma`, `extract`, `label`, `matcher pairs|train|eval`, `wag patches`,
-//! `bench filter|patches|matcher|views|wag`, `plot`, `plugin info|list`. Every front end of a run
+//! `bench filter|patches|matcher|views|wag|step`, `plot`, `plugin info|list`, `sweep
+//! plan|task|submit|status|merge`. Every front end of a run
 //! (flags, Lua, JSON, the demo) produces one [`loci_config::ExperimentConfig`], resolved
 //! against the component registry (`registry`, with every built-in registered in
 //! `builtins`); `run_cmd` consumes it. Every command writes its outputs atomically and exits
@@ -31,6 +32,7 @@ mod rerun_log;
 mod run_cmd;
 mod setup;
 mod simulate_cmd;
+mod sweep;
 mod wag_cmd;
 
 use clap::{Parser, Subcommand};
@@ -90,6 +92,10 @@ enum Command {
     /// embed` embeds a map's overhead imagery, `loci wag embed-panoramas` the panoramas.
     #[command(subcommand)]
     Wag(wag_cmd::WagCommand),
+    /// Evaluation sweeps on Slurm (or this machine): `plan` experiments into tasks, `submit`
+    /// them as a job array, follow their `status`, run one `task`, `merge` the results.
+    #[command(subcommand)]
+    Sweep(sweep::SweepCommand),
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
     Plugin(plugin_cmd::PluginCommand),
@@ -115,6 +121,7 @@ fn main() -> std::process::ExitCode {
         Command::Label(a) => label_cmd::run(*a),
         Command::Bench(c) => bench::run(c),
         Command::Plugin(c) => plugin_cmd::run(c),
+        Command::Sweep(c) => sweep::run(c),
         Command::Wag(c) => wag_cmd::run(c),
         Command::Imagery(c) => imagery_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
@@ -128,7 +135,12 @@ fn finish(result: anyhow::Result<()>) -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            // A sweep task that cannot run as planned exits 2 (see `loci sweep task`).
+            if e.downcast_ref::<sweep::Refused>().is_some() {
+                std::process::ExitCode::from(2)
+            } else {
+                std::process::ExitCode::FAILURE
+            }
         }
     }
 }

@@ -1,0 +1,250 @@
+//! `loci sweep merge`: finished tasks → one result per experiment, as `loci run` writes it.
+
+use super::LOCI_VERSION;
+use crate::run_cmd::{PartialNote, RunFacts, fmt_ci, write_run_outputs};
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use loci_config::ExperimentConfig;
+use loci_eval::Summary;
+use loci_eval::metrics::{MeanCi, read_results};
+use loci_sweep::Manifest;
+use loci_sweep::state::{done_dir, read_done};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// `loci sweep merge SWEEP -o RESULTS [--partial]`.
+#[derive(Args)]
+pub struct MergeArgs {
+    /// The sweep folder.
+    pub sweep: PathBuf,
+    /// Where to write `<experiment>/{paths.csv,steps.csv,summary.json,timing.json,
+    /// mass_within.svg}` and the table across experiments (`table.csv`, `table.md`).
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+    /// Merge what is complete when tasks are missing (each such summary says what is
+    /// missing under `partial`); without it an incomplete sweep is refused.
+    #[arg(long)]
+    pub partial: bool,
+}
+
+/// `summary.json`'s `config`, as far as the merge reads it back.
+#[derive(serde::Deserialize)]
+struct TaskSummary {
+    config: RunFacts,
+}
+
+struct Row {
+    id: String,
+    name: String,
+    summary: Summary,
+    complete: bool,
+}
+
+pub fn run(a: MergeArgs) -> Result<()> {
+    let sweep = a
+        .sweep
+        .canonicalize()
+        .with_context(|| format!("{}", a.sweep.display()))?;
+    let manifest = Manifest::load(&sweep, LOCI_VERSION)?;
+    if let Ok(out) = a.output.canonicalize()
+        && (out == sweep || out.starts_with(&sweep))
+    {
+        bail!(
+            "the results folder {} is inside the sweep folder; merge somewhere else",
+            a.output.display()
+        );
+    }
+    // Which tasks are complete (outputs checked against their markers' hashes).
+    let mut missing: Vec<String> = Vec::new();
+    let mut complete = vec![false; manifest.tasks.len()];
+    for t in &manifest.tasks {
+        match read_done(&sweep, t, true) {
+            Ok(Some(_)) => complete[t.index] = true,
+            Ok(None) => missing.push(t.describe()),
+            Err(e) => missing.push(format!("{} (bad outputs: {e})", t.describe())),
+        }
+    }
+    if !missing.is_empty() && !a.partial {
+        bail!(
+            "{} of {} tasks are not complete:\n  {}\n`loci sweep submit {} --slurm --only-failed` (or --local) runs them; --partial merges what exists",
+            missing.len(),
+            manifest.tasks.len(),
+            missing.join("\n  "),
+            a.sweep.display()
+        );
+    }
+    let mut rows = Vec::new();
+    for e in &manifest.experiments {
+        let tasks: Vec<_> = manifest
+            .tasks
+            .iter()
+            .filter(|t| t.experiment == e.id)
+            .collect();
+        let done: Vec<_> = tasks.iter().filter(|t| complete[t.index]).collect();
+        if done.is_empty() {
+            eprintln!("{}: no task complete; left out", e.id);
+            continue;
+        }
+        let cfg_path = sweep.join(&e.config_file);
+        let text = std::fs::read_to_string(&cfg_path)
+            .with_context(|| format!("reading {}", cfg_path.display()))?;
+        let config = ExperimentConfig::from_json(&text, &cfg_path.display().to_string())?;
+        // The stored configuration must be the one that was planned, bit for bit.
+        if config.to_json_pretty() != text.trim_end() {
+            bail!(
+                "{}: does not read back to the configuration it holds (edited by hand?)",
+                cfg_path.display()
+            );
+        }
+        let mut results = Vec::with_capacity(e.path_count);
+        let mut facts: Option<RunFacts> = None;
+        let mut seconds = 0.0;
+        for t in &done {
+            let dir = done_dir(&sweep, t);
+            let part = read_results(&dir.join("paths.csv"), &dir.join("steps.csv"))?;
+            if part.len() != t.path_count() {
+                bail!(
+                    "{}: {} holds {} paths, the task has {}",
+                    t.describe(),
+                    dir.join("paths.csv").display(),
+                    part.len(),
+                    t.path_count()
+                );
+            }
+            results.extend(part);
+            let s_path = dir.join("summary.json");
+            let s: TaskSummary = serde_json::from_str(
+                &std::fs::read_to_string(&s_path)
+                    .with_context(|| format!("reading {}", s_path.display()))?,
+            )
+            .with_context(|| format!("{}", s_path.display()))?;
+            match &facts {
+                None => facts = Some(s.config),
+                Some(f) if *f != s.config => bail!(
+                    "{}: the run differs from the experiment's other tasks (observers, grid or map: {:?} vs {:?})",
+                    t.describe(),
+                    s.config,
+                    f
+                ),
+                Some(_) => {}
+            }
+            if let Ok(Some(m)) = read_done(&sweep, t, false) {
+                seconds += m.seconds;
+            }
+        }
+        let Some(facts) = facts else { continue };
+        let partial = (done.len() < tasks.len()).then(|| PartialNote {
+            missing_tasks: tasks
+                .iter()
+                .filter(|t| !complete[t.index])
+                .map(|t| t.index)
+                .collect(),
+            missing_paths: tasks
+                .iter()
+                .filter(|t| !complete[t.index])
+                .map(|t| t.path_count())
+                .sum(),
+            planned_paths: e.path_count,
+        });
+        let out = a.output.join(&e.id);
+        let summary = write_run_outputs(
+            &out,
+            &config,
+            &facts,
+            &results,
+            seconds,
+            done.len(),
+            partial.as_ref(),
+        )?;
+        eprintln!(
+            "{}: {} paths from {} tasks{} → {} (EDC100 {} m)",
+            e.id,
+            results.len(),
+            done.len(),
+            if partial.is_some() { " (partial)" } else { "" },
+            out.display(),
+            fmt_ci(&summary.edc_100_m)
+        );
+        rows.push(Row {
+            id: e.id.clone(),
+            name: e.name.clone().unwrap_or_default(),
+            summary,
+            complete: partial.is_none(),
+        });
+    }
+    write_tables(&a.output, &rows)?;
+    eprintln!(
+        "wrote {} experiments and {}/table.{{csv,md}}{}",
+        rows.len(),
+        a.output.display(),
+        if missing.is_empty() {
+            String::new()
+        } else {
+            format!(" — partial: {} tasks missing", missing.len())
+        }
+    );
+    Ok(())
+}
+
+fn ci(m: &MeanCi) -> String {
+    m.ci95.map_or(String::new(), |c| c.to_string())
+}
+
+/// The table across experiments: `table.csv` (mean and 1.96·SEM columns) and `table.md`
+/// (mean ± 1.96·SEM, metres).
+fn write_tables(out: &std::path::Path, rows: &[Row]) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut csv = String::from(
+        "experiment,name,paths,complete,final_error_m,final_error_ci95_m,edc_25_m,edc_25_ci95_m,edc_50_m,edc_50_ci95_m,edc_100_m,edc_100_ci95_m,mean_length_m\n",
+    );
+    let mut md = String::from(
+        "| experiment | name | paths | final error (m) | EDC25 (m) | EDC50 (m) | EDC100 (m) | mean length (m) |\n|---|---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let quote = |s: &str| {
+        if s.contains([',', '"', '\n']) {
+            format!("\"{}\"", s.replace('"', "\"\""))
+        } else {
+            s.to_owned()
+        }
+    };
+    for r in rows {
+        let s = &r.summary;
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            quote(&r.id),
+            quote(&r.name),
+            s.paths,
+            u8::from(r.complete),
+            s.final_error_m.mean,
+            ci(&s.final_error_m),
+            s.edc_25_m.mean,
+            ci(&s.edc_25_m),
+            s.edc_50_m.mean,
+            ci(&s.edc_50_m),
+            s.edc_100_m.mean,
+            ci(&s.edc_100_m),
+            s.mean_length_m
+        );
+        let _ = writeln!(
+            md,
+            "| {}{} | {} | {} | {} | {} | {} | {} | {:.0} |",
+            r.id.replace('|', "\\|"),
+            if r.complete { "" } else { " (partial)" },
+            r.name.replace('|', "\\|"),
+            s.paths,
+            fmt_ci(&s.final_error_m),
+            fmt_ci(&s.edc_25_m),
+            fmt_ci(&s.edc_50_m),
+            fmt_ci(&s.edc_100_m),
+            s.mean_length_m
+        );
+    }
+    let p = out.join("table.csv");
+    loci_core::io::write_atomically(&p, |w| w.write_all(csv.as_bytes()))
+        .with_context(|| format!("writing {}", p.display()))?;
+    let p = out.join("table.md");
+    loci_core::io::write_atomically(&p, |w| w.write_all(md.as_bytes()))
+        .with_context(|| format!("writing {}", p.display()))?;
+    Ok(())
+}
