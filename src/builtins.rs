@@ -17,6 +17,7 @@ use loci_expert_oracle::OracleExpert;
 use loci_extractor_replay::{Missing, ReplayExtractor};
 use loci_extractor_sim::{SimOptions, SimulatedExtractor};
 use loci_filter_histogram::{HistogramFilter, HistogramOptions, Prior};
+use loci_filter_particle::ParticleConfig;
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
 use loci_matcher_learned::saved::{LearnedMatcher, MapCacheStatus};
 use loci_plugin::abi::Kind;
@@ -33,6 +34,8 @@ pub mod names {
     pub const MSM: &str = "msm";
     /// The oracle expert.
     pub const ORACLE: &str = "oracle";
+    /// The particle filter.
+    pub const PARTICLE: &str = "particle";
     /// The replay extractor.
     pub const REPLAY: &str = "replay";
     /// The live VLM extractor.
@@ -259,6 +262,17 @@ pub fn register_all(r: &mut Registry) {
             needs_annotations: false,
         },
         flags(|f, _| {
+            let a = &f.filter;
+            if a.particles.is_some()
+                || a.filter_seed.is_some()
+                || a.roughening_k.is_some()
+                || a.uniform_fraction.is_some()
+                || a.resample_ess_fraction.is_some()
+            {
+                bail!(
+                    "--particles, --filter-seed, --roughening-k, --uniform-fraction and --resample-ess-fraction apply to --filter particle, not the histogram filter"
+                );
+            }
             Ok(HistogramFilterOptions {
                 sigma_n_m_per_sqrt_m: f.filter.sigma_n_m_per_sqrt_m,
                 prior: parse_choice(&f.filter.prior, "--prior")?,
@@ -267,6 +281,29 @@ pub fn register_all(r: &mut Registry) {
             })
         }),
         |o, ctx| Ok(Built::Filter(histogram_filter(&o, *ctx.grid))),
+    );
+    r.register::<ParticleFilterOptions, _>(
+        Spec {
+            kind: Kind::Filter,
+            name: names::PARTICLE,
+            summary: "Monte Carlo localization: particles with the histogram filter's motion model and likelihood field",
+            needs_annotations: false,
+        },
+        flags(|f, _| {
+            let a = &f.filter;
+            let d = ParticleConfig::default();
+            Ok(ParticleFilterOptions(ParticleConfig {
+                particles: a.particles.unwrap_or(d.particles),
+                sigma_n_m_per_sqrt_m: a.sigma_n_m_per_sqrt_m,
+                prior: parse_choice(&a.prior, "--prior")?,
+                prior_sigma_m: a.prior_sigma_m,
+                resample_ess_fraction: a.resample_ess_fraction.unwrap_or(d.resample_ess_fraction),
+                roughening_k: a.roughening_k.unwrap_or(d.roughening_k),
+                uniform_fraction: a.uniform_fraction.unwrap_or(d.uniform_fraction),
+                seed: a.filter_seed.unwrap_or(d.seed),
+            }))
+        }),
+        |o, ctx| Ok(Built::Filter(particle_filter(&o.0, *ctx.grid)?)),
     );
     register_plugin_ref::<FilterKind>(r, "a filter plugin given by library path or name");
 }
@@ -881,6 +918,68 @@ pub fn histogram_filter(
             Ok(Box::new(HistogramFilter::new(grid, opts, prior)?))
         },
     )
+}
+
+/// Options of the particle filter (`loci_filter_particle::ParticleConfig`, shared with its
+/// plugin).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct ParticleFilterOptions(pub ParticleConfig);
+
+impl ComponentOptions for ParticleFilterOptions {
+    const DOCS: &'static [(&'static str, &'static str)] = loci_filter_particle::config::OPTION_DOCS;
+}
+
+/// One particle filter per path (seeded from the path id), after checking that the
+/// particles of every path in flight fit in memory.
+pub fn particle_filter(
+    o: &ParticleConfig,
+    grid: loci_core::CellGrid,
+) -> Result<crate::registry::FilterMaker> {
+    if o.particles == 0 || o.particles > loci_filter_particle::MAX_PARTICLES {
+        bail!(
+            "filter.particles = {}: must be between 1 and {}",
+            o.particles,
+            loci_filter_particle::MAX_PARTICLES
+        );
+    }
+    let in_flight = rayon::current_num_threads().max(1) as f64;
+    let need = loci_filter_particle::bytes_for(o.particles, grid.len()) as f64 * in_flight;
+    if let Some(avail) = crate::footprint::available_bytes()
+        && need > 0.8 * avail
+    {
+        bail!(
+            "filter.particles = {}: {} paths in flight need about {:.1} GB for their particles ({:.0} bytes per particle, {} cells), but {:.1} GB are available; use fewer particles or fewer threads (RAYON_NUM_THREADS)",
+            o.particles,
+            in_flight,
+            need / 1e9,
+            loci_filter_particle::bytes_for(o.particles, 0) as f64 / o.particles as f64,
+            grid.len(),
+            avail / 1e9
+        );
+    }
+    let o = o.clone();
+    // Options are checked once now, on a one-particle filter, so bad values fail before the
+    // run starts.
+    loci_filter_particle::ParticleConfig {
+        particles: 1,
+        prior: loci_filter_particle::config::PriorChoice::Uniform,
+        ..o.clone()
+    }
+    .build(grid, 0, None)?;
+    Ok(Arc::new(
+        move |p: &EvalPath| -> Result<Box<dyn Filter>, FilterError> {
+            Ok(Box::new(
+                o.build(
+                    grid,
+                    p.id,
+                    p.positions_m
+                        .first()
+                        .map(|&[x, y]| loci_core::PointM::new(x, y)),
+                )?,
+            ))
+        },
+    ))
 }
 
 /// The kind a [`PluginRef`] registration is for.

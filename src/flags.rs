@@ -131,6 +131,24 @@ pub struct FilterArgs {
     /// Motion blur σ_n of the filter, m/√m (paper §Approach D: 0.141).
     #[arg(long, default_value_t = DEFAULT_SIGMA_N_M_PER_SQRT_M)]
     pub sigma_n_m_per_sqrt_m: f64,
+    /// `--filter particle`: number of particles N [default: 100000].
+    #[arg(long)]
+    pub particles: Option<usize>,
+    /// `--filter particle`: seed of the particle draws (each path's stream derives from it and
+    /// the path id) [default: 0].
+    #[arg(long)]
+    pub filter_seed: Option<u64>,
+    /// `--filter particle`: roughening constant K of resampled particles (0 = off)
+    /// [default: 0].
+    #[arg(long)]
+    pub roughening_k: Option<f64>,
+    /// `--filter particle`: share of particles re-drawn uniformly at each resampling
+    /// (0 = off) [default: 0].
+    #[arg(long)]
+    pub uniform_fraction: Option<f64>,
+    /// `--filter particle`: resample when the effective sample size < this × N [default: 0.5].
+    #[arg(long)]
+    pub resample_ess_fraction: Option<f64>,
 }
 
 /// WAG image expert flags.

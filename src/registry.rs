@@ -122,6 +122,8 @@ impl<'a> BuildContext<'a> {
                 cell_origin_m: Some([grid.origin_m.x, grid.origin_m.y]),
                 cell_size_m: Some(grid.cell_size_m),
                 cell_cols_rows: Some([grid.cols, grid.rows]),
+                path_id: None,
+                path_start_m: None,
             },
             shared,
         }
@@ -483,6 +485,11 @@ impl Registry {
     ) -> Result<ComponentConfig> {
         let e = self.get(kind, name)?;
         let options = match &e.from_flags {
+            Some(_) if !plugin_options.is_empty() => bail!(
+                "{} `{name}` is built in and takes its options from flags (see `loci plugin list`); a JSON options object is for plugins (got {})",
+                kind.name(),
+                Value::Object(plugin_options.clone())
+            ),
             Some(f) => f(flags, self)?,
             None => plugin_options.clone(),
         };
@@ -667,10 +674,16 @@ pub fn build_plugin(
         Kind::Matcher => Built::Matcher(Arc::new(lib.matcher(&config)?)),
         Kind::Filter => {
             // One instance per path; configured once now so that bad options fail before
-            // the run starts.
+            // the run starts. A filter sees cells, not patches: the patch list (megabytes of
+            // JSON at county scale) is not sent to every path's instance.
+            let mut config = config;
+            config.context.patch_centres_m.clear();
             lib.filter(&config)?;
             let lib = lib.clone();
-            Built::Filter(Arc::new(move |_path: &EvalPath| {
+            Built::Filter(Arc::new(move |path: &EvalPath| {
+                let mut config = config.clone();
+                config.context.path_id = Some(path.id);
+                config.context.path_start_m = path.positions_m.first().copied();
                 lib.filter(&config)
                     .map(|f| Box::new(f) as Box<dyn Filter>)
                     .map_err(|e| {

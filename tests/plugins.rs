@@ -12,8 +12,9 @@ mod common;
 use common::ok;
 use std::sync::OnceLock;
 
-const PLUGINS: [(&str, &str); 8] = [
+const PLUGINS: [(&str, &str); 9] = [
     ("loci-expert-msm", "libloci_expert_msm.so"),
+    ("loci-plugin-particle", "libloci_plugin_particle.so"),
     ("loci-plugin-wag", "libloci_plugin_wag.so"),
     ("loci-plugin-template", "libloci_plugin_template.so"),
     ("loci-plugin-road-prior", "libloci_plugin_road_prior.so"),
@@ -71,6 +72,7 @@ fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
         ("loci-plugin-template", "fix-prior", "expert"),
         ("loci-plugin-road-prior", "road-prior", "expert"),
         ("loci-plugin-replay", "replay-plugin", "extractor"),
+        ("loci-plugin-particle", "particle-plugin", "filter"),
     ] {
         let out = ok(&["plugin", "info", &lib(crate_name), "--json"]);
         let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -154,6 +156,64 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
     );
     assert_eq!(builtin, plugin);
     assert!(builtin.lines().count() > 40);
+    // The particle filter: built in vs its cdylib build (by path, and by name from
+    // LOCI_PLUGIN_PATH), same seed → same steps; each path's instance gets its path id.
+    let pf_builtin = run(
+        &p("pf-builtin"),
+        &[
+            "--observations",
+            "oracle",
+            "--filter",
+            "particle",
+            "--particles",
+            "5000",
+            "--filter-seed",
+            "3",
+        ],
+    );
+    let particle = lib("loci-plugin-particle");
+    let pf_plugin = run(
+        &p("pf-plugin"),
+        &[
+            "--observations",
+            "oracle",
+            "--filter",
+            "plugin",
+            "--filter-options",
+            &format!(r#"{{"library": "{particle}", "options": {{"particles": 5000, "seed": 3}}}}"#),
+        ],
+    );
+    assert_eq!(pf_builtin, pf_plugin);
+    let by_name = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args([
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            &p("pf-name"),
+            "--observations",
+            "oracle",
+        ])
+        .args([
+            "--filter",
+            "particle-plugin",
+            "--filter-options",
+            r#"{"particles": 5000, "seed": 3}"#,
+        ])
+        .env("LOCI_PLUGIN_PATH", Path::new(&particle).parent().unwrap())
+        .output()
+        .unwrap();
+    assert!(
+        by_name.status.success(),
+        "{}",
+        String::from_utf8_lossy(&by_name.stderr)
+    );
+    assert_eq!(
+        pf_builtin,
+        std::fs::read_to_string(Path::new(&p("pf-name")).join("steps.csv")).unwrap()
+    );
     // The WAG expert: built in vs its cdylib build, on random embeddings of every patch and
     // panorama, f32 and int8.
     ok(&["wag", "patches", "--map", &map, "-o", &p("centres.csv")]);

@@ -177,6 +177,17 @@ impl Observers {
                 Some(m) => e.observe(&obs, out, m)?,
                 None => e.log_likelihood(&obs, out)?,
             };
+            // A NaN or +∞ would poison the sum of experts; the expert that produced it is
+            // named here, where it is still known.
+            if let Some(j) = out.iter().position(|v| v.is_nan() || *v == f32::INFINITY) {
+                return Err(ComponentError::new(
+                    e.name(),
+                    format!(
+                        "log-likelihood of patch {j} is {}; an expert must give finite values or -inf",
+                        out[j]
+                    ),
+                ));
+            }
             informative[i] = evidence == Evidence::Informative;
             let s = lap();
             if let Some(t) = times.as_deref_mut() {

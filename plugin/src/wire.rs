@@ -27,6 +27,13 @@ pub struct PluginContext {
     /// Cell columns and rows.
     #[serde(default)]
     pub cell_cols_rows: Option<[usize; 2]>,
+    /// For a filter: the id of the path it runs on (one instance per path; a seeded filter
+    /// derives its per-path stream from it, as the built-in does).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_id: Option<usize>,
+    /// For a filter: the path's true start, metres (for a start prior in tracking studies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_start_m: Option<[f64; 2]>,
 }
 
 impl PluginContext {
@@ -38,6 +45,33 @@ impl PluginContext {
             .as_ref()
             .ok_or("the context names no map file (`map_path`)")?;
         loci_core::LandmarkMap::load(path).map_err(|e| e.to_string())
+    }
+
+    /// The filter's cell grid of the context.
+    pub fn cell_grid(&self) -> Result<loci_core::CellGrid, String> {
+        let [x, y] = self
+            .cell_origin_m
+            .ok_or("the context has no `cell_origin_m`")?;
+        let size = self.cell_size_m.ok_or("the context has no `cell_size_m`")?;
+        let [cols, rows] = self
+            .cell_cols_rows
+            .ok_or("the context has no `cell_cols_rows`")?;
+        if !(size.is_finite() && size > 0.0) || cols == 0 || rows == 0 {
+            return Err(format!(
+                "the context's cell grid ({cols} × {rows} cells of {size} m) is empty"
+            ));
+        }
+        if cols.checked_mul(rows).is_none() {
+            return Err(format!(
+                "the context's cell grid ({cols} × {rows}) overflows"
+            ));
+        }
+        Ok(loci_core::CellGrid::new(
+            PointM::new(x, y),
+            size,
+            cols,
+            rows,
+        ))
     }
 
     /// The patch grid of the context (side and centres, in patch order).

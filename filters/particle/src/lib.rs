@@ -1,0 +1,702 @@
+//! # loci-filter-particle
+//!
+//! Monte Carlo localization (a particle filter) on the same [`Filter`] trait as the
+//! histogram filter, so any experiment can swap one for the other.
+//!
+//! * **State**: N particles, positions in the map's metric frame (`f64` metres) with
+//!   log-weights; the cell each particle lies in is kept beside it.
+//! * **Predict** moves every particle by the odometry plus independent Gaussian noise of
+//!   σ = `sigma_n_m_per_sqrt_m`·√d metres per axis — the histogram filter's motion model
+//!   without its grid (no bilinear diffusion, no skipped small blurs). Particles that leave
+//!   the grid get weight zero; an error when none is left.
+//! * **Update** adds, to each particle, the log-likelihood of the cell it lies in: the cell
+//!   log-likelihood the run computes once per step by the patch → cell maximum rule, so both
+//!   filters see exactly the same likelihood field. Weights are renormalised; when the
+//!   effective sample size (Σw)²/Σw² falls below `resample_ess_fraction`·N the particles are
+//!   resampled systematically (one uniform offset, N evenly spaced pointers: low variance,
+//!   unbiased — each particle's expected number of copies is N·w).
+//! * **Recovery** (off by default): `roughening_k` > 0 jitters resampled particles by
+//!   σ = K·E·N^(−1/2) per axis, E the cloud's extent along that axis (Gordon et al. 1993,
+//!   d = 2); `uniform_fraction` > 0 re-draws that share of the particles uniformly over the
+//!   grid at each resampling, so a filter locked on a wrong mode can find the right one.
+//! * **Estimates** mean the same as the histogram filter's: the weighted mean of the particle
+//!   positions; the mode is the centre of the cell with the most particle weight (the
+//!   histogram's "most probable cell" applied to the particle density); mass within r of a
+//!   point is the weight of particles in cells whose centre lies within r (the histogram's
+//!   rule). [`Filter::log_belief`] renders that per-cell density.
+//!
+//! Key design decision: randomness is **counter-based** — every draw is a SplitMix64 hash of
+//! (seed, step, particle index, purpose) — so the motion noise of particle i at step k does
+//! not depend on how particles are split across threads: the same seed gives the same bits
+//! on any number of threads, and predict and update run in parallel over fixed chunks of
+//! particles whose partial sums are added in chunk order. Every buffer is sized when the
+//! filter is built; no step allocates.
+//!
+//! Errors never corrupt the belief: a failed update leaves the weights as they were.
+
+pub mod config;
+
+pub use config::{ParticleConfig, path_seed};
+use loci_core::{CellGrid, Estimate, Filter, FilterError, PointM, VectorM};
+use rayon::prelude::*;
+
+/// Odometry noise, m/√m (the histogram filter's, defined with the noise model in
+/// `loci-core`).
+pub use loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M;
+
+/// Default particle count.
+pub const DEFAULT_PARTICLES: usize = 100_000;
+/// Resample when the effective sample size drops below this fraction of N (a common
+/// choice; Doucet & Johansen's tutorial uses N/2).
+pub const DEFAULT_RESAMPLE_ESS_FRACTION: f64 = 0.5;
+/// Largest particle count accepted (indices stay well inside `u32`).
+pub const MAX_PARTICLES: usize = 1 << 30;
+/// Particles per parallel chunk (fixed, so sums group the same on any thread count).
+const CHUNK: usize = 8 * 1024;
+/// Cell index of a particle off the grid.
+const OFF_GRID: u32 = u32::MAX;
+
+/// Options of the particle filter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ParticleOptions {
+    /// Number of particles N (≥ 1).
+    pub particles: usize,
+    /// Motion noise σ per √metre travelled, m/√m.
+    pub sigma_n_m_per_sqrt_m: f64,
+    /// Resample when ESS < this fraction of N, in (0, 1]; 1 resamples after every update.
+    pub resample_ess_fraction: f64,
+    /// Roughening constant K (0: off).
+    pub roughening_k: f64,
+    /// Share of particles re-drawn uniformly at each resampling, in [0, 1) (0: off).
+    pub uniform_fraction: f64,
+    /// Seed of every random draw.
+    pub seed: u64,
+}
+
+impl Default for ParticleOptions {
+    fn default() -> Self {
+        ParticleOptions {
+            particles: DEFAULT_PARTICLES,
+            sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
+            resample_ess_fraction: DEFAULT_RESAMPLE_ESS_FRACTION,
+            roughening_k: 0.0,
+            uniform_fraction: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+/// The initial belief.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Prior {
+    /// Uniform over the grid's rectangle (the paper's setting).
+    Uniform,
+    /// Isotropic Gaussian around `centre_m` with standard deviation `sigma_m` (particles
+    /// drawn off the grid are drawn again).
+    Gaussian {
+        /// Mean, metres in the map frame.
+        centre_m: PointM,
+        /// Standard deviation, metres.
+        sigma_m: f64,
+    },
+}
+
+/// Bytes a filter with `particles` particles over `cells` cells holds (its buffers).
+pub fn bytes_for(particles: usize, cells: usize) -> u128 {
+    // x, y, log-weights, scratch x, y, cumulative weights (f64 each), cells and scratch
+    // cells (u32 each), plus the per-cell density and its touched list.
+    particles as u128 * (6 * 8 + 2 * 4) + cells as u128 * 8 + particles as u128 * 4
+}
+
+/// SplitMix64: a well-spread 64-bit hash, the counter-based generator of every draw.
+#[inline]
+pub(crate) fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A uniform in (0, 1) from a hash (53 bits, never 0).
+#[inline]
+fn unit(h: u64) -> f64 {
+    ((h >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+}
+
+/// Purposes of the draws (part of every counter, so streams never overlap).
+#[derive(Clone, Copy)]
+#[repr(u64)]
+enum Draw {
+    Prior = 1,
+    Motion = 2,
+    Resample = 3,
+    Roughen = 4,
+    Uniform = 5,
+}
+
+/// Two independent standard normals for (seed, step, index, purpose), by Box–Muller.
+#[inline]
+fn normals(seed: u64, step: u64, index: u64, what: Draw) -> (f64, f64) {
+    let base = mix(seed ^ mix(step ^ mix(index ^ mix(what as u64))));
+    let u1 = unit(mix(base));
+    let u2 = unit(mix(base ^ 0xD1B5_4A32_D192_ED03));
+    let r = (-2.0 * u1.ln()).sqrt();
+    let t = std::f64::consts::TAU * u2;
+    (r * t.cos(), r * t.sin())
+}
+
+/// Two uniforms in (0, 1) for (seed, step, index, purpose).
+#[inline]
+fn uniforms(seed: u64, step: u64, index: u64, what: Draw) -> (f64, f64) {
+    let base = mix(seed ^ mix(step ^ mix(index ^ mix(what as u64))));
+    (unit(mix(base)), unit(mix(base ^ 0xD1B5_4A32_D192_ED03)))
+}
+
+/// The particle filter (see the crate docs).
+pub struct ParticleFilter {
+    grid: CellGrid,
+    opts: ParticleOptions,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    cell: Vec<u32>,
+    /// Normalised log-weights (log Σ exp = 0 over the particles with finite weight).
+    logw: Vec<f64>,
+    /// Scratch: new log-weights of an update, swapped in when it succeeds.
+    logw_new: Vec<f64>,
+    /// Scratch of resampling.
+    x2: Vec<f64>,
+    y2: Vec<f64>,
+    cell2: Vec<u32>,
+    cum: Vec<f64>,
+    /// Per-cell particle weight (zero outside `touched`), for the mode and the density.
+    density: Vec<f64>,
+    touched: Vec<u32>,
+    /// Motion steps so far (part of every draw's counter).
+    steps: u64,
+    /// Resamplings so far.
+    resamplings: u64,
+}
+
+impl ParticleFilter {
+    /// A filter over `grid` with `opts`, particles drawn from `prior`. Errors on an empty
+    /// grid, N = 0 or above [`MAX_PARTICLES`], or options out of range.
+    pub fn new(
+        grid: CellGrid,
+        opts: ParticleOptions,
+        prior: Prior,
+    ) -> Result<ParticleFilter, FilterError> {
+        let bad = |name: &'static str, value: f64, why: &'static str| {
+            Err(FilterError::BadParameter { name, value, why })
+        };
+        if grid.is_empty() || grid.len() >= OFF_GRID as usize {
+            return bad(
+                "cells",
+                grid.len() as f64,
+                "the grid must have between 1 and 2^32 - 1 cells",
+            );
+        }
+        if opts.particles == 0 || opts.particles > MAX_PARTICLES {
+            return bad(
+                "particles",
+                opts.particles as f64,
+                "must be between 1 and 2^30",
+            );
+        }
+        if !(opts.sigma_n_m_per_sqrt_m.is_finite() && opts.sigma_n_m_per_sqrt_m >= 0.0) {
+            return bad(
+                "sigma_n_m_per_sqrt_m",
+                opts.sigma_n_m_per_sqrt_m,
+                "must be finite and >= 0",
+            );
+        }
+        if !(opts.resample_ess_fraction > 0.0 && opts.resample_ess_fraction <= 1.0) {
+            return bad(
+                "resample_ess_fraction",
+                opts.resample_ess_fraction,
+                "must be in (0, 1]",
+            );
+        }
+        if !(opts.roughening_k.is_finite() && opts.roughening_k >= 0.0) {
+            return bad("roughening_k", opts.roughening_k, "must be finite and >= 0");
+        }
+        if !(opts.uniform_fraction >= 0.0 && opts.uniform_fraction < 1.0) {
+            return bad(
+                "uniform_fraction",
+                opts.uniform_fraction,
+                "must be in [0, 1)",
+            );
+        }
+        if let Prior::Gaussian { sigma_m, centre_m } = prior {
+            if !(sigma_m.is_finite() && sigma_m > 0.0) {
+                return bad("prior_sigma_m", sigma_m, "must be a positive finite number");
+            }
+            if grid.cell_of(centre_m).is_none() {
+                return bad(
+                    "prior centre",
+                    centre_m.x,
+                    "the start prior's centre lies outside the grid",
+                );
+            }
+        }
+        let n = opts.particles;
+        let mut f = ParticleFilter {
+            grid,
+            opts,
+            x: vec![0.0; n],
+            y: vec![0.0; n],
+            cell: vec![OFF_GRID; n],
+            logw: vec![0.0; n],
+            logw_new: vec![0.0; n],
+            x2: vec![0.0; n],
+            y2: vec![0.0; n],
+            cell2: vec![OFF_GRID; n],
+            cum: vec![0.0; n],
+            density: vec![0.0; grid.len()],
+            touched: Vec::with_capacity(n),
+            steps: 0,
+            resamplings: 0,
+        };
+        f.draw_prior(prior);
+        f.fill_density();
+        Ok(f)
+    }
+
+    fn cell_index(grid: &CellGrid, x: f64, y: f64) -> u32 {
+        match grid.cell_of(PointM::new(x, y)) {
+            Some((r, c)) => (r * grid.cols + c) as u32,
+            None => OFF_GRID,
+        }
+    }
+
+    fn draw_prior(&mut self, prior: Prior) {
+        let g = self.grid;
+        let b = g.bounds();
+        let (w, h) = (b.max.x - b.min.x, b.max.y - b.min.y);
+        let seed = self.opts.seed;
+        let uniform_w = -(self.opts.particles as f64).ln();
+        self.x
+            .par_chunks_mut(CHUNK)
+            .zip(self.y.par_chunks_mut(CHUNK))
+            .zip(self.cell.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(ci, ((xs, ys), cs))| {
+                for (k, ((x, y), c)) in xs
+                    .iter_mut()
+                    .zip(ys.iter_mut())
+                    .zip(cs.iter_mut())
+                    .enumerate()
+                {
+                    let i = (ci * CHUNK + k) as u64;
+                    match prior {
+                        Prior::Uniform => {
+                            let (u, v) = uniforms(seed, 0, i, Draw::Prior);
+                            *x = b.min.x + u * w;
+                            *y = b.min.y + v * h;
+                            *c = Self::cell_index(&g, *x, *y);
+                        }
+                        Prior::Gaussian { centre_m, sigma_m } => {
+                            // Redraw off-grid samples (bounded: the centre is on the grid, so
+                            // each try lands on it with probability ≥ ~1/4); the last try
+                            // falls back to the centre.
+                            for attempt in 0..64u64 {
+                                let (a, bb) = normals(seed, attempt, i, Draw::Prior);
+                                let (px, py) =
+                                    (centre_m.x + sigma_m * a, centre_m.y + sigma_m * bb);
+                                let cell = Self::cell_index(&g, px, py);
+                                if cell != OFF_GRID || attempt == 63 {
+                                    let (px, py, cell) = if cell == OFF_GRID {
+                                        (
+                                            centre_m.x,
+                                            centre_m.y,
+                                            Self::cell_index(&g, centre_m.x, centre_m.y),
+                                        )
+                                    } else {
+                                        (px, py, cell)
+                                    };
+                                    *x = px;
+                                    *y = py;
+                                    *c = cell;
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        self.logw.iter_mut().for_each(|w| *w = uniform_w);
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &CellGrid {
+        &self.grid
+    }
+
+    /// The options.
+    pub fn options(&self) -> &ParticleOptions {
+        &self.opts
+    }
+
+    /// Particle positions (x, y, metres) and normalised log-weights, for tests and
+    /// diagnostics.
+    pub fn particles(&self) -> (&[f64], &[f64], &[f64]) {
+        (&self.x, &self.y, &self.logw)
+    }
+
+    /// Resamplings so far.
+    pub fn resamplings(&self) -> u64 {
+        self.resamplings
+    }
+
+    /// Effective sample size (Σw)²/Σw² of the current weights.
+    pub fn effective_sample_size(&self) -> f64 {
+        let (s, s2) = self
+            .logw
+            .par_chunks(CHUNK)
+            .map(|c| {
+                c.iter().fold((0.0, 0.0), |(s, s2), &l| {
+                    let w = l.exp();
+                    (s + w, s2 + w * w)
+                })
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        if s2 > 0.0 { s * s / s2 } else { 0.0 }
+    }
+
+    /// Systematic resampling of the particles by their weights, with one offset drawn from
+    /// `(seed, resampling count)`; afterwards every weight is 1/N. Then roughening and
+    /// uniform re-draws, when enabled. Public for tests of its unbiasedness.
+    pub fn resample(&mut self) {
+        let n = self.opts.particles;
+        let seed = self.opts.seed;
+        let r = self.resamplings;
+        self.resamplings += 1;
+        // Cumulative weights, sequentially (the same bits on any thread count).
+        let mut acc = 0.0;
+        for (c, &l) in self.cum.iter_mut().zip(&self.logw) {
+            acc += l.exp();
+            *c = acc;
+        }
+        let total = acc.max(f64::MIN_POSITIVE);
+        let (u0, _) = uniforms(seed, r, 0, Draw::Resample);
+        let step = total / n as f64;
+        let mut j = 0usize;
+        for k in 0..n {
+            let t = (u0 + k as f64) * step;
+            while j + 1 < n && self.cum[j] < t {
+                j += 1;
+            }
+            self.x2[k] = self.x[j];
+            self.y2[k] = self.y[j];
+            self.cell2[k] = self.cell[j];
+        }
+        std::mem::swap(&mut self.x, &mut self.x2);
+        std::mem::swap(&mut self.y, &mut self.y2);
+        std::mem::swap(&mut self.cell, &mut self.cell2);
+        let uniform_w = -(n as f64).ln();
+        self.logw.iter_mut().for_each(|w| *w = uniform_w);
+
+        let g = self.grid;
+        if self.opts.roughening_k > 0.0 {
+            let ext = |v: &[f64]| {
+                let (lo, hi) = v
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| {
+                        (lo.min(x), hi.max(x))
+                    });
+                (hi - lo).max(0.0)
+            };
+            let scale = self.opts.roughening_k * (n as f64).powf(-0.5);
+            let (sx, sy) = (scale * ext(&self.x), scale * ext(&self.y));
+            self.x
+                .par_chunks_mut(CHUNK)
+                .zip(self.y.par_chunks_mut(CHUNK))
+                .zip(self.cell.par_chunks_mut(CHUNK))
+                .enumerate()
+                .for_each(|(ci, ((xs, ys), cs))| {
+                    for (k, ((x, y), c)) in xs
+                        .iter_mut()
+                        .zip(ys.iter_mut())
+                        .zip(cs.iter_mut())
+                        .enumerate()
+                    {
+                        let (a, b) = normals(seed, r, (ci * CHUNK + k) as u64, Draw::Roughen);
+                        let (nx, ny) = (*x + sx * a, *y + sy * b);
+                        let nc = Self::cell_index(&g, nx, ny);
+                        // A jitter off the grid is not taken.
+                        if nc != OFF_GRID {
+                            *x = nx;
+                            *y = ny;
+                            *c = nc;
+                        }
+                    }
+                });
+        }
+        if self.opts.uniform_fraction > 0.0 {
+            // Every ⌈1/ε⌉-th particle, so the re-drawn share is spread over the whole set.
+            let every = (1.0 / self.opts.uniform_fraction).ceil().max(1.0) as usize;
+            let b = g.bounds();
+            let (w, h) = (b.max.x - b.min.x, b.max.y - b.min.y);
+            for i in (0..n).step_by(every) {
+                let (u, v) = uniforms(seed, r, i as u64, Draw::Uniform);
+                self.x[i] = b.min.x + u * w;
+                self.y[i] = b.min.y + v * h;
+                self.cell[i] = Self::cell_index(&g, self.x[i], self.y[i]);
+            }
+        }
+    }
+
+    /// Normalises `logw` in place by log-sum-exp; false when no particle has weight.
+    fn normalise(logw: &mut [f64]) -> bool {
+        let max = logw
+            .par_chunks(CHUNK)
+            .map(|c| c.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold(f64::NEG_INFINITY, f64::max);
+        if max == f64::NEG_INFINITY {
+            return false;
+        }
+        let sum: f64 = logw
+            .par_chunks(CHUNK)
+            .map(|c| c.iter().map(|&l| (l - max).exp()).sum::<f64>())
+            .collect::<Vec<_>>()
+            .into_iter()
+            .sum();
+        let log_z = max + sum.ln();
+        logw.par_chunks_mut(CHUNK)
+            .for_each(|c| c.iter_mut().for_each(|l| *l -= log_z));
+        true
+    }
+
+    /// Accumulates the particle weight per cell into `density` (touched cells listed).
+    fn fill_density(&mut self) {
+        for &c in &self.touched {
+            self.density[c as usize] = 0.0;
+        }
+        self.touched.clear();
+        for (&c, &l) in self.cell.iter().zip(&self.logw) {
+            if c == OFF_GRID || l == f64::NEG_INFINITY {
+                continue;
+            }
+            let d = &mut self.density[c as usize];
+            if *d == 0.0 {
+                self.touched.push(c);
+            }
+            *d += l.exp();
+        }
+    }
+
+    /// Weighted mean and mode from the per-cell density kept current by every step
+    /// (infallible; [`Filter::estimate`] wraps it).
+    fn estimate_inner(&self) -> Estimate {
+        let (sx, sy, sw) = self
+            .x
+            .par_chunks(CHUNK)
+            .zip(self.y.par_chunks(CHUNK))
+            .zip(self.logw.par_chunks(CHUNK))
+            .map(|((xs, ys), ls)| {
+                let mut a = (0.0, 0.0, 0.0);
+                for ((&x, &y), &l) in xs.iter().zip(ys).zip(ls) {
+                    let w = l.exp();
+                    a.0 += w * x;
+                    a.1 += w * y;
+                    a.2 += w;
+                }
+                a
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .fold((0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        let sw = sw.max(f64::MIN_POSITIVE);
+        let mean_m = PointM::new(sx / sw, sy / sw);
+        // The mode: the touched cell with the most weight (lowest index on ties).
+        let mut best = (f64::NEG_INFINITY, u32::MAX);
+        for &c in &self.touched {
+            let d = self.density[c as usize];
+            if d > best.0 || (d == best.0 && c < best.1) {
+                best = (d, c);
+            }
+        }
+        let g = self.grid;
+        let mode_m = if best.1 == u32::MAX {
+            mean_m
+        } else {
+            let c = best.1 as usize;
+            g.centre(c / g.cols, c % g.cols)
+        };
+        Estimate { mean_m, mode_m }
+    }
+
+    /// Mass of the particles in cells whose centre lies within `radius_m` of `point_m`.
+    pub fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64 {
+        let g = self.grid;
+        let r2 = radius_m * radius_m;
+        self.cell
+            .par_chunks(CHUNK)
+            .zip(self.logw.par_chunks(CHUNK))
+            .map(|(cs, ls)| {
+                let mut m = 0.0;
+                for (&c, &l) in cs.iter().zip(ls) {
+                    if c == OFF_GRID {
+                        continue;
+                    }
+                    let c = c as usize;
+                    let centre = g.centre(c / g.cols, c % g.cols);
+                    let (dx, dy) = (centre.x - point_m.x, centre.y - point_m.y);
+                    if dx * dx + dy * dy <= r2 {
+                        m += l.exp();
+                    }
+                }
+                m
+            })
+            .collect::<Vec<f64>>()
+            .into_iter()
+            .sum::<f64>()
+            .min(1.0)
+    }
+
+    /// The observation update with the name of what produced the likelihood (for errors).
+    pub fn update_from(&mut self, cell_ll: &[f32], source: &str) -> Result<(), FilterError> {
+        let g = self.grid;
+        if cell_ll.len() != g.len() {
+            return Err(FilterError::LengthMismatch {
+                expected: g.len(),
+                found: cell_ll.len(),
+            });
+        }
+        let bad: Option<usize> = self
+            .logw_new
+            .par_chunks_mut(CHUNK)
+            .zip(self.logw.par_chunks(CHUNK))
+            .zip(self.cell.par_chunks(CHUNK))
+            .map(|((dst, lw), cs)| {
+                let mut bad = None;
+                for ((d, &l), &c) in dst.iter_mut().zip(lw).zip(cs) {
+                    if c == OFF_GRID {
+                        *d = f64::NEG_INFINITY;
+                        continue;
+                    }
+                    let v = cell_ll[c as usize];
+                    if v.is_nan() || v == f32::INFINITY {
+                        bad = bad.or(Some(c as usize));
+                        *d = f64::NEG_INFINITY;
+                        continue;
+                    }
+                    *d = l + f64::from(v);
+                }
+                bad
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .flatten()
+            .next();
+        if let Some(cell) = bad {
+            return Err(FilterError::InvalidLikelihood {
+                cell,
+                row: cell / g.cols,
+                col: cell % g.cols,
+                value: cell_ll[cell],
+            });
+        }
+        if !Self::normalise(&mut self.logw_new) {
+            return Err(FilterError::Collapsed {
+                source_name: source.to_owned(),
+            });
+        }
+        std::mem::swap(&mut self.logw, &mut self.logw_new);
+        if self.effective_sample_size()
+            < self.opts.resample_ess_fraction * self.opts.particles as f64
+        {
+            self.resample();
+        }
+        self.fill_density();
+        Ok(())
+    }
+
+    /// The motion update (infallible unless every particle leaves the grid).
+    pub fn predict_by(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
+        self.steps += 1;
+        let g = self.grid;
+        let d_m = odometry_m.norm();
+        let sigma = self.opts.sigma_n_m_per_sqrt_m * d_m.sqrt();
+        let (seed, step) = (self.opts.seed, self.steps);
+        // Into the scratch buffers, so that a failure (all mass off the grid) keeps the
+        // belief as it was.
+        self.x2
+            .par_chunks_mut(CHUNK)
+            .zip(self.y2.par_chunks_mut(CHUNK))
+            .zip(self.cell2.par_chunks_mut(CHUNK))
+            .zip(self.logw_new.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(ci, (((xs, ys), cs), ls))| {
+                let base = ci * CHUNK;
+                for k in 0..xs.len() {
+                    let i = base + k;
+                    let (a, b) = if sigma > 0.0 {
+                        normals(seed, step, i as u64, Draw::Motion)
+                    } else {
+                        (0.0, 0.0)
+                    };
+                    let nx = self.x[i] + odometry_m.x + sigma * a;
+                    let ny = self.y[i] + odometry_m.y + sigma * b;
+                    xs[k] = nx;
+                    ys[k] = ny;
+                    let c = Self::cell_index(&g, nx, ny);
+                    cs[k] = c;
+                    ls[k] = if c == OFF_GRID {
+                        f64::NEG_INFINITY
+                    } else {
+                        self.logw[i]
+                    };
+                }
+            });
+        if !Self::normalise(&mut self.logw_new) {
+            return Err(FilterError::MassLeftGrid {
+                dx_m: odometry_m.x,
+                dy_m: odometry_m.y,
+            });
+        }
+        std::mem::swap(&mut self.x, &mut self.x2);
+        std::mem::swap(&mut self.y, &mut self.y2);
+        std::mem::swap(&mut self.cell, &mut self.cell2);
+        std::mem::swap(&mut self.logw, &mut self.logw_new);
+        self.fill_density();
+        Ok(())
+    }
+}
+
+impl Filter for ParticleFilter {
+    fn name(&self) -> &str {
+        "particle"
+    }
+
+    fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
+        self.predict_by(odometry_m)
+    }
+
+    fn update(&mut self, cell_ll: &[f32]) -> Result<(), FilterError> {
+        self.update_from(cell_ll, "observation")
+    }
+
+    fn estimate(&self) -> Result<Estimate, FilterError> {
+        Ok(self.estimate_inner())
+    }
+
+    fn mass_within(&self, point_m: PointM, radius_m: f64) -> Result<f64, FilterError> {
+        Ok(ParticleFilter::mass_within(self, point_m, radius_m))
+    }
+
+    fn log_belief(&self, out: &mut Vec<f32>) -> bool {
+        out.clear();
+        out.resize(self.grid.len(), f32::NEG_INFINITY);
+        for &c in &self.touched {
+            out[c as usize] = self.density[c as usize].ln() as f32;
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests;
