@@ -1,6 +1,7 @@
 //! `loci demo`: the paper's study on any city — map build → paths → simulated observations
 //! (the VLM simulator for landmarks, the simulated image expert for overhead imagery) → the
-//! methods of Table IV (`wag`, `wag+coarse`, `loci`) and the landmark ablations
+//! methods of Table IV (`wag`, `wag+coarse`, `loci`), LOCI with the particle filter
+//! (`loci-particles`) and the landmark ablations
 //! (`loci-landmarks-only`, `loci-baseline`, `coarse`, `odometry`) → the paper-style table,
 //! `summary.json`, per-path CSVs and a comparison plot.
 
@@ -101,52 +102,69 @@ struct Method {
     image: bool,
     /// The MSM expert's matcher, when the MSM expert takes part.
     matcher: Option<&'static str>,
+    /// Particles of the particle filter, when the method runs it instead of the histogram
+    /// filter.
+    particles: Option<usize>,
 }
 
 /// The methods: Table IV's (image expert alone, × coarse-class MSM, × LOCI's MSM), then the
 /// landmark-only ablations and odometry.
-const METHODS: [Method; 7] = [
+const METHODS: [Method; 8] = [
     Method {
         name: "wag",
         description: "image expert alone (simulated WAG, eq. 6)",
         image: true,
         matcher: None,
+        particles: None,
     },
     Method {
         name: "wag+coarse",
         description: "image expert × MSM expert on coarse classes (the WAG+OSM baseline's role)",
         image: true,
         matcher: Some(names::COARSE),
+        particles: None,
     },
     Method {
         name: "loci",
         description: "image expert × MSM expert with the learned correspondence classifier (LOCI)",
         image: true,
         matcher: Some(names::LEARNED),
+        particles: None,
+    },
+    Method {
+        name: "loci-particles",
+        description: "LOCI with Monte Carlo localization (10^5 particles) instead of the histogram filter",
+        image: true,
+        matcher: Some(names::LEARNED),
+        particles: Some(100_000),
     },
     Method {
         name: "loci-landmarks-only",
         description: "MSM expert with the learned correspondence classifier alone",
         image: false,
         matcher: Some(names::LEARNED),
+        particles: None,
     },
     Method {
         name: "loci-baseline",
         description: "MSM expert with instance-level semantics (tag-similarity matcher) alone",
         image: false,
         matcher: Some(names::TAG_SIMILARITY),
+        particles: None,
     },
     Method {
         name: "coarse",
         description: "MSM expert restricted to coarse classes (category keys only) alone",
         image: false,
         matcher: Some(names::COARSE),
+        particles: None,
     },
     Method {
         name: "odometry",
         description: "no observations",
         image: false,
         matcher: None,
+        particles: None,
     },
 ];
 
@@ -165,6 +183,11 @@ fn method_config(
         args.out.join(method.name),
     );
     c.name = Some(method.name.to_owned());
+    if let Some(n) = method.particles {
+        c.filter = ComponentConfig::new(names::PARTICLE)
+            .with("particles", n)
+            .with("seed", args.seed);
+    }
     if method.image {
         c.experts.push(ExpertConfig::new(
             ComponentConfig::new(names::WAG_SIM).with("seed", args.seed),

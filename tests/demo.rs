@@ -67,10 +67,17 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     );
     assert!(edc("wag+coarse", "edc_100_m") < wag);
     // The documented shape of summary.json.
+    // The particle filter on the same observations localizes too.
+    assert!(edc("loci-particles", "edc_100_m") < 0.5 * edc("odometry", "edc_100_m"));
+    assert_eq!(
+        s["config"]["experiments"]["loci-particles"]["filter"]["type"],
+        "particle"
+    );
     for m in [
         "wag",
         "wag+coarse",
         "loci",
+        "loci-particles",
         "loci-landmarks-only",
         "loci-baseline",
         "coarse",

@@ -143,7 +143,8 @@ impl CellGrid {
     pub fn cell_of(&self, point: PointM) -> Option<(usize, usize)> {
         let c = ((point.x - self.origin_m.x) / self.cell_size_m).floor();
         let r = ((point.y - self.origin_m.y) / self.cell_size_m).floor();
-        if c < 0.0 || r < 0.0 || c >= self.cols as f64 || r >= self.rows as f64 {
+        // Written so that NaN (which compares false) is outside too.
+        if !(c >= 0.0 && r >= 0.0 && c < self.cols as f64 && r < self.rows as f64) {
             return None;
         }
         Some((r as usize, c as usize))

@@ -8,13 +8,19 @@
 //! * **Predict** moves every particle by the odometry plus independent Gaussian noise of
 //!   σ = `sigma_n_m_per_sqrt_m`·√d metres per axis — the histogram filter's motion model
 //!   without its grid (no bilinear diffusion, no skipped small blurs). Particles that leave
-//!   the grid get weight zero; an error when none is left.
+//!   the grid get weight zero.
 //! * **Update** adds, to each particle, the log-likelihood of the cell it lies in: the cell
 //!   log-likelihood the run computes once per step by the patch → cell maximum rule, so both
 //!   filters see exactly the same likelihood field. Weights are renormalised; when the
 //!   effective sample size (Σw)²/Σw² falls below `resample_ess_fraction`·N the particles are
 //!   resampled systematically (one uniform offset, N evenly spaced pointers: low variance,
 //!   unbiased — each particle's expected number of copies is N·w).
+//! * **Collapse**: when an update rules out every particle, or a motion step takes every
+//!   particle off the grid, the cloud is re-drawn uniformly over the grid (and, for an
+//!   update, weighed by the same likelihood) — the particle analogue of the histogram
+//!   filter's probability floor, which keeps a trace of mass in every cell for the same
+//!   purpose; [`ParticleFilter::recoveries`] counts them. Only a likelihood that is −∞ on the
+//!   whole grid is an error.
 //! * **Recovery** (off by default): `roughening_k` > 0 jitters resampled particles by
 //!   σ = K·E·N^(−1/2) per axis, E the cloud's extent along that axis (Gordon et al. 1993,
 //!   d = 2); `uniform_fraction` > 0 re-draws that share of the particles uniformly over the
@@ -132,6 +138,7 @@ enum Draw {
     Resample = 3,
     Roughen = 4,
     Uniform = 5,
+    Recover = 6,
 }
 
 /// Two independent standard normals for (seed, step, index, purpose), by Box–Muller.
@@ -175,6 +182,8 @@ pub struct ParticleFilter {
     steps: u64,
     /// Resamplings so far.
     resamplings: u64,
+    /// Re-draws of the whole cloud after a collapse so far.
+    recoveries: u64,
 }
 
 impl ParticleFilter {
@@ -255,6 +264,7 @@ impl ParticleFilter {
             touched: Vec::with_capacity(n),
             steps: 0,
             resamplings: 0,
+            recoveries: 0,
         };
         f.draw_prior(prior);
         f.fill_density();
@@ -345,6 +355,38 @@ impl ParticleFilter {
     /// Resamplings so far.
     pub fn resamplings(&self) -> u64 {
         self.resamplings
+    }
+
+    /// Re-draws of the whole cloud after a collapse so far (see [`ParticleFilter::update_from`]
+    /// and [`ParticleFilter::predict_by`]).
+    pub fn recoveries(&self) -> u64 {
+        self.recoveries
+    }
+
+    /// Draws every particle uniformly over the grid into the scratch buffers (`x2`, `y2`,
+    /// `cell2`) with uniform log-weights in `logw_new`; the draws are keyed by the recovery
+    /// count.
+    fn draw_uniform_scratch(&mut self) {
+        let g = self.grid;
+        let b = g.bounds();
+        let (w, h) = (b.max.x - b.min.x, b.max.y - b.min.y);
+        let (seed, k) = (self.opts.seed, self.recoveries);
+        let uniform_w = -(self.opts.particles as f64).ln();
+        self.x2
+            .par_chunks_mut(CHUNK)
+            .zip(self.y2.par_chunks_mut(CHUNK))
+            .zip(self.cell2.par_chunks_mut(CHUNK))
+            .zip(self.logw_new.par_chunks_mut(CHUNK))
+            .enumerate()
+            .for_each(|(ci, (((xs, ys), cs), ls))| {
+                for k2 in 0..xs.len() {
+                    let (u, v) = uniforms(seed, k, (ci * CHUNK + k2) as u64, Draw::Recover);
+                    xs[k2] = b.min.x + u * w;
+                    ys[k2] = b.min.y + v * h;
+                    cs[k2] = Self::cell_index(&g, xs[k2], ys[k2]);
+                    ls[k2] = uniform_w;
+                }
+            });
     }
 
     /// Effective sample size (Σw)²/Σw² of the current weights.
@@ -601,9 +643,34 @@ impl ParticleFilter {
             });
         }
         if !Self::normalise(&mut self.logw_new) {
-            return Err(FilterError::Collapsed {
-                source_name: source.to_owned(),
-            });
+            // Every particle is ruled out: the cloud sits on a mode the observation rejects.
+            // The histogram filter keeps a floor of probability in every cell for this; the
+            // particle analogue is to re-draw the cloud uniformly (counted in `recoveries`)
+            // and weigh the new particles. Only a likelihood that rules out the whole grid
+            // is an error, and then nothing has changed.
+            self.draw_uniform_scratch();
+            for ((d, &c), l) in self.logw_new.iter_mut().zip(&self.cell2).zip(0..) {
+                let _ = l;
+                *d = if c == OFF_GRID {
+                    f64::NEG_INFINITY
+                } else {
+                    let v = cell_ll[c as usize];
+                    if v.is_nan() || v == f32::INFINITY {
+                        f64::NEG_INFINITY
+                    } else {
+                        *d + f64::from(v)
+                    }
+                };
+            }
+            if !Self::normalise(&mut self.logw_new) {
+                return Err(FilterError::Collapsed {
+                    source_name: source.to_owned(),
+                });
+            }
+            self.recoveries += 1;
+            std::mem::swap(&mut self.x, &mut self.x2);
+            std::mem::swap(&mut self.y, &mut self.y2);
+            std::mem::swap(&mut self.cell, &mut self.cell2);
         }
         std::mem::swap(&mut self.logw, &mut self.logw_new);
         if self.effective_sample_size()
@@ -617,6 +684,17 @@ impl ParticleFilter {
 
     /// The motion update (infallible unless every particle leaves the grid).
     pub fn predict_by(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
+        if !(odometry_m.x.is_finite() && odometry_m.y.is_finite()) {
+            return Err(FilterError::BadParameter {
+                name: "odometry_m",
+                value: if odometry_m.x.is_finite() {
+                    odometry_m.y
+                } else {
+                    odometry_m.x
+                },
+                why: "an odometry step must be finite",
+            });
+        }
         self.steps += 1;
         let g = self.grid;
         let d_m = odometry_m.norm();
@@ -653,10 +731,10 @@ impl ParticleFilter {
                 }
             });
         if !Self::normalise(&mut self.logw_new) {
-            return Err(FilterError::MassLeftGrid {
-                dx_m: odometry_m.x,
-                dy_m: odometry_m.y,
-            });
+            // Every particle left the grid (a cloud on a wrong mode by the edge): re-drawn
+            // uniformly, as after a collapsed update.
+            self.draw_uniform_scratch();
+            self.recoveries += 1;
         }
         std::mem::swap(&mut self.x, &mut self.x2);
         std::mem::swap(&mut self.y, &mut self.y2);

@@ -259,10 +259,45 @@ fn bad_options_and_bad_likelihoods_are_refused_and_leave_the_belief_intact() {
         f.update(&[0.0; 3]),
         Err(FilterError::LengthMismatch { .. })
     ));
-    // Everything off the grid: an error, the belief kept.
-    let e = f.predict(VectorM::new(1e6, 0.0)).unwrap_err();
-    assert!(matches!(e, FilterError::MassLeftGrid { .. }), "{e}");
+    assert_eq!(f.recoveries(), 0);
+    // An update that rules out every particle but not the grid: the cloud is re-drawn
+    // uniformly and weighed, so it lands where the likelihood allows.
+    let start = Prior::Gaussian {
+        centre_m: PointM::new(15.0, 15.0),
+        sigma_m: 3.0,
+    };
+    let mut cloud = ParticleFilter::new(g, opts(2000, 5), start).unwrap();
+    let mut only_far = vec![f32::NEG_INFINITY; g.len()];
+    for r in 15..20 {
+        for c in 15..20 {
+            only_far[r * g.cols + c] = 0.0;
+        }
+    }
+    cloud.update(&only_far).unwrap();
+    assert_eq!(cloud.recoveries(), 1);
+    let m = cloud.estimate().unwrap().mean_m;
+    assert!(m.x > 150.0 && m.y > 150.0, "{m:?}");
+    // Everything off the grid: re-drawn uniformly over it; a non-finite step is an error
+    // that keeps the belief.
+    let e = f.predict(VectorM::new(f64::NAN, 0.0)).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            FilterError::BadParameter {
+                name: "odometry_m",
+                ..
+            }
+        ),
+        "{e}"
+    );
     assert_eq!(f.logw, before);
+    f.predict(VectorM::new(1e6, 0.0)).unwrap();
+    assert_eq!(f.recoveries(), 1);
+    let m = f.estimate().unwrap().mean_m;
+    assert!(
+        (m.x - 100.0).abs() < 15.0 && (m.y - 100.0).abs() < 15.0,
+        "{m:?}"
+    );
     let mut out = Vec::new();
     assert!(f.log_belief(&mut out));
     let total: f64 = out.iter().map(|&l| f64::from(l).exp()).sum();
