@@ -73,19 +73,8 @@ impl Default for HistogramOptions {
     }
 }
 
-/// The initial belief.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Prior {
-    /// Uniform over every cell (the paper's setting).
-    Uniform,
-    /// Isotropic Gaussian around `centre_m` with standard deviation `sigma_m`.
-    Gaussian {
-        /// Mean, metres in the map frame.
-        centre_m: PointM,
-        /// Standard deviation, metres.
-        sigma_m: f64,
-    },
-}
+/// The initial belief (shared by every filter; defined with the motion model in `loci-core`).
+pub use loci_core::motion::Prior;
 
 /// The histogram filter (see the crate docs).
 ///

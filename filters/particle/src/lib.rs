@@ -92,20 +92,8 @@ impl Default for ParticleOptions {
     }
 }
 
-/// The initial belief.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Prior {
-    /// Uniform over the grid's rectangle (the paper's setting).
-    Uniform,
-    /// Isotropic Gaussian around `centre_m` with standard deviation `sigma_m` (particles
-    /// drawn off the grid are drawn again).
-    Gaussian {
-        /// Mean, metres in the map frame.
-        centre_m: PointM,
-        /// Standard deviation, metres.
-        sigma_m: f64,
-    },
-}
+/// The initial belief (shared by every filter; defined with the motion model in `loci-core`).
+pub use loci_core::motion::Prior;
 
 /// Bytes a filter with `particles` particles over `cells` cells holds (its buffers).
 pub fn bytes_for(particles: usize, cells: usize) -> u128 {
@@ -157,6 +145,29 @@ fn normals(seed: u64, step: u64, index: u64, what: Draw) -> (f64, f64) {
 fn uniforms(seed: u64, step: u64, index: u64, what: Draw) -> (f64, f64) {
     let base = mix(seed ^ mix(step ^ mix(index ^ mix(what as u64))));
     (unit(mix(base)), unit(mix(base ^ 0xD1B5_4A32_D192_ED03)))
+}
+
+/// Runs `f(i, x, y, cell)` for every particle `i`, in parallel over fixed chunks.
+fn par_each(
+    xs: &mut [f64],
+    ys: &mut [f64],
+    cells: &mut [u32],
+    f: impl Fn(usize, &mut f64, &mut f64, &mut u32) + Sync,
+) {
+    xs.par_chunks_mut(CHUNK)
+        .zip(ys.par_chunks_mut(CHUNK))
+        .zip(cells.par_chunks_mut(CHUNK))
+        .enumerate()
+        .for_each(|(ci, ((xs, ys), cs))| {
+            for (k, ((x, y), c)) in xs
+                .iter_mut()
+                .zip(ys.iter_mut())
+                .zip(cs.iter_mut())
+                .enumerate()
+            {
+                f(ci * CHUNK + k, x, y, c);
+            }
+        });
 }
 
 /// The particle filter (see the crate docs).
@@ -284,55 +295,42 @@ impl ParticleFilter {
         let (w, h) = (b.max.x - b.min.x, b.max.y - b.min.y);
         let seed = self.opts.seed;
         let uniform_w = -(self.opts.particles as f64).ln();
-        self.x
-            .par_chunks_mut(CHUNK)
-            .zip(self.y.par_chunks_mut(CHUNK))
-            .zip(self.cell.par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(ci, ((xs, ys), cs))| {
-                for (k, ((x, y), c)) in xs
-                    .iter_mut()
-                    .zip(ys.iter_mut())
-                    .zip(cs.iter_mut())
-                    .enumerate()
-                {
-                    let i = (ci * CHUNK + k) as u64;
-                    match prior {
-                        Prior::Uniform => {
-                            let (u, v) = uniforms(seed, 0, i, Draw::Prior);
-                            *x = b.min.x + u * w;
-                            *y = b.min.y + v * h;
-                            *c = Self::cell_index(&g, *x, *y);
-                        }
-                        Prior::Gaussian { centre_m, sigma_m } => {
-                            // Redraw off-grid samples (bounded: the centre is on the grid, so
-                            // each try lands on it with probability ≥ ~1/4); the last try
-                            // falls back to the centre.
-                            for attempt in 0..64u64 {
-                                let (a, bb) = normals(seed, attempt, i, Draw::Prior);
-                                let (px, py) =
-                                    (centre_m.x + sigma_m * a, centre_m.y + sigma_m * bb);
-                                let cell = Self::cell_index(&g, px, py);
-                                if cell != OFF_GRID || attempt == 63 {
-                                    let (px, py, cell) = if cell == OFF_GRID {
-                                        (
-                                            centre_m.x,
-                                            centre_m.y,
-                                            Self::cell_index(&g, centre_m.x, centre_m.y),
-                                        )
-                                    } else {
-                                        (px, py, cell)
-                                    };
-                                    *x = px;
-                                    *y = py;
-                                    *c = cell;
-                                    break;
-                                }
-                            }
+        par_each(&mut self.x, &mut self.y, &mut self.cell, |i, x, y, c| {
+            let i = i as u64;
+            match prior {
+                Prior::Uniform => {
+                    let (u, v) = uniforms(seed, 0, i, Draw::Prior);
+                    *x = b.min.x + u * w;
+                    *y = b.min.y + v * h;
+                    *c = Self::cell_index(&g, *x, *y);
+                }
+                Prior::Gaussian { centre_m, sigma_m } => {
+                    // Redraw off-grid samples (bounded: the centre is on the grid, so
+                    // each try lands on it with probability ≥ ~1/4); the last try
+                    // falls back to the centre.
+                    for attempt in 0..64u64 {
+                        let (a, bb) = normals(seed, attempt, i, Draw::Prior);
+                        let (px, py) = (centre_m.x + sigma_m * a, centre_m.y + sigma_m * bb);
+                        let cell = Self::cell_index(&g, px, py);
+                        if cell != OFF_GRID || attempt == 63 {
+                            let (px, py, cell) = if cell == OFF_GRID {
+                                (
+                                    centre_m.x,
+                                    centre_m.y,
+                                    Self::cell_index(&g, centre_m.x, centre_m.y),
+                                )
+                            } else {
+                                (px, py, cell)
+                            };
+                            *x = px;
+                            *y = py;
+                            *c = cell;
+                            break;
                         }
                     }
                 }
-            });
+            }
+        });
         self.logw.iter_mut().for_each(|w| *w = uniform_w);
     }
 
@@ -372,21 +370,13 @@ impl ParticleFilter {
         let (w, h) = (b.max.x - b.min.x, b.max.y - b.min.y);
         let (seed, k) = (self.opts.seed, self.recoveries);
         let uniform_w = -(self.opts.particles as f64).ln();
-        self.x2
-            .par_chunks_mut(CHUNK)
-            .zip(self.y2.par_chunks_mut(CHUNK))
-            .zip(self.cell2.par_chunks_mut(CHUNK))
-            .zip(self.logw_new.par_chunks_mut(CHUNK))
-            .enumerate()
-            .for_each(|(ci, (((xs, ys), cs), ls))| {
-                for k2 in 0..xs.len() {
-                    let (u, v) = uniforms(seed, k, (ci * CHUNK + k2) as u64, Draw::Recover);
-                    xs[k2] = b.min.x + u * w;
-                    ys[k2] = b.min.y + v * h;
-                    cs[k2] = Self::cell_index(&g, xs[k2], ys[k2]);
-                    ls[k2] = uniform_w;
-                }
-            });
+        par_each(&mut self.x2, &mut self.y2, &mut self.cell2, |i, x, y, c| {
+            let (u, v) = uniforms(seed, k, i as u64, Draw::Recover);
+            *x = b.min.x + u * w;
+            *y = b.min.y + v * h;
+            *c = Self::cell_index(&g, *x, *y);
+        });
+        self.logw_new.iter_mut().for_each(|l| *l = uniform_w);
     }
 
     /// Effective sample size (Σw)²/Σw² of the current weights.
@@ -451,29 +441,17 @@ impl ParticleFilter {
             };
             let scale = self.opts.roughening_k * (n as f64).powf(-0.5);
             let (sx, sy) = (scale * ext(&self.x), scale * ext(&self.y));
-            self.x
-                .par_chunks_mut(CHUNK)
-                .zip(self.y.par_chunks_mut(CHUNK))
-                .zip(self.cell.par_chunks_mut(CHUNK))
-                .enumerate()
-                .for_each(|(ci, ((xs, ys), cs))| {
-                    for (k, ((x, y), c)) in xs
-                        .iter_mut()
-                        .zip(ys.iter_mut())
-                        .zip(cs.iter_mut())
-                        .enumerate()
-                    {
-                        let (a, b) = normals(seed, r, (ci * CHUNK + k) as u64, Draw::Roughen);
-                        let (nx, ny) = (*x + sx * a, *y + sy * b);
-                        let nc = Self::cell_index(&g, nx, ny);
-                        // A jitter off the grid is not taken.
-                        if nc != OFF_GRID {
-                            *x = nx;
-                            *y = ny;
-                            *c = nc;
-                        }
-                    }
-                });
+            par_each(&mut self.x, &mut self.y, &mut self.cell, |i, x, y, c| {
+                let (a, b) = normals(seed, r, i as u64, Draw::Roughen);
+                let (nx, ny) = (*x + sx * a, *y + sy * b);
+                let nc = Self::cell_index(&g, nx, ny);
+                // A jitter off the grid is not taken.
+                if nc != OFF_GRID {
+                    *x = nx;
+                    *y = ny;
+                    *c = nc;
+                }
+            });
         }
         if self.opts.uniform_fraction > 0.0 {
             // Every ⌈1/ε⌉-th particle, so the re-drawn share is spread over the whole set.
