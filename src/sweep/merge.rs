@@ -56,14 +56,15 @@ pub fn run(a: MergeArgs) -> Result<()> {
     }
     // Which tasks are complete (outputs checked against their markers' hashes).
     let mut missing: Vec<String> = Vec::new();
-    let mut complete = vec![false; manifest.tasks.len()];
+    let mut markers = vec![None; manifest.tasks.len()];
     for t in &manifest.tasks {
         match read_done(&sweep, t, true) {
-            Ok(Some(_)) => complete[t.index] = true,
+            Ok(Some(m)) => markers[t.index] = Some(m),
             Ok(None) => missing.push(t.describe()),
             Err(e) => missing.push(format!("{} (bad outputs: {e})", t.describe())),
         }
     }
+    let complete: Vec<bool> = markers.iter().map(Option::is_some).collect();
     if !missing.is_empty() && !a.partial {
         bail!(
             "{} of {} tasks are not complete:\n  {}\n`loci sweep submit {} --slurm --only-failed` (or --local) runs them; --partial merges what exists",
@@ -128,7 +129,7 @@ pub fn run(a: MergeArgs) -> Result<()> {
                 ),
                 Some(_) => {}
             }
-            if let Ok(Some(m)) = read_done(&sweep, t, false) {
+            if let Some(m) = &markers[t.index] {
                 seconds += m.seconds;
             }
         }

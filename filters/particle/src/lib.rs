@@ -170,6 +170,13 @@ fn par_each(
         });
 }
 
+/// Per-cell particle weight (zero outside `touched`).
+struct Density {
+    values: Vec<f64>,
+    touched: Vec<u32>,
+    stale: bool,
+}
+
 /// The particle filter (see the crate docs).
 pub struct ParticleFilter {
     grid: CellGrid,
@@ -186,9 +193,10 @@ pub struct ParticleFilter {
     y2: Vec<f64>,
     cell2: Vec<u32>,
     cum: Vec<f64>,
-    /// Per-cell particle weight (zero outside `touched`), for the mode and the density.
-    density: Vec<f64>,
-    touched: Vec<u32>,
+    /// Per-cell particle weight, for the mode and the density image; refilled lazily by
+    /// the first reader after a step (a step only marks it stale), so a step pays for it
+    /// once, not once per motion and once per observation.
+    density: std::sync::Mutex<Density>,
     /// Motion steps so far (part of every draw's counter).
     steps: u64,
     /// Resamplings so far.
@@ -271,14 +279,16 @@ impl ParticleFilter {
             y2: vec![0.0; n],
             cell2: vec![OFF_GRID; n],
             cum: vec![0.0; n],
-            density: vec![0.0; grid.len()],
-            touched: Vec::with_capacity(n),
+            density: std::sync::Mutex::new(Density {
+                values: vec![0.0; grid.len()],
+                touched: Vec::with_capacity(n),
+                stale: true,
+            }),
             steps: 0,
             resamplings: 0,
             recoveries: 0,
         };
         f.draw_prior(prior);
-        f.fill_density();
         Ok(f)
     }
 
@@ -465,6 +475,7 @@ impl ParticleFilter {
                 self.cell[i] = Self::cell_index(&g, self.x[i], self.y[i]);
             }
         }
+        self.density_changed();
     }
 
     /// Normalises `logw` in place by log-sum-exp; false when no particle has weight.
@@ -490,26 +501,45 @@ impl ParticleFilter {
         true
     }
 
-    /// Accumulates the particle weight per cell into `density` (touched cells listed).
-    fn fill_density(&mut self) {
-        for &c in &self.touched {
-            self.density[c as usize] = 0.0;
-        }
-        self.touched.clear();
-        for (&c, &l) in self.cell.iter().zip(&self.logw) {
-            if c == OFF_GRID || l == f64::NEG_INFINITY {
-                continue;
-            }
-            let d = &mut self.density[c as usize];
-            if *d == 0.0 {
-                self.touched.push(c);
-            }
-            *d += l.exp();
+    /// Marks the per-cell density stale (after every change of the particles).
+    fn density_changed(&mut self) {
+        match self.density.get_mut() {
+            Ok(d) => d.stale = true,
+            Err(p) => p.into_inner().stale = true,
         }
     }
 
-    /// Weighted mean and mode from the per-cell density kept current by every step
-    /// (infallible; [`Filter::estimate`] wraps it).
+    /// The per-cell density, refilled from the particles when stale.
+    fn density(&self) -> std::sync::MutexGuard<'_, Density> {
+        // A poisoned lock means a reader panicked mid-refill; `stale` is still set then.
+        let mut d = match self.density.lock() {
+            Ok(d) => d,
+            Err(p) => p.into_inner(),
+        };
+        if d.stale {
+            let Density {
+                values, touched, ..
+            } = &mut *d;
+            for &c in touched.iter() {
+                values[c as usize] = 0.0;
+            }
+            touched.clear();
+            for (&c, &l) in self.cell.iter().zip(&self.logw) {
+                if c == OFF_GRID || l == f64::NEG_INFINITY {
+                    continue;
+                }
+                let v = &mut values[c as usize];
+                if *v == 0.0 {
+                    touched.push(c);
+                }
+                *v += l.exp();
+            }
+            d.stale = false;
+        }
+        d
+    }
+
+    /// Weighted mean and mode (infallible; [`Filter::estimate`] wraps it).
     fn estimate_inner(&self) -> Estimate {
         let (sx, sy, sw) = self
             .x
@@ -532,9 +562,10 @@ impl ParticleFilter {
         let sw = sw.max(f64::MIN_POSITIVE);
         let mean_m = PointM::new(sx / sw, sy / sw);
         // The mode: the touched cell with the most weight (lowest index on ties).
+        let density = self.density();
         let mut best = (f64::NEG_INFINITY, u32::MAX);
-        for &c in &self.touched {
-            let d = self.density[c as usize];
+        for &c in &density.touched {
+            let d = density.values[c as usize];
             if d > best.0 || (d == best.0 && c < best.1) {
                 best = (d, c);
             }
@@ -627,8 +658,7 @@ impl ParticleFilter {
             // and weigh the new particles. Only a likelihood that rules out the whole grid
             // is an error, and then nothing has changed.
             self.draw_uniform_scratch();
-            for ((d, &c), l) in self.logw_new.iter_mut().zip(&self.cell2).zip(0..) {
-                let _ = l;
+            for (d, &c) in self.logw_new.iter_mut().zip(&self.cell2) {
                 *d = if c == OFF_GRID {
                     f64::NEG_INFINITY
                 } else {
@@ -656,7 +686,7 @@ impl ParticleFilter {
         {
             self.resample();
         }
-        self.fill_density();
+        self.density_changed();
         Ok(())
     }
 
@@ -718,7 +748,7 @@ impl ParticleFilter {
         std::mem::swap(&mut self.y, &mut self.y2);
         std::mem::swap(&mut self.cell, &mut self.cell2);
         std::mem::swap(&mut self.logw, &mut self.logw_new);
-        self.fill_density();
+        self.density_changed();
         Ok(())
     }
 }
@@ -747,8 +777,9 @@ impl Filter for ParticleFilter {
     fn log_belief(&self, out: &mut Vec<f32>) -> bool {
         out.clear();
         out.resize(self.grid.len(), f32::NEG_INFINITY);
-        for &c in &self.touched {
-            out[c as usize] = self.density[c as usize].ln() as f32;
+        let density = self.density();
+        for &c in &density.touched {
+            out[c as usize] = density.values[c as usize].ln() as f32;
         }
         true
     }

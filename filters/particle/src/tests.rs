@@ -303,3 +303,25 @@ fn bad_options_and_bad_likelihoods_are_refused_and_leave_the_belief_intact() {
     let total: f64 = out.iter().map(|&l| f64::from(l).exp()).sum();
     assert!((total - 1.0).abs() < 1e-4, "{total}");
 }
+
+#[test]
+fn the_plugin_schema_defaults_are_the_configuration_defaults() {
+    use loci_plugin::Configure;
+    let schema: serde_json::Value = serde_json::from_str(ParticleFilter::OPTIONS_SCHEMA).unwrap();
+    let defaults: serde_json::Map<String, serde_json::Value> = schema
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v["default"].clone()))
+        .collect();
+    let from_schema: ParticleConfig =
+        serde_json::from_value(serde_json::Value::Object(defaults.clone())).unwrap();
+    assert_eq!(from_schema, ParticleConfig::default());
+    // … and it names every option the registry documents.
+    let documented: Vec<&str> = config::OPTION_DOCS.iter().map(|(k, _)| *k).collect();
+    let mut keys: Vec<&str> = defaults.keys().map(String::as_str).collect();
+    keys.sort_unstable();
+    let mut doc_sorted = documented.clone();
+    doc_sorted.sort_unstable();
+    assert_eq!(keys, doc_sorted);
+}
