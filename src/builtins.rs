@@ -40,6 +40,8 @@ pub mod names {
     pub const REPLAY: &str = "replay";
     /// The live VLM extractor.
     pub const VLM: &str = "vlm";
+    /// The offline OCR extractor.
+    pub const OCR: &str = loci_extractor_ocr::NAME;
     /// The learned matcher.
     pub const LEARNED: &str = "learned";
     /// The tag-similarity matcher.
@@ -211,6 +213,29 @@ pub fn register_all(r: &mut Registry) {
                     },
                 )?,
             )))
+        },
+    );
+    r.register::<loci_extractor_ocr::OcrOptions, _>(
+        Spec {
+            kind: Kind::Extractor,
+            name: names::OCR,
+            summary: "offline OCR of signs and house numbers (PP-OCRv4 through ONNX Runtime): names, house numbers, lexicon categories",
+            needs_annotations: false,
+        },
+        flags(|f, _| {
+            Ok(f.extractor.ocr.options(
+                f.extractor.panorama_dir.as_deref(),
+                f.extractor.vlm_view_px,
+            ))
+        }),
+        |o, _ctx| {
+            let x = loci_extractor_ocr::OcrExtractor::new(o, &crate::encoders::models_dir())?;
+            eprintln!(
+                "extractor: OCR {} {} (read live at every step)",
+                loci_extractor_ocr::extractor::MODEL,
+                x.version()
+            );
+            Ok(Built::Extractor(Arc::new(x)))
         },
     );
     register_plugin_ref::<ExtractorKind>(r, "an extractor plugin given by library path or name");
@@ -737,6 +762,14 @@ impl ComponentOptions for ReplayOptions {
             bail!("at `{at}`: replay needs `annotations`, an annotation JSONL file");
         }
         Ok(())
+    }
+}
+
+impl ComponentOptions for loci_extractor_ocr::OcrOptions {
+    const DOCS: &'static [(&'static str, &'static str)] =
+        &loci_extractor_ocr::extractor::OPTION_DOCS;
+    fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
+        self.validate().with_context(|| format!("at `{at}`"))
     }
 }
 

@@ -19,7 +19,9 @@ pub struct BackendArgs {
     /// README). Flags override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Backend: `openai-compatible`, `gemini`, or a config file (`FILE.json`, as `--config`).
+    /// Backend: `openai-compatible`, `gemini`, `ocr` (offline text reading through ONNX
+    /// Runtime, no server: `loci extract` only, see the `--ocr-*` flags), or a config file
+    /// (`FILE.json`, as `--config`).
     #[arg(long)]
     pub backend: Option<String>,
     /// Base URL (default: the backend's public API).
@@ -170,6 +172,8 @@ pub struct ExtractArgs {
     /// The annotation file to append to (JSONL); its summary goes to `<file>.summary.json`.
     #[arg(short, long)]
     pub output: PathBuf,
+    #[command(flatten)]
+    pub ocr: crate::flags::OcrArgs,
 }
 
 struct Bar {
@@ -225,6 +229,9 @@ pub fn write_json_atomically(path: &Path, value: &impl serde::Serialize) -> Resu
 }
 
 pub fn run(a: ExtractArgs) -> Result<()> {
+    if a.backend.backend.as_deref() == Some(loci_extractor_ocr::NAME) {
+        return crate::extract_ocr::run(a);
+    }
     let cfg = a.backend.config()?;
     let prompt = match &a.prompt_dir {
         Some(d) => Prompt::load(Stage::Extraction, d)?,

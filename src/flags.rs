@@ -106,10 +106,56 @@ pub struct ExtractorArgs {
     /// Panorama images for `--extractor vlm`: a directory in the VIGOR naming or a CSV.
     #[arg(long)]
     pub panorama_dir: Option<PathBuf>,
-    /// Side of the pinhole views for `--extractor vlm`, px (default: 1024, 2048 for
-    /// panoramas wider than 4096).
+    /// Side of the pinhole views for `--extractor vlm` or `ocr`, px (default: 1024, 2048
+    /// for panoramas wider than 4096).
     #[arg(long)]
     pub vlm_view_px: Option<u32>,
+    #[command(flatten)]
+    pub ocr: OcrArgs,
+}
+
+/// Flags of the OCR extractor (`--extractor ocr`, `loci extract --backend ocr`); the rest of
+/// its options are set in a Lua configuration (docs/ocr-extractor.md).
+#[derive(Args, Clone, Debug)]
+pub struct OcrArgs {
+    /// OCR: folder of det.onnx, rec.onnx, cls.onnx (default: models/pp-ocrv4, fetched by
+    /// `bash models/fetch.sh`).
+    #[arg(long)]
+    pub ocr_models_dir: Option<PathBuf>,
+    /// OCR: least recognition score (mean character probability) of a line that becomes
+    /// an annotation.
+    #[arg(long, default_value_t = loci_extractor_ocr::OcrOptions::default().min_text_score)]
+    pub ocr_min_text_score: f32,
+    /// OCR: longer side of the text detector's input, px.
+    #[arg(long, default_value_t = loci_extractor_ocr::OcrOptions::default().det_side_px)]
+    pub ocr_det_side_px: u32,
+    /// OCR: a lexicon file, JSON {"key=value": [words]} (default: the shipped
+    /// extractors/ocr/lexicon.json).
+    #[arg(long)]
+    pub ocr_lexicon: Option<PathBuf>,
+    /// OCR: ONNX Runtime threads per model (0: every core).
+    #[arg(long, default_value_t = 0)]
+    pub ocr_threads: usize,
+}
+
+impl OcrArgs {
+    /// The extractor's options from these flags, the panoramas and the view side.
+    pub fn options(
+        &self,
+        panoramas: Option<&std::path::Path>,
+        view_px: Option<u32>,
+    ) -> loci_extractor_ocr::OcrOptions {
+        loci_extractor_ocr::OcrOptions {
+            models_dir: self.ocr_models_dir.clone().unwrap_or_default(),
+            panoramas: panoramas.map(PathBuf::from).unwrap_or_default(),
+            view_px: view_px.unwrap_or(0),
+            min_text_score: self.ocr_min_text_score,
+            det_side_px: self.ocr_det_side_px,
+            lexicon: self.ocr_lexicon.clone().unwrap_or_default(),
+            threads: self.ocr_threads,
+            ..loci_extractor_ocr::OcrOptions::default()
+        }
+    }
 }
 
 /// Filter flags.

@@ -15,6 +15,7 @@ mod builtins;
 mod demo;
 mod encoders;
 mod extract_cmd;
+mod extract_ocr;
 mod fit_sigma;
 mod flags;
 mod footprint;

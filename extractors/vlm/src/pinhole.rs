@@ -170,13 +170,25 @@ impl Panorama {
         out
     }
 
-    /// The four 90° views at yaw 0°, 90°, 180°, 270° (north, east, south, west).
+    /// The four 90° views at yaw 0°, 90°, 180°, 270° (north, east, south, west), rendered
+    /// on a thread each (the same pixels as one after the other).
     pub fn four_views(&self, side_px: u32) -> Result<Vec<RgbImage>, PanoramaError> {
         let table = directions(VIEW_FOV_DEG, side_px)?;
-        Ok(VIEW_YAWS_DEG
-            .iter()
-            .map(|&y| self.view_from(&table, y, side_px))
-            .collect())
+        let table = &table;
+        Ok(std::thread::scope(|s| {
+            let handles: Vec<_> = VIEW_YAWS_DEG
+                .iter()
+                .map(|&y| (y, s.spawn(move || self.view_from(table, y, side_px))))
+                .collect();
+            handles
+                .into_iter()
+                .map(|(y, h)| {
+                    // A panicking render thread is a bug; render on this thread instead.
+                    h.join()
+                        .unwrap_or_else(|_| self.view_from(table, y, side_px))
+                })
+                .collect()
+        }))
     }
 }
 

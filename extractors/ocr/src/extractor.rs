@@ -1,0 +1,469 @@
+//! [`OcrExtractor`]: options, a panorama → its read text and annotations, and the
+//! [`loci_core::Extractor`] implementation for live runs.
+
+use crate::det::DetOptions;
+use crate::engine::{Engine, EngineOptions, ModelFiles, OcrError, Timing};
+use crate::text::{Lexicon, TextOptions, tags_of};
+use loci_core::{Annotation, ComponentError, Confidence, Extractor, Panorama, TagBundle};
+use loci_extractor_vlm::answer::BoundingBox;
+use loci_extractor_vlm::extract::ViewOptions;
+use loci_extractor_vlm::pinhole::{Panorama as PanoramaImage, VIEW_YAWS_DEG};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// Registry name.
+pub const NAME: &str = "ocr";
+
+/// Model name written into records.
+pub const MODEL: &str = "PP-OCRv4";
+
+/// Version of the text → tag rules (part of every record's `prompt_version`).
+pub const RULES_VERSION: &str = "ocr-v1";
+
+/// Options of the OCR extractor. Strict (unknown keys are errors); every key has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OcrOptions {
+    /// Folder of `det.onnx`, `rec.onnx`, `cls.onnx` (empty: `pp-ocrv4` in the models folder,
+    /// `$LOCI_MODELS_DIR` or `models/`).
+    pub models_dir: PathBuf,
+    /// `libonnxruntime.so` (empty: `onnxruntime/libonnxruntime.so` in the models folder).
+    pub onnx_runtime: PathBuf,
+    /// Panorama images for live runs: a directory in the VIGOR naming or a CSV (empty: each
+    /// panorama's own image path).
+    pub panoramas: PathBuf,
+    /// Side of the four pinhole views, px (0: the VLM's rule, 1024, or 2048 for panoramas
+    /// wider than 4096).
+    pub view_px: u32,
+    /// Longer side of the detector's input, px (a 1024 px view is scaled to it).
+    pub det_side_px: u32,
+    /// Binarisation threshold of the detection map (PP-OCRv4: 0.3).
+    pub det_threshold: f32,
+    /// Least mean detection probability in a box (PP-OCRv4: 0.5).
+    pub box_threshold: f32,
+    /// Growth of detected boxes (PP-OCRv4: 1.6).
+    pub unclip_ratio: f64,
+    /// Check each line's orientation and turn upside-down ones (PP-OCR's `use_cls`).
+    pub use_orientation: bool,
+    /// Least "upside down" probability before a line is turned (PP-OCR: 0.9).
+    pub orientation_threshold: f32,
+    /// Least recognition score (mean character probability) of a line that becomes an
+    /// annotation; lower lines stay in the record's `texts`, marked not kept.
+    pub min_text_score: f32,
+    /// Least letters of a `name`.
+    pub min_name_chars: usize,
+    /// Lines per recogniser batch.
+    pub rec_batch_size: usize,
+    /// A lexicon file (JSON `{"key=value": [words]}`; empty: the shipped
+    /// extractors/ocr/lexicon.json).
+    pub lexicon: PathBuf,
+    /// ONNX Runtime threads per model (0: every core).
+    pub threads: usize,
+}
+
+impl Default for OcrOptions {
+    fn default() -> Self {
+        let d = DetOptions::default();
+        OcrOptions {
+            models_dir: PathBuf::new(),
+            onnx_runtime: PathBuf::new(),
+            panoramas: PathBuf::new(),
+            view_px: 0,
+            det_side_px: 736,
+            det_threshold: d.threshold,
+            box_threshold: d.box_threshold,
+            unclip_ratio: d.unclip_ratio,
+            use_orientation: true,
+            orientation_threshold: 0.9,
+            min_text_score: 0.8,
+            min_name_chars: 3,
+            rec_batch_size: 8,
+            lexicon: PathBuf::new(),
+            threads: 0,
+        }
+    }
+}
+
+/// One option's name, default and documentation (for `loci plugin list`, the plugin schema
+/// and docs/ocr-extractor.md).
+pub const OPTION_DOCS: [(&str, &str); 15] = [
+    (
+        "models_dir",
+        "folder of det.onnx, rec.onnx, cls.onnx (empty: pp-ocrv4 in $LOCI_MODELS_DIR or models/)",
+    ),
+    (
+        "onnx_runtime",
+        "libonnxruntime.so (empty: onnxruntime/libonnxruntime.so in the models folder)",
+    ),
+    (
+        "panoramas",
+        "panorama images for live runs: a VIGOR-named directory or a CSV path,lat,lon (empty: each panorama's image path)",
+    ),
+    (
+        "view_px",
+        "side of the four pinhole views, px (0: 1024, 2048 for panoramas wider than 4096)",
+    ),
+    ("det_side_px", "longer side of the detector input, px"),
+    (
+        "det_threshold",
+        "binarisation threshold of the detection map (PP-OCRv4: 0.3)",
+    ),
+    (
+        "box_threshold",
+        "least mean detection probability in a box (PP-OCRv4: 0.5)",
+    ),
+    ("unclip_ratio", "growth of detected boxes (PP-OCRv4: 1.6)"),
+    (
+        "use_orientation",
+        "check each line's orientation and turn upside-down ones",
+    ),
+    (
+        "orientation_threshold",
+        "least upside-down probability before a line is turned (PP-OCR: 0.9)",
+    ),
+    (
+        "min_text_score",
+        "least recognition score of a line that becomes an annotation",
+    ),
+    ("min_name_chars", "least letters of a name"),
+    ("rec_batch_size", "lines per recogniser batch"),
+    (
+        "lexicon",
+        "lexicon file, JSON {\"key=value\": [words]} (empty: the shipped one)",
+    ),
+    ("threads", "ONNX Runtime threads per model (0: every core)"),
+];
+
+fn non_empty(p: &Path) -> Option<&Path> {
+    (!p.as_os_str().is_empty()).then_some(p)
+}
+
+impl OcrOptions {
+    /// Range checks; the error names the option.
+    pub fn validate(&self) -> Result<(), OcrError> {
+        let bad = |name: &'static str, message: String| Err(OcrError::Option { name, message });
+        let unit = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
+        if self.view_px != 0 && !(64..=8192).contains(&self.view_px) {
+            return bad(
+                "view_px",
+                format!("{} is outside 64–8192 (or 0)", self.view_px),
+            );
+        }
+        if !(32..=4096).contains(&self.det_side_px) {
+            return bad(
+                "det_side_px",
+                format!("{} is outside 32–4096", self.det_side_px),
+            );
+        }
+        for (name, v) in [
+            ("det_threshold", self.det_threshold),
+            ("box_threshold", self.box_threshold),
+            ("orientation_threshold", self.orientation_threshold),
+            ("min_text_score", self.min_text_score),
+        ] {
+            if !unit(v) {
+                return bad(name, format!("{v} is not in [0, 1]"));
+            }
+        }
+        if !(self.unclip_ratio.is_finite() && (0.0..=10.0).contains(&self.unclip_ratio)) {
+            return bad(
+                "unclip_ratio",
+                format!("{} is not in [0, 10]", self.unclip_ratio),
+            );
+        }
+        if !(1..=256).contains(&self.rec_batch_size) {
+            return bad(
+                "rec_batch_size",
+                format!("{} is outside 1–256", self.rec_batch_size),
+            );
+        }
+        Ok(())
+    }
+
+    fn engine_options(&self) -> EngineOptions {
+        EngineOptions {
+            det: DetOptions {
+                threshold: self.det_threshold,
+                box_threshold: self.box_threshold,
+                unclip_ratio: self.unclip_ratio,
+                ..DetOptions::default()
+            },
+            det_side_px: self.det_side_px,
+            use_orientation: self.use_orientation,
+            orientation_threshold: self.orientation_threshold,
+            rec_batch_size: self.rec_batch_size,
+        }
+    }
+
+    /// The options that change what is read, as canonical JSON (paths and threads left out).
+    fn output_affecting(&self) -> String {
+        let v = serde_json::json!({
+            "view_px": self.view_px,
+            "det_side_px": self.det_side_px,
+            "det_threshold": self.det_threshold,
+            "box_threshold": self.box_threshold,
+            "unclip_ratio": self.unclip_ratio,
+            "use_orientation": self.use_orientation,
+            "orientation_threshold": self.orientation_threshold,
+            "min_text_score": self.min_text_score,
+            "min_name_chars": self.min_name_chars,
+            "rec_batch_size": self.rec_batch_size,
+        });
+        v.to_string()
+    }
+}
+
+/// One line of read text as a record keeps it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReadText {
+    /// The text as recognised.
+    pub text: String,
+    /// Recognition score (mean character probability).
+    pub score: f32,
+    /// Detection score of its box.
+    pub det_score: f32,
+    /// Its box in its view (the VLM's format: yaw 0/90/180/270, 0–1000 scaled, (0, 0) top
+    /// left).
+    pub bounding_box: BoundingBox,
+    /// Whether the orientation classifier turned it upside down.
+    pub turned: bool,
+    /// Whether it became an annotation (score at least `min_text_score` and tags found).
+    pub kept: bool,
+    /// The tags it gave (empty when not kept).
+    pub tags: BTreeMap<String, String>,
+}
+
+/// What one panorama gave.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Reading {
+    /// Every line read, in view order, then top to bottom.
+    pub texts: Vec<ReadText>,
+    /// The kept lines' tags, one annotation each.
+    pub annotations: Vec<BTreeMap<String, String>>,
+    /// Their confidences (from the recognition score: ≥ 0.95 high, ≥ 0.85 medium, else low).
+    pub confidences: Vec<Confidence>,
+    /// Seconds per stage.
+    pub timing: Timing,
+}
+
+/// The OCR extractor: models, lexicon and options, loaded once.
+pub struct OcrExtractor {
+    engine: Engine,
+    options: OcrOptions,
+    lexicon: Lexicon,
+    version: String,
+    images: HashMap<String, PathBuf>,
+}
+
+impl std::fmt::Debug for OcrExtractor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OcrExtractor")
+            .field("engine", &self.engine)
+            .field("version", &self.version)
+            .finish()
+    }
+}
+
+/// The models folder without a binary to ask: `$LOCI_MODELS_DIR`, else `models`.
+pub fn default_models_dir() -> PathBuf {
+    std::env::var_os("LOCI_MODELS_DIR").map_or_else(|| PathBuf::from("models"), PathBuf::from)
+}
+
+/// The confidence of a recognition score.
+pub fn confidence_of(score: f32) -> Confidence {
+    if score >= 0.95 {
+        Confidence::High
+    } else if score >= 0.85 {
+        Confidence::Medium
+    } else {
+        Confidence::Low
+    }
+}
+
+impl OcrExtractor {
+    /// Validates `options`, loads the lexicon and the models (`models` is the models folder
+    /// the empty `models_dir` and `onnx_runtime` resolve against) and lists the panoramas.
+    pub fn new(options: OcrOptions, models: &Path) -> Result<OcrExtractor, OcrError> {
+        options.validate()?;
+        let (lexicon, lexicon_text) = match non_empty(&options.lexicon) {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| crate::text::LexiconError {
+                    source_name: p.display().to_string(),
+                    message: format!("cannot read it: {e}"),
+                })?;
+                (Lexicon::parse(&text, &p.display().to_string())?, text)
+            }
+            None => (Lexicon::shipped()?, crate::text::DEFAULT_LEXICON.to_owned()),
+        };
+        let dir = non_empty(&options.models_dir)
+            .map_or_else(|| models.join("pp-ocrv4"), Path::to_path_buf);
+        let runtime = non_empty(&options.onnx_runtime).map_or_else(
+            || models.join("onnxruntime/libonnxruntime.so"),
+            Path::to_path_buf,
+        );
+        let threads = if options.threads == 0 {
+            std::thread::available_parallelism().map_or(1, |n| n.get())
+        } else {
+            options.threads
+        };
+        let files = ModelFiles::in_dir(&dir);
+        let mut missing = files.missing();
+        if !runtime.is_file() {
+            missing.push(runtime.clone());
+        }
+        if !missing.is_empty() {
+            return Err(OcrError::Missing(missing));
+        }
+        let engine = Engine::load(&files, &runtime, threads)?;
+        let mut h = loci_core::hash::StableHash::new();
+        h.part(&engine.models_hash().to_le_bytes())
+            .part(options.output_affecting().as_bytes())
+            .part(lexicon_text.as_bytes());
+        let version = format!("{RULES_VERSION}+{:016x}", h.finish());
+        let images = match non_empty(&options.panoramas) {
+            Some(p) => loci_extractor_vlm::batch::list_panoramas(p)
+                .map_err(|e| OcrError::Option {
+                    name: "panoramas",
+                    message: e.to_string(),
+                })?
+                .into_iter()
+                .map(|p| (p.id, p.path))
+                .collect(),
+            None => HashMap::new(),
+        };
+        Ok(OcrExtractor {
+            engine,
+            options,
+            lexicon,
+            version,
+            images,
+        })
+    }
+
+    /// The record version: the rules' version and a hash of the models, the lexicon and the
+    /// options that change what is read.
+    pub fn version(&self) -> &str {
+        &self.version
+    }
+
+    /// The options.
+    pub fn options(&self) -> &OcrOptions {
+        &self.options
+    }
+
+    /// The lexicon in use.
+    pub fn lexicon(&self) -> &Lexicon {
+        &self.lexicon
+    }
+
+    /// Reads a panorama: four pinhole views (yaw 0°, 90°, 180°, 270°), every line of text,
+    /// and the tags of the lines that pass the threshold.
+    pub fn read(&self, pano: &PanoramaImage) -> Result<Reading, ReadError> {
+        let side = ViewOptions {
+            side_px: (self.options.view_px != 0).then_some(self.options.view_px),
+            ..ViewOptions::default()
+        }
+        .side_for(pano);
+        let views = pano
+            .four_views(side)
+            .map_err(|e| ReadError::Image(e.to_string()))?;
+        let (lines, timing) = self
+            .engine
+            .read(&views, &self.options.engine_options())
+            .map_err(ReadError::Ocr)?;
+        let text_opts = TextOptions {
+            min_name_chars: self.options.min_name_chars,
+        };
+        let mut out = Reading {
+            timing,
+            ..Reading::default()
+        };
+        for l in lines {
+            let tags = if l.score >= self.options.min_text_score {
+                tags_of(&l.text, &self.lexicon, &text_opts)
+            } else {
+                BTreeMap::new()
+            };
+            let kept = !tags.is_empty();
+            if kept {
+                out.annotations.push(tags.clone());
+                out.confidences.push(confidence_of(l.score));
+            }
+            let (w, h) = views.get(l.view).map_or((1.0, 1.0), |v| {
+                (f64::from(v.width()), f64::from(v.height()))
+            });
+            let [x0, y0, x1, y1] = l.rect.bounds();
+            let s = |v: f64, d: f64| ((v / d).clamp(0.0, 1.0) * 1000.0).round();
+            out.texts.push(ReadText {
+                text: l.text,
+                score: l.score,
+                det_score: l.det_score,
+                bounding_box: BoundingBox {
+                    yaw_angle: VIEW_YAWS_DEG.get(l.view).copied().unwrap_or(0.0) as i64,
+                    ymin: s(y0, h),
+                    xmin: s(x0, w),
+                    ymax: s(y1, h),
+                    xmax: s(x1, w),
+                },
+                turned: l.turned,
+                kept,
+                tags,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Reads a panorama file (JPEG or PNG, 2:1).
+    pub fn read_file(&self, path: &Path) -> Result<Reading, ReadError> {
+        let pano = PanoramaImage::open(path).map_err(|e| ReadError::Image(e.to_string()))?;
+        self.read(&pano)
+    }
+}
+
+/// Why a panorama could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The image is unreadable or not a panorama.
+    #[error("{0}")]
+    Image(String),
+    /// The models failed.
+    #[error(transparent)]
+    Ocr(OcrError),
+}
+
+impl Extractor for OcrExtractor {
+    fn name(&self) -> &str {
+        NAME
+    }
+
+    /// Errors (stopping a run) when the panorama has no image or it cannot be read: a silent
+    /// empty answer would make the run odometry-only without anyone noticing.
+    fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError> {
+        let path = panorama
+            .image_path
+            .as_ref()
+            .or_else(|| self.images.get(&panorama.id))
+            .ok_or_else(|| {
+                ComponentError::new(
+                    NAME,
+                    format!(
+                        "panorama {}: no image (give the panorama directory: `panoramas`)",
+                        panorama.id
+                    ),
+                )
+            })?;
+        let r = self
+            .read_file(path)
+            .map_err(|e| ComponentError::new(NAME, format!("panorama {}: {e}", panorama.id)))?;
+        Ok(r.annotations
+            .iter()
+            .zip(&r.confidences)
+            .map(|(tags, c)| Annotation {
+                tags: TagBundle::pruned(tags.iter()),
+                confidence: Some(*c),
+            })
+            .filter(|a| !a.tags.is_empty())
+            .collect())
+    }
+}

@@ -1,0 +1,167 @@
+//! Signs composited into the real panorama `data/city-panorama.png` (rendered with the
+//! embedded DejaVu Sans before projection, at known azimuths, in several sizes and
+//! contrasts) are read back through the real PP-OCRv4 models: the words with the right
+//! view, numbers as house numbers, lexicon words with their tag; the untouched panorama
+//! gives no spurious annotation.
+
+mod common;
+
+use common::{Sign, composite, edit_distance, models, panorama};
+use loci_extractor_ocr::{OcrExtractor, OcrOptions, Reading};
+use loci_extractor_vlm::pinhole::Panorama;
+use std::collections::BTreeMap;
+
+/// A sign's text and the tags it must give (`name` compared with edit distance ≤ 1).
+struct Case {
+    text: &'static str,
+    tags: &'static [(&'static str, &'static str)],
+}
+
+const CASES: [Case; 8] = [
+    Case {
+        text: "MAIN STREET",
+        tags: &[("name", "Main Street")],
+    },
+    Case {
+        text: "Kahvila Sävy",
+        tags: &[("amenity", "cafe"), ("name", "Kahvila Sävy")],
+    },
+    Case {
+        text: "PHARMACY",
+        tags: &[("amenity", "pharmacy")],
+    },
+    Case {
+        text: "24",
+        tags: &[("addr:housenumber", "24")],
+    },
+    Case {
+        text: "HOTEL ASTORIA",
+        tags: &[("tourism", "hotel"), ("name", "Hotel Astoria")],
+    },
+    Case {
+        text: "Mannerheimintie",
+        tags: &[("name", "Mannerheimintie")],
+    },
+    Case {
+        text: "Bäckerei Schmidt",
+        tags: &[("shop", "bakery"), ("name", "Bäckerei Schmidt")],
+    },
+    Case {
+        text: "665-667",
+        tags: &[("addr:housenumber", "665-667")],
+    },
+];
+
+/// (name, ink, paper).
+const CONTRASTS: [(&str, [u8; 3], [u8; 3]); 3] = [
+    ("dark on light", [20, 20, 20], [240, 240, 230]),
+    ("light on dark", [250, 250, 250], [30, 50, 120]),
+    ("low contrast", [70, 70, 70], [150, 150, 150]),
+];
+
+/// Azimuths of the four signs of one panorama: inside the four views, off their centres.
+const AZIMUTHS_DEG: [f64; 4] = [-15.0, 100.0, 170.0, 285.0];
+
+fn view_of(azimuth_deg: f64) -> i64 {
+    (((azimuth_deg.rem_euclid(360.0) + 45.0) / 90.0).floor() as i64 % 4) * 90
+}
+
+/// Whether `reading` holds an annotation with the case's tags, read in the right view.
+fn found(reading: &Reading, case: &Case, view: i64) -> bool {
+    reading
+        .texts
+        .iter()
+        .filter(|t| t.kept && t.bounding_box.yaw_angle == view)
+        .any(|t| {
+            case.tags.len() == t.tags.len()
+                && case.tags.iter().all(|(k, v)| match t.tags.get(*k) {
+                    Some(got) if *k == "name" => edit_distance(got, v) <= 1,
+                    Some(got) => got == v,
+                    None => false,
+                })
+        })
+}
+
+#[test]
+fn composited_signs_are_read_with_their_view_and_tags_and_the_bare_panorama_gives_none() {
+    let x = OcrExtractor::new(OcrOptions::default(), &models()).unwrap_or_else(|e| panic!("{e}"));
+    let bare = x
+        .read(&Panorama::new(panorama()).unwrap_or_else(|e| panic!("{e}")))
+        .unwrap_or_else(|e| panic!("{e}"));
+    eprintln!(
+        "untouched panorama: {} lines read, {} annotations: {:?}",
+        bare.texts.len(),
+        bare.annotations.len(),
+        bare.texts
+            .iter()
+            .map(|t| (&t.text, t.score))
+            .collect::<Vec<_>>()
+    );
+    assert!(bare.annotations.is_empty(), "{:?}", bare.annotations);
+
+    let mut table: BTreeMap<(u32, &str), (usize, usize)> = BTreeMap::new();
+    let mut misses = Vec::new();
+    for size_px in [8u32, 11, 16, 24] {
+        for (contrast, ink, paper) in CONTRASTS {
+            for half in 0..2 {
+                let mut pano = panorama();
+                let cases = &CASES[4 * half..4 * half + 4];
+                for (case, az) in cases.iter().zip(AZIMUTHS_DEG) {
+                    composite(
+                        &mut pano,
+                        &Sign {
+                            text: case.text,
+                            azimuth_deg: az,
+                            elevation_deg: 3.0 + f64::from(size_px) / 8.0,
+                            size_px: size_px as f32,
+                            ink,
+                            paper,
+                        },
+                    );
+                }
+                let r = x
+                    .read(&Panorama::new(pano).unwrap_or_else(|e| panic!("{e}")))
+                    .unwrap_or_else(|e| panic!("{e}"));
+                let e = table.entry((size_px, contrast)).or_default();
+                for (case, az) in cases.iter().zip(AZIMUTHS_DEG) {
+                    e.1 += 1;
+                    if found(&r, case, view_of(az)) {
+                        e.0 += 1;
+                    } else {
+                        misses.push(format!(
+                            "{size_px} px {contrast}: {:?} (read: {:?})",
+                            case.text,
+                            r.texts
+                                .iter()
+                                .map(|t| (t.bounding_box.yaw_angle, t.text.as_str(), t.score))
+                                .collect::<Vec<_>>()
+                        ));
+                    }
+                }
+                // Nothing but the signs: every kept line is one of them.
+                assert!(
+                    r.annotations.len() <= cases.len() + 1,
+                    "{:?}",
+                    r.annotations
+                );
+            }
+        }
+    }
+    for ((size, contrast), (ok, n)) in &table {
+        eprintln!("{size:>3} px  {contrast:<14} {ok}/{n}");
+    }
+    for m in &misses {
+        eprintln!("miss: {m}");
+    }
+    // From 11 px (a 44 px line in a 1024 px view) every sign is read, in every contrast.
+    for ((size, contrast), (ok, n)) in &table {
+        if *size >= 11 {
+            assert_eq!(
+                ok,
+                n,
+                "{size} px {contrast}: {ok}/{n}\n{}",
+                misses.join("\n")
+            );
+        }
+    }
+}
