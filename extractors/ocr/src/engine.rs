@@ -436,8 +436,11 @@ impl Engine {
                 .max(REC_MIN_WIDTH_PX);
             let plane = 3 * (REC_HEIGHT_PX * bw) as usize;
             let mut input = vec![0.0f32; plane * chunk.len()];
+            let mut lines = Vec::with_capacity(chunk.len());
             for (k, &i) in chunk.iter().enumerate() {
-                rec::write_line_input(&crops[i], bw, &mut input[k * plane..(k + 1) * plane]);
+                let line = rec::line_image(&crops[i], bw);
+                rec::write_line_tensor(&line, bw, &mut input[k * plane..(k + 1) * plane]);
+                lines.push(image::imageops::grayscale(&line));
             }
             let (shape, data) = self
                 .rec
@@ -452,9 +455,14 @@ impl Engine {
                     )));
                 }
             };
-            for (k, &i) in chunk.iter().enumerate() {
+            let step_px = f64::from(bw) / steps.max(1) as f64;
+            for ((k, &i), line) in chunk.iter().enumerate().zip(&lines) {
                 let probs = &data[k * steps * classes..(k + 1) * steps * classes];
-                out[i] = rec::ctc_decode(probs, classes, &self.dict);
+                let chars = rec::ctc_decode_chars(probs, classes, &self.dict);
+                out[i] = (
+                    rec::join_with_word_gaps(&chars, line, step_px),
+                    rec::mean_prob(&chars),
+                );
             }
         }
         Ok(out)

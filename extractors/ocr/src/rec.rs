@@ -60,38 +60,153 @@ impl Dictionary {
     }
 }
 
-/// Greedy CTC decoding of one line: `probs` is `[steps, classes]` row-major. Returns the text
-/// and the mean probability of its kept steps (0 for an empty line).
-pub fn ctc_decode(probs: &[f32], classes: usize, dict: &Dictionary) -> (String, f32) {
+/// One character of a decoded line and the output steps it came from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DecodedChar {
+    /// Its text (a dictionary entry or the space).
+    pub text: String,
+    /// First output step of its run.
+    pub first_step: usize,
+    /// Last output step of its run.
+    pub last_step: usize,
+    /// Its probability (the run's first step).
+    pub prob: f32,
+}
+
+/// Greedy CTC decoding of one line: `probs` is `[steps, classes]` row-major. Returns the
+/// kept characters with their steps.
+pub fn ctc_decode_chars(probs: &[f32], classes: usize, dict: &Dictionary) -> Vec<DecodedChar> {
+    let mut out: Vec<DecodedChar> = Vec::new();
     if classes == 0 {
-        return (String::new(), 0.0);
+        return out;
     }
-    let mut text = String::new();
-    let (mut sum, mut kept) = (0.0f64, 0usize);
     let mut prev = usize::MAX;
-    for step in probs.chunks_exact(classes) {
+    for (t, step) in probs.chunks_exact(classes).enumerate() {
         let (mut k, mut p) = (0usize, f32::NEG_INFINITY);
         for (i, &v) in step.iter().enumerate() {
             if v > p {
                 (k, p) = (i, v);
             }
         }
-        if k != 0
-            && k != prev
+        if k != 0 && k == prev {
+            if let Some(last) = out.last_mut() {
+                last.last_step = t;
+            }
+        } else if k != 0
             && let Some(c) = dict.text_of(k)
         {
-            text.push_str(c);
-            sum += f64::from(p);
-            kept += 1;
+            out.push(DecodedChar {
+                text: c.to_owned(),
+                first_step: t,
+                last_step: t,
+                prob: p,
+            });
         }
         prev = k;
     }
-    let score = if kept == 0 {
-        0.0
-    } else {
-        (sum / kept as f64) as f32
+    out
+}
+
+/// Greedy CTC decoding of one line: `probs` is `[steps, classes]` row-major. Returns the text
+/// and the mean probability of its kept steps (0 for an empty line).
+pub fn ctc_decode(probs: &[f32], classes: usize, dict: &Dictionary) -> (String, f32) {
+    let chars = ctc_decode_chars(probs, classes, dict);
+    let text: String = chars.iter().map(|c| c.text.as_str()).collect();
+    (text, mean_prob(&chars))
+}
+
+/// Mean probability of `chars` (0 for none).
+pub fn mean_prob(chars: &[DecodedChar]) -> f32 {
+    if chars.is_empty() {
+        return 0.0;
+    }
+    (chars.iter().map(|c| f64::from(c.prob)).sum::<f64>() / chars.len() as f64) as f32
+}
+
+/// Least blank gap between two letters, as a share of the line's ink height, that is a
+/// word space. A space in common sign fonts is 0.25–0.35 em and letters are set 0.05–0.15 em
+/// apart, against an ink height of 0.7 (capitals) to 1 em (with ascenders and descenders).
+pub const WORD_GAP_RATIO: f64 = 0.3;
+
+/// Joins decoded characters, putting back word spaces the recogniser left out.
+///
+/// PP-OCRv4's recogniser was trained mostly on Chinese text and often drops the space
+/// between Latin words ("HOTELASTORIA"). The line image tells: between two letters or digits
+/// that are not already separated by a space, the longest run of ink-free columns of the
+/// recogniser's input (`line`, 48 px high, as fed to the model; `step_px` columns per output
+/// step) is measured between the centres of their steps; a run of at least
+/// [`WORD_GAP_RATIO`] times the line's ink height is a space. Ink is the minority side of
+/// the line's Otsu threshold (dark text on light or light on dark).
+pub fn join_with_word_gaps(chars: &[DecodedChar], line: &image::GrayImage, step_px: f64) -> String {
+    let mut text = String::new();
+    let ink = ink_mask(line);
+    let (w, h) = (line.width() as usize, line.height() as usize);
+    let column_has_ink = |x: usize| (0..h).any(|y| ink[y * w + x]);
+    let rows: Vec<usize> = (0..h).filter(|&y| (0..w).any(|x| ink[y * w + x])).collect();
+    let ink_height = match (rows.first(), rows.last()) {
+        (Some(a), Some(b)) => (b - a + 1) as f64,
+        _ => 0.0,
     };
-    (text, score)
+    let wordy = |s: &str| s.chars().all(|c| c.is_alphanumeric() && !is_cjk(c));
+    for (i, c) in chars.iter().enumerate() {
+        if i > 0 && ink_height > 0.0 && step_px > 0.0 {
+            let prev = &chars[i - 1];
+            if wordy(&prev.text) && wordy(&c.text) {
+                let from = (((prev.last_step as f64) + 0.5) * step_px) as usize;
+                let to = ((((c.first_step as f64) + 0.5) * step_px) as usize).min(w);
+                let (mut run, mut best) = (0usize, 0usize);
+                for x in from.min(to)..to {
+                    if column_has_ink(x) {
+                        run = 0;
+                    } else {
+                        run += 1;
+                        best = best.max(run);
+                    }
+                }
+                if best as f64 >= WORD_GAP_RATIO * ink_height {
+                    text.push(' ');
+                }
+            }
+        }
+        text.push_str(&c.text);
+    }
+    text
+}
+
+fn is_cjk(c: char) -> bool {
+    matches!(c as u32, 0x2E80..=0x9FFF | 0xAC00..=0xD7AF | 0xF900..=0xFAFF | 0xFF00..=0xFFEF)
+}
+
+/// The ink pixels of a grey line image: the smaller side of its Otsu threshold.
+fn ink_mask(line: &image::GrayImage) -> Vec<bool> {
+    let mut hist = [0u64; 256];
+    for p in line.pixels() {
+        hist[usize::from(p.0[0])] += 1;
+    }
+    let total: u64 = hist.iter().sum();
+    if total == 0 {
+        return Vec::new();
+    }
+    let sum_all: f64 = hist.iter().enumerate().map(|(i, &n)| i as f64 * n as f64).sum();
+    let (mut w0, mut sum0, mut best, mut threshold) = (0u64, 0.0f64, -1.0f64, 0usize);
+    for (t, &n) in hist.iter().enumerate() {
+        w0 += n;
+        sum0 += t as f64 * n as f64;
+        let w1 = total - w0;
+        if w0 == 0 || w1 == 0 {
+            continue;
+        }
+        let (m0, m1) = (sum0 / w0 as f64, (sum_all - sum0) / w1 as f64);
+        let between = w0 as f64 * w1 as f64 * (m0 - m1).powi(2);
+        if between > best {
+            (best, threshold) = (between, t);
+        }
+    }
+    let dark = line.pixels().filter(|p| usize::from(p.0[0]) <= threshold).count();
+    let dark_is_ink = dark * 2 <= line.pixels().len();
+    line.pixels()
+        .map(|p| (usize::from(p.0[0]) <= threshold) == dark_is_ink)
+        .collect()
 }
 
 /// The pixels of `rect` cut out of `img` and straightened: an image `round(width) ×
@@ -166,28 +281,35 @@ pub fn scaled_width(crop: &RgbImage, max_px: u32) -> u32 {
     ((f64::from(REC_HEIGHT_PX) * r).ceil() as u32).clamp(1, max_px.max(1))
 }
 
-/// Writes `crop`, scaled to 48 px high and [`scaled_width`] wide (at most `batch_width`),
-/// into the planar BGR tensor `dst` of shape `[3, 48, batch_width]` with `(x/255 − 0.5)/0.5`;
-/// the columns to the right stay 0 (the padding PaddleOCR uses).
-pub fn write_line_input(crop: &RgbImage, batch_width: u32, dst: &mut [f32]) {
+/// `crop` scaled to 48 px high and [`scaled_width`] wide (at most `batch_width`).
+pub fn line_image(crop: &RgbImage, batch_width: u32) -> RgbImage {
     let w = scaled_width(crop, batch_width);
-    let resized = image::imageops::resize(
-        crop,
-        w,
-        REC_HEIGHT_PX,
-        image::imageops::FilterType::Triangle,
-    );
+    image::imageops::resize(crop, w, REC_HEIGHT_PX, image::imageops::FilterType::Triangle)
+}
+
+/// Writes `line` (a [`line_image`]) into the planar BGR tensor `dst` of shape
+/// `[3, 48, batch_width]` with `(x/255 − 0.5)/0.5`; the columns to the right stay 0 (the
+/// padding PaddleOCR uses).
+pub fn write_line_tensor(line: &RgbImage, batch_width: u32, dst: &mut [f32]) {
     let (bw, plane) = (
         batch_width as usize,
         (batch_width as usize) * REC_HEIGHT_PX as usize,
     );
-    for (x, y, px) in resized.enumerate_pixels() {
+    for (x, y, px) in line.enumerate_pixels() {
+        if x >= batch_width {
+            continue;
+        }
         for (c, &ch) in [2usize, 1, 0].iter().enumerate() {
             if let Some(d) = dst.get_mut(c * plane + y as usize * bw + x as usize) {
                 *d = (f32::from(px.0[ch]) / 255.0 - 0.5) / 0.5;
             }
         }
     }
+}
+
+/// [`line_image`] then [`write_line_tensor`].
+pub fn write_line_input(crop: &RgbImage, batch_width: u32, dst: &mut [f32]) {
+    write_line_tensor(&line_image(crop, batch_width), batch_width, dst);
 }
 
 #[cfg(test)]
@@ -238,6 +360,40 @@ mod tests {
         let (t, _) = ctc_decode(&[0.0, 0.0, 1.0], 3, &d);
         assert_eq!(t, "b");
         assert_eq!(ctc_decode(&[0.5; 4], 0, &d).0, "");
+    }
+
+    /// A hand-made line: ink columns 4..12 and 14..22 (letters 2 px apart) and 40..48 (18 px
+    /// after), rows 10..38 (ink height 28: a space needs 0.3 · 28 = 8.4 px).
+    #[test]
+    fn word_gaps_become_spaces() {
+        let mut line = image::GrayImage::from_pixel(80, 48, image::Luma([230]));
+        for x in (4..12).chain(14..22).chain(40..48) {
+            for y in 10..38 {
+                line.put_pixel(x, y, image::Luma([20]));
+            }
+        }
+        let c = |t: &str, a: usize, b: usize| DecodedChar {
+            text: t.into(),
+            first_step: a,
+            last_step: b,
+            prob: 0.9,
+        };
+        let chars = [c("A", 0, 1), c("B", 2, 2), c("C", 5, 5)];
+        assert_eq!(join_with_word_gaps(&chars, &line, 8.0), "AB C");
+        // Light text on dark: the same.
+        let inverted = image::GrayImage::from_fn(80, 48, |x, y| {
+            image::Luma([255 - line.get_pixel(x, y).0[0]])
+        });
+        assert_eq!(join_with_word_gaps(&chars, &inverted, 8.0), "AB C");
+        // An existing space is kept, not doubled; punctuation is never split off.
+        let spaced = [c("A", 0, 1), c(" ", 3, 3), c("C", 5, 5)];
+        assert_eq!(join_with_word_gaps(&spaced, &line, 8.0), "A C");
+        let dash = [c("A", 0, 1), c("-", 3, 3), c("C", 5, 5)];
+        assert_eq!(join_with_word_gaps(&dash, &line, 8.0), "A-C");
+        // A blank image or no step width: the characters as decoded.
+        let blank = image::GrayImage::from_pixel(80, 48, image::Luma([200]));
+        assert_eq!(join_with_word_gaps(&chars, &blank, 8.0), "ABC");
+        assert_eq!(join_with_word_gaps(&chars, &line, 0.0), "ABC");
     }
 
     #[test]

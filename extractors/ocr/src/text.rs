@@ -91,12 +91,20 @@ impl Lexicon {
     }
 
     /// The first category in `words` (in reading order; at each position the longest
-    /// phrase) and how many of the words lexicon phrases cover.
+    /// phrase) and how many of the words lexicon phrases cover. A one-word entry of at least
+    /// [`FUZZY_MIN_CHARS`] letters also matches a word one edit away (a misread letter).
     fn scan(&self, words: &[String]) -> (Option<(&str, &str)>, usize) {
         let (mut first, mut covered, mut i) = (None, 0, 0);
         while i < words.len() {
-            let hit = self.entries.iter().find(|(p, _, _)| {
+            let exact = self.entries.iter().find(|(p, _, _)| {
                 p.len() <= words.len() - i && p.iter().zip(&words[i..]).all(|(a, b)| a == b)
+            });
+            let hit = exact.or_else(|| {
+                self.entries.iter().find(|(p, _, _)| {
+                    p.len() == 1
+                        && p[0].chars().count() >= FUZZY_MIN_CHARS
+                        && within_one_edit(&p[0], &words[i])
+                })
             });
             match hit {
                 Some((p, k, v)) => {
@@ -108,6 +116,24 @@ impl Lexicon {
             }
         }
         (first, covered)
+    }
+}
+
+/// Least letters of a lexicon word matched with one misread letter.
+pub const FUZZY_MIN_CHARS: usize = 6;
+
+/// Whether `a` and `b` are at most one insertion, deletion or substitution apart.
+fn within_one_edit(a: &str, b: &str) -> bool {
+    let (a, b): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
+    let (short, long) = if a.len() <= b.len() { (&a, &b) } else { (&b, &a) };
+    if long.len() - short.len() > 1 {
+        return false;
+    }
+    let prefix = short.iter().zip(long.iter()).take_while(|(x, y)| x == y).count();
+    if short.len() == long.len() {
+        short[prefix..].iter().skip(1).eq(long[prefix..].iter().skip(1))
+    } else {
+        short[prefix..].iter().eq(long[prefix + 1..].iter())
     }
 }
 
@@ -308,6 +334,16 @@ mod tests {
         assert_eq!(tags("12A"), kv(&[("addr:housenumber", "12A")]));
         assert_eq!(tags("ab"), kv(&[]));
         assert_eq!(tags("- -"), kv(&[]));
+        // One misread letter in a long lexicon word still finds it; short words must be exact.
+        assert_eq!(
+            tags("Backerel Schmidt"),
+            kv(&[("name", "Backerel Schmidt"), ("shop", "bakery")])
+        );
+        assert_eq!(tags("Kahvlla"), kv(&[("amenity", "cafe")]));
+        assert_eq!(tags("Hotell"), kv(&[("tourism", "hotel")])); // hotelli, one letter off
+        assert_eq!(tags("Bark"), kv(&[("name", "Bark")])); // bar: too short to be fuzzy
+        assert!(within_one_edit("kahvila", "kahvla") && within_one_edit("abc", "abcd"));
+        assert!(!within_one_edit("kahvila", "kahvlla_") && !within_one_edit("ab", "ba"));
         // Longest phrase first: a police station is not a railway station.
         assert_eq!(tags("Police Station"), kv(&[("amenity", "police")]));
     }

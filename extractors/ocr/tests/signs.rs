@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{Sign, composite, edit_distance, models, panorama};
+use common::{Sign, composite, edit_distance, models, panorama, turn_upside_down};
 use loci_extractor_ocr::{OcrExtractor, OcrOptions, Reading};
 use loci_extractor_vlm::pinhole::Panorama;
 use std::collections::BTreeMap;
@@ -164,4 +164,45 @@ fn composited_signs_are_read_with_their_view_and_tags_and_the_bare_panorama_give
             );
         }
     }
+}
+
+#[test]
+fn an_upside_down_sign_is_turned_by_the_orientation_classifier() {
+    let mut pano = panorama();
+    let b = composite(
+        &mut pano,
+        &Sign {
+            text: "Apteekki Helmi",
+            azimuth_deg: 10.0,
+            elevation_deg: 4.0,
+            size_px: 16.0,
+            ink: [20, 20, 20],
+            paper: [240, 240, 230],
+        },
+    );
+    turn_upside_down(&mut pano, b);
+    let read = |use_orientation: bool| {
+        let o = OcrOptions {
+            use_orientation,
+            ..OcrOptions::default()
+        };
+        let x = OcrExtractor::new(o, &models()).unwrap_or_else(|e| panic!("{e}"));
+        x.read(&Panorama::new(pano.clone()).unwrap_or_else(|e| panic!("{e}")))
+            .unwrap_or_else(|e| panic!("{e}"))
+    };
+    let r = read(true);
+    let t = r
+        .texts
+        .iter()
+        .find(|t| edit_distance(&t.text, "Apteekki Helmi") <= 1)
+        .unwrap_or_else(|| panic!("not read: {:?}", r.texts));
+    assert!(t.turned && t.kept && t.bounding_box.yaw_angle == 0, "{t:?}");
+    assert_eq!(t.tags.get("amenity").map(String::as_str), Some("pharmacy"));
+    // Without the classifier the same line is not read.
+    let r = read(false);
+    assert!(
+        !r.texts.iter().any(|t| edit_distance(&t.text, "Apteekki Helmi") <= 1),
+        "{:?}",
+        r.texts
+    );
 }

@@ -59,8 +59,9 @@ pub struct Sign {
 
 /// Draws `sign` into `pano` (an equirectangular image): a background box with a margin of
 /// a third of the size and the text centred in it. Near the horizon the projection is close
-/// to a plane, so the sign reads the same in the pinhole view.
-pub fn composite(pano: &mut RgbImage, sign: &Sign) {
+/// to a plane, so the sign reads the same in the pinhole view. Returns the box drawn,
+/// `[x0, y0, x1, y1)` in panorama pixels (x may pass the right edge: it wraps).
+pub fn composite(pano: &mut RgbImage, sign: &Sign) -> [i64; 4] {
     let font = FontRef::try_from_slice(include_bytes!("../../../../data/fonts/DejaVuSans.ttf"))
         .unwrap_or_else(|e| panic!("DejaVu: {e}"));
     let scale = PxScale::from(sign.size_px);
@@ -118,6 +119,27 @@ pub fn composite(pano: &mut RgbImage, sign: &Sign) {
         }
         pen_x += sf.h_advance(g);
         prev = Some(g);
+    }
+    [
+        x0.floor() as i64,
+        y0.floor() as i64,
+        (x0 + bw).ceil() as i64,
+        (y0 + bh).ceil() as i64,
+    ]
+}
+
+/// Turns the box `[x0, y0, x1, y1)` of `pano` upside down (a sign seen mirrored through
+/// both axes, as a crop the wrong way up).
+pub fn turn_upside_down(pano: &mut RgbImage, b: [i64; 4]) {
+    let [x0, y0, x1, y1] = b;
+    let w = pano.width() as i64;
+    let copy = pano.clone();
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let (sx, sy) = (x0 + x1 - 1 - x, y0 + y1 - 1 - y);
+            let p = *copy.get_pixel(sx.rem_euclid(w) as u32, sy as u32);
+            pano.put_pixel(x.rem_euclid(w) as u32, y as u32, p);
+        }
     }
 }
 
