@@ -187,7 +187,11 @@ fn ink_mask(line: &image::GrayImage) -> Vec<bool> {
     if total == 0 {
         return Vec::new();
     }
-    let sum_all: f64 = hist.iter().enumerate().map(|(i, &n)| i as f64 * n as f64).sum();
+    let sum_all: f64 = hist
+        .iter()
+        .enumerate()
+        .map(|(i, &n)| i as f64 * n as f64)
+        .sum();
     let (mut w0, mut sum0, mut best, mut threshold) = (0u64, 0.0f64, -1.0f64, 0usize);
     for (t, &n) in hist.iter().enumerate() {
         w0 += n;
@@ -202,7 +206,10 @@ fn ink_mask(line: &image::GrayImage) -> Vec<bool> {
             (best, threshold) = (between, t);
         }
     }
-    let dark = line.pixels().filter(|p| usize::from(p.0[0]) <= threshold).count();
+    let dark = line
+        .pixels()
+        .filter(|p| usize::from(p.0[0]) <= threshold)
+        .count();
     let dark_is_ink = dark * 2 <= line.pixels().len();
     line.pixels()
         .map(|p| (usize::from(p.0[0]) <= threshold) == dark_is_ink)
@@ -284,7 +291,12 @@ pub fn scaled_width(crop: &RgbImage, max_px: u32) -> u32 {
 /// `crop` scaled to 48 px high and [`scaled_width`] wide (at most `batch_width`).
 pub fn line_image(crop: &RgbImage, batch_width: u32) -> RgbImage {
     let w = scaled_width(crop, batch_width);
-    image::imageops::resize(crop, w, REC_HEIGHT_PX, image::imageops::FilterType::Triangle)
+    image::imageops::resize(
+        crop,
+        w,
+        REC_HEIGHT_PX,
+        image::imageops::FilterType::Triangle,
+    )
 }
 
 /// Writes `line` (a [`line_image`]) into the planar BGR tensor `dst` of shape

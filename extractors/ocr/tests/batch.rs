@@ -57,9 +57,16 @@ fn bad_images_are_failed_records_and_the_batch_goes_on_and_resumes() {
     };
     let a = by("a-sign");
     assert_eq!(a.base.status, "done");
-    assert_eq!((a.base.lat_deg, a.base.lon_deg), (Some(60.1675), Some(24.95)));
+    assert_eq!(
+        (a.base.lat_deg, a.base.lon_deg),
+        (Some(60.1675), Some(24.95))
+    );
     assert_eq!(a.base.backend, "ocr");
-    assert!(a.base.prompt_version.starts_with("ocr-v1+"), "{}", a.base.prompt_version);
+    assert!(
+        a.base.prompt_version.starts_with("ocr-v1+"),
+        "{}",
+        a.base.prompt_version
+    );
     assert!(
         a.base
             .annotations
@@ -68,7 +75,11 @@ fn bad_images_are_failed_records_and_the_batch_goes_on_and_resumes() {
         "{:?}",
         a.base.annotations
     );
-    assert!(a.texts.iter().any(|t| t.kept && t.bounding_box.yaw_angle == 180));
+    assert!(
+        a.texts
+            .iter()
+            .any(|t| t.kept && t.bounding_box.yaw_angle == 180)
+    );
     assert!(a.base.latency_s > 0.0 && a.stage_s.det_s > 0.0);
     assert_eq!(stats.lines_kept, a.base.annotations.len());
     for (id, reason) in [
@@ -85,8 +96,8 @@ fn bad_images_are_failed_records_and_the_batch_goes_on_and_resumes() {
     // A rerun finds every panorama recorded for this version and reads none.
     let again = resume(&out, "PP-OCRv4", x.version(), false).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(again.skip.len(), 4);
-    let (s2, _) = run_batch(&x, inputs.clone(), &again.skip, &out, &Quiet)
-        .unwrap_or_else(|e| panic!("{e}"));
+    let (s2, _) =
+        run_batch(&x, inputs.clone(), &again.skip, &out, &Quiet).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!((s2.done, s2.failed, s2.skipped), (0, 0, 4));
     // With --retry-failed only the failed ones are read again (and fail again).
     let retry = resume(&out, "PP-OCRv4", x.version(), true).unwrap_or_else(|e| panic!("{e}"));
@@ -116,7 +127,12 @@ fn missing_models_and_bad_options_are_named() {
         .err()
         .map(|e| e.to_string())
         .unwrap_or_default();
-    for part in ["nowhere/det.onnx", "nowhere/rec.onnx", "nowhere/cls.onnx", "bash models/fetch.sh"] {
+    for part in [
+        "nowhere/det.onnx",
+        "nowhere/rec.onnx",
+        "nowhere/cls.onnx",
+        "bash models/fetch.sh",
+    ] {
         assert!(e.contains(part), "{part} not in: {e}");
     }
     let e = OcrExtractor::new(

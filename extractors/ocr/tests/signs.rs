@@ -201,7 +201,9 @@ fn an_upside_down_sign_is_turned_by_the_orientation_classifier() {
     // Without the classifier the same line is not read.
     let r = read(false);
     assert!(
-        !r.texts.iter().any(|t| edit_distance(&t.text, "Apteekki Helmi") <= 1),
+        !r.texts
+            .iter()
+            .any(|t| edit_distance(&t.text, "Apteekki Helmi") <= 1),
         "{:?}",
         r.texts
     );
