@@ -1,9 +1,10 @@
 //! `loci bench …`: benchmarks, one module each — `filter` (one histogram-filter step),
 //! `patches` (MSM patch scoring), `matcher` (the learned matcher), `views` (the VLM
-//! extraction input), `wag` (the image expert). Each reports medians over repeats, as text or `--json`.
+//! extraction input), `ocr` (the OCR extractor), `wag` (the image expert). Each reports medians over repeats, as text or `--json`.
 
 mod filter;
 mod matcher;
+mod ocr;
 mod patches;
 mod step;
 mod views;
@@ -13,6 +14,7 @@ use anyhow::Result;
 use clap::Subcommand;
 pub use filter::FilterBenchArgs;
 pub use matcher::MatcherBenchArgs;
+pub use ocr::OcrBenchArgs;
 pub use patches::PatchBenchArgs;
 pub use step::StepBenchArgs;
 pub use views::ViewsBenchArgs;
@@ -35,6 +37,10 @@ pub enum BenchCommand {
     /// Time the extraction input: decoding a panorama, rendering the four pinhole views and
     /// encoding them as JPEG (what `loci extract` does per panorama before its request).
     Views(ViewsBenchArgs),
+    /// Time the OCR extractor on one panorama, stage by stage: decoding, the four pinhole
+    /// views, text detection (all views in one batch), orientation and recognition (batched);
+    /// the one-time model loading is reported separately.
+    Ocr(OcrBenchArgs),
     /// Time the WAG image expert for one panorama: cosine similarities against P patch
     /// embeddings of dimension D and eq. 6 (the encoder excluded).
     Wag(WagBenchArgs),
@@ -64,6 +70,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Patches(a) => patches::run(&a),
         BenchCommand::Matcher(a) => matcher::run(&a),
         BenchCommand::Views(a) => views::run(&a),
+        BenchCommand::Ocr(a) => ocr::run(&a),
         BenchCommand::Wag(a) => wag::run(&a),
         BenchCommand::Step(a) => step::run(&a),
     }

@@ -12,6 +12,10 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
+/// Most width of a recogniser batch's widest line over its narrowest (at least the
+/// recogniser's least width), so that padding costs at most a quarter more.
+pub const MAX_PAD_RATIO: f64 = 1.25;
+
 /// Errors of the OCR models.
 #[derive(Debug, thiserror::Error)]
 pub enum OcrError {
@@ -427,7 +431,22 @@ impl Engine {
         let mut order: Vec<usize> = (0..crops.len()).collect();
         let width = |i: usize| rec::scaled_width(&crops[i], REC_MAX_WIDTH_PX);
         order.sort_by_key(|&i| (width(i), i));
-        for chunk in order.chunks(batch) {
+        // Batches of similar width: in width order, a batch closes at `batch` lines or when
+        // the next line is more than MAX_PAD_RATIO times its first one's width (padding is
+        // computed like text, so a batch never wastes more than that share).
+        let mut chunks: Vec<&[usize]> = Vec::new();
+        let mut start = 0;
+        for k in 1..=order.len() {
+            let close = k == order.len()
+                || k - start >= batch
+                || f64::from(width(order[k]))
+                    > MAX_PAD_RATIO * f64::from(width(order[start]).max(REC_MIN_WIDTH_PX));
+            if close {
+                chunks.push(&order[start..k]);
+                start = k;
+            }
+        }
+        for chunk in chunks {
             let bw = chunk
                 .iter()
                 .map(|&i| width(i))

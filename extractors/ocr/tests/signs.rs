@@ -208,3 +208,38 @@ fn an_upside_down_sign_is_turned_by_the_orientation_classifier() {
         r.texts
     );
 }
+
+/// `data/city-panorama-signs.png` (the default of `loci bench ocr`) is exactly the real
+/// panorama with the signs of `common::shipped_signs` composited; `LOCI_WRITE_FIXTURES=1`
+/// rewrites it. Every sign is read from it.
+#[test]
+fn the_shipped_signs_panorama_is_the_composite_and_reads_back() {
+    let made = common::signs_panorama();
+    let path = common::repo().join("data/city-panorama-signs.png");
+    if std::env::var_os("LOCI_WRITE_FIXTURES").is_some() {
+        made.save(&path).unwrap_or_else(|e| panic!("{e}"));
+    }
+    let shipped = image::open(&path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    assert!(
+        shipped == made,
+        "{} differs from the composite",
+        path.display()
+    );
+    let x = OcrExtractor::new(OcrOptions::default(), &models()).unwrap_or_else(|e| panic!("{e}"));
+    let r = x.read_file(&path).unwrap_or_else(|e| panic!("{e}"));
+    for sign in common::shipped_signs() {
+        let case = CASES
+            .iter()
+            .find(|c| c.text == sign.text)
+            .unwrap_or_else(|| panic!("{} is not a case", sign.text));
+        assert!(
+            found(&r, case, view_of(sign.azimuth_deg)),
+            "{:?} not read: {:?}",
+            sign.text,
+            r.texts
+        );
+    }
+    assert_eq!(r.annotations.len(), 8, "{:?}", r.annotations);
+}

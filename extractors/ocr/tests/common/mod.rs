@@ -165,3 +165,37 @@ pub fn edit_distance(a: &str, b: &str) -> usize {
     }
     row[b.len()]
 }
+
+/// The signs of `data/city-panorama-signs.png`: two per view, in three contrasts, 12–16 px.
+pub fn shipped_signs() -> Vec<Sign> {
+    let dark = ([20, 20, 20], [240, 240, 230]);
+    let light = ([250, 250, 250], [30, 50, 120]);
+    let low = ([70, 70, 70], [150, 150, 150]);
+    let s = |text, azimuth_deg, elevation_deg, size_px, (ink, paper): ([u8; 3], [u8; 3])| Sign {
+        text,
+        azimuth_deg,
+        elevation_deg,
+        size_px,
+        ink,
+        paper,
+    };
+    vec![
+        s("MAIN STREET", -20.0, 8.0, 14.0, dark),
+        s("Kahvila Sävy", 15.0, 2.0, 12.0, light),
+        s("PHARMACY", 75.0, 6.0, 16.0, low),
+        s("24", 110.0, 3.0, 16.0, light),
+        s("HOTEL ASTORIA", 165.0, 7.0, 14.0, dark),
+        s("Bäckerei Schmidt", 200.0, 2.0, 12.0, low),
+        s("Mannerheimintie", 250.0, 6.0, 14.0, light),
+        s("665-667", 290.0, 3.0, 14.0, dark),
+    ]
+}
+
+/// The real panorama with [`shipped_signs`] composited.
+pub fn signs_panorama() -> RgbImage {
+    let mut pano = panorama();
+    for s in shipped_signs() {
+        composite(&mut pano, &s);
+    }
+    pano
+}
