@@ -68,7 +68,7 @@ enum Command {
     /// (resumable; appends matcher pairs JSONL).
     Label(Box<label_cmd::LabelArgs>),
     /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
-    Simulate(simulate_cmd::SimulateArgs),
+    Simulate(Box<simulate_cmd::SimulateArgs>),
     /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
     FitSigma(Box<fit_sigma::FitSigmaArgs>),
     /// Benchmarks.
@@ -117,7 +117,7 @@ fn main() -> std::process::ExitCode {
         Command::Run(a) => run_cmd::run(*a),
         Command::Demo(a) => demo::run(a),
         Command::FitSigma(a) => fit_sigma::run(*a),
-        Command::Simulate(a) => simulate_cmd::run(a),
+        Command::Simulate(a) => simulate_cmd::run(*a),
         Command::Extract(a) => extract_cmd::run(*a),
         Command::Label(a) => label_cmd::run(*a),
         Command::Bench(c) => bench::run(c),

@@ -4,6 +4,8 @@
 //! equals `loci run` asking the OCR extractor live — built in, from a Lua configuration, and
 //! as the plugin library.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 mod common;
 #[path = "../extractors/ocr/tests/common/mod.rs"]
 mod signs;
