@@ -268,3 +268,93 @@ fn a_lua_experiment_runs_with_weights_and_a_fusion_rule() {
         "{err}"
     );
 }
+
+/// Experiment scripts and fusion rules run in a sandbox: no commands, no files but
+/// `include`, a time budget (an endless loop fails within seconds, when loading and per
+/// rule call) and a memory limit. Each of these ran or hung before the sandbox.
+#[test]
+fn scripts_cannot_run_commands_read_files_loop_forever_or_exhaust_memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let marker = tmp.path().join("pwned");
+    let m = marker.display().to_string();
+    let write = |name: &str, body: &str| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, body).unwrap();
+        p.display().to_string()
+    };
+    let base = "return { map = 'm.lmap', paths = 'p.json', output = 'out/x', experts = {} }";
+    for (name, body, says) in [
+        (
+            "exec.lua",
+            format!("os.execute('touch {m}')\n{base}"),
+            "execute",
+        ),
+        ("popen.lua", format!("io.popen('touch {m}')\n{base}"), "io"),
+        ("open.lua", format!("io.open('{m}', 'w')\n{base}"), "io"),
+        (
+            "require.lua",
+            format!("require('os').execute('touch {m}')\n{base}"),
+            "require",
+        ),
+        (
+            "dofile.lua",
+            format!("dofile('/etc/passwd')\n{base}"),
+            "dofile",
+        ),
+        (
+            "load.lua",
+            format!("load('os.execute(\"touch {m}\")')()\n{base}"),
+            "load",
+        ),
+        (
+            "loop.lua",
+            format!("while true do end\n{base}"),
+            "time limit",
+        ),
+        (
+            "memory.lua",
+            format!(
+                "local t = {{}} for i = 1, 1e9 do t[i] = string.rep('x', 4096) .. i end\n{base}"
+            ),
+            "memory",
+        ),
+        (
+            "rep.lua",
+            format!("local s = string.rep('x', 1 << 30)\n{base}"),
+            "memory",
+        ),
+        (
+            "huge.lua",
+            format!("local s = string.rep('x', 1 << 40)\n{base}"),
+            "too large",
+        ),
+    ] {
+        let f = write(name, &body);
+        let e = fails(&["print-config", &f]);
+        assert!(e.contains(says), "{name}: {e}");
+        if says == "time limit" {
+            assert!(e.contains("loop.lua:1:"), "{name}: {e}");
+        }
+        assert!(!marker.exists(), "{name} ran a command");
+    }
+    // What stays: string, table, math, utf8, os.time/os.clock, print (to stderr), include.
+    let ok_script = write(
+        "fine.lua",
+        "local t = os.time() + os.clock() + math.floor(2.5) + utf8.len('ä') + #table.concat({'a'})\nprint('computed', t)\nreturn { map = 'm.lmap', paths = 'p.json', output = string.format('out/%s', 'fine'), experts = {} }",
+    );
+    let out = ok(&["print-config", &ok_script]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("computed"));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["output"], "out/fine");
+    // A fusion rule that never returns stops the run at its first step, naming the limit.
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 1, 100.0, 3);
+    let rule = write(
+        "rule.lua",
+        &format!(
+            "return {{ map = {map:?}, paths = {paths:?}, output = {:?}, experts = {{ {{ type = 'oracle' }} }}, fusion = {{ rule = function(step) while true do end end }} }}",
+            tmp.path().join("rule-out").display().to_string()
+        ),
+    );
+    let e = fails(&["run", &rule]);
+    assert!(e.contains("time limit") && e.contains("rule.lua"), "{e}");
+}

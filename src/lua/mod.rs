@@ -17,6 +17,7 @@
 
 mod locate;
 mod rule;
+mod sandbox;
 
 pub use rule::fusion_rule;
 
@@ -29,9 +30,11 @@ use mlua::{Lua, Table, Value};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-/// A script's returned table in its Lua state, and every script it read.
+/// A script's returned table in its (sandboxed) Lua state, and every script it read.
 pub(crate) struct LoadedTable {
     pub lua: Lua,
+    /// The sandbox of `lua` (its time budget).
+    pub sandbox: sandbox::Sandbox,
     pub table: Table,
     /// Every script read, in order (the top one first).
     pub sources: Vec<PathBuf>,
@@ -82,9 +85,11 @@ fn merge_into(lua: &Lua, base: &Table, delta: &Table) -> mlua::Result<()> {
     Ok(())
 }
 
-/// Runs `path` with `include` and `merge` defined and checks that it returns a table.
+/// Runs `path` in the sandbox ([`sandbox`]) with `include` and `merge` defined and checks
+/// that it returns a table.
 pub(crate) fn load_table(path: &Path) -> Result<LoadedTable> {
-    let lua = Lua::new();
+    let sandbox = sandbox::Sandbox::new().map_err(lua_err)?;
+    let lua = sandbox.lua.clone();
     let stack: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
     let sources: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
     {
@@ -156,6 +161,7 @@ pub(crate) fn load_table(path: &Path) -> Result<LoadedTable> {
             .map_err(lua_err)?;
         lua.globals().set("merge", merge).map_err(lua_err)?;
     }
+    sandbox.start_budget(sandbox::LOAD_BUDGET);
     let value = eval_file(&lua, path).map_err(lua_err)?;
     let Value::Table(table) = value else {
         bail!(
@@ -167,6 +173,7 @@ pub(crate) fn load_table(path: &Path) -> Result<LoadedTable> {
     let sources = sources.lock().map(|s| s.clone()).unwrap_or_default();
     Ok(LoadedTable {
         lua,
+        sandbox,
         table,
         sources,
     })
@@ -188,6 +195,7 @@ pub fn load(path: &Path) -> Result<LoadedExperiment> {
     // `_lua` keeps the state alive while the table is read.
     let LoadedTable {
         lua: _lua,
+        sandbox: _sandbox,
         table,
         sources,
     } = load_table(path)?;

@@ -28,7 +28,7 @@ pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn Fusion
     };
     let key = t.lua.create_registry_value(func).map_err(lua_err)?;
     Ok(Arc::new(LuaRule {
-        state: Mutex::new((t.lua, key)),
+        state: Mutex::new((t.lua, t.sandbox, key)),
         defaults: defaults.to_vec(),
         source: r.script.clone(),
     }))
@@ -36,7 +36,7 @@ pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn Fusion
 
 /// A Lua function as a [`FusionRule`]; calls are serialised (one Lua state).
 struct LuaRule {
-    state: Mutex<(Lua, RegistryKey)>,
+    state: Mutex<(Lua, super::sandbox::Sandbox, RegistryKey)>,
     defaults: Vec<f32>,
     source: PathBuf,
 }
@@ -53,7 +53,9 @@ impl FusionRule for LuaRule {
             .state
             .lock()
             .map_err(|_| "Lua state poisoned".to_string())?;
-        let (lua, key) = &*g;
+        let (lua, sandbox, key) = &*g;
+        // Each call gets its own time budget (the sandbox's hook stops an endless rule).
+        sandbox.start_budget(super::sandbox::CALL_BUDGET);
         let func: Function = lua.registry_value(key).map_err(|e| e.to_string())?;
         let arg = lua.to_value(ctx).map_err(|e| e.to_string())?;
         let out: Value = func
