@@ -229,6 +229,7 @@ pub fn write_json_atomically(path: &Path, value: &impl serde::Serialize) -> Resu
 }
 
 pub fn run(a: ExtractArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(&a.output, &[("--panoramas", &a.panoramas)])?;
     if a.backend.backend.as_deref() == Some(loci_extractor_ocr::NAME) {
         return crate::extract_ocr::run(a);
     }

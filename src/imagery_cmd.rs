@@ -93,6 +93,10 @@ pub fn run(c: ImageryCommand) -> Result<()> {
             Ok(())
         }
         ImageryCommand::Crop(a) => {
+            loci_core::io::refuse_output_over_inputs(
+                &a.output,
+                &[("--imagery", &a.imagery.imagery)],
+            )?;
             let centre = LatLon::new(a.lat, a.lon);
             if !centre.is_valid() {
                 bail!("--lat {} --lon {} is not a position on Earth", a.lat, a.lon);

@@ -97,6 +97,10 @@ fn tasks(a: &LabelArgs) -> Result<(Vec<LabelTask>, usize, usize)> {
 }
 
 pub fn run(a: LabelArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(
+        &a.output,
+        &[("--annotations", &a.annotations), ("--map", &a.map)],
+    )?;
     let cfg = a.backend.config()?;
     let prompt = match &a.prompt_dir {
         Some(d) => Prompt::load(Stage::Teacher, d)?,

@@ -93,6 +93,9 @@ pub fn compose_map(
 }
 
 fn compose(a: &ComposeArgs) -> Result<()> {
+    let tiles: Vec<(&str, &std::path::Path)> =
+        a.tiles.iter().map(|t| ("a tile", t.as_path())).collect();
+    loci_core::io::refuse_output_over_inputs(&a.output, &tiles)?;
     let t0 = std::time::Instant::now();
     let (map, tiles) = compose_map(&a.tiles, &a.targets)?;
     map.save(&a.output)?;
@@ -166,6 +169,7 @@ pub fn parse_bbox(s: &str) -> Result<GeoBox> {
 
 /// Builds and saves a map; returns it for callers that continue with it.
 pub fn build(args: &BuildArgs) -> Result<loci_core::LandmarkMap> {
+    loci_core::io::refuse_output_over_inputs(&args.output, &[("the PBF argument", &args.pbf)])?;
     let bbox = args.bbox.as_deref().map(parse_bbox).transpose()?;
     if !(args.margin_fraction >= 0.0 && args.margin_fraction.is_finite()) {
         bail!(

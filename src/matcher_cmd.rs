@@ -174,6 +174,10 @@ fn read(path: &Path, bad: BadLinesArg) -> Result<Vec<PairRecord>> {
 }
 
 fn pairs_cmd(a: &PairsArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(&a.output, &[("--map", &a.map)])?;
+    if let Some(v) = &a.val_output {
+        loci_core::io::refuse_output_over_inputs(v, &[("--map", &a.map), ("-o", &a.output)])?;
+    }
     let map = load_map(&a.map)?;
     let (west, east) = split_west_east(&map.extent_m(), a.val_east_fraction);
     let opts = GenOptions {
@@ -218,6 +222,11 @@ fn pairs_cmd(a: &PairsArgs) -> Result<()> {
 }
 
 fn train_cmd(a: &TrainArgs) -> Result<()> {
+    let mut inputs = vec![("--train", a.train.as_path())];
+    if let Some(v) = &a.val {
+        inputs.push(("--val", v.as_path()));
+    }
+    loci_core::io::refuse_output_over_inputs(&a.output, &inputs)?;
     let encoder = a.encoder.build()?;
     eprintln!(
         "value encoder: {} ({} dimensions)",

@@ -101,5 +101,10 @@ pub fn make(args: &PathsArgs) -> Result<PathSet> {
 }
 
 pub fn run(args: PathsArgs) -> Result<()> {
+    let mut inputs = vec![("--map", args.map.as_path())];
+    if let Some(t) = &args.trajectory {
+        inputs.push(("--trajectory", t.as_path()));
+    }
+    loci_core::io::refuse_output_over_inputs(&args.output, &inputs)?;
     make(&args).map(|_| ())
 }

@@ -104,6 +104,7 @@ pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
 }
 
 pub fn run(a: PlotArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(&a.output, &[("the summary argument", &a.summary)])?;
     let text = std::fs::read_to_string(&a.summary)
         .with_context(|| format!("cannot read {}", a.summary.display()))?;
     let v: Value = serde_json::from_str(&text)

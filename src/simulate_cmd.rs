@@ -34,6 +34,10 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(
+        &args.output,
+        &[("--map", &args.map), ("--paths", &args.paths)],
+    )?;
     let map = Arc::new(load_map(&args.map)?);
     let set = PathSet::load(&args.paths)?;
     set.check_against(map.frame(), &map.extent_m(), &args.paths)?;

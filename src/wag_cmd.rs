@@ -90,6 +90,14 @@ fn create_parent(p: &Path) -> Result<()> {
 }
 
 fn embed(a: EmbedArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(
+        &a.output,
+        &[
+            ("--map", &a.map),
+            ("--model", &a.model),
+            ("--imagery", &a.imagery.imagery),
+        ],
+    )?;
     let map = load_map(&a.map)?;
     let patches = a.grid.patches(&map)?;
     let imagery = a.imagery.open()?;
@@ -156,6 +164,10 @@ fn embed(a: EmbedArgs) -> Result<()> {
 }
 
 fn embed_panoramas(a: EmbedPanoramasArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(
+        &a.output,
+        &[("--panoramas", &a.panoramas), ("--model", &a.model)],
+    )?;
     let runtime = crate::encoders::onnx_runtime()?;
     let encoder = ImageEncoder::load(&a.model, &runtime, threads(a.threads))?;
     let mut files: Vec<PathBuf> = std::fs::read_dir(&a.panoramas)
@@ -239,6 +251,7 @@ pub fn run(c: WagCommand) -> Result<()> {
         WagCommand::Embed(a) => embed(*a),
         WagCommand::EmbedPanoramas(a) => embed_panoramas(a),
         WagCommand::Patches(a) => {
+            loci_core::io::refuse_output_over_inputs(&a.output, &[("--map", &a.map)])?;
             let map = load_map(&a.map)?;
             let patches = a.grid.patches(&map)?;
             if let Some(dir) = a.output.parent().filter(|d| !d.as_os_str().is_empty()) {

@@ -229,6 +229,7 @@ pub fn cut_partial_line(path: &Path) -> Result<(String, u64), BatchError> {
         Err(e) => return Err(io(path)(e)),
     };
     let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    check_records_file(path, &bytes, whole)?;
     if whole < bytes.len() {
         let f = std::fs::OpenOptions::new()
             .write(true)
@@ -241,6 +242,52 @@ pub fn cut_partial_line(path: &Path) -> Result<(String, u64), BatchError> {
         String::from_utf8_lossy(&bytes[..whole]).into_owned(),
         (bytes.len() - whole) as u64,
     ))
+}
+
+/// Refuses to touch a file that is not a JSONL record file: every whole line (up to `whole`)
+/// must be a JSON object and a partial last line must start like one — so that appending to
+/// (or cutting the tail of) a map, a model or any other file given by mistake as the output
+/// is an error naming it, and the file is left as it was.
+fn check_records_file(path: &Path, bytes: &[u8], whole: usize) -> Result<(), BatchError> {
+    let refuse = |line: usize, what: String| BatchError::BadLine {
+        path: path.to_owned(),
+        line,
+        message: format!(
+            "{what}: this is not a JSONL record file; refusing to append to it (choose another output)"
+        ),
+    };
+    let Ok(text) = std::str::from_utf8(&bytes[..whole]) else {
+        let line = bytes[..whole]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
+            .max(1);
+        return Err(refuse(line, "not UTF-8 text".into()));
+    };
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim_start_matches('\u{feff}');
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<serde_json::Value>(line) {
+            Ok(v) if v.is_object() => {}
+            Ok(_) => return Err(refuse(n + 1, "a line that is not a JSON object".into())),
+            Err(e) => return Err(refuse(n + 1, format!("not JSON ({e})"))),
+        }
+    }
+    let tail = &bytes[whole..];
+    let starts_like_record = tail
+        .iter()
+        .find(|b| !b.is_ascii_whitespace())
+        .is_none_or(|&b| b == b'{');
+    if !starts_like_record || std::str::from_utf8(tail).is_err() {
+        let line = text.lines().count() + 1;
+        return Err(refuse(
+            line,
+            "a last line that is not the start of a JSON record".into(),
+        ));
+    }
+    Ok(())
 }
 
 /// What an existing output says before a run.
@@ -596,6 +643,38 @@ mod tests {
         let r = resume(&out, "m", "p", true).unwrap_or_default();
         assert_eq!(r.skip.len(), 1);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_record_file_is_never_cut_or_appended_to() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        for (name, bytes) in [
+            ("map.lmap", b"LMAP\x00\x01\x02binary\xff\xfe".to_vec()),
+            ("notes.txt", b"line one\nline two\npartial".to_vec()),
+            ("array.json", b"[1, 2, 3]\n".to_vec()),
+            ("tail.jsonl", b"{\"panorama_id\": \"a\"}\nGARBAGE".to_vec()),
+        ] {
+            let p = dir.path().join(name);
+            std::fs::write(&p, &bytes).unwrap_or_else(|e| panic!("{e}"));
+            let e = cut_partial_line(&p)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(
+                e.contains("refusing to append") && e.contains(name),
+                "{name}: {e}"
+            );
+            assert_eq!(
+                std::fs::read(&p).unwrap_or_default(),
+                bytes,
+                "{name} was modified"
+            );
+        }
+        // A killed run's partial record is still cut.
+        let p = dir.path().join("ok.jsonl");
+        std::fs::write(&p, b"{\"a\": 1}\n{\"b\": ").unwrap_or_else(|e| panic!("{e}"));
+        let (text, cut) = cut_partial_line(&p).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!((text.as_str(), cut), ("{\"a\": 1}\n", 6));
     }
 
     #[test]
