@@ -131,11 +131,29 @@ fn main() -> std::process::ExitCode {
     finish(result)
 }
 
+/// An error and its causes as one line, `outer: cause: …`, leaving out a cause whose text the
+/// message before it already shows (errors that embed their source would otherwise repeat
+/// it).
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
 fn finish(result: anyhow::Result<()>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             // A sweep task that cannot run as planned exits 2 (see `loci sweep task`).
             if e.downcast_ref::<sweep::Refused>().is_some() {
                 std::process::ExitCode::from(2)

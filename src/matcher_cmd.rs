@@ -227,6 +227,9 @@ fn train_cmd(a: &TrainArgs) -> Result<()> {
         inputs.push(("--val", v.as_path()));
     }
     loci_core::io::refuse_output_over_inputs(&a.output, &inputs)?;
+    if a.epochs == 0 {
+        anyhow::bail!("--epochs must be at least 1 (the paper trains 20)");
+    }
     let encoder = a.encoder.build()?;
     eprintln!(
         "value encoder: {} ({} dimensions)",

@@ -7,6 +7,7 @@ mod common;
 mod signs;
 
 use common::{fails, ok};
+use std::path::Path;
 
 /// An output that is one of the command's inputs — by the same path, another spelling or a
 /// link — is refused before anything is written, and the input is left byte for byte.
@@ -110,4 +111,139 @@ fn appending_outputs_must_be_record_files() {
         std::fs::read_to_string(&notes).unwrap(),
         "my notes\nmore notes\nunfinished"
     );
+}
+
+/// Path files are validated whole at load: duplicate ids, per-pose arrays of the wrong
+/// length, non-finite or off-Earth values and odometry longer than the grid are errors naming
+/// the path (they panicked, ran on silently or hung the run before).
+#[test]
+fn path_files_are_validated_whole_and_motion_is_bounded_by_the_grid() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 2, 200.0, 5);
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
+    let variant = |name: &str, f: &dyn Fn(&mut serde_json::Value)| {
+        let mut v = set.clone();
+        f(&mut v);
+        let p = tmp.path().join(name);
+        std::fs::write(&p, v.to_string()).unwrap();
+        p.display().to_string()
+    };
+    let cases = [
+        (
+            variant("dup.json", &|v| v["paths"][1]["id"] = 0.into()),
+            "appears twice",
+        ),
+        (
+            variant("short.json", &|v| {
+                let l = v["paths"][0]["latlon_deg"].as_array().unwrap()[..3].to_vec();
+                v["paths"][0]["latlon_deg"] = l.into();
+            }),
+            "latlon_deg has 3 entries",
+        ),
+        (
+            variant("odometry.json", &|v| {
+                v["paths"][0]["odometry_m"][1][0] = 1e300.into()
+            }),
+            "more than the grid's diagonal",
+        ),
+        (
+            variant("lat.json", &|v| {
+                v["paths"][0]["latlon_deg"][2][0] = 95.0.into()
+            }),
+            "not a position on Earth",
+        ),
+        (
+            variant("sigma.json", &|v| v["sigma_n_m_per_sqrt_m"] = (-1.0).into()),
+            "sigma_n_m_per_sqrt_m",
+        ),
+    ];
+    for (file, says) in &cases {
+        let out = tmp.path().join("out").display().to_string();
+        let e = fails(&[
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            file,
+            "-o",
+            &out,
+            "--observations",
+            "oracle",
+        ]);
+        assert!(e.contains(says) && e.contains(file.as_str()), "{file}: {e}");
+        let sim = tmp.path().join("sim.jsonl").display().to_string();
+        let e = fails(&["simulate", "--map", &map, "--paths", file, "-o", &sim]);
+        assert!(e.contains(says), "simulate {file}: {e}");
+    }
+    // A motion blur wider than the grid is refused at the first step, once, not hung on.
+    let out = tmp.path().join("blur").display().to_string();
+    for sigma in ["1e9", "1e300"] {
+        let e = fails(&[
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            &out,
+            "--sigma-n-m-per-sqrt-m",
+            sigma,
+        ]);
+        assert!(e.contains("motion blur wider than the grid"), "{e}");
+        assert_eq!(
+            e.matches("out of range").count(),
+            1,
+            "the cause is repeated: {e}"
+        );
+        assert!(e.len() < 400, "{e}");
+    }
+}
+
+/// Sizes that would allocate beyond reason are refused with the count before anything is
+/// allocated (they aborted with a capacity overflow before).
+#[test]
+fn grids_and_path_sets_beyond_reason_are_refused_with_their_size() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 1, 100.0, 5);
+    let out = tmp.path().join("out").display().to_string();
+    for (flag, value, says) in [
+        ("--cell-size-m", "1e-9", "cells, more than the 268435456"),
+        ("--patch-side-m", "1e-6", "patches, more than the 268435456"),
+    ] {
+        let e = fails(&[
+            "run", "--map", &map, "--paths", &paths, "-o", &out, flag, value,
+        ]);
+        assert!(e.contains(says), "{flag} {value}: {e}");
+    }
+    let p = tmp.path().join("p.json").display().to_string();
+    let e = fails(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &p,
+        "--count",
+        "18446744073709551615",
+    ]);
+    assert!(e.contains("at most 1000000 paths"), "{e}");
+    let e = fails(&["paths", "--map", &map, "-o", &p, "--length-m", "1e12"]);
+    assert!(e.contains("poses per path"), "{e}");
+    assert!(!Path::new(&p).exists());
+    // Training for no epoch is refused before anything is written.
+    let model = tmp.path().join("m.safetensors");
+    let pairs = tmp.path().join("pairs.jsonl");
+    std::fs::write(&pairs, "").unwrap();
+    let e = fails(&[
+        "matcher",
+        "train",
+        "--train",
+        &pairs.display().to_string(),
+        "-o",
+        &model.display().to_string(),
+        "--epochs",
+        "0",
+    ]);
+    assert!(e.contains("--epochs must be at least 1"), "{e}");
+    assert!(!model.exists() && !model.with_extension("json").exists());
 }

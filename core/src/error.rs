@@ -75,6 +75,28 @@ pub enum GridError {
     /// No patch centre was given.
     #[error("no patch centres given")]
     NoPatches,
+    /// The grid would have more elements than [`crate::grid::MAX_GRID_ELEMENTS`].
+    #[error(
+        "{what} of {size_m} m over a {width_m:.0} m × {height_m:.0} m extent would be {count:.3e} {elements}, more than the {limit} this build allows (about {bytes_gb:.3e} GB for the {elements} alone); choose a larger {what}"
+    )]
+    TooLarge {
+        /// The parameter (`cell_size_m`, `patch_stride_m`).
+        what: &'static str,
+        /// Its value, metres.
+        size_m: f64,
+        /// Extent width, metres.
+        width_m: f64,
+        /// Extent height, metres.
+        height_m: f64,
+        /// Elements it would make.
+        count: f64,
+        /// What they are (`cells`, `patches`).
+        elements: &'static str,
+        /// The limit.
+        limit: usize,
+        /// The memory of the elements, GB.
+        bytes_gb: f64,
+    },
     /// A buffer has the wrong length.
     #[error("{what} has length {found}, expected {expected}")]
     LengthMismatch {
@@ -150,7 +172,7 @@ pub enum FilterError {
     #[error(transparent)]
     Component(#[from] ComponentError),
     /// A parameter is out of range.
-    #[error("`{name}` = {value} is out of range: {why}")]
+    #[error("`{name}` = {} is out of range: {why}", crate::error::number(*.value))]
     BadParameter {
         /// Parameter name.
         name: &'static str,
@@ -179,5 +201,16 @@ impl ComponentError {
             component: component.into(),
             message: message.into(),
         }
+    }
+}
+
+/// A number for a message: as written for ordinary magnitudes, in scientific notation for
+/// very large or very small ones (so that 1e300 is not printed with 300 digits).
+pub fn number(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || !a.is_finite() || (1e-4..1e12).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:.4e}")
     }
 }

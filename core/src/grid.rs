@@ -41,6 +41,34 @@ pub struct CellGrid {
     pub rows: usize,
 }
 
+/// Most cells or patches a grid may have: 2²⁸, 268 M (2.1 GB for one `f64` per cell; a
+/// county of 630 km² has 1.9 M cells of 18.25 m). Beyond it a size is refused with the count
+/// and the memory it would take before anything is allocated.
+pub const MAX_GRID_ELEMENTS: usize = 1 << 28;
+
+fn check_size(
+    extent: &RectM,
+    what: &'static str,
+    size_m: f64,
+    count: f64,
+    elements: &'static str,
+    bytes_each: f64,
+) -> Result<(), GridError> {
+    if count.is_finite() && count <= MAX_GRID_ELEMENTS as f64 {
+        return Ok(());
+    }
+    Err(GridError::TooLarge {
+        what,
+        size_m,
+        width_m: extent.width_m(),
+        height_m: extent.height_m(),
+        count,
+        elements,
+        limit: MAX_GRID_ELEMENTS,
+        bytes_gb: count * bytes_each / 1e9,
+    })
+}
+
 impl CellGrid {
     /// The smallest grid of `cell_size_m` cells, anchored at the south-west corner, that
     /// covers `extent`.
@@ -54,8 +82,19 @@ impl CellGrid {
         if !(extent.width_m() > 0.0 && extent.height_m() > 0.0) {
             return Err(GridError::EmptyExtent);
         }
-        let cols = (extent.width_m() / cell_size_m).ceil().max(1.0) as usize;
-        let rows = (extent.height_m() / cell_size_m).ceil().max(1.0) as usize;
+        let (cols, rows) = (
+            (extent.width_m() / cell_size_m).ceil().max(1.0),
+            (extent.height_m() / cell_size_m).ceil().max(1.0),
+        );
+        check_size(
+            &extent,
+            "cell_size_m",
+            cell_size_m,
+            cols * rows,
+            "cells",
+            8.0,
+        )?;
+        let (cols, rows) = (cols as usize, rows as usize);
         Ok(CellGrid {
             origin_m: extent.min,
             cell_size_m,
@@ -88,7 +127,11 @@ impl CellGrid {
             return None;
         }
         let per_stride = per_stride.round() as usize;
-        let count = |n: usize| (n - 1) * per_stride + 4;
+        let count = |n: usize| (n - 1).saturating_mul(per_stride).saturating_add(4);
+        // Too many cells: `None`, so that the caller's covering grid refuses with the count.
+        if (count(cols) as f64) * (count(rows) as f64) > MAX_GRID_ELEMENTS as f64 {
+            return None;
+        }
         Some(CellGrid {
             origin_m: PointM::new(
                 first_centre_m.x - 0.5 * patches.side_m(),
@@ -184,6 +227,7 @@ impl PatchGrid {
     /// Patches of `side_m` with centres every `stride_m` (default: half the side, the paper's
     /// 50 % overlap) covering `extent`: the first centre is half a side in from the
     /// south-west corner and the last patch reaches or passes the north-east corner.
+    /// Errors when the lattice would hold more than [`MAX_GRID_ELEMENTS`] patches.
     pub fn lattice(extent: RectM, side_m: f64, stride_m: f64) -> Result<PatchGrid, GridError> {
         for (name, value) in [("patch_side_m", side_m), ("patch_stride_m", stride_m)] {
             if !(value.is_finite() && value > 0.0) {
@@ -193,8 +237,17 @@ impl PatchGrid {
         if !(extent.width_m() > 0.0 && extent.height_m() > 0.0) {
             return Err(GridError::EmptyExtent);
         }
-        let count = |len: f64| (((len - side_m) / stride_m).ceil().max(0.0) as usize) + 1;
+        let count = |len: f64| ((len - side_m) / stride_m).ceil().max(0.0) + 1.0;
         let (cols, rows) = (count(extent.width_m()), count(extent.height_m()));
+        check_size(
+            &extent,
+            "patch_stride_m",
+            stride_m,
+            cols * rows,
+            "patches",
+            16.0,
+        )?;
+        let (cols, rows) = (cols as usize, rows as usize);
         let first = PointM::new(extent.min.x + 0.5 * side_m, extent.min.y + 0.5 * side_m);
         let mut centres = Vec::with_capacity(cols * rows);
         for r in 0..rows {

@@ -149,7 +149,63 @@ impl PathSet {
                 ),
             });
         }
+        let bad = |message: String| EvalError::BadPathFile {
+            path: path.to_owned(),
+            message,
+        };
+        if !(set.sigma_n_m_per_sqrt_m.is_finite() && set.sigma_n_m_per_sqrt_m >= 0.0) {
+            return Err(bad(format!(
+                "sigma_n_m_per_sqrt_m {} is not a finite number >= 0",
+                set.sigma_n_m_per_sqrt_m
+            )));
+        }
+        let mut ids = std::collections::HashSet::new();
         for p in &set.paths {
+            if !ids.insert(p.id) {
+                return Err(bad(format!(
+                    "path id {} appears twice (every path needs its own id: results are keyed by it)",
+                    p.id
+                )));
+            }
+            let n = p.positions_m.len();
+            for (what, len, optional) in [
+                ("latlon_deg", p.latlon_deg.len(), false),
+                ("source_rows", p.source_rows.len(), true),
+                ("panorama_ids", p.panorama_ids.len(), true),
+            ] {
+                if len != n && !(optional && len == 0) {
+                    return Err(bad(format!(
+                        "path {}: {what} has {len} entries for {n} poses",
+                        p.id
+                    )));
+                }
+            }
+            let finite = |v: &[[f64; 2]]| {
+                v.iter()
+                    .position(|q| !(q[0].is_finite() && q[1].is_finite()))
+            };
+            for (what, v) in [
+                ("positions_m", &p.positions_m),
+                ("odometry_m", &p.odometry_m),
+                ("latlon_deg", &p.latlon_deg),
+            ] {
+                if let Some(k) = finite(v) {
+                    return Err(bad(format!(
+                        "path {}: {what}[{k}] = {:?} is not finite",
+                        p.id, v[k]
+                    )));
+                }
+            }
+            if let Some(k) = p
+                .latlon_deg
+                .iter()
+                .position(|q| q[0].abs() > 90.0 || q[1].abs() > 180.0)
+            {
+                return Err(bad(format!(
+                    "path {}: latlon_deg[{k}] = {:?} is not a position on Earth",
+                    p.id, p.latlon_deg[k]
+                )));
+            }
             if p.positions_m.is_empty() || p.odometry_m.len() + 1 != p.positions_m.len() {
                 return Err(EvalError::BadPathFile {
                     path: path.to_owned(),
@@ -183,7 +239,21 @@ impl PathSet {
                 map_origin: o,
             });
         }
+        // One odometry step longer than the grid's diagonal cannot be represented (the motion
+        // update would shift every cell off the grid) and is an error, not a hang.
+        let diagonal_m = bounds.width_m().hypot(bounds.height_m());
         for p in &self.paths {
+            let length = |k: usize| p.odometry_m[k][0].hypot(p.odometry_m[k][1]);
+            if let Some(k) = (0..p.odometry_m.len()).find(|&k| length(k) > diagonal_m) {
+                return Err(EvalError::BadPathFile {
+                    path: file.to_owned(),
+                    message: format!(
+                        "path {}: odometry step {k} is {:.3e} m long, more than the grid's diagonal ({diagonal_m:.0} m)",
+                        p.id,
+                        length(k)
+                    ),
+                });
+            }
             if let Some(k) = (0..p.positions_m.len()).find(|&k| !bounds.contains(p.position(k))) {
                 return Err(EvalError::OffGrid {
                     path: file.to_owned(),
@@ -292,8 +362,24 @@ fn check_common(step_m: f64, length_m: f64, count: usize) -> Result<(), EvalErro
     if count == 0 {
         return Err(EvalError::BadOption("count must be at least 1".into()));
     }
+    if count > MAX_PATHS {
+        return Err(EvalError::BadOption(format!(
+            "count = {count}: at most {MAX_PATHS} paths per set (the paper's largest evaluation has 5,000)"
+        )));
+    }
+    let poses = length_m / step_m;
+    if poses > MAX_POSES_PER_PATH as f64 {
+        return Err(EvalError::BadOption(format!(
+            "length_m = {length_m} at step_m = {step_m} would be {poses:.3e} poses per path, more than {MAX_POSES_PER_PATH}"
+        )));
+    }
     Ok(())
 }
+
+/// Most paths in one set.
+pub const MAX_PATHS: usize = 1_000_000;
+/// Most poses of one generated path (10,000 km at the default 10 m spacing).
+pub const MAX_POSES_PER_PATH: usize = 1_000_000;
 
 /// Vertex sequence of one walk of at least `length_m` over `graph`, starting on a
 /// length-weighted random segment of `component`.

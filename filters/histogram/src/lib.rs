@@ -257,8 +257,29 @@ impl HistogramFilter {
         sigma_cells: Option<f64>,
     ) -> Result<(), FilterError> {
         let cs = self.grid.cell_size_m;
-        let fx = build_kernel(&mut self.kx, odometry_m.x / cs, sigma_cells);
-        let fy = build_kernel(&mut self.ky, odometry_m.y / cs, sigma_cells);
+        // What the grid can represent: a shift or a blur wider than the grid moves every cell
+        // off it (and its kernel would be as long as the number, not the grid). Refused before
+        // any kernel is built.
+        let span = (self.grid.cols + self.grid.rows) as f64;
+        let (sx, sy) = (odometry_m.x / cs, odometry_m.y / cs);
+        if !(sx.is_finite() && sy.is_finite() && sx.abs() <= span && sy.abs() <= span) {
+            return Err(FilterError::BadParameter {
+                name: "odometry_m",
+                value: odometry_m.norm(),
+                why: "a motion step longer than the grid (every cell would leave it)",
+            });
+        }
+        if let Some(s) = sigma_cells
+            && !(s.is_finite() && s <= span)
+        {
+            return Err(FilterError::BadParameter {
+                name: "sigma_cells",
+                value: s,
+                why: "a motion blur wider than the grid (lower sigma_n_m_per_sqrt_m)",
+            });
+        }
+        let fx = build_kernel(&mut self.kx, sx, sigma_cells);
+        let fy = build_kernel(&mut self.ky, sy, sigma_cells);
         let kx = Kernel {
             weights: &self.kx,
             first: fx,

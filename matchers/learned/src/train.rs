@@ -144,6 +144,12 @@ pub fn train(
     on_batch: &dyn Fn(),
     on_epoch: &mut dyn FnMut(&EpochLog),
 ) -> Result<Trained, ModelError> {
+    if cfg.epochs == 0 || cfg.batch_size == 0 {
+        return Err(ModelError::Store(format!(
+            "epochs ({}) and batch size ({}) must be at least 1",
+            cfg.epochs, cfg.batch_size
+        )));
+    }
     let dev = Device::Cpu;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(cfg.seed);
     let varmap = VarMap::new();
