@@ -341,5 +341,17 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         );
     }
     eprintln!("extract: summary in {}", path.display());
+    fail_if_all_failed(summary.done, summary.failed, &a.output)
+}
+
+/// A run in which every panorama it tried failed exits 1 (its failed records stay written, so
+/// `--retry-failed` can try them again): a script must not mistake it for a success.
+pub fn fail_if_all_failed(done: usize, failed: usize, output: &Path) -> Result<()> {
+    if done == 0 && failed > 0 {
+        anyhow::bail!(
+            "every one of the {failed} panoramas tried in this run failed (their records, with the reasons, are in {}; rerun with --retry-failed once fixed)",
+            output.display()
+        );
+    }
     Ok(())
 }

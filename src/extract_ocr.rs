@@ -151,5 +151,5 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         f(file.annotations_per_panorama_mean),
     );
     eprintln!("extract: summary in {}", path.display());
-    Ok(())
+    crate::extract_cmd::fail_if_all_failed(summary.done, summary.failed, &a.output)
 }

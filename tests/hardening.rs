@@ -247,3 +247,22 @@ fn grids_and_path_sets_beyond_reason_are_refused_with_their_size() {
     assert!(e.contains("--epochs must be at least 1"), "{e}");
     assert!(!model.exists() && !model.with_extension("json").exists());
 }
+
+/// `loci extract` exits 1 when every panorama it tried failed (it exited 0), keeping the
+/// failed records with their reasons.
+#[test]
+fn an_extraction_where_everything_failed_exits_1() {
+    signs::models();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("panoramas");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("a.png"), b"not a png").unwrap();
+    std::fs::write(dir.join("b.jpg"), b"").unwrap();
+    let out = tmp.path().join("ocr.jsonl").display().to_string();
+    let d = dir.display().to_string();
+    let e = fails(&["extract", "--backend", "ocr", "--panoramas", &d, "-o", &out]);
+    assert!(e.contains("every one of the 2 panoramas"), "{e}");
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert_eq!(text.lines().count(), 2);
+    assert!(text.lines().all(|l| l.contains("\"status\":\"failed\"")));
+}
