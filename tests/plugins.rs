@@ -529,3 +529,31 @@ fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
     v.extend_from_slice(extra);
     v
 }
+
+/// A truncated or corrupt library is refused with what is wrong before `dlopen` (which
+/// crashed the process with SIGBUS), and on `LOCI_PLUGIN_PATH` it is skipped with a warning
+/// while everything else works (issue 17, defect 6).
+#[test]
+fn a_truncated_library_is_refused_and_skipped_on_the_search_path_not_a_crash() {
+    let bytes = std::fs::read(lib("loci-plugin-template")).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, len, says) in [
+        ("half.so", bytes.len() / 2, "truncated"),
+        ("head.so", 4096, "truncated"),
+        ("tiny.so", 10, "not an ELF"),
+    ] {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, &bytes[..len]).unwrap();
+        fails(&["plugin", "info", &p.display().to_string()], says);
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(["plugin", "list"])
+        .env("LOCI_PLUGIN_PATH", tmp.path())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(err.matches("skipped").count(), 3, "{err}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("msm"));
+}

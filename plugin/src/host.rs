@@ -139,6 +139,95 @@ fn lstr(s: &str) -> LociStr {
     }
 }
 
+/// Checks that `path` is a whole ELF file: its header, program headers, every loadable
+/// segment's file range and the section header table lie inside the file. Only the layout is
+/// checked (64- and 32-bit, either byte order); a file that passes can still fail to load,
+/// with the loader's own message. Off Linux nothing is checked.
+pub fn check_elf(path: &Path) -> Result<(), String> {
+    if !cfg!(target_os = "linux") {
+        return Ok(());
+    }
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read it: {e}"))?;
+    let size = bytes.len() as u64;
+    if bytes.len() < 16 || &bytes[..4] != b"\x7fELF" {
+        return Err("not an ELF shared library (no ELF header)".into());
+    }
+    let wide = match bytes[4] {
+        1 => false,
+        2 => true,
+        c => return Err(format!("not an ELF shared library (class {c})")),
+    };
+    let little = match bytes[5] {
+        1 => true,
+        2 => false,
+        d => return Err(format!("not an ELF shared library (data encoding {d})")),
+    };
+    let read = |at: u64, n: usize| -> Result<u64, String> {
+        let at = usize::try_from(at).map_err(|_| "offset out of range".to_string())?;
+        let b = bytes
+            .get(at..at.saturating_add(n))
+            .filter(|b| b.len() == n)
+            .ok_or_else(|| {
+                format!("truncated: {size} bytes, the ELF layout needs more (offset {at})")
+            })?;
+        let mut v = 0u64;
+        for k in 0..n {
+            let byte = if little { b[n - 1 - k] } else { b[k] };
+            v = (v << 8) | u64::from(byte);
+        }
+        Ok(v)
+    };
+    // (e_phoff, e_shoff, e_phentsize, e_phnum, e_shentsize, e_shnum) offsets and widths.
+    let (phoff, shoff, phentsize, phnum, shentsize, shnum) = if wide {
+        (
+            read(32, 8)?,
+            read(40, 8)?,
+            read(54, 2)?,
+            read(56, 2)?,
+            read(58, 2)?,
+            read(60, 2)?,
+        )
+    } else {
+        (
+            read(28, 4)?,
+            read(32, 4)?,
+            read(42, 2)?,
+            read(44, 2)?,
+            read(46, 2)?,
+            read(48, 2)?,
+        )
+    };
+    let inside = |off: u64, len: u64| off.checked_add(len).is_some_and(|end| end <= size);
+    if !inside(phoff, phentsize.saturating_mul(phnum)) {
+        return Err(format!(
+            "truncated or corrupt: its program headers ({phnum} × {phentsize} bytes at {phoff}) lie past the end of the file ({size} bytes)"
+        ));
+    }
+    if shnum > 0 && !inside(shoff, shentsize.saturating_mul(shnum)) {
+        return Err(format!(
+            "truncated or corrupt: its section headers ({shnum} × {shentsize} bytes at {shoff}) lie past the end of the file ({size} bytes)"
+        ));
+    }
+    for i in 0..phnum {
+        let h = phoff + i * phentsize;
+        let kind = read(h, 4)?;
+        if kind != 1 {
+            continue; // PT_LOAD only
+        }
+        let (offset, filesz) = if wide {
+            (read(h + 8, 8)?, read(h + 32, 8)?)
+        } else {
+            (read(h + 4, 4)?, read(h + 16, 4)?)
+        };
+        if !inside(offset, filesz) {
+            return Err(format!(
+                "truncated or corrupt: loadable segment {i} ({filesz} bytes at {offset}) lies past the end of the file ({size} bytes)"
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl PluginLibrary {
     /// Opens `path` and checks it: file present, loadable, the ABI symbol present and of this
     /// host's major version (checked before any other call), then its info.
@@ -148,6 +237,12 @@ impl PluginLibrary {
                 path: path.to_owned(),
             });
         }
+        // A truncated or corrupt file can crash the process inside `dlopen` (SIGBUS when the
+        // loader touches a mapped page past the end of the file): check its layout first.
+        check_elf(path).map_err(|message| PluginError::NotALibrary {
+            path: path.to_owned(),
+            message,
+        })?;
         // `Library::new` searches the system path for bare names: always pass a path.
         let load_path = if path.components().count() == 1 {
             Path::new(".").join(path)

@@ -67,6 +67,7 @@ pub fn read_one(x: &OcrExtractor, p: &PanoramaInput) -> OcrRecord {
             location_type: None,
             landmarks: Vec::new(),
             dropped_tags: Vec::new(),
+            normalised: Vec::new(),
             backend: NAME.into(),
             model: MODEL.into(),
             prompt_version: x.version().to_owned(),

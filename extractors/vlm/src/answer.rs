@@ -78,6 +78,9 @@ pub struct ExtractionAnswer {
     pub location_type: String,
     /// The landmarks.
     pub landmarks: Vec<LandmarkAnswer>,
+    /// Numbers the answer gave as strings and that were read as numbers (`path: "90" → 90`).
+    #[serde(skip)]
+    pub normalised: Vec<String>,
 }
 
 /// What pruning to the vocabulary dropped from one answer.
@@ -87,6 +90,72 @@ pub struct Dropped {
     pub tags: Vec<String>,
     /// Landmarks left with no vocabulary tag at all.
     pub landmarks: usize,
+}
+
+/// Parses an answer (fence stripped) as JSON and turns numeric strings into numbers in the
+/// fields named `fields` (and in the lists they hold) — models and even the reference
+/// implementation's own schema give `"yaw_angle": "90"` — returning what was changed, so that
+/// a field the schema wants as a number costs no second answer. Anything else is left for the
+/// strict parse.
+pub fn numbers_from_strings(
+    text: &str,
+    fields: &[&str],
+) -> Result<(serde_json::Value, Vec<String>), String> {
+    fn fix(v: &mut serde_json::Value, at: &str, notes: &mut Vec<String>) {
+        match v {
+            serde_json::Value::String(s) => {
+                let t = s.trim();
+                let n = if let Ok(i) = t.parse::<i64>() {
+                    Some(serde_json::Value::from(i))
+                } else {
+                    t.parse::<f64>()
+                        .ok()
+                        .filter(|x| x.is_finite())
+                        .and_then(serde_json::Number::from_f64)
+                        .map(serde_json::Value::Number)
+                };
+                if let Some(n) = n {
+                    notes.push(format!("{at}: {s:?} read as {n}"));
+                    *v = n;
+                }
+            }
+            serde_json::Value::Array(a) => {
+                for (i, x) in a.iter_mut().enumerate() {
+                    fix(x, &format!("{at}[{i}]"), notes);
+                }
+            }
+            _ => {}
+        }
+    }
+    fn walk(v: &mut serde_json::Value, at: &str, fields: &[&str], notes: &mut Vec<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m.iter_mut() {
+                    let here = if at.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{at}.{k}")
+                    };
+                    if fields.contains(&k.as_str()) {
+                        fix(x, &here, notes);
+                    } else {
+                        walk(x, &here, fields, notes);
+                    }
+                }
+            }
+            serde_json::Value::Array(a) => {
+                for (i, x) in a.iter_mut().enumerate() {
+                    walk(x, &format!("{at}[{i}]"), fields, notes);
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut v: serde_json::Value =
+        serde_json::from_str(strip_fence(text)).map_err(|e| json_error(&e))?;
+    let mut notes = Vec::new();
+    walk(&mut v, "", fields, &mut notes);
+    Ok((v, notes))
 }
 
 /// Strips a Markdown code fence around JSON, which models add when no schema is enforced.
@@ -100,6 +169,10 @@ pub fn strip_fence(text: &str) -> &str {
 }
 
 fn json_error(e: &serde_json::Error) -> String {
+    // Errors of a parsed value (a wrong field or type) carry no position.
+    if e.line() == 0 {
+        return format!("the answer does not fit the schema: {e}");
+    }
     format!(
         "the answer is not valid JSON for the schema (line {}, column {}): {e}",
         e.line(),
@@ -110,8 +183,10 @@ fn json_error(e: &serde_json::Error) -> String {
 impl ExtractionAnswer {
     /// Parses and validates an answer text.
     pub fn parse(text: &str) -> Result<ExtractionAnswer, String> {
-        let a: ExtractionAnswer =
-            serde_json::from_str(strip_fence(text)).map_err(|e| json_error(&e))?;
+        let (v, normalised) =
+            numbers_from_strings(text, &["yaw_angle", "ymin", "xmin", "ymax", "xmax"])?;
+        let mut a: ExtractionAnswer = serde_json::from_value(v).map_err(|e| json_error(&e))?;
+        a.normalised = normalised;
         a.validate()?;
         Ok(a)
     }
@@ -227,8 +302,11 @@ pub struct TeacherAnswer {
 impl TeacherAnswer {
     /// Parses an answer and validates it for sets of `set_1` and `set_2` entries.
     pub fn parse(text: &str, set_1: usize, set_2: usize) -> Result<TeacherAnswer, String> {
-        let a: TeacherAnswer =
-            serde_json::from_str(strip_fence(text)).map_err(|e| json_error(&e))?;
+        let (v, _) = numbers_from_strings(
+            text,
+            &["set_1_id", "set_2_matches", "uniqueness_score", "set_2_id"],
+        )?;
+        let a: TeacherAnswer = serde_json::from_value(v).map_err(|e| json_error(&e))?;
         a.validate(set_1, set_2)?;
         Ok(a)
     }
@@ -293,6 +371,40 @@ impl TeacherAnswer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn numbers_given_as_strings_are_read_and_recorded() {
+        let text = r#"{"location_type": "street", "landmarks": [{"primary_tag": {"key": "amenity", "value": "cafe"}, "confidence": "high", "bounding_boxes": [{"yaw_angle": "90", "ymin": "120", "xmin": 10, "ymax": " 300.5 ", "xmax": "400"}]}]}"#;
+        let a = ExtractionAnswer::parse(text).unwrap_or_else(|e| panic!("{e}"));
+        let b = &a.landmarks[0].bounding_boxes[0];
+        assert_eq!(
+            (b.yaw_angle, b.ymin, b.ymax, b.xmax),
+            (90, 120.0, 300.5, 400.0)
+        );
+        assert_eq!(a.normalised.len(), 4, "{:?}", a.normalised);
+        assert!(
+            a.normalised[0].contains("bounding_boxes[0]"),
+            "{:?}",
+            a.normalised
+        );
+        // Text that is not a number still fails, with the schema's message.
+        let bad = text.replace(r#""yaw_angle": "90""#, r#""yaw_angle": "east""#);
+        assert!(ExtractionAnswer::parse(&bad).is_err());
+        // Other fields keep their type: a name that looks like a number stays text.
+        let named = text.replace(r#""value": "cafe""#, r#""value": "7""#);
+        let n = ExtractionAnswer::parse(&named).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(n.landmarks[0].primary_tag.value, "7");
+        let t = TeacherAnswer::parse(
+            r#"{"matches": [{"set_1_id": "1", "set_2_matches": ["2"], "uniqueness_score": "4"}]}"#,
+            1,
+            2,
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            (t.matches[0].set_1_id, t.matches[0].set_2_matches[0]),
+            (1, 2)
+        );
+    }
 
     const GOOD: &str = r#"```json
 {"location_type": "urban street",

@@ -198,6 +198,9 @@ pub struct ExtractRecord {
     /// `key=value` tags dropped for being outside the vocabulary.
     #[serde(default)]
     pub dropped_tags: Vec<String>,
+    /// Numbers the answer gave as strings, read as numbers (`path: "90" read as 90`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub normalised: Vec<String>,
     /// Backend kind.
     pub backend: String,
     /// Model name.
@@ -540,6 +543,7 @@ async fn one(
         location_type: None,
         landmarks: Vec::new(),
         dropped_tags: Vec::new(),
+        normalised: Vec::new(),
         backend: cfg.backend.name().into(),
         model: cfg.model.clone(),
         prompt_version: prompt.version().into(),
@@ -576,6 +580,7 @@ async fn one(
     if let Some(a) = x.answer {
         record.status = "done".into();
         record.location_type = Some(a.location_type.clone());
+        record.normalised = a.normalised.clone();
         record.annotations = x
             .annotations
             .iter()
