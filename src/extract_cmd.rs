@@ -241,33 +241,14 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     let inputs = batch::list_panoramas(&a.panoramas)?;
     // Every check that can fail does so before the first request.
     let client = Arc::new(VlmClient::new(cfg.clone())?);
-    let resume = batch::resume(&a.output, &cfg.model, prompt.version(), a.retry_failed)?;
-    if resume.cut_bytes > 0 {
-        eprintln!(
-            "{}: cut off a partial last line ({} bytes) left by an interrupted run",
-            a.output.display(),
-            resume.cut_bytes
-        );
-    }
-    let todo = inputs
-        .iter()
-        .filter(|p| !resume.skip.contains(&p.id))
-        .count();
-    eprintln!(
-        "extract: {} panoramas, {} already in {} for {} / {}, {todo} to do",
-        inputs.len(),
-        inputs.len() - todo,
-        a.output.display(),
-        cfg.model,
-        prompt.version()
-    );
-    let bar = crate::progress::bar(todo as u64, "extract");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "[{elapsed_precise}] {wide_bar} {pos}/{len} (eta {eta}) {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let (resume, todo) = resume_and_report(
+        &a.output,
+        &inputs,
+        &cfg.model,
+        prompt.version(),
+        a.retry_failed,
+    )?;
+    let bar = crate::progress::status_bar(todo as u64, "extract");
     let progress = Arc::new(Bar {
         bar: bar.clone(),
         done: AtomicUsize::new(0),
@@ -342,6 +323,36 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     }
     eprintln!("extract: summary in {}", path.display());
     fail_if_all_failed(summary.done, summary.failed, &a.output)
+}
+
+/// Reads what `output` already holds for `model` and `version` (cutting off a killed run's
+/// partial last line, and saying so) and says how many of `inputs` are left to do.
+pub fn resume_and_report(
+    output: &Path,
+    inputs: &[batch::PanoramaInput],
+    model: &str,
+    version: &str,
+    retry_failed: bool,
+) -> Result<(batch::Resume, usize)> {
+    let resume = batch::resume(output, model, version, retry_failed)?;
+    if resume.cut_bytes > 0 {
+        eprintln!(
+            "{}: cut off a partial last line ({} bytes) left by an interrupted run",
+            output.display(),
+            resume.cut_bytes
+        );
+    }
+    let todo = inputs
+        .iter()
+        .filter(|p| !resume.skip.contains(&p.id))
+        .count();
+    eprintln!(
+        "extract: {} panoramas, {} already in {} for {model} / {version}, {todo} to do",
+        inputs.len(),
+        inputs.len() - todo,
+        output.display(),
+    );
+    Ok((resume, todo))
 }
 
 /// A run in which every panorama it tried failed exits 1 (its failed records stay written, so

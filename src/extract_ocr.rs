@@ -79,32 +79,14 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     let inputs = batch::list_panoramas(&a.panoramas)?;
     // Every check that can fail does so before the first panorama.
     let x = OcrExtractor::new(options, &crate::encoders::models_dir())?;
-    let resume = batch::resume(&a.output, MODEL, x.version(), a.retry_failed)?;
-    if resume.cut_bytes > 0 {
-        eprintln!(
-            "{}: cut off a partial last line ({} bytes) left by an interrupted run",
-            a.output.display(),
-            resume.cut_bytes
-        );
-    }
-    let todo = inputs
-        .iter()
-        .filter(|p| !resume.skip.contains(&p.id))
-        .count();
-    eprintln!(
-        "extract: {} panoramas, {} already in {} for {MODEL} / {}, {todo} to do",
-        inputs.len(),
-        inputs.len() - todo,
-        a.output.display(),
-        x.version()
-    );
-    let bar = crate::progress::bar(todo as u64, "extract");
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "[{elapsed_precise}] {wide_bar} {pos}/{len} (eta {eta}) {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let (resume, todo) = crate::extract_cmd::resume_and_report(
+        &a.output,
+        &inputs,
+        MODEL,
+        x.version(),
+        a.retry_failed,
+    )?;
+    let bar = crate::progress::status_bar(todo as u64, "extract");
     let progress = Bar {
         bar: bar.clone(),
         done: AtomicUsize::new(0),

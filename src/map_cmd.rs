@@ -170,6 +170,12 @@ pub fn parse_bbox(s: &str) -> Result<GeoBox> {
 /// Builds and saves a map; returns it for callers that continue with it.
 pub fn build(args: &BuildArgs) -> Result<loci_core::LandmarkMap> {
     loci_core::io::refuse_output_over_inputs(&args.output, &[("the PBF argument", &args.pbf)])?;
+    if args.pbf.is_dir() {
+        bail!(
+            "{} is a directory; give an .osm.pbf file",
+            args.pbf.display()
+        );
+    }
     let bbox = args.bbox.as_deref().map(parse_bbox).transpose()?;
     if !(args.margin_fraction >= 0.0 && args.margin_fraction.is_finite()) {
         bail!(

@@ -496,34 +496,9 @@ fn a_missing_key_variable_or_backend_fails_before_any_request() {
     let _ = PathBuf::new();
 }
 
-/// Builds the VLM extractor plugin (in its own target directory, so it never waits on the
-/// cargo that runs the tests) and returns the library.
+/// The VLM extractor's plugin library, built.
 fn vlm_plugin() -> String {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let target = root.join("target").join("plugin-tests");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .current_dir(root)
-        .args([
-            "build",
-            "--offline",
-            "-p",
-            "loci-plugin-vlm",
-            "--target-dir",
-        ])
-        .arg(&target)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    target
-        .join("debug")
-        .join("libloci_plugin_vlm.so")
-        .display()
-        .to_string()
+    common::build_plugin("loci-plugin-vlm", "libloci_plugin_vlm.so")
 }
 
 /// An extraction answer for stored annotations: each annotation's first tag with a primary

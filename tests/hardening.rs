@@ -266,3 +266,103 @@ fn an_extraction_where_everything_failed_exits_1() {
     assert_eq!(text.lines().count(), 2);
     assert!(text.lines().all(|l| l.contains("\"status\":\"failed\"")));
 }
+
+/// Inputs that were accepted silently, misreported or refused for no reason (defect 9): a
+/// directory given as a PBF, an empty path set, a UTF-8 byte-order mark, bytes that are not
+/// UTF-8, and outputs made private whatever the umask.
+#[test]
+fn loose_inputs_get_a_precise_answer() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = |n: &str| tmp.path().join(n).display().to_string();
+    let e = fails(&["map", "build", &d(""), "-o", &d("m.lmap")]);
+    assert!(e.contains("is a directory"), "{e}");
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 1, 100.0, 2);
+    let mut set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
+    let first = set["paths"][0].clone();
+    set["paths"] = serde_json::json!([]);
+    std::fs::write(d("empty.json"), set.to_string()).unwrap();
+    let e = fails(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &d("empty.json"),
+        "-o",
+        &d("o1"),
+    ]);
+    assert!(e.contains("no path"), "{e}");
+    // A byte-order mark is read past; bytes that are not UTF-8 name their line.
+    set["paths"] = serde_json::json!([first]);
+    let mut bom = b"\xef\xbb\xbf".to_vec();
+    bom.extend_from_slice(set.to_string().as_bytes());
+    std::fs::write(d("bom.json"), &bom).unwrap();
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &d("bom.json"),
+        "-o",
+        &d("o2"),
+    ]);
+    let sim = d("sim.jsonl");
+    ok(&[
+        "simulate",
+        "--map",
+        &map,
+        "--paths",
+        &d("bom.json"),
+        "-o",
+        &sim,
+    ]);
+    let mut text = std::fs::read(&sim).unwrap();
+    let mut with_bom = b"\xef\xbb\xbf".to_vec();
+    with_bom.append(&mut text.clone());
+    std::fs::write(d("bom.jsonl"), &with_bom).unwrap();
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &d("bom.json"),
+        "-o",
+        &d("o3"),
+        "--observations",
+        "msm",
+        "--matcher",
+        "tag-similarity",
+        "--extractor",
+        "replay",
+        "--annotations",
+        &d("bom.jsonl"),
+    ]);
+    text.extend_from_slice(b"{\"panorama_id\": \"x\xff\"}\n");
+    std::fs::write(d("bad.jsonl"), &text).unwrap();
+    let lines = text.iter().filter(|&&b| b == b'\n').count();
+    let e = fails(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &d("bom.json"),
+        "-o",
+        &d("o4"),
+        "--observations",
+        "msm",
+        "--matcher",
+        "tag-similarity",
+        "--extractor",
+        "replay",
+        "--annotations",
+        &d("bad.jsonl"),
+    ]);
+    assert!(e.contains(&format!("line {lines}: not UTF-8")), "{e}");
+    // Outputs have the mode of any new file (the umask decides), not 0600.
+    use std::os::unix::fs::PermissionsExt;
+    let plain = d("plain");
+    std::fs::write(&plain, b"x").unwrap();
+    let mode = |p: &str| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode(&map), mode(&plain));
+    assert_eq!(mode(&d("o2/summary.json")), mode(&plain));
+}

@@ -11,7 +11,6 @@ mod common;
 mod signs;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn records(path: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(path)
@@ -21,33 +20,9 @@ fn records(path: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-/// Builds the OCR extractor plugin in the plugin tests' own target directory.
+/// The OCR extractor's plugin library, built.
 fn ocr_plugin() -> String {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let target = root.join("target").join("plugin-tests");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .current_dir(root)
-        .args([
-            "build",
-            "--offline",
-            "-p",
-            "loci-plugin-ocr",
-            "--target-dir",
-        ])
-        .arg(&target)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    target
-        .join("debug")
-        .join("libloci_plugin_ocr.so")
-        .display()
-        .to_string()
+    common::build_plugin("loci-plugin-ocr", "libloci_plugin_ocr.so")
 }
 
 /// The text a sign shows for an annotation: its house number or its (Latin) name.

@@ -178,7 +178,7 @@ pub struct AnnotationSet {
 impl AnnotationSet {
     /// Reads a JSONL annotation file (see the module docs). Blank lines are skipped.
     pub fn read(path: &Path) -> Result<AnnotationSet, AnnotationFileError> {
-        let text = std::fs::read_to_string(path).map_err(|source| AnnotationFileError::Io {
+        let text = crate::io::read_text(path).map_err(|source| AnnotationFileError::Io {
             path: path.to_owned(),
             source,
         })?;

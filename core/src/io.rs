@@ -15,9 +15,16 @@ where
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
     };
-    let tmp = tempfile::Builder::new()
-        .prefix(".loci-tmp-")
-        .tempfile_in(dir)?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".loci-tmp-");
+    // Created with 0666 like any new file, so the umask decides (temporary files are 0600
+    // by default, which would make every output private whatever the user's umask).
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let tmp = builder.tempfile_in(dir)?;
     {
         let mut w = BufWriter::new(tmp.as_file());
         fill(&mut w)?;
@@ -38,6 +45,25 @@ pub fn write_json_atomically<T: serde::Serialize + ?Sized>(
         serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
         w.write_all(b"\n")
     })
+}
+
+/// Reads a text file (JSON, JSONL, CSV) written by any tool: a leading UTF-8 byte-order mark
+/// is dropped, and bytes that are not UTF-8 are an `InvalidData` error naming the line and
+/// byte where they start.
+pub fn read_text(path: &Path) -> std::io::Result<String> {
+    let bytes = std::fs::read(path)?;
+    let body = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(&bytes);
+    match std::str::from_utf8(body) {
+        Ok(s) => Ok(s.to_owned()),
+        Err(e) => {
+            let at = e.valid_up_to();
+            let line = body[..at].iter().filter(|&&b| b == b'\n').count() + 1;
+            Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("line {line}: not UTF-8 text (byte {at})"),
+            ))
+        }
+    }
 }
 
 /// Whether `a` and `b` name the same file: the same device and inode when both exist (so
@@ -97,6 +123,33 @@ pub fn refuse_output_over_inputs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn outputs_get_the_mode_of_any_new_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let plain = dir.path().join("plain");
+        std::fs::write(&plain, b"x").unwrap();
+        let ours = dir.path().join("ours");
+        write_atomically(&ours, |w| w.write_all(b"x")).unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&ours), mode(&plain));
+    }
+
+    #[test]
+    fn text_files_lose_their_bom_and_bad_bytes_name_their_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.jsonl");
+        std::fs::write(&p, b"\xef\xbb\xbf{\"a\": 1}\n").unwrap();
+        assert_eq!(read_text(&p).unwrap(), "{\"a\": 1}\n");
+        std::fs::write(&p, b"{}\n{}\n{\"a\": \"\xff\"}\n").unwrap();
+        let e = read_text(&p)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("line 3") && e.contains("not UTF-8"), "{e}");
+    }
 
     #[test]
     fn outputs_over_inputs_are_refused_through_links_and_spellings() {

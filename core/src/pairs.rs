@@ -95,7 +95,7 @@ fn check(p: &PairRecord) -> Result<(), String> {
 
 /// Reads a pair file (blank lines are skipped).
 pub fn read_pairs(path: &Path, bad: BadLines) -> Result<PairFile, PairsError> {
-    let text = std::fs::read_to_string(path).map_err(|source| PairsError::Io {
+    let text = crate::io::read_text(path).map_err(|source| PairsError::Io {
         path: path.to_owned(),
         source,
     })?;

@@ -132,7 +132,7 @@ impl PathSet {
 
     /// Reads a set written by [`PathSet::save`] and checks its format, version and shape.
     pub fn load(path: &Path) -> Result<PathSet, EvalError> {
-        let text = std::fs::read_to_string(path).map_err(|source| EvalError::Io {
+        let text = loci_core::io::read_text(path).map_err(|source| EvalError::Io {
             path: path.to_owned(),
             source,
         })?;
@@ -158,6 +158,9 @@ impl PathSet {
                 "sigma_n_m_per_sqrt_m {} is not a finite number >= 0",
                 set.sigma_n_m_per_sqrt_m
             )));
+        }
+        if set.paths.is_empty() {
+            return Err(bad("the file holds no path".into()));
         }
         let mut ids = std::collections::HashSet::new();
         for p in &set.paths {

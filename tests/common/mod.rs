@@ -60,3 +60,23 @@ pub fn helsinki_map_and_paths(
     ]);
     (map, paths)
 }
+
+/// Builds the plugin package `package` in the plugin tests' own target directory (so it never
+/// waits on the cargo that runs the tests) and returns the path of its library `file`.
+pub fn build_plugin(package: &str, file: &str) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let target = root.join("target").join("plugin-tests");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .current_dir(root)
+        .args(["build", "--offline", "-p", package, "--target-dir"])
+        .arg(&target)
+        .output()
+        .expect("run cargo");
+    assert!(
+        out.status.success(),
+        "building {package}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    target.join("debug").join(file).display().to_string()
+}

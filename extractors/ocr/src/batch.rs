@@ -8,13 +8,11 @@
 //! and the batch goes on.
 
 use crate::extractor::{MODEL, NAME, OcrExtractor, ReadText};
-use loci_extractor_vlm::backend::Usage;
 use loci_extractor_vlm::batch::{
-    BatchError, BatchSummary, ExtractRecord, PanoramaInput, Progress, quantile,
+    self, BatchError, BatchSummary, ExtractRecord, PanoramaInput, Progress, quantile,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
-use std::io::Write;
 use std::path::Path;
 
 /// Seconds per stage of one panorama.
@@ -58,26 +56,7 @@ pub struct OcrRunStats {
 /// Reads one panorama into its record.
 pub fn read_one(x: &OcrExtractor, p: &PanoramaInput) -> OcrRecord {
     let mut r = OcrRecord {
-        base: ExtractRecord {
-            panorama_id: p.id.clone(),
-            lat_deg: p.lat_deg,
-            lon_deg: p.lon_deg,
-            status: "failed".into(),
-            annotations: Vec::new(),
-            location_type: None,
-            landmarks: Vec::new(),
-            dropped_tags: Vec::new(),
-            normalised: Vec::new(),
-            backend: NAME.into(),
-            model: MODEL.into(),
-            prompt_version: x.version().to_owned(),
-            usage: Usage::default(),
-            latency_s: 0.0,
-            http_attempts: 0,
-            answer_attempts: 0,
-            error: None,
-            image: p.path.clone(),
-        },
+        base: ExtractRecord::failed(p, NAME, MODEL, x.version()),
         texts: Vec::new(),
         stage_s: StageSeconds::default(),
     };
@@ -127,25 +106,15 @@ pub fn run_batch(
         panoramas: inputs.len(),
         ..Default::default()
     };
-    let todo: Vec<PanoramaInput> = inputs
-        .into_iter()
-        .filter(|p| !skip.contains(&p.id))
-        .collect();
-    summary.skipped = summary.panoramas - todo.len();
-    let mut file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(out)
-        .map_err(io)?;
+    let (todo, skipped) = batch::to_do(inputs, skip);
+    summary.skipped = skipped;
+    let mut file = batch::open_for_append(out)?;
     let mut stats = OcrRunStats::default();
     let (mut latencies, mut stages) =
         (Vec::new(), [Vec::new(), Vec::new(), Vec::new(), Vec::new()]);
     for p in &todo {
         let record = read_one(x, p);
-        let mut line = serde_json::to_string(&record).map_err(|e| io(std::io::Error::other(e)))?;
-        line.push('\n');
-        file.write_all(line.as_bytes()).map_err(io)?;
-        file.flush().map_err(io)?;
+        batch::append_record(&mut file, out, &record)?;
         if record.base.status == "done" {
             summary.done += 1;
             latencies.push(record.base.latency_s);

@@ -440,19 +440,12 @@ impl Extractor for OcrExtractor {
     /// Errors (stopping a run) when the panorama has no image or it cannot be read: a silent
     /// empty answer would make the run odometry-only without anyone noticing.
     fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError> {
-        let path = panorama
-            .image_path
-            .as_ref()
-            .or_else(|| self.images.get(&panorama.id))
-            .ok_or_else(|| {
-                ComponentError::new(
-                    NAME,
-                    format!(
-                        "panorama {}: no image (give the panorama directory: `panoramas`)",
-                        panorama.id
-                    ),
-                )
-            })?;
+        let path = loci_extractor_vlm::batch::image_of(
+            panorama,
+            &self.images,
+            "give the panorama directory: `panoramas`",
+        )
+        .map_err(|m| ComponentError::new(NAME, m))?;
         let r = self
             .read_file(path)
             .map_err(|e| ComponentError::new(NAME, format!("panorama {}: {e}", panorama.id)))?;

@@ -222,6 +222,33 @@ pub struct ExtractRecord {
     pub image: PathBuf,
 }
 
+impl ExtractRecord {
+    /// The record of `p` before its extraction: `failed`, no annotations, no error yet (the
+    /// extraction fills it in).
+    pub fn failed(p: &PanoramaInput, backend: &str, model: &str, version: &str) -> ExtractRecord {
+        ExtractRecord {
+            panorama_id: p.id.clone(),
+            lat_deg: p.lat_deg,
+            lon_deg: p.lon_deg,
+            status: "failed".into(),
+            annotations: Vec::new(),
+            location_type: None,
+            landmarks: Vec::new(),
+            dropped_tags: Vec::new(),
+            normalised: Vec::new(),
+            backend: backend.into(),
+            model: model.into(),
+            prompt_version: version.into(),
+            usage: Usage::default(),
+            latency_s: 0.0,
+            http_attempts: 0,
+            answer_attempts: 0,
+            error: None,
+            image: p.path.clone(),
+        }
+    }
+}
+
 /// Reads a JSONL file that a killed run may have left with a partial last line, cuts that
 /// line off on disk, and returns the whole lines and the number of bytes cut (a missing
 /// file is empty).
@@ -449,6 +476,52 @@ pub fn quantile(v: &[f64], q: f64) -> Option<f64> {
     Some(s[i])
 }
 
+/// The panoramas of `inputs` not in `skip`, and how many were skipped.
+pub fn to_do(inputs: Vec<PanoramaInput>, skip: &HashSet<String>) -> (Vec<PanoramaInput>, usize) {
+    let n = inputs.len();
+    let todo: Vec<PanoramaInput> = inputs
+        .into_iter()
+        .filter(|p| !skip.contains(&p.id))
+        .collect();
+    let skipped = n - todo.len();
+    (todo, skipped)
+}
+
+/// Opens `out` for appending records (created when missing).
+pub fn open_for_append(out: &Path) -> Result<std::fs::File, BatchError> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(out)
+        .map_err(io(out))
+}
+
+/// Appends `record` to `file` (the output `out`) as one line in one `write`, flushed.
+pub fn append_record(
+    file: &mut std::fs::File,
+    out: &Path,
+    record: &impl Serialize,
+) -> Result<(), BatchError> {
+    let mut line = serde_json::to_string(record).map_err(|e| io(out)(std::io::Error::other(e)))?;
+    line.push('\n');
+    file.write_all(line.as_bytes()).map_err(io(out))?;
+    file.flush().map_err(io(out))
+}
+
+/// The image of a panorama for a live extractor: its own path, else the file of its id in
+/// `images` (from a panorama directory); the error says how to give one.
+pub fn image_of<'a>(
+    panorama: &'a loci_core::Panorama,
+    images: &'a std::collections::HashMap<String, PathBuf>,
+    how: &str,
+) -> Result<&'a PathBuf, String> {
+    panorama
+        .image_path
+        .as_ref()
+        .or_else(|| images.get(&panorama.id))
+        .ok_or_else(|| format!("panorama {}: no image ({how})", panorama.id))
+}
+
 /// Extracts every panorama of `inputs` not in `skip`, appending to `out`.
 pub async fn run_batch(
     client: Arc<VlmClient>,
@@ -463,16 +536,9 @@ pub async fn run_batch(
         panoramas: inputs.len(),
         ..Default::default()
     };
-    let todo: Vec<PanoramaInput> = inputs
-        .into_iter()
-        .filter(|p| !skip.contains(&p.id))
-        .collect();
-    summary.skipped = summary.panoramas - todo.len();
-    let mut file = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(out)
-        .map_err(io(out))?;
+    let (todo, skipped) = to_do(inputs, skip);
+    summary.skipped = skipped;
+    let mut file = open_for_append(out)?;
     // Views are rendered just ahead of the requests: at most twice the in-flight limit of
     // panoramas are between reading and writing.
     let window = client.config().max_in_flight * 2;
@@ -498,11 +564,7 @@ pub async fn run_batch(
                 });
             }
         };
-        let mut line =
-            serde_json::to_string(&record).map_err(|e| io(out)(std::io::Error::other(e)))?;
-        line.push('\n');
-        file.write_all(line.as_bytes()).map_err(io(out))?;
-        file.flush().map_err(io(out))?;
+        append_record(&mut file, out, &record)?;
         if record.status == "done" {
             summary.done += 1;
             latencies.push(record.latency_s);
@@ -534,26 +596,7 @@ async fn one(
     views: ViewOptions,
 ) -> ExtractRecord {
     let cfg = client.config();
-    let mut record = ExtractRecord {
-        panorama_id: p.id.clone(),
-        lat_deg: p.lat_deg,
-        lon_deg: p.lon_deg,
-        status: "failed".into(),
-        annotations: Vec::new(),
-        location_type: None,
-        landmarks: Vec::new(),
-        dropped_tags: Vec::new(),
-        normalised: Vec::new(),
-        backend: cfg.backend.name().into(),
-        model: cfg.model.clone(),
-        prompt_version: prompt.version().into(),
-        usage: Usage::default(),
-        latency_s: 0.0,
-        http_attempts: 0,
-        answer_attempts: 0,
-        error: None,
-        image: p.path.clone(),
-    };
+    let mut record = ExtractRecord::failed(&p, cfg.backend.name(), &cfg.model, prompt.version());
     let path = p.path.clone();
     let images = tokio::task::spawn_blocking(move || {
         Panorama::open(&path).and_then(|pano| encode_views(&pano, &views))

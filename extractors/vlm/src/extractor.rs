@@ -68,19 +68,8 @@ impl Extractor for VlmExtractor {
     /// Errors (stopping a run) when the panorama has no image or the backend fails for good:
     /// a silent empty answer would make the run odometry-only without anyone noticing.
     fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError> {
-        let path = panorama
-            .image_path
-            .as_ref()
-            .or_else(|| self.images.get(&panorama.id))
-            .ok_or_else(|| {
-                ComponentError::new(
-                    NAME,
-                    format!(
-                        "panorama {}: no image (give the panorama directory)",
-                        panorama.id
-                    ),
-                )
-            })?;
+        let path = crate::batch::image_of(panorama, &self.images, "give the panorama directory")
+            .map_err(|m| ComponentError::new(NAME, m))?;
         let pano =
             PanoramaImage::open(path).map_err(|e| ComponentError::new(NAME, e.to_string()))?;
         let images = encode_views(&pano, &self.views)
