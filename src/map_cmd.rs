@@ -216,8 +216,93 @@ pub fn build(args: &BuildArgs) -> Result<loci_core::LandmarkMap> {
         a.orphan_inner_rings,
         a.ways_missing_nodes
     );
+    for line in extent_warnings(&args.pbf, &args.output, &report, c.landmarks) {
+        eprintln!("{line}");
+    }
     eprintln!("wrote {}", args.output.display());
     Ok(map)
+}
+
+/// Area of a geographic box in km², in a frame at its centre.
+fn area_km2(b: &GeoBox) -> f64 {
+    let r = loci_osm::metric_extent(b, &loci_core::LocalFrame::new(b.centre()));
+    r.width_m() * r.height_m() / 1e6
+}
+
+/// `b` as a `--bbox` argument, rounded outward to 1e-5° so it contains all of `b`.
+fn bbox_arg(b: &GeoBox) -> String {
+    // The tolerance keeps 1e-7-degree PBF coordinates such as 25.000400000000003 at 25.00040.
+    let down = |v: f64| (v * 1e5 + 1e-6).floor() / 1e5;
+    let up = |v: f64| (v * 1e5 - 1e-6).ceil() / 1e5;
+    format!(
+        "{:.5},{:.5},{:.5},{:.5}",
+        down(b.west_deg),
+        down(b.south_deg),
+        up(b.east_deg),
+        up(b.north_deg)
+    )
+}
+
+/// A header box that leaves out this share of the landmark candidates is worth a warning.
+const HEADER_LOSS_WARN_FRACTION: f64 = 0.05;
+/// A `--bbox` whose share without any data is above this gets a note.
+const EMPTY_BBOX_NOTE_FRACTION: f64 = 0.1;
+
+/// Warnings about the extent a build used: a PBF header box that clips away much of the
+/// data (issue 17, defect 11), or a `--bbox` that is mostly empty.
+fn extent_warnings(
+    pbf: &std::path::Path,
+    output: &std::path::Path,
+    report: &loci_osm::BuildReport,
+    kept: usize,
+) -> Vec<String> {
+    let Some(data) = report.data_extent else {
+        return Vec::new();
+    };
+    let e = &report.extent;
+    let outside = report.assembly.outside_region;
+    let candidates = outside + kept;
+    let mut out = Vec::new();
+    if report.extent_from == loci_osm::ExtentFrom::Header
+        && candidates > 0
+        && outside as f64 >= HEADER_LOSS_WARN_FRACTION * candidates as f64
+    {
+        out.push(format!(
+            "WARNING: the PBF header's bounding box ({}, {:.3} km²) leaves out {outside} of {candidates} landmark candidates ({:.0} %): the data spans {} ({:.3} km²).\n         To keep them: loci map build {} -o {} --bbox {}",
+            bbox_arg(e),
+            area_km2(e),
+            100.0 * outside as f64 / candidates as f64,
+            bbox_arg(&data),
+            area_km2(&data),
+            pbf.display(),
+            output.display(),
+            bbox_arg(&data)
+        ));
+    }
+    if report.extent_from == loci_osm::ExtentFrom::Bbox {
+        let inter = GeoBox {
+            west_deg: e.west_deg.max(data.west_deg),
+            south_deg: e.south_deg.max(data.south_deg),
+            east_deg: e.east_deg.min(data.east_deg),
+            north_deg: e.north_deg.min(data.north_deg),
+        };
+        let covered = if inter.is_valid() {
+            area_km2(&inter)
+        } else {
+            0.0
+        };
+        let total = area_km2(e);
+        if total > 0.0 && covered < (1.0 - EMPTY_BBOX_NOTE_FRACTION) * total {
+            out.push(format!(
+                "note: {:.0} % of --bbox ({:.3} km²) lies outside the file's data ({}, {:.3} km²): cells and patches there will have no landmarks",
+                100.0 * (1.0 - covered / total),
+                total,
+                bbox_arg(&data),
+                area_km2(&data)
+            ));
+        }
+    }
+    out
 }
 
 #[derive(Serialize)]

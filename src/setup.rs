@@ -71,7 +71,17 @@ impl GridArgs {
     }
 }
 
-/// Loads a map with the file name in the error.
+/// Loads a map with the file name in the error; a map in an older format (no checksum) is
+/// loaded with a warning that says how to rebuild it.
 pub fn load_map(path: &std::path::Path) -> Result<LandmarkMap> {
-    Ok(LandmarkMap::load(path)?)
+    let map = LandmarkMap::load(path)?;
+    if map.format_version() < loci_core::map::MAP_FORMAT_VERSION {
+        eprintln!(
+            "warning: {} is map format {} (no checksum, so damage cannot be detected); rebuild it with `loci map build` to get format {}",
+            path.display(),
+            map.format_version(),
+            loci_core::map::MAP_FORMAT_VERSION
+        );
+    }
+    Ok(map)
 }

@@ -366,3 +366,59 @@ fn loose_inputs_get_a_precise_answer() {
     assert_eq!(mode(&map), mode(&plain));
     assert_eq!(mode(&d("o2/summary.json")), mode(&plain));
 }
+
+/// A damaged map is refused by its checksum, an extent no local frame can hold is refused
+/// with its size, and a PBF header box that clips away much of the data is a loud warning
+/// with the `--bbox` that keeps it (defects 7, 9 and 11).
+#[test]
+fn damaged_maps_and_clipped_or_impossible_extents_are_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = |n: &str| tmp.path().join(n).display().to_string();
+    let pbf = Path::new(env!("CARGO_MANIFEST_DIR")).join("osm/tests/fixtures/small-header.osm.pbf");
+    let pbf = pbf.display().to_string();
+    let out = ok(&["map", "build", &pbf, "-o", &d("m.lmap")]);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        err.contains("WARNING: the PBF header's bounding box")
+            && err.contains("leaves out 3 of 5 landmark candidates (60 %)")
+            && err.contains("--bbox 25.00000,60.00000,25.00400,60.00400"),
+        "{err}"
+    );
+    let out = ok(&[
+        "map",
+        "build",
+        &pbf,
+        "-o",
+        &d("all.lmap"),
+        "--bbox",
+        "25.00000,60.00000,25.00400,60.00400",
+    ]);
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("WARNING"));
+    let stats = ok(&["map", "stats", &d("all.lmap"), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&stats.stdout).unwrap();
+    assert_eq!(v["landmarks"], 4);
+    let e = fails(&[
+        "map",
+        "build",
+        &pbf,
+        "-o",
+        &d("globe.lmap"),
+        "--bbox",
+        "-180,-90,180,90",
+    ]);
+    assert!(
+        e.contains("at most 1000 km a side") && e.contains("--bbox"),
+        "{e}"
+    );
+    assert!(!Path::new(&d("globe.lmap")).exists());
+    // One flipped bit anywhere is refused, by name.
+    let mut bytes = std::fs::read(d("all.lmap")).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x04;
+    std::fs::write(d("flip.lmap"), &bytes).unwrap();
+    let e = fails(&["map", "stats", &d("flip.lmap")]);
+    assert!(
+        e.contains("flip.lmap") && e.contains("checksum mismatch"),
+        "{e}"
+    );
+}

@@ -40,6 +40,16 @@ pub enum MapFileError {
         /// Length present.
         found: u64,
     },
+    /// The payload's CRC-32 does not match the one in the header: the file was damaged.
+    #[error("{}: checksum mismatch (header says {stored:08x}, payload has {actual:08x}): the file is damaged; rebuild it with `loci map build`", path.display())]
+    Checksum {
+        /// The file.
+        path: PathBuf,
+        /// CRC-32 stored in the header.
+        stored: u32,
+        /// CRC-32 of the payload as read.
+        actual: u32,
+    },
     /// The payload could not be decoded or breaks an invariant.
     #[error("{}: corrupt map payload: {message}", path.display())]
     Decode {
@@ -56,6 +66,23 @@ pub enum MapFileError {
         /// What went wrong.
         message: String,
     },
+}
+
+impl MapFileError {
+    /// The same error about `file` (decoding from bytes leaves the path empty).
+    pub fn at(self, file: &std::path::Path) -> MapFileError {
+        let mut e = self;
+        match &mut e {
+            MapFileError::Io { path, .. }
+            | MapFileError::NotAMap { path }
+            | MapFileError::UnsupportedVersion { path, .. }
+            | MapFileError::Truncated { path, .. }
+            | MapFileError::Checksum { path, .. }
+            | MapFileError::Decode { path, .. }
+            | MapFileError::Encode { path, .. } => *path = file.to_owned(),
+        }
+        e
+    }
 }
 
 /// Errors building grids and mappings.

@@ -4,26 +4,43 @@
 //! use (scored once each by a matcher), the geographic and metric extent that patches and
 //! cells cover, and an R-tree over landmark bounding boxes (rebuilt on load, never stored).
 //!
-//! File format: 8 bytes magic `LOCIMAP\0`, a little-endian `u32` format version
-//! ([`MAP_FORMAT_VERSION`]), a little-endian `u64` payload length, then the payload
-//! (bincode 1 of [`LandmarkMap`]'s serialisable fields). Files are written to a temporary
-//! file beside the target and renamed into place, so a failed write never leaves a partial
-//! map behind.
+//! File format (version 2): 8 bytes magic `LOCIMAP\0`, a little-endian `u32` format version
+//! ([`MAP_FORMAT_VERSION`]), a little-endian `u64` payload length, a little-endian `u32`
+//! CRC-32 (IEEE) of the payload, then the payload (bincode 1 of [`LandmarkMap`]'s
+//! serialisable fields). Files are written to a temporary file beside the target and renamed
+//! into place, so a failed write never leaves a partial map behind.
+//!
+//! A map file is untrusted input. Loading checks, in order: the magic, the version, the
+//! announced length against the file's, the checksum, a decode bounded by the payload's
+//! length, and then every decoded value ([`validate`]): the frame origin and geographic
+//! extent are finite and on the globe, the metric extent is finite, non-empty and at most
+//! [`MAX_EXTENT_SIDE_M`] a side, every vertex is finite and within [`MAX_COORDINATE_M`] of
+//! the origin, every ring and chain has its minimum vertex count, every bundle is non-empty
+//! with vocabulary keys in strictly increasing order, and every landmark's bundle index
+//! exists. Version 1 files (no checksum) are still read, with the same value checks;
+//! [`LandmarkMap::format_version`] tells the caller so it can suggest rebuilding.
 
 use crate::error::MapFileError;
-use crate::frame::{GeoBox, LocalFrame, PointM};
+use crate::frame::{GeoBox, LatLon, LocalFrame, PointM};
 use crate::geometry::{Geometry, GeometryKind, RectM};
 use crate::tags::TagBundle;
+use bincode::Options;
 use rstar::{AABB, RTree, primitives::GeomWithData, primitives::Rectangle};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The magic bytes that open every `.lmap` file.
 pub const MAP_MAGIC: [u8; 8] = *b"LOCIMAP\0";
 /// The format version this build writes and reads.
-pub const MAP_FORMAT_VERSION: u32 = 1;
+pub const MAP_FORMAT_VERSION: u32 = 2;
+/// The oldest format version this build still reads (version 1 has no checksum).
+pub const MAP_OLDEST_READABLE_VERSION: u32 = 1;
+/// The longest side a map's metric extent may have, metres (a continent; a county is ~30 km).
+pub const MAX_EXTENT_SIDE_M: f64 = 5.0e6;
+/// The farthest a vertex may lie from the frame origin along either axis, metres.
+pub const MAX_COORDINATE_M: f64 = 1.0e7;
 
 /// Which kind of OSM element a landmark came from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -102,6 +119,7 @@ pub struct LandmarkMap {
     landmarks: Vec<Landmark>,
     bundles: Vec<TagBundle>,
     index: RTree<IndexEntry>,
+    format_version: u32,
 }
 
 /// Counts of a map, the figures of the paper's dataset table.
@@ -181,7 +199,15 @@ impl LandmarkMap {
             landmarks: p.landmarks,
             bundles: p.bundles,
             index: RTree::bulk_load(entries),
+            format_version: MAP_FORMAT_VERSION,
         }
+    }
+
+    /// The format version of the file this map was loaded from ([`MAP_FORMAT_VERSION`] for
+    /// a map built in memory). Older than the current version means the file has no
+    /// checksum: callers should suggest rebuilding it.
+    pub fn format_version(&self) -> u32 {
+        self.format_version
     }
 
     /// The local metric frame of all geometry.
@@ -282,6 +308,7 @@ impl LandmarkMap {
             w.write_all(&MAP_MAGIC)?;
             w.write_all(&MAP_FORMAT_VERSION.to_le_bytes())?;
             w.write_all(&(body.len() as u64).to_le_bytes())?;
+            w.write_all(&crc32fast::hash(&body).to_le_bytes())?;
             w.write_all(&body)
         })
         .map_err(|source| MapFileError::Io {
@@ -290,11 +317,12 @@ impl LandmarkMap {
         })
     }
 
-    /// Reads a map written by [`LandmarkMap::save`].
+    /// Reads a map written by [`LandmarkMap::save`] (this version or
+    /// [`MAP_OLDEST_READABLE_VERSION`] onwards).
     ///
-    /// Errors: the file cannot be read; it does not start with the magic; its version is not
-    /// [`MAP_FORMAT_VERSION`]; it is truncated; the payload does not decode or breaks an
-    /// invariant.
+    /// Errors: the file cannot be read; it does not start with the magic; its version is
+    /// unknown; it is truncated or padded; the checksum does not match; the payload does not
+    /// decode; a decoded value breaks an invariant (see the module docs).
     pub fn load(path: &Path) -> Result<LandmarkMap, MapFileError> {
         let io_err = |source| MapFileError::Io {
             path: path.to_owned(),
@@ -303,52 +331,181 @@ impl LandmarkMap {
         let mut f = std::fs::File::open(path).map_err(io_err)?;
         let mut bytes = Vec::new();
         f.read_to_end(&mut bytes).map_err(io_err)?;
-        if bytes.len() < 20 || bytes[..8] != MAP_MAGIC {
-            return Err(MapFileError::NotAMap {
-                path: path.to_owned(),
-            });
+        Self::from_bytes(&bytes).map_err(|e| e.at(path))
+    }
+
+    /// Decodes the bytes of a `.lmap` file (what [`LandmarkMap::load`] reads), with every
+    /// check of the module docs. The error's path is empty; `load` fills it in.
+    pub fn from_bytes(bytes: &[u8]) -> Result<LandmarkMap, MapFileError> {
+        let here = PathBuf::new;
+        if bytes.len() < 12 || bytes[..8] != MAP_MAGIC {
+            return Err(MapFileError::NotAMap { path: here() });
         }
         let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
-        if version != MAP_FORMAT_VERSION {
+        if !(MAP_OLDEST_READABLE_VERSION..=MAP_FORMAT_VERSION).contains(&version) {
             return Err(MapFileError::UnsupportedVersion {
-                path: path.to_owned(),
+                path: here(),
                 found: version,
                 supported: MAP_FORMAT_VERSION,
+            });
+        }
+        let header_len = if version >= 2 { 24 } else { 20 };
+        if bytes.len() < header_len {
+            return Err(MapFileError::Truncated {
+                path: here(),
+                expected: header_len as u64,
+                found: bytes.len() as u64,
             });
         }
         let mut len_bytes = [0u8; 8];
         len_bytes.copy_from_slice(&bytes[12..20]);
         let len = u64::from_le_bytes(len_bytes);
-        let body = &bytes[20..];
+        let body = &bytes[header_len..];
         if body.len() as u64 != len {
             return Err(MapFileError::Truncated {
-                path: path.to_owned(),
+                path: here(),
                 expected: len,
                 found: body.len() as u64,
             });
         }
-        let p: Payload = bincode::deserialize(body).map_err(|e| MapFileError::Decode {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
-        if let Some((i, l)) = p
-            .landmarks
-            .iter()
-            .enumerate()
-            .find(|(_, l)| l.bundle as usize >= p.bundles.len())
-        {
-            return Err(MapFileError::Decode {
-                path: path.to_owned(),
-                message: format!(
-                    "landmark {i} ({}) refers to bundle {} but the map has {} bundles",
-                    l.osm,
-                    l.bundle,
-                    p.bundles.len()
-                ),
-            });
+        if version >= 2 {
+            let stored = u32::from_le_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+            let actual = crc32fast::hash(body);
+            if stored != actual {
+                return Err(MapFileError::Checksum {
+                    path: here(),
+                    stored,
+                    actual,
+                });
+            }
         }
-        Ok(Self::from_parts(p))
+        // Bounded by the payload: no length prefix inside it can ask for more than exists.
+        let p: Payload = bincode::options()
+            .with_fixint_encoding()
+            .with_limit(len)
+            .deserialize(body)
+            .map_err(|e| MapFileError::Decode {
+                path: here(),
+                message: e.to_string(),
+            })?;
+        validate(&p).map_err(|message| MapFileError::Decode {
+            path: here(),
+            message,
+        })?;
+        let mut map = Self::from_parts(p);
+        map.format_version = version;
+        Ok(map)
     }
+}
+
+fn finite_point(p: &PointM) -> bool {
+    p.x.is_finite()
+        && p.y.is_finite()
+        && p.x.abs() <= MAX_COORDINATE_M
+        && p.y.abs() <= MAX_COORDINATE_M
+}
+
+/// Checks every decoded value of a payload (the list in the module docs); the message names
+/// the first value that breaks a rule, with the landmark's index and OSM id.
+fn validate(p: &Payload) -> Result<(), String> {
+    let o: LatLon = p.frame.clone().into();
+    if !(o.lat_deg.is_finite() && o.lon_deg.is_finite())
+        || o.lat_deg.abs() > 90.0
+        || o.lon_deg.abs() > 180.0
+    {
+        return Err(format!(
+            "frame origin ({}, {}) is not a latitude/longitude on the globe",
+            o.lat_deg, o.lon_deg
+        ));
+    }
+    let g = &p.extent_geo;
+    let on_globe = [g.west_deg, g.east_deg].iter().all(|v| v.abs() <= 180.0)
+        && [g.south_deg, g.north_deg].iter().all(|v| v.abs() <= 90.0);
+    if !on_globe || g.west_deg > g.east_deg || g.south_deg > g.north_deg {
+        return Err(format!(
+            "geographic extent (west {}, south {}, east {}, north {}) is not a box on the globe",
+            g.west_deg, g.south_deg, g.east_deg, g.north_deg
+        ));
+    }
+    let e = &p.extent_m;
+    let sides = [e.max.x - e.min.x, e.max.y - e.min.y];
+    if !(finite_point(&e.min) && finite_point(&e.max))
+        || sides.iter().any(|s| !(*s > 0.0 && *s <= MAX_EXTENT_SIDE_M))
+    {
+        return Err(format!(
+            "metric extent ({}, {})..({}, {}) m is not a finite, non-empty box of at most {} m a side",
+            e.min.x,
+            e.min.y,
+            e.max.x,
+            e.max.y,
+            crate::error::number(MAX_EXTENT_SIDE_M)
+        ));
+    }
+    for (i, b) in p.bundles.iter().enumerate() {
+        if b.is_empty() {
+            return Err(format!("tag bundle {i} is empty"));
+        }
+        let mut last: Option<u8> = None;
+        for t in b.tags() {
+            if usize::from(t.key_index) >= crate::tags::VOCABULARY.len() {
+                return Err(format!(
+                    "tag bundle {i} has key index {} (the vocabulary has {} keys)",
+                    t.key_index,
+                    crate::tags::VOCABULARY.len()
+                ));
+            }
+            if last.is_some_and(|k| k >= t.key_index) {
+                return Err(format!(
+                    "tag bundle {i} has its keys out of order or repeated (`{}`)",
+                    t.key()
+                ));
+            }
+            last = Some(t.key_index);
+        }
+    }
+    for (i, l) in p.landmarks.iter().enumerate() {
+        if l.bundle as usize >= p.bundles.len() {
+            return Err(format!(
+                "landmark {i} ({}) refers to bundle {} but the map has {} bundles",
+                l.osm,
+                l.bundle,
+                p.bundles.len()
+            ));
+        }
+        let bad = |what: &str| Err(format!("landmark {i} ({}): {what}", l.osm));
+        match &l.geometry {
+            Geometry::Point(q) => {
+                if !finite_point(q) {
+                    return bad("point is not finite or lies too far from the origin");
+                }
+            }
+            Geometry::Polyline(v) => {
+                if v.len() < 2 {
+                    return bad("polyline has fewer than 2 vertices");
+                }
+                if !v.iter().all(finite_point) {
+                    return bad("polyline vertex is not finite or lies too far from the origin");
+                }
+            }
+            Geometry::Polygons(ps) => {
+                if ps.is_empty() {
+                    return bad("polygon list is empty");
+                }
+                for ring in ps
+                    .iter()
+                    .flat_map(|q| std::iter::once(&q.exterior).chain(&q.holes))
+                {
+                    if ring.len() < 3 {
+                        return bad("polygon ring has fewer than 3 vertices");
+                    }
+                    if !ring.iter().all(finite_point) {
+                        return bad("polygon vertex is not finite or lies too far from the origin");
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 #[derive(Serialize)]
@@ -364,7 +521,6 @@ struct PayloadRef<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::frame::LatLon;
 
     fn tiny_map() -> LandmarkMap {
         let frame = LocalFrame::new(LatLon::new(60.0, 25.0));
@@ -464,5 +620,119 @@ mod tests {
         std::fs::write(&p4, b"hello world, not a map").unwrap();
         let err = LandmarkMap::load(&p4).err().unwrap().to_string();
         assert!(err.contains("not a LOCI-rs map"), "{err}");
+    }
+
+    fn file_of(payload: &Payload, version: u32) -> Vec<u8> {
+        let body = bincode::serialize(payload).unwrap();
+        let mut out = MAP_MAGIC.to_vec();
+        out.extend_from_slice(&version.to_le_bytes());
+        out.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        if version >= 2 {
+            out.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
+        }
+        out.extend_from_slice(&body);
+        out
+    }
+
+    fn payload_of(m: &LandmarkMap) -> Payload {
+        Payload {
+            frame: m.frame.clone(),
+            extent_geo: m.extent_geo,
+            extent_m: m.extent_m,
+            source: m.source.clone(),
+            landmarks: m.landmarks.clone(),
+            bundles: m.bundles.clone(),
+        }
+    }
+
+    #[test]
+    fn every_single_bit_flip_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.lmap");
+        tiny_map().save(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        for bit in 0..bytes.len() * 8 {
+            let mut b = bytes.clone();
+            b[bit / 8] ^= 1 << (bit % 8);
+            assert!(
+                LandmarkMap::from_bytes(&b).is_err(),
+                "flipping bit {bit} of {} still loads",
+                bytes.len() * 8
+            );
+        }
+        let mut b = bytes.clone();
+        let last = b.len() - 1;
+        b[last] ^= 0x10;
+        let err = LandmarkMap::from_bytes(&b)
+            .err()
+            .unwrap()
+            .at(&path)
+            .to_string();
+        assert!(err.contains("m.lmap") && err.contains("checksum"), "{err}");
+    }
+
+    #[test]
+    fn decoded_values_are_validated_with_a_valid_checksum() {
+        let good = payload_of(&tiny_map());
+        let refused = |p: Payload, want: &str| {
+            for version in [1, 2] {
+                let err = LandmarkMap::from_bytes(&file_of(&p, version))
+                    .err()
+                    .unwrap_or_else(|| panic!("version {version} loads a map with {want}"))
+                    .to_string();
+                assert!(err.contains(want), "{err} lacks {want}");
+            }
+        };
+        let mut p = payload_of(&tiny_map());
+        p.frame = LocalFrame::new(LatLon::new(f64::NAN, 25.0));
+        refused(p, "frame origin");
+        let mut p = payload_of(&tiny_map());
+        p.extent_m.max.x = f64::INFINITY;
+        refused(p, "metric extent");
+        let mut p = payload_of(&tiny_map());
+        p.extent_m.max.x = p.extent_m.min.x;
+        refused(p, "metric extent");
+        let mut p = payload_of(&tiny_map());
+        p.extent_geo.north_deg = 95.0;
+        refused(p, "geographic extent");
+        let mut p = payload_of(&tiny_map());
+        p.landmarks[0].geometry = Geometry::Point(PointM::new(f64::NAN, 0.0));
+        refused(p, "landmark 0 (node/1): point");
+        let mut p = payload_of(&tiny_map());
+        p.landmarks[2].geometry = Geometry::Polyline(vec![PointM::new(0.0, 0.0)]);
+        refused(p, "landmark 2 (way/3): polyline has fewer than 2");
+        let mut p = payload_of(&tiny_map());
+        p.landmarks[1].bundle = 7;
+        refused(p, "refers to bundle 7");
+        let mut p = payload_of(&tiny_map());
+        p.bundles[0] = TagBundle::default();
+        refused(p, "tag bundle 0 is empty");
+        // A key index past the vocabulary would panic in `Tag::key`; it is refused instead.
+        let mut raw = bincode::serialize(&payload_of(&tiny_map())).unwrap();
+        let cafe = good.bundles[0].tags()[0].key_index;
+        // Bundles come last: find the first bundle's first key byte from the end.
+        let tail = bincode::serialize(&good.bundles).unwrap();
+        let at = raw.len() - tail.len() + 16; // u64 bundle count, u64 tag count
+        assert_eq!(raw[at], cafe);
+        raw[at] = 200;
+        let p: Payload = bincode::deserialize(&raw).unwrap();
+        refused(p, "key index 200");
+
+        // The previous format (no checksum) still loads, and says which version it was.
+        let v1 = LandmarkMap::from_bytes(&file_of(&good, 1)).unwrap();
+        assert_eq!(v1.format_version(), 1);
+        assert_eq!(v1.landmarks(), tiny_map().landmarks());
+        assert_eq!(
+            LandmarkMap::from_bytes(&file_of(&good, 2))
+                .unwrap()
+                .format_version(),
+            MAP_FORMAT_VERSION
+        );
+        // A length prefix inside the payload asking for more than the payload holds.
+        let mut raw = file_of(&good, 1);
+        let n = raw.len();
+        raw[n - tail.len()..n - tail.len() + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+        let err = LandmarkMap::from_bytes(&raw).err().unwrap().to_string();
+        assert!(err.contains("corrupt map payload"), "{err}");
     }
 }

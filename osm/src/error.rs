@@ -59,6 +59,28 @@ pub enum OsmError {
         /// Relations in the file.
         relations: usize,
     },
+    /// The extent is wider or taller than one local metric frame represents faithfully.
+    #[error("{}: the map extent W {w:.5} S {s:.5} E {e:.5} N {n:.5} ({from}) spans {width_km:.0} km × {height_km:.0} km; one map's local frame covers at most {max_side_km:.0} km a side (transverse Mercator scale error grows with distance from the centre); build a smaller region with --bbox W,S,E,N", path.display())]
+    ExtentTooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Where the extent came from (`--bbox`, the file header, the data).
+        from: &'static str,
+        /// West edge, degrees.
+        w: f64,
+        /// South edge, degrees.
+        s: f64,
+        /// East edge, degrees.
+        e: f64,
+        /// North edge, degrees.
+        n: f64,
+        /// Width, km (infinite when it does not project).
+        width_km: f64,
+        /// Height, km.
+        height_km: f64,
+        /// The limit, km.
+        max_side_km: f64,
+    },
     /// The bounding box given is not ordered or out of range.
     #[error("bad --bbox {0}: expected W,S,E,N in degrees with W < E and S < N")]
     BadBbox(String),

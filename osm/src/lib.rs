@@ -22,4 +22,6 @@ mod read;
 
 pub use assemble::{AssemblyStats, RawNode, RawRelation, RawWay, Records};
 pub use error::OsmError;
-pub use read::{BuildOptions, BuildReport, build_map, read_records};
+pub use read::{
+    BuildOptions, BuildReport, ExtentFrom, MAX_BUILD_SIDE_M, build_map, metric_extent, read_records,
+};

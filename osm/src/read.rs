@@ -27,6 +27,33 @@ impl Default for BuildOptions {
     }
 }
 
+/// The longest side a built map's extent may have, metres. Within 500 km of the frame's
+/// centre the local transverse Mercator frame's scale error stays below 0.31 %
+/// (k − 1 ≈ x²/2R²); the paper's largest region is ~25 km a side (its Dataset section).
+pub const MAX_BUILD_SIDE_M: f64 = 1.0e6;
+
+/// Where a build's extent came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExtentFrom {
+    /// The caller's bounding box (`--bbox`).
+    Bbox,
+    /// The PBF header's bounding box.
+    Header,
+    /// The bounding box of every node in the file (the header has none).
+    Data,
+}
+
+impl ExtentFrom {
+    /// How messages name it.
+    pub fn describe(self) -> &'static str {
+        match self {
+            ExtentFrom::Bbox => "from --bbox",
+            ExtentFrom::Header => "from the PBF header",
+            ExtentFrom::Data => "the data's bounding box",
+        }
+    }
+}
+
 /// What a build read, kept and dropped.
 #[derive(Clone, Debug)]
 pub struct BuildReport {
@@ -38,6 +65,10 @@ pub struct BuildReport {
     pub relations_read: usize,
     /// The extent the map covers.
     pub extent: GeoBox,
+    /// Where [`BuildReport::extent`] came from.
+    pub extent_from: ExtentFrom,
+    /// The bounding box of every node in the file (`None` for a file without nodes).
+    pub data_extent: Option<GeoBox>,
     /// The region landmarks were kept in (extent plus margin).
     pub region: GeoBox,
     /// Assembly details.
@@ -194,14 +225,48 @@ pub fn build_map(path: &Path, opts: &BuildOptions) -> Result<(LandmarkMap, Build
         )));
     }
     let records = read_records(path)?;
-    let extent = match opts.bbox.or(records.header_bbox).filter(|b| b.is_valid()) {
-        Some(b) => b,
-        None => records.data_bbox().ok_or_else(|| OsmError::Empty {
-            path: path.to_owned(),
-        })?,
+    let data_extent = records.data_bbox();
+    let header = records.header_bbox.filter(|b| b.is_valid());
+    let (extent, extent_from) = match (opts.bbox, header) {
+        (Some(b), _) => (b, ExtentFrom::Bbox),
+        (None, Some(b)) => (b, ExtentFrom::Header),
+        (None, None) => (
+            data_extent.ok_or_else(|| OsmError::Empty {
+                path: path.to_owned(),
+            })?,
+            ExtentFrom::Data,
+        ),
     };
-    let region = extent.with_margin(opts.margin_fraction);
     let frame = LocalFrame::new(extent.centre());
+    let extent_m = metric_extent(&extent, &frame);
+    let (width_m, height_m) = (extent_m.width_m(), extent_m.height_m());
+    let fits = |side: f64| side.is_finite() && side > 0.0 && side <= MAX_BUILD_SIDE_M;
+    // A box reaching past ±90° of longitude from its centre does not project at all.
+    if !(fits(width_m) && fits(height_m)) || extent.east_deg - extent.west_deg >= 90.0 {
+        let km = |side: f64| {
+            if side.is_finite() {
+                side / 1000.0
+            } else {
+                f64::INFINITY
+            }
+        };
+        return Err(OsmError::ExtentTooLarge {
+            path: path.to_owned(),
+            from: extent_from.describe(),
+            w: extent.west_deg,
+            s: extent.south_deg,
+            e: extent.east_deg,
+            n: extent.north_deg,
+            width_km: if extent.east_deg - extent.west_deg >= 90.0 {
+                f64::INFINITY
+            } else {
+                km(width_m)
+            },
+            height_km: km(height_m),
+            max_side_km: MAX_BUILD_SIDE_M / 1000.0,
+        });
+    }
+    let region = extent.with_margin(opts.margin_fraction);
     let (inputs, assembly) = assemble::assemble(&records, &region, &frame);
     if inputs.is_empty() {
         return Err(OsmError::NoLandmarks {
@@ -219,18 +284,14 @@ pub fn build_map(path: &Path, opts: &BuildOptions) -> Result<(LandmarkMap, Build
         .file_name()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let map = LandmarkMap::new(
-        frame,
-        extent,
-        metric_extent(&extent, &frame),
-        source,
-        inputs,
-    );
+    let map = LandmarkMap::new(frame, extent, extent_m, source, inputs);
     let report = BuildReport {
         nodes_read: records.node_count,
         ways_read: records.ways.len(),
         relations_read: records.relation_count,
         extent,
+        extent_from,
+        data_extent,
         region,
         assembly,
     };

@@ -2,8 +2,8 @@
 //! pyosmium, an independent writer), through the real decoder.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use loci_core::{Geometry, LatLon, OsmKind};
-use loci_osm::{BuildOptions, OsmError, build_map};
+use loci_core::{GeoBox, Geometry, LatLon, OsmKind};
+use loci_osm::{BuildOptions, ExtentFrom, OsmError, build_map};
 use std::path::Path;
 
 fn fixture(name: &str) -> std::path::PathBuf {
@@ -65,4 +65,51 @@ fn a_pbf_without_landmarks_is_an_error_naming_file_and_region() {
         msg.contains("no-landmarks.osm.pbf") && msg.contains("no landmarks in region"),
         "{msg}"
     );
+}
+
+#[test]
+fn the_extent_says_where_it_came_from_and_the_data_extent_is_reported() {
+    let (_, tiny) = build_map(&fixture("tiny.osm.pbf"), &BuildOptions::default()).unwrap();
+    assert_eq!(tiny.extent_from, ExtentFrom::Data);
+    assert_eq!(tiny.assembly.outside_region, 0);
+    // The header box covers node 100 only: the cafe, the building (and the bunker, counted
+    // before its tags are pruned) fall outside the region.
+    let (map, small) =
+        build_map(&fixture("small-header.osm.pbf"), &BuildOptions::default()).unwrap();
+    assert_eq!(small.extent_from, ExtentFrom::Header);
+    assert!((small.extent.east_deg - 25.0004).abs() < 1e-9);
+    assert_eq!(small.assembly.outside_region, 3);
+    assert_eq!(map.landmarks().len(), 2);
+    let data = small.data_extent.unwrap();
+    assert!((data.east_deg - 25.004).abs() < 1e-9 && (data.north_deg - 60.004).abs() < 1e-9);
+    // The data's box as --bbox keeps all four.
+    let opts = BuildOptions {
+        bbox: Some(data),
+        ..BuildOptions::default()
+    };
+    let (map, all) = build_map(&fixture("small-header.osm.pbf"), &opts).unwrap();
+    assert_eq!(all.extent_from, ExtentFrom::Bbox);
+    assert_eq!(map.landmarks().len(), 4);
+}
+
+#[test]
+fn an_extent_one_frame_cannot_hold_is_refused_with_its_size() {
+    for (w, s, e, n) in [(-180.0, -90.0, 180.0, 90.0), (20.0, 50.0, 40.0, 60.0)] {
+        let opts = BuildOptions {
+            bbox: Some(GeoBox {
+                west_deg: w,
+                south_deg: s,
+                east_deg: e,
+                north_deg: n,
+            }),
+            ..BuildOptions::default()
+        };
+        let err = build_map(&fixture("tiny.osm.pbf"), &opts).err().unwrap();
+        let msg = err.to_string();
+        assert!(matches!(err, OsmError::ExtentTooLarge { .. }), "{msg}");
+        assert!(
+            msg.contains("from --bbox") && msg.contains("at most 1000 km a side"),
+            "{msg}"
+        );
+    }
 }
