@@ -7,6 +7,7 @@ use crate::setup::{cells_of, load_map, patches_of};
 use anyhow::{Context, Result};
 use loci_config::ExperimentConfig;
 use loci_core::LandmarkMap;
+use loci_core::io::OutputDir;
 use loci_eval::metrics::{MeanCi, PathMetrics, write_json, write_path_csv, write_steps_csv};
 use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_eval::runner::run_paths_logged;
@@ -77,9 +78,10 @@ struct TimingFile {
 }
 
 /// The files of a run (`paths.csv`, `steps.csv`, `summary.json`, `timing.json`,
-/// `mass_within.svg`) in `out`, each written atomically; returns the summary.
+/// `mass_within.svg`), published into the locked folder `out` as one set with
+/// `summary.json` — the completion marker — last (see [`OutputDir`]); returns the summary.
 pub fn write_run_outputs(
-    out: &Path,
+    out: &OutputDir,
     config: &ExperimentConfig,
     facts: &RunFacts,
     results: &[PathMetrics],
@@ -93,39 +95,41 @@ pub fn write_run_outputs(
         .iter()
         .map(|r| r.records.iter().filter(|s| s.observed).count())
         .sum();
-    std::fs::create_dir_all(out)
-        .with_context(|| format!("creating output directory {}", out.display()))?;
-    write_path_csv(&out.join("paths.csv"), results)?;
-    write_steps_csv(&out.join("steps.csv"), results)?;
-    let file = SummaryFile {
-        config: RunRecord {
-            experiment: config,
-            facts,
-            observed_steps,
-            steps,
-        },
-        summary: &summary,
-        partial,
-    };
-    write_json(&out.join("summary.json"), &file)?;
-    write_json(
-        &out.join("timing.json"),
-        &TimingFile {
-            seconds,
-            paths: results.len(),
-            steps,
-            tasks,
-        },
-    )?;
-    let title = match &config.name {
-        Some(n) => format!("{n} — {}", facts.map_source),
-        None => facts.map_source.clone(),
-    };
-    convergence_figure(
-        &out.join("mass_within.svg"),
-        &title,
-        &mass_panels(&[(&facts.observers, &summary.mass_within)]),
-    )?;
+    out.publish("summary.json", |stage: &Path| -> Result<()> {
+        write_path_csv(&stage.join("paths.csv"), results)?;
+        write_steps_csv(&stage.join("steps.csv"), results)?;
+        write_json(
+            &stage.join("timing.json"),
+            &TimingFile {
+                seconds,
+                paths: results.len(),
+                steps,
+                tasks,
+            },
+        )?;
+        let title = match &config.name {
+            Some(n) => format!("{n} — {}", facts.map_source),
+            None => facts.map_source.clone(),
+        };
+        convergence_figure(
+            &stage.join("mass_within.svg"),
+            &title,
+            &mass_panels(&[(&facts.observers, &summary.mass_within)]),
+        )?;
+        let file = SummaryFile {
+            config: RunRecord {
+                experiment: config,
+                facts,
+                observed_steps,
+                steps,
+            },
+            summary: &summary,
+            partial,
+        };
+        write_json(&stage.join("summary.json"), &file)?;
+        Ok(())
+    })?
+    .with_context(|| format!("writing the run's outputs in {}", out.path().display()))?;
     Ok(summary)
 }
 
@@ -195,6 +199,9 @@ pub fn execute(
 ) -> Result<RunOutput> {
     let grid = cells_of(&config.grid, map)?;
     set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
+    // Held from before the first path until the outputs are published: a second run to the
+    // same folder is refused at once instead of mixing its files with ours.
+    let out = OutputDir::lock(&config.output)?;
     let patches = patches_of(&config.grid, map)?;
     if let Some(note) = crate::setup::cell_alignment_note(&config.grid, &grid, &patches) {
         eprintln!("{note}");
@@ -232,7 +239,7 @@ pub fn execute(
         patch_side_m: patches.side_m(),
         patches: patches.len(),
     };
-    let summary = write_run_outputs(&config.output, config, &facts, &results, seconds, 1, None)?;
+    let summary = write_run_outputs(&out, config, &facts, &results, seconds, 1, None)?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
     let observed_steps: usize = results
         .iter()

@@ -422,3 +422,67 @@ fn damaged_maps_and_clipped_or_impossible_extents_are_named() {
         "{e}"
     );
 }
+
+/// A run's outputs are one set: a second run to a folder being written is refused at once
+/// (two runs mixed their files before), and a run killed while writing (here by the file-size
+/// limit, as on a full disk) leaves the previous complete set untouched (defect 8).
+#[test]
+fn run_folders_are_locked_and_published_whole() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 2, 200.0, 3);
+    let out = tmp.path().join("out");
+    let o = out.display().to_string();
+    let run = |extra: &[&str]| {
+        let mut a = vec!["run", "--map", &map, "--paths", &paths, "-o", &o];
+        a.extend_from_slice(extra);
+        a.into_iter().map(str::to_owned).collect::<Vec<_>>()
+    };
+    let args: Vec<String> = run(&[]);
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let before: Vec<Vec<u8>> = ["summary.json", "steps.csv", "paths.csv"]
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+    // Held by another process (this one): refused, exit 1, nothing touched.
+    let held = loci_core::io::OutputDir::lock(&out).unwrap();
+    let args = run(&["--cell-size-m", "36.5"]);
+    let e = fails(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(e.contains("being written by another loci process"), "{e}");
+    drop(held);
+    // Killed while writing its outputs (SIGXFSZ past a 1 KiB file-size limit).
+    let status = std::process::Command::new("bash")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -f 1; exec \"$0\" {}",
+            args.iter()
+                .map(|a| format!("'{a}'"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        ))
+        .arg(env!("CARGO_BIN_EXE_loci"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .status()
+        .unwrap();
+    assert!(!status.success());
+    let after: Vec<Vec<u8>> = ["summary.json", "steps.csv", "paths.csv"]
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+    assert!(
+        before == after,
+        "a killed run changed the published outputs"
+    );
+    // The next run clears the killed run's staging folder and publishes its own set.
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["config"]["cell_size_m"], 36.5, "{summary}");
+    assert!(
+        std::fs::read_dir(&out).unwrap().all(|e| !e
+            .unwrap()
+            .file_name()
+            .to_string_lossy()
+            .starts_with(".loci-partial")),
+        "a staging folder was left behind"
+    );
+}

@@ -1,4 +1,5 @@
-//! Atomic file output shared by every writer in the workspace, and the guard that keeps an
+//! Atomic file output shared by every writer in the workspace, output folders that are
+//! locked while written and published whole ([`OutputDir`]), and the guard that keeps an
 //! output from overwriting one of its command's inputs.
 
 use std::io::{BufWriter, Write};
@@ -24,15 +25,180 @@ where
         use std::os::unix::fs::PermissionsExt;
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    let tmp = builder.tempfile_in(dir)?;
+    // A missing parent folder is created (a command that writes one file makes its folder).
+    // Errors name the target's folder, never the random temporary name.
+    let plain = |e: std::io::Error| match e.raw_os_error() {
+        Some(code) => std::io::Error::from_raw_os_error(code),
+        None => std::io::Error::new(e.kind(), e.kind().to_string()),
+    };
+    std::fs::create_dir_all(dir).map_err(plain)?;
+    let tmp = builder.tempfile_in(dir).map_err(plain)?;
     {
         let mut w = BufWriter::new(tmp.as_file());
         fill(&mut w)?;
         w.flush()?;
     }
     tmp.as_file().sync_all()?;
-    tmp.persist(path).map_err(|e| e.error)?;
+    tmp.persist(path).map_err(|e| plain(e.error))?;
     Ok(())
+}
+
+/// The lock file every [`OutputDir`] holds; it stays behind (empty but for a pid) and is
+/// harmless once its holder exits.
+pub const OUTPUT_LOCK_FILE: &str = ".loci-lock";
+/// The prefix of the staging folder inside an [`OutputDir`] while its files are written.
+pub const STAGING_PREFIX: &str = ".loci-partial-";
+
+/// Errors taking or publishing an [`OutputDir`].
+#[derive(Debug, thiserror::Error)]
+pub enum OutputDirError {
+    /// The folder or its lock file cannot be created or opened.
+    #[error("{}: cannot use as an output folder: {source}", dir.display())]
+    Io {
+        /// The folder.
+        dir: std::path::PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// Another process holds the folder's lock.
+    #[error("{} is being written by another loci process{}; wait for it to finish or choose another output folder", dir.display(), holder.as_ref().map(|p| format!(" (pid {p})")).unwrap_or_default())]
+    Busy {
+        /// The folder.
+        dir: std::path::PathBuf,
+        /// The holder's pid, when its lock file says.
+        holder: Option<String>,
+    },
+    /// Writing or publishing the folder's files failed; the folder's previous contents are
+    /// as they were (a failure while writing) or lack the completion marker (a failure while
+    /// renaming, which needs no space).
+    #[error("{}: {source}", dir.display())]
+    Publish {
+        /// The folder.
+        dir: std::path::PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+}
+
+/// An output folder held for writing: an exclusive advisory lock (`flock`) on
+/// [`OUTPUT_LOCK_FILE`] inside it, released when the value is dropped (or the process
+/// dies). Two processes never write one folder at the same time: the second gets
+/// [`OutputDirError::Busy`] at once.
+///
+/// Files are written with [`OutputDir::publish`]: all of them into a staging folder inside
+/// the output folder first, then renamed into place with the *completion marker* last, after
+/// the previous marker was removed. So a folder holding the marker holds one complete set of
+/// outputs from one run, and a failed run (no space, a crash, a kill) leaves the previous
+/// complete set — or, if it died among the renames, a folder without the marker.
+#[derive(Debug)]
+pub struct OutputDir {
+    dir: std::path::PathBuf,
+    _lock: std::fs::File,
+}
+
+impl OutputDir {
+    /// Creates `dir` (and its parents) when missing and takes its lock. Staging folders a
+    /// killed process left behind are removed (the lock proves nobody is using them).
+    pub fn lock(dir: &Path) -> Result<OutputDir, OutputDirError> {
+        let io = |source| OutputDirError::Io {
+            dir: dir.to_owned(),
+            source,
+        };
+        if dir.exists() && !dir.is_dir() {
+            return Err(io(std::io::Error::other("it exists and is not a folder")));
+        }
+        std::fs::create_dir_all(dir).map_err(io)?;
+        let lock_path = dir.join(OUTPUT_LOCK_FILE);
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&lock_path)
+            .map_err(io)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let holder = std::fs::read_to_string(&lock_path)
+                    .ok()
+                    .map(|s| s.trim().to_owned())
+                    .filter(|s| !s.is_empty() && s.len() < 32);
+                return Err(OutputDirError::Busy {
+                    dir: dir.to_owned(),
+                    holder,
+                });
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(io(e)),
+        }
+        use std::io::Seek;
+        file.set_len(0).map_err(io)?;
+        file.seek(std::io::SeekFrom::Start(0)).map_err(io)?;
+        writeln!(file, "{}", std::process::id()).map_err(io)?;
+        if let Ok(entries) = std::fs::read_dir(dir) {
+            for e in entries.flatten() {
+                if e.file_name().to_string_lossy().starts_with(STAGING_PREFIX) {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        Ok(OutputDir {
+            dir: dir.to_owned(),
+            _lock: file,
+        })
+    }
+
+    /// The folder.
+    pub fn path(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Writes a set of files through `write`, which gets a staging folder and must put every
+    /// file (plain files, no subfolders) there; then publishes them into the output folder as
+    /// the type docs describe, `marker` (a file `write` created) last. When `write` fails,
+    /// nothing in the output folder changes and its error is returned.
+    pub fn publish<E, F>(&self, marker: &str, write: F) -> Result<Result<(), E>, OutputDirError>
+    where
+        F: FnOnce(&Path) -> Result<(), E>,
+    {
+        let publish = |source| OutputDirError::Publish {
+            dir: self.dir.clone(),
+            source,
+        };
+        let staging = self
+            .dir
+            .join(format!("{STAGING_PREFIX}{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&staging);
+        std::fs::create_dir(&staging).map_err(publish)?;
+        if let Err(e) = write(&staging) {
+            let _ = std::fs::remove_dir_all(&staging);
+            return Ok(Err(e));
+        }
+        let result = (|| {
+            let mut names = Vec::new();
+            for e in std::fs::read_dir(&staging)? {
+                names.push(e?.file_name());
+            }
+            if !names.iter().any(|n| n == marker) {
+                return Err(std::io::Error::other(format!(
+                    "the completion marker {marker} was not written"
+                )));
+            }
+            let old_marker = self.dir.join(marker);
+            if old_marker.exists() {
+                std::fs::remove_file(&old_marker)?;
+            }
+            for n in names.iter().filter(|n| *n != marker) {
+                std::fs::rename(staging.join(n), self.dir.join(n))?;
+            }
+            std::fs::rename(staging.join(marker), &old_marker)?;
+            std::fs::remove_dir(&staging)
+        })();
+        if result.is_err() {
+            let _ = std::fs::remove_dir_all(&staging);
+        }
+        result.map_err(publish)?;
+        Ok(Ok(()))
+    }
 }
 
 /// Writes `value` as pretty-printed JSON with a final newline, atomically (see
@@ -191,5 +357,84 @@ mod tests {
         let _ = write_atomically(&path, |_| Err(std::io::Error::other("boom")));
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn an_output_dir_is_exclusive_and_published_whole_with_its_marker_last() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("run");
+        let held = OutputDir::lock(&dir).unwrap();
+        let busy = OutputDir::lock(&dir)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(
+            busy.contains("being written by another loci process")
+                && busy.contains(&format!("pid {}", std::process::id())),
+            "{busy}"
+        );
+        let write = |a: &'static [u8]| {
+            move |stage: &Path| -> std::io::Result<()> {
+                std::fs::write(stage.join("steps.csv"), a)?;
+                std::fs::write(stage.join("summary.json"), a)
+            }
+        };
+        held.publish("summary.json", write(b"one"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(std::fs::read(dir.join("steps.csv")).unwrap(), b"one");
+        // A failure while writing (no space, say) changes nothing that was published.
+        let r = held
+            .publish("summary.json", |stage: &Path| -> std::io::Result<()> {
+                std::fs::write(stage.join("steps.csv"), b"two, half")?;
+                Err(std::io::Error::from_raw_os_error(28))
+            })
+            .unwrap();
+        assert!(r.is_err());
+        assert_eq!(std::fs::read(dir.join("steps.csv")).unwrap(), b"one");
+        assert_eq!(std::fs::read(dir.join("summary.json")).unwrap(), b"one");
+        // A set without its marker is refused and leaves the previous set.
+        let e = held
+            .publish("summary.json", |stage: &Path| {
+                std::fs::write(stage.join("steps.csv"), b"x")
+            })
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains("completion marker"), "{e}");
+        assert_eq!(std::fs::read(dir.join("summary.json")).unwrap(), b"one");
+        held.publish("summary.json", write(b"three"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(std::fs::read(dir.join("summary.json")).unwrap(), b"three");
+        let mut names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, [OUTPUT_LOCK_FILE, "steps.csv", "summary.json"]);
+        drop(held);
+        // Released on drop; a killed run's staging folder is cleared by the next holder.
+        std::fs::create_dir(dir.join(format!("{STAGING_PREFIX}999999"))).unwrap();
+        let again = OutputDir::lock(&dir).unwrap();
+        assert!(!dir.join(format!("{STAGING_PREFIX}999999")).exists());
+        drop(again);
+        let file = root.path().join("file");
+        std::fs::write(&file, b"x").unwrap();
+        assert!(OutputDir::lock(&file).is_err());
+    }
+
+    #[test]
+    fn a_missing_folder_is_created_and_errors_never_name_the_temporary_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let deep = dir.path().join("a/b/out.json");
+        write_json_atomically(&deep, &1).unwrap();
+        assert!(deep.exists());
+        let blocked = dir.path().join("a/b/out.json/inner.json");
+        let e = write_json_atomically(&blocked, &1)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(!e.contains(".loci-tmp"), "{e}");
     }
 }

@@ -408,7 +408,7 @@ fn finite_point(p: &PointM) -> bool {
 /// Checks every decoded value of a payload (the list in the module docs); the message names
 /// the first value that breaks a rule, with the landmark's index and OSM id.
 fn validate(p: &Payload) -> Result<(), String> {
-    let o: LatLon = p.frame.clone().into();
+    let o: LatLon = p.frame.into();
     if !(o.lat_deg.is_finite() && o.lon_deg.is_finite())
         || o.lat_deg.abs() > 90.0
         || o.lon_deg.abs() > 180.0
@@ -636,7 +636,7 @@ mod tests {
 
     fn payload_of(m: &LandmarkMap) -> Payload {
         Payload {
-            frame: m.frame.clone(),
+            frame: m.frame,
             extent_geo: m.extent_geo,
             extent_m: m.extent_m,
             source: m.source.clone(),

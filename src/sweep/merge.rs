@@ -148,8 +148,9 @@ pub fn run(a: MergeArgs) -> Result<()> {
             planned_paths: e.path_count,
         });
         let out = a.output.join(&e.id);
+        let held = loci_core::io::OutputDir::lock(&out)?;
         let summary = write_run_outputs(
-            &out,
+            &held,
             &config,
             &facts,
             &results,
