@@ -225,7 +225,8 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     let labelled: Vec<(String, PointM, Vec<Annotation>)> = match &args.extractor.annotations {
         Some(file) => {
             let set = AnnotationSet::read(file)?;
-            set.all
+            let placed: Vec<(String, PointM, Vec<Annotation>)> = set
+                .all
                 .iter()
                 .filter_map(|r| {
                     let (lat, lon) = (r.lat_deg?, r.lon_deg?);
@@ -236,7 +237,22 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                         anns,
                     ))
                 })
-                .collect()
+                .collect();
+            let unplaced = set.all.len() - placed.len();
+            if placed.is_empty() && unplaced > 0 {
+                anyhow::bail!(
+                    "{}: none of its {unplaced} records has lat_deg/lon_deg; fit-sigma needs where each panorama was taken",
+                    file.display()
+                );
+            }
+            if unplaced > 0 {
+                eprintln!(
+                    "warning: {}: {unplaced} of {} records have no lat_deg/lon_deg and are left out",
+                    file.display(),
+                    set.all.len()
+                );
+            }
+            placed
         }
         None => {
             let points = road_points(&args, &map)?;

@@ -173,7 +173,21 @@ fn read(path: &Path, bad: BadLinesArg) -> Result<Vec<PairRecord>> {
     Ok(f.pairs)
 }
 
+/// The most positives `matcher pairs` writes: with up to two negatives each, ~3 × this many
+/// JSONL lines of ~300 bytes (4 GB); the default is 20,000.
+const MAX_POSITIVES: usize = 5_000_000;
+
 fn pairs_cmd(a: &PairsArgs) -> Result<()> {
+    if a.positives == 0 {
+        bail!("--positives must be at least 1 (the number of positive pairs to generate)");
+    }
+    if a.positives > MAX_POSITIVES {
+        bail!(
+            "--positives {}: at most {MAX_POSITIVES} (each comes with up to two negatives: about {:.1} GB of pairs JSONL)",
+            a.positives,
+            a.positives as f64 * 3.0 * 300.0 / 1e9
+        );
+    }
     loci_core::io::refuse_output_over_inputs(&a.output, &[("--map", &a.map)])?;
     if let Some(v) = &a.val_output {
         loci_core::io::refuse_output_over_inputs(v, &[("--map", &a.map), ("-o", &a.output)])?;

@@ -199,6 +199,7 @@ pub fn execute(
 ) -> Result<RunOutput> {
     let grid = cells_of(&config.grid, map)?;
     set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
+    check_curve_points(config, set)?;
     // Held from before the first path until the outputs are published: a second run to the
     // same folder is refused at once instead of mixing its files with ours.
     let out = OutputDir::lock(&config.output)?;
@@ -253,6 +254,35 @@ pub fn execute(
         fmt_ci(&summary.edc_100_m)
     );
     Ok(RunOutput { summary, seconds })
+}
+
+/// The most points a mass-within curve of `summary.json` may have.
+const MAX_CURVE_POINTS: f64 = 1e7;
+
+/// Refuses a curve spacing that would sample the longest path at more than
+/// [`MAX_CURVE_POINTS`] points (summarising would allocate them all).
+fn check_curve_points(config: &ExperimentConfig, set: &PathSet) -> Result<()> {
+    let longest_m = set
+        .paths
+        .iter()
+        .map(|p| {
+            p.positions_m
+                .windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum::<f64>()
+        })
+        .fold(0.0, f64::max);
+    let step = config.outputs.curve_step_m;
+    let points = longest_m / step;
+    if points > MAX_CURVE_POINTS {
+        anyhow::bail!(
+            "outputs.curve_step_m (--curve-step-m) = {step} m samples the longest path ({longest_m:.0} m) at {} points, more than the {} a curve may have; choose at least {} m",
+            loci_core::error::number(points),
+            loci_core::error::number(MAX_CURVE_POINTS),
+            loci_core::error::number(longest_m / MAX_CURVE_POINTS)
+        );
+    }
+    Ok(())
 }
 
 /// `mean ± ci95`.

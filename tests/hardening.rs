@@ -486,3 +486,70 @@ fn run_folders_are_locked_and_published_whole() {
         "a staging folder was left behind"
     );
 }
+
+/// Every other size a flag turns into an allocation is checked against a limit before
+/// anything is allocated, and the refusal names the flag, the estimate and the limit (defect
+/// 5; each of these aborted or ran out of memory before), and counts that mean nothing are
+/// refused as such (defect 9).
+#[test]
+fn sizes_from_flags_are_estimated_before_allocating() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 1, 100.0, 5);
+    let out = tmp.path().join("out").display().to_string();
+    for (extra, says) in [
+        (
+            &["--curve-step-m", "1e-9"][..],
+            "more than the 1e7 a curve may have",
+        ),
+        (
+            &[
+                "--observations",
+                "msm",
+                "--extractor",
+                "simulated",
+                "--sim-mean-annotations",
+                "1e9",
+            ][..],
+            "mean_annotations_per_panorama must be in 0..=1000",
+        ),
+    ] {
+        let mut args = vec!["run", "--map", &map, "--paths", &paths, "-o", &out];
+        args.extend_from_slice(extra);
+        let e = fails(&args);
+        assert!(e.contains(says), "{extra:?}: {e}");
+    }
+    assert!(!Path::new(&out).join("summary.json").exists());
+    let pairs = tmp.path().join("pairs.jsonl").display().to_string();
+    for (n, says) in [
+        ("1000000000", "at most 5000000"),
+        ("0", "--positives must be at least 1"),
+    ] {
+        let e = fails(&[
+            "matcher",
+            "pairs",
+            "--map",
+            &map,
+            "-o",
+            &pairs,
+            "--positives",
+            n,
+        ]);
+        assert!(e.contains(says), "--positives {n}: {e}");
+    }
+    assert!(!Path::new(&pairs).exists());
+    // A panorama off the globe is named with its line, not "no informative observation".
+    let ann = tmp.path().join("a.jsonl");
+    std::fs::write(
+        &ann,
+        "{\"panorama_id\":\"p1\",\"lat_deg\":95.0,\"lon_deg\":24.94,\"annotations\":[]}\n",
+    )
+    .unwrap();
+    let e = fails(&[
+        "fit-sigma",
+        "--map",
+        &map,
+        "--annotations",
+        &ann.display().to_string(),
+    ]);
+    assert!(e.contains("a.jsonl:1") && e.contains("lat_deg 95"), "{e}");
+}

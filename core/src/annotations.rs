@@ -193,6 +193,27 @@ impl AnnotationSet {
                     line: i + 1,
                     message: e.to_string(),
                 })?;
+            let position_ok = match (rec.lat_deg, rec.lon_deg) {
+                (None, None) => true,
+                (Some(lat), Some(lon)) => crate::frame::LatLon::new(lat, lon).is_valid(),
+                _ => false,
+            };
+            if !position_ok {
+                return Err(AnnotationFileError::BadLine {
+                    path: path.to_owned(),
+                    line: i + 1,
+                    message: {
+                        let show =
+                            |v: Option<f64>| v.map_or("missing".to_owned(), crate::error::number);
+                        format!(
+                            "panorama {:?}: lat_deg {}, lon_deg {} is not a position (give both or neither, latitude in [-90, 90], longitude in [-180, 180])",
+                            rec.panorama_id,
+                            show(rec.lat_deg),
+                            show(rec.lon_deg)
+                        )
+                    },
+                });
+            }
             set.records += 1;
             match rec.status {
                 RecordStatus::Ok => {
@@ -271,5 +292,32 @@ mod tests {
             err.contains("a.jsonl:2") && err.contains("panorama_id"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn a_position_off_the_globe_or_half_given_names_its_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("a.jsonl");
+        for (bad, why) in [
+            (
+                r#"{"panorama_id":"p2","lat_deg":95.0,"lon_deg":24.9,"annotations":[]}"#,
+                "lat_deg 95,",
+            ),
+            (
+                r#"{"panorama_id":"p2","lat_deg":60.0,"annotations":[]}"#,
+                "both or neither",
+            ),
+        ] {
+            std::fs::write(
+                &f,
+                format!("{{\"panorama_id\":\"p1\",\"annotations\":[]}}\n{bad}\n"),
+            )
+            .unwrap();
+            let e = AnnotationSet::read(&f).err().unwrap().to_string();
+            assert!(
+                e.contains("a.jsonl:2") && e.contains("p2") && e.contains(why),
+                "{e}"
+            );
+        }
     }
 }

@@ -231,13 +231,32 @@ impl ComponentError {
     }
 }
 
-/// A number for a message: as written for ordinary magnitudes, in scientific notation for
+/// A number for a message: as written for ordinary magnitudes (rounded to 4 decimals when
+/// the shortest form is long), in scientific notation with at most 5 significant digits for
 /// very large or very small ones (so that 1e300 is not printed with 300 digits).
 pub fn number(v: f64) -> String {
     let a = v.abs();
-    if a == 0.0 || !a.is_finite() || (1e-4..1e12).contains(&a) {
+    let trim = |s: String| {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_owned()
+        } else {
+            s
+        }
+    };
+    if a == 0.0 || !a.is_finite() {
         format!("{v}")
+    } else if (1e-4..1e7).contains(&a) {
+        let s = format!("{v}");
+        if s.len() <= 12 {
+            s
+        } else {
+            trim(format!("{v:.4}"))
+        }
     } else {
-        format!("{v:.4e}")
+        let s = format!("{v:.4e}");
+        match s.split_once('e') {
+            Some((m, e)) => format!("{}e{e}", trim(m.to_owned())),
+            None => s,
+        }
     }
 }

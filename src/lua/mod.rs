@@ -1,183 +1,22 @@
 //! Lua experiment files: `loci run EXPERIMENT.lua [--dry-run]`, `loci print-config
 //! EXPERIMENT.lua [--lua]`.
 //!
-//! A script returns a plain table, in the Cartographer manner: components are chosen by
-//! `type = "name"` next to their options, and an experiment is a small delta over a base,
-//! `return merge(include "base.lua", { output = "out/coarse", experts = { … } })`.
-//! `include` (relative to the including file) returns the included script's table, a cycle
-//! is an error naming the chain, and `merge(a, b)` deep-merges `b` into a copy of `a`
-//! (tables recursively, lists and values replaced). The table is then parsed **strictly**
-//! into the one typed [`ExperimentConfig`] and resolved against the component registry
-//! (every key known, every `type` a registered component — an error lists the known ones and
-//! names the line the key is written on). A fusion rule, `fusion = { rule = function(step) …
-//! end }`, stays in Lua (`rule`): the configuration records which script holds it.
-//!
-//! Modules: this one loads scripts (`include`, `merge`) and turns tables into
-//! configurations; `locate` finds where a key is written; `rule` runs fusion rules.
+//! Scripts are run (sandboxed), included, merged and parsed strictly by `loci-lua`; this
+//! module resolves the parsed configuration against the component registry (every `type` a
+//! registered component — an error lists the known ones and names the line the key is
+//! written on) and runs fusion rules (`rule`).
 
-mod locate;
 mod rule;
-mod sandbox;
 
 pub use rule::fusion_rule;
 
 use crate::flags::RerunArgs;
 use crate::registry::Registry;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Parser;
-use loci_config::{ExperimentConfig, FusionRuleRef};
-use mlua::{Lua, Table, Value};
+use loci_config::ExperimentConfig;
+use loci_lua::locate;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
-
-/// A script's returned table in its (sandboxed) Lua state, and every script it read.
-pub(crate) struct LoadedTable {
-    pub lua: Lua,
-    /// The sandbox of `lua` (its time budget).
-    pub sandbox: sandbox::Sandbox,
-    pub table: Table,
-    /// Every script read, in order (the top one first).
-    pub sources: Vec<PathBuf>,
-}
-
-pub(crate) fn lua_err(e: mlua::Error) -> anyhow::Error {
-    anyhow::anyhow!("{e}")
-}
-
-/// Runs one script file and returns its value.
-fn eval_file(lua: &Lua, path: &Path) -> mlua::Result<Value> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| mlua::Error::runtime(format!("cannot read {}: {e}", path.display())))?;
-    lua.load(&text)
-        .set_name(format!("@{}", path.display()))
-        .eval()
-}
-
-fn deep_copy(lua: &Lua, v: &Value) -> mlua::Result<Value> {
-    match v {
-        Value::Table(t) => {
-            let out = lua.create_table()?;
-            for pair in t.pairs::<Value, Value>() {
-                let (k, v) = pair?;
-                out.raw_set(k, deep_copy(lua, &v)?)?;
-            }
-            Ok(Value::Table(out))
-        }
-        other => Ok(other.clone()),
-    }
-}
-
-fn is_list(t: &Table) -> bool {
-    t.raw_len() > 0
-}
-
-fn merge_into(lua: &Lua, base: &Table, delta: &Table) -> mlua::Result<()> {
-    for pair in delta.pairs::<Value, Value>() {
-        let (k, v) = pair?;
-        match (&v, base.raw_get::<Value>(k.clone())?) {
-            // An empty table clears a list (`experts = {}`) and leaves an option table as is.
-            (Value::Table(dt), Value::Table(bt)) if !is_list(dt) && !is_list(&bt) => {
-                merge_into(lua, &bt, dt)?;
-            }
-            _ => base.raw_set(k, deep_copy(lua, &v)?)?,
-        }
-    }
-    Ok(())
-}
-
-/// Runs `path` in the sandbox ([`sandbox`]) with `include` and `merge` defined and checks
-/// that it returns a table.
-pub(crate) fn load_table(path: &Path) -> Result<LoadedTable> {
-    let sandbox = sandbox::Sandbox::new().map_err(lua_err)?;
-    let lua = sandbox.lua.clone();
-    let stack: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
-    let sources: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
-    {
-        let (stack, sources) = (stack.clone(), sources.clone());
-        let include = lua
-            .create_function(move |lua, name: String| {
-                let current = stack
-                    .lock()
-                    .map_err(|_| mlua::Error::runtime("include stack poisoned"))?
-                    .last()
-                    .cloned()
-                    .unwrap_or_default();
-                let dir = current.parent().map(Path::to_path_buf).unwrap_or_default();
-                let target = dir.join(&name);
-                {
-                    let st = stack
-                        .lock()
-                        .map_err(|_| mlua::Error::runtime("include stack poisoned"))?;
-                    let canon =
-                        |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_owned());
-                    if st.iter().any(|p| canon(p) == canon(&target)) {
-                        let chain: Vec<String> = st
-                            .iter()
-                            .chain(std::iter::once(&target))
-                            .map(|p| p.display().to_string())
-                            .collect();
-                        return Err(mlua::Error::runtime(format!(
-                            "cyclic include: {}",
-                            chain.join(" → ")
-                        )));
-                    }
-                }
-                if !target.is_file() {
-                    return Err(mlua::Error::runtime(format!(
-                        "include {name:?}: no file {}",
-                        target.display()
-                    )));
-                }
-                if let Ok(mut s) = stack.lock() {
-                    s.push(target.clone());
-                }
-                if let Ok(mut s) = sources.lock() {
-                    s.push(target.clone());
-                }
-                let v = eval_file(lua, &target);
-                if let Ok(mut s) = stack.lock() {
-                    s.pop();
-                }
-                let v = v?;
-                if !v.is_table() {
-                    return Err(mlua::Error::runtime(format!(
-                        "{} must return a table, it returned {}",
-                        target.display(),
-                        v.type_name()
-                    )));
-                }
-                Ok(v)
-            })
-            .map_err(lua_err)?;
-        lua.globals().set("include", include).map_err(lua_err)?;
-        let merge = lua
-            .create_function(|lua, (a, b): (Table, Table)| {
-                let out = deep_copy(lua, &Value::Table(a))?;
-                if let Value::Table(t) = &out {
-                    merge_into(lua, t, &b)?;
-                }
-                Ok(out)
-            })
-            .map_err(lua_err)?;
-        lua.globals().set("merge", merge).map_err(lua_err)?;
-    }
-    sandbox.start_budget(sandbox::LOAD_BUDGET);
-    let value = eval_file(&lua, path).map_err(lua_err)?;
-    let Value::Table(table) = value else {
-        bail!(
-            "{} must return a table (the experiment), it returned {}",
-            path.display(),
-            value.type_name()
-        );
-    };
-    let sources = sources.lock().map(|s| s.clone()).unwrap_or_default();
-    Ok(LoadedTable {
-        lua,
-        sandbox,
-        table,
-        sources,
-    })
-}
 
 /// A loaded experiment: its resolved configuration and the scripts it read.
 pub struct LoadedExperiment {
@@ -192,51 +31,10 @@ pub struct LoadedExperiment {
 /// Loads `path`: runs it, takes out the fusion rule, parses the rest strictly into an
 /// [`ExperimentConfig`] and resolves it against the registry.
 pub fn load(path: &Path) -> Result<LoadedExperiment> {
-    // `_lua` keeps the state alive while the table is read.
-    let LoadedTable {
-        lua: _lua,
-        sandbox: _sandbox,
-        table,
+    let loci_lua::ParsedExperiment {
+        mut config,
         sources,
-    } = load_table(path)?;
-    // The rule is a function: it stays in Lua; the configuration names its script.
-    let mut rule = None;
-    if let Ok(Value::Table(f)) = table.raw_get::<Value>("fusion")
-        && let Ok(Value::Function(func)) = f.raw_get::<Value>("rule")
-    {
-        let info = func.info();
-        let defined_at = info.source.as_deref().map(|s| {
-            format!(
-                "{}:{}-{}",
-                s.trim_start_matches('@'),
-                info.line_defined.unwrap_or(0),
-                info.last_line_defined.unwrap_or(0)
-            )
-        });
-        rule = Some(FusionRuleRef {
-            script: path.to_owned(),
-            defined_at,
-        });
-        f.raw_set("rule", Value::Nil).map_err(lua_err)?;
-    }
-    let de = mlua::serde::Deserializer::new(Value::Table(table));
-    let mut config: ExperimentConfig = serde_path_to_error::deserialize(de).map_err(|e| {
-        let at = locate::lua_indices(&e.path().to_string());
-        let inner = e.inner().to_string();
-        anyhow::anyhow!(
-            "{}: {}{inner}{}",
-            path.display(),
-            if at == "." {
-                String::new()
-            } else {
-                format!("at `{at}`: ")
-            },
-            locate::unknown_key(&inner, &sources)
-        )
-    })?;
-    if rule.is_some() {
-        config.fusion.rule = rule;
-    }
+    } = loci_lua::parse_experiment(path)?;
     let registry = Registry::new(&config.plugins)?;
     registry.resolve_config(&mut config).map_err(|e| {
         let inner = format!("{e:#}");

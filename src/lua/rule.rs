@@ -1,7 +1,6 @@
 //! Fusion rules written in Lua: a function of per-expert summaries that returns the
 //! experts' weights for one step.
 
-use super::{load_table, lua_err};
 use anyhow::{Result, bail};
 use loci_config::FusionRuleRef;
 use loci_eval::runner::{FusionRule, StepContext};
@@ -12,7 +11,7 @@ use std::sync::{Arc, Mutex};
 /// The rule `r` names (the `fusion.rule` function of the experiment its script returns),
 /// with `defaults` as the weights of experts the rule does not name.
 pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn FusionRule>> {
-    let t = load_table(&r.script)?;
+    let t = loci_lua::load_table(&r.script)?;
     let func = match t.table.raw_get::<Value>("fusion") {
         Ok(Value::Table(f)) => match f.raw_get::<Value>("rule") {
             Ok(Value::Function(func)) => func,
@@ -26,7 +25,10 @@ pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn Fusion
             r.script.display()
         ),
     };
-    let key = t.lua.create_registry_value(func).map_err(lua_err)?;
+    let key = t
+        .lua
+        .create_registry_value(func)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(Arc::new(LuaRule {
         state: Mutex::new((t.lua, t.sandbox, key)),
         defaults: defaults.to_vec(),
@@ -36,7 +38,7 @@ pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn Fusion
 
 /// A Lua function as a [`FusionRule`]; calls are serialised (one Lua state).
 struct LuaRule {
-    state: Mutex<(Lua, super::sandbox::Sandbox, RegistryKey)>,
+    state: Mutex<(Lua, loci_lua::sandbox::Sandbox, RegistryKey)>,
     defaults: Vec<f32>,
     source: PathBuf,
 }
@@ -55,7 +57,7 @@ impl FusionRule for LuaRule {
             .map_err(|_| "Lua state poisoned".to_string())?;
         let (lua, sandbox, key) = &*g;
         // Each call gets its own time budget (the sandbox's hook stops an endless rule).
-        sandbox.start_budget(super::sandbox::CALL_BUDGET);
+        sandbox.start_budget(loci_lua::sandbox::CALL_BUDGET);
         let func: Function = lua.registry_value(key).map_err(|e| e.to_string())?;
         let arg = lua.to_value(ctx).map_err(|e| e.to_string())?;
         let out: Value = func

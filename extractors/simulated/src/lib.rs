@@ -40,6 +40,9 @@ use std::sync::Arc;
 
 /// Registry name of the simulated extractor.
 pub const NAME: &str = "simulated";
+/// The largest mean number of annotations per panorama the simulator accepts (a panorama
+/// shows dozens of landmarks at most; each annotation is drawn and scored per step).
+pub const MAX_MEAN_ANNOTATIONS: f64 = 1000.0;
 
 /// Options of the simulator; every rate has the documented default.
 #[derive(Clone, Debug, PartialEq)]
@@ -207,11 +210,14 @@ impl SimulatedExtractor {
             ));
         }
         if !(opts.mean_annotations_per_panorama >= 0.0
-            && opts.mean_annotations_per_panorama.is_finite())
+            && opts.mean_annotations_per_panorama <= MAX_MEAN_ANNOTATIONS)
         {
             return Err(ComponentError::new(
                 NAME,
-                "mean_annotations_per_panorama must be >= 0",
+                format!(
+                    "mean_annotations_per_panorama must be in 0..={MAX_MEAN_ANNOTATIONS}, got {} (the paper's Chicago panoramas average 2.5)",
+                    opts.mean_annotations_per_panorama
+                ),
             ));
         }
         if !(opts.visibility_side_m > 0.0 && opts.visibility_side_m.is_finite()) {

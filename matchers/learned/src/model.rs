@@ -37,6 +37,9 @@ pub struct Dims {
     pub head: usize,
 }
 
+/// The widest layer a saved model may declare (the paper's widest is 128).
+pub const MAX_WIDTH: usize = 4096;
+
 impl Dims {
     /// The paper's widths for value embeddings of width `value_in`.
     pub fn paper(value_in: usize) -> Dims {
@@ -48,6 +51,38 @@ impl Dims {
             tag: 64,
             head: 128,
         }
+    }
+
+    /// Checks widths read from a file before anything is allocated from them: `keys` is the
+    /// vocabulary's size, `value_in` the encoder's width, and every other width in
+    /// `1..=MAX_WIDTH` (the paper's are 32–128).
+    pub fn check(&self, encoder_dim: usize) -> Result<(), String> {
+        if self.keys != VOCABULARY.len() {
+            return Err(format!(
+                "dims.keys is {} but the vocabulary has {} keys",
+                self.keys,
+                VOCABULARY.len()
+            ));
+        }
+        if self.value_in != encoder_dim {
+            return Err(format!(
+                "dims.value_in is {} but the encoder's width is {encoder_dim}",
+                self.value_in
+            ));
+        }
+        for (name, w) in [
+            ("key_emb", self.key_emb),
+            ("value_proj", self.value_proj),
+            ("tag", self.tag),
+            ("head", self.head),
+        ] {
+            if !(1..=MAX_WIDTH).contains(&w) {
+                return Err(format!(
+                    "dims.{name} is {w}; widths must be 1..={MAX_WIDTH}"
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Width of a pooled bundle descriptor (mean ‖ max).

@@ -201,6 +201,10 @@ pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, S
             given_dim: encoder.dim(),
         });
     }
+    header
+        .dims
+        .check(encoder.dim())
+        .map_err(|m| file_err(&hp, m))?;
     let dev = Device::Cpu;
     let mut varmap = VarMap::new();
     init_vars(

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 /// `experts[0].threshold` → `experts[1].threshold` (Lua lists count from 1).
-pub(crate) fn lua_indices(path: &str) -> String {
+pub fn lua_indices(path: &str) -> String {
     let mut out = String::new();
     let mut rest = path;
     while let Some(i) = rest.find('[') {
@@ -23,7 +23,7 @@ pub(crate) fn lua_indices(path: &str) -> String {
 
 /// For an "unknown field `k`" error, where `k = …` is written: ` (written at a.lua:7)`.
 /// The parsed table no longer knows its lines, so this looks for the key in the sources.
-pub(crate) fn unknown_key(message: &str, sources: &[PathBuf]) -> String {
+pub fn unknown_key(message: &str, sources: &[PathBuf]) -> String {
     let Some(rest) = message.strip_prefix("unknown field `").or_else(|| {
         message
             .find("unknown field `")

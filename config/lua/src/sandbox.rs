@@ -28,10 +28,13 @@ pub const HOOK_EVERY_INSTRUCTIONS: u32 = 10_000;
 pub const MEMORY_LIMIT_BYTES: usize = 256 << 20;
 
 /// A sandboxed Lua state and its deadline.
-pub(crate) struct Sandbox {
+pub struct Sandbox {
+    /// The state.
     pub lua: Lua,
     /// Nanoseconds after `epoch` at which the running script is stopped; `u64::MAX`: none.
     deadline_ns: Arc<AtomicU64>,
+    /// The budget last started, milliseconds (for the message).
+    budget_ms: Arc<AtomicU64>,
     epoch: Instant,
 }
 
@@ -77,14 +80,11 @@ impl Sandbox {
             })?,
         )?;
         let deadline_ns = Arc::new(AtomicU64::new(u64::MAX));
+        let budget_ms = Arc::new(AtomicU64::new(0));
         let epoch = Instant::now();
-        let message = format!(
-            "the script ran past its time limit ({} s to load an experiment with what it includes, {} s per fusion-rule call): an endless loop?",
-            LOAD_BUDGET.as_secs(),
-            CALL_BUDGET.as_secs()
-        );
         {
             let deadline_ns = deadline_ns.clone();
+            let budget_ms = budget_ms.clone();
             lua.set_hook(
                 HookTriggers::new().every_nth_instruction(HOOK_EVERY_INSTRUCTIONS),
                 move |_, debug| {
@@ -96,7 +96,12 @@ impl Sandbox {
                             .short_src
                             .map(|s| format!("{s}:{}: ", debug.current_line().unwrap_or(0)))
                             .unwrap_or_default();
-                        return Err(mlua::Error::runtime(format!("{at}{message}")));
+                        let budget_s = budget_ms.load(Ordering::Relaxed) as f64 / 1000.0;
+                        return Err(mlua::Error::runtime(format!(
+                            "{at}the script ran past its time limit of {budget_s} s (an experiment must load, with what it includes, within {} s; a fusion-rule call must return within {} s): an endless loop?",
+                            LOAD_BUDGET.as_secs(),
+                            CALL_BUDGET.as_secs()
+                        )));
                     }
                     Ok(VmState::Continue)
                 },
@@ -105,6 +110,7 @@ impl Sandbox {
         Ok(Sandbox {
             lua,
             deadline_ns,
+            budget_ms,
             epoch,
         })
     }
@@ -112,6 +118,8 @@ impl Sandbox {
     /// Starts a budget of `d` from now (for the next load or call).
     pub fn start_budget(&self, d: Duration) {
         let at = self.epoch.elapsed().saturating_add(d).as_nanos() as u64;
+        self.budget_ms
+            .store(d.as_millis() as u64, Ordering::Relaxed);
         self.deadline_ns.store(at, Ordering::Relaxed);
     }
 }

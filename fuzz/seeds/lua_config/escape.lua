@@ -1,0 +1,1 @@
+return os.execute("touch /tmp/pwned")
