@@ -502,6 +502,14 @@ fn sizes_from_flags_are_estimated_before_allocating() {
             "more than the 1e7 a curve may have",
         ),
         (
+            &["--cell-size-m", "1e9"][..],
+            "`cell_size_m` = 1e9 m is larger than the map's whole extent",
+        ),
+        (
+            &["--patch-side-m", "1e9"][..],
+            "`patch_side_m` = 1e9 m is larger than the map's whole extent",
+        ),
+        (
             &[
                 "--observations",
                 "msm",

@@ -102,6 +102,19 @@ pub enum GridError {
     /// No patch centre was given.
     #[error("no patch centres given")]
     NoPatches,
+    /// A cell or patch larger than the whole extent (the grid would be one element, far
+    /// from most of the map).
+    #[error("`{what}` = {} m is larger than the map's whole extent ({width_m:.0} m × {height_m:.0} m): the grid would be a single element; choose at most {} m", crate::error::number(*.size_m), crate::error::number(width_m.max(*height_m)))]
+    LargerThanExtent {
+        /// The parameter (`cell_size_m`, `patch_side_m`, `patch_stride_m`).
+        what: &'static str,
+        /// Its value, metres.
+        size_m: f64,
+        /// Extent width, metres.
+        width_m: f64,
+        /// Extent height, metres.
+        height_m: f64,
+    },
     /// The grid would have more elements than [`crate::grid::MAX_GRID_ELEMENTS`].
     #[error(
         "{what} of {size_m} m over a {width_m:.0} m × {height_m:.0} m extent would be {count:.3e} {elements}, more than the {limit} this build allows (about {bytes_gb:.3e} GB for the {elements} alone); choose a larger {what}"

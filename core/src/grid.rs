@@ -46,6 +46,18 @@ pub struct CellGrid {
 /// and the memory it would take before anything is allocated.
 pub const MAX_GRID_ELEMENTS: usize = 1 << 28;
 
+fn check_within_extent(extent: &RectM, what: &'static str, size_m: f64) -> Result<(), GridError> {
+    if size_m <= extent.width_m().max(extent.height_m()) {
+        return Ok(());
+    }
+    Err(GridError::LargerThanExtent {
+        what,
+        size_m,
+        width_m: extent.width_m(),
+        height_m: extent.height_m(),
+    })
+}
+
 fn check_size(
     extent: &RectM,
     what: &'static str,
@@ -82,6 +94,7 @@ impl CellGrid {
         if !(extent.width_m() > 0.0 && extent.height_m() > 0.0) {
             return Err(GridError::EmptyExtent);
         }
+        check_within_extent(&extent, "cell_size_m", cell_size_m)?;
         let (cols, rows) = (
             (extent.width_m() / cell_size_m).ceil().max(1.0),
             (extent.height_m() / cell_size_m).ceil().max(1.0),
@@ -237,6 +250,8 @@ impl PatchGrid {
         if !(extent.width_m() > 0.0 && extent.height_m() > 0.0) {
             return Err(GridError::EmptyExtent);
         }
+        check_within_extent(&extent, "patch_side_m", side_m)?;
+        check_within_extent(&extent, "patch_stride_m", stride_m)?;
         let count = |len: f64| ((len - side_m) / stride_m).ceil().max(0.0) + 1.0;
         let (cols, rows) = (count(extent.width_m()), count(extent.height_m()));
         check_size(

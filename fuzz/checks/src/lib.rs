@@ -16,8 +16,11 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::Duration;
 
+/// A check: arbitrary bytes in, a panic only when a property of an accepted input fails.
+pub type Check = fn(&[u8]);
+
 /// Every target, by the name of its seed folder and fuzz target.
-pub const TARGETS: [(&str, fn(&[u8])); 10] = [
+pub const TARGETS: [(&str, Check); 10] = [
     ("lmap", lmap),
     ("paths_json", paths_json),
     ("annotations_jsonl", annotations_jsonl),
@@ -147,7 +150,7 @@ pub fn plugin_wire(data: &[u8]) {
     }
     if let Ok(config) = serde_json::from_str::<loci_plugin::PluginConfig>(text) {
         if let Ok(grid) = config.context.cell_grid() {
-            assert!(grid.len() > 0);
+            assert!(!grid.is_empty());
         }
         let _ = config.context.patch_grid();
         let _ = config.options::<serde_json::Value>();
