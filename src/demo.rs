@@ -335,9 +335,16 @@ pub fn run(args: DemoArgs) -> Result<()> {
         r.finish();
     }
 
+    let mean_length_m = set
+        .paths
+        .iter()
+        .map(crate::paths_cmd::path_length_m)
+        .sum::<f64>()
+        / set.paths.len().max(1) as f64;
     println!(
-        "\n{} paths of {:.0} m on {} ({} landmarks, {:.2} km², uniform prior over {} cells)",
+        "\n{} paths of {:.0} m mean length (asked: {:.0} m) on {} ({} landmarks, {:.2} km², uniform prior over {} cells)",
         set.paths.len(),
+        mean_length_m,
         args.length_m,
         map.source(),
         counts.landmarks,

@@ -244,6 +244,9 @@ fn train_cmd(a: &TrainArgs) -> Result<()> {
     if a.epochs == 0 {
         anyhow::bail!("--epochs must be at least 1 (the paper trains 20)");
     }
+    if a.batch_size == 0 {
+        anyhow::bail!("--batch-size must be at least 1 (pairs per gradient step)");
+    }
     let encoder = a.encoder.build()?;
     eprintln!(
         "value encoder: {} ({} dimensions)",

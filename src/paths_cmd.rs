@@ -4,7 +4,7 @@ use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_eval::paths::{
-    DEFAULT_LENGTH_M, DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M, random_walks,
+    DEFAULT_LENGTH_M, DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M, random_walks_reported,
     read_trajectory_csv, trajectory_windows,
 };
 use loci_eval::{PathSet, RoadGraph, WalkOptions, WindowOptions};
@@ -58,7 +58,7 @@ pub fn make(args: &PathsArgs) -> Result<PathSet> {
     let set = match &args.trajectory {
         None => {
             let graph = RoadGraph::from_map(&map, &map.extent_m());
-            random_walks(
+            let (set, report) = random_walks_reported(
                 &graph,
                 map.frame(),
                 &WalkOptions {
@@ -69,7 +69,9 @@ pub fn make(args: &PathsArgs) -> Result<PathSet> {
                     sigma_n_m_per_sqrt_m: args.sigma_n_m_per_sqrt_m,
                     seed: args.seed,
                 },
-            )?
+            )?;
+            eprintln!("random walks: {report}");
+            set
         }
         Some(csv) => {
             let traj = read_trajectory_csv(csv)?;
@@ -90,6 +92,9 @@ pub fn make(args: &PathsArgs) -> Result<PathSet> {
     };
     set.save(&args.output)?;
     let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
+    if let Some((lo, med, hi)) = length_range(&set) {
+        eprintln!("path lengths along the poses: min {lo:.0} m, median {med:.0} m, max {hi:.0} m");
+    }
     eprintln!(
         "wrote {} paths ({} poses, {}) to {}",
         set.paths.len(),
@@ -98,6 +103,21 @@ pub fn make(args: &PathsArgs) -> Result<PathSet> {
         args.output.display()
     );
     Ok(set)
+}
+
+/// Shortest, median and longest path of `set` along its poses, metres.
+pub fn length_range(set: &PathSet) -> Option<(f64, f64, f64)> {
+    let mut l: Vec<f64> = set.paths.iter().map(path_length_m).collect();
+    l.sort_by(f64::total_cmp);
+    Some((*l.first()?, l[l.len() / 2], *l.last()?))
+}
+
+/// Length of a path along its poses, metres.
+pub fn path_length_m(p: &loci_eval::EvalPath) -> f64 {
+    p.positions_m
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum()
 }
 
 pub fn run(args: PathsArgs) -> Result<()> {

@@ -200,9 +200,6 @@ pub fn execute(
     let grid = cells_of(&config.grid, map)?;
     set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
     check_curve_points(config, set)?;
-    // Held from before the first path until the outputs are published: a second run to the
-    // same folder is refused at once instead of mixing its files with ours.
-    let out = OutputDir::lock(&config.output)?;
     let patches = patches_of(&config.grid, map)?;
     if let Some(note) = crate::setup::cell_alignment_note(&config.grid, &grid, &patches) {
         eprintln!("{note}");
@@ -212,6 +209,10 @@ pub fn execute(
         .build_filter(&config.filter, &ctx)
         .context("filter")?;
     let observers = build_observers(config, registry, &ctx)?;
+    // Taken once every component is built (a failed start writes nothing) and held until
+    // the outputs are published: a second run to the same folder is refused at once
+    // instead of mixing its files with ours.
+    let out = OutputDir::lock(&config.output)?;
     let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
@@ -265,12 +266,7 @@ fn check_curve_points(config: &ExperimentConfig, set: &PathSet) -> Result<()> {
     let longest_m = set
         .paths
         .iter()
-        .map(|p| {
-            p.positions_m
-                .windows(2)
-                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-                .sum::<f64>()
-        })
+        .map(crate::paths_cmd::path_length_m)
         .fold(0.0, f64::max);
     let step = config.outputs.curve_step_m;
     let points = longest_m / step;

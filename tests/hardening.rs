@@ -245,6 +245,17 @@ fn grids_and_path_sets_beyond_reason_are_refused_with_their_size() {
         "0",
     ]);
     assert!(e.contains("--epochs must be at least 1"), "{e}");
+    let e = fails(&[
+        "matcher",
+        "train",
+        "--train",
+        &pairs.display().to_string(),
+        "-o",
+        &model.display().to_string(),
+        "--batch-size",
+        "0",
+    ]);
+    assert!(e.contains("--batch-size must be at least 1"), "{e}");
     assert!(!model.exists() && !model.with_extension("json").exists());
 }
 

@@ -85,6 +85,19 @@ impl RoadGraph {
         s
     }
 
+    /// Total length of the segments between vertices of `component`, metres.
+    pub fn component_length_m(&self, component: &[u32]) -> f64 {
+        let mut s = 0.0;
+        for &a in component {
+            for &b in &self.adjacency[a as usize] {
+                if b > a {
+                    s += (self.nodes[a as usize] - self.nodes[b as usize]).norm();
+                }
+            }
+        }
+        s
+    }
+
     /// `n` points spread over the segments of the largest component, each segment chosen
     /// with probability proportional to its length and the point uniform along it (for
     /// calibration data at road positions).

@@ -105,12 +105,46 @@ fn random_walks_are_spaced_long_deterministic_and_avoid_revisits() {
     let comp = g.largest_component();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     for _ in 0..20 {
-        let seq = walk_vertices(&g, &comp, 1500.0, 0.1, &mut rng);
+        let seq = walk_vertices(&g, &comp, 1500.0, 0.1, &mut rng).unwrap();
         let mut u = seq.clone();
         u.sort();
         u.dedup();
         assert_eq!(u.len(), seq.len(), "walk revisited a vertex: {seq:?}");
     }
+}
+
+#[test]
+fn walks_back_out_of_dead_ends_and_are_dropped_when_too_long_for_the_roads() {
+    // A 5×5 lattice of 100 m holds 4 km of road: 3 km walks exist only as winding simple
+    // paths, so most starts back up out of dead ends; 8 km walks cannot exist at all.
+    let m = lattice_map(4, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let opts = WalkOptions {
+        count: 6,
+        length_m: 1500.0,
+        step_m: 10.0,
+        seed: 1,
+        ..Default::default()
+    };
+    let (set, report) = random_walks_reported(&g, &frame(), &opts).unwrap();
+    assert_eq!(report.produced + report.dropped, 6);
+    assert_eq!(set.paths.len(), report.produced);
+    assert!(report.produced > 0, "{report}");
+    for (i, p) in set.paths.iter().enumerate() {
+        assert_eq!(p.id, i, "kept paths are numbered consecutively");
+        let len: f64 = (0..p.odometry_m.len()).map(|k| p.step_length_m(k)).sum();
+        assert!(len > 1400.0, "path {i} is {len} m");
+    }
+    assert!(report.length_m[0] > 1400.0 && report.length_m[2] <= 1500.0 + 1e-6);
+    let too_long = WalkOptions {
+        length_m: 8000.0,
+        ..opts
+    };
+    let e = random_walks_reported(&g, &frame(), &too_long)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("4000 m of road"), "{e}");
 }
 
 #[test]

@@ -112,15 +112,36 @@ fn merge_into(lua: &Lua, base: &Table, delta: &Table) -> mlua::Result<()> {
     Ok(())
 }
 
-/// Runs `path` in the sandbox with `include` and `merge` defined, within
-/// [`sandbox::LOAD_BUDGET`], and checks that it returns a table.
-pub fn load_table(path: &Path) -> Result<LoadedTable, LuaConfigError> {
-    load_table_within(path, sandbox::LOAD_BUDGET)
+/// The bounds a script loads within.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Longest the script, with what it includes, may run.
+    pub load_budget: Duration,
+    /// Most memory its state may hold, bytes.
+    pub memory_limit_bytes: usize,
 }
 
-/// [`load_table`] with another time budget (the fuzzer's is milliseconds).
-pub fn load_table_within(path: &Path, budget: Duration) -> Result<LoadedTable, LuaConfigError> {
-    let sandbox = sandbox::Sandbox::new().map_err(lua_err)?;
+impl Default for Limits {
+    /// [`sandbox::LOAD_BUDGET`] and [`sandbox::MEMORY_LIMIT_BYTES`].
+    fn default() -> Self {
+        Limits {
+            load_budget: sandbox::LOAD_BUDGET,
+            memory_limit_bytes: sandbox::MEMORY_LIMIT_BYTES,
+        }
+    }
+}
+
+/// Runs `path` in the sandbox with `include` and `merge` defined, within the default
+/// [`Limits`], and checks that it returns a table.
+pub fn load_table(path: &Path) -> Result<LoadedTable, LuaConfigError> {
+    load_table_with(path, &Limits::default())
+}
+
+/// [`load_table`] within other limits (the fuzzer's are milliseconds and MiB).
+pub fn load_table_with(path: &Path, limits: &Limits) -> Result<LoadedTable, LuaConfigError> {
+    let budget = limits.load_budget;
+    let sandbox =
+        sandbox::Sandbox::with_memory_limit(limits.memory_limit_bytes).map_err(lua_err)?;
     let lua = sandbox.lua.clone();
     let stack: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
     let sources: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
@@ -225,13 +246,13 @@ pub struct ParsedExperiment {
 /// Loads `path` ([`load_table`]), takes out the fusion rule (recording where it is defined)
 /// and parses the rest strictly into an [`ExperimentConfig`].
 pub fn parse_experiment(path: &Path) -> Result<ParsedExperiment, LuaConfigError> {
-    parse_experiment_within(path, sandbox::LOAD_BUDGET)
+    parse_experiment_with(path, &Limits::default())
 }
 
-/// [`parse_experiment`] with another time budget.
-pub fn parse_experiment_within(
+/// [`parse_experiment`] within other limits.
+pub fn parse_experiment_with(
     path: &Path,
-    budget: Duration,
+    limits: &Limits,
 ) -> Result<ParsedExperiment, LuaConfigError> {
     // `_lua` keeps the state alive while the table is read.
     let LoadedTable {
@@ -239,7 +260,7 @@ pub fn parse_experiment_within(
         sandbox: _sandbox,
         table,
         sources,
-    } = load_table_within(path, budget)?;
+    } = load_table_with(path, limits)?;
     // The rule is a function: it stays in Lua; the configuration names its script.
     let mut rule = None;
     if let Ok(Value::Table(f)) = table.raw_get::<Value>("fusion")
@@ -333,7 +354,11 @@ mod tests {
             "local x = 0\nwhile true do x = x + 1 end",
         );
         let t0 = std::time::Instant::now();
-        let e = parse_experiment_within(&p, Duration::from_millis(50))
+        let limits = Limits {
+            load_budget: Duration::from_millis(50),
+            ..Limits::default()
+        };
+        let e = parse_experiment_with(&p, &limits)
             .err()
             .map(|e| e.to_string())
             .unwrap_or_default();

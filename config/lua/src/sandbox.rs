@@ -41,11 +41,17 @@ pub struct Sandbox {
 impl Sandbox {
     /// A fresh state with the safe libraries, the memory limit and the time hook.
     pub fn new() -> mlua::Result<Sandbox> {
+        Sandbox::with_memory_limit(MEMORY_LIMIT_BYTES)
+    }
+
+    /// A fresh state whose memory is capped at `memory_limit_bytes` instead (the fuzzer's
+    /// is a few MiB, so a script that builds huge strings fails fast).
+    pub fn with_memory_limit(memory_limit_bytes: usize) -> mlua::Result<Sandbox> {
         let lua = Lua::new_with(
             StdLib::STRING | StdLib::TABLE | StdLib::MATH | StdLib::UTF8 | StdLib::COROUTINE,
             LuaOptions::default(),
         )?;
-        lua.set_memory_limit(MEMORY_LIMIT_BYTES)?;
+        lua.set_memory_limit(memory_limit_bytes)?;
         let g = lua.globals();
         for name in [
             "dofile", "loadfile", "load", "require", "package", "io", "debug", "os",

@@ -33,9 +33,13 @@ pub const TARGETS: [(&str, Check); 10] = [
     ("lua_config", lua_config),
 ];
 
-/// The Lua loader's time budget under fuzzing (the real one is 10 s; an endless loop must
-/// stop, not stall the fuzzer).
-pub const LUA_FUZZ_BUDGET: Duration = Duration::from_millis(25);
+/// The Lua loader's limits under fuzzing (the real ones are 10 s and 256 MiB): an endless
+/// loop or a string bomb must stop fast, not stall the fuzzer. The limits' own behaviour is
+/// tested in `loci-lua` and `tests/experiments.rs`.
+pub const LUA_FUZZ_LIMITS: loci_lua::Limits = loci_lua::Limits {
+    load_budget: Duration::from_millis(5),
+    memory_limit_bytes: 8 << 20,
+};
 
 /// A scratch folder of this process (in `/dev/shm` when there is one: no disk I/O).
 fn scratch() -> Option<&'static PathBuf> {
@@ -59,8 +63,42 @@ fn file(name: &str, data: &[u8]) -> Option<PathBuf> {
     std::fs::write(&p, data).ok().map(|()| p)
 }
 
-/// The `.lmap` reader: anything it accepts saves and loads back to the same map.
+/// The `.lmap` reader, twice: on the bytes as a file, and on the bytes as a payload behind
+/// a valid version-2 header (right length and checksum) — else nearly every mutation stops
+/// at the checksum and the decoder and value checks behind it are never reached. Anything
+/// accepted saves and loads back to the same map.
 pub fn lmap(data: &[u8]) {
+    lmap_file(data);
+    lmap_file(&framed_v2(data));
+}
+
+/// `payload` behind a valid version-2 `.lmap` header.
+fn framed_v2(payload: &[u8]) -> Vec<u8> {
+    let mut framed = loci_core::map::MAP_MAGIC.to_vec();
+    framed.extend_from_slice(&loci_core::map::MAP_FORMAT_VERSION.to_le_bytes());
+    framed.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    framed.extend_from_slice(&crc32(payload).to_le_bytes());
+    framed.extend_from_slice(payload);
+    framed
+}
+
+/// CRC-32 (IEEE, reflected, polynomial 0xEDB88320), bit by bit: what `.lmap` stores.
+fn crc32(data: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for &b in data {
+        crc ^= u32::from(b);
+        for _ in 0..8 {
+            crc = if crc & 1 == 1 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+fn lmap_file(data: &[u8]) {
     let Ok(map) = loci_core::LandmarkMap::from_bytes(data) else {
         return;
     };
@@ -189,5 +227,17 @@ pub fn lua_config(data: &[u8]) {
     let Some(p) = file("experiment.lua", data) else {
         return;
     };
-    let _ = loci_lua::parse_experiment_within(&p, LUA_FUZZ_BUDGET);
+    let _ = loci_lua::parse_experiment_with(&p, &LUA_FUZZ_LIMITS);
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn framing_rebuilds_a_real_map_file_byte_for_byte() {
+        // zlib.crc32(b"any payload at all") in Python.
+        assert_eq!(super::crc32(b"any payload at all"), 0x56c5_52ff);
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../seeds/lmap/tiny-v2.lmap");
+        let file = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        assert_eq!(super::framed_v2(&file[24..]), file);
+    }
 }
