@@ -331,7 +331,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for file in ["convergence.png", "convergence.svg"] {
         convergence_figure(&args.out.join(file), &title, &panels)?;
     }
-    if let Some(r) = &rec {
+    if let Some(r) = rec {
         r.finish();
     }
 

@@ -12,8 +12,10 @@
 
 mod bench;
 mod builtins;
+mod compare_cmd;
 mod demo;
 mod encoders;
+mod export_cmd;
 mod extract_cmd;
 mod extract_ocr;
 mod fit_sigma;
@@ -100,6 +102,12 @@ enum Command {
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
     Plugin(plugin_cmd::PluginCommand),
+    /// A run's estimated and true trajectories per path, as TUM or KITTI files (evo reads
+    /// both).
+    ExportTrajectory(export_cmd::ExportTrajectoryArgs),
+    /// One table (CSV, Markdown, LaTeX) and one overlaid convergence figure across runs,
+    /// experiments or seeds.
+    Compare(compare_cmd::CompareArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -127,6 +135,8 @@ fn main() -> std::process::ExitCode {
         Command::Imagery(c) => imagery_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
         Command::PrintConfig { experiment, lua } => lua::print_config(&experiment, lua),
+        Command::ExportTrajectory(a) => export_cmd::run(a),
+        Command::Compare(a) => compare_cmd::run(a),
     };
     finish(result)
 }

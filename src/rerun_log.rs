@@ -172,18 +172,37 @@ mod imp {
             })
         }
 
-        /// Flushes; a viewer that is gone is a warning, not an error.
-        pub fn finish(&self) {
-            if let Err(e) = self
-                .rec
-                .flush_with_timeout(std::time::Duration::from_secs(10))
-            {
-                eprintln!("warning: Rerun recording {}: {e}", self.what);
-            } else {
-                eprintln!("rerun: logged to {}", self.what);
+        /// Flushes and closes the recording, each within [`CLOSE_TIMEOUT`]: a viewer that is
+        /// gone (or never listened) is a warning, never a stalled run. The stream is dropped
+        /// on a helper thread; if its sink still blocks after the timeout, the thread is
+        /// left behind (the process exits without it — every output is already written).
+        pub fn finish(self) {
+            let Recording { rec, what } = self;
+            match rec.flush_with_timeout(CLOSE_TIMEOUT) {
+                Err(e) => eprintln!(
+                    "warning: Rerun recording {what}: {e} (gave up after {} s)",
+                    CLOSE_TIMEOUT.as_secs()
+                ),
+                Ok(()) => eprintln!("rerun: logged to {what}"),
+            }
+            let (done_tx, done_rx) = std::sync::mpsc::channel();
+            let spawned = std::thread::Builder::new()
+                .name("rerun-close".into())
+                .spawn(move || {
+                    drop(rec);
+                    let _ = done_tx.send(());
+                });
+            if spawned.is_ok() && done_rx.recv_timeout(CLOSE_TIMEOUT).is_err() {
+                eprintln!(
+                    "warning: Rerun recording {what}: the connection did not close within {} s; leaving it",
+                    CLOSE_TIMEOUT.as_secs()
+                );
             }
         }
     }
+
+    /// The longest a recording's final flush, and then its close, may take.
+    pub const CLOSE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
 
     /// The true and estimated trajectories of one path so far, metres.
     type Trails = (Vec<[f32; 2]>, Vec<[f32; 2]>);
@@ -454,8 +473,8 @@ impl Recording {
         match *self {}
     }
     /// Unreachable (no value exists).
-    pub fn finish(&self) {
-        match *self {}
+    pub fn finish(self) {
+        match self {}
     }
 }
 

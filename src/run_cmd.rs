@@ -32,6 +32,8 @@ pub struct RunFacts {
     pub patch_side_m: f64,
     /// Patches.
     pub patches: usize,
+    /// The map frame's origin, `[lat, lon]` degrees (steps.csv's geographic columns).
+    pub frame_origin_deg: [f64; 2],
 }
 
 /// `summary.json`'s `config`.
@@ -97,7 +99,11 @@ pub fn write_run_outputs(
         .sum();
     out.publish("summary.json", |stage: &Path| -> Result<()> {
         write_path_csv(&stage.join("paths.csv"), results)?;
-        write_steps_csv(&stage.join("steps.csv"), results)?;
+        let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(
+            facts.frame_origin_deg[0],
+            facts.frame_origin_deg[1],
+        ));
+        write_steps_csv(&stage.join("steps.csv"), results, &frame)?;
         write_json(
             &stage.join("timing.json"),
             &TimingFile {
@@ -240,6 +246,10 @@ pub fn execute(
         cells: grid.len(),
         patch_side_m: patches.side_m(),
         patches: patches.len(),
+        frame_origin_deg: {
+            let o = map.frame().origin();
+            [o.lat_deg, o.lon_deg]
+        },
     };
     let summary = write_run_outputs(&out, config, &facts, &results, seconds, 1, None)?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
@@ -307,7 +317,7 @@ pub fn run_config(config: &ExperimentConfig, registry: &Registry) -> Result<()> 
         &Shared::default(),
         rec.as_ref().map(|r| (r, method)),
     )?;
-    if let Some(r) = &rec {
+    if let Some(r) = rec {
         r.finish();
     }
     eprintln!("wrote {}", config.output.display());

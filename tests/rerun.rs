@@ -86,3 +86,51 @@ fn demo_recording_decodes_with_rerun_crates() {
     // The annotations' matches are drawn at map landmarks.
     assert!(matched_points > 0, "no matched landmark was logged");
 }
+
+/// `--rerun-connect` to a port nothing listens on never stalls the run (issue 19: it hung
+/// forever after the flush-timeout warning): the run writes its outputs, warns, and exits by
+/// itself. The child is killed after 120 s so a regression fails instead of hanging CI.
+#[test]
+fn a_viewer_that_is_not_there_never_stalls_a_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(dir.path(), 1, 100.0, 2);
+    // A loopback port that was just free: nothing listens on it.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = dir.path().join("out");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args([
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            out.to_str().unwrap(),
+            "--rerun-connect",
+            &format!("rerun+http://127.0.0.1:{port}/proxy"),
+        ])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t0.elapsed() > std::time::Duration::from_secs(120) {
+            child.kill().unwrap();
+            panic!("`loci run --rerun-connect` with no viewer still running after 120 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(status.success(), "{err}");
+    assert!(err.contains("warning: Rerun recording"), "{err}");
+    assert!(out.join("summary.json").exists());
+}

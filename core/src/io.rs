@@ -90,10 +90,24 @@ pub enum OutputDirError {
 /// the previous marker was removed. So a folder holding the marker holds one complete set of
 /// outputs from one run, and a failed run (no space, a crash, a kill) leaves the previous
 /// complete set — or, if it died among the renames, a folder without the marker.
+///
+/// A folder this value created and never published into is removed again on drop (a run
+/// that failed leaves no empty output folder behind).
 #[derive(Debug)]
 pub struct OutputDir {
     dir: std::path::PathBuf,
     _lock: std::fs::File,
+    created: bool,
+    published: std::sync::atomic::AtomicBool,
+}
+
+impl Drop for OutputDir {
+    fn drop(&mut self) {
+        if self.created && !self.published.load(std::sync::atomic::Ordering::Relaxed) {
+            let _ = std::fs::remove_file(self.dir.join(OUTPUT_LOCK_FILE));
+            let _ = std::fs::remove_dir(&self.dir);
+        }
+    }
 }
 
 impl OutputDir {
@@ -107,6 +121,7 @@ impl OutputDir {
         if dir.exists() && !dir.is_dir() {
             return Err(io(std::io::Error::other("it exists and is not a folder")));
         }
+        let created = !dir.exists();
         std::fs::create_dir_all(dir).map_err(io)?;
         let lock_path = dir.join(OUTPUT_LOCK_FILE);
         let mut file = std::fs::OpenOptions::new()
@@ -144,6 +159,8 @@ impl OutputDir {
         Ok(OutputDir {
             dir: dir.to_owned(),
             _lock: file,
+            created,
+            published: std::sync::atomic::AtomicBool::new(false),
         })
     }
 
@@ -191,6 +208,8 @@ impl OutputDir {
                 std::fs::rename(staging.join(n), self.dir.join(n))?;
             }
             std::fs::rename(staging.join(marker), &old_marker)?;
+            self.published
+                .store(true, std::sync::atomic::Ordering::Relaxed);
             std::fs::remove_dir(&staging)
         })();
         if result.is_err() {
@@ -422,6 +441,11 @@ mod tests {
         let file = root.path().join("file");
         std::fs::write(&file, b"x").unwrap();
         assert!(OutputDir::lock(&file).is_err());
+        // A folder created for a run that then failed is gone again; an existing one stays.
+        let fresh = root.path().join("never-published");
+        drop(OutputDir::lock(&fresh).unwrap());
+        assert!(!fresh.exists());
+        assert!(dir.exists());
     }
 
     #[test]

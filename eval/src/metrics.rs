@@ -37,6 +37,12 @@ pub struct StepRecord {
     pub error_mode_m: f64,
     /// Whether an observation update happened at this step.
     pub observed: bool,
+    /// The belief's mean, metres in the map frame.
+    pub mean_m: [f64; 2],
+    /// The belief's mode (its most probable cell's centre), metres in the map frame.
+    pub mode_m: [f64; 2],
+    /// The true position, metres in the map frame.
+    pub truth_m: [f64; 2],
 }
 
 /// Metrics of one path.
@@ -226,15 +232,21 @@ pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErro
     .map_err(io_err(path))
 }
 
-/// Writes `steps.csv` (one row per path and step) atomically.
-pub fn write_steps_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
+/// Writes `steps.csv` (one row per path and step) atomically. The positions (mean, mode,
+/// truth) are written in the map frame and, through `frame`, as latitude and longitude; the
+/// geographic columns are derived, so reading ignores them.
+pub fn write_steps_csv(
+    path: &Path,
+    paths: &[PathMetrics],
+    frame: &loci_core::LocalFrame,
+) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
         writeln!(w, "{STEPS_HEADER}")?;
         for p in paths {
             let prior = p.prior.iter().map(|r| (-1i64, r));
             let rows = p.records.iter().map(|r| (r.step as i64, r));
             for (step, r) in prior.chain(rows) {
-                writeln!(
+                write!(
                     w,
                     "{},{step},{},{},{},{},{},{},{}",
                     p.path_id,
@@ -246,6 +258,14 @@ pub fn write_steps_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErr
                     r.error_mode_m,
                     r.observed as u8
                 )?;
+                for q in [r.mean_m, r.mode_m, r.truth_m] {
+                    write!(w, ",{},{}", q[0], q[1])?;
+                }
+                for q in [r.mean_m, r.mode_m, r.truth_m] {
+                    let g = frame.to_geo(loci_core::PointM::new(q[0], q[1]));
+                    write!(w, ",{},{}", g.lat_deg, g.lon_deg)?;
+                }
+                writeln!(w)?;
             }
         }
         Ok(())
@@ -254,7 +274,9 @@ pub fn write_steps_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErr
 }
 
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
-const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed";
+const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg";
+/// Fields of a `steps.csv` row.
+const STEPS_FIELDS: usize = 21;
 
 /// Reads `paths.csv` and `steps.csv` as [`write_path_csv`] and [`write_steps_csv`] wrote
 /// them, back into the per-path metrics, exactly: numbers are written in shortest
@@ -324,11 +346,11 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
     for (i, l) in lines.enumerate() {
         let line = i + 2;
         let f: Vec<&str> = l.split(',').collect();
-        if f.len() != 9 {
+        if f.len() != STEPS_FIELDS {
             return Err(bad(
                 steps_csv,
                 line,
-                format!("{} fields, expected 9", f.len()),
+                format!("{} fields, expected {STEPS_FIELDS}", f.len()),
             ));
         }
         let path_id = int(steps_csv, line, "path_id", f[0])?;
@@ -370,6 +392,18 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
             ],
             error_mean_m: num(steps_csv, line, "error_mean_m", f[6])?,
             error_mode_m: num(steps_csv, line, "error_mode_m", f[7])?,
+            mean_m: [
+                num(steps_csv, line, "mean_x_m", f[9])?,
+                num(steps_csv, line, "mean_y_m", f[10])?,
+            ],
+            mode_m: [
+                num(steps_csv, line, "mode_x_m", f[11])?,
+                num(steps_csv, line, "mode_y_m", f[12])?,
+            ],
+            truth_m: [
+                num(steps_csv, line, "true_x_m", f[13])?,
+                num(steps_csv, line, "true_y_m", f[14])?,
+            ],
             observed: match f[8] {
                 "0" => false,
                 "1" => true,
@@ -438,6 +472,9 @@ mod tests {
             error_mean_m: 0.0,
             error_mode_m: 0.0,
             observed: true,
+            mean_m: [0.0; 2],
+            mode_m: [0.0; 2],
+            truth_m: [0.0; 2],
         }
     }
 
@@ -480,7 +517,11 @@ mod tests {
             error_mean_m: 1e-300 + d,
             error_mode_m: 12345.678901234567,
             observed: step.is_multiple_of(2),
+            mean_m: [d / 3.0, -d],
+            mode_m: [1e-9 * d, 7.0],
+            truth_m: [d, d * d],
         };
+        let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(60.17, 24.94));
         let paths = vec![
             PathMetrics::from_records(7, vec![r(0, 0.0), r(1, 10.1), r(2, 33.3)], &[10.1, 23.2])
                 .with_prior(StepRecord {
@@ -492,14 +533,14 @@ mod tests {
         ];
         let (pc, sc) = (dir.path().join("paths.csv"), dir.path().join("steps.csv"));
         write_path_csv(&pc, &paths).unwrap();
-        write_steps_csv(&sc, &paths).unwrap();
+        write_steps_csv(&sc, &paths, &frame).unwrap();
         let back = read_results(&pc, &sc).unwrap();
         assert_eq!(back.len(), 3);
         assert_eq!(back[0], paths[0]);
         assert_eq!(back[1], paths[1]);
         let (pc2, sc2) = (dir.path().join("p2.csv"), dir.path().join("s2.csv"));
         write_path_csv(&pc2, &back).unwrap();
-        write_steps_csv(&sc2, &back).unwrap();
+        write_steps_csv(&sc2, &back, &frame).unwrap();
         assert_eq!(std::fs::read(&pc).unwrap(), std::fs::read(&pc2).unwrap());
         assert_eq!(std::fs::read(&sc).unwrap(), std::fs::read(&sc2).unwrap());
         let a = serde_json::to_string(&summarize(&paths[..2], 5.0)).unwrap();

@@ -101,6 +101,12 @@ pub fn convergence_figure(path: &Path, title: &str, panels: &[Panel]) -> Result<
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
     let tmp = path.with_extension(format!("tmp.{}", ext.clone().unwrap_or_default()));
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| EvalError::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
+    }
     let size = (560 * panels.len().max(1) as u32, 460);
     register_font();
     match ext.as_deref() {

@@ -328,6 +328,9 @@ fn run_path(
                 error_mean_m: (est.mean_m - truth).norm(),
                 error_mode_m: (est.mode_m - truth).norm(),
                 observed: false,
+                mean_m: [est.mean_m.x, est.mean_m.y],
+                mode_m: [est.mode_m.x, est.mode_m.y],
+                truth_m: [truth.x, truth.y],
             })
         }
         None => None,
@@ -377,6 +380,9 @@ fn run_path(
             error_mean_m: (est.mean_m - truth).norm(),
             error_mode_m: (est.mode_m - truth).norm(),
             observed,
+            mean_m: [est.mean_m.x, est.mean_m.y],
+            mode_m: [est.mode_m.x, est.mode_m.y],
+            truth_m: [truth.x, truth.y],
         });
         if let Some(l) = logger {
             let has_belief = wants_belief && filter.log_belief(&mut belief);

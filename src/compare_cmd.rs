@@ -1,0 +1,262 @@
+//! `loci compare RUN_OR_SUMMARY… -o DIR [--labels a,b,…]`: one table across runs,
+//! experiments or seeds, and one overlaid convergence figure.
+//!
+//! Each input is a run's output folder (its `summary.json`), a `summary.json` itself, or a
+//! folder whose subfolders are runs (a sweep's merged output, a demo's output): each such
+//! subfolder becomes a row. Labels default to the experiment's `name`, else the folder's
+//! name. Writes `DIR/compare.csv` (one row per input: `label`, `source`, `paths`, and for
+//! final error and EDC_25/50/100 the mean and its 1.96·SEM half-width, `mean_length_m`),
+//! `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png` (mass
+//! within 50 and 100 m vs distance, every input overlaid).
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use loci_eval::plot::{Panel, convergence_figure};
+use serde_json::Value;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// `loci compare`.
+#[derive(Args)]
+pub struct CompareArgs {
+    /// Run folders, `summary.json` files, or folders of run folders.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output folder (created when missing).
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+    /// Labels for the rows, comma-separated, one per row in order.
+    #[arg(long, value_delimiter = ',')]
+    pub labels: Option<Vec<String>>,
+}
+
+/// The metrics columns: summary key, column stem.
+const METRICS: [(&str, &str); 4] = [
+    ("final_error_m", "final_error_m"),
+    ("edc_25_m", "edc_25_m"),
+    ("edc_50_m", "edc_50_m"),
+    ("edc_100_m", "edc_100_m"),
+];
+
+/// One row: a run's summary.
+struct Row {
+    label: String,
+    source: PathBuf,
+    summary: Value,
+}
+
+fn read_summary(file: &Path) -> Result<Value> {
+    let text = loci_core::io::read_text(file)
+        .with_context(|| format!("cannot read {}", file.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}: not JSON", file.display()))
+}
+
+fn is_run_summary(v: &Value) -> bool {
+    v.get("mass_within").is_some() && v.get("edc_100_m").is_some()
+}
+
+fn default_label(v: &Value, dir: &Path) -> String {
+    v["config"]["experiment"]["name"]
+        .as_str()
+        .map(str::to_owned)
+        .or_else(|| dir.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_else(|| dir.display().to_string())
+}
+
+/// The rows an input stands for.
+fn rows_of(input: &Path) -> Result<Vec<Row>> {
+    let (file, dir) = if input.is_file() {
+        (
+            input.to_owned(),
+            input.parent().map(Path::to_path_buf).unwrap_or_default(),
+        )
+    } else {
+        (input.join("summary.json"), input.to_owned())
+    };
+    if file.is_file() {
+        let v = read_summary(&file)?;
+        if is_run_summary(&v) {
+            return Ok(vec![Row {
+                label: default_label(&v, &dir),
+                source: file,
+                summary: v,
+            }]);
+        }
+    }
+    if dir.is_dir() {
+        let mut subs: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .with_context(|| format!("cannot list {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("summary.json").is_file())
+            .collect();
+        subs.sort();
+        let mut rows = Vec::new();
+        for s in subs {
+            let f = s.join("summary.json");
+            let v = read_summary(&f)?;
+            if is_run_summary(&v) {
+                rows.push(Row {
+                    label: default_label(&v, &s),
+                    source: f,
+                    summary: v,
+                });
+            }
+        }
+        if !rows.is_empty() {
+            return Ok(rows);
+        }
+    }
+    bail!(
+        "{}: neither a run's output (a summary.json with metrics) nor a folder of runs",
+        input.display()
+    )
+}
+
+/// `(mean, ci95)` of a metric; `ci95` is empty for one path.
+fn metric(v: &Value, key: &str, source: &Path) -> Result<(f64, Option<f64>)> {
+    let m = &v[key];
+    let mean = m["mean"]
+        .as_f64()
+        .with_context(|| format!("{}: `{key}.mean` is not a number", source.display()))?;
+    Ok((mean, m["ci95"].as_f64()))
+}
+
+fn pm(mean: f64, ci: Option<f64>) -> String {
+    match ci {
+        Some(c) => format!("{mean:.1} ± {c:.1}"),
+        None => format!("{mean:.1}"),
+    }
+}
+
+fn latex_escape(s: &str) -> String {
+    let mut out = String::new();
+    for c in s.chars() {
+        match c {
+            '_' | '%' | '&' | '#' | '$' | '{' | '}' => {
+                out.push('\\');
+                out.push(c);
+            }
+            '\\' => out.push_str("\\textbackslash{}"),
+            _ => out.push(c),
+        }
+    }
+    out
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
+/// Runs the command.
+pub fn run(a: CompareArgs) -> Result<()> {
+    let mut rows = Vec::new();
+    for i in &a.inputs {
+        rows.extend(rows_of(i)?);
+    }
+    if let Some(labels) = &a.labels {
+        if labels.len() != rows.len() {
+            bail!(
+                "--labels has {} labels for {} rows ({})",
+                labels.len(),
+                rows.len(),
+                rows.iter()
+                    .map(|r| r.source.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        for (r, l) in rows.iter_mut().zip(labels) {
+            r.label = l.clone();
+        }
+    }
+    let mut csv = String::from("label,source,paths");
+    for (_, stem) in METRICS {
+        write!(csv, ",{stem}_mean,{stem}_ci95")?;
+    }
+    csv.push_str(",mean_length_m\n");
+    let mut md = String::from(
+        "| method | paths | final error (m) | EDC25 (m) | EDC50 (m) | EDC100 (m) |\n|---|---:|---:|---:|---:|---:|\n",
+    );
+    let mut tex = String::from(
+        "% loci compare: mean ± 1.96·SEM over paths (needs \\usepackage{booktabs})\n\\begin{tabular}{lrrrrr}\n\\toprule\nmethod & paths & final error (m) & EDC$_{25}$ (m) & EDC$_{50}$ (m) & EDC$_{100}$ (m) \\\\\n\\midrule\n",
+    );
+    let mut panels: Vec<Panel> = Vec::new();
+    for r in &rows {
+        let paths = r.summary["paths"].as_u64().unwrap_or(0);
+        write!(
+            csv,
+            "{},{},{paths}",
+            csv_field(&r.label),
+            csv_field(&r.source.display().to_string())
+        )?;
+        let mut cells = Vec::new();
+        for (key, _) in METRICS {
+            let (mean, ci) = metric(&r.summary, key, &r.source)?;
+            write!(
+                csv,
+                ",{mean},{}",
+                ci.map(|c| c.to_string()).unwrap_or_default()
+            )?;
+            cells.push((mean, ci));
+        }
+        writeln!(
+            csv,
+            ",{}",
+            r.summary["mean_length_m"].as_f64().unwrap_or(f64::NAN)
+        )?;
+        let shown: Vec<String> = cells.iter().map(|&(m, c)| pm(m, c)).collect();
+        writeln!(md, "| {} | {paths} | {} |", r.label, shown.join(" | "))?;
+        let shown_tex: Vec<String> = cells
+            .iter()
+            .map(|&(m, c)| match c {
+                Some(c) => format!("${m:.1} \\pm {c:.1}$"),
+                None => format!("${m:.1}$"),
+            })
+            .collect();
+        writeln!(
+            tex,
+            "{} & {paths} & {} \\\\",
+            latex_escape(&r.label),
+            shown_tex.join(" & ")
+        )?;
+        let (mut p, _) = crate::plot_cmd::panels_of(&r.summary, &r.source)?;
+        for panel in &mut p {
+            for c in &mut panel.curves {
+                c.label = r.label.clone();
+            }
+        }
+        if panels.is_empty() {
+            panels = p;
+        } else {
+            for (dst, src) in panels.iter_mut().zip(p) {
+                dst.curves.extend(src.curves);
+            }
+        }
+    }
+    tex.push_str("\\bottomrule\n\\end{tabular}\n");
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("creating {}", a.output.display()))?;
+    for (name, text) in [
+        ("compare.csv", &csv),
+        ("compare.md", &md),
+        ("compare.tex", &tex),
+    ] {
+        let path = a.output.join(name);
+        loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    for name in ["convergence.svg", "convergence.png"] {
+        convergence_figure(&a.output.join(name), "convergence", &panels)?;
+    }
+    print!("{md}");
+    eprintln!(
+        "wrote {} rows to {}/compare.{{csv,md,tex}} and convergence.{{svg,png}}",
+        rows.len(),
+        a.output.display()
+    );
+    Ok(())
+}

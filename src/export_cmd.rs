@@ -1,0 +1,114 @@
+//! `loci export-trajectory RUN_DIR --format tum|kitti -o DIR`: a run's estimated and true
+//! trajectories, per path, in the formats evo (and most SLAM tooling) reads.
+//!
+//! Positions are the map's metric frame (x east, y north, metres), z = 0, identity rotation
+//! (the filter estimates position only). The time of a pose is the true distance travelled
+//! before it, metres — monotonic, and the same in the estimate and the truth, so evo
+//! associates them one to one. The prior's row (`steps.csv` step −1) is left out.
+//!
+//! - TUM: `est_<id>.tum`, `gt_<id>.tum`, lines `t x y z qx qy qz qw`.
+//! - KITTI: `est_<id>.kitti`, `gt_<id>.kitti`, lines of the 3×4 pose matrix row-major
+//!   (`1 0 0 x 0 1 0 y 0 0 1 0`), and `times_<id>.txt` with one time per line.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use loci_eval::metrics::{StepRecord, read_results};
+use std::io::Write;
+use std::path::PathBuf;
+
+/// `loci export-trajectory`.
+#[derive(Args)]
+pub struct ExportTrajectoryArgs {
+    /// A run's output folder (holding `paths.csv` and `steps.csv`).
+    pub run_dir: PathBuf,
+    /// `tum` or `kitti`.
+    #[arg(long, value_parser = ["tum", "kitti"])]
+    pub format: String,
+    /// Output folder (created when missing).
+    #[arg(short = 'o', long = "output")]
+    pub output: PathBuf,
+    /// Which estimate to export: the belief's `mean` or its `mode`.
+    #[arg(long, default_value = "mean", value_parser = ["mean", "mode"])]
+    pub estimate: String,
+}
+
+fn tum_line(w: &mut dyn Write, t: f64, p: [f64; 2]) -> std::io::Result<()> {
+    writeln!(w, "{t} {} {} 0 0 0 0 1", p[0], p[1])
+}
+
+fn kitti_line(w: &mut dyn Write, p: [f64; 2]) -> std::io::Result<()> {
+    writeln!(w, "1 0 0 {} 0 1 0 {} 0 0 1 0", p[0], p[1])
+}
+
+/// Runs the command.
+pub fn run(a: ExportTrajectoryArgs) -> Result<()> {
+    let (pc, sc) = (a.run_dir.join("paths.csv"), a.run_dir.join("steps.csv"));
+    if !sc.is_file() {
+        bail!(
+            "{}: no steps.csv here; give the output folder of `loci run`",
+            a.run_dir.display()
+        );
+    }
+    let results = read_results(&pc, &sc)?;
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("creating {}", a.output.display()))?;
+    let estimate = |r: &StepRecord| {
+        if a.estimate == "mode" {
+            r.mode_m
+        } else {
+            r.mean_m
+        }
+    };
+    let write = |name: String, rows: &dyn Fn(&mut dyn Write) -> std::io::Result<()>| {
+        let path = a.output.join(name);
+        loci_core::io::write_atomically(&path, |w| rows(w))
+            .with_context(|| format!("writing {}", path.display()))
+    };
+    let mut poses = 0;
+    for p in &results {
+        let id = p.path_id;
+        let recs = &p.records;
+        poses += recs.len();
+        match a.format.as_str() {
+            "tum" => {
+                write(format!("est_{id}.tum"), &|w| {
+                    recs.iter()
+                        .try_for_each(|r| tum_line(w, r.distance_m, estimate(r)))
+                })?;
+                write(format!("gt_{id}.tum"), &|w| {
+                    recs.iter()
+                        .try_for_each(|r| tum_line(w, r.distance_m, r.truth_m))
+                })?;
+            }
+            _ => {
+                write(format!("est_{id}.kitti"), &|w| {
+                    recs.iter().try_for_each(|r| kitti_line(w, estimate(r)))
+                })?;
+                write(format!("gt_{id}.kitti"), &|w| {
+                    recs.iter().try_for_each(|r| kitti_line(w, r.truth_m))
+                })?;
+                write(format!("times_{id}.txt"), &|w| {
+                    recs.iter()
+                        .try_for_each(|r| writeln!(w, "{}", r.distance_m))
+                })?;
+            }
+        }
+    }
+    eprintln!(
+        "wrote {} paths ({poses} poses, {} estimate, {}) to {}; e.g. evo_ape {} {}",
+        results.len(),
+        a.estimate,
+        a.format,
+        a.output.display(),
+        a.format,
+        results.first().map_or(String::new(), |p| {
+            let ext = if a.format == "tum" { "tum" } else { "kitti" };
+            format!(
+                "{d}/gt_{id}.{ext} {d}/est_{id}.{ext}",
+                d = a.output.display(),
+                id = p.path_id
+            )
+        })
+    );
+    Ok(())
+}

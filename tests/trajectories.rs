@@ -1,0 +1,167 @@
+//! Trajectories out and runs compared (issue 19): `steps.csv` carries the mean, mode and
+//! true positions (metres and lat/lon), `loci export-trajectory` writes them as TUM and
+//! KITTI files evo reads, and `loci compare` tabulates two runs.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+use common::ok;
+use std::path::Path;
+
+fn steps(dir: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(
+        &header[9..],
+        [
+            "mean_x_m",
+            "mean_y_m",
+            "mode_x_m",
+            "mode_y_m",
+            "true_x_m",
+            "true_y_m",
+            "mean_lat_deg",
+            "mean_lon_deg",
+            "mode_lat_deg",
+            "mode_lon_deg",
+            "true_lat_deg",
+            "true_lon_deg"
+        ]
+    );
+    lines
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect()
+}
+
+#[test]
+fn trajectories_export_to_tum_and_kitti_and_runs_compare() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 3, 300.0, 8);
+    let d = |n: &str| tmp.path().join(n).display().to_string();
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &d("msm"),
+        "--observations",
+        "msm",
+    ]);
+    ok(&["run", "--map", &map, "--paths", &paths, "-o", &d("odo")]);
+    let rows = steps(Path::new(&d("msm")));
+    // The true positions in lat/lon are the path file's.
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
+    let f = |s: &str| s.parse::<f64>().unwrap();
+    for r in rows.iter().filter(|r| r[1] != "-1") {
+        let (id, k) = (
+            r[0].parse::<usize>().unwrap(),
+            r[1].parse::<usize>().unwrap(),
+        );
+        let ll = &set["paths"][id]["latlon_deg"][k];
+        assert!((f(&r[19]) - ll[0].as_f64().unwrap()).abs() < 1e-9, "{r:?}");
+        assert!((f(&r[20]) - ll[1].as_f64().unwrap()).abs() < 1e-9, "{r:?}");
+        let xy = &set["paths"][id]["positions_m"][k];
+        assert_eq!(f(&r[13]), xy[0].as_f64().unwrap());
+    }
+    ok(&[
+        "export-trajectory",
+        &d("msm"),
+        "--format",
+        "tum",
+        "-o",
+        &d("tum"),
+    ]);
+    ok(&[
+        "export-trajectory",
+        &d("msm"),
+        "--format",
+        "kitti",
+        "-o",
+        &d("kitti"),
+        "--estimate",
+        "mode",
+    ]);
+    for id in 0..3 {
+        let of = |r: &Vec<String>| r[0] == id.to_string() && r[1] != "-1";
+        let mine: Vec<&Vec<String>> = rows.iter().filter(|r| of(r)).collect();
+        let read = |p: String| -> Vec<Vec<f64>> {
+            std::fs::read_to_string(p)
+                .unwrap()
+                .lines()
+                .map(|l| l.split(' ').map(f).collect())
+                .collect()
+        };
+        let est = read(d(&format!("tum/est_{id}.tum")));
+        let gt = read(d(&format!("tum/gt_{id}.tum")));
+        assert_eq!(est.len(), mine.len());
+        for ((e, g), r) in est.iter().zip(&gt).zip(&mine) {
+            // t x y z qx qy qz qw: time = distance, the mean and the truth, identity rotation.
+            assert_eq!(e.len(), 8);
+            assert_eq!(e[0], f(&r[2]));
+            assert_eq!((e[1], e[2]), (f(&r[9]), f(&r[10])));
+            assert_eq!((g[1], g[2]), (f(&r[13]), f(&r[14])));
+            assert_eq!(&e[3..], [0.0, 0.0, 0.0, 0.0, 1.0]);
+        }
+        let kest = read(d(&format!("kitti/est_{id}.kitti")));
+        let times = read(d(&format!("kitti/times_{id}.txt")));
+        assert_eq!(kest.len(), mine.len());
+        for ((k, t), r) in kest.iter().zip(&times).zip(&mine) {
+            // 3×4 [R|t] row-major with the mode.
+            assert_eq!(k.len(), 12);
+            assert_eq!((k[3], k[7], k[11]), (f(&r[11]), f(&r[12]), 0.0));
+            assert_eq!((k[0], k[5], k[10]), (1.0, 1.0, 1.0));
+            assert_eq!(t[0], f(&r[2]));
+        }
+    }
+    // Two runs in one table.
+    let out = ok(&[
+        "compare",
+        &d("msm"),
+        &d("odo"),
+        "-o",
+        &d("cmp"),
+        "--labels",
+        "loci,odometry",
+    ]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("| loci | 3 |"));
+    let csv = std::fs::read_to_string(d("cmp/compare.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "label",
+        "edc_100_m_mean",
+        "edc_100_m_ci95",
+        "final_error_m_mean",
+    ] {
+        assert!(header.contains(&col), "{header:?}");
+    }
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(
+        (rows[0][col("label")], rows[1][col("label")]),
+        ("loci", "odometry")
+    );
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&d("msm")).join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        f(rows[0][col("edc_100_m_mean")]),
+        summary["edc_100_m"]["mean"].as_f64().unwrap()
+    );
+    for f in [
+        "compare.md",
+        "compare.tex",
+        "convergence.svg",
+        "convergence.png",
+    ] {
+        assert!(tmp.path().join("cmp").join(f).is_file(), "{f}");
+    }
+    // A folder that is not a run is named.
+    let e = common::fails(&["compare", &d("tum"), "-o", &d("cmp2")]);
+    assert!(e.contains("neither a run's output"), "{e}");
+}
