@@ -340,7 +340,10 @@ fn flags<O: Serialize + 'static>(
     Some(Box::new(move |flags, r| {
         let o = f(flags, r)?;
         match serde_json::to_value(o)? {
-            Value::Object(m) => Ok(m),
+            Value::Object(mut m) => {
+                m.values_mut().for_each(crate::registry::shortest_f32);
+                Ok(m)
+            }
             other => bail!("options must be an object, got {other}"),
         }
     }))

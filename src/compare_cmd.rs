@@ -11,7 +11,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use loci_eval::plot::{Panel, convergence_figure};
+use loci_eval::plot::{Panel, convergence_figure_with};
 use serde_json::Value;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -28,6 +28,11 @@ pub struct CompareArgs {
     /// Labels for the rows, comma-separated, one per row in order.
     #[arg(long, value_delimiter = ',')]
     pub labels: Option<Vec<String>>,
+    /// Figure title.
+    #[arg(long, default_value = "convergence")]
+    pub title: String,
+    #[command(flatten)]
+    pub figure: crate::plot_cmd::FigureArgs,
 }
 
 /// The metrics columns: summary key, column stem.
@@ -249,8 +254,9 @@ pub fn run(a: CompareArgs) -> Result<()> {
         loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    let opts = a.figure.to_options();
     for name in ["convergence.svg", "convergence.png"] {
-        convergence_figure(&a.output.join(name), "convergence", &panels)?;
+        convergence_figure_with(&a.output.join(name), &a.title, &panels, &opts)?;
     }
     print!("{md}");
     eprintln!(

@@ -4,7 +4,7 @@
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use loci_eval::plot::{Curve, Panel, convergence_figure};
+use loci_eval::plot::{Curve, FigureOptions, Panel, convergence_figure_with};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -18,6 +18,37 @@ pub struct PlotArgs {
     /// Figure title (default: from the summary).
     #[arg(long)]
     pub title: Option<String>,
+    #[command(flatten)]
+    pub figure: FigureArgs,
+}
+
+/// Size and axes of a figure (`loci plot`, `loci compare`).
+#[derive(Args, Clone, Debug, Default)]
+pub struct FigureArgs {
+    /// Width of the whole figure, pixels [default: 560 per panel].
+    #[arg(long)]
+    pub width_px: Option<u32>,
+    /// Height of the figure, pixels [default: 460].
+    #[arg(long)]
+    pub height_px: Option<u32>,
+    /// Right end of the distance axis, metres [default: the longest curve].
+    #[arg(long)]
+    pub x_max_m: Option<f64>,
+    /// A logarithmic distance axis.
+    #[arg(long)]
+    pub log_x: bool,
+}
+
+impl FigureArgs {
+    /// The library's figure options.
+    pub fn to_options(&self) -> FigureOptions {
+        FigureOptions {
+            width_px: self.width_px,
+            height_px: self.height_px,
+            x_max_m: self.x_max_m,
+            log_x: self.log_x,
+        }
+    }
 }
 
 fn floats(v: &Value, what: &str, file: &Path) -> Result<Vec<f64>> {
@@ -76,10 +107,18 @@ pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
     }
     if let Some(m) = summary.get("mass_within") {
         let d = floats(&m["distance_m"], "distance_m", file)?;
-        let label = summary["config"]["observers"]
-            .as_str()
-            .unwrap_or("run")
-            .to_owned();
+        // The method's name: the experiment's, else its experts' types (as `loci run`
+        // labels its own figure).
+        let experiment = &summary["config"]["experiment"];
+        let types: Vec<&str> = experiment["experts"]
+            .as_array()
+            .map(|a| a.iter().filter_map(|e| e["type"].as_str()).collect())
+            .unwrap_or_default();
+        let label = match experiment["name"].as_str() {
+            Some(n) => n.to_owned(),
+            None if !types.is_empty() => types.join(" + "),
+            None => "odometry only".to_owned(),
+        };
         // Radii 25, 50, 100 m: panels for 50 and 100.
         let panels = [(1usize, 50.0), (2, 100.0)]
             .iter()
@@ -110,7 +149,12 @@ pub fn run(a: PlotArgs) -> Result<()> {
     let v: Value = serde_json::from_str(&text)
         .with_context(|| format!("{}: not JSON", a.summary.display()))?;
     let (panels, title) = panels_of(&v, &a.summary)?;
-    convergence_figure(&a.output, a.title.as_deref().unwrap_or(&title), &panels)?;
+    convergence_figure_with(
+        &a.output,
+        a.title.as_deref().unwrap_or(&title),
+        &panels,
+        &a.figure.to_options(),
+    )?;
     eprintln!("wrote {}", a.output.display());
     Ok(())
 }

@@ -266,6 +266,9 @@ fn join_at(at: &str, path: &str) -> String {
     }
 }
 
+/// File-name prefix of the workspace's test-fixture plugins (`plugin/test-plugins/`).
+const TEST_PLUGIN_PREFIX: &str = "libloci_test_plugin_";
+
 /// Deserialises `options` into `O` strictly, with the key path in the error.
 pub fn typed<O: DeserializeOwned>(options: &Map<String, Value>, at: &str) -> Result<O> {
     serde_path_to_error::deserialize(Value::Object(options.clone())).map_err(|e| {
@@ -276,8 +279,38 @@ pub fn typed<O: DeserializeOwned>(options: &Map<String, Value>, at: &str) -> Res
 
 fn to_map<T: Serialize>(t: &T) -> Result<Map<String, Value>> {
     match serde_json::to_value(t)? {
-        Value::Object(m) => Ok(m),
+        Value::Object(mut m) => {
+            m.values_mut().for_each(shortest_f32);
+            Ok(m)
+        }
         other => bail!("options must serialise to an object, got {other}"),
+    }
+}
+
+/// Rewrites every number that is an `f32` widened to `f64` (`0.8999999761581421`) as the
+/// shortest decimal that reads back to the same `f32` (`0.9`), recursively, so printed
+/// configurations and option lists show what was written. A number that is not exactly an
+/// `f32` is left alone; the rewritten one deserialises to the same `f32`.
+pub fn shortest_f32(v: &mut Value) {
+    match v {
+        Value::Number(n) if !(n.is_i64() || n.is_u64()) => {
+            let Some(x) = n.as_f64() else { return };
+            let f = x as f32;
+            if !f.is_finite() || f64::from(f) != x {
+                return;
+            }
+            if let Some(short) = format!("{f}")
+                .parse::<f64>()
+                .ok()
+                .filter(|s| *s != x)
+                .and_then(serde_json::Number::from_f64)
+            {
+                *n = short;
+            }
+        }
+        Value::Array(a) => a.iter_mut().for_each(shortest_f32),
+        Value::Object(m) => m.values_mut().for_each(shortest_f32),
+        _ => {}
     }
 }
 
@@ -357,7 +390,10 @@ impl Registry {
     }
 
     /// Registers every plugin library in `dir`; anything that is not one, or whose name is
-    /// taken, is skipped with a warning.
+    /// taken, is skipped with a warning. The workspace's deliberately broken test plugins
+    /// (`libloci_test_plugin_*`, which a `cargo build` puts in `target/release`) are skipped
+    /// silently: a search path is for components, and those are test fixtures (load one by
+    /// path with `--plugin` to try it).
     pub fn scan_dir(&mut self, dir: &Path) {
         let Ok(read) = std::fs::read_dir(dir) else {
             eprintln!(
@@ -372,6 +408,9 @@ impl Registry {
                 p.is_file()
                     && p.extension()
                         .is_some_and(|e| e == std::env::consts::DLL_EXTENSION)
+                    && !p
+                        .file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with(TEST_PLUGIN_PREFIX))
             })
             .collect();
         files.sort();

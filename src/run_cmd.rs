@@ -120,7 +120,7 @@ pub fn write_run_outputs(
         convergence_figure(
             &stage.join("mass_within.svg"),
             &title,
-            &mass_panels(&[(&facts.observers, &summary.mass_within)]),
+            &mass_panels(&[(&method_label(config), &summary.mass_within)]),
         )?;
         let file = SummaryFile {
             config: RunRecord {
@@ -220,6 +220,11 @@ pub fn execute(
     // instead of mixing its files with ours.
     let out = OutputDir::lock(&config.output)?;
     let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
+    if observers.is_none() {
+        eprintln!(
+            "note: no observations (--observations): this run is odometry-only — the prior, moved by noisy odometry"
+        );
+    }
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let logger = match rerun {
@@ -265,6 +270,24 @@ pub fn execute(
         fmt_ci(&summary.edc_100_m)
     );
     Ok(RunOutput { summary, seconds })
+}
+
+/// A run's name in figures and tables: the experiment's `name`, else its experts' types
+/// (`wag-sim + msm`), else `odometry only`.
+pub fn method_label(config: &ExperimentConfig) -> String {
+    if let Some(n) = &config.name {
+        return n.clone();
+    }
+    let types: Vec<&str> = config
+        .experts
+        .iter()
+        .map(|e| e.type_name.as_str())
+        .collect();
+    if types.is_empty() {
+        "odometry only".into()
+    } else {
+        types.join(" + ")
+    }
 }
 
 /// The most points a mass-within curve of `summary.json` may have.

@@ -688,7 +688,7 @@ fn annotations_extracted_through_the_server_feed_loci_run_and_the_msm_expert() {
     let observed = from_vlm
         .lines()
         .skip(1)
-        .filter(|l| l.trim_end().ends_with(",1"))
+        .filter(|l| l.split(',').nth(8) == Some("1"))
         .count();
     assert!(observed > 10, "{observed} observed steps:\n{from_vlm}");
 }

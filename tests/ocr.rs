@@ -161,11 +161,11 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
     let replayed = run("replay", &["--extractor", "replay", "--annotations", &o]);
     let live = run("live", &["--extractor", "ocr", "--panorama-dir", &d]);
     assert_eq!(live, replayed);
-    // The expert saw the annotations (observed steps are marked 1 in the last column).
+    // The expert saw the annotations (observed steps are marked 1 in the `observed` column, the ninth).
     let observed = replayed
         .lines()
         .skip(1)
-        .filter(|l| l.trim_end().ends_with(",1"))
+        .filter(|l| l.split(',').nth(8) == Some("1"))
         .count();
     assert!(observed >= 3, "{observed} observed steps:\n{replayed}");
 

@@ -371,6 +371,9 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
     );
     assert_eq!(by_path, by_name);
     assert_ne!(by_path, builtin);
+    // The deliberately broken test plugins share the folder; a search path skips them.
+    let panics = lib("loci-test-plugin-panics");
+    assert_eq!(Path::new(&panics).parent(), Path::new(&road).parent());
     let plugin_dir = Path::new(&road).parent().unwrap().display().to_string();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_loci"))
         .args(["plugin", "list", "--json"])
@@ -392,6 +395,10 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
             )
         })
         .collect();
+    assert!(
+        !names.iter().any(|(_, n, _)| n == "panics"),
+        "a test fixture was registered from the search path: {names:?}"
+    );
     for (kind, name, origin) in [
         ("expert", "msm", "built-in"),
         ("matcher", "learned", "built-in"),

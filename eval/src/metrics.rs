@@ -549,7 +549,18 @@ mod tests {
 
         // Damaged files are named with their line.
         let text = std::fs::read_to_string(&sc).unwrap();
-        std::fs::write(&sc2, text.replacen(",1\n", ",2\n", 1)).unwrap();
+        let damaged: Vec<String> = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| {
+                let mut f: Vec<&str> = l.split(',').collect();
+                if i == 1 {
+                    f[8] = "2";
+                }
+                f.join(",")
+            })
+            .collect();
+        std::fs::write(&sc2, damaged.join("\n") + "\n").unwrap();
         let e = read_results(&pc, &sc2).unwrap_err().to_string();
         assert!(e.contains("s2.csv: line 2: observed: \"2\""), "{e}");
         let mut lines: Vec<&str> = text.lines().collect();

@@ -4,6 +4,7 @@
 //! with the embedded DejaVu Sans, so no system fonts are needed. Written atomically.
 
 use crate::error::EvalError;
+use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -94,8 +95,54 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> EvalError {
     }
 }
 
+/// Size and axes of a figure. The defaults are the project's figure: 560 × 460 px per panel,
+/// the x axis from 0 to the longest curve, linear.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FigureOptions {
+    /// Width of the whole figure, pixels (PNG; SVG user units).
+    pub width_px: Option<u32>,
+    /// Height, pixels.
+    pub height_px: Option<u32>,
+    /// Right end of the distance axis, metres (default: the longest curve).
+    pub x_max_m: Option<f64>,
+    /// A logarithmic distance axis (from the first positive distance).
+    pub log_x: bool,
+}
+
+impl FigureOptions {
+    /// Checks the sizes: each in 100..=10000 px, `x_max_m` positive and finite.
+    pub fn check(&self) -> Result<(), String> {
+        for (name, v) in [("width_px", self.width_px), ("height_px", self.height_px)] {
+            if let Some(v) = v
+                && !(100..=10_000).contains(&v)
+            {
+                return Err(format!(
+                    "{name} = {v}: a figure side must be 100..=10000 px"
+                ));
+            }
+        }
+        if let Some(x) = self.x_max_m
+            && !(x > 0.0 && x.is_finite())
+        {
+            return Err(format!("x_max_m = {x} must be a positive distance"));
+        }
+        Ok(())
+    }
+}
+
 /// Writes the figure to `path` (`.png` or `.svg`), `title` above the panels.
 pub fn convergence_figure(path: &Path, title: &str, panels: &[Panel]) -> Result<(), EvalError> {
+    convergence_figure_with(path, title, panels, &FigureOptions::default())
+}
+
+/// [`convergence_figure`] with a size and axes ([`FigureOptions`]).
+pub fn convergence_figure_with(
+    path: &Path,
+    title: &str,
+    panels: &[Panel],
+    opts: &FigureOptions,
+) -> Result<(), EvalError> {
+    opts.check().map_err(|m| plot_err(path, m))?;
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -107,17 +154,20 @@ pub fn convergence_figure(path: &Path, title: &str, panels: &[Panel]) -> Result<
             source,
         })?;
     }
-    let size = (560 * panels.len().max(1) as u32, 460);
+    let size = (
+        opts.width_px.unwrap_or(560 * panels.len().max(1) as u32),
+        opts.height_px.unwrap_or(460),
+    );
     register_font();
     match ext.as_deref() {
         Some("png") => {
             let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-            draw(&root, title, panels).map_err(|e| plot_err(path, e))?;
+            draw(&root, title, panels, opts).map_err(|e| plot_err(path, e))?;
             root.present().map_err(|e| plot_err(path, e))?;
         }
         Some("svg") => {
             let root = SVGBackend::new(&tmp, size).into_drawing_area();
-            draw(&root, title, panels).map_err(|e| plot_err(path, e))?;
+            draw(&root, title, panels, opts).map_err(|e| plot_err(path, e))?;
             root.present().map_err(|e| plot_err(path, e))?;
         }
         _ => {
@@ -137,63 +187,130 @@ fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     panels: &[Panel],
+    opts: &FigureOptions,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 18))?;
     let areas = root.split_evenly((1, panels.len().max(1)));
     for (area, panel) in areas.iter().zip(panels) {
-        let x_max = panel
+        let longest = panel
             .curves
             .iter()
             .flat_map(|c| c.distance_m.last().copied())
             .fold(1.0, f64::max);
-        let mut chart = ChartBuilder::on(area)
-            .caption(
-                format!("probability mass within {} m", panel.radius_m),
-                ("sans-serif", 15),
-            )
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(48)
-            .build_cartesian_2d(0.0..x_max, 0.0..1.0)?;
-        chart
-            .configure_mesh()
-            .x_desc("distance travelled (m)")
-            .y_desc("mass")
-            .x_label_formatter(&|x| format!("{x:.0}"))
-            .y_label_formatter(&|y| format!("{y:.1}"))
-            .label_style(("sans-serif", 12))
-            .draw()?;
-        for (i, c) in panel.curves.iter().enumerate() {
-            let colour = PALETTE[i % PALETTE.len()];
-            let n = c.distance_m.len().min(c.mean.len()).min(c.ci95.len());
-            let upper: Vec<(f64, f64)> = (0..n)
-                .map(|k| (c.distance_m[k], (c.mean[k] + c.ci95[k]).min(1.0)))
-                .collect();
-            let lower: Vec<(f64, f64)> = (0..n)
-                .rev()
-                .map(|k| (c.distance_m[k], (c.mean[k] - c.ci95[k]).max(0.0)))
-                .collect();
-            let band: Vec<(f64, f64)> = upper.into_iter().chain(lower).collect();
-            chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.18))))?;
-            chart
-                .draw_series(LineSeries::new(
-                    (0..n).map(|k| (c.distance_m[k], c.mean[k])),
-                    colour.stroke_width(2),
-                ))?
-                .label(c.label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2))
-                });
+        let x_max = opts.x_max_m.unwrap_or(longest);
+        if opts.log_x {
+            let x_min = panel
+                .curves
+                .iter()
+                .flat_map(|c| c.distance_m.iter().copied().find(|d| *d > 0.0))
+                .fold(x_max, f64::min)
+                .min(x_max / 10.0);
+            draw_panel(area, panel, (x_min..x_max).log_scale(), x_max)?;
+        } else {
+            draw_panel(area, panel, 0.0..x_max, x_max)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 12))
-            .draw()?;
     }
+    Ok(())
+}
+
+/// Line patterns by curve index (solid, dashed, dotted, long dashes), so lines that overlap
+/// stay distinguishable in print; markers differ by index too.
+const DASHES: [Option<(u32, u32)>; 4] = [None, Some((9, 5)), Some((2, 4)), Some((16, 6))];
+
+fn marker<DB: DrawingBackend>(
+    i: usize,
+    at: (i32, i32),
+    colour: RGBColor,
+) -> DynElement<'static, DB, (i32, i32)> {
+    let style = colour.filled();
+    match i % 4 {
+        0 => Circle::new(at, 3, style).into_dyn(),
+        1 => TriangleMarker::new(at, 4, style).into_dyn(),
+        2 => Rectangle::new([(at.0 - 3, at.1 - 3), (at.0 + 3, at.1 + 3)], style).into_dyn(),
+        _ => Cross::new(at, 4, colour.stroke_width(2)).into_dyn(),
+    }
+}
+
+fn draw_panel<DB, X>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel,
+    x_spec: X,
+    x_max: f64,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend,
+    X: AsRangedCoord<Value = f64>,
+    X::CoordDescType: ValueFormatter<f64>,
+{
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            format!("probability mass within {} m", panel.radius_m),
+            ("sans-serif", 15),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(52)
+        .build_cartesian_2d(x_spec, 0.0..1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("distance travelled (m)")
+        .y_desc(format!("probability mass within {} m", panel.radius_m))
+        .x_label_formatter(&|x| format!("{x:.0}"))
+        .y_label_formatter(&|y| format!("{y:.1}"))
+        .label_style(("sans-serif", 12))
+        .bold_line_style(BLACK.mix(0.12))
+        .light_line_style(BLACK.mix(0.04))
+        .draw()?;
+    for (i, c) in panel.curves.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        let n = c.distance_m.len().min(c.mean.len()).min(c.ci95.len());
+        let keep = |k: &usize| c.distance_m[*k] <= x_max;
+        let upper: Vec<(f64, f64)> = (0..n)
+            .filter(keep)
+            .map(|k| (c.distance_m[k], (c.mean[k] + c.ci95[k]).min(1.0)))
+            .collect();
+        let lower: Vec<(f64, f64)> = (0..n)
+            .rev()
+            .filter(keep)
+            .map(|k| (c.distance_m[k], (c.mean[k] - c.ci95[k]).max(0.0)))
+            .collect();
+        let band: Vec<(f64, f64)> = upper.into_iter().chain(lower).collect();
+        chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))?;
+        let points: Vec<(f64, f64)> = (0..n)
+            .filter(keep)
+            .map(|k| (c.distance_m[k], c.mean[k]))
+            .collect();
+        let line = colour.stroke_width(2);
+        let annotated = match DASHES[i % DASHES.len()] {
+            None => chart.draw_series(LineSeries::new(points.clone(), line))?,
+            Some((dash, gap)) => {
+                chart.draw_series(DashedLineSeries::new(points.clone(), dash, gap, line))?
+            }
+        };
+        annotated.label(c.label.clone()).legend(move |(x, y)| {
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (22, 0)], line)
+                + marker::<DB>(i, (11, 0), colour)
+        });
+        // About eight markers per curve, offset by curve so they do not sit on each other.
+        let every = (points.len() / 8).max(1);
+        let offset = (i * every / 4.max(1)) % every;
+        chart.draw_series(
+            points
+                .iter()
+                .skip(offset)
+                .step_by(every)
+                .map(|&p| EmptyElement::at(p) + marker::<DB>(i, (0, 0), colour)),
+        )?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font(("sans-serif", 12))
+        .draw()?;
     Ok(())
 }
 

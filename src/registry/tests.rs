@@ -242,3 +242,17 @@ fn a_toy_expert_is_one_registration() {
     assert_eq!(ll[2], 0.0);
     assert_eq!(ll[0], -5.0);
 }
+
+#[test]
+fn widened_f32_numbers_print_as_written() {
+    let mut v = serde_json::json!({
+        "a": 0.9f32, "b": [0.8f32, 2.5], "c": {"d": 0.1f64}, "n": 7, "big": 1e300
+    });
+    super::shortest_f32(&mut v);
+    assert_eq!(
+        v.to_string(),
+        r#"{"a":0.9,"b":[0.8,2.5],"big":1e300,"c":{"d":0.1},"n":7}"#
+    );
+    // The rewritten number reads back to the same f32.
+    assert_eq!(v["a"].as_f64().map(|x| x as f32), Some(0.9f32));
+}
