@@ -30,6 +30,7 @@ mod paths_cmd;
 mod plot_cmd;
 mod plugin_cmd;
 mod progress;
+mod provenance;
 mod registry;
 mod rerun_log;
 mod run_cmd;

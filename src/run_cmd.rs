@@ -65,6 +65,8 @@ struct SummaryFile<'a> {
     summary: &'a Summary,
     #[serde(skip_serializing_if = "Option::is_none")]
     partial: Option<&'a PartialNote>,
+    /// What built the numbers, from which bytes (`provenance.rs`).
+    provenance: serde_json::Value,
 }
 
 /// `timing.json`: wall time is kept out of `summary.json`, so that the summary of a run is a
@@ -131,6 +133,7 @@ pub fn write_run_outputs(
             },
             summary: &summary,
             partial,
+            provenance: crate::provenance::of(config),
         };
         write_json(&stage.join("summary.json"), &file)?;
         Ok(())
@@ -225,6 +228,15 @@ pub fn execute(
             "note: no observations (--observations): this run is odometry-only — the prior, moved by noisy odometry"
         );
     }
+    // One line when it starts (logs and pipes see no progress bar), the bar on a terminal.
+    let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
+    eprintln!(
+        "{}: {} paths, {poses} poses, {} cells of {} m …",
+        method_label(config),
+        set.paths.len(),
+        grid.len(),
+        grid.cell_size_m
+    );
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let logger = match rerun {

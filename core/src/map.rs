@@ -508,6 +508,26 @@ fn validate(p: &Payload) -> Result<(), String> {
     Ok(())
 }
 
+/// The format version and (from version 2) the payload CRC-32 stored in a `.lmap` file's
+/// header, read without loading the map (24 bytes); `None` when the file is not a map.
+pub fn read_header_checksum(path: &Path) -> std::io::Result<Option<(u32, Option<u32>)>> {
+    let mut f = std::fs::File::open(path)?;
+    let mut h = [0u8; 24];
+    let mut n = 0;
+    while n < h.len() {
+        match f.read(&mut h[n..])? {
+            0 => break,
+            k => n += k,
+        }
+    }
+    if n < 20 || h[..8] != MAP_MAGIC {
+        return Ok(None);
+    }
+    let version = u32::from_le_bytes([h[8], h[9], h[10], h[11]]);
+    let crc = (version >= 2 && n == 24).then(|| u32::from_le_bytes([h[20], h[21], h[22], h[23]]));
+    Ok(Some((version, crc)))
+}
+
 #[derive(Serialize)]
 struct PayloadRef<'a> {
     frame: &'a LocalFrame,
