@@ -295,7 +295,7 @@ where
         });
         // About eight markers per curve, offset by curve so they do not sit on each other.
         let every = (points.len() / 8).max(1);
-        let offset = (i * every / 4.max(1)) % every;
+        let offset = (i * every / 4) % every;
         chart.draw_series(
             points
                 .iter()
@@ -353,5 +353,36 @@ mod tests {
         assert!(err.contains(".png or .svg"), "{err}");
         // Nothing but the two figures is left behind.
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+    }
+
+    #[test]
+    fn figure_options_give_the_requested_size_axes_and_refuse_nonsense() {
+        let dir = tempfile::tempdir().unwrap();
+        let png = dir.path().join("sub/dir/c.png");
+        let opts = FigureOptions {
+            width_px: Some(900),
+            height_px: Some(300),
+            x_max_m: Some(200.0),
+            log_x: true,
+        };
+        convergence_figure_with(&png, "t", &panels(), &opts).unwrap();
+        let bytes = std::fs::read(&png).unwrap();
+        // IHDR: width and height, big-endian, at bytes 16..24.
+        let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+        let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+        assert_eq!((w, h), (900, 300));
+        let svg = dir.path().join("c.svg");
+        convergence_figure_with(&svg, "t", &panels(), &opts).unwrap();
+        let text = std::fs::read_to_string(&svg).unwrap();
+        assert!(text.contains(r#"width="900""#) && text.contains("distance travelled (m)"));
+        let bad = FigureOptions {
+            width_px: Some(5),
+            ..FigureOptions::default()
+        };
+        let e = convergence_figure_with(&dir.path().join("x.png"), "t", &panels(), &bad)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("width_px = 5"), "{e}");
     }
 }
