@@ -156,8 +156,26 @@ fn csv_field(s: &str) -> String {
     }
 }
 
+/// `compare.{csv,md,tex}` (and no figure) for run folders `inputs` into `output`, labelled
+/// by default; returns where they are (the demo tables its methods with it).
+pub fn write_tables(inputs: &[PathBuf], output: &Path) -> Result<String> {
+    let a = CompareArgs {
+        inputs: inputs.to_vec(),
+        output: output.to_owned(),
+        labels: None,
+        title: String::new(),
+        figure: crate::plot_cmd::FigureArgs::default(),
+    };
+    compare(&a, false)?;
+    Ok(format!("{}/compare.{{csv,md,tex}}", output.display()))
+}
+
 /// Runs the command.
 pub fn run(a: CompareArgs) -> Result<()> {
+    compare(&a, true)
+}
+
+fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
     let mut rows = Vec::new();
     for i in &a.inputs {
         rows.extend(rows_of(i)?);
@@ -253,6 +271,9 @@ pub fn run(a: CompareArgs) -> Result<()> {
         let path = a.output.join(name);
         loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
             .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if !figure {
+        return Ok(());
     }
     let opts = a.figure.to_options();
     for name in ["convergence.svg", "convergence.png"] {

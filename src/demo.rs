@@ -371,5 +371,14 @@ pub fn run(args: DemoArgs) -> Result<()> {
         outputs.len(),
         args.out.display()
     );
+    // The methods side by side as `loci compare` tables them (CSV, Markdown, LaTeX).
+    let table = crate::compare_cmd::write_tables(
+        &outputs
+            .iter()
+            .map(|(name, _, _)| args.out.join(name))
+            .collect::<Vec<_>>(),
+        &args.out.join("compare"),
+    )?;
+    eprintln!("tables: {table}");
     Ok(())
 }

@@ -326,6 +326,67 @@ fn check_curve_points(config: &ExperimentConfig, set: &PathSet) -> Result<()> {
     Ok(())
 }
 
+/// `--dry-run`: everything a run does before its first path — the map and the path file
+/// loaded and checked against each other and the grid, the filter and every expert and the
+/// extractor built (plugins loaded and configured), the fusion rule called once on a
+/// synthetic step — and nothing after. Returns a one-line account.
+pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String> {
+    let map = Arc::new(load_map(&config.map)?);
+    let set = PathSet::load(&config.paths)?;
+    let grid = cells_of(&config.grid, &map)?;
+    set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
+    check_curve_points(config, &set)?;
+    let patches = patches_of(&config.grid, &map)?;
+    let shared = Shared::default();
+    let ctx = BuildContext::new(registry, &map, Some(&config.map), &patches, &grid, &shared);
+    let make_filter = registry
+        .build_filter(&config.filter, &ctx)
+        .context("filter")?;
+    if let Some(first) = set.paths.first() {
+        make_filter(first).context("filter (for the first path)")?;
+    }
+    let observers = build_observers(config, registry, &ctx)?;
+    let mut rule_note = String::new();
+    if let Some(r) = &config.fusion.rule {
+        let weights: Vec<f32> = config.experts.iter().map(|x| x.weight).collect();
+        let rule = match observers.as_ref().and_then(|o| o.rule.clone()) {
+            Some(rule) => rule,
+            None => crate::lua::fusion_rule(r, &weights)?,
+        };
+        let names: Vec<String> = observers.as_ref().map_or_else(Vec::new, |o| {
+            o.experts.iter().map(|e| e.name().to_owned()).collect()
+        });
+        let step = loci_eval::runner::StepContext {
+            path_id: 0,
+            step: 0,
+            annotations: 1,
+            experts: names
+                .into_iter()
+                .map(|name| loci_eval::runner::ExpertSummary {
+                    name,
+                    informative: true,
+                    max_ll: 0.0,
+                    mean_ll: -1.0,
+                })
+                .collect(),
+        };
+        let w = rule
+            .weights(&step)
+            .map_err(|e| anyhow::anyhow!("fusion rule on a synthetic step: {e}"))?;
+        rule_note = format!("; the fusion rule answered {w:?} on a synthetic step");
+    }
+    Ok(format!(
+        "map {} ({} landmarks), {} paths inside the {} × {} grid, filter `{}`, observations: {}{rule_note}",
+        config.map.display(),
+        map.landmarks().len(),
+        set.paths.len(),
+        grid.cols,
+        grid.rows,
+        config.filter.type_name,
+        observers.as_ref().map_or("none".into(), |o| o.describe()),
+    ))
+}
+
 /// `mean ± ci95`.
 pub fn fmt_ci(m: &MeanCi) -> String {
     match m.ci95 {

@@ -98,9 +98,15 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
         "odometry/summary.json",
         "convergence.png",
         "convergence.svg",
+        "compare/compare.md",
+        "compare/compare.tex",
     ] {
         assert!(dir.path().join(f).exists(), "{f}");
     }
+    // The demo tables its methods with `loci compare`: one row per method, labelled by name.
+    let table = std::fs::read_to_string(dir.path().join("compare/compare.csv")).unwrap();
+    assert!(table.lines().any(|l| l.starts_with("loci,")), "{table}");
+    assert!(table.lines().any(|l| l.starts_with("odometry,")), "{table}");
     // `loci plot` redraws the figure from the summary; a file that is not a summary is an
     // error naming it.
     let svg = dir.path().join("again.svg");

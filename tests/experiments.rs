@@ -18,6 +18,80 @@ fn lua_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let dst = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_tree(&p, &dst);
+        } else {
+            std::fs::copy(&p, &dst).unwrap();
+        }
+    }
+}
+
+/// `--dry-run` checks what a run needs without running a path: in a copy of `scripts/` with
+/// the Helsinki inputs built (as scripts/README.md says) and the road-prior plugin where
+/// its script names it, every Helsinki script passes, the fusion rule answers a synthetic
+/// step, and the Monaco scripts, whose map is not built here, fail naming the missing file.
+fn dry_runs_check_every_input(files: &[PathBuf]) {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    copy_tree(&root.join("scripts"), &tmp.path().join("scripts"));
+    let out = tmp.path().join("out/helsinki");
+    std::fs::create_dir_all(&out).unwrap();
+    let (map, paths) = (out.join("map.lmap"), out.join("paths.json"));
+    ok(&[
+        "map",
+        "build",
+        "data/helsinki.osm.pbf",
+        "-o",
+        map.to_str().unwrap(),
+    ]);
+    ok(&[
+        "paths",
+        "--map",
+        map.to_str().unwrap(),
+        "-o",
+        paths.to_str().unwrap(),
+        "--count",
+        "2",
+        "--length-m",
+        "200",
+    ]);
+    let road = common::build_plugin("loci-plugin-road-prior", "libloci_plugin_road_prior.so");
+    let release = tmp.path().join("target/release");
+    std::fs::create_dir_all(&release).unwrap();
+    std::fs::copy(&road, release.join("libloci_plugin_road_prior.so")).unwrap();
+    for f in files {
+        let rel = f.strip_prefix(root).unwrap();
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_loci"))
+            .args(["run", rel.to_str().unwrap(), "--dry-run"])
+            .current_dir(tmp.path())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        if rel.to_string_lossy().contains("monaco") {
+            assert_eq!(o.status.code(), Some(1), "{}: {err}", rel.display());
+            assert!(
+                err.contains("out/monaco/map.lmap"),
+                "{}: {err}",
+                rel.display()
+            );
+        } else {
+            assert!(o.status.success(), "{}: {err}", rel.display());
+            assert!(
+                err.contains(": ok (") && err.contains("2 paths inside"),
+                "{err}"
+            );
+            if rel.ends_with("loci-fusion-rule.lua") {
+                assert!(err.contains("the fusion rule answered"), "{err}");
+            }
+        }
+    }
+}
+
 #[test]
 fn every_script_under_scripts_dry_runs_and_prints_its_config() {
     let mut files = Vec::new();
@@ -27,9 +101,9 @@ fn every_script_under_scripts_dry_runs_and_prints_its_config() {
     );
     assert!(files.len() >= 15, "{files:?}");
     let tmp = tempfile::tempdir().unwrap();
+    dry_runs_check_every_input(&files);
     for (i, f) in files.iter().enumerate() {
         let f = f.display().to_string();
-        ok(&["run", &f, "--dry-run"]);
         let out = ok(&["print-config", &f]);
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert!(v["output"].as_str().unwrap().starts_with("out/"), "{f}");

@@ -137,6 +137,8 @@ impl MeanCi {
 /// Mass-within curves on a common distance grid, aggregated over paths.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MassCurves {
+    /// The radii of `mean` and `ci95`, in order, metres ([`RADII_M`]).
+    pub radii_m: [f64; 3],
     /// Distance travelled, metres.
     pub distance_m: Vec<f64>,
     /// For each of [`RADII_M`]: the mean mass at each distance.
@@ -202,6 +204,7 @@ pub fn summarize(paths: &[PathMetrics], grid_step_m: f64) -> Summary {
         edc_100_m: MeanCi::of(&col(&|p| p.edc_m[2])),
         mean_length_m: MeanCi::of(&col(&|p| p.length_m)).mean,
         mass_within: MassCurves {
+            radii_m: RADII_M,
             distance_m,
             mean,
             ci95,

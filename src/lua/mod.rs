@@ -87,8 +87,9 @@ pub fn is_experiment_file(arg: &std::ffi::OsStr) -> bool {
 pub struct LuaRunArgs {
     /// The experiment: a Lua script or a JSON configuration from `loci print-config`.
     pub experiment: PathBuf,
-    /// Load, include, parse and resolve the experiment without reading the map or running
-    /// anything.
+    /// Check everything a run needs without running a path: load, include, parse and
+    /// resolve the experiment, load the map and the paths and check them against each other,
+    /// build the filter, experts and extractor (plugins load), call the fusion rule once.
     #[arg(long)]
     pub dry_run: bool,
     /// Print the resolved configuration (JSON, or `lua`) instead of running.
@@ -107,19 +108,9 @@ pub fn run(a: LuaRunArgs) -> Result<()> {
         return Ok(());
     }
     if a.dry_run {
-        if let Some(r) = &e.config.fusion.rule {
-            // The rule must load; it is called per step during the run.
-            fusion_rule(
-                r,
-                &e.config
-                    .experts
-                    .iter()
-                    .map(|x| x.weight)
-                    .collect::<Vec<_>>(),
-            )?;
-        }
+        let checked = crate::run_cmd::dry_run(&e.config, &e.registry)?;
         eprintln!(
-            "{}: ok ({} scripts; {} experts; output {})",
+            "{}: ok ({} scripts; {} experts; output {}): {checked}",
             a.experiment.display(),
             e.sources.len(),
             e.config.experts.len(),
