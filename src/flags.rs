@@ -460,6 +460,9 @@ pub struct RerunArgs {
     /// Paths whose belief heatmap is logged at every step (the first N).
     #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_BELIEFS)]
     pub rerun_beliefs: usize,
+    /// Size budget of the recording, MB; steps past it are not logged (with a warning).
+    #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_MAX_MB)]
+    pub rerun_max_mb: f64,
 }
 
 impl RerunArgs {
@@ -469,6 +472,7 @@ impl RerunArgs {
             rerun: self.rerun.clone(),
             rerun_connect: self.rerun_connect.clone(),
             rerun_beliefs: self.rerun_beliefs,
+            rerun_max_mb: self.rerun_max_mb,
         }
     }
 
@@ -479,6 +483,9 @@ impl RerunArgs {
         }
         if self.rerun_connect.is_some() {
             logging.rerun_connect = self.rerun_connect.clone();
+        }
+        if self.rerun_max_mb != loci_config::DEFAULT_RERUN_MAX_MB {
+            logging.rerun_max_mb = self.rerun_max_mb;
         }
         if self.rerun_beliefs != loci_config::DEFAULT_RERUN_BELIEFS {
             logging.rerun_beliefs = self.rerun_beliefs;

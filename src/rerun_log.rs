@@ -128,8 +128,9 @@ mod imp {
             method: &str,
             map: &LandmarkMap,
             grid: CellGrid,
-            beliefs: usize,
+            logging: &LoggingConfig,
         ) -> Result<RerunLogger> {
+            let beliefs = logging.rerun_beliefs;
             let frame = *map.frame();
             // Where each bundle's landmarks are (one point per landmark), for the matches.
             let mut bundle_points = vec![Vec::new(); map.bundles().len()];
@@ -169,6 +170,9 @@ mod imp {
                 trails: Mutex::new(HashMap::new()),
                 bundle_points,
                 bundle_labels,
+                budget_bytes: (logging.rerun_max_mb * 1e6) as u64,
+                logged_bytes: std::sync::atomic::AtomicU64::new(0),
+                over_budget: std::sync::atomic::AtomicBool::new(false),
             })
         }
 
@@ -220,6 +224,33 @@ mod imp {
         bundle_points: Vec<Vec<[f32; 2]>>,
         /// Per bundle, its tags as text.
         bundle_labels: Vec<String>,
+        /// The recording's size budget, bytes (`logging.rerun_max_mb`).
+        budget_bytes: u64,
+        /// Bytes logged so far (estimated: images, points, text).
+        logged_bytes: std::sync::atomic::AtomicU64,
+        /// Set once the budget is reached (warned once).
+        over_budget: std::sync::atomic::AtomicBool,
+    }
+
+    impl RerunLogger {
+        /// What one step adds to the recording, bytes (an estimate that errs high: the
+        /// heatmap, the trails, the points and texts, and a fixed overhead per entity).
+        fn step_bytes(&self, v: &StepView<'_>) -> u64 {
+            let (g, b) = (&self.grid, self.block);
+            let image = if v.log_belief.is_some() {
+                (g.cols.div_ceil(b) * g.rows.div_ceil(b)) as u64
+            } else {
+                0
+            };
+            let trail = 16 * (v.record.step as u64 + 1);
+            let texts: u64 = v
+                .annotations
+                .iter()
+                .map(|a| 64 + a.tags.len() as u64 * 32)
+                .sum();
+            let matched = 48 * v.matches.len().min(MAX_MATCHED_LANDMARKS) as u64;
+            image + trail + texts + matched + 2048
+        }
     }
 
     /// Most matched landmarks drawn per step (best scores first).
@@ -431,6 +462,21 @@ mod imp {
         }
 
         fn step(&self, view: &StepView<'_>) {
+            use std::sync::atomic::Ordering;
+            let add = self.step_bytes(view);
+            let before = self.logged_bytes.fetch_add(add, Ordering::Relaxed);
+            if before + add > self.budget_bytes {
+                if !self.over_budget.swap(true, Ordering::Relaxed) {
+                    eprintln!(
+                        "warning: the Rerun recording reached its budget of {} MB (--rerun-max-mb) at path {} step {} of `{}`; later steps are not logged",
+                        self.budget_bytes as f64 / 1e6,
+                        view.path_id,
+                        view.record.step,
+                        self.method
+                    );
+                }
+                return;
+            }
             if let Err(e) = self.log(view) {
                 eprintln!(
                     "warning: Rerun logging failed at path {} step {}: {e}",
@@ -468,7 +514,7 @@ impl Recording {
         _method: &str,
         _map: &loci_core::LandmarkMap,
         _grid: loci_core::CellGrid,
-        _beliefs: usize,
+        _logging: &LoggingConfig,
     ) -> anyhow::Result<NoLogger> {
         match *self {}
     }

@@ -240,7 +240,7 @@ pub fn execute(
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let logger = match rerun {
-        Some((rec, method)) => Some(rec.logger(method, map, grid, config.logging.rerun_beliefs)?),
+        Some((rec, method)) => Some(rec.logger(method, map, grid, &config.logging)?),
         None => None,
     };
     let results = run_paths_logged(

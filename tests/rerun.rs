@@ -134,3 +134,40 @@ fn a_viewer_that_is_not_there_never_stalls_a_run() {
     assert!(err.contains("warning: Rerun recording"), "{err}");
     assert!(out.join("summary.json").exists());
 }
+
+/// A recording has a size budget (`--rerun-max-mb`): past it, steps are not logged and the
+/// run says so once; the recording is smaller than the unbudgeted one.
+#[test]
+fn a_recording_stops_at_its_size_budget() {
+    let dir = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(dir.path(), 2, 300.0, 6);
+    let record = |name: &str, extra: &[&str]| {
+        let rrd = dir.path().join(format!("{name}.rrd"));
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            out.to_str().unwrap(),
+            "--rerun",
+            rrd.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = ok(&args);
+        (
+            std::fs::metadata(&rrd).unwrap().len(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (full, err) = record("full", &[]);
+    assert!(!err.contains("budget"), "{err}");
+    let (small, err) = record("small", &["--rerun-max-mb", "0.05"]);
+    assert!(
+        err.contains("reached its budget of 0.05 MB (--rerun-max-mb)"),
+        "{err}"
+    );
+    assert!(small < full, "{small} bytes with a budget, {full} without");
+}

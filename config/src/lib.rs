@@ -48,6 +48,9 @@ pub const DEFAULT_EXTRACTOR: &str = "simulated";
 pub const DEFAULT_CURVE_STEP_M: f64 = 10.0;
 /// Paths whose belief heatmap is logged to Rerun at every step (the first N).
 pub const DEFAULT_RERUN_BELIEFS: usize = 3;
+/// Default size budget of a Rerun recording, MB (steps past it are not logged, with a
+/// warning): a few paths of beliefs on a county grid stay well inside it.
+pub const DEFAULT_RERUN_MAX_MB: f64 = 1024.0;
 
 /// Errors in the shape of a configuration (component options are checked by the registry).
 #[derive(Debug, thiserror::Error)]
@@ -395,10 +398,18 @@ pub struct LoggingConfig {
     /// Paths whose belief heatmap is logged at every step (the first N).
     #[serde(default = "default_rerun_beliefs")]
     pub rerun_beliefs: usize,
+    /// Size budget of the recording, MB (estimated from what is logged); later steps are
+    /// dropped with a warning.
+    #[serde(default = "default_rerun_max_mb")]
+    pub rerun_max_mb: f64,
 }
 
 fn default_rerun_beliefs() -> usize {
     DEFAULT_RERUN_BELIEFS
+}
+
+fn default_rerun_max_mb() -> f64 {
+    DEFAULT_RERUN_MAX_MB
 }
 
 impl Default for LoggingConfig {
@@ -407,6 +418,7 @@ impl Default for LoggingConfig {
             rerun: None,
             rerun_connect: None,
             rerun_beliefs: DEFAULT_RERUN_BELIEFS,
+            rerun_max_mb: DEFAULT_RERUN_MAX_MB,
         }
     }
 }
@@ -468,6 +480,7 @@ impl ExperimentConfig {
             positive("grid.cell_size_m", c)?;
         }
         positive("outputs.curve_step_m", self.outputs.curve_step_m)?;
+        positive("logging.rerun_max_mb", self.logging.rerun_max_mb)?;
         for (i, e) in self.experts.iter().enumerate() {
             e.check(&format!("experts[{}]", i + 1))?;
         }
