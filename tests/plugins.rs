@@ -411,12 +411,13 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
             "{kind} {name} {origin} not in {names:?}"
         );
     }
-    // The MSM plugin reuses a built-in name and the ABI-2.0 fixture is refused: both are
-    // skipped with a warning, not registered.
+    // The MSM plugin reuses a built-in name: skipped with a warning, not registered. The
+    // test fixtures (the ABI-2.0 one among them) are not even opened from a search path.
     let warnings = String::from_utf8_lossy(&out.stderr);
     assert!(
         warnings.contains("`msm` is already registered (built in)")
-            && warnings.contains("ABI version 2.0"),
+            && !warnings.contains("ABI version 2.0")
+            && !warnings.contains("libloci_test_plugin_"),
         "{warnings}"
     );
     assert_eq!(names.iter().filter(|n| n.1 == "msm").count(), 1);
