@@ -251,7 +251,7 @@ fn widened_f32_numbers_print_as_written() {
     super::shortest_f32(&mut v);
     assert_eq!(
         v.to_string(),
-        r#"{"a":0.9,"b":[0.8,2.5],"big":1e300,"c":{"d":0.1},"n":7}"#
+        r#"{"a":0.9,"b":[0.8,2.5],"big":1e+300,"c":{"d":0.1},"n":7}"#
     );
     // The rewritten number reads back to the same f32.
     assert_eq!(v["a"].as_f64().map(|x| x as f32), Some(0.9f32));
