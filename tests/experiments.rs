@@ -88,6 +88,9 @@ fn dry_runs_check_every_input(files: &[PathBuf]) {
             if rel.ends_with("loci-fusion-rule.lua") {
                 assert!(err.contains("the fusion rule answered"), "{err}");
             }
+            if rel.ends_with("loci-road-prior.lua") {
+                assert!(err.contains("(3 scripts; 2 experts;"), "{err}");
+            }
         }
     }
 }
@@ -139,12 +142,6 @@ fn every_script_under_scripts_dry_runs_and_prints_its_config() {
     let r = cfg("scripts/helsinki/loci-road-prior.lua");
     assert_eq!(r["experts"][0]["weight"], 1.0);
     assert_eq!(r["experts"][1]["weight"], 0.5);
-    let dry = ok(&["run", "scripts/helsinki/loci-road-prior.lua", "--dry-run"]);
-    assert!(
-        String::from_utf8_lossy(&dry.stderr).contains("(3 scripts; 2 experts;"),
-        "{}",
-        String::from_utf8_lossy(&dry.stderr)
-    );
     let m = cfg("scripts/monaco/loci.lua");
     assert_eq!(m["map"], "out/monaco/map.lmap");
     assert_eq!(m["experts"][0]["options"]["matcher"]["type"], "learned");
