@@ -196,6 +196,41 @@ pub fn build_observers(
     }))
 }
 
+/// What a run builds before its first path.
+struct Prepared {
+    grid: loci_core::CellGrid,
+    patches: loci_core::PatchGrid,
+    make_filter: crate::registry::FilterMaker,
+    observers: Option<Observers>,
+}
+
+/// Everything a run does before its first path, shared by [`execute`] and [`dry_run`]: the
+/// grids, the path set checked against them, the curve spacing bounded, the filter and
+/// every observation component built (the first that fails stops it, named).
+fn prepare(
+    config: &ExperimentConfig,
+    registry: &Registry,
+    map: &Arc<LandmarkMap>,
+    set: &PathSet,
+    shared: &Shared,
+) -> Result<Prepared> {
+    let grid = cells_of(&config.grid, map)?;
+    set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
+    check_curve_points(config, set)?;
+    let patches = patches_of(&config.grid, map)?;
+    let ctx = BuildContext::new(registry, map, Some(&config.map), &patches, &grid, shared);
+    let make_filter = registry
+        .build_filter(&config.filter, &ctx)
+        .context("filter")?;
+    let observers = build_observers(config, registry, &ctx)?;
+    Ok(Prepared {
+        grid,
+        patches,
+        make_filter,
+        observers,
+    })
+}
+
 /// Runs a resolved configuration on `map` and `set` and writes its outputs. `shared` holds
 /// what several runs on the same map may share (the demo's MSM index).
 pub fn execute(
@@ -206,18 +241,15 @@ pub fn execute(
     shared: &Shared,
     rerun: Option<(&crate::rerun_log::Recording, &str)>,
 ) -> Result<RunOutput> {
-    let grid = cells_of(&config.grid, map)?;
-    set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
-    check_curve_points(config, set)?;
-    let patches = patches_of(&config.grid, map)?;
+    let Prepared {
+        grid,
+        patches,
+        make_filter,
+        observers,
+    } = prepare(config, registry, map, set, shared)?;
     if let Some(note) = crate::setup::cell_alignment_note(&config.grid, &grid, &patches) {
         eprintln!("{note}");
     }
-    let ctx = BuildContext::new(registry, map, Some(&config.map), &patches, &grid, shared);
-    let make_filter = registry
-        .build_filter(&config.filter, &ctx)
-        .context("filter")?;
-    let observers = build_observers(config, registry, &ctx)?;
     // Taken once every component is built (a failed start writes nothing) and held until
     // the outputs are published: a second run to the same folder is refused at once
     // instead of mixing its files with ours.
@@ -333,19 +365,15 @@ fn check_curve_points(config: &ExperimentConfig, set: &PathSet) -> Result<()> {
 pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String> {
     let map = Arc::new(load_map(&config.map)?);
     let set = PathSet::load(&config.paths)?;
-    let grid = cells_of(&config.grid, &map)?;
-    set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
-    check_curve_points(config, &set)?;
-    let patches = patches_of(&config.grid, &map)?;
-    let shared = Shared::default();
-    let ctx = BuildContext::new(registry, &map, Some(&config.map), &patches, &grid, &shared);
-    let make_filter = registry
-        .build_filter(&config.filter, &ctx)
-        .context("filter")?;
+    let Prepared {
+        grid,
+        make_filter,
+        observers,
+        ..
+    } = prepare(config, registry, &map, &set, &Shared::default())?;
     if let Some(first) = set.paths.first() {
         make_filter(first).context("filter (for the first path)")?;
     }
-    let observers = build_observers(config, registry, &ctx)?;
     let mut rule_note = String::new();
     if let Some(r) = &config.fusion.rule {
         let weights: Vec<f32> = config.experts.iter().map(|x| x.weight).collect();

@@ -234,28 +234,19 @@ fn grids_and_path_sets_beyond_reason_are_refused_with_their_size() {
     let model = tmp.path().join("m.safetensors");
     let pairs = tmp.path().join("pairs.jsonl");
     std::fs::write(&pairs, "").unwrap();
-    let e = fails(&[
-        "matcher",
-        "train",
-        "--train",
-        &pairs.display().to_string(),
-        "-o",
-        &model.display().to_string(),
-        "--epochs",
-        "0",
-    ]);
-    assert!(e.contains("--epochs must be at least 1"), "{e}");
-    let e = fails(&[
-        "matcher",
-        "train",
-        "--train",
-        &pairs.display().to_string(),
-        "-o",
-        &model.display().to_string(),
-        "--batch-size",
-        "0",
-    ]);
-    assert!(e.contains("--batch-size must be at least 1"), "{e}");
+    for flag in ["--epochs", "--batch-size"] {
+        let e = fails(&[
+            "matcher",
+            "train",
+            "--train",
+            &pairs.display().to_string(),
+            "-o",
+            &model.display().to_string(),
+            flag,
+            "0",
+        ]);
+        assert!(e.contains(&format!("{flag} must be at least 1")), "{e}");
+    }
     assert!(!model.exists() && !model.with_extension("json").exists());
 }
 
