@@ -12,6 +12,13 @@
 //!   annotations matched, coloured by annotation, labelled with tags and score; best 256),
 //!   `/mass_within_50m`, `/mass_within_100m`, `/error_m` (scalars);
 //!   `geo/{method}/paths/{id}/truth`, `/estimate` in lat/lon.
+//!
+//! A blueprint (the viewer's layout) goes with the recording and is re-sent as each method
+//! starts: on the left one tab per method with the map, its trajectories and beliefs in
+//! metres, and a lat/lon map tab; on the right the time series "probability mass within
+//! 50 m", "… within 100 m" and "error of the mean (m)" over every path of every method, and
+//! a tab per method with the annotations of its path 0. The viewer can still rearrange it; its "reset
+//! blueprint" returns to this one.
 
 use loci_config::LoggingConfig;
 
@@ -35,6 +42,64 @@ mod imp {
     pub struct Recording {
         rec: rerun::RecordingStream,
         what: String,
+        /// The methods logged so far with their path counts, in order: the blueprint's views.
+        methods: std::sync::Arc<Mutex<Vec<(String, usize)>>>,
+    }
+
+    /// The most paths per method whose series the blueprint's time-series views list (the
+    /// rest stay in the recording; the viewer adds them on request).
+    pub const MAX_SERIES_PATHS: usize = 100;
+
+    /// The recording's layout for `methods` (name, path count) in order; see the module docs.
+    pub fn blueprint(methods: &[(String, usize)]) -> rerun::blueprint::Blueprint {
+        use rerun::blueprint::{
+            Blueprint, ContainerLike, Horizontal, MapView, Spatial2DView, Tabs, TextDocumentView,
+            TimeSeriesView, Vertical,
+        };
+        let mut tabs: Vec<ContainerLike> = methods
+            .iter()
+            .map(|(m, _)| {
+                Spatial2DView::new(format!("{m}: map, belief, trajectories (m)"))
+                    .with_origin("/")
+                    .with_contents(["+ /map/**".to_owned(), format!("+ /{m}/paths/**")])
+                    .into()
+            })
+            .collect();
+        tabs.push(
+            MapView::new("map (lat/lon)")
+                .with_origin("/geo")
+                .with_contents(["+ $origin/**"])
+                .into(),
+        );
+        let series = |leaf: &str, title: &str| -> ContainerLike {
+            TimeSeriesView::new(title)
+                .with_origin("/")
+                .with_contents(methods.iter().flat_map(|(m, n)| {
+                    (0..(*n).min(MAX_SERIES_PATHS))
+                        .map(move |id| format!("+ /{m}/paths/{id}/{leaf}"))
+                }))
+                .into()
+        };
+        let mut right = vec![
+            series("mass_within_50m", "probability mass within 50 m"),
+            series("mass_within_100m", "probability mass within 100 m"),
+            series("error_m", "error of the mean (m)"),
+        ];
+        let notes: Vec<ContainerLike> = methods
+            .iter()
+            .map(|(m, _)| {
+                TextDocumentView::new(format!("{m}: annotations, path 0"))
+                    .with_origin(format!("/{m}/paths/0/annotations"))
+                    .into()
+            })
+            .collect();
+        if !notes.is_empty() {
+            right.push(Tabs::new(notes).into());
+        }
+        Blueprint::new(
+            Horizontal::new([Tabs::new(tabs).into(), Vertical::new(right).into()])
+                .with_column_shares([3.0f32, 2.0]),
+        )
     }
 
     impl Recording {
@@ -47,6 +112,7 @@ mod imp {
                 return Ok(Some(Recording {
                     rec,
                     what: path.display().to_string(),
+                    methods: Default::default(),
                 }));
             }
             if let Some(url) = &args.rerun_connect {
@@ -56,6 +122,7 @@ mod imp {
                 return Ok(Some(Recording {
                     rec,
                     what: url.clone(),
+                    methods: Default::default(),
                 }));
             }
             Ok(None)
@@ -122,14 +189,29 @@ mod imp {
             Ok(())
         }
 
-        /// A step logger for one method's run.
+        /// A step logger for one method's run over `paths` paths; (re)sends the blueprint
+        /// with this method's views added.
         pub fn logger(
             &self,
             method: &str,
+            paths: usize,
             map: &LandmarkMap,
             grid: CellGrid,
             logging: &LoggingConfig,
         ) -> Result<RerunLogger> {
+            let layout = {
+                // A poisoned lock only means another logging thread panicked: keep going.
+                let mut methods = match self.methods.lock() {
+                    Ok(g) => g,
+                    Err(p) => p.into_inner(),
+                };
+                methods.retain(|(m, _)| m != method);
+                methods.push((method.to_owned(), paths));
+                blueprint(&methods)
+            };
+            layout
+                .send(&self.rec, rerun::blueprint::BlueprintActivation::default())
+                .with_context(|| format!("cannot send the Rerun blueprint to {}", self.what))?;
             let beliefs = logging.rerun_beliefs;
             let frame = *map.frame();
             // Where each bundle's landmarks are (one point per landmark), for the matches.
@@ -181,7 +263,7 @@ mod imp {
         /// on a helper thread; if its sink still blocks after the timeout, the thread is
         /// left behind (the process exits without it — every output is already written).
         pub fn finish(self) {
-            let Recording { rec, what } = self;
+            let Recording { rec, what, .. } = self;
             match rec.flush_with_timeout(CLOSE_TIMEOUT) {
                 Err(e) => eprintln!(
                     "warning: Rerun recording {what}: {e} (gave up after {} s)",
@@ -512,6 +594,7 @@ impl Recording {
     pub fn logger(
         &self,
         _method: &str,
+        _paths: usize,
         _map: &loci_core::LandmarkMap,
         _grid: loci_core::CellGrid,
         _logging: &LoggingConfig,

@@ -272,7 +272,9 @@ pub fn execute(
     let bar = crate::progress::bar(set.paths.len() as u64, &describe);
     let t0 = std::time::Instant::now();
     let logger = match rerun {
-        Some((rec, method)) => Some(rec.logger(method, map, grid, &config.logging)?),
+        Some((rec, method)) => {
+            Some(rec.logger(method, set.paths.len(), map, grid, &config.logging)?)
+        }
         None => None,
     };
     let results = run_paths_logged(

@@ -1,6 +1,6 @@
 //! `loci demo --rerun FILE.rrd` writes a recording that Rerun's own decoder reads back: the
 //! map entities, one entity tree per method and path, and one logged step per path step on
-//! the `step` timeline.
+//! the `step` timeline, and the blueprint (layout) that goes with it.
 #![cfg(feature = "rerun")]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -34,9 +34,28 @@ fn demo_recording_decodes_with_rerun_crates() {
     let mut matched_points = 0;
     // entity → distinct values on the `step` timeline
     let mut steps: BTreeMap<String, BTreeSet<i64>> = BTreeMap::new();
+    // The blueprint store's strings (view names, query expressions), and whether it was
+    // activated.
+    let (mut blueprint, mut activated) = (String::new(), false);
     for msg in re_log_encoding::DecoderApp::decode_eager(file).unwrap() {
-        if let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg.unwrap() {
+        let msg = msg.unwrap();
+        if let re_log_types::LogMsg::BlueprintActivationCommand(cmd) = &msg {
+            activated |= cmd.make_active;
+        }
+        if let re_log_types::LogMsg::ArrowMsg(store, arrow) = msg {
             let chunk = re_chunk::Chunk::from_arrow_msg(&arrow).unwrap();
+            if store.is_blueprint() {
+                use re_chunk::external::arrow::array::StringArray;
+                for a in chunk.components().list_arrays() {
+                    if let Some(s) = a.values().as_any().downcast_ref::<StringArray>() {
+                        for text in s.iter().flatten() {
+                            blueprint.push_str(text);
+                            blueprint.push('\n');
+                        }
+                    }
+                }
+                continue;
+            }
             let path = chunk.entity_path().to_string();
             if path.starts_with("/loci/") && path.ends_with("/matched_landmarks") {
                 for a in chunk.components().list_arrays() {
@@ -85,6 +104,23 @@ fn demo_recording_decodes_with_rerun_crates() {
     assert_eq!(steps["/loci/paths/0/belief"].len(), path0_steps);
     // The annotations' matches are drawn at map landmarks.
     assert!(matched_points > 0, "no matched landmark was logged");
+    // The layout: a map tab per method, the three time series over every method's paths,
+    // the annotations; sent and activated.
+    assert!(activated, "no blueprint activation in the recording");
+    for text in [
+        "loci: map, belief, trajectories (m)",
+        "odometry: map, belief, trajectories (m)",
+        "map (lat/lon)",
+        "probability mass within 50 m",
+        "probability mass within 100 m",
+        "error of the mean (m)",
+        "/loci-baseline/paths/1/mass_within_100m",
+        "/coarse/paths/0/error_m",
+        "/loci/paths/0/annotations",
+        "loci: annotations, path 0",
+    ] {
+        assert!(blueprint.contains(text), "blueprint lacks {text:?}");
+    }
 }
 
 /// `--rerun-connect` to a port nothing listens on never stalls the run (issue 19: it hung
