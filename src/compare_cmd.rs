@@ -6,7 +6,7 @@
 //! subfolder becomes a row. Labels default to the experiment's `name`, else the folder's
 //! name. Writes `DIR/compare.csv` (one row per input: `label`, `source`, `paths`, and for
 //! final error and EDC_25/50/100 the mean and its 1.96·SEM half-width, `mean_length_m`),
-//! `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png` (mass
+//! `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png`/`.pdf` (mass
 //! within 50 and 100 m vs distance, every input overlaid).
 
 use anyhow::{Context, Result, bail};
@@ -276,12 +276,12 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         return Ok(());
     }
     let opts = a.figure.to_options();
-    for name in ["convergence.svg", "convergence.png"] {
+    for name in ["convergence.svg", "convergence.png", "convergence.pdf"] {
         convergence_figure_with(&a.output.join(name), &a.title, &panels, &opts)?;
     }
     print!("{md}");
     eprintln!(
-        "wrote {} rows to {}/compare.{{csv,md,tex}} and convergence.{{svg,png}}",
+        "wrote {} rows to {}/compare.{{csv,md,tex}} and convergence.{{svg,png,pdf}}",
         rows.len(),
         a.output.display()
     );

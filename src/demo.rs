@@ -328,7 +328,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         .collect();
     let panels = mass_panels(&runs);
     let title = format!("{}: convergence", map.source());
-    for file in ["convergence.png", "convergence.svg"] {
+    for file in ["convergence.png", "convergence.svg", "convergence.pdf"] {
         convergence_figure(&args.out.join(file), &title, &panels)?;
     }
     if let Some(r) = rec {

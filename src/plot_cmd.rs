@@ -1,4 +1,4 @@
-//! `loci plot SUMMARY.json -o FILE.png|svg`: the paper's convergence figure (mass within 50
+//! `loci plot SUMMARY.json -o FILE.png|svg|pdf`: the paper's convergence figure (mass within 50
 //! and 100 m vs distance travelled, mean with its 95 % band, one line per method) from a
 //! `loci demo` summary (every method) or a `loci run` summary (one method).
 
@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 pub struct PlotArgs {
     /// `summary.json` of `loci demo` or of `loci run`.
     pub summary: PathBuf,
-    /// Output figure; the extension picks the format (`.png` or `.svg`).
+    /// Output figure; the extension picks the format (`.png`, `.svg` or `.pdf`).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Figure title (default: from the summary).
@@ -37,6 +37,10 @@ pub struct FigureArgs {
     /// A logarithmic distance axis.
     #[arg(long)]
     pub log_x: bool,
+    /// Pixels per inch: the figure is width-px / dpi inches wide (PNG and PDF record it);
+    /// text and lines scale with it [default: 96].
+    #[arg(long)]
+    pub dpi: Option<f64>,
 }
 
 impl FigureArgs {
@@ -47,6 +51,7 @@ impl FigureArgs {
             height_px: self.height_px,
             x_max_m: self.x_max_m,
             log_x: self.log_x,
+            dpi: self.dpi,
         }
     }
 }

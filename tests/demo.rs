@@ -98,6 +98,7 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
         "odometry/summary.json",
         "convergence.png",
         "convergence.svg",
+        "convergence.pdf",
         "compare/compare.md",
         "compare/compare.tex",
     ] {

@@ -158,6 +158,7 @@ fn trajectories_export_to_tum_and_kitti_and_runs_compare() {
         "compare.tex",
         "convergence.svg",
         "convergence.png",
+        "convergence.pdf",
     ] {
         assert!(tmp.path().join("cmp").join(f).is_file(), "{f}");
     }

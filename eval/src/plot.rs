@@ -1,7 +1,15 @@
 //! The paper's convergence figure with plotters: probability mass within 50 m and within
 //! 100 m of the truth against distance travelled, one line per method (mean over paths) with
-//! its 95 % band (± 1.96·SEM), side by side. PNG or SVG by the file extension; text is drawn
-//! with the embedded DejaVu Sans, so no system fonts are needed. Written atomically.
+//! its 95 % band (± 1.96·SEM), side by side. PNG, SVG or PDF by the file extension; text is
+//! drawn with the embedded DejaVu Sans, so no system fonts are needed. Written atomically.
+//!
+//! Size and resolution work as in print: `width_px × height_px` is the image's size in pixels
+//! and `dpi` its pixels per inch, so the figure is `width_px / dpi` inches wide. Text, lines and
+//! markers are sized in points and scale with `dpi` (at the default 96 dpi, 12 px labels are
+//! 9 pt): `--width-px 2100 --height-px 860 --dpi 300` is the default figure's look at
+//! 7 × 2.9 in and 300 dpi. PNG files record the dpi (`pHYs`), PDF pages are
+//! `width_px / dpi · 72` pt wide with the text embedded (selectable, the font subset); SVG is
+//! in CSS pixels (96 per inch), as SVG readers assume.
 
 use crate::error::EvalError;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
@@ -79,12 +87,14 @@ pub fn mass_panels(runs: &[(&str, &crate::metrics::MassCurves)]) -> Vec<Panel> {
         .collect()
 }
 
+/// The figures' font (DejaVu Sans, `data/fonts/`).
+const FONT: &[u8] = include_bytes!("../../data/fonts/DejaVuSans.ttf");
+
 fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../data/fonts/DejaVuSans.ttf");
         // Registration fails only for bytes that are not a font; the bytes are fixed.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, FONT);
     });
 }
 
@@ -107,11 +117,25 @@ pub struct FigureOptions {
     pub x_max_m: Option<f64>,
     /// A logarithmic distance axis (from the first positive distance).
     pub log_x: bool,
+    /// Pixels per inch [default: 96]: the physical size of PNG and PDF output, and the scale
+    /// of text, lines and markers (see the module docs).
+    pub dpi: Option<f64>,
 }
 
+/// The resolution the figure's layout is drawn at when no dpi is given (CSS pixels).
+pub const DEFAULT_DPI: f64 = 96.0;
+
 impl FigureOptions {
-    /// Checks the sizes: each in 100..=10000 px, `x_max_m` positive and finite.
+    /// Checks the sizes: each in 100..=10000 px, `x_max_m` positive and finite, `dpi` in
+    /// 24..=1200.
     pub fn check(&self) -> Result<(), String> {
+        if let Some(d) = self.dpi
+            && !(24.0..=1200.0).contains(&d)
+        {
+            return Err(format!(
+                "dpi = {d}: the resolution must be 24..=1200 pixels per inch"
+            ));
+        }
         for (name, v) in [("width_px", self.width_px), ("height_px", self.height_px)] {
             if let Some(v) = v
                 && !(100..=10_000).contains(&v)
@@ -154,26 +178,54 @@ pub fn convergence_figure_with(
             source,
         })?;
     }
+    let dpi = opts.dpi.unwrap_or(DEFAULT_DPI);
+    let scale = dpi / DEFAULT_DPI;
+    // The default size grows with the dpi, so the default figure keeps its inches.
     let size = (
-        opts.width_px.unwrap_or(560 * panels.len().max(1) as u32),
-        opts.height_px.unwrap_or(460),
+        opts.width_px
+            .unwrap_or((560.0 * panels.len().max(1) as f64 * scale).round() as u32),
+        opts.height_px.unwrap_or((460.0 * scale).round() as u32),
     );
     register_font();
     match ext.as_deref() {
         Some("png") => {
-            let root = BitMapBackend::new(&tmp, size).into_drawing_area();
-            draw(&root, title, panels, opts).map_err(|e| plot_err(path, e))?;
-            root.present().map_err(|e| plot_err(path, e))?;
+            {
+                let root = BitMapBackend::new(&tmp, size).into_drawing_area();
+                draw(&root, title, panels, opts, scale).map_err(|e| plot_err(path, e))?;
+                root.present().map_err(|e| plot_err(path, e))?;
+            }
+            let png = std::fs::read(&tmp).map_err(|source| EvalError::Io {
+                path: tmp.clone(),
+                source,
+            })?;
+            let png = with_png_dpi(png, dpi).map_err(|m| plot_err(path, m))?;
+            std::fs::write(&tmp, png).map_err(|source| EvalError::Io {
+                path: tmp.clone(),
+                source,
+            })?;
         }
         Some("svg") => {
             let root = SVGBackend::new(&tmp, size).into_drawing_area();
-            draw(&root, title, panels, opts).map_err(|e| plot_err(path, e))?;
+            draw(&root, title, panels, opts, scale).map_err(|e| plot_err(path, e))?;
             root.present().map_err(|e| plot_err(path, e))?;
+        }
+        Some("pdf") => {
+            let mut svg = String::new();
+            {
+                let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
+                draw(&root, title, panels, opts, scale).map_err(|e| plot_err(path, e))?;
+                root.present().map_err(|e| plot_err(path, e))?;
+            }
+            let pdf = svg_to_pdf(&svg, dpi).map_err(|m| plot_err(path, m))?;
+            std::fs::write(&tmp, pdf).map_err(|source| EvalError::Io {
+                path: tmp.clone(),
+                source,
+            })?;
         }
         _ => {
             return Err(plot_err(
                 path,
-                "unknown plot format: the file must end in .png or .svg",
+                "unknown plot format: the file must end in .png, .svg or .pdf",
             ));
         }
     }
@@ -183,14 +235,56 @@ pub fn convergence_figure_with(
     })
 }
 
+/// `png` with a `pHYs` chunk saying `dpi` (pixels per metre, as PNG stores it) right after
+/// the header, so document tools place it at its physical size.
+fn with_png_dpi(mut png: Vec<u8>, dpi: f64) -> Result<Vec<u8>, String> {
+    // Signature (8) + IHDR chunk (4 length + 4 type + 13 data + 4 CRC).
+    const AFTER_IHDR: usize = 33;
+    if png.len() < AFTER_IHDR || png.get(12..16) != Some(b"IHDR".as_slice()) {
+        return Err("the PNG encoder wrote no IHDR header".into());
+    }
+    let per_m = (dpi / 0.0254).round() as u32;
+    let mut chunk = Vec::with_capacity(21);
+    chunk.extend_from_slice(&9u32.to_be_bytes());
+    let body_at = chunk.len();
+    chunk.extend_from_slice(b"pHYs");
+    chunk.extend_from_slice(&per_m.to_be_bytes());
+    chunk.extend_from_slice(&per_m.to_be_bytes());
+    chunk.push(1); // unit: metre
+    let crc = crc32fast::hash(&chunk[body_at..]);
+    chunk.extend_from_slice(&crc.to_be_bytes());
+    png.splice(AFTER_IHDR..AFTER_IHDR, chunk);
+    Ok(png)
+}
+
+/// The SVG figure as a one-page PDF at `dpi`, with the embedded font.
+fn svg_to_pdf(svg: &str, dpi: f64) -> Result<Vec<u8>, String> {
+    use svg2pdf::usvg;
+    let mut options = usvg::Options::default();
+    {
+        let db = options.fontdb_mut();
+        db.load_font_data(FONT.to_vec());
+        db.set_sans_serif_family("DejaVu Sans");
+    }
+    options.font_family = "DejaVu Sans".into();
+    let tree = usvg::Tree::from_str(svg, &options).map_err(|e| format!("SVG for PDF: {e}"))?;
+    svg2pdf::to_pdf(
+        &tree,
+        svg2pdf::ConversionOptions::default(),
+        svg2pdf::PageOptions { dpi: dpi as f32 },
+    )
+    .map_err(|e| format!("PDF conversion: {e}"))
+}
+
 fn draw<DB: DrawingBackend>(
     root: &DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     panels: &[Panel],
     opts: &FigureOptions,
+    scale: f64,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
-    let root = root.titled(title, ("sans-serif", 18))?;
+    let root = root.titled(title, ("sans-serif", 18.0 * scale))?;
     let areas = root.split_evenly((1, panels.len().max(1)));
     for (area, panel) in areas.iter().zip(panels) {
         let longest = panel
@@ -206,29 +300,37 @@ fn draw<DB: DrawingBackend>(
                 .flat_map(|c| c.distance_m.iter().copied().find(|d| *d > 0.0))
                 .fold(x_max, f64::min)
                 .min(x_max / 10.0);
-            draw_panel(area, panel, (x_min..x_max).log_scale(), x_max)?;
+            draw_panel(area, panel, (x_min..x_max).log_scale(), x_max, scale)?;
         } else {
-            draw_panel(area, panel, 0.0..x_max, x_max)?;
+            draw_panel(area, panel, 0.0..x_max, x_max, scale)?;
         }
     }
     Ok(())
 }
 
-/// Line patterns by curve index (solid, dashed, dotted, long dashes), so lines that overlap
-/// stay distinguishable in print; markers differ by index too.
+/// A length of the 96-dpi layout at `scale`, pixels (at least 1).
+fn px(v: f64, scale: f64) -> u32 {
+    (v * scale).round().max(1.0) as u32
+}
+
+/// Line patterns by curve index (solid, dashed, dotted, long dashes) at 96 dpi, so lines
+/// that overlap stay distinguishable in print; markers differ by index too.
 const DASHES: [Option<(u32, u32)>; 4] = [None, Some((9, 5)), Some((2, 4)), Some((16, 6))];
 
 fn marker<DB: DrawingBackend>(
     i: usize,
     at: (i32, i32),
     colour: RGBColor,
+    scale: f64,
 ) -> DynElement<'static, DB, (i32, i32)> {
     let style = colour.filled();
+    let (r3, r4) = (px(3.0, scale), px(4.0, scale));
+    let h = r3 as i32;
     match i % 4 {
-        0 => Circle::new(at, 3, style).into_dyn(),
-        1 => TriangleMarker::new(at, 4, style).into_dyn(),
-        2 => Rectangle::new([(at.0 - 3, at.1 - 3), (at.0 + 3, at.1 + 3)], style).into_dyn(),
-        _ => Cross::new(at, 4, colour.stroke_width(2)).into_dyn(),
+        0 => Circle::new(at, r3, style).into_dyn(),
+        1 => TriangleMarker::new(at, r4, style).into_dyn(),
+        2 => Rectangle::new([(at.0 - h, at.1 - h), (at.0 + h, at.1 + h)], style).into_dyn(),
+        _ => Cross::new(at, r4, colour.stroke_width(px(2.0, scale))).into_dyn(),
     }
 }
 
@@ -237,6 +339,7 @@ fn draw_panel<DB, X>(
     panel: &Panel,
     x_spec: X,
     x_max: f64,
+    scale: f64,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
 where
     DB: DrawingBackend,
@@ -246,11 +349,11 @@ where
     let mut chart = ChartBuilder::on(area)
         .caption(
             format!("probability mass within {} m", panel.radius_m),
-            ("sans-serif", 15),
+            ("sans-serif", 15.0 * scale),
         )
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(52)
+        .margin(px(12.0, scale))
+        .x_label_area_size(px(40.0, scale))
+        .y_label_area_size(px(52.0, scale))
         .build_cartesian_2d(x_spec, 0.0..1.0)?;
     chart
         .configure_mesh()
@@ -258,7 +361,7 @@ where
         .y_desc(format!("probability mass within {} m", panel.radius_m))
         .x_label_formatter(&|x| format!("{x:.0}"))
         .y_label_formatter(&|y| format!("{y:.1}"))
-        .label_style(("sans-serif", 12))
+        .label_style(("sans-serif", 12.0 * scale))
         .bold_line_style(BLACK.mix(0.12))
         .light_line_style(BLACK.mix(0.04))
         .draw()?;
@@ -281,17 +384,21 @@ where
             .filter(keep)
             .map(|k| (c.distance_m[k], c.mean[k]))
             .collect();
-        let line = colour.stroke_width(2);
+        let line = colour.stroke_width(px(2.0, scale));
         let annotated = match DASHES[i % DASHES.len()] {
             None => chart.draw_series(LineSeries::new(points.clone(), line))?,
-            Some((dash, gap)) => {
-                chart.draw_series(DashedLineSeries::new(points.clone(), dash, gap, line))?
-            }
+            Some((dash, gap)) => chart.draw_series(DashedLineSeries::new(
+                points.clone(),
+                px(dash as f64, scale),
+                px(gap as f64, scale),
+                line,
+            ))?,
         };
+        let sample = px(22.0, scale) as i32;
         annotated.label(c.label.clone()).legend(move |(x, y)| {
             EmptyElement::at((x, y))
-                + PathElement::new(vec![(0, 0), (22, 0)], line)
-                + marker::<DB>(i, (11, 0), colour)
+                + PathElement::new(vec![(0, 0), (sample, 0)], line)
+                + marker::<DB>(i, (sample / 2, 0), colour, scale)
         });
         // About eight markers per curve, offset by curve so they do not sit on each other.
         let every = (points.len() / 8).max(1);
@@ -301,15 +408,16 @@ where
                 .iter()
                 .skip(offset)
                 .step_by(every)
-                .map(|&p| EmptyElement::at(p) + marker::<DB>(i, (0, 0), colour)),
+                .map(|&p| EmptyElement::at(p) + marker::<DB>(i, (0, 0), colour, scale)),
         )?;
     }
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerRight)
+        .legend_area_size(px(30.0, scale))
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
-        .label_font(("sans-serif", 12))
+        .label_font(("sans-serif", 12.0 * scale))
         .draw()?;
     Ok(())
 }
@@ -336,7 +444,7 @@ mod tests {
     }
 
     #[test]
-    fn png_and_svg_are_written_and_other_formats_refused() {
+    fn png_svg_and_pdf_are_written_and_other_formats_refused() {
         let dir = tempfile::tempdir().unwrap();
         let png = dir.path().join("c.png");
         convergence_figure(&png, "test", &panels()).unwrap();
@@ -346,13 +454,21 @@ mod tests {
         convergence_figure(&svg, "test", &panels()).unwrap();
         let text = std::fs::read_to_string(&svg).unwrap();
         assert!(text.contains("<svg") && text.contains("coarse") && text.contains("within 100 m"));
-        let err = convergence_figure(&dir.path().join("c.pdf"), "t", &panels())
+        let pdf = dir.path().join("c.pdf");
+        convergence_figure(&pdf, "test", &panels()).unwrap();
+        let bytes = std::fs::read(&pdf).unwrap();
+        assert!(bytes.starts_with(b"%PDF-"));
+        let text = String::from_utf8_lossy(&bytes);
+        // 1120 × 460 px at 96 dpi = 840 × 345 pt; the text is embedded (the font subset).
+        assert!(text.contains("/MediaBox [0 0 840 345]"), "{text:.400}");
+        assert!(text.contains("DejaVuSans") && text.contains("/FontFile2"));
+        let err = convergence_figure(&dir.path().join("c.jpg"), "t", &panels())
             .err()
             .unwrap()
             .to_string();
-        assert!(err.contains(".png or .svg"), "{err}");
-        // Nothing but the two figures is left behind.
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+        assert!(err.contains(".png, .svg or .pdf"), "{err}");
+        // Nothing but the three figures is left behind.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 3);
     }
 
     #[test]
@@ -364,6 +480,7 @@ mod tests {
             height_px: Some(300),
             x_max_m: Some(200.0),
             log_x: true,
+            dpi: Some(300.0),
         };
         convergence_figure_with(&png, "t", &panels(), &opts).unwrap();
         let bytes = std::fs::read(&png).unwrap();
@@ -371,6 +488,15 @@ mod tests {
         let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
         let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
         assert_eq!((w, h), (900, 300));
+        // pHYs right after IHDR: 300 dpi = 11811 px per metre, unit metre.
+        assert_eq!(&bytes[37..41], b"pHYs");
+        assert_eq!(u32::from_be_bytes(bytes[41..45].try_into().unwrap()), 11811);
+        assert_eq!(bytes[49], 1);
+        let pdf = dir.path().join("c.pdf");
+        convergence_figure_with(&pdf, "t", &panels(), &opts).unwrap();
+        let text = String::from_utf8_lossy(&std::fs::read(&pdf).unwrap()).into_owned();
+        // 900 × 300 px at 300 dpi = 3 × 1 in = 216 × 72 pt.
+        assert!(text.contains("/MediaBox [0 0 216 72]"), "{text:.400}");
         let svg = dir.path().join("c.svg");
         convergence_figure_with(&svg, "t", &panels(), &opts).unwrap();
         let text = std::fs::read_to_string(&svg).unwrap();
@@ -384,5 +510,14 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(e.contains("width_px = 5"), "{e}");
+        let bad = FigureOptions {
+            dpi: Some(0.0),
+            ..FigureOptions::default()
+        };
+        let e = convergence_figure_with(&dir.path().join("x.pdf"), "t", &panels(), &bad)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("dpi = 0"), "{e}");
     }
 }
