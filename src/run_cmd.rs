@@ -8,7 +8,10 @@ use anyhow::{Context, Result};
 use loci_config::ExperimentConfig;
 use loci_core::LandmarkMap;
 use loci_core::io::OutputDir;
-use loci_eval::metrics::{MeanCi, PathMetrics, write_json, write_path_csv, write_steps_csv};
+use loci_eval::metrics::{
+    MeanCi, PathMetrics, mean_stage_seconds, write_json, write_path_csv, write_steps_csv,
+    write_timings_csv,
+};
 use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_eval::runner::run_paths_logged;
 use loci_eval::{Observers, PathSet, Summary, summarize};
@@ -79,10 +82,16 @@ struct TimingFile {
     steps: usize,
     /// Sweep tasks merged (1 for a plain run).
     tasks: usize,
+    /// Mean wall time per step of each stage, seconds (`extract`, `expert:<name>` — a
+    /// matcher's time is in its expert's —, `fusion`, `cells`, `filter_update`, `metrics`,
+    /// `logging`, `filter_predict`, `step`), over `timed_steps` steps; per step in
+    /// `timings.csv`. Empty for a merged sweep (each task's folder has its own).
+    per_step_s: serde_json::Map<String, serde_json::Value>,
+    timed_steps: usize,
 }
 
 /// The files of a run (`paths.csv`, `steps.csv`, `summary.json`, `timing.json`,
-/// `mass_within.svg`), published into the locked folder `out` as one set with
+/// `timings.csv` when the results were timed, `mass_within.svg`), published into the locked folder `out` as one set with
 /// `summary.json` — the completion marker — last (see [`OutputDir`]); returns the summary.
 pub fn write_run_outputs(
     out: &OutputDir,
@@ -106,6 +115,10 @@ pub fn write_run_outputs(
             facts.frame_origin_deg[1],
         ));
         write_steps_csv(&stage.join("steps.csv"), results, &frame)?;
+        let (per_stage, timed_steps) = mean_stage_seconds(results);
+        if timed_steps > 0 {
+            write_timings_csv(&stage.join("timings.csv"), results)?;
+        }
         write_json(
             &stage.join("timing.json"),
             &TimingFile {
@@ -113,6 +126,11 @@ pub fn write_run_outputs(
                 paths: results.len(),
                 steps,
                 tasks,
+                per_step_s: per_stage
+                    .into_iter()
+                    .map(|(k, v)| (k, serde_json::json!(v)))
+                    .collect(),
+                timed_steps,
             },
         )?;
         let title = match &config.name {

@@ -66,6 +66,33 @@ fn trajectories_export_to_tum_and_kitti_and_runs_compare() {
         let xy = &set["paths"][id]["positions_m"][k];
         assert_eq!(f(&r[13]), xy[0].as_f64().unwrap());
     }
+    // Per-step wall time per stage, beside steps.csv (which stays deterministic): a row per
+    // observed step, the stages inside the step's total, the expert named in timing.json.
+    let text = std::fs::read_to_string(tmp.path().join("msm/timings.csv")).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "path_id,step,extract_s,experts_s,fusion_s,cells_s,filter_update_s,metrics_s,logging_s,filter_predict_s,step_s"
+    );
+    let timed: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(timed.len(), rows.iter().filter(|r| r[1] != "-1").count());
+    for t in &timed {
+        let parts: f64 = t[2..10].iter().sum();
+        assert!(t[2..].iter().all(|v| *v >= 0.0) && parts <= t[10], "{t:?}");
+    }
+    assert!(timed.iter().any(|t| t[3] > 0.0), "no expert time recorded");
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("msm/timing.json")).unwrap())
+            .unwrap();
+    assert_eq!(timing["timed_steps"], timed.len());
+    let stages = timing["per_step_s"].as_object().unwrap();
+    assert!(
+        stages.keys().any(|k| k.starts_with("expert:msm")),
+        "{stages:?}"
+    );
+    assert!(stages["step"].as_f64().unwrap() > 0.0);
     ok(&[
         "export-trajectory",
         &d("msm"),

@@ -64,6 +64,10 @@ pub struct PathMetrics {
     /// The prior's record (before the first observation; `steps.csv` step −1), when recorded.
     #[serde(skip)]
     pub prior: Option<StepRecord>,
+    /// Per-step wall times, one per record, when the run measured them (empty for results
+    /// read back from files).
+    #[serde(skip)]
+    pub timings: Vec<crate::runner::StepTiming>,
 }
 
 impl PathMetrics {
@@ -79,6 +83,7 @@ impl PathMetrics {
             edc_m,
             records,
             prior: None,
+            timings: Vec::new(),
         }
     }
 
@@ -276,6 +281,73 @@ pub fn write_steps_csv(
     .map_err(io_err(path))
 }
 
+/// `timings.csv`'s columns: per path and step, seconds (see [`crate::runner::StepTiming`];
+/// `experts_s` sums the experts, whose own times are in `timing.json`).
+pub const TIMINGS_HEADER: &str = "path_id,step,extract_s,experts_s,fusion_s,cells_s,filter_update_s,metrics_s,logging_s,filter_predict_s,step_s";
+
+/// Writes `timings.csv` (one row per step of every path that has timings, in path order).
+pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
+    loci_core::io::write_atomically(path, |w| {
+        writeln!(w, "{TIMINGS_HEADER}")?;
+        for p in paths {
+            for (r, t) in p.records.iter().zip(&p.timings) {
+                let s = &t.stages;
+                let experts: f64 = s.experts_s.iter().map(|(_, v)| v).sum();
+                writeln!(
+                    w,
+                    "{},{},{},{experts},{},{},{},{},{},{},{}",
+                    p.path_id,
+                    r.step,
+                    s.extract_s,
+                    s.fusion_s,
+                    s.cells_s,
+                    t.filter_update_s,
+                    t.metrics_s,
+                    t.logging_s,
+                    t.filter_predict_s,
+                    t.step_s
+                )?;
+            }
+        }
+        Ok(())
+    })
+    .map_err(io_err(path))
+}
+
+/// Mean seconds per step of each stage over every timed step, by stage name (`extract`,
+/// `expert:<name>` for each expert, `fusion`, `cells`, `filter_update`, `metrics`, `logging`,
+/// `filter_predict`, `step`), and the number of timed steps.
+pub fn mean_stage_seconds(paths: &[PathMetrics]) -> (Vec<(String, f64)>, usize) {
+    let mut sums: Vec<(String, f64)> = Vec::new();
+    let mut add = |name: String, v: f64| match sums.iter_mut().find(|(n, _)| *n == name) {
+        Some((_, s)) => *s += v,
+        None => sums.push((name, v)),
+    };
+    let mut n = 0usize;
+    for t in paths.iter().flat_map(|p| &p.timings) {
+        n += 1;
+        add("extract".into(), t.stages.extract_s);
+        for (e, v) in &t.stages.experts_s {
+            add(format!("expert:{e}"), *v);
+        }
+        for (name, v) in [
+            ("fusion", t.stages.fusion_s),
+            ("cells", t.stages.cells_s),
+            ("filter_update", t.filter_update_s),
+            ("metrics", t.metrics_s),
+            ("logging", t.logging_s),
+            ("filter_predict", t.filter_predict_s),
+            ("step", t.step_s),
+        ] {
+            add(name.into(), v);
+        }
+    }
+    for (_, s) in &mut sums {
+        *s /= n.max(1) as f64;
+    }
+    (sums, n)
+}
+
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
 const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg";
 /// Fields of a `steps.csv` row.
@@ -333,6 +405,7 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
                 num(paths_csv, line, "edc_100_m", f[6])?,
             ],
             records: Vec::new(),
+            timings: Vec::new(),
             prior: None,
         });
     }

@@ -83,6 +83,26 @@ pub struct StageTimes {
     pub cells_s: f64,
 }
 
+/// Where one step's wall time went, seconds (a run's `timings.csv`): the observation's
+/// stages, then the filter's update, the metrics, the step logger and the motion update.
+/// Wall times differ from run to run, so they are kept out of `steps.csv`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StepTiming {
+    /// Extractor, each expert (a matcher runs inside its expert: MSM's time includes the
+    /// matching), fusion, patch → cell maximum; all zero without observations.
+    pub stages: StageTimes,
+    /// The filter's observation update.
+    pub filter_update_s: f64,
+    /// The estimate and the mass within each radius.
+    pub metrics_s: f64,
+    /// The step logger (Rerun), when there is one.
+    pub logging_s: f64,
+    /// The filter's motion update (odometry) to the next pose; zero at the last pose.
+    pub filter_predict_s: f64,
+    /// The whole step.
+    pub step_s: f64,
+}
+
 /// The buffers [`Observers::observe_timed`] works in (sized on first use, then reused).
 #[derive(Default)]
 pub struct StepBuffers(Scratch);
@@ -336,7 +356,10 @@ fn run_path(
         None => None,
     };
     let mut distance_m = 0.0;
+    let mut timings = Vec::with_capacity(n);
     for k in 0..n {
+        let started = std::time::Instant::now();
+        let mut timing = StepTiming::default();
         let truth = path.position(k);
         let mut observed = false;
         let mut annotations = Vec::new();
@@ -361,13 +384,16 @@ fn run_path(
                     k,
                     scratch,
                     logger.is_some().then_some(&mut matches),
-                    None,
+                    Some(&mut timing.stages),
                 )
                 .map_err(component)?;
             if observed {
+                let t = std::time::Instant::now();
                 filter.update(&scratch.cell_ll).map_err(fail(k))?;
+                timing.filter_update_s = t.elapsed().as_secs_f64();
             }
         }
+        let t = std::time::Instant::now();
         let est = filter.estimate().map_err(fail(k))?;
         let mut mass_within = [0.0; RADII_M.len()];
         for (m, r) in mass_within.iter_mut().zip(RADII_M) {
@@ -384,7 +410,9 @@ fn run_path(
             mode_m: [est.mode_m.x, est.mode_m.y],
             truth_m: [truth.x, truth.y],
         });
+        timing.metrics_s = t.elapsed().as_secs_f64();
         if let Some(l) = logger {
+            let t = std::time::Instant::now();
             let has_belief = wants_belief && filter.log_belief(&mut belief);
             l.step(&StepView {
                 path_id: path.id,
@@ -395,16 +423,22 @@ fn run_path(
                 matches: &matches,
                 log_belief: has_belief.then_some(&belief[..]),
             });
+            timing.logging_s = t.elapsed().as_secs_f64();
         }
         if k + 1 < n {
+            let t = std::time::Instant::now();
             filter.predict(path.odometry(k)).map_err(fail(k))?;
+            timing.filter_predict_s = t.elapsed().as_secs_f64();
             distance_m += path.step_length_m(k);
         }
+        timing.step_s = started.elapsed().as_secs_f64();
+        timings.push(timing);
     }
     let lengths: Vec<f64> = (0..n.saturating_sub(1))
         .map(|k| path.step_length_m(k))
         .collect();
-    let metrics = PathMetrics::from_records(path.id, records, &lengths);
+    let mut metrics = PathMetrics::from_records(path.id, records, &lengths);
+    metrics.timings = timings;
     Ok(match prior {
         Some(p) => metrics.with_prior(p),
         None => metrics,
