@@ -2,9 +2,11 @@
 //! trajectories, per path, in the formats evo (and most SLAM tooling) reads.
 //!
 //! Positions are the map's metric frame (x east, y north, metres), z = 0, identity rotation
-//! (the filter estimates position only). The time of a pose is the true distance travelled
-//! before it, metres — monotonic, and the same in the estimate and the truth, so evo
-//! associates them one to one. The prior's row (`steps.csv` step −1) is left out.
+//! (the filter estimates position only). The time of a pose is its recorded time, seconds,
+//! when every pose of the path has one (`steps.csv`'s `time_s`: forward windows of a
+//! trajectory CSV with a `time` column); otherwise the true distance travelled before it,
+//! metres. Either is monotonic and the same in the estimate and the truth, so evo associates
+//! them one to one. The prior's row (`steps.csv` step −1) is left out.
 //!
 //! - TUM: `est_<id>.tum`, `gt_<id>.tum`, lines `t x y z qx qy qz qw`.
 //! - KITTI: `est_<id>.kitti`, `gt_<id>.kitti`, lines of the 3×4 pose matrix row-major
@@ -64,20 +66,26 @@ pub fn run(a: ExportTrajectoryArgs) -> Result<()> {
         loci_core::io::write_atomically(&path, |w| rows(w))
             .with_context(|| format!("writing {}", path.display()))
     };
-    let mut poses = 0;
+    let (mut poses, mut timed) = (0, 0);
     for p in &results {
         let id = p.path_id;
         let recs = &p.records;
         poses += recs.len();
+        let real_time = recs.iter().all(|r| r.time_s.is_some());
+        timed += usize::from(real_time);
+        let time = |r: &StepRecord| match r.time_s {
+            Some(t) if real_time => t,
+            _ => r.distance_m,
+        };
         match a.format.as_str() {
             "tum" => {
                 write(format!("est_{id}.tum"), &|w| {
                     recs.iter()
-                        .try_for_each(|r| tum_line(w, r.distance_m, estimate(r)))
+                        .try_for_each(|r| tum_line(w, time(r), estimate(r)))
                 })?;
                 write(format!("gt_{id}.tum"), &|w| {
                     recs.iter()
-                        .try_for_each(|r| tum_line(w, r.distance_m, r.truth_m))
+                        .try_for_each(|r| tum_line(w, time(r), r.truth_m))
                 })?;
             }
             _ => {
@@ -88,17 +96,21 @@ pub fn run(a: ExportTrajectoryArgs) -> Result<()> {
                     recs.iter().try_for_each(|r| kitti_line(w, r.truth_m))
                 })?;
                 write(format!("times_{id}.txt"), &|w| {
-                    recs.iter()
-                        .try_for_each(|r| writeln!(w, "{}", r.distance_m))
+                    recs.iter().try_for_each(|r| writeln!(w, "{}", time(r)))
                 })?;
             }
         }
     }
     eprintln!(
-        "wrote {} paths ({poses} poses, {} estimate, {}) to {}; e.g. evo_ape {} {}",
+        "wrote {} paths ({poses} poses, {} estimate, {}; time = {}) to {}; e.g. evo_ape {} {}",
         results.len(),
         a.estimate,
         a.format,
+        match timed {
+            0 => "distance travelled (m)".to_owned(),
+            n if n == results.len() => "recorded time (s)".to_owned(),
+            n => format!("recorded time (s) on {n} paths, distance (m) on the rest"),
+        },
         a.output.display(),
         a.format,
         results.first().map_or(String::new(), |p| {

@@ -25,7 +25,8 @@ fn steps(dir: &Path) -> Vec<Vec<String>> {
             "mode_lat_deg",
             "mode_lon_deg",
             "true_lat_deg",
-            "true_lon_deg"
+            "true_lon_deg",
+            "time_s"
         ]
     );
     lines
@@ -192,4 +193,84 @@ fn trajectories_export_to_tum_and_kitti_and_runs_compare() {
     // A folder that is not a run is named.
     let e = common::fails(&["compare", &d("tum"), "-o", &d("cmp2")]);
     assert!(e.contains("neither a run's output"), "{e}");
+}
+
+/// A trajectory with a `time` column: its forward windows keep the recorded times
+/// (`times_s` in the path file, `time_s` in steps.csv) and the TUM export uses them; the
+/// reversed window has none and exports distance travelled.
+#[test]
+fn recorded_times_reach_the_tum_export() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, walk) = common::helsinki_map_and_paths(tmp.path(), 1, 400.0, 3);
+    let d = |n: &str| tmp.path().join(n).display().to_string();
+    // The walk's poses as a recorded trajectory, 2 s apart.
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&walk).unwrap()).unwrap();
+    let mut csv = String::from("time,lat,lon\n");
+    for (k, ll) in set["paths"][0]["latlon_deg"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        csv += &format!("{},{},{}\n", 1.7e9 + 2.0 * k as f64, ll[0], ll[1]);
+    }
+    std::fs::write(d("traj.csv"), csv).unwrap();
+    ok(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &d("windows.json"),
+        "--trajectory",
+        &d("traj.csv"),
+        "--count",
+        "2",
+        "--length-m",
+        "300",
+    ]);
+    let windows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("windows.json")).unwrap()).unwrap();
+    let times = windows["paths"][0]["times_s"].as_array().unwrap();
+    assert!(times.len() > 10 && times[0].as_f64().unwrap() >= 1.7e9);
+    assert_eq!(windows["paths"][1]["reversed"], true);
+    assert!(windows["paths"][1].get("times_s").is_none());
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &d("windows.json"),
+        "-o",
+        &d("run"),
+    ]);
+    ok(&[
+        "export-trajectory",
+        &d("run"),
+        "--format",
+        "tum",
+        "-o",
+        &d("tum"),
+    ]);
+    let first_col = |p: String| -> Vec<f64> {
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .map(|l| l.split(' ').next().unwrap().parse().unwrap())
+            .collect()
+    };
+    let t0 = first_col(d("tum/est_0.tum"));
+    let want: Vec<f64> = times.iter().map(|t| t.as_f64().unwrap()).collect();
+    assert_eq!(t0, want);
+    assert_eq!(first_col(d("tum/gt_0.tum")), want);
+    let t1 = first_col(d("tum/est_1.tum"));
+    assert_eq!(t1[0], 0.0);
+    assert!(t1.windows(2).all(|w| w[0] < w[1]) && *t1.last().unwrap() < 400.0);
+    // steps.csv carries the time (the last column), empty on the reversed window.
+    let text = std::fs::read_to_string(d("run/steps.csv")).unwrap();
+    assert!(text.lines().next().unwrap().ends_with(",time_s"));
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("1,") && l.ends_with(','))
+    );
 }

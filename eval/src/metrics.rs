@@ -43,6 +43,8 @@ pub struct StepRecord {
     pub mode_m: [f64; 2],
     /// The true position, metres in the map frame.
     pub truth_m: [f64; 2],
+    /// The pose's recorded time, seconds, when its path has times ([`crate::EvalPath::times_s`]).
+    pub time_s: Option<f64>,
 }
 
 /// Metrics of one path.
@@ -273,7 +275,10 @@ pub fn write_steps_csv(
                     let g = frame.to_geo(loci_core::PointM::new(q[0], q[1]));
                     write!(w, ",{},{}", g.lat_deg, g.lon_deg)?;
                 }
-                writeln!(w)?;
+                match r.time_s {
+                    Some(t) => writeln!(w, ",{t}")?,
+                    None => writeln!(w, ",")?,
+                }
             }
         }
         Ok(())
@@ -349,9 +354,11 @@ pub fn mean_stage_seconds(paths: &[PathMetrics]) -> (Vec<(String, f64)>, usize) 
 }
 
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
-const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg";
+const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg,time_s";
 /// Fields of a `steps.csv` row.
-const STEPS_FIELDS: usize = 21;
+const STEPS_FIELDS: usize = 22;
+/// The header before `time_s` was added (still read: its rows have no times).
+const STEPS_HEADER_21: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg";
 
 /// Reads `paths.csv` and `steps.csv` as [`write_path_csv`] and [`write_steps_csv`] wrote
 /// them, back into the per-path metrics, exactly: numbers are written in shortest
@@ -411,22 +418,26 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
     }
     let text = read(steps_csv)?;
     let mut lines = text.lines();
-    if lines.next() != Some(STEPS_HEADER) {
-        return Err(bad(
-            steps_csv,
-            1,
-            format!("expected the header {STEPS_HEADER}"),
-        ));
-    }
+    let fields = match lines.next() {
+        Some(STEPS_HEADER) => STEPS_FIELDS,
+        Some(STEPS_HEADER_21) => STEPS_FIELDS - 1,
+        _ => {
+            return Err(bad(
+                steps_csv,
+                1,
+                format!("expected the header {STEPS_HEADER}"),
+            ));
+        }
+    };
     let mut current = 0usize;
     for (i, l) in lines.enumerate() {
         let line = i + 2;
         let f: Vec<&str> = l.split(',').collect();
-        if f.len() != STEPS_FIELDS {
+        if f.len() != fields {
             return Err(bad(
                 steps_csv,
                 line,
-                format!("{} fields, expected {STEPS_FIELDS}", f.len()),
+                format!("{} fields, expected {fields}", f.len()),
             ));
         }
         let path_id = int(steps_csv, line, "path_id", f[0])?;
@@ -480,6 +491,10 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
                 num(steps_csv, line, "true_x_m", f[13])?,
                 num(steps_csv, line, "true_y_m", f[14])?,
             ],
+            time_s: match f.get(21) {
+                None | Some(&"") => None,
+                Some(t) => Some(num(steps_csv, line, "time_s", t)?),
+            },
             observed: match f[8] {
                 "0" => false,
                 "1" => true,
@@ -551,6 +566,7 @@ mod tests {
             mean_m: [0.0; 2],
             mode_m: [0.0; 2],
             truth_m: [0.0; 2],
+            time_s: None,
         }
     }
 
@@ -596,6 +612,8 @@ mod tests {
             mean_m: [d / 3.0, -d],
             mode_m: [1e-9 * d, 7.0],
             truth_m: [d, d * d],
+            // Some rows with a recorded time (awkward too), some without.
+            time_s: (step > 0).then_some(1.7e9 + d / 3.0),
         };
         let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(60.17, 24.94));
         let paths = vec![
@@ -622,6 +640,16 @@ mod tests {
         let a = serde_json::to_string(&summarize(&paths[..2], 5.0)).unwrap();
         let b = serde_json::to_string(&summarize(&back[..2], 5.0)).unwrap();
         assert_eq!(a, b);
+        // A steps.csv from before `time_s` (21 columns) still reads, without times.
+        let old: String = std::fs::read_to_string(&sc)
+            .unwrap()
+            .lines()
+            .map(|l| format!("{}\n", &l[..l.rfind(',').unwrap()]))
+            .collect();
+        std::fs::write(&sc2, old).unwrap();
+        let back = read_results(&pc, &sc2).unwrap();
+        assert_eq!(back[0].records[1].time_s, None);
+        assert_eq!(back[0].records[1].truth_m, paths[0].records[1].truth_m);
 
         // Damaged files are named with their line.
         let text = std::fs::read_to_string(&sc).unwrap();

@@ -13,8 +13,13 @@
 //!                "latlon_deg": [[lat, lon], ...],   // the same poses, WGS84 degrees
 //!                "odometry_m": [[dx, dy], ...],     // noisy displacement pose k → k+1
 //!                "source_rows": [2, 3, ...],        // trajectory rows (CSV only)
-//!                "panorama_ids": ["a", "b", ...] } ] } // the CSV's `id` column, if any
+//!                "panorama_ids": ["a", "b", ...],   // the CSV's `id` column, if any
+//!                "times_s": [t0, t1, ...] } ] }     // the CSV's `time` column, if any
 //! ```
+//!
+//! `times_s` is kept for forward windows of a trajectory whose every row has a time, in
+//! the CSV's order (non-decreasing); a reversed window is not a recorded motion in time and
+//! has none. Exports use it as the pose time (`loci export-trajectory`), else the distance.
 //!
 //! Odometry is the true displacement plus N(0, σ_n²·d) noise per axis, d the distance of the
 //! step (paper §Path Experiment Setup). The noise of path `i` comes from a ChaCha8 stream
@@ -64,6 +69,10 @@ pub struct EvalPath {
     /// column); empty when the poses have no panoramas of their own.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub panorama_ids: Vec<String>,
+    /// Recorded time of each pose, seconds (a trajectory's `time` column, forward windows
+    /// only, non-decreasing); empty when the poses have no times.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub times_s: Vec<f64>,
 }
 
 impl EvalPath {
@@ -175,6 +184,7 @@ impl PathSet {
                 ("latlon_deg", p.latlon_deg.len(), false),
                 ("source_rows", p.source_rows.len(), true),
                 ("panorama_ids", p.panorama_ids.len(), true),
+                ("times_s", p.times_s.len(), true),
             ] {
                 if len != n && !(optional && len == 0) {
                     return Err(bad(format!(
@@ -207,6 +217,17 @@ impl PathSet {
                 return Err(bad(format!(
                     "path {}: latlon_deg[{k}] = {:?} is not a position on Earth",
                     p.id, p.latlon_deg[k]
+                )));
+            }
+            if let Some(k) = p.times_s.iter().position(|t| !t.is_finite()).or_else(|| {
+                p.times_s
+                    .windows(2)
+                    .position(|w| w[1] < w[0])
+                    .map(|k| k + 1)
+            }) {
+                return Err(bad(format!(
+                    "path {}: times_s[{k}] = {} is not finite or runs backwards (times are seconds, non-decreasing)",
+                    p.id, p.times_s[k]
                 )));
             }
             if p.positions_m.is_empty() || p.odometry_m.len() + 1 != p.positions_m.len() {
@@ -299,6 +320,7 @@ fn make_path(
     positions: Vec<PointM>,
     source_rows: Vec<usize>,
     panorama_ids: Vec<String>,
+    times_s: Vec<f64>,
     frame: &LocalFrame,
     sigma_n: f64,
     seed: u64,
@@ -318,6 +340,7 @@ fn make_path(
         odometry_m,
         source_rows,
         panorama_ids,
+        times_s,
     }
 }
 
@@ -591,6 +614,7 @@ pub fn random_walks_reported(
             poses,
             Vec::new(),
             Vec::new(),
+            Vec::new(),
             frame,
             opts.sigma_n_m_per_sqrt_m,
             opts.seed,
@@ -782,6 +806,10 @@ pub fn trajectory_windows(
     let kept: Vec<PointM> = keep.iter().map(|&i| pts[i]).collect();
     let rows: Vec<usize> = keep.iter().map(|&i| traj[i].row).collect();
     let has_ids = traj.iter().all(|t| t.panorama_id.is_some());
+    // Times only when every row has one, in order (a clock that runs backwards is not a
+    // time axis evo can associate on).
+    let times: Option<Vec<f64>> = keep.iter().map(|&i| traj[i].time_s).collect();
+    let times = times.filter(|t| t.windows(2).all(|w| w[0] <= w[1]));
     let ids: Vec<String> = keep
         .iter()
         .map(|&i| traj[i].panorama_id.clone().unwrap_or_default())
@@ -841,6 +869,10 @@ pub fn trajectory_windows(
                     idx.iter().map(|&i| ids[i].clone()).collect()
                 } else {
                     Vec::new()
+                },
+                match (&times, reversed) {
+                    (Some(t), false) => idx.iter().map(|&i| t[i]).collect(),
+                    _ => Vec::new(),
                 },
                 frame,
                 opts.sigma_n_m_per_sqrt_m,

@@ -351,6 +351,7 @@ fn run_path(
                 mean_m: [est.mean_m.x, est.mean_m.y],
                 mode_m: [est.mode_m.x, est.mode_m.y],
                 truth_m: [truth.x, truth.y],
+                time_s: path.times_s.first().copied(),
             })
         }
         None => None,
@@ -409,6 +410,7 @@ fn run_path(
             mean_m: [est.mean_m.x, est.mean_m.y],
             mode_m: [est.mode_m.x, est.mode_m.y],
             truth_m: [truth.x, truth.y],
+            time_s: path.times_s.get(k).copied(),
         });
         timing.metrics_s = t.elapsed().as_secs_f64();
         if let Some(l) = logger {
