@@ -13,7 +13,7 @@ use common::ok;
 use std::sync::OnceLock;
 
 const PLUGINS: [(&str, &str); 9] = [
-    ("loci-expert-msm", "libloci_expert_msm.so"),
+    ("loci-plugin-msm", "libloci_plugin_msm.so"),
     ("loci-plugin-particle", "libloci_plugin_particle.so"),
     ("loci-plugin-wag", "libloci_plugin_wag.so"),
     ("loci-plugin-template", "libloci_plugin_template.so"),
@@ -67,7 +67,7 @@ fn fails(args: &[&str], needle: &str) {
 #[test]
 fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
     for (crate_name, name, kind) in [
-        ("loci-expert-msm", "msm", "expert"),
+        ("loci-plugin-msm", "msm", "expert"),
         ("loci-plugin-wag", "wag", "expert"),
         ("loci-plugin-template", "fix-prior", "expert"),
         ("loci-plugin-road-prior", "road-prior", "expert"),
@@ -117,9 +117,22 @@ fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
         .iter()
         .find(|e| e["name"] == "msm")
         .unwrap();
+    // (This is the built-in msm: the plugin of the same name is skipped.)
+    assert_eq!(msm["options"]["matcher"]["type"], "learned");
     assert_eq!(msm["options"]["threshold"], 0.8);
     assert_eq!(msm["options"]["sigma_l"], 0.4673);
     assert!(msm["option_docs"].as_array().unwrap().len() == 4);
+    // The plugin build declares the built-in's defaults (issue 19): the learned matcher.
+    let out = ok(&["plugin", "info", &lib("loci-plugin-msm"), "--json"]);
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let schema = &info["options_schema"];
+    assert_eq!(schema["matcher"]["default"], "learned");
+    assert_eq!(schema["threshold"]["default"], msm["options"]["threshold"]);
+    assert_eq!(schema["sigma_l"]["default"], msm["options"]["sigma_l"]);
+    assert_eq!(
+        schema["aggregation"]["default"],
+        msm["options"]["aggregation"]
+    );
     fails(
         &["plugin", "info", "no/such/plugin.so"],
         "no such plugin file",
@@ -137,12 +150,27 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
         ok(&args);
         std::fs::read_to_string(Path::new(out).join("steps.csv")).unwrap()
     };
-    // The MSM expert: built in vs its cdylib build.
+    // The MSM expert: built in vs its cdylib build, with the defaults (the learned matcher
+    // and the shipped model) and with the tag-similarity matcher.
+    let msm = lib("loci-plugin-msm");
+    let learned_builtin = run(&p("learned-builtin"), &["--observations", "msm"]);
+    let learned_plugin = run(
+        &p("learned-plugin"),
+        &[
+            "--observations",
+            "plugins",
+            "--expert-plugin",
+            &msm,
+            "--expert-plugin-options",
+            "{}",
+        ],
+    );
+    assert_eq!(learned_builtin, learned_plugin);
     let builtin = run(
         &p("builtin"),
         &["--observations", "msm", "--matcher", "tag-similarity"],
     );
-    let msm = lib("loci-expert-msm");
+    assert_ne!(learned_builtin, builtin);
     let plugin = run(
         &p("plugin"),
         &[
