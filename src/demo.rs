@@ -12,10 +12,10 @@ use crate::paths_cmd::PathsArgs;
 use crate::registry::{Registry, Shared};
 use crate::run_cmd::{RunOutput, fmt_ci};
 use crate::setup::{cells_of, patches_of};
-use anyhow::Result;
+use anyhow::{Context, Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
-use loci_eval::metrics::{MeanCi, write_json};
+use loci_eval::metrics::write_json;
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
 use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_extractor_sim::SimOptions;
@@ -60,20 +60,6 @@ pub struct DemoArgs {
 }
 
 #[derive(Serialize)]
-struct MethodSummary {
-    description: &'static str,
-    edc_25_m: MeanCi,
-    edc_50_m: MeanCi,
-    edc_100_m: MeanCi,
-    final_error_m: MeanCi,
-    mass_50_by_distance: Vec<f64>,
-    mass_100_by_distance: Vec<f64>,
-    mass_50_ci95_by_distance: Vec<f64>,
-    mass_100_ci95_by_distance: Vec<f64>,
-    seconds: f64,
-}
-
-#[derive(Serialize)]
 struct DemoConfig {
     pbf: PathBuf,
     paths: usize,
@@ -86,9 +72,13 @@ struct DemoConfig {
     experiments: BTreeMap<&'static str, ExperimentConfig>,
 }
 
+/// `OUT/summary.json`. `methods.<name>` is that method's run summary — the very object of
+/// `OUT/<name>/summary.json` (resolved configuration, metrics, labelled mass-within curves,
+/// provenance), one schema with `loci run` and Lua runs — plus the demo's `description` of
+/// the method and its wall time `seconds`.
 #[derive(Serialize)]
 struct DemoSummary {
-    methods: BTreeMap<&'static str, MethodSummary>,
+    methods: BTreeMap<&'static str, serde_json::Value>,
     distance_m: Vec<f64>,
     map: serde_json::Value,
     config: DemoConfig,
@@ -279,24 +269,19 @@ pub fn run(args: DemoArgs) -> Result<()> {
         methods: outputs
             .iter()
             .map(|(name, description, o)| {
-                let s = &o.summary;
-                (
-                    *name,
-                    MethodSummary {
-                        description,
-                        edc_25_m: s.edc_25_m,
-                        edc_50_m: s.edc_50_m,
-                        edc_100_m: s.edc_100_m,
-                        final_error_m: s.final_error_m,
-                        mass_50_by_distance: s.mass_within.mean[1].clone(),
-                        mass_100_by_distance: s.mass_within.mean[2].clone(),
-                        mass_50_ci95_by_distance: s.mass_within.ci95[1].clone(),
-                        mass_100_ci95_by_distance: s.mass_within.ci95[2].clone(),
-                        seconds: o.seconds,
-                    },
-                )
+                let file = args.out.join(name).join("summary.json");
+                let text = std::fs::read_to_string(&file)
+                    .with_context(|| format!("reading {}", file.display()))?;
+                let mut run: serde_json::Value = serde_json::from_str(&text)
+                    .with_context(|| format!("{}: not JSON", file.display()))?;
+                let Some(entry) = run.as_object_mut() else {
+                    bail!("{}: not a run summary", file.display());
+                };
+                entry.insert("description".into(), serde_json::json!(description));
+                entry.insert("seconds".into(), serde_json::json!(o.seconds));
+                Ok((*name, run))
             })
-            .collect(),
+            .collect::<Result<_>>()?,
         distance_m: distance_m.clone(),
         map: serde_json::json!({
             "source": map.source(),

@@ -87,6 +87,20 @@ pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
         names.sort_by_key(|n| order.iter().position(|o| o == n).unwrap_or(order.len()));
         for name in names {
             let m = &methods[name];
+            // A method entry is a run summary (its `mass_within` curves); demo summaries
+            // written before issue 19 carried the curves flat.
+            if let Some(mw) = m.get("mass_within") {
+                let d = floats(&mw["distance_m"], "mass_within.distance_m", file)?;
+                for (panel, i) in panels.iter_mut().zip([1usize, 2]) {
+                    panel.curves.push(Curve {
+                        label: name.clone(),
+                        distance_m: d.clone(),
+                        mean: floats(&mw["mean"][i], "mass_within.mean", file)?,
+                        ci95: floats(&mw["ci95"][i], "mass_within.ci95", file)?,
+                    });
+                }
+                continue;
+            }
             for (panel, r) in panels.iter_mut().zip([50, 100]) {
                 let mean = floats(
                     &m[format!("mass_{r}_by_distance")],

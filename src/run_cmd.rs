@@ -287,7 +287,8 @@ pub fn execute(
         grid.len(),
         grid.cell_size_m
     );
-    let bar = crate::progress::bar(set.paths.len() as u64, &describe);
+    // One tick per pose (steps of all paths, in parallel), so the ETA is per method.
+    let bar = crate::progress::bar(poses as u64, &method_label(config));
     let t0 = std::time::Instant::now();
     let logger = match rerun {
         Some((rec, method)) => {

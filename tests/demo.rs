@@ -84,8 +84,22 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
         "odometry",
     ] {
         assert!(s["methods"][m]["edc_100_m"]["ci95"].is_number());
-        let curve = s["methods"][m]["mass_100_by_distance"].as_array().unwrap();
+        let curve = s["methods"][m]["mass_within"]["mean"][2]
+            .as_array()
+            .unwrap();
         assert_eq!(curve.len(), s["distance_m"].as_array().unwrap().len());
+        // One schema (issue 19): the entry is the method's own run summary, plus the demo's
+        // description and wall time.
+        let mut entry = s["methods"][m].clone();
+        let extras = entry.as_object_mut().unwrap();
+        assert!(extras.remove("description").unwrap().is_string());
+        assert!(extras.remove("seconds").unwrap().is_number());
+        let own: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(m).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(entry, own, "{m}");
+        assert!(own["provenance"]["map"].is_object(), "{m}");
     }
     assert_eq!(s["map"]["landmarks"], 9039);
     assert_eq!(s["config"]["paths"], 12);

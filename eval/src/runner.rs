@@ -319,6 +319,7 @@ fn run_path(
     observers: Option<&Observers>,
     logger: Option<&dyn StepLogger>,
     scratch: &mut Scratch,
+    progress: &(dyn Fn() + Sync),
 ) -> Result<PathMetrics, EvalError> {
     let n = path.positions_m.len();
     let wants_belief = logger.is_some_and(|l| l.wants_belief(path.id));
@@ -435,6 +436,7 @@ fn run_path(
         }
         timing.step_s = started.elapsed().as_secs_f64();
         timings.push(timing);
+        progress();
     }
     let lengths: Vec<f64> = (0..n.saturating_sub(1))
         .map(|k| path.step_length_m(k))
@@ -448,7 +450,9 @@ fn run_path(
 }
 
 /// Runs every path of `set` in parallel and returns the metrics in path order.
-/// `progress` is called once per finished path. The first failing path aborts the run.
+/// `progress` is called once per finished step (pose) of any path, from the worker threads
+/// — a bar over the set's poses moves smoothly and its ETA holds. The first failing path
+/// aborts the run.
 pub fn run_paths(
     set: &PathSet,
     cells: usize,
@@ -506,11 +510,7 @@ pub fn run_paths_logged(
                 per_expert: Vec::new(),
                 cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
             },
-            |scratch, path| {
-                let r = run_path(path, make_filter, observers, logger, scratch);
-                progress();
-                r
-            },
+            |scratch, path| run_path(path, make_filter, observers, logger, scratch, progress),
         )
         .collect()
 }
