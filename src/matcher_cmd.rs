@@ -3,6 +3,9 @@
 use crate::setup::load_map;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
+use loci_core::pairs::{
+    PAIRS_SOURCE_FORMAT, PairsSource, read_pairs_source, source_file_for, write_pairs_source,
+};
 use loci_extractor_sim::pairs::{GenOptions, generate_pairs, split_west_east};
 use loci_matcher_learned::encoder::{CachedEncoder, FileEncoder, HashedNgramEncoder, ValueEncoder};
 use loci_matcher_learned::metrics::{prf_at, roc_auc};
@@ -212,6 +215,18 @@ fn pairs_cmd(a: &PairsArgs) -> Result<()> {
         );
     }
     write_pairs(&a.output, &train)?;
+    let source = |split: &str| PairsSource {
+        format: PAIRS_SOURCE_FORMAT.into(),
+        map_source: map.source().to_owned(),
+        map_file: a.map.clone(),
+        split: split.into(),
+    };
+    let split = if a.val_output.is_some() {
+        "train (west)"
+    } else {
+        "whole"
+    };
+    write_pairs_source(&a.output, &source(split))?;
     eprintln!("wrote {} pairs to {}", train.len(), a.output.display());
     if let Some(v) = &a.val_output {
         let share = a.val_east_fraction / (1.0 - a.val_east_fraction).max(1e-9);
@@ -225,6 +240,7 @@ fn pairs_cmd(a: &PairsArgs) -> Result<()> {
             },
         );
         write_pairs(v, &val)?;
+        write_pairs_source(v, &source("validation (east)"))?;
         eprintln!(
             "wrote {} validation pairs (east {:.0} %) to {}",
             val.len(),
@@ -312,7 +328,20 @@ fn train_cmd(a: &TrainArgs) -> Result<()> {
             .as_ref()
             .map_or(String::new(), |v| format!(", validation {}", v.display()))
     );
-    let header = saved::save(&trained, encoder.as_ref(), &cfg, &data, &a.output)?;
+    // The maps the pairs came from (their `.source.json`), recorded in the header.
+    let mut maps: Vec<String> = Vec::new();
+    for f in std::iter::once(&a.train).chain(a.val.as_ref()) {
+        match read_pairs_source(f)? {
+            Some(s) if !maps.contains(&s.map_source) => maps.push(s.map_source),
+            Some(_) => {}
+            None => eprintln!(
+                "note: {} has no {} (pairs not from `loci matcher pairs`): the model will not record its training map",
+                f.display(),
+                source_file_for(f).display()
+            ),
+        }
+    }
+    let header = saved::save(&trained, encoder.as_ref(), &cfg, &data, &maps, &a.output)?;
     let best = &header.epochs[header
         .best_epoch
         .saturating_sub(1)
@@ -362,9 +391,30 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
     )?;
     let loaded = saved::load(&model, encoder.as_ref())?;
     let records = match (&a.pairs, &a.map) {
-        (Some(p), _) => read(p, a.bad_lines)?,
+        (Some(p), _) => {
+            if let Some(s) = read_pairs_source(p)?
+                && header.trained_on_maps.contains(&s.map_source)
+                && !s.split.starts_with("validation")
+            {
+                eprintln!(
+                    "warning: {} comes from the {} part of {}, where {} was trained; these numbers measure fit, not generalization (use the held-out validation pairs or another map)",
+                    p.display(),
+                    s.split,
+                    s.map_source,
+                    model.display()
+                );
+            }
+            read(p, a.bad_lines)?
+        }
         (None, Some(m)) => {
             let map = load_map(m)?;
+            if header.trained_on_maps.iter().any(|s| s == map.source()) {
+                eprintln!(
+                    "warning: {} was trained on pairs from {} — the map evaluated here; these numbers measure fit, not generalization (evaluate on another city's map, or with --pairs held out from training)",
+                    model.display(),
+                    map.source()
+                );
+            }
             generate_pairs(
                 &map,
                 &GenOptions {

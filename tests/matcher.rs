@@ -53,6 +53,35 @@ fn pairs_train_eval_and_their_bad_inputs() {
         serde_json::from_str(&std::fs::read_to_string(p("m.json")).unwrap()).unwrap();
     assert_eq!(header["encoder"]["id"], "hashed-ngrams-v1-256");
     assert_eq!(header["vocabulary"].as_array().unwrap().len(), 108);
+    // The pairs say where they came from; the model records its training map.
+    let source: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(p("va.jsonl.source.json")).unwrap()).unwrap();
+    assert_eq!(source["map_source"], "helsinki.osm.pbf");
+    assert_eq!(source["split"], "validation (east)");
+    assert_eq!(
+        header["trained_on_maps"],
+        serde_json::json!(["helsinki.osm.pbf"])
+    );
+    // Evaluating on that map warns (fit, not generalization); so do the training pairs;
+    // the held-out validation pairs do not.
+    let trained_here = "was trained on pairs from helsinki.osm.pbf";
+    for (args, warns) in [
+        (
+            vec!["--map", map.as_str(), "--positives", "50"],
+            trained_here,
+        ),
+        (vec!["--pairs", tr.as_str()], "where"),
+        (vec!["--pairs", va.as_str()], ""),
+    ] {
+        let mut all = vec!["matcher", "eval", "--model", model.as_str()];
+        all.extend(args);
+        let err = String::from_utf8_lossy(&ok(&all).stderr).into_owned();
+        if warns.is_empty() {
+            assert!(!err.contains("warning"), "{err}");
+        } else {
+            assert!(err.contains("warning") && err.contains(warns), "{err}");
+        }
+    }
 
     let out = ok(&[
         "matcher",

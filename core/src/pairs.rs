@@ -11,6 +11,10 @@
 //! `label` is 1 for a match and 0 otherwise; `difficulty` is `positive` (label 1), `hard`
 //! (same kind of thing, different instance) or `easy` (different kinds of things), label 0.
 //! Any other field is kept. Tags are pruned to the 108-key vocabulary when used.
+//!
+//! Generated pairs carry where they came from beside them, in `<pairs>.source.json`
+//! ([`PairsSource`]: the map's source name and file, the split), so that a model trained on
+//! them records its training map and `matcher eval` can warn when it is evaluated there.
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -137,9 +141,83 @@ pub fn write_pairs(path: &Path, pairs: &[PairRecord]) -> Result<(), PairsError> 
     })
 }
 
+/// Format name of a pairs source file.
+pub const PAIRS_SOURCE_FORMAT: &str = "loci-pairs-source";
+
+/// Where a pair file came from (`<pairs>.source.json`, written by `loci matcher pairs`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairsSource {
+    /// [`PAIRS_SOURCE_FORMAT`].
+    pub format: String,
+    /// The map's source name ([`crate::LandmarkMap::source`]: its PBF file name).
+    pub map_source: String,
+    /// The map file the pairs were generated from, as given.
+    pub map_file: PathBuf,
+    /// Which part of the map: `whole`, `train (west)` or `validation (east)`.
+    pub split: String,
+}
+
+/// The source file of a pair file: `<pairs>.source.json`.
+pub fn source_file_for(pairs: &Path) -> PathBuf {
+    let mut s = pairs.as_os_str().to_owned();
+    s.push(".source.json");
+    PathBuf::from(s)
+}
+
+/// Writes the source file of `pairs`, atomically.
+pub fn write_pairs_source(pairs: &Path, source: &PairsSource) -> Result<(), PairsError> {
+    let path = source_file_for(pairs);
+    crate::io::write_json_atomically(&path, source)
+        .map_err(|source| PairsError::Io { path, source })
+}
+
+/// Reads the source file of `pairs`: `None` when there is none (pairs from a VLM teacher or
+/// another tool), an error when it exists but is not one.
+pub fn read_pairs_source(pairs: &Path) -> Result<Option<PairsSource>, PairsError> {
+    let path = source_file_for(pairs);
+    let text = match crate::io::read_text(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(PairsError::Io { path, source }),
+    };
+    let bad = |message: String| PairsError::BadLine {
+        path: path.clone(),
+        line: 1,
+        message,
+    };
+    let s: PairsSource = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    if s.format != PAIRS_SOURCE_FORMAT {
+        return Err(bad(format!(
+            "format {:?}, expected {PAIRS_SOURCE_FORMAT:?}",
+            s.format
+        )));
+    }
+    Ok(Some(s))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_source_file_round_trips_and_a_missing_one_is_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let pairs = dir.path().join("train.jsonl");
+        assert_eq!(read_pairs_source(&pairs).unwrap(), None);
+        let s = PairsSource {
+            format: PAIRS_SOURCE_FORMAT.into(),
+            map_source: "helsinki.osm.pbf".into(),
+            map_file: "out/h.lmap".into(),
+            split: "whole".into(),
+        };
+        write_pairs_source(&pairs, &s).unwrap();
+        assert!(dir.path().join("train.jsonl.source.json").is_file());
+        assert_eq!(read_pairs_source(&pairs).unwrap(), Some(s));
+        std::fs::write(source_file_for(&pairs), "{}").unwrap();
+        let e = read_pairs_source(&pairs).unwrap_err().to_string();
+        assert!(e.contains("train.jsonl.source.json"), "{e}");
+    }
 
     #[test]
     fn reads_valid_pairs_and_reports_bad_lines_by_number() {

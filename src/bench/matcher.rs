@@ -117,6 +117,7 @@ pub fn run(args: &MatcherBenchArgs) -> Result<()> {
                 epochs: Vec::new(),
                 best_epoch: 0,
                 data: "random weights (benchmark)".into(),
+                trained_on_maps: Vec::new(),
             };
             let loaded = LoadedModel {
                 header,

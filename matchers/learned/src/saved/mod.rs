@@ -55,6 +55,11 @@ pub struct ModelHeader {
     pub best_epoch: usize,
     /// Free-form description of the training data.
     pub data: String,
+    /// The source names of the maps the training pairs were generated from
+    /// (`LandmarkMap::source`, e.g. `helsinki.osm.pbf`; from the pairs' `.source.json`),
+    /// so `matcher eval --map` can say when it evaluates on one of them. Empty when unknown.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trained_on_maps: Vec<String>,
 }
 
 /// Errors saving or loading models.
@@ -98,6 +103,7 @@ pub fn save(
     encoder: &dyn ValueEncoder,
     training: &TrainConfig,
     data: &str,
+    trained_on_maps: &[String],
     weights: &Path,
 ) -> Result<ModelHeader, SavedModelError> {
     let file_err = |path: &Path, e: &dyn std::fmt::Display| SavedModelError::File {
@@ -119,6 +125,7 @@ pub fn save(
         epochs: trained.epochs.clone(),
         best_epoch: trained.best_epoch,
         data: data.to_owned(),
+        trained_on_maps: trained_on_maps.to_vec(),
     };
     // candle writes the file itself: write to a temporary name, then rename.
     let dir = weights
@@ -276,7 +283,7 @@ mod tests {
 
         let dir = tempfile::tempdir().unwrap();
         let w = dir.path().join("m.safetensors");
-        save(&trained, enc.as_ref(), &cfg, "town", &w).unwrap();
+        save(&trained, enc.as_ref(), &cfg, "town", &[], &w).unwrap();
         let loaded = load(&w, enc.as_ref()).unwrap();
         assert_eq!(loaded.header.encoder.id, "hashed-ngrams-v1-32");
         let got = predict(&loaded.model, &data, &table_t).unwrap();
