@@ -252,6 +252,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             &set,
             &shared,
             rec.as_ref().map(|r| (r, m.name)),
+            None,
         )?;
         outputs.push((m.name, m.description, out));
     }

@@ -7,7 +7,8 @@
 //! - `map`: its path, format version and the payload CRC-32 from its header (the map is not
 //!   re-hashed: the header's checksum covers every payload byte);
 //! - `files`: every other file the configuration names — the path file, models, embeddings,
-//!   plugins, the script holding a fusion rule — found by walking the configuration, with the
+//!   plugins, the script holding a fusion rule — found by walking the configuration, and
+//!   the experiment file the run came from (`script`), with the
 //!   learned matcher's default model resolved (`"model": null` means the shipped one) and a
 //!   saved model's JSON header beside its weights, each
 //!   with its size and 64-bit FNV-1a (files above [`MAX_HASHED_BYTES`] get their size only).
@@ -67,8 +68,10 @@ fn walk(v: &Value, at: &str, out: &mut Vec<(String, String)>) {
     }
 }
 
-/// The block for `config`.
-pub fn of(config: &ExperimentConfig) -> Value {
+/// The block for `config`, run from the experiment file `script` when there is one (listed
+/// first, role `script`, by its absolute path so a sweep's merge names it as a direct run
+/// does; the scripts it includes are part of the resolved configuration).
+pub fn of(config: &ExperimentConfig, script: Option<&Path>) -> Value {
     let commit = option_env!("LOCI_GIT_COMMIT").filter(|c| !c.is_empty());
     let map = match loci_core::map::read_header_checksum(&config.map) {
         Ok(Some((version, crc))) => json!({
@@ -79,6 +82,10 @@ pub fn of(config: &ExperimentConfig) -> Value {
         _ => json!({ "path": config.map.display().to_string() }),
     };
     let mut found = Vec::new();
+    if let Some(s) = script {
+        let abs = std::fs::canonicalize(s).unwrap_or_else(|_| s.to_owned());
+        found.push(("script".to_owned(), abs.display().to_string()));
+    }
     let v = serde_json::to_value(config).unwrap_or(Value::Null);
     walk(&v, "", &mut found);
     // A saved model's JSON header (beside its weights) is part of the model.

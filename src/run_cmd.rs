@@ -37,6 +37,10 @@ pub struct RunFacts {
     pub patches: usize,
     /// The map frame's origin, `[lat, lon]` degrees (steps.csv's geographic columns).
     pub frame_origin_deg: [f64; 2],
+    /// The experiment file the run came from (a Lua script or a resolved JSON), recorded
+    /// with its hash in the provenance block, not in `config`.
+    #[serde(skip)]
+    pub script: Option<std::path::PathBuf>,
 }
 
 /// `summary.json`'s `config`.
@@ -151,7 +155,7 @@ pub fn write_run_outputs(
             },
             summary: &summary,
             partial,
-            provenance: crate::provenance::of(config),
+            provenance: crate::provenance::of(config, facts.script.as_deref()),
         };
         write_json(&stage.join("summary.json"), &file)?;
         Ok(())
@@ -258,6 +262,7 @@ pub fn execute(
     set: &PathSet,
     shared: &Shared,
     rerun: Option<(&crate::rerun_log::Recording, &str)>,
+    script: Option<&Path>,
 ) -> Result<RunOutput> {
     let Prepared {
         grid,
@@ -320,6 +325,7 @@ pub fn execute(
             let o = map.frame().origin();
             [o.lat_deg, o.lon_deg]
         },
+        script: script.map(Path::to_owned),
     };
     let summary = write_run_outputs(&out, config, &facts, &results, seconds, 1, None)?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
@@ -445,8 +451,13 @@ pub fn fmt_ci(m: &MeanCi) -> String {
 }
 
 /// Loads the inputs of a resolved configuration, runs it and writes its outputs (and its
-/// Rerun recording when its logging asks for one).
-pub fn run_config(config: &ExperimentConfig, registry: &Registry) -> Result<()> {
+/// Rerun recording when its logging asks for one); `script` is the experiment file it came
+/// from, if any (for the provenance block).
+pub fn run_config(
+    config: &ExperimentConfig,
+    registry: &Registry,
+    script: Option<&Path>,
+) -> Result<()> {
     let map = Arc::new(load_map(&config.map)?);
     let set = PathSet::load(&config.paths)?;
     let rec = crate::rerun_log::Recording::open(&config.logging)?;
@@ -461,6 +472,7 @@ pub fn run_config(config: &ExperimentConfig, registry: &Registry) -> Result<()> 
         &set,
         &Shared::default(),
         rec.as_ref().map(|r| (r, method)),
+        script,
     )?;
     if let Some(r) = rec {
         r.finish();
@@ -486,5 +498,5 @@ pub fn run(flags: RunFlags) -> Result<()> {
         print_config(&config, format);
         return Ok(());
     }
-    run_config(&config, &registry)
+    run_config(&config, &registry, None)
 }

@@ -300,6 +300,44 @@ fn a_lua_experiment_runs_with_weights_and_a_fusion_rule() {
     ]);
     let steps = |d: &str| std::fs::read_to_string(dir.path().join(d).join("steps.csv")).unwrap();
     assert_eq!(steps("msm"), steps("flags"));
+    // Provenance (issue 19): version, the map's checksum, the script and the path file with
+    // their hashes (64-bit FNV-1a of the bytes); the flags run names no script.
+    let summary = |d: &str| -> serde_json::Value {
+        serde_json::from_str(
+            &std::fs::read_to_string(dir.path().join(d).join("summary.json")).unwrap(),
+        )
+        .unwrap()
+    };
+    let fnv = |path: &str| {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in std::fs::read(path).unwrap() {
+            h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    };
+    let prov = &summary("msm")["provenance"];
+    assert_eq!(prov["loci_version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(prov["map"]["format_version"], 2);
+    assert_eq!(prov["map"]["payload_crc32"].as_str().unwrap().len(), 8);
+    let files = prov["files"].as_array().unwrap();
+    let role = |r: &str| {
+        files
+            .iter()
+            .find(|f| f["role"] == r)
+            .unwrap_or_else(|| panic!("{r}: {files:?}"))
+    };
+    let canonical = std::fs::canonicalize(&lua).unwrap().display().to_string();
+    assert_eq!(role("script")["path"], canonical.as_str());
+    assert_eq!(role("script")["fnv1a64"], fnv(&lua).as_str());
+    assert_eq!(role("paths")["fnv1a64"], fnv(&paths).as_str());
+    let flags = &summary("flags")["provenance"]["files"];
+    assert!(
+        !flags
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|f| f["role"] == "script")
+    );
     // A rule that silences the only expert: no step is observed.
     let silent = script(
         "silent.lua",

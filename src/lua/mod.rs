@@ -118,7 +118,7 @@ pub fn run(a: LuaRunArgs) -> Result<()> {
         );
         return Ok(());
     }
-    crate::run_cmd::run_config(&e.config, &e.registry)
+    crate::run_cmd::run_config(&e.config, &e.registry, Some(&a.experiment))
 }
 
 /// `loci print-config FILE [--lua]`: the resolved configuration as JSON (or as a Lua

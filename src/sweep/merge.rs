@@ -133,7 +133,9 @@ pub fn run(a: MergeArgs) -> Result<()> {
                 seconds += m.seconds;
             }
         }
-        let Some(facts) = facts else { continue };
+        let Some(mut facts) = facts else { continue };
+        // The experiment file, as a direct `loci run FILE` records it.
+        facts.script = Some(e.source.clone());
         let partial = (done.len() < tasks.len()).then(|| PartialNote {
             missing_tasks: tasks
                 .iter()

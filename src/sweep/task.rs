@@ -155,6 +155,7 @@ fn run_range(
         &set,
         &Shared::default(),
         None,
+        None,
     )?;
     Ok(())
 }
