@@ -10,7 +10,7 @@ use loci_core::LandmarkMap;
 use loci_core::io::OutputDir;
 use loci_eval::metrics::{
     MeanCi, PathMetrics, mean_stage_seconds, write_json, write_path_csv, write_steps_csv,
-    write_timings_csv,
+    write_timings_csv, write_weights_csv,
 };
 use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_eval::runner::run_paths_logged;
@@ -95,7 +95,8 @@ struct TimingFile {
 }
 
 /// The files of a run (`paths.csv`, `steps.csv`, `summary.json`, `timing.json`,
-/// `timings.csv` when the results were timed, `mass_within.svg`), published into the locked folder `out` as one set with
+/// `timings.csv` when the results were timed, `fusion_weights.csv` when a fusion rule chose
+/// the weights, `mass_within.svg`), published into the locked folder `out` as one set with
 /// `summary.json` — the completion marker — last (see [`OutputDir`]); returns the summary.
 pub fn write_run_outputs(
     out: &OutputDir,
@@ -122,6 +123,26 @@ pub fn write_run_outputs(
         let (per_stage, timed_steps) = mean_stage_seconds(results);
         if timed_steps > 0 {
             write_timings_csv(&stage.join("timings.csv"), results)?;
+            // What a fusion rule did: the weight of every expert at every step.
+            if config.fusion.rule.is_some() {
+                let types: Vec<&str> = config
+                    .experts
+                    .iter()
+                    .map(|e| e.type_name.as_str())
+                    .collect();
+                let names: Vec<String> = types
+                    .iter()
+                    .enumerate()
+                    .map(|(i, t)| {
+                        if types.iter().filter(|u| *u == t).count() > 1 {
+                            format!("{t}#{}", i + 1)
+                        } else {
+                            (*t).to_owned()
+                        }
+                    })
+                    .collect();
+                write_weights_csv(&stage.join("fusion_weights.csv"), results, &names)?;
+            }
         }
         write_json(
             &stage.join("timing.json"),

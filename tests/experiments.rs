@@ -350,6 +350,17 @@ fn a_lua_experiment_runs_with_weights_and_a_fusion_rule() {
     )
     .unwrap();
     assert_eq!(s["config"]["observed_steps"], 0);
+    // The weights the rule actually used, per step: msm at 0 wherever it was informative.
+    let weights = std::fs::read_to_string(dir.path().join("silent/fusion_weights.csv")).unwrap();
+    let mut lines = weights.lines();
+    assert_eq!(lines.next(), Some("path_id,step,msm"));
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.iter().any(|l| l.ends_with(",0")), "{weights}");
+    assert!(
+        rows.iter().all(|l| l.ends_with(",0") || l.ends_with(',')),
+        "{weights}"
+    );
+    assert!(!dir.path().join("msm/fusion_weights.csv").exists());
     // Printed, converted back and run: the same result, the rule included.
     let mut printed: serde_json::Value =
         serde_json::from_slice(&ok(&["print-config", &silent]).stdout).unwrap();

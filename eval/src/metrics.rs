@@ -319,6 +319,46 @@ pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalE
     .map_err(io_err(path))
 }
 
+/// Writes `fusion_weights.csv`: per path and step, the weight each expert got (columns
+/// named by `experts`, in order; empty where no expert was informative and nothing was
+/// fused). What a fusion rule actually did, step by step.
+pub fn write_weights_csv(
+    path: &Path,
+    paths: &[PathMetrics],
+    experts: &[String],
+) -> Result<(), EvalError> {
+    loci_core::io::write_atomically(path, |w| {
+        write!(w, "path_id,step")?;
+        for e in experts {
+            write!(w, ",{}", csv_field(e))?;
+        }
+        writeln!(w)?;
+        for p in paths {
+            for (r, t) in p.records.iter().zip(&p.timings) {
+                write!(w, "{},{}", p.path_id, r.step)?;
+                for i in 0..experts.len() {
+                    match t.stages.weights.get(i) {
+                        Some(v) => write!(w, ",{v}")?,
+                        None => write!(w, ",")?,
+                    }
+                }
+                writeln!(w)?;
+            }
+        }
+        Ok(())
+    })
+    .map_err(io_err(path))
+}
+
+/// A CSV field: quoted when it holds a comma, a quote or a line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_owned()
+    }
+}
+
 /// Mean seconds per step of each stage over every timed step, by stage name (`extract`,
 /// `expert:<name>` for each expert, `fusion`, `cells`, `filter_update`, `metrics`, `logging`,
 /// `filter_predict`, `step`), and the number of timed steps.

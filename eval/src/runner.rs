@@ -70,7 +70,8 @@ struct Scratch {
     cell_ll: Vec<f32>,
 }
 
-/// Where one observation's time went, seconds (for `loci bench step`).
+/// Where one observation's time went, seconds (for `loci bench step` and `timings.csv`),
+/// and the fusion weights it used.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StageTimes {
     /// The extractor.
@@ -81,6 +82,9 @@ pub struct StageTimes {
     pub fusion_s: f64,
     /// Patch → cell maximum.
     pub cells_s: f64,
+    /// The weight each expert got in the fusion (the configured weights, or what the fusion
+    /// rule returned), in expert order; empty when no expert was informative.
+    pub weights: Vec<f32>,
 }
 
 /// Where one step's wall time went, seconds (a run's `timings.csv`): the observation's
@@ -172,6 +176,7 @@ impl Observers {
         if let Some(t) = times.as_deref_mut() {
             t.extract_s = lap();
             t.experts_s.clear();
+            t.weights.clear();
         } else {
             lap();
         }
@@ -255,6 +260,9 @@ impl Observers {
                     ),
                 ));
             }
+        }
+        if let Some(t) = times.as_deref_mut() {
+            t.weights.clone_from(&weights);
         }
         scratch.patch_sum.fill(0.0);
         let mut used = false;
