@@ -41,6 +41,9 @@ pub struct RunFacts {
     /// with its hash in the provenance block, not in `config`.
     #[serde(skip)]
     pub script: Option<std::path::PathBuf>,
+    /// The experts' descriptions in order: the names of their times in `timing.json`.
+    #[serde(skip)]
+    pub expert_names: Vec<String>,
 }
 
 /// `summary.json`'s `config`.
@@ -120,7 +123,7 @@ pub fn write_run_outputs(
             facts.frame_origin_deg[1],
         ));
         write_steps_csv(&stage.join("steps.csv"), results, &frame)?;
-        let (per_stage, timed_steps) = mean_stage_seconds(results);
+        let (per_stage, timed_steps) = mean_stage_seconds(results, &facts.expert_names);
         if timed_steps > 0 {
             write_timings_csv(&stage.join("timings.csv"), results)?;
             // What a fusion rule did: the weight of every expert at every step.
@@ -347,6 +350,9 @@ pub fn execute(
             [o.lat_deg, o.lon_deg]
         },
         script: script.map(Path::to_owned),
+        expert_names: observers
+            .as_ref()
+            .map_or_else(Vec::new, Observers::expert_names),
     };
     let summary = write_run_outputs(&out, config, &facts, &results, seconds, 1, None)?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();

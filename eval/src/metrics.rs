@@ -297,7 +297,7 @@ pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalE
         for p in paths {
             for (r, t) in p.records.iter().zip(&p.timings) {
                 let s = &t.stages;
-                let experts: f64 = s.experts_s.iter().map(|(_, v)| v).sum();
+                let experts: f64 = s.experts_s.iter().sum();
                 writeln!(
                     w,
                     "{},{},{},{experts},{},{},{},{},{},{},{}",
@@ -360,9 +360,13 @@ fn csv_field(s: &str) -> String {
 }
 
 /// Mean seconds per step of each stage over every timed step, by stage name (`extract`,
-/// `expert:<name>` for each expert, `fusion`, `cells`, `filter_update`, `metrics`, `logging`,
-/// `filter_predict`, `step`), and the number of timed steps.
-pub fn mean_stage_seconds(paths: &[PathMetrics]) -> (Vec<(String, f64)>, usize) {
+/// `expert:<name>` for each expert, named by `expert_names` in order, `fusion`, `cells`,
+/// `filter_update`, `metrics`, `logging`, `filter_predict`, `step`), and the number of timed
+/// steps.
+pub fn mean_stage_seconds(
+    paths: &[PathMetrics],
+    expert_names: &[String],
+) -> (Vec<(String, f64)>, usize) {
     let mut sums: Vec<(String, f64)> = Vec::new();
     let mut add = |name: String, v: f64| match sums.iter_mut().find(|(n, _)| *n == name) {
         Some((_, s)) => *s += v,
@@ -372,8 +376,12 @@ pub fn mean_stage_seconds(paths: &[PathMetrics]) -> (Vec<(String, f64)>, usize) 
     for t in paths.iter().flat_map(|p| &p.timings) {
         n += 1;
         add("extract".into(), t.stages.extract_s);
-        for (e, v) in &t.stages.experts_s {
-            add(format!("expert:{e}"), *v);
+        for (i, v) in t.stages.experts_s.iter().enumerate() {
+            let name = expert_names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("{}", i + 1));
+            add(format!("expert:{name}"), *v);
         }
         for (name, v) in [
             ("fusion", t.stages.fusion_s),

@@ -70,14 +70,26 @@ struct Scratch {
     cell_ll: Vec<f32>,
 }
 
-/// Where one observation's time went, seconds (for `loci bench step` and `timings.csv`),
-/// and the fusion weights it used.
+impl Scratch {
+    /// The buffers of a run over `cells` cells with `observers`.
+    fn for_run(cells: usize, observers: Option<&Observers>) -> Scratch {
+        Scratch {
+            patch_sum: vec![0.0; observers.map_or(0, |o| o.patches)],
+            per_expert: Vec::new(),
+            cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
+        }
+    }
+}
+
+/// Where one observation's time went, seconds (`timings.csv`, `loci bench step`), and the
+/// fusion weights it used.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StageTimes {
     /// The extractor.
     pub extract_s: f64,
-    /// Each expert's log-likelihood, by `Expert::describe`, in order.
-    pub experts_s: Vec<(String, f64)>,
+    /// Each expert's log-likelihood, in expert order (named by
+    /// [`Observers::expert_names`]; no string is made per step).
+    pub experts_s: Vec<f64>,
     /// The weighted sum of the experts (and the fusion rule, when there is one).
     pub fusion_s: f64,
     /// Patch → cell maximum.
@@ -107,17 +119,6 @@ pub struct StepTiming {
     pub step_s: f64,
 }
 
-/// The buffers [`Observers::observe_timed`] works in (sized on first use, then reused).
-#[derive(Default)]
-pub struct StepBuffers(Scratch);
-
-impl StepBuffers {
-    /// The cell log-likelihood of the last informative observation.
-    pub fn cell_ll(&self) -> &[f32] {
-        &self.0.cell_ll
-    }
-}
-
 impl Observers {
     /// A description for logs and summaries, e.g. `"none"` or `"oracle"`.
     pub fn describe(&self) -> String {
@@ -131,22 +132,9 @@ impl Observers {
         }
     }
 
-    /// Exactly what a run does to observe `panorama` (extractor, experts, fusion, patch →
-    /// cell maximum), timing each stage into `times`. Returns whether any expert was
-    /// informative; the cell log-likelihood is then in `buffers.cell_ll()`.
-    pub fn observe_timed(
-        &self,
-        panorama: &Panorama,
-        path_id: usize,
-        step: usize,
-        buffers: &mut StepBuffers,
-        times: &mut StageTimes,
-    ) -> Result<bool, ComponentError> {
-        let b = &mut buffers.0;
-        b.patch_sum.resize(self.patches, 0.0);
-        b.cell_ll.resize(self.cells.cells(), 0.0);
-        self.cell_log_likelihood(panorama, path_id, step, b, None, Some(times))
-            .map(|(informative, _)| informative)
+    /// The experts' descriptions, in order (the names of [`StageTimes::experts_s`]).
+    pub fn expert_names(&self) -> Vec<String> {
+        self.experts.iter().map(|e| e.describe()).collect()
     }
 
     /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative,
@@ -216,7 +204,7 @@ impl Observers {
             informative[i] = evidence == Evidence::Informative;
             let s = lap();
             if let Some(t) = times.as_deref_mut() {
-                t.experts_s.push((e.describe(), s));
+                t.experts_s.push(s);
             }
         }
         if let Some(m) = matches {
@@ -457,6 +445,19 @@ fn run_path(
     })
 }
 
+/// Runs one path on this thread (what [`run_paths`] does for each), with `cells` filter
+/// cells; `progress` is called once per step. `loci bench step` times steps with it.
+pub fn run_single_path(
+    path: &EvalPath,
+    cells: usize,
+    make_filter: &FilterFactory<'_>,
+    observers: Option<&Observers>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<PathMetrics, EvalError> {
+    let mut scratch = Scratch::for_run(cells, observers);
+    run_path(path, make_filter, observers, None, &mut scratch, progress)
+}
+
 /// Runs every path of `set` in parallel and returns the metrics in path order.
 /// `progress` is called once per finished step (pose) of any path, from the worker threads
 /// — a bar over the set's poses moves smoothly and its ETA holds. The first failing path
@@ -509,15 +510,10 @@ pub fn run_paths_logged(
     logger: Option<&dyn StepLogger>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<PathMetrics>, EvalError> {
-    let patches = observers.map_or(0, |o| o.patches);
     set.paths
         .par_iter()
         .map_init(
-            || Scratch {
-                patch_sum: vec![0.0; patches],
-                per_expert: Vec::new(),
-                cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
-            },
+            || Scratch::for_run(cells, observers),
             |scratch, path| run_path(path, make_filter, observers, logger, scratch, progress),
         )
         .collect()

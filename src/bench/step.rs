@@ -2,8 +2,9 @@
 //! simulated extractor, the experts of the demo's `loci` method (the simulated image expert
 //! and the MSM expert with the learned matcher over every bundle), fusion, patch → cell
 //! maximum, filter update, metrics and predict — on a composite of real maps (`loci map
-//! compose`) or any map, along random walks. Each step is exactly `loci run`'s (the same
-//! `Observers` and the same order); setup is reported separately.
+//! compose`) or any map, along random walks. Each step is `loci run`'s own run loop
+//! (`loci_eval::runner::run_single_path`, one path at a time, the stage times it records for
+//! `timings.csv`); setup is reported separately.
 
 use super::median;
 use crate::registry::{BuildContext, Registry, Shared};
@@ -11,10 +12,8 @@ use crate::setup::{cells_of, patches_of};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
-use loci_core::Panorama;
-use loci_eval::metrics::RADII_M;
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, WalkOptions, random_walks};
-use loci_eval::runner::{StageTimes, StepBuffers};
+use loci_eval::runner::run_single_path;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -163,63 +162,40 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     }
     let setup_s = t_all.elapsed().as_secs_f64();
 
-    // The steps, exactly as loci_eval's run loop does them.
-    let mut buffers = StepBuffers::default();
+    // The steps: loci_eval's run loop itself, one path at a time, with its stage times.
+    let names = observers.expert_names();
     let mut stage: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut totals = Vec::new();
     let mut final_error_m = Vec::new();
     let bar = crate::progress::bar(a.panoramas as u64, "steps");
     let mut timed = 0usize;
     for path in &set.paths {
-        let mut filter = make_filter(path)?;
-        let n = path.positions_m.len();
-        let mut last_error = f64::NAN;
-        for k in 0..n {
-            let t0 = Instant::now();
-            let truth = path.position(k);
-            let ll = path.latlon_deg[k];
-            let pano = Panorama {
-                id: path.panorama_id(k),
-                image_path: None,
-                recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
-                true_position_m: Some(truth),
-            };
-            let mut times = StageTimes::default();
-            let informative =
-                observers.observe_timed(&pano, path.id, k, &mut buffers, &mut times)?;
-            let t1 = Instant::now();
-            if informative {
-                filter.update(buffers.cell_ll())?;
+        let m = run_single_path(
+            path,
+            grid.len(),
+            &|p| make_filter(p),
+            Some(&observers),
+            &|| {},
+        )?;
+        final_error_m.push(m.final_error_m);
+        for t in m.timings.iter().skip(WARMUP) {
+            if timed == a.panoramas {
+                break;
             }
-            let t2 = Instant::now();
-            let est = filter.estimate()?;
-            for r in RADII_M {
-                std::hint::black_box(filter.mass_within(truth, r)?);
+            timed += 1;
+            bar.inc(1);
+            totals.push(t.step_s * 1e3);
+            let mut push = |name: String, v: f64| stage.entry(name).or_default().push(v * 1e3);
+            push("extract".into(), t.stages.extract_s);
+            for (name, s) in names.iter().zip(&t.stages.experts_s) {
+                push(format!("expert:{name}"), *s);
             }
-            last_error = (est.mean_m - truth).norm();
-            let t3 = Instant::now();
-            if k + 1 < n {
-                filter.predict(path.odometry(k))?;
-            }
-            let t4 = Instant::now();
-            if k >= WARMUP && timed < a.panoramas {
-                timed += 1;
-                bar.inc(1);
-                let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
-                totals.push(ms(t4 - t0));
-                let mut push = |name: String, v: f64| stage.entry(name).or_default().push(v);
-                push("extract".into(), times.extract_s * 1e3);
-                for (name, s) in &times.experts_s {
-                    push(format!("expert:{name}"), s * 1e3);
-                }
-                push("fusion".into(), times.fusion_s * 1e3);
-                push("patch_to_cell_max".into(), times.cells_s * 1e3);
-                push("filter_update".into(), ms(t2 - t1));
-                push("metrics".into(), ms(t3 - t2));
-                push("filter_predict".into(), ms(t4 - t3));
-            }
+            push("fusion".into(), t.stages.fusion_s);
+            push("patch_to_cell_max".into(), t.stages.cells_s);
+            push("filter_update".into(), t.filter_update_s);
+            push("metrics".into(), t.metrics_s);
+            push("filter_predict".into(), t.filter_predict_s);
         }
-        final_error_m.push(last_error);
     }
     bar.finish_and_clear();
     let mut sorted = totals.clone();
