@@ -4,13 +4,14 @@
 //! Each input is a run's output folder (its `summary.json`), a `summary.json` itself, or a
 //! folder whose subfolders are runs (a sweep's merged output, a demo's output): each such
 //! subfolder becomes a row. Labels default to the experiment's `name`, else the folder's
-//! name. Writes `DIR/compare.csv` (one row per input: `label`, `source`, `paths`, and for
+//! name; rows whose names repeat get their folder's name added (`helsinki (loci)`). Writes `DIR/compare.csv` (one row per input: `label`, `source`, `paths`, and for
 //! final error and EDC_25/50/100 the mean and its 1.96·SEM half-width, `mean_length_m`),
 //! `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png`/`.pdf` (mass
 //! within 50 and 100 m vs distance, every input overlaid).
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use loci_eval::metrics::csv_field;
 use loci_eval::plot::{Panel, convergence_figure_with};
 use serde_json::Value;
 use std::fmt::Write as _;
@@ -148,14 +149,6 @@ fn latex_escape(s: &str) -> String {
     out
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_owned()
-    }
-}
-
 /// `compare.{csv,md,tex}` (and no figure) for run folders `inputs` into `output`, labelled
 /// by default; returns where they are (the demo tables its methods with it).
 pub fn write_tables(inputs: &[PathBuf], output: &Path) -> Result<String> {
@@ -194,6 +187,17 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         }
         for (r, l) in rows.iter_mut().zip(labels) {
             r.label = l.clone();
+        }
+    } else {
+        // Experiments that share a name (scripts including one base) are told apart by
+        // their folders.
+        let names: Vec<String> = rows.iter().map(|r| r.label.clone()).collect();
+        for r in &mut rows {
+            if names.iter().filter(|n| **n == r.label).count() > 1
+                && let Some(folder) = r.source.parent().and_then(Path::file_name)
+            {
+                r.label = format!("{} ({})", r.label, folder.to_string_lossy());
+            }
         }
     }
     let mut csv = String::from("label,source,paths");

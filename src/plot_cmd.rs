@@ -67,6 +67,21 @@ fn floats(v: &Value, what: &str, file: &Path) -> Result<Vec<f64>> {
         .collect()
 }
 
+/// A run summary's `mass_within` as its curves within 50 and 100 m (radii 25, 50, 100 m:
+/// indices 1 and 2), labelled `label`.
+fn mass_curves(mw: &Value, label: &str, file: &Path) -> Result<[Curve; 2]> {
+    let d = floats(&mw["distance_m"], "mass_within.distance_m", file)?;
+    let curve = |i: usize| -> Result<Curve> {
+        Ok(Curve {
+            label: label.to_owned(),
+            distance_m: d.clone(),
+            mean: floats(&mw["mean"][i], "mass_within.mean", file)?,
+            ci95: floats(&mw["ci95"][i], "mass_within.ci95", file)?,
+        })
+    };
+    Ok([curve(1)?, curve(2)?])
+}
+
 /// The panels of a summary file.
 pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
     if let Some(methods) = summary.get("methods").and_then(Value::as_object) {
@@ -90,14 +105,8 @@ pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
             // A method entry is a run summary (its `mass_within` curves); demo summaries
             // written before issue 19 carried the curves flat.
             if let Some(mw) = m.get("mass_within") {
-                let d = floats(&mw["distance_m"], "mass_within.distance_m", file)?;
-                for (panel, i) in panels.iter_mut().zip([1usize, 2]) {
-                    panel.curves.push(Curve {
-                        label: name.clone(),
-                        distance_m: d.clone(),
-                        mean: floats(&mw["mean"][i], "mass_within.mean", file)?,
-                        ci95: floats(&mw["ci95"][i], "mass_within.ci95", file)?,
-                    });
+                for (panel, c) in panels.iter_mut().zip(mass_curves(mw, name, file)?) {
+                    panel.curves.push(c);
                 }
                 continue;
             }
@@ -125,34 +134,21 @@ pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
         return Ok((panels, title));
     }
     if let Some(m) = summary.get("mass_within") {
-        let d = floats(&m["distance_m"], "distance_m", file)?;
-        // The method's name: the experiment's, else its experts' types (as `loci run`
-        // labels its own figure).
+        // The method's name as `loci run` labels its own figure.
         let experiment = &summary["config"]["experiment"];
         let types: Vec<&str> = experiment["experts"]
             .as_array()
             .map(|a| a.iter().filter_map(|e| e["type"].as_str()).collect())
             .unwrap_or_default();
-        let label = match experiment["name"].as_str() {
-            Some(n) => n.to_owned(),
-            None if !types.is_empty() => types.join(" + "),
-            None => "odometry only".to_owned(),
-        };
-        // Radii 25, 50, 100 m: panels for 50 and 100.
-        let panels = [(1usize, 50.0), (2, 100.0)]
-            .iter()
-            .map(|&(i, r)| {
-                Ok(Panel {
-                    radius_m: r,
-                    curves: vec![Curve {
-                        label: label.clone(),
-                        distance_m: d.clone(),
-                        mean: floats(&m["mean"][i], "mean", file)?,
-                        ci95: floats(&m["ci95"][i], "ci95", file)?,
-                    }],
-                })
+        let label = crate::run_cmd::label_from(experiment["name"].as_str(), &types);
+        let panels = [50.0, 100.0]
+            .into_iter()
+            .zip(mass_curves(m, &label, file)?)
+            .map(|(radius_m, c)| Panel {
+                radius_m,
+                curves: vec![c],
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect();
         return Ok((panels, label));
     }
     bail!(

@@ -373,18 +373,21 @@ pub fn execute(
 /// A run's name in figures and tables: the experiment's `name`, else its experts' types
 /// (`wag-sim + msm`), else `odometry only`.
 pub fn method_label(config: &ExperimentConfig) -> String {
-    if let Some(n) = &config.name {
-        return n.clone();
-    }
     let types: Vec<&str> = config
         .experts
         .iter()
         .map(|e| e.type_name.as_str())
         .collect();
-    if types.is_empty() {
-        "odometry only".into()
-    } else {
-        types.join(" + ")
+    label_from(config.name.as_deref(), &types)
+}
+
+/// [`method_label`] from an experiment's name and its experts' types (`loci plot` reads
+/// them from a summary).
+pub fn label_from(name: Option<&str>, expert_types: &[&str]) -> String {
+    match name {
+        Some(n) => n.to_owned(),
+        None if expert_types.is_empty() => "odometry only".into(),
+        None => expert_types.join(" + "),
     }
 }
 

@@ -193,6 +193,22 @@ fn trajectories_export_to_tum_and_kitti_and_runs_compare() {
     // A folder that is not a run is named.
     let e = common::fails(&["compare", &d("tum"), "-o", &d("cmp2")]);
     assert!(e.contains("neither a run's output"), "{e}");
+    // Experiments sharing a name (one base script) are told apart by their folders.
+    for (run, folder) in [("msm", "same-a"), ("odo", "same-b")] {
+        let mut s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join(run).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        s["config"]["experiment"]["name"] = "city".into();
+        std::fs::create_dir_all(tmp.path().join(folder)).unwrap();
+        std::fs::write(tmp.path().join(folder).join("summary.json"), s.to_string()).unwrap();
+    }
+    ok(&["compare", &d("same-a"), &d("same-b"), "-o", &d("cmp3")]);
+    let table = std::fs::read_to_string(tmp.path().join("cmp3/compare.csv")).unwrap();
+    assert!(
+        table.contains("\ncity (same-a),") && table.contains("\ncity (same-b),"),
+        "{table}"
+    );
 }
 
 /// A trajectory with a `time` column: its forward windows keep the recorded times
