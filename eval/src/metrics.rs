@@ -367,38 +367,56 @@ pub fn mean_stage_seconds(
     paths: &[PathMetrics],
     expert_names: &[String],
 ) -> (Vec<(String, f64)>, usize) {
-    let mut sums: Vec<(String, f64)> = Vec::new();
-    let mut add = |name: String, v: f64| match sums.iter_mut().find(|(n, _)| *n == name) {
-        Some((_, s)) => *s += v,
-        None => sums.push((name, v)),
-    };
+    const AFTER_EXPERTS: [&str; 7] = [
+        "fusion",
+        "cells",
+        "filter_update",
+        "metrics",
+        "logging",
+        "filter_predict",
+        "step",
+    ];
+    let (mut extract, mut experts, mut rest) = (0.0, Vec::<f64>::new(), [0.0; 7]);
     let mut n = 0usize;
     for t in paths.iter().flat_map(|p| &p.timings) {
         n += 1;
-        add("extract".into(), t.stages.extract_s);
-        for (i, v) in t.stages.experts_s.iter().enumerate() {
-            let name = expert_names
-                .get(i)
-                .cloned()
-                .unwrap_or_else(|| format!("{}", i + 1));
-            add(format!("expert:{name}"), *v);
+        let s = &t.stages;
+        extract += s.extract_s;
+        if experts.len() < s.experts_s.len() {
+            experts.resize(s.experts_s.len(), 0.0);
         }
-        for (name, v) in [
-            ("fusion", t.stages.fusion_s),
-            ("cells", t.stages.cells_s),
-            ("filter_update", t.filter_update_s),
-            ("metrics", t.metrics_s),
-            ("logging", t.logging_s),
-            ("filter_predict", t.filter_predict_s),
-            ("step", t.step_s),
-        ] {
-            add(name.into(), v);
+        for (acc, v) in experts.iter_mut().zip(&s.experts_s) {
+            *acc += v;
+        }
+        let values = [
+            s.fusion_s,
+            s.cells_s,
+            t.filter_update_s,
+            t.metrics_s,
+            t.logging_s,
+            t.filter_predict_s,
+            t.step_s,
+        ];
+        for (acc, v) in rest.iter_mut().zip(values) {
+            *acc += v;
         }
     }
-    for (_, s) in &mut sums {
-        *s /= n.max(1) as f64;
-    }
-    (sums, n)
+    let d = n.max(1) as f64;
+    let mut out = vec![("extract".to_owned(), extract / d)];
+    out.extend(experts.iter().enumerate().map(|(i, v)| {
+        let name = expert_names
+            .get(i)
+            .cloned()
+            .unwrap_or_else(|| (i + 1).to_string());
+        (format!("expert:{name}"), v / d)
+    }));
+    out.extend(
+        AFTER_EXPERTS
+            .iter()
+            .zip(rest)
+            .map(|(k, v)| ((*k).to_owned(), v / d)),
+    );
+    (out, n)
 }
 
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
