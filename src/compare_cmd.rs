@@ -51,7 +51,8 @@ struct Row {
     summary: Value,
 }
 
-fn read_summary(file: &Path) -> Result<Value> {
+/// A summary file as JSON (errors name it).
+pub fn read_summary(file: &Path) -> Result<Value> {
     let text = loci_core::io::read_text(file)
         .with_context(|| format!("cannot read {}", file.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{}: not JSON", file.display()))

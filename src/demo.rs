@@ -12,7 +12,7 @@ use crate::paths_cmd::PathsArgs;
 use crate::registry::{Registry, Shared};
 use crate::run_cmd::{RunOutput, fmt_ci};
 use crate::setup::{cells_of, patches_of};
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_eval::metrics::write_json;
@@ -271,10 +271,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             .iter()
             .map(|(name, description, o)| {
                 let file = args.out.join(name).join("summary.json");
-                let text = std::fs::read_to_string(&file)
-                    .with_context(|| format!("reading {}", file.display()))?;
-                let mut run: serde_json::Value = serde_json::from_str(&text)
-                    .with_context(|| format!("{}: not JSON", file.display()))?;
+                let mut run = crate::compare_cmd::read_summary(&file)?;
                 let Some(entry) = run.as_object_mut() else {
                     bail!("{}: not a run summary", file.display());
                 };

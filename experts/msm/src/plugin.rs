@@ -7,8 +7,7 @@
 //! name the map file and the patch grid.
 //!
 //! The learned matcher's default model is the shipped `loci-matcher-helsinki.safetensors`,
-//! looked up as the built-in does: in `$LOCI_MODELS_DIR`, else in `models/` of the current
-//! directory, else in the `models/` of the repository the plugin was built from. The plugin
+//! found by the built-in's own lookup (`loci_matcher_learned::saved::shipped_model`). The plugin
 //! reads models with hashed n-gram value encoders (the shipped one) or, with `embeddings`,
 //! a file encoder; a MiniLM model needs the built-in `msm` (ONNX Runtime is not linked here).
 
@@ -25,27 +24,6 @@ use std::sync::Arc;
 /// Matchers the plugin build can use.
 pub const PLUGIN_MATCHERS: [&str; 3] = ["learned", "tag-similarity", "coarse"];
 
-/// The shipped model's file name (the built-in's default too).
-pub const DEFAULT_MODEL_FILE: &str = "loci-matcher-helsinki.safetensors";
-
-/// The shipped model, found as the module docs say, when it exists.
-pub fn default_model() -> Option<PathBuf> {
-    let dirs = [
-        std::env::var_os("LOCI_MODELS_DIR").map(PathBuf::from),
-        Some(PathBuf::from("models")).filter(|d| d.join("fetch.sh").is_file()),
-        Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models")),
-    ];
-    // `$LOCI_MODELS_DIR`, when set, is the only place looked (as the built-in does).
-    match &dirs[0] {
-        Some(d) => Some(d.join(DEFAULT_MODEL_FILE)).filter(|p| p.is_file()),
-        None => dirs[1..]
-            .iter()
-            .flatten()
-            .map(|d| d.join(DEFAULT_MODEL_FILE))
-            .find(|p| p.is_file()),
-    }
-}
-
 /// The learned matcher of `model` (or the shipped one), its map side prepared for `map`
 /// and cached next to `map_file` like the built-in's.
 fn learned(
@@ -56,9 +34,10 @@ fn learned(
 ) -> Result<Arc<dyn Matcher>, String> {
     let weights = match model {
         Some(m) => m.to_owned(),
-        None => default_model().ok_or_else(|| {
+        None => saved::shipped_model().ok_or_else(|| {
             format!(
-                "learned matcher: no `model` given and the shipped model {DEFAULT_MODEL_FILE} was not found (set LOCI_MODELS_DIR, or give `model`)"
+                "learned matcher: no `model` given and the shipped model {} was not found (set LOCI_MODELS_DIR, or give `model`)",
+                saved::SHIPPED_MODEL_FILE
             )
         })?,
     };
