@@ -296,22 +296,16 @@ pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalE
         writeln!(w, "{TIMINGS_HEADER}")?;
         for p in paths {
             for (r, t) in p.records.iter().zip(&p.timings) {
-                let s = &t.stages;
-                let experts: f64 = s.experts_s.iter().sum();
-                writeln!(
+                let experts: f64 = t.stages.experts_s.iter().sum();
+                write!(
                     w,
-                    "{},{},{},{experts},{},{},{},{},{},{},{}",
-                    p.path_id,
-                    r.step,
-                    s.extract_s,
-                    s.fusion_s,
-                    s.cells_s,
-                    t.filter_update_s,
-                    t.metrics_s,
-                    t.logging_s,
-                    t.filter_predict_s,
-                    t.step_s
+                    "{},{},{},{experts}",
+                    p.path_id, r.step, t.stages.extract_s
                 )?;
+                for v in t.after_experts() {
+                    write!(w, ",{v}")?;
+                }
+                writeln!(w)?;
             }
         }
         Ok(())
@@ -367,15 +361,6 @@ pub fn mean_stage_seconds(
     paths: &[PathMetrics],
     expert_names: &[String],
 ) -> (Vec<(String, f64)>, usize) {
-    const AFTER_EXPERTS: [&str; 7] = [
-        "fusion",
-        "cells",
-        "filter_update",
-        "metrics",
-        "logging",
-        "filter_predict",
-        "step",
-    ];
     let (mut extract, mut experts, mut rest) = (0.0, Vec::<f64>::new(), [0.0; 7]);
     let mut n = 0usize;
     for t in paths.iter().flat_map(|p| &p.timings) {
@@ -388,16 +373,7 @@ pub fn mean_stage_seconds(
         for (acc, v) in experts.iter_mut().zip(&s.experts_s) {
             *acc += v;
         }
-        let values = [
-            s.fusion_s,
-            s.cells_s,
-            t.filter_update_s,
-            t.metrics_s,
-            t.logging_s,
-            t.filter_predict_s,
-            t.step_s,
-        ];
-        for (acc, v) in rest.iter_mut().zip(values) {
+        for (acc, v) in rest.iter_mut().zip(t.after_experts()) {
             *acc += v;
         }
     }
@@ -411,7 +387,7 @@ pub fn mean_stage_seconds(
         (format!("expert:{name}"), v / d)
     }));
     out.extend(
-        AFTER_EXPERTS
+        crate::runner::StepTiming::AFTER_EXPERTS
             .iter()
             .zip(rest)
             .map(|(k, v)| ((*k).to_owned(), v / d)),
@@ -620,6 +596,17 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), EvalError>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn timings_header_names_the_stages_in_write_order() {
+        let names: Vec<String> = TIMINGS_HEADER.split(',').map(str::to_owned).collect();
+        let tail: Vec<String> = crate::runner::StepTiming::AFTER_EXPERTS
+            .iter()
+            .map(|n| format!("{n}_s"))
+            .collect();
+        assert_eq!(names[..4], ["path_id", "step", "extract_s", "experts_s"]);
+        assert_eq!(names[4..], tail[..]);
+    }
 
     fn rec(step: usize, distance_m: f64, m: [f64; 3]) -> StepRecord {
         StepRecord {

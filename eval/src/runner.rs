@@ -119,6 +119,32 @@ pub struct StepTiming {
     pub step_s: f64,
 }
 
+impl StepTiming {
+    /// The stages after the experts, in the order of [`StepTiming::AFTER_EXPERTS`].
+    pub fn after_experts(&self) -> [f64; 7] {
+        [
+            self.stages.fusion_s,
+            self.stages.cells_s,
+            self.filter_update_s,
+            self.metrics_s,
+            self.logging_s,
+            self.filter_predict_s,
+            self.step_s,
+        ]
+    }
+
+    /// The names of [`StepTiming::after_experts`]'s values (`timings.csv` columns without `_s`).
+    pub const AFTER_EXPERTS: [&'static str; 7] = [
+        "fusion",
+        "cells",
+        "filter_update",
+        "metrics",
+        "logging",
+        "filter_predict",
+        "step",
+    ];
+}
+
 impl Observers {
     /// A description for logs and summaries, e.g. `"none"` or `"oracle"`.
     pub fn describe(&self) -> String {
