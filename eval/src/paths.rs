@@ -520,12 +520,13 @@ pub struct WalkReport {
     pub length_m: [f64; 3],
 }
 
+/// The counts only: `loci paths` prints the length distribution of every path set, walks or
+/// trajectory windows, on a line of its own.
 impl std::fmt::Display for WalkReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let [lo, med, hi] = self.length_m;
         write!(
             f,
-            "{} of {} paths, lengths {lo:.0} / {med:.0} / {hi:.0} m (min / median / max along the poses); {} dropped (no simple path that long from {MAX_STARTS_PER_PATH} starts), {} starts abandoned",
+            "{} of {} paths; {} dropped (no simple path that long from {MAX_STARTS_PER_PATH} starts), {} starts abandoned",
             self.produced, self.requested, self.dropped, self.failed_starts
         )
     }
