@@ -30,7 +30,28 @@ fn file_entry(role: &str, path: &Path) -> Value {
         .filter(|b| *b <= MAX_HASHED_BYTES)
         .and_then(|_| std::fs::read(path).ok())
         .map(|data| format!("{:016x}", loci_core::hash::stable_hash(&data)));
-    json!({ "role": role, "path": path.display().to_string(), "bytes": bytes, "fnv1a64": hash })
+    json!({ "role": role, "path": normalised(path).display().to_string(), "bytes": bytes, "fnv1a64": hash })
+}
+
+/// `path` with `.` components dropped and each `..` taking away the name before it
+/// (`models/x/../m.json` → `models/m.json`), lexically: what a reader compares. A `..` with
+/// no name before it (`../m.json`) is kept.
+pub fn normalised(path: &Path) -> std::path::PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component<'_>> = Vec::new();
+    for c in path.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.last(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    if out.is_empty() {
+        return std::path::PathBuf::from(".");
+    }
+    out.iter().collect()
 }
 
 /// Every string in `v` that names an existing file, with its JSON path (`experts[1].…`).
@@ -110,4 +131,22 @@ pub fn of(config: &ExperimentConfig, script: Option<&Path>) -> Value {
         "map": map,
         "files": files,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::normalised;
+    use std::path::Path;
+
+    #[test]
+    fn paths_are_recorded_without_dot_components() {
+        let n = |p: &str| normalised(Path::new(p)).display().to_string();
+        assert_eq!(
+            n("/repo/matchers/learned/../../models/m.safetensors"),
+            "/repo/models/m.safetensors"
+        );
+        assert_eq!(n("./out/./paths.json"), "out/paths.json");
+        assert_eq!(n("../data/x.pbf"), "../data/x.pbf");
+        assert_eq!(n("a/.."), ".");
+    }
 }
