@@ -7,7 +7,15 @@
 //! name; rows whose names repeat get their folder's name added (`helsinki (loci)`). Writes `DIR/compare.csv` (one row per input: `label`, `source`, `paths`, and for
 //! final error and EDC_25/50/100 the mean and its 1.96·SEM half-width, `mean_length_m`),
 //! `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png`/`.pdf` (mass
-//! within 50 and 100 m vs distance, every input overlaid).
+//! within 50 and 100 m vs distance, every input overlaid). Each row also says where its
+//! observations came from (`evaluation.observations`: simulated, real or mixed) and which
+//! components saw the ground truth.
+//!
+//! `--paired` adds `DIR/paired.csv` and `paired.md`: for every pair of rows (a before b) and
+//! every metric, the mean of the per-path differences a − b, its 1.96·SEM half-width
+//! (sample sd of the differences / √n), the paths where a is lower, and the paths compared
+//! ([`loci_eval::paired`]). The runs must be on the same paths (same ids and lengths, and the
+//! same path file where both provenance blocks hash it).
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -32,6 +40,10 @@ pub struct CompareArgs {
     /// Figure title.
     #[arg(long, default_value = "convergence")]
     pub title: String,
+    /// Also write paired.csv/.md: per pair of runs and metric, the mean per-path difference
+    /// with its 95 % interval and the paths where the first is lower.
+    #[arg(long)]
+    pub paired: bool,
     #[command(flatten)]
     pub figure: crate::plot_cmd::FigureArgs,
 }
@@ -158,10 +170,118 @@ pub fn write_tables(inputs: &[PathBuf], output: &Path) -> Result<String> {
         output: output.to_owned(),
         labels: None,
         title: String::new(),
+        paired: true,
         figure: crate::plot_cmd::FigureArgs::default(),
     };
     compare(&a, false)?;
-    Ok(format!("{}/compare.{{csv,md,tex}}", output.display()))
+    Ok(format!(
+        "{}/compare.{{csv,md,tex}}, paired.{{csv,md}}",
+        output.display()
+    ))
+}
+
+/// `evaluation.observations` of a summary, or `unknown` for one written before it existed.
+fn observations_of(v: &Value) -> String {
+    v["evaluation"]["observations"]
+        .as_str()
+        .unwrap_or("unknown")
+        .to_owned()
+}
+
+/// `evaluation.truth_seen_by`, joined by `; ` (empty when none or unknown).
+fn truth_seen_by(v: &Value) -> String {
+    v["evaluation"]["truth_seen_by"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(Value::as_str)
+                .collect::<Vec<_>>()
+                .join("; ")
+        })
+        .unwrap_or_default()
+}
+
+/// The per-path metrics of a row (its folder's `paths.csv`).
+fn paths_of(r: &Row) -> Result<Vec<loci_eval::metrics::PathMetrics>> {
+    let csv = r
+        .source
+        .parent()
+        .map(|d| d.join("paths.csv"))
+        .unwrap_or_else(|| PathBuf::from("paths.csv"));
+    loci_eval::metrics::read_paths_csv(&csv).with_context(|| {
+        format!(
+            "--paired reads each run's per-path metrics, {} (beside {})",
+            csv.display(),
+            r.source.display()
+        )
+    })
+}
+
+/// The hash of the path file a summary's provenance records, when it does.
+fn path_file_hash(v: &Value) -> Option<&str> {
+    v["provenance"]["files"]
+        .as_array()?
+        .iter()
+        .find(|f| f["role"] == "paths")?["fnv1a64"]
+        .as_str()
+}
+
+/// `paired.csv` and `paired.md` for every pair of rows.
+fn write_paired(rows: &[Row], output: &Path) -> Result<String> {
+    let mut csv = String::from("a,b,metric,mean_diff,ci95,wins_a,paths\n");
+    let mut md = String::from(
+        "| a | b | metric | mean a − b (m) | paths where a is lower |\n|---|---|---|---:|---:|\n",
+    );
+    let per_path: Vec<_> = rows.iter().map(paths_of).collect::<Result<_>>()?;
+    for i in 0..rows.len() {
+        for j in i + 1..rows.len() {
+            let (a, b) = (&rows[i], &rows[j]);
+            if let (Some(ha), Some(hb)) = (path_file_hash(&a.summary), path_file_hash(&b.summary))
+                && ha != hb
+            {
+                bail!(
+                    "--paired: {} and {} ran on different path files (FNV-1a {ha} vs {hb}); paired differences need the same paths",
+                    a.source.display(),
+                    b.source.display()
+                );
+            }
+            let diffs =
+                loci_eval::paired::compare_runs(&per_path[i], &per_path[j]).with_context(|| {
+                    format!(
+                        "--paired: {} and {}",
+                        a.source.display(),
+                        b.source.display()
+                    )
+                })?;
+            for (metric, d) in diffs {
+                writeln!(
+                    csv,
+                    "{},{},{metric},{},{},{},{}",
+                    csv_field(&a.label),
+                    csv_field(&b.label),
+                    d.mean_diff,
+                    d.ci95.map(|c| c.to_string()).unwrap_or_default(),
+                    d.wins_a,
+                    d.paths
+                )?;
+                writeln!(
+                    md,
+                    "| {} | {} | {metric} | {} | {} of {} |",
+                    a.label,
+                    b.label,
+                    pm(d.mean_diff, d.ci95),
+                    d.wins_a,
+                    d.paths
+                )?;
+            }
+        }
+    }
+    for (name, text) in [("paired.csv", &csv), ("paired.md", &md)] {
+        let path = output.join(name);
+        loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(md)
 }
 
 /// Runs the command.
@@ -205,9 +325,9 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
     for (_, stem) in METRICS {
         write!(csv, ",{stem}_mean,{stem}_ci95")?;
     }
-    csv.push_str(",mean_length_m\n");
+    csv.push_str(",mean_length_m,observations,truth_seen_by\n");
     let mut md = String::from(
-        "| method | paths | final error (m) | EDC25 (m) | EDC50 (m) | EDC100 (m) |\n|---|---:|---:|---:|---:|---:|\n",
+        "| method | paths | final error (m) | EDC25 (m) | EDC50 (m) | EDC100 (m) | observations |\n|---|---:|---:|---:|---:|---:|---|\n",
     );
     let mut tex = String::from(
         "% loci compare: mean ± 1.96·SEM over paths (needs \\usepackage{booktabs})\n\\begin{tabular}{lrrrrr}\n\\toprule\nmethod & paths & final error (m) & EDC$_{25}$ (m) & EDC$_{50}$ (m) & EDC$_{100}$ (m) \\\\\n\\midrule\n",
@@ -231,13 +351,20 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
             )?;
             cells.push((mean, ci));
         }
+        let observations = observations_of(&r.summary);
         writeln!(
             csv,
-            ",{}",
-            r.summary["mean_length_m"].as_f64().unwrap_or(f64::NAN)
+            ",{},{observations},{}",
+            r.summary["mean_length_m"].as_f64().unwrap_or(f64::NAN),
+            csv_field(&truth_seen_by(&r.summary))
         )?;
         let shown: Vec<String> = cells.iter().map(|&(m, c)| pm(m, c)).collect();
-        writeln!(md, "| {} | {paths} | {} |", r.label, shown.join(" | "))?;
+        writeln!(
+            md,
+            "| {} | {paths} | {} | {observations} |",
+            r.label,
+            shown.join(" | ")
+        )?;
         let shown_tex: Vec<String> = cells
             .iter()
             .map(|&(m, c)| match c {
@@ -277,6 +404,11 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    let paired = if a.paired {
+        Some(write_paired(&rows, &a.output)?)
+    } else {
+        None
+    };
     if !figure {
         return Ok(());
     }
@@ -285,10 +417,20 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         convergence_figure_with(&a.output.join(name), &a.title, &panels, &opts)?;
     }
     print!("{md}");
+    if let Some(p) = &paired {
+        print!(
+            "\npaired differences (the same paths in both runs; mean ± 1.96·SEM of a − b):\n{p}"
+        );
+    }
     eprintln!(
-        "wrote {} rows to {}/compare.{{csv,md,tex}} and convergence.{{svg,png,pdf}}",
+        "wrote {} rows to {}/compare.{{csv,md,tex}}{} and convergence.{{svg,png,pdf}}",
         rows.len(),
-        a.output.display()
+        a.output.display(),
+        if paired.is_some() {
+            ", paired.{csv,md}"
+        } else {
+            ""
+        }
     );
     Ok(())
 }

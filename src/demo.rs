@@ -158,6 +158,9 @@ const METHODS: [Method; 8] = [
     },
 ];
 
+/// The method the demo's paired differences are taken against.
+const REFERENCE_METHOD: &str = "loci";
+
 /// The demo's configuration of one method: the defaults of every component, the simulated
 /// VLM with the demo's seed and annotation rate, and the method's matcher.
 fn method_config(
@@ -334,25 +337,63 @@ pub fn run(args: DemoArgs) -> Result<()> {
         counts.area_km2,
         cells.len()
     );
+    // Every method ran on the same paths: the honest comparison with LOCI is the paired
+    // difference per path (method − loci), beside each method's own mean ± CI.
+    let per_path =
+        |name: &str| loci_eval::metrics::read_paths_csv(&args.out.join(name).join("paths.csv"));
+    let reference = methods
+        .iter()
+        .any(|m| m.name == REFERENCE_METHOD)
+        .then(|| per_path(REFERENCE_METHOD))
+        .transpose()?;
     println!(
-        "{:<20} {:>20} {:>20} {:>20}",
-        "method", "EDC100 (m)", "EDC50 (m)", "final error (m)"
+        "{:<20} {:>20} {:>22} {:>20} {:>20} {:>22}",
+        "method",
+        "EDC100 (m)",
+        format!("EDC100 − {REFERENCE_METHOD} (m)"),
+        "EDC50 (m)",
+        "final error (m)",
+        format!("final − {REFERENCE_METHOD} (m)")
     );
     for (name, _, o) in &outputs {
         let s = &o.summary;
+        let (d100, dfinal) = match &reference {
+            Some(r) if *name != REFERENCE_METHOD => {
+                let rows = loci_eval::paired::compare_runs(&per_path(name)?, r)?;
+                let get = |m: &str| {
+                    rows.iter()
+                        .find(|(k, _)| *k == m)
+                        .map(|(_, d)| {
+                            crate::run_cmd::fmt_ci(&loci_eval::metrics::MeanCi {
+                                mean: d.mean_diff,
+                                ci95: d.ci95,
+                                n: d.paths,
+                            })
+                        })
+                        .unwrap_or_default()
+                };
+                (get("edc_100_m"), get("final_error_m"))
+            }
+            _ => ("—".to_owned(), "—".to_owned()),
+        };
         println!(
-            "{:<20} {:>20} {:>20} {:>20}",
+            "{:<20} {:>20} {:>22} {:>20} {:>20} {:>22}",
             name,
             fmt_ci(&s.edc_100_m),
+            d100,
             fmt_ci(&s.edc_50_m),
-            fmt_ci(&s.final_error_m)
+            fmt_ci(&s.final_error_m),
+            dfinal
         );
     }
     println!(
-        "(mean ± 1.96·SEM over paths; {:.0} s for {} methods; outputs in {})",
+        "(mean ± 1.96·SEM over paths; the differences are paired, per path; {:.0} s for {} methods; outputs in {})",
         wall_s,
         outputs.len(),
         args.out.display()
+    );
+    println!(
+        "observations: SIMULATED — the VLM simulator and the simulated image expert (wag-sim) make every observation from the true poses of simulated random walks; these figures measure the method on simulations, not on panoramas (each summary.json's `evaluation`)"
     );
     // The methods side by side as `loci compare` tables them (CSV, Markdown, LaTeX).
     let table = crate::compare_cmd::write_tables(

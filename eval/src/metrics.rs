@@ -409,6 +409,14 @@ const STEPS_HEADER_21: &str = "path_id,step,distance_m,mass_within_25m,mass_with
 /// headers, every field, rows grouped by path in the order of `paths.csv`, a prior row
 /// (`step = -1`) only first, steps counted as `paths.csv` says.
 pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
+    let mut out = read_paths_csv(paths_csv)?;
+    read_steps_into(steps_csv, &mut out)?;
+    Ok(out)
+}
+
+/// Reads `paths.csv` alone (as [`write_path_csv`] wrote it): one [`PathMetrics`] per row
+/// with its per-path metrics and no step records. Strict as [`read_results`].
+pub fn read_paths_csv(paths_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
     let read = |p: &Path| std::fs::read_to_string(p).map_err(io_err(p));
     let bad = |path: &Path, line: usize, message: String| EvalError::BadResults {
         path: path.to_owned(),
@@ -458,6 +466,25 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
             prior: None,
         });
     }
+    Ok(out)
+}
+
+/// Reads `steps.csv` into the paths `out` read from `paths.csv` (see [`read_results`]).
+fn read_steps_into(steps_csv: &Path, out: &mut [PathMetrics]) -> Result<(), EvalError> {
+    let read = |p: &Path| std::fs::read_to_string(p).map_err(io_err(p));
+    let bad = |path: &Path, line: usize, message: String| EvalError::BadResults {
+        path: path.to_owned(),
+        line,
+        message,
+    };
+    let num = |path: &Path, line: usize, name: &str, s: &str| -> Result<f64, EvalError> {
+        s.parse::<f64>()
+            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a number")))
+    };
+    let int = |path: &Path, line: usize, name: &str, s: &str| -> Result<usize, EvalError> {
+        s.parse::<usize>()
+            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a count")))
+    };
     let text = read(steps_csv)?;
     let mut lines = text.lines();
     let fields = match lines.next() {
@@ -505,10 +532,7 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
             return Err(bad(
                 steps_csv,
                 line,
-                format!(
-                    "path {path_id} is out of order or not in {}",
-                    paths_csv.display()
-                ),
+                format!("path {path_id} is out of order or not in paths.csv"),
             ));
         };
         let record = StepRecord {
@@ -585,7 +609,7 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
             ),
         ));
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Writes a JSON document atomically.
