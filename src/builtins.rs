@@ -5,13 +5,12 @@
 
 use crate::flags::{ComponentFlags, ExtractorArgs, PLUGIN};
 use crate::registry::{
-    BuildContext, Built, ComponentOptions, FlagsFn, Registry, Spec, build_plugin,
+    BuildContext, Built, ComponentOptions, FilterStart, FlagsFn, Registry, Spec, build_plugin,
     resolve_plugin_options,
 };
 use anyhow::{Context, Result, bail};
 use loci_config::ComponentConfig;
-use loci_core::{Filter, FilterError};
-use loci_eval::EvalPath;
+use loci_core::{Extractor, Filter, FilterError};
 use loci_expert_msm::{Aggregation, MsmExpert, MsmIndex, MsmOptions};
 use loci_expert_oracle::OracleExpert;
 use loci_extractor_replay::{Missing, ReplayExtractor};
@@ -66,6 +65,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::MSM,
             summary: "MSM expert: extractor → matcher → Hungarian patch scores → Gaussian likelihood (eq. 5)",
             needs_annotations: true,
+            simulator: false,
         },
         flags(|f, r| {
             Ok(MsmExpertOptions {
@@ -83,6 +83,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::ORACLE,
             summary: "simulated position fix around the truth (a bound, not a method)",
             needs_annotations: false,
+            simulator: true,
         },
         flags(|f, _| {
             Ok(OracleOptions {
@@ -102,6 +103,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::WAG_SIM,
             summary: "simulated image expert: WAG-like similarities from the truth (peak, correlated confusion, noise), eq. 6 (a simulator, not a method)",
             needs_annotations: false,
+            simulator: true,
         },
         flags(|f, _| {
             Ok(SimImageOptions {
@@ -122,6 +124,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::WAG,
             summary: "WAG image expert: panorama vs overhead-patch embeddings, cosine similarity, eq. 6",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| Ok(f.wag.options())),
         |o, ctx| Ok(Built::Expert(Arc::new(wag_expert(&o, ctx)?))),
@@ -135,6 +138,7 @@ pub fn register_all(r: &mut Registry) {
             name: loci_config::DEFAULT_EXTRACTOR,
             summary: "the VLM simulator (paper human-evaluation rates; needs true positions)",
             needs_annotations: false,
+            simulator: true,
         },
         flags(|f, _| Ok(SimulatedOptions::from_flags(&f.extractor))),
         |o, ctx| {
@@ -150,6 +154,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::REPLAY,
             summary: "stored annotations from an annotation JSONL file, by panorama id",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| {
             Ok(ReplayOptions {
@@ -167,10 +172,19 @@ pub fn register_all(r: &mut Registry) {
             };
             let r = ReplayExtractor::from_file(file, missing)?;
             eprintln!(
-                "{}: annotations for {} panoramas ({} annotations without vocabulary tags dropped)",
+                "{}: annotations for {} panoramas ({} annotations without vocabulary tags dropped){}",
                 file.display(),
                 r.panoramas(),
-                r.dropped_empty()
+                r.dropped_empty(),
+                if r.replays_simulation() {
+                    format!(
+                        "; {} of {} records were written by the VLM simulator, so this run's observations count as simulated",
+                        r.simulated_records(),
+                        r.records()
+                    )
+                } else {
+                    String::new()
+                }
             );
             Ok(Built::Extractor(Arc::new(r)))
         },
@@ -181,11 +195,13 @@ pub fn register_all(r: &mut Registry) {
             name: names::VLM,
             summary: "a VLM over an OpenAI-compatible or Gemini HTTP API, asked live (loci extract + replay for evaluations)",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| {
             Ok(VlmOptions {
                 config: f.extractor.vlm_config.clone(),
-                panoramas: f.extractor.panorama_dir.clone(),
+                // `--panorama-dir` is the run's `panoramas`, handed to every component.
+                panoramas: None,
                 view_px: f.extractor.vlm_view_px,
             })
         }),
@@ -221,12 +237,11 @@ pub fn register_all(r: &mut Registry) {
             name: names::OCR,
             summary: "offline OCR of signs and house numbers (PP-OCRv4 through ONNX Runtime): names, house numbers, lexicon categories",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| {
-            Ok(f.extractor.ocr.options(
-                f.extractor.panorama_dir.as_deref(),
-                f.extractor.vlm_view_px,
-            ))
+            // `--panorama-dir` is the run's `panoramas`, handed to every component.
+            Ok(f.extractor.ocr.options(None, f.extractor.vlm_view_px))
         }),
         |o, _ctx| {
             let x = loci_extractor_ocr::OcrExtractor::new(o, &crate::encoders::models_dir())?;
@@ -247,6 +262,7 @@ pub fn register_all(r: &mut Registry) {
             name: DEFAULT_MATCHER,
             summary: "the learned correspondence classifier (default: the shipped Helsinki model)",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| {
             Ok(LearnedOptions {
@@ -262,6 +278,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::TAG_SIMILARITY,
             summary: "names, categories and house numbers (instance-level semantics)",
             needs_annotations: false,
+            simulator: false,
         },
         None,
         |_, _| Ok(Built::Matcher(Arc::new(TagSimilarityMatcher::new()))),
@@ -272,6 +289,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::COARSE,
             summary: "category keys only (what a rasterized OSM map keeps)",
             needs_annotations: false,
+            simulator: false,
         },
         None,
         |_, _| Ok(Built::Matcher(Arc::new(CoarseClassMatcher))),
@@ -285,6 +303,7 @@ pub fn register_all(r: &mut Registry) {
             name: loci_config::DEFAULT_FILTER,
             summary: "histogram Bayes filter over the cell grid",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| {
             let a = &f.filter;
@@ -313,6 +332,7 @@ pub fn register_all(r: &mut Registry) {
             name: names::PARTICLE,
             summary: "Monte Carlo localization: particles with the histogram filter's motion model and likelihood field",
             needs_annotations: false,
+            simulator: false,
         },
         flags(|f, _| {
             let a = &f.filter;
@@ -796,7 +816,7 @@ impl ComponentOptions for VlmOptions {
         ),
         (
             "panoramas",
-            "panorama images: a directory in the VIGOR naming or a CSV path,lat,lon[,id]",
+            "panorama images of this extractor alone: a directory in the VIGOR naming or a CSV path,lat,lon[,id] (the run's `panoramas`, `--panorama-dir`, come first)",
         ),
         (
             "view_px",
@@ -943,13 +963,22 @@ pub fn histogram_filter(
     };
     let (prior, prior_sigma_m) = (o.prior, o.prior_sigma_m);
     Arc::new(
-        move |p: &EvalPath| -> Result<Box<dyn Filter>, FilterError> {
-            let prior = match prior {
-                PriorChoice::Uniform => Prior::Uniform,
-                PriorChoice::Start => Prior::Gaussian {
-                    centre_m: p.position(0),
+        move |p: &FilterStart| -> Result<Box<dyn Filter>, FilterError> {
+            let prior = match (prior, p.start_m) {
+                (PriorChoice::Uniform, _) => Prior::Uniform,
+                (PriorChoice::Start, Some(centre_m)) => Prior::Gaussian {
+                    centre_m,
                     sigma_m: prior_sigma_m,
                 },
+                (PriorChoice::Start, None) => {
+                    return Err(FilterError::Component(loci_core::ComponentError::new(
+                        loci_config::DEFAULT_FILTER,
+                        format!(
+                            "prior = start, but path {} came without its start pose",
+                            p.path_id
+                        ),
+                    )));
+                }
             };
             Ok(Box::new(HistogramFilter::new(grid, opts, prior)?))
         },
@@ -1004,16 +1033,8 @@ pub fn particle_filter(
     }
     .build(grid, 0, None)?;
     Ok(Arc::new(
-        move |p: &EvalPath| -> Result<Box<dyn Filter>, FilterError> {
-            Ok(Box::new(
-                o.build(
-                    grid,
-                    p.id,
-                    p.positions_m
-                        .first()
-                        .map(|&[x, y]| loci_core::PointM::new(x, y)),
-                )?,
-            ))
+        move |p: &FilterStart| -> Result<Box<dyn Filter>, FilterError> {
+            Ok(Box::new(o.build(grid, p.path_id, p.start_m)?))
         },
     ))
 }
@@ -1101,6 +1122,7 @@ fn register_plugin_ref<K: PluginKind>(r: &mut Registry, summary: &'static str) {
             name: PLUGIN,
             summary,
             needs_annotations: true,
+            simulator: false,
         },
         None,
         |o, ctx| {

@@ -103,7 +103,9 @@ pub struct ExtractorArgs {
     /// Backend config (JSON, the keys of `loci extract --config`) for `--extractor vlm`.
     #[arg(long)]
     pub vlm_config: Option<PathBuf>,
-    /// Panorama images for `--extractor vlm`: a directory in the VIGOR naming or a CSV.
+    /// Each pose's picture, by panorama id: a directory in the VIGOR naming or a CSV
+    /// `path,lat,lon[,id]`. Handed to every component that reads pictures: the VLM and OCR
+    /// extractors and the WAG expert's live encoder (`--wag-panorama-model`).
     #[arg(long)]
     pub panorama_dir: Option<PathBuf>,
     /// Side of the pinhole views for `--extractor vlm` or `ocr`, px (default: 1024, 2048
@@ -516,6 +518,11 @@ pub struct RunFlags {
     pub grid: GridArgs,
     #[command(flatten)]
     pub rerun: RerunArgs,
+    /// Let simulators (the VLM simulator, wag-sim, oracle, plugins whose manifest declares
+    /// them simulators) run on recorded paths (trajectory windows), where they would observe
+    /// the recorded track; refused without it.
+    #[arg(long)]
+    pub allow_simulated_on_recorded: bool,
     /// Print the resolved configuration (JSON) instead of running; `--print-config lua`
     /// prints it as a Lua experiment script.
     #[arg(long, num_args = 0..=1, default_missing_value = "json", value_parser = ["json", "lua"])]
@@ -541,6 +548,8 @@ impl RunFlags {
         if registry.needs_annotations(&c) {
             c.extractor = Some(self.observations.extractor_component(registry, &flags)?);
         }
+        c.panoramas = self.observations.extractor.panorama_dir.clone();
+        c.allow_simulated_on_recorded = self.allow_simulated_on_recorded;
         c.outputs.curve_step_m = self.curve_step_m;
         c.logging = self.rerun.to_config();
         registry.resolve_config(&mut c)?;

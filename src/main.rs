@@ -12,6 +12,7 @@
 
 mod bench;
 mod builtins;
+mod calibrate_cmd;
 mod compare_cmd;
 mod demo;
 mod encoders;

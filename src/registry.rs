@@ -23,7 +23,6 @@ use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_core::{
     CellGrid, Expert, Extractor, Filter, FilterError, LandmarkMap, Matcher, PatchGrid, TagBundle,
 };
-use loci_eval::EvalPath;
 use loci_plugin::abi::Kind;
 use loci_plugin::{PluginContext, PluginLibrary};
 use serde::Serialize;
@@ -34,8 +33,25 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-/// Makes one filter per path (its prior may depend on the path).
-pub type FilterMaker = Arc<dyn Fn(&EvalPath) -> Result<Box<dyn Filter>, FilterError> + Send + Sync>;
+pub use loci_eval::runner::FilterStart;
+
+/// Whether a (resolved) filter configuration asks for the start pose: its `prior` option is
+/// `"start"` (the built-in filters' and the particle plugin's option; a plugin filter that
+/// wants the start declares the same option).
+pub fn start_pose_wanted(filter: &ComponentConfig) -> bool {
+    let prior = match filter.options.get("options") {
+        // The `plugin` reference component nests the plugin's own options.
+        Some(Value::Object(inner)) if filter.type_name == crate::flags::PLUGIN => {
+            inner.get("prior")
+        }
+        _ => filter.options.get("prior"),
+    };
+    prior.and_then(Value::as_str) == Some("start")
+}
+
+/// Makes one filter per path.
+pub type FilterMaker =
+    Arc<dyn Fn(&FilterStart) -> Result<Box<dyn Filter>, FilterError> + Send + Sync>;
 
 /// What a constructor returns, by kind.
 pub enum Built {
@@ -172,6 +188,11 @@ pub struct Spec {
     /// Experts only: whether it reads the panorama's annotations (an extractor runs only
     /// when some expert does).
     pub needs_annotations: bool,
+    /// Whether it is a simulator: it makes its observations from the ground truth (the
+    /// true pose), so it is the only kind of component handed `true_position_m`, a run on
+    /// recorded paths refuses it without `--allow-simulated-on-recorded`, and
+    /// `summary.json` names it under `evaluation.truth_seen_by`.
+    pub simulator: bool,
 }
 
 /// One registered component.
@@ -186,6 +207,10 @@ pub struct Entry {
     pub origin: Origin,
     /// Experts: whether it reads annotations.
     pub needs_annotations: bool,
+    /// Whether it is a simulator (see [`Spec::simulator`]; a plugin by its manifest). For
+    /// the `plugin` reference component it is decided per configuration by the library it
+    /// names ([`Registry::is_simulator`]).
+    pub simulator: bool,
     /// Its options at their defaults (`None` for a plugin that declares no schema).
     pub defaults: Option<Map<String, Value>>,
     /// One documentation line per option.
@@ -224,10 +249,11 @@ impl Entry {
             "options": self.defaults,
             "option_docs": self.docs.iter().map(|(k, d)| serde_json::json!({"name": k, "doc": d})).collect::<Vec<_>>(),
         });
-        if self.kind == Kind::Expert
-            && let Some(o) = v.as_object_mut()
-        {
-            o.insert("needs_annotations".into(), self.needs_annotations.into());
+        if let Some(o) = v.as_object_mut() {
+            if self.kind == Kind::Expert {
+                o.insert("needs_annotations".into(), self.needs_annotations.into());
+            }
+            o.insert("simulator".into(), self.simulator.into());
         }
         v
     }
@@ -378,6 +404,7 @@ impl Registry {
             summary: spec.summary.to_owned(),
             origin: Origin::BuiltIn,
             needs_annotations: spec.needs_annotations,
+            simulator: spec.simulator,
             defaults,
             docs: O::DOCS
                 .iter()
@@ -577,6 +604,20 @@ impl Registry {
         Ok(())
     }
 
+    /// Whether component `c` of `kind` is a simulator (see [`Spec::simulator`]): its
+    /// registration says so, or — for the `plugin` reference component — the manifest of the
+    /// library it names.
+    pub fn is_simulator(&self, kind: Kind, c: &ComponentConfig) -> Result<bool> {
+        let e = self.get(kind, &c.type_name)?;
+        if c.type_name == crate::flags::PLUGIN
+            && matches!(e.origin, Origin::BuiltIn)
+            && let Some(Value::String(lib)) = c.options.get("library")
+        {
+            return Ok(self.plugin(kind, Path::new(lib))?.meta().simulator);
+        }
+        Ok(e.simulator)
+    }
+
     /// Whether any expert of a (resolved) configuration reads annotations.
     pub fn needs_annotations(&self, config: &ExperimentConfig) -> bool {
         config.experts.iter().any(|e| {
@@ -719,10 +760,10 @@ pub fn build_plugin(
             config.context.patch_centres_m.clear();
             lib.filter(&config)?;
             let lib = lib.clone();
-            Built::Filter(Arc::new(move |path: &EvalPath| {
+            Built::Filter(Arc::new(move |start: &FilterStart| {
                 let mut config = config.clone();
-                config.context.path_id = Some(path.id);
-                config.context.path_start_m = path.positions_m.first().copied();
+                config.context.path_id = Some(start.path_id);
+                config.context.path_start_m = start.start_m.map(|p| [p.x, p.y]);
                 lib.filter(&config)
                     .map(|f| Box::new(f) as Box<dyn Filter>)
                     .map_err(|e| {
@@ -772,6 +813,7 @@ fn plugin_entry(lib: Arc<PluginLibrary>) -> Entry {
         summary: meta.description.clone(),
         // A plugin is assumed to read annotations (the ABI does not say).
         needs_annotations: true,
+        simulator: meta.simulator,
         defaults,
         docs,
         from_flags: None,

@@ -44,6 +44,114 @@ pub struct RunFacts {
     /// The experts' descriptions in order: the names of their times in `timing.json`.
     #[serde(skip)]
     pub expert_names: Vec<String>,
+    /// `summary.json`'s `evaluation` block (written at the top level, read back by merges).
+    #[serde(skip)]
+    pub evaluation: Evaluation,
+}
+
+/// `summary.json`'s `evaluation`: where the observations came from and which components
+/// were handed ground truth, so that no reader takes a simulation for a measurement.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Evaluation {
+    /// `simulated` when every observation comes from simulators (a simulator expert, or an
+    /// expert reading a simulator's annotations), `real` when none does (also an
+    /// odometry-only run, which has no observation), `mixed` otherwise.
+    pub observations: String,
+    /// The components that received the ground truth: simulators (`extractor:simulated`,
+    /// `experts[1]:wag-sim`) and a filter given the true start (`filter:histogram (start
+    /// pose)`). Empty for a run of real observations from a uniform prior.
+    pub truth_seen_by: Vec<String>,
+    /// Each observation source and whether it is simulated, e.g. `experts[2]:msm ←
+    /// extractor:replay (real)`.
+    pub sources: Vec<String>,
+    /// How the paths were made (the path file's `generator`: `random-walk`, or
+    /// `trajectory:<file>` for windows of a recorded trajectory).
+    pub paths: String,
+}
+
+impl Evaluation {
+    /// The evaluation block of a resolved configuration run on paths from `generator`;
+    /// `replayed_simulation`: its extractor replays a simulator's annotations
+    /// ([`loci_core::Extractor::replays_simulation`]).
+    pub fn of(
+        config: &ExperimentConfig,
+        registry: &Registry,
+        generator: &str,
+        replayed_simulation: bool,
+    ) -> Result<Self> {
+        let truth = truth_access(config, registry)?;
+        let mut truth_seen_by = Vec::new();
+        let extractor = config
+            .extractor
+            .as_ref()
+            .filter(|_| registry.needs_annotations(config));
+        if let Some(x) = extractor
+            && truth.extractor
+        {
+            truth_seen_by.push(format!("extractor:{}", x.type_name));
+        }
+        let mut sources = Vec::new();
+        let mut simulated = 0usize;
+        for (i, e) in config.experts.iter().enumerate() {
+            let at = format!("experts[{}]:{}", i + 1, e.type_name);
+            let sim = truth.experts.get(i).copied().unwrap_or(false);
+            if sim {
+                truth_seen_by.push(at.clone());
+            }
+            let reads = registry
+                .get(loci_plugin::abi::Kind::Expert, &e.type_name)
+                .is_ok_and(|x| x.needs_annotations);
+            let from = match (reads, extractor) {
+                (true, Some(x)) if replayed_simulation => {
+                    format!(" ← extractor:{} of a simulation", x.type_name)
+                }
+                (true, Some(x)) => format!(" ← extractor:{}", x.type_name),
+                _ => String::new(),
+            };
+            let is_sim = sim || (reads && (truth.extractor || replayed_simulation));
+            simulated += usize::from(is_sim);
+            sources.push(format!(
+                "{at}{from} ({})",
+                if is_sim { "simulated" } else { "real" }
+            ));
+        }
+        if crate::registry::start_pose_wanted(&config.filter) {
+            truth_seen_by.push(format!("filter:{} (start pose)", config.filter.type_name));
+        }
+        let observations = if simulated == 0 {
+            "real"
+        } else if simulated == config.experts.len() {
+            "simulated"
+        } else {
+            "mixed"
+        };
+        Ok(Evaluation {
+            observations: observations.into(),
+            truth_seen_by,
+            sources,
+            paths: generator.to_owned(),
+        })
+    }
+}
+
+/// Which observation components of a resolved configuration are simulators (the truth gate).
+pub fn truth_access(
+    config: &ExperimentConfig,
+    registry: &Registry,
+) -> Result<loci_eval::TruthAccess> {
+    use loci_plugin::abi::Kind;
+    let extractor = match &config.extractor {
+        Some(x) if registry.needs_annotations(config) => {
+            registry.is_simulator(Kind::Extractor, x)?
+        }
+        _ => false,
+    };
+    let experts = config
+        .experts
+        .iter()
+        .map(|e| registry.is_simulator(Kind::Expert, &e.component()))
+        .collect::<Result<Vec<bool>>>()?;
+    Ok(loci_eval::TruthAccess { extractor, experts })
 }
 
 /// `summary.json`'s `config`.
@@ -71,6 +179,7 @@ pub struct PartialNote {
 #[derive(Serialize)]
 struct SummaryFile<'a> {
     config: RunRecord<'a>,
+    evaluation: &'a Evaluation,
     #[serde(flatten)]
     summary: &'a Summary,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -177,6 +286,7 @@ pub fn write_run_outputs(
                 observed_steps,
                 steps,
             },
+            evaluation: &facts.evaluation,
             summary: &summary,
             partial,
             provenance: crate::provenance::of(config, facts.script.as_deref()),
@@ -232,6 +342,10 @@ pub fn build_observers(
         Some(r) => Some(crate::lua::fusion_rule(r, &weights)?),
         None => None,
     };
+    let images = match &config.panoramas {
+        Some(p) => Some(Arc::new(panorama_images(p)?)),
+        None => None,
+    };
     Ok(Some(Observers {
         extractor,
         experts,
@@ -239,7 +353,55 @@ pub fn build_observers(
         patches: ctx.patches.len(),
         weights,
         rule,
+        truth: truth_access(config, registry)?,
+        images,
     }))
+}
+
+/// The pictures of `--panorama-dir` (a VIGOR folder or a CSV `path,lat,lon[,id]`) by id.
+fn panorama_images(spec: &Path) -> Result<loci_eval::runner::PanoramaImages> {
+    let list = loci_extractor_vlm::batch::list_panoramas(spec)
+        .with_context(|| format!("panoramas (--panorama-dir) {}", spec.display()))?;
+    let n = list.len();
+    let images: loci_eval::runner::PanoramaImages =
+        list.into_iter().map(|p| (p.id, p.path)).collect();
+    if images.len() < n {
+        anyhow::bail!(
+            "panoramas (--panorama-dir) {}: {} pictures but only {} distinct ids; each id must name one picture",
+            spec.display(),
+            n,
+            images.len()
+        );
+    }
+    Ok(images)
+}
+
+/// Refuses simulators on recorded paths (trajectory windows) unless the configuration
+/// allows them: there a simulator would observe the recorded track, not the panoramas.
+fn check_simulators_on_recorded(
+    config: &ExperimentConfig,
+    evaluation: &Evaluation,
+    set: &PathSet,
+) -> Result<()> {
+    let simulators: Vec<&String> = evaluation
+        .truth_seen_by
+        .iter()
+        .filter(|c| !c.starts_with("filter:"))
+        .collect();
+    if set.is_recorded() && !simulators.is_empty() && !config.allow_simulated_on_recorded {
+        anyhow::bail!(
+            "{} holds windows of a recorded trajectory ({}), but {} {} a simulator that observes the ground truth — here the recorded track — instead of the panoramas; use a real extractor and experts (e.g. --extractor replay, --observations wag), or pass --allow-simulated-on-recorded (Lua/JSON `allow_simulated_on_recorded = true`) to run it anyway",
+            config.paths.display(),
+            set.generator,
+            simulators
+                .iter()
+                .map(|s| s.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+            if simulators.len() == 1 { "is" } else { "are" }
+        );
+    }
+    Ok(())
 }
 
 /// What a run builds before its first path.
@@ -248,6 +410,7 @@ struct Prepared {
     patches: loci_core::PatchGrid,
     make_filter: crate::registry::FilterMaker,
     observers: Option<Observers>,
+    evaluation: Evaluation,
 }
 
 /// Everything a run does before its first path, shared by [`execute`] and [`dry_run`]: the
@@ -263,17 +426,33 @@ fn prepare(
     let grid = cells_of(&config.grid, map)?;
     set.check_against(map.frame(), &grid.bounds(), &config.paths)?;
     check_curve_points(config, set)?;
+    let mut evaluation = Evaluation::of(config, registry, &set.generator, false)?;
+    check_simulators_on_recorded(config, &evaluation, set)?;
     let patches = patches_of(&config.grid, map)?;
     let ctx = BuildContext::new(registry, map, Some(&config.map), &patches, &grid, shared);
-    let make_filter = registry
+    let inner = registry
         .build_filter(&config.filter, &ctx)
         .context("filter")?;
+    // The truth gate for filters: the start pose reaches only a filter with a start prior.
+    let wants_start = crate::registry::start_pose_wanted(&config.filter);
+    let make_filter: crate::registry::FilterMaker = Arc::new(move |s| {
+        inner(&loci_eval::FilterStart {
+            path_id: s.path_id,
+            start_m: s.start_m.filter(|_| wants_start),
+        })
+    });
     let observers = build_observers(config, registry, &ctx)?;
+    if let Some(x) = observers.as_ref().and_then(|o| o.extractor.as_ref())
+        && x.replays_simulation()
+    {
+        evaluation = Evaluation::of(config, registry, &set.generator, true)?;
+    }
     Ok(Prepared {
         grid,
         patches,
         make_filter,
         observers,
+        evaluation,
     })
 }
 
@@ -293,6 +472,7 @@ pub fn execute(
         patches,
         make_filter,
         observers,
+        evaluation,
     } = prepare(config, registry, map, set, shared)?;
     if let Some(note) = crate::setup::cell_alignment_note(&config.grid, &grid, &patches) {
         eprintln!("{note}");
@@ -353,6 +533,7 @@ pub fn execute(
         expert_names: observers
             .as_ref()
             .map_or_else(Vec::new, Observers::expert_names),
+        evaluation,
     };
     let summary = write_run_outputs(&out, config, &facts, &results, seconds, 1, None)?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
@@ -426,10 +607,15 @@ pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String>
         grid,
         make_filter,
         observers,
+        evaluation,
         ..
     } = prepare(config, registry, &map, &set, &Shared::default())?;
     if let Some(first) = set.paths.first() {
-        make_filter(first).context("filter (for the first path)")?;
+        make_filter(&loci_eval::FilterStart {
+            path_id: first.id,
+            start_m: (!first.positions_m.is_empty()).then(|| first.position(0)),
+        })
+        .context("filter (for the first path)")?;
     }
     let mut rule_note = String::new();
     if let Some(r) = &config.fusion.rule {
@@ -461,7 +647,7 @@ pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String>
         rule_note = format!("; the fusion rule answered {w:?} on a synthetic step");
     }
     Ok(format!(
-        "map {} ({} landmarks), {} paths inside the {} × {} grid, filter `{}`, observations: {}{rule_note}",
+        "map {} ({} landmarks), {} paths inside the {} × {} grid, filter `{}`, observations: {} ({}; truth seen by: {}){rule_note}",
         config.map.display(),
         map.landmarks().len(),
         set.paths.len(),
@@ -469,6 +655,12 @@ pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String>
         grid.rows,
         config.filter.type_name,
         observers.as_ref().map_or("none".into(), |o| o.describe()),
+        evaluation.observations,
+        if evaluation.truth_seen_by.is_empty() {
+            "nothing".to_owned()
+        } else {
+            evaluation.truth_seen_by.join(", ")
+        },
     ))
 }
 

@@ -57,7 +57,10 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             };
             let anns = sim.extract(&pano)?;
             let mut extra = serde_json::Map::new();
-            extra.insert("model".into(), "loci-simulated".into());
+            extra.insert(
+                "model".into(),
+                loci_core::annotations::SIMULATED_MODEL.into(),
+            );
             extra.insert("simulator_seed".into(), args.extractor.sim_seed.into());
             Ok(AnnotationRecord {
                 panorama_id: pano.id,

@@ -28,6 +28,10 @@ pub enum WagCommand {
     /// Embed panoramas (equirectangular pictures named `<panorama_id>.png|jpg`) with a
     /// panorama encoder: `.npy` float32 `[N, D]` plus `<npy>.csv` with `panorama_id`.
     EmbedPanoramas(EmbedPanoramasArgs),
+    /// Calibrate the simulated image expert (`wag-sim`) out of sample: per candidate peak,
+    /// σ_WAG by maximum likelihood on calibration paths (seeds ≥ 1000, which no reported
+    /// figure uses) and the image expert's EDC₁₀₀ there; the peak nearest the target wins.
+    CalibrateSim(Box<crate::calibrate_cmd::CalibrateSimArgs>),
 }
 
 #[derive(Args)]
@@ -250,6 +254,7 @@ pub fn run(c: WagCommand) -> Result<()> {
     match c {
         WagCommand::Embed(a) => embed(*a),
         WagCommand::EmbedPanoramas(a) => embed_panoramas(a),
+        WagCommand::CalibrateSim(a) => crate::calibrate_cmd::run(*a),
         WagCommand::Patches(a) => {
             loci_core::io::refuse_output_over_inputs(&a.output, &[("--map", &a.map)])?;
             let map = load_map(&a.map)?;

@@ -12,7 +12,7 @@ mod common;
 use common::ok;
 use std::sync::OnceLock;
 
-const PLUGINS: [(&str, &str); 9] = [
+const PLUGINS: [(&str, &str); 10] = [
     ("loci-plugin-msm", "libloci_plugin_msm.so"),
     ("loci-plugin-particle", "libloci_plugin_particle.so"),
     ("loci-plugin-wag", "libloci_plugin_wag.so"),
@@ -27,6 +27,10 @@ const PLUGINS: [(&str, &str); 9] = [
     (
         "loci-test-plugin-bad-schema",
         "libloci_test_plugin_bad_schema.so",
+    ),
+    (
+        "loci-test-plugin-truth-probe",
+        "libloci_test_plugin_truth_probe.so",
     ),
 ];
 
@@ -78,12 +82,14 @@ fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
         let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(m["name"], name);
         assert_eq!(m["kind"], kind);
-        assert_eq!(m["abi_version"], "1.1");
+        assert_eq!(m["abi_version"], "1.2");
+        // None of these declares itself a simulator (the manifest, ABI 1.2).
+        assert_eq!(m["simulator"], false);
         assert_eq!(m["version"], env!("CARGO_PKG_VERSION"));
     }
     fails(
         &["plugin", "info", &lib("loci-test-plugin-abi-mismatch")],
-        "plugin ABI version 2.0 is incompatible with this host's 1.1",
+        "plugin ABI version 2.0 is incompatible with this host's 1.2",
     );
     fails(
         &["plugin", "info", "README.md"],
@@ -592,4 +598,44 @@ fn a_truncated_library_is_refused_and_skipped_on_the_search_path_not_a_crash() {
     assert!(out.status.success(), "{err}");
     assert_eq!(err.matches("skipped").count(), 3, "{err}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("msm"));
+}
+
+/// The truth gate over the plugin wire: a plugin that does not declare itself a simulator is
+/// never handed a panorama's true position (the probe fails the run if one arrives), while the
+/// built-in simulators beside it are (wag-sim fails without it), and the run's summary names
+/// exactly the simulators.
+#[test]
+fn a_plugin_that_is_not_a_simulator_receives_no_truth() {
+    let probe = lib("loci-test-plugin-truth-probe");
+    let out = ok(&["plugin", "info", &probe, "--json"]);
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(m["simulator"], false);
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 2, 300.0, 6);
+    let out_dir = tmp.path().join("run").display().to_string();
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &out_dir,
+        "--plugin",
+        &probe,
+        "--observations",
+        "wag-sim,truth-probe,msm",
+        "--matcher",
+        "tag-similarity",
+    ]);
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&out_dir).join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        s["evaluation"]["truth_seen_by"],
+        serde_json::json!(["extractor:simulated", "experts[1]:wag-sim"])
+    );
+    // Every step was observed by the simulators, so the probe saw every panorama too.
+    assert_eq!(s["config"]["observed_steps"], s["config"]["steps"]);
 }

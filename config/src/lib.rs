@@ -104,6 +104,16 @@ pub struct ExperimentConfig {
     pub paths: PathBuf,
     /// The output directory.
     pub output: PathBuf,
+    /// Each pose's picture: a VIGOR-named folder or a CSV `path,lat,lon[,id]`, looked up by
+    /// panorama id and handed to every component that reads pictures (the VLM and OCR
+    /// extractors, the WAG expert's live encoder); `None`: the run has no pictures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub panoramas: Option<PathBuf>,
+    /// Lets simulators (components that observe the ground truth) run on recorded paths
+    /// (trajectory windows), where a run refuses them by default: a simulator there would
+    /// observe the recorded GPS track.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub allow_simulated_on_recorded: bool,
     /// Patch and cell grids.
     #[serde(default)]
     pub grid: GridConfig,
@@ -431,6 +441,8 @@ impl ExperimentConfig {
             map,
             paths,
             output,
+            panoramas: None,
+            allow_simulated_on_recorded: false,
             grid: GridConfig::default(),
             filter: default_filter(),
             extractor: None,

@@ -28,6 +28,11 @@ use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
+/// The `model` field `loci simulate` writes into each record: annotations made by the VLM
+/// simulator from the true poses. A run that replays them counts its observations as
+/// simulated (`summary.json`'s `evaluation`).
+pub const SIMULATED_MODEL: &str = "loci-simulated";
+
 /// Outcome of extracting one panorama.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -176,6 +181,14 @@ pub struct AnnotationSet {
 }
 
 impl AnnotationSet {
+    /// Records written by the VLM simulator (`model` = [`SIMULATED_MODEL`]).
+    pub fn simulated_records(&self) -> usize {
+        self.all
+            .iter()
+            .filter(|r| r.extra.get("model").and_then(|m| m.as_str()) == Some(SIMULATED_MODEL))
+            .count()
+    }
+
     /// Reads a JSONL annotation file (see the module docs). Blank lines are skipped.
     pub fn read(path: &Path) -> Result<AnnotationSet, AnnotationFileError> {
         let text = crate::io::read_text(path).map_err(|source| AnnotationFileError::Io {

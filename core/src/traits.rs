@@ -11,7 +11,7 @@
 //! `Filter::update` consumes the cell log-likelihood; `Filter::predict` applies odometry.
 
 use crate::error::{ComponentError, FilterError};
-use crate::frame::{LatLon, PointM, VectorM};
+use crate::frame::{PointM, VectorM};
 use crate::tags::TagBundle;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -37,17 +37,21 @@ pub struct Annotation {
     pub confidence: Option<Confidence>,
 }
 
-/// One panorama handed to an [`Extractor`].
+/// One panorama handed to an [`Extractor`] or an [`Expert`].
+///
+/// Invariant (the truth gate): `true_position_m` is `Some` only in the copy handed to a
+/// component its registration declares a simulator (built-in: the VLM simulator, `wag-sim`,
+/// `oracle`; a plugin only by its manifest). The evaluation loop builds that copy; every
+/// other component — real extractors, the MSM and WAG experts, plugins that do not declare
+/// themselves simulators, fusion rules — receives the id and the picture alone, so no
+/// ground truth (neither the true pose nor a recorded GPS fix) can reach a method.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Panorama {
     /// Stable identifier (file stem or dataset id).
     pub id: String,
-    /// Path of the equirectangular image, when there is one.
+    /// Path of the equirectangular image, when the run has pictures (`--panorama-dir`).
     pub image_path: Option<PathBuf>,
-    /// Recorded position (for record keeping only, never for extraction).
-    pub recorded_position: Option<LatLon>,
-    /// True position in the map frame. Only simulators may read it; a real extractor must
-    /// ignore it, and the evaluation sets it only for simulated observation sources.
+    /// True position in the map frame, for simulators only (see the type's invariant).
     pub true_position_m: Option<PointM>,
 }
 
@@ -89,6 +93,12 @@ pub trait Extractor: Send + Sync {
     fn name(&self) -> &str;
     /// Annotations seen in `panorama`; an empty list is a valid answer.
     fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError>;
+    /// Whether its annotations were made by a simulator although this extractor itself sees
+    /// no truth — a replay of `loci simulate`'s file. A run then reports its observations as
+    /// simulated (`summary.json`'s `evaluation`). Default: false.
+    fn replays_simulation(&self) -> bool {
+        false
+    }
 }
 
 /// Scores annotations against map tag bundles.

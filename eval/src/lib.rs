@@ -12,6 +12,7 @@
 pub mod compose;
 pub mod error;
 pub mod metrics;
+pub mod paired;
 pub mod paths;
 pub mod plot;
 pub mod roads;
@@ -21,7 +22,7 @@ pub use error::EvalError;
 pub use metrics::{PathMetrics, StepRecord, Summary, summarize};
 pub use paths::{EvalPath, PathSet, WalkOptions, WindowOptions};
 pub use roads::RoadGraph;
-pub use runner::{FilterFactory, Observers, run_paths};
+pub use runner::{FilterFactory, FilterStart, Observers, TruthAccess, run_paths};
 
 #[cfg(test)]
 mod tests;

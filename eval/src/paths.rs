@@ -126,7 +126,16 @@ pub struct PathSet {
     pub paths: Vec<EvalPath>,
 }
 
+/// Prefix of [`PathSet::generator`] for windows of a recorded trajectory.
+pub const TRAJECTORY_GENERATOR_PREFIX: &str = "trajectory";
+
 impl PathSet {
+    /// Whether the paths are windows of a recorded trajectory (their poses are a recorded
+    /// track, not a simulation): a simulator would observe that track.
+    pub fn is_recorded(&self) -> bool {
+        self.generator.starts_with(TRAJECTORY_GENERATOR_PREFIX)
+    }
+
     /// Writes the set as JSON, atomically.
     pub fn save(&self, path: &Path) -> Result<(), EvalError> {
         loci_core::io::write_atomically(path, |w| {

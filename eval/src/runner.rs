@@ -28,6 +28,47 @@ pub struct Observers {
     /// A rule that decides the weights per step from per-expert summaries (replaces
     /// `weights` for the steps where it answers).
     pub rule: Option<Arc<dyn FusionRule>>,
+    /// Which components are simulators and so receive each panorama's true position (the
+    /// truth gate, see [`loci_core::Panorama`]); everything else gets the id and picture.
+    pub truth: TruthAccess,
+    /// Each pose's picture by panorama id (`--panorama-dir`), handed to every component as
+    /// [`Panorama::image_path`]; `None` when the run has no pictures.
+    pub images: Option<Arc<PanoramaImages>>,
+}
+
+/// Panorama pictures by id (from a VIGOR folder or a `path,lat,lon,id` CSV).
+pub type PanoramaImages = std::collections::HashMap<String, std::path::PathBuf>;
+
+/// Which observation components receive the ground truth: the simulators, as their
+/// registrations (or a plugin's manifest) declare them.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TruthAccess {
+    /// The extractor is a simulator.
+    pub extractor: bool,
+    /// Each expert, in `experts` order, is a simulator (missing entries: not).
+    pub experts: Vec<bool>,
+}
+
+impl TruthAccess {
+    /// Whether any component sees the truth.
+    pub fn any(&self) -> bool {
+        self.extractor || self.experts.iter().any(|&x| x)
+    }
+
+    fn expert(&self, i: usize) -> bool {
+        self.experts.get(i).copied().unwrap_or(false)
+    }
+}
+
+/// What a filter is told about the path it is made for: its id and, only when the run's
+/// filter is configured with a start prior, the true start — an oracle input recorded in
+/// `summary.json`'s `evaluation.truth_seen_by`. Never the path's other poses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterStart {
+    /// The path's id (a seeded filter derives its per-path stream from it).
+    pub path_id: usize,
+    /// The path's true first pose, metres in the map frame, when the filter may have it.
+    pub start_m: Option<loci_core::PointM>,
 }
 
 /// What a fusion rule sees of one expert at one step.
@@ -163,13 +204,16 @@ impl Observers {
         self.experts.iter().map(|e| e.describe()).collect()
     }
 
-    /// Fills `scratch.cell_ll` for `panorama`; returns false when no expert was informative,
+    /// Fills `scratch.cell_ll` for `panorama` (which carries no truth; a simulator gets a
+    /// copy with `truth_m`); returns false when no expert was informative,
     /// and the panorama's annotations. With `matches`, every expert also reports the map
     /// bundles its annotations matched ([`Expert::observe`], scored once), sorted best first.
     /// With `times`, each stage's wall time is recorded.
+    #[allow(clippy::too_many_arguments)]
     fn cell_log_likelihood(
         &self,
         panorama: &Panorama,
+        truth_m: loci_core::PointM,
         path_id: usize,
         step: usize,
         scratch: &mut Scratch,
@@ -183,8 +227,17 @@ impl Observers {
             clock = now;
             s
         };
+        // The truth gate: only simulators see the copy with the true position.
+        let sighted = self.truth.any().then(|| Panorama {
+            true_position_m: Some(truth_m),
+            ..panorama.clone()
+        });
+        let for_component = |sees: bool| match (&sighted, sees) {
+            (Some(s), true) => s,
+            _ => panorama,
+        };
         let annotations: Vec<Annotation> = match &self.extractor {
-            Some(x) => x.extract(panorama)?,
+            Some(x) => x.extract(for_component(self.truth.extractor))?,
             None => Vec::new(),
         };
         if let Some(t) = times.as_deref_mut() {
@@ -194,10 +247,6 @@ impl Observers {
         } else {
             lap();
         }
-        let obs = Observation {
-            panorama,
-            annotations: &annotations,
-        };
         let p = self.patches;
         scratch.per_expert.resize(self.experts.len() * p, 0.0);
         let mut informative = vec![false; self.experts.len()];
@@ -212,6 +261,10 @@ impl Observers {
                 ));
             }
             let out = &mut scratch.per_expert[i * p..(i + 1) * p];
+            let obs = Observation {
+                panorama: for_component(self.truth.expert(i)),
+                annotations: &annotations,
+            };
             let evidence = match matches.as_deref_mut() {
                 Some(m) => e.observe(&obs, out, m)?,
                 None => e.log_likelihood(&obs, out)?,
@@ -330,9 +383,9 @@ fn summary(name: &str, informative: bool, ll: &[f32]) -> ExpertSummary {
     }
 }
 
-/// Builds the filter for one path (its prior may depend on the path, e.g. a Gaussian at
-/// the start pose).
-pub type FilterFactory<'a> = dyn Fn(&EvalPath) -> Result<Box<dyn Filter>, FilterError> + Sync + 'a;
+/// Builds the filter for one path from what it may know of it ([`FilterStart`]).
+pub type FilterFactory<'a> =
+    dyn Fn(&FilterStart) -> Result<Box<dyn Filter>, FilterError> + Sync + 'a;
 
 /// Runs one path.
 fn run_path(
@@ -353,7 +406,13 @@ fn run_path(
             source,
         }
     };
-    let mut filter = make_filter(path).map_err(fail(0))?;
+    // The start goes to the factory, which hands it on only to a filter with a start prior
+    // (the caller's gate, `FilterStart`).
+    let mut filter = make_filter(&FilterStart {
+        path_id: path.id,
+        start_m: (n > 0).then(|| path.position(0)),
+    })
+    .map_err(fail(0))?;
     let mut records = Vec::with_capacity(n);
     // The prior, before any observation, around the first pose (steps.csv step −1).
     let prior = match path.positions_m.first() {
@@ -389,12 +448,11 @@ fn run_path(
         let mut annotations = Vec::new();
         let mut matches = Vec::new();
         if let Some(obs) = observers {
-            let ll = path.latlon_deg[k];
+            let id = path.panorama_id(k);
             let pano = Panorama {
-                id: path.panorama_id(k),
-                image_path: None,
-                recorded_position: Some(loci_core::LatLon::new(ll[0], ll[1])),
-                true_position_m: Some(truth),
+                image_path: obs.images.as_ref().and_then(|m| m.get(&id).cloned()),
+                id,
+                true_position_m: None,
             };
             let component = |source| EvalError::Component {
                 path_id: path.id,
@@ -404,6 +462,7 @@ fn run_path(
             (observed, annotations) = obs
                 .cell_log_likelihood(
                     &pano,
+                    truth,
                     path.id,
                     k,
                     scratch,

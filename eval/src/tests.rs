@@ -1,6 +1,6 @@
 use crate::paths::*;
 use crate::roads::RoadGraph;
-use crate::runner::run_paths;
+use crate::runner::{FilterStart, Observers, TruthAccess, run_paths};
 use loci_core::{
     CellGrid, Filter, GeoBox, Geometry, LandmarkInput, LandmarkMap, LatLon, LocalFrame, OsmKind,
     OsmRef, PointM, RectM, TagBundle,
@@ -315,12 +315,12 @@ fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_o
     )
     .unwrap();
     let grid = CellGrid::covering(m.extent_m(), 20.0).unwrap();
-    let tracked = |p: &EvalPath| -> Result<Box<dyn Filter>, loci_core::FilterError> {
+    let tracked = |p: &FilterStart| -> Result<Box<dyn Filter>, loci_core::FilterError> {
         Ok(Box::new(HistogramFilter::new(
             grid,
             HistogramOptions::default(),
             Prior::Gaussian {
-                centre_m: p.position(0),
+                centre_m: p.start_m.expect("the runner offers the start"),
                 sigma_m: 20.0,
             },
         )?))
@@ -340,7 +340,7 @@ fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_o
         assert!(r.records[10].mass_within[2] > 0.9, "{:?}", r.records[10]);
         assert!(r.edc_m[2] < 0.8 * r.length_m);
     }
-    let uniform = |_: &EvalPath| -> Result<Box<dyn Filter>, loci_core::FilterError> {
+    let uniform = |_: &FilterStart| -> Result<Box<dyn Filter>, loci_core::FilterError> {
         Ok(Box::new(HistogramFilter::new(
             grid,
             HistogramOptions::default(),
@@ -353,4 +353,107 @@ fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_o
         assert!(r.records[0].mass_within[2] < 0.01);
         assert!(r.edc_m[2] > 0.95 * r.length_m);
     }
+}
+
+/// An expert that records, per call, whether the panorama it got carried the truth.
+struct Probe {
+    patches: usize,
+    saw_truth: std::sync::Mutex<Vec<bool>>,
+    saw_picture: std::sync::Mutex<Vec<bool>>,
+}
+
+impl loci_core::Expert for Probe {
+    fn name(&self) -> &str {
+        "probe"
+    }
+    fn patches(&self) -> usize {
+        self.patches
+    }
+    fn log_likelihood(
+        &self,
+        o: &loci_core::Observation<'_>,
+        _ll: &mut [f32],
+    ) -> Result<loci_core::Evidence, loci_core::ComponentError> {
+        self.saw_truth
+            .lock()
+            .unwrap()
+            .push(o.panorama.true_position_m.is_some());
+        self.saw_picture
+            .lock()
+            .unwrap()
+            .push(o.panorama.image_path.is_some());
+        Ok(loci_core::Evidence::Uninformative)
+    }
+}
+
+#[test]
+fn only_simulators_are_handed_the_truth_and_every_component_the_picture() {
+    let m = lattice_map(10, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let set = random_walks(
+        &g,
+        m.frame(),
+        &WalkOptions {
+            count: 2,
+            length_m: 200.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let grid = CellGrid::covering(m.extent_m(), 25.0).unwrap();
+    let patches = loci_core::PatchGrid::lattice(m.extent_m(), 73.0, 36.5).unwrap();
+    let probe = || {
+        std::sync::Arc::new(Probe {
+            patches: patches.len(),
+            saw_truth: Default::default(),
+            saw_picture: Default::default(),
+        })
+    };
+    let (real, sim) = (probe(), probe());
+    // Pictures for the first path only.
+    let images: crate::runner::PanoramaImages = (0..set.paths[0].positions_m.len())
+        .map(|k| (set.paths[0].panorama_id(k), "pano.jpg".into()))
+        .collect();
+    let observers = Observers {
+        extractor: None,
+        experts: vec![real.clone(), sim.clone()],
+        cells: std::sync::Arc::new(loci_core::CellPatchMap::build(&grid, &patches)),
+        patches: patches.len(),
+        weights: Vec::new(),
+        rule: None,
+        truth: TruthAccess {
+            extractor: false,
+            experts: vec![false, true],
+        },
+        images: Some(std::sync::Arc::new(images)),
+    };
+    let starts = std::sync::Mutex::new(Vec::new());
+    let uniform = |s: &FilterStart| -> Result<Box<dyn Filter>, loci_core::FilterError> {
+        starts.lock().unwrap().push(s.start_m);
+        Ok(Box::new(HistogramFilter::new(
+            grid,
+            HistogramOptions::default(),
+            Prior::Uniform,
+        )?))
+    };
+    run_paths(&set, grid.len(), &uniform, Some(&observers), &|| {}).unwrap();
+    let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
+    let real_saw = real.saw_truth.lock().unwrap().clone();
+    let sim_saw = sim.saw_truth.lock().unwrap().clone();
+    assert_eq!((real_saw.len(), sim_saw.len()), (poses, poses));
+    assert!(
+        real_saw.iter().all(|&t| !t),
+        "a non-simulator saw the truth"
+    );
+    assert!(sim_saw.iter().all(|&t| t), "the simulator missed the truth");
+    let pictures = real
+        .saw_picture
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|&&p| p)
+        .count();
+    assert_eq!(pictures, set.paths[0].positions_m.len());
+    // The runner offers the factory the start; the binary's gate decides who gets it.
+    assert!(starts.lock().unwrap().iter().all(Option::is_some));
 }

@@ -8,7 +8,11 @@
 //! - `unsafe loci_plugin_create(config: LociStr, handle: *mut *mut c_void, table: *mut *const
 //!   VTable) -> Status` — configures one instance from a JSON [`crate::PluginConfig`];
 //! - optionally (ABI 1.1) `loci_plugin_options_schema() -> LociStr` — the options the plugin
-//!   accepts with their defaults, a static JSON object (see `sdk::Configure::OPTIONS_SCHEMA`).
+//!   accepts with their defaults, a static JSON object (see `sdk::Configure::OPTIONS_SCHEMA`);
+//! - optionally (ABI 1.2) `loci_plugin_manifest() -> LociStr` — what the plugin declares about
+//!   itself, a static JSON object `{"simulator": bool}` (see `sdk::Configure::SIMULATOR`). A
+//!   plugin without it, or with `"simulator": false`, is not a simulator and never receives
+//!   ground truth (the true pose) in the panoramas it is handed.
 //!
 //! Evolution within a major version is append-only: new entry points go at the end of
 //! [`VTable`], whose first field is its size, so a host reads only the entries the plugin
@@ -27,7 +31,7 @@ use std::ffi::c_void;
 pub const ABI_MAJOR: u32 = 1;
 /// Minor version: a host accepts plugins of its major version with any minor version; it
 /// reads only the [`VTable`] entries the table's `size` covers.
-pub const ABI_MINOR: u32 = 1;
+pub const ABI_MINOR: u32 = 2;
 /// `major << 16 | minor`.
 pub const ABI_VERSION: u32 = (ABI_MAJOR << 16) | ABI_MINOR;
 
@@ -46,6 +50,8 @@ pub const SYMBOL_INFO: &[u8] = b"loci_plugin_info";
 pub const SYMBOL_CREATE: &[u8] = b"loci_plugin_create";
 /// Optional symbol (ABI 1.1): the plugin's options schema.
 pub const SYMBOL_OPTIONS_SCHEMA: &[u8] = b"loci_plugin_options_schema";
+/// Optional symbol (ABI 1.2): the plugin's manifest (`{"simulator": bool}`).
+pub const SYMBOL_MANIFEST: &[u8] = b"loci_plugin_manifest";
 
 /// A borrowed UTF-8 string or byte range.
 #[repr(C)]

@@ -8,7 +8,8 @@
 
 use crate::abi::{
     ABI_MAJOR, ABI_VERSION, Handle, Kind, LociBuf, LociStr, PluginInfo, STATUS_OK, STATUS_PANIC,
-    SYMBOL_ABI_VERSION, SYMBOL_CREATE, SYMBOL_INFO, SYMBOL_OPTIONS_SCHEMA, Status, VTable,
+    SYMBOL_ABI_VERSION, SYMBOL_CREATE, SYMBOL_INFO, SYMBOL_MANIFEST, SYMBOL_OPTIONS_SCHEMA, Status,
+    VTable,
 };
 use crate::wire::{PluginConfig, WireAnnotation, WireObservation, WirePanorama, tags_of};
 use loci_core::{
@@ -110,6 +111,9 @@ pub struct PluginMeta {
     /// The options it accepts, `{"name": {"default": …, "doc": …}}`, when it declares them
     /// (ABI 1.1 `loci_plugin_options_schema`); `None` when it declares none.
     pub options_schema: Option<serde_json::Map<String, serde_json::Value>>,
+    /// Whether its manifest (ABI 1.2 `loci_plugin_manifest`) declares it a simulator; false
+    /// without a manifest. Only a simulator is handed the true pose of a panorama.
+    pub simulator: bool,
 }
 
 /// An opened plugin library.
@@ -317,6 +321,7 @@ impl PluginLibrary {
             abi_version: format!("{}.{}", info.abi_version >> 16, info.abi_version & 0xffff),
             description: text(info.description)?,
             options_schema: None,
+            simulator: false,
         };
         if meta.name.is_empty() {
             return Err(bad("empty name".into()));
@@ -334,6 +339,15 @@ impl PluginLibrary {
                         .map_err(|m| bad(format!("its options schema is not valid: {m}")))?,
                 );
             }
+        }
+        // SAFETY: an optional symbol of ABI 1.2 with the signature declared here.
+        if let Ok(manifest) =
+            unsafe { lib.get::<extern "C" fn() -> crate::abi::LociStr>(SYMBOL_MANIFEST) }
+        {
+            let text =
+                read_str(manifest()).ok_or_else(|| bad("the manifest is not UTF-8".into()))?;
+            meta.simulator = parse_manifest(&text)
+                .map_err(|m| bad(format!("its manifest is not valid: {m}")))?;
         }
         Ok(PluginLibrary {
             lib: Arc::new(lib),
@@ -506,6 +520,26 @@ impl Drop for Instance {
     fn drop(&mut self) {
         // SAFETY: the handle is live and destroyed exactly once, here.
         unsafe { (self.table().destroy)(self.handle) };
+    }
+}
+
+/// Parses a plugin manifest (ABI 1.2): a JSON object with an optional boolean `simulator`
+/// (empty text: no declarations); returns whether the plugin is a simulator.
+pub fn parse_manifest(text: &str) -> Result<bool, String> {
+    if text.trim().is_empty() {
+        return Ok(false);
+    }
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    let Some(m) = v.as_object() else {
+        return Err(format!("expected a JSON object, got {v}"));
+    };
+    if let Some(k) = m.keys().find(|k| k.as_str() != "simulator") {
+        return Err(format!("unknown key `{k}` (known: simulator)"));
+    }
+    match m.get("simulator") {
+        None => Ok(false),
+        Some(serde_json::Value::Bool(b)) => Ok(*b),
+        Some(other) => Err(format!("`simulator` must be true or false, got {other}")),
     }
 }
 
@@ -757,5 +791,26 @@ impl Filter for PluginFilter {
             .into());
         }
         Ok(m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_manifest;
+
+    #[test]
+    fn a_manifest_declares_a_simulator_strictly() {
+        assert_eq!(parse_manifest(""), Ok(false));
+        assert_eq!(parse_manifest("{}"), Ok(false));
+        assert_eq!(parse_manifest(r#"{"simulator": false}"#), Ok(false));
+        assert_eq!(parse_manifest(r#"{"simulator": true}"#), Ok(true));
+        for bad in [
+            r#"{"simulator": "yes"}"#,
+            r#"{"simulatr": true}"#,
+            "[true]",
+            "{",
+        ] {
+            assert!(parse_manifest(bad).is_err(), "{bad}");
+        }
     }
 }

@@ -28,6 +28,13 @@ pub trait Configure: Sized + Send + Sync + 'static {
     /// given.
     /// A schema that is not valid JSON makes the host refuse the library.
     const OPTIONS_SCHEMA: &'static str = "";
+    /// Whether this component is a simulator: it makes observations from the ground truth
+    /// (the true pose of each panorama) instead of the panorama itself. Exported in the
+    /// manifest (ABI 1.2, `loci_plugin_manifest`); only a simulator is handed
+    /// `true_position_m`, a run on recorded paths refuses it unless
+    /// `--allow-simulated-on-recorded`, and `summary.json` names it under
+    /// `evaluation.truth_seen_by`. Default: not a simulator.
+    const SIMULATOR: bool = false;
     /// Configures an instance; the error names what is wrong with the options or context.
     fn configure(config: &PluginConfig) -> Result<Self, String>;
 }
@@ -438,6 +445,7 @@ pub const fn base_table(
 
 impl<T: Extractor + Configure> Configure for Wrap<T> {
     const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
+    const SIMULATOR: bool = T::SIMULATOR;
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         T::configure(c).map(Wrap)
     }
@@ -445,6 +453,7 @@ impl<T: Extractor + Configure> Configure for Wrap<T> {
 
 impl<T: Matcher + Configure> Configure for MatcherCell<T> {
     const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
+    const SIMULATOR: bool = T::SIMULATOR;
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         Ok(MatcherCell {
             matcher: T::configure(c)?,
@@ -455,12 +464,13 @@ impl<T: Matcher + Configure> Configure for MatcherCell<T> {
 
 impl<T: Filter + Configure> Configure for FilterCell<T> {
     const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
+    const SIMULATOR: bool = T::SIMULATOR;
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         T::configure(c).map(|f| FilterCell(Mutex::new(f)))
     }
 }
 
-/// The exported symbols (the three required ones and the options schema) for type `$t` of
+/// The exported symbols (the three required ones, the options schema and the manifest) for type `$t` of
 /// kind `$kind` with table `$table`.
 #[doc(hidden)]
 #[macro_export]
@@ -506,6 +516,21 @@ macro_rules! __export_common {
             $crate::abi::LociStr {
                 ptr: SCHEMA.as_ptr(),
                 len: SCHEMA.len(),
+            }
+        }
+
+        /// The manifest of this plugin (JSON): whether it is a simulator.
+        #[allow(unsafe_code)]
+        #[unsafe(no_mangle)]
+        pub extern "C" fn loci_plugin_manifest() -> $crate::abi::LociStr {
+            const MANIFEST: &str = if <$inner as $crate::sdk::Configure>::SIMULATOR {
+                r#"{"simulator": true}"#
+            } else {
+                r#"{"simulator": false}"#
+            };
+            $crate::abi::LociStr {
+                ptr: MANIFEST.as_ptr(),
+                len: MANIFEST.len(),
             }
         }
 

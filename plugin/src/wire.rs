@@ -1,6 +1,6 @@
 //! The JSON shapes that cross the plugin boundary, and the configuration a plugin receives.
 
-use loci_core::{Annotation, Confidence, LatLon, Panorama, PointM, TagBundle};
+use loci_core::{Annotation, Confidence, Panorama, PointM, TagBundle};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -31,7 +31,9 @@ pub struct PluginContext {
     /// derives its per-path stream from it, as the built-in does).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path_id: Option<usize>,
-    /// For a filter: the path's true start, metres (for a start prior in tracking studies).
+    /// For a filter configured with `prior = "start"` only: the path's true start, metres —
+    /// an oracle input for tracking studies, recorded in `summary.json`'s
+    /// `evaluation.truth_seen_by`. Absent for every other filter.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path_start_m: Option<[f64; 2]>,
 }
@@ -159,11 +161,9 @@ pub struct WirePanorama {
     /// Image path.
     #[serde(default)]
     pub image_path: Option<PathBuf>,
-    /// Recorded position.
-    #[serde(default)]
-    pub recorded_position: Option<LatLon>,
-    /// True position (simulators only), metres.
-    #[serde(default)]
+    /// True position, metres: sent only to a plugin whose manifest declares it a simulator
+    /// (`loci_plugin_manifest`, `"simulator": true`); absent for every other plugin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub true_position_m: Option<[f64; 2]>,
 }
 
@@ -172,7 +172,6 @@ impl From<&Panorama> for WirePanorama {
         WirePanorama {
             id: p.id.clone(),
             image_path: p.image_path.clone(),
-            recorded_position: p.recorded_position,
             true_position_m: p.true_position_m.map(|q| [q.x, q.y]),
         }
     }
@@ -183,7 +182,6 @@ impl From<&WirePanorama> for Panorama {
         Panorama {
             id: p.id.clone(),
             image_path: p.image_path.clone(),
-            recorded_position: p.recorded_position,
             true_position_m: p.true_position_m.map(|[x, y]| PointM::new(x, y)),
         }
     }

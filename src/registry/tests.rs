@@ -190,6 +190,7 @@ fn a_toy_expert_is_one_registration() {
             name: "toy",
             summary: "a test expert",
             needs_annotations: false,
+            simulator: false,
         },
         None,
         |o, ctx| {

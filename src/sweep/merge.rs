@@ -31,6 +31,7 @@ pub struct MergeArgs {
 #[derive(serde::Deserialize)]
 struct TaskSummary {
     config: RunFacts,
+    evaluation: crate::run_cmd::Evaluation,
 }
 
 struct Row {
@@ -119,12 +120,14 @@ pub fn run(a: MergeArgs) -> Result<()> {
                     .with_context(|| format!("reading {}", s_path.display()))?,
             )
             .with_context(|| format!("{}", s_path.display()))?;
+            let mut task_facts = s.config;
+            task_facts.evaluation = s.evaluation;
             match &facts {
-                None => facts = Some(s.config),
-                Some(f) if *f != s.config => bail!(
-                    "{}: the run differs from the experiment's other tasks (observers, grid or map: {:?} vs {:?})",
+                None => facts = Some(task_facts),
+                Some(f) if *f != task_facts => bail!(
+                    "{}: the run differs from the experiment's other tasks (observers, grid, map or evaluation: {:?} vs {:?})",
                     t.describe(),
-                    s.config,
+                    task_facts,
                     f
                 ),
                 Some(_) => {}

@@ -10,8 +10,9 @@
 //! 3. per patch, annotations are assigned to the patch's landmarks by maximum-weight
 //!    assignment with one dummy column per annotation at the threshold ([`assign`]); kept
 //!    matches are aggregated (weighted sum by default; max or weighted log-odds);
-//! 4. the patch log-likelihood is eq. 5: −(1 − s_p / max_q s_q)² / σ_l². If every patch
-//!    scores 0 the expert is uninformative.
+//! 4. the patch log-likelihood is eq. 5 with the reference's ½: −½·(1 − s_p / max_q s_q)² /
+//!    σ_l² (see [`log_likelihood`]; docs/fidelity.md row 1). If every patch scores 0 the
+//!    expert is uninformative.
 //!
 //! Key design decision: **sparse evaluation**. A landmark below the threshold can never win
 //! against an annotation's dummy, so only patches holding a landmark that scores at or above

@@ -659,7 +659,11 @@ impl WagExpert {
         let (Some(enc), Some(path)) = (&self.encoder, &panorama.image_path) else {
             return Err(ComponentError::new(
                 NAME,
-                from_file.unwrap_or_else(|| format!("panorama {id:?} has no picture to encode")),
+                from_file.unwrap_or_else(|| {
+                    format!(
+                        "panorama {id:?} has no picture to encode (give the run's pictures: `--panorama-dir` / `panoramas`)"
+                    )
+                }),
             ));
         };
         let picture = read_picture(path).map_err(|m| ComponentError::new(NAME, m))?;

@@ -443,7 +443,7 @@ impl Extractor for OcrExtractor {
         let path = loci_extractor_vlm::batch::image_of(
             panorama,
             &self.images,
-            "give the panorama directory: `panoramas`",
+            "the extractor's own `panoramas` option",
         )
         .map_err(|m| ComponentError::new(NAME, m))?;
         let r = self

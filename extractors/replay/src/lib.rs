@@ -50,11 +50,26 @@ impl ReplayExtractor {
     pub fn dropped_empty(&self) -> usize {
         self.set.dropped_empty
     }
+
+    /// Records the VLM simulator wrote (`loci simulate`), of [`ReplayExtractor::records`].
+    pub fn simulated_records(&self) -> usize {
+        self.set.simulated_records()
+    }
+
+    /// Records read.
+    pub fn records(&self) -> usize {
+        self.set.records
+    }
 }
 
 impl Extractor for ReplayExtractor {
     fn name(&self) -> &str {
         NAME
+    }
+
+    /// Any record written by the VLM simulator makes the replay a simulation.
+    fn replays_simulation(&self) -> bool {
+        self.simulated_records() > 0
     }
 
     fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError> {

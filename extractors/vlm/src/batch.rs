@@ -519,7 +519,12 @@ pub fn image_of<'a>(
         .image_path
         .as_ref()
         .or_else(|| images.get(&panorama.id))
-        .ok_or_else(|| format!("panorama {}: no image ({how})", panorama.id))
+        .ok_or_else(|| {
+            format!(
+                "panorama {}: no image (give the run's pictures, `--panorama-dir` / `panoramas`, or {how})",
+                panorama.id
+            )
+        })
 }
 
 /// Extracts every panorama of `inputs` not in `skip`, appending to `out`.

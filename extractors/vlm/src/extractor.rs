@@ -68,8 +68,12 @@ impl Extractor for VlmExtractor {
     /// Errors (stopping a run) when the panorama has no image or the backend fails for good:
     /// a silent empty answer would make the run odometry-only without anyone noticing.
     fn extract(&self, panorama: &Panorama) -> Result<Vec<Annotation>, ComponentError> {
-        let path = crate::batch::image_of(panorama, &self.images, "give the panorama directory")
-            .map_err(|m| ComponentError::new(NAME, m))?;
+        let path = crate::batch::image_of(
+            panorama,
+            &self.images,
+            "the extractor's own `panoramas` option",
+        )
+        .map_err(|m| ComponentError::new(NAME, m))?;
         let pano =
             PanoramaImage::open(path).map_err(|e| ComponentError::new(NAME, e.to_string()))?;
         let images = encode_views(&pano, &self.views)

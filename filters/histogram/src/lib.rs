@@ -17,9 +17,11 @@
 //!
 //! Key design decision: the state stays in the log domain (so peaked likelihoods never
 //! underflow it), but the motion step runs in the linear domain relative to the most
-//! probable cell, where convolution is a sum of products. Cells more than ~87 nats below the
-//! most probable one become −∞ during a motion step (the `f32` range); this never affects
-//! any reported metric. Every step works in a few cache-friendly passes, in parallel over
+//! probable cell, where convolution is a sum of products. After every motion step the
+//! log-weights are floored at ln(1e-40) ≈ −92.1 nats below the most probable cell
+//! ([`LOG_FLOOR_RELATIVE`]), so no cell underflows to −∞ and a belief converged on a wrong mode
+//! can recover; the floor adds at most cells × 1e-40 of mass (cells an observation rules out,
+//! −∞, stay −∞ until the next motion step). Every step works in a few cache-friendly passes, in parallel over
 //! rows, with branch-free vectorised `exp`/`ln` ([`fastmath`]), and allocates nothing:
 //! all buffers are sized when the filter is built.
 //!
