@@ -9,8 +9,8 @@ use common::{fails, ok};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Per path: (final error, mass within 100 m at the last step, mean estimate error at the
-/// last step).
+/// Per path: (error of the mean estimate at the last step — the final error —, mass within
+/// 100 m at the last step).
 fn last_rows(dir: &Path) -> BTreeMap<usize, (f64, f64)> {
     let steps = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
     let mut out = BTreeMap::new();
