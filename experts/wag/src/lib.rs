@@ -213,8 +213,10 @@ pub enum Storage {
     /// 1 byte per value: each row symmetrically quantised with its own scale
     /// (`value ≈ scale_row · q`, q ∈ [−127, 127]); the query is quantised to i16 and the
     /// products summed exactly in integers, then scaled. A quarter of the memory traffic;
-    /// cosine errors are ≤ ½·scale_row·Σ|q_i| (≈ 10⁻³ for unit rows of dimension 384), far
-    /// below σ_WAG, and rankings are kept (tested).
+    /// cosine errors are ≤ ½·scale_row·Σ|q_i|: measured at dimension 384 up to 2.0·10⁻³ on
+    /// Gaussian unit rows and 1.8·10⁻³ on real backbone embeddings, far below σ_WAG. Rankings
+    /// are not always kept: on 144 real aerial-crop embeddings (nearly parallel) the top-1
+    /// changed for 9 queries, the top-10 overlap was 9.78 of 10 (experts/wag/tests/encoder.rs).
     Int8,
 }
 

@@ -194,6 +194,26 @@ fn the_real_dinov2_backbone_embeds_a_real_panorama_and_real_overhead_imagery() {
         s12 > s1p + 0.1,
         "overhead–overhead {s12}, overhead–panorama {s1p}"
     );
+    // The pretrained weights themselves: the first components of fixed crops' embeddings
+    // against reference values recorded with this backbone (fetch.sh pins its SHA-256).
+    // Shuffled or re-initialised weights give other numbers; 10⁻³ absorbs CPU kernels.
+    const REF_CROP: [f32; 8] = [
+        -0.068_492, -0.002_261, 0.020_489, -0.025_246, 0.035_975, -0.004_518, 0.029_718, 0.081_985,
+    ];
+    const REF_PANORAMA: [f32; 8] = [
+        -0.064_517, 0.022_679, 0.024_776, -0.010_212, 0.025_964, -0.008_699, 0.008_528, 0.110_239,
+    ];
+    for (name, got, want) in [
+        ("crop", &out[..8], REF_CROP),
+        ("panorama", &a[..8], REF_PANORAMA),
+    ] {
+        let worst = got
+            .iter()
+            .zip(want)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-3, "{name}: {got:?} vs the reference {want:?}");
+    }
     let mut single = Vec::new();
     e.encode(&[&c2.rgb], &mut single).unwrap();
     assert!(
@@ -202,4 +222,120 @@ fn the_real_dinov2_backbone_embeds_a_real_panorama_and_real_overhead_imagery() {
             .zip(&out[384..])
             .all(|(x, y)| (x - y).abs() < 1e-3)
     );
+}
+
+/// int8 patch storage against f32, measured where the claims are made: on real backbone
+/// embeddings of the bundled Rotterdam orthophotos (crops on a grid over each GeoTIFF, each
+/// crop's embedding a query against all of them) and on Gaussian unit rows of dimension 384.
+/// Prints what it measured (`--nocapture`); docs/image-expert.md states these figures and
+/// the assertions are those bounds.
+#[test]
+fn int8_storage_against_f32_on_real_backbone_embeddings_and_gaussian_rows() {
+    use loci_expert_wag::{Embeddings, Int8Embeddings, similarities, similarities_int8};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let top = |s: &[f32], k: usize| {
+        let mut i: Vec<usize> = (0..s.len()).collect();
+        i.sort_by(|&x, &y| s[y].total_cmp(&s[x]));
+        i.truncate(k);
+        i
+    };
+    // (max |Δs|, queries whose top-1 changed, mean top-10 overlap, queries)
+    let measure = |e: &Embeddings, queries: &[Vec<f32>]| {
+        let q8 = Int8Embeddings::from_f32(e);
+        let (mut worst, mut flips, mut overlap) = (0.0f32, 0usize, 0usize);
+        for q in queries {
+            let (mut a, mut b) = (vec![0.0; e.rows()], vec![0.0; e.rows()]);
+            similarities(e, q, &mut a).unwrap();
+            similarities_int8(&q8, q, &mut b).unwrap();
+            worst = a
+                .iter()
+                .zip(&b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(worst, f32::max);
+            let (ta, tb) = (top(&a, 10), top(&b, 10));
+            flips += usize::from(ta[0] != tb[0]);
+            overlap += ta.iter().filter(|i| tb.contains(i)).count();
+        }
+        (
+            worst,
+            flips,
+            overlap as f64 / queries.len() as f64,
+            queries.len(),
+        )
+    };
+
+    // Gaussian rows: 20,000 patches, 50 queries.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let (rows, dim) = (20_000, 384);
+    let data: Vec<f32> = (0..rows * dim)
+        .map(|_| StandardNormal.sample(&mut rng))
+        .collect();
+    let e = Embeddings::new(rows, dim, data).unwrap();
+    let queries: Vec<Vec<f32>> = (0..50)
+        .map(|_| {
+            let q: Vec<f32> = (0..dim).map(|_| StandardNormal.sample(&mut rng)).collect();
+            let n = q.iter().map(|v| v * v).sum::<f32>().sqrt();
+            q.iter().map(|v| v / n).collect()
+        })
+        .collect();
+    let (g_worst, g_flips, g_overlap, g_n) = measure(&e, &queries);
+    eprintln!(
+        "gaussian rows {rows}×{dim}: max |Δs| {g_worst:.5}, top-1 changed for {g_flips} of {g_n} queries, mean top-10 overlap {g_overlap:.2}"
+    );
+
+    // Real embeddings: 144 crops of the bundled orthophoto mosaic (three 0.5 m GeoTIFFs,
+    // small tiles between lat 51.869–51.906 and lon 4.352–4.392), fully covered, taken
+    // evenly from every covered point of a 20 m grid.
+    let dir = models();
+    let enc = ImageEncoder::load(&dir.join("dinov2-vits14/backbone.onnx"), &runtime(), 2).unwrap();
+    let img =
+        loci_imagery::Imagery::open(&repo().join("data/imagery"), &Default::default()).unwrap();
+    let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(51.8875, 4.3718));
+    let mut covered = Vec::new();
+    for i in -105..=105 {
+        for j in -75..=75 {
+            let at = loci_core::PointM::new(20.0 * j as f64, 20.0 * i as f64);
+            if img.coverage(&frame, at, 73.0, 8) >= 1.0 {
+                covered.push(at);
+            }
+        }
+    }
+    assert!(covered.len() >= 144, "{} covered crops", covered.len());
+    let crops: Vec<Vec<u8>> = (0..144)
+        .map(|k| {
+            let at = covered[k * covered.len() / 144];
+            img.crop(&frame, at, 73.0, 224).unwrap().rgb
+        })
+        .collect();
+    let mut real = Vec::new();
+    for chunk in crops.chunks(16) {
+        let refs: Vec<&[u8]> = chunk.iter().map(Vec::as_slice).collect();
+        let mut out = Vec::new();
+        enc.encode(&refs, &mut out).unwrap();
+        real.extend(out);
+    }
+    let n = real.len() / 384;
+    assert_eq!(n, 144);
+    let e = Embeddings::new(n, 384, real).unwrap();
+    let queries: Vec<Vec<f32>> = (0..n).map(|i| e.row(i).unwrap().to_vec()).collect();
+    let (r_worst, r_flips, r_overlap, r_n) = measure(&e, &queries);
+    eprintln!(
+        "backbone embeddings of {n} Rotterdam crops: max |Δs| {r_worst:.5}, top-1 changed for {r_flips} of {r_n} queries, mean top-10 overlap {r_overlap:.2}"
+    );
+    // The documented bounds (docs/image-expert.md, "Storage"). Measured here: Gaussian max
+    // |Δs| 0.00203, 0 of 50 top-1 changes, top-10 overlap 9.92; real max |Δs| 0.00180, top-1
+    // changed for 9 of 144 (backbone embeddings of aerial crops are nearly parallel, so
+    // near-ties flip), top-10 overlap 9.78.
+    assert!(g_worst < 3e-3, "gaussian max |Δs| {g_worst}");
+    assert!(
+        g_flips <= 2 && g_overlap >= 9.5,
+        "gaussian: {g_flips} flips, {g_overlap}"
+    );
+    assert!(r_worst < 3e-3, "real max |Δs| {r_worst}");
+    assert!(
+        r_flips * 10 <= r_n,
+        "real top-1 changed for {r_flips} of {r_n}"
+    );
+    assert!(r_overlap >= 9.5, "real top-10 overlap {r_overlap}");
 }
