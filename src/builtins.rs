@@ -107,7 +107,10 @@ pub fn register_all(r: &mut Registry) {
         },
         flags(|f, _| {
             Ok(SimImageOptions {
-                sigma: f.wag.sigma_wag,
+                sigma: f
+                    .wag
+                    .sigma_wag
+                    .unwrap_or(SimImageOptions::default().sigma),
                 seed: f.extractor.sim_seed,
                 ..SimImageOptions::default()
             })
@@ -144,7 +147,7 @@ pub fn register_all(r: &mut Registry) {
         |o, ctx| {
             Ok(Built::Extractor(Arc::new(SimulatedExtractor::new(
                 ctx.map.clone(),
-                o.to_sim_options(ctx.patches.side_m()),
+                o.to_sim_options(ctx.patches.side_m())?,
             )?)))
         },
     );
@@ -523,7 +526,10 @@ impl ComponentOptions for SimImageOptions {
             "correlation length of the random appearance field, metres (how slowly confusion changes along a path)",
         ),
         ("noise", "σ of independent per-patch noise"),
-        ("sigma", "σ_WAG of eq. 6 (paper §Baselines: 0.1809)"),
+        (
+            "sigma",
+            "σ_WAG of eq. 6: the simulator's own maximum-likelihood fit on its calibration set (0.3309; docs/image-expert.md), not the paper's 0.1809",
+        ),
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
         self.validate()
@@ -662,12 +668,8 @@ pub struct SimulatedOptions {
     pub p_minor: f64,
     /// Share invalid.
     pub p_invalid: f64,
-    /// Probability of noise in a read name.
-    pub p_name_noise: f64,
-    /// Probability that a mapped house number is reported.
-    pub p_keep_housenumber: f64,
-    /// Probability that each other non-category, non-name tag is reported.
-    pub p_keep_other_tag: f64,
+    /// How valid annotations are described: a preset of `loci_extractor_sim::describe`.
+    pub style: String,
 }
 
 impl Default for SimulatedOptions {
@@ -679,9 +681,7 @@ impl Default for SimulatedOptions {
             p_valid: d.p_valid,
             p_minor: d.p_minor,
             p_invalid: d.p_invalid,
-            p_name_noise: d.p_name_noise,
-            p_keep_housenumber: d.p_keep_housenumber,
-            p_keep_other_tag: d.p_keep_other_tag,
+            style: d.style.name.to_owned(),
         }
     }
 }
@@ -705,16 +705,16 @@ impl ComponentOptions for SimulatedOptions {
             "p_invalid",
             "share invalid, hallucinated or not present (paper human evaluation: 0.145)",
         ),
-        ("p_name_noise", "probability of noise in a read name"),
         (
-            "p_keep_housenumber",
-            "probability that a mapped house number is reported",
-        ),
-        (
-            "p_keep_other_tag",
-            "probability that each other non-category, non-name tag is reported",
+            "style",
+            "how a valid annotation describes its landmark: verbose (default; held out from the shipped matcher's training), terse (the shipped matcher's training style) or verbatim (the map's tags copied, names noisy: the former simulator); docs/fidelity.md row 24",
         ),
     ];
+    fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
+        loci_extractor_sim::DescribeStyle::by_name(&self.style)
+            .map_err(|m| anyhow::anyhow!("at `{at}.style`: {m}"))?;
+        Ok(())
+    }
 }
 
 impl SimulatedOptions {
@@ -726,25 +726,23 @@ impl SimulatedOptions {
             p_valid: x.sim_p_valid,
             p_minor: x.sim_p_minor,
             p_invalid: x.sim_p_invalid,
-            p_name_noise: x.sim_p_name_noise,
-            p_keep_housenumber: x.sim_p_keep_housenumber,
-            p_keep_other_tag: x.sim_p_keep_other_tag,
+            style: x.sim_style.clone(),
         }
     }
 
-    /// The simulator's options for patches of `patch_side_m` (what the observer sees).
-    pub fn to_sim_options(&self, patch_side_m: f64) -> SimOptions {
-        SimOptions {
+    /// The simulator's options for patches of `patch_side_m` (what the observer sees); an
+    /// unknown style is an error listing the known ones.
+    pub fn to_sim_options(&self, patch_side_m: f64) -> Result<SimOptions> {
+        Ok(SimOptions {
             mean_annotations_per_panorama: self.mean_annotations,
             p_valid: self.p_valid,
             p_minor: self.p_minor,
             p_invalid: self.p_invalid,
-            p_name_noise: self.p_name_noise,
-            p_keep_housenumber: self.p_keep_housenumber,
-            p_keep_other_tag: self.p_keep_other_tag,
+            style: loci_extractor_sim::DescribeStyle::by_name(&self.style)
+                .map_err(anyhow::Error::msg)?,
             visibility_side_m: patch_side_m,
             seed: self.seed,
-        }
+        })
     }
 }
 

@@ -57,6 +57,10 @@ pub struct DemoArgs {
     /// Leave out the methods with the (simulated) image expert: the landmark study only.
     #[arg(long)]
     pub no_image_expert: bool,
+    /// How the simulated VLM describes landmarks: verbose (default; the shipped matcher never
+    /// saw it in training), terse (the shipped matcher's training style) or verbatim.
+    #[arg(long, default_value = loci_extractor_sim::describe::VERBOSE.name)]
+    pub sim_style: String,
 }
 
 #[derive(Serialize)]
@@ -68,6 +72,8 @@ struct DemoConfig {
     seed: u64,
     sigma_n_m_per_sqrt_m: f64,
     annotations_per_panorama: f64,
+    /// The VLM simulator's description style.
+    sim_style: String,
     /// The resolved configuration of every method (each also in its own summary.json).
     experiments: BTreeMap<&'static str, ExperimentConfig>,
 }
@@ -123,7 +129,7 @@ const METHODS: [Method; 8] = [
     },
     Method {
         name: "loci-particles",
-        description: "LOCI with Monte Carlo localization (10^5 particles) instead of the histogram filter",
+        description: "LOCI with Monte Carlo localization (10^5 particles, 1 % uniform re-draws and roughening 0.2 at each resampling: the recovering configuration of docs/particle-filter.md) instead of the histogram filter",
         image: true,
         matcher: Some(names::LEARNED),
         particles: Some(100_000),
@@ -158,8 +164,14 @@ const METHODS: [Method; 8] = [
     },
 ];
 
-/// The method the demo's paired differences are taken against.
-const REFERENCE_METHOD: &str = "loci";
+/// Share of particles the demo's `loci-particles` re-draws uniformly at each resampling.
+const DEMO_UNIFORM_FRACTION: f64 = 0.01;
+/// Roughening K of the demo's `loci-particles` (Gordon et al. 1993).
+const DEMO_ROUGHENING_K: f64 = 0.2;
+
+/// The methods the demo's paired differences are taken against: the first that ran (LOCI,
+/// or LOCI's landmark expert alone with `--no-image-expert`).
+const REFERENCE_METHODS: [&str; 2] = ["loci", "loci-landmarks-only"];
 
 /// The demo's configuration of one method: the defaults of every component, the simulated
 /// VLM with the demo's seed and annotation rate, and the method's matcher.
@@ -177,9 +189,13 @@ fn method_config(
     );
     c.name = Some(method.name.to_owned());
     if let Some(n) = method.particles {
+        // The configuration that recovers from a wrong mode (docs/particle-filter.md): the
+        // filter's defaults (no re-draws) can lock onto one for good.
         c.filter = ComponentConfig::new(names::PARTICLE)
             .with("particles", n)
-            .with("seed", args.seed);
+            .with("seed", args.seed)
+            .with("uniform_fraction", DEMO_UNIFORM_FRACTION)
+            .with("roughening_k", DEMO_ROUGHENING_K);
     }
     if method.image {
         c.experts.push(ExpertConfig::new(
@@ -190,7 +206,8 @@ fn method_config(
         c.extractor = Some(
             ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR)
                 .with("seed", args.seed)
-                .with("mean_annotations", args.annotations_per_panorama),
+                .with("mean_annotations", args.annotations_per_panorama)
+                .with("style", args.sim_style.as_str()),
         );
         c.experts.push(ExpertConfig::new(
             ComponentConfig::new(names::MSM).with("matcher", serde_json::json!({ "type": m })),
@@ -303,6 +320,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             seed: args.seed,
             sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
             annotations_per_panorama: args.annotations_per_panorama,
+            sim_style: args.sim_style.clone(),
             experiments: configs.iter().cloned().collect(),
         },
     };
@@ -341,24 +359,28 @@ pub fn run(args: DemoArgs) -> Result<()> {
     // difference per path (method − loci), beside each method's own mean ± CI.
     let per_path =
         |name: &str| loci_eval::metrics::read_paths_csv(&args.out.join(name).join("paths.csv"));
+    let reference_name = REFERENCE_METHODS
+        .into_iter()
+        .find(|r| methods.iter().any(|m| m.name == *r))
+        .unwrap_or(REFERENCE_METHODS[0]);
     let reference = methods
         .iter()
-        .any(|m| m.name == REFERENCE_METHOD)
-        .then(|| per_path(REFERENCE_METHOD))
+        .any(|m| m.name == reference_name)
+        .then(|| per_path(reference_name))
         .transpose()?;
     println!(
         "{:<20} {:>20} {:>22} {:>20} {:>20} {:>22}",
         "method",
         "EDC100 (m)",
-        format!("EDC100 − {REFERENCE_METHOD} (m)"),
+        format!("EDC100 − {reference_name} (m)"),
         "EDC50 (m)",
         "final error (m)",
-        format!("final − {REFERENCE_METHOD} (m)")
+        format!("final − {reference_name} (m)")
     );
     for (name, _, o) in &outputs {
         let s = &o.summary;
         let (d100, dfinal) = match &reference {
-            Some(r) if *name != REFERENCE_METHOD => {
+            Some(r) if *name != reference_name => {
                 let rows = loci_eval::paired::compare_runs(&per_path(name)?, r)?;
                 let get = |m: &str| {
                     rows.iter()

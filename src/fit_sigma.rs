@@ -171,7 +171,10 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
         }
     } else {
         let params = loci_expert_wag::simulated::SimImageParams {
-            sigma: args.wag.sigma_wag,
+            sigma: args
+                .wag
+                .sigma_wag
+                .unwrap_or(loci_expert_wag::simulated::SimImageParams::default().sigma),
             seed: args.extractor.sim_seed,
             ..Default::default()
         };

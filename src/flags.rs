@@ -81,15 +81,11 @@ pub struct ExtractorArgs {
     /// Simulator: share invalid, hallucinated or not present (0.145).
     #[arg(long, default_value_t = SimOptions::default().p_invalid)]
     pub sim_p_invalid: f64,
-    /// Simulator: probability of noise in a read name.
-    #[arg(long, default_value_t = SimOptions::default().p_name_noise)]
-    pub sim_p_name_noise: f64,
-    /// Simulator: probability that a mapped house number is reported.
-    #[arg(long, default_value_t = SimOptions::default().p_keep_housenumber)]
-    pub sim_p_keep_housenumber: f64,
-    /// Simulator: probability that each other non-category, non-name tag is reported.
-    #[arg(long, default_value_t = SimOptions::default().p_keep_other_tag)]
-    pub sim_p_keep_other_tag: f64,
+    /// Simulator: how a valid annotation describes its landmark — verbose (held out from
+    /// the shipped matcher's training), terse (its training style) or verbatim (the map's
+    /// tags copied, names noisy).
+    #[arg(long, default_value = SimOptions::default().style.name)]
+    pub sim_style: String,
     /// Seed of the simulated observations: the VLM simulator and the simulated image expert
     /// (`wag-sim`).
     #[arg(long, default_value_t = SimOptions::default().seed)]
@@ -218,9 +214,10 @@ pub struct WagArgs {
     /// `<file>.csv` naming each row's `panorama_id`.
     #[arg(long)]
     pub wag_panorama_embeddings: Option<PathBuf>,
-    /// σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle).
-    #[arg(long, default_value_t = loci_expert_wag::DEFAULT_SIGMA_WAG)]
-    pub sigma_wag: f64,
+    /// σ_WAG of eq. 6 [default: the paper's 0.1809 (§Baselines, fit on Seattle) for `wag`;
+    /// its own maximum-likelihood fit on its calibration set for `wag-sim`].
+    #[arg(long)]
+    pub sigma_wag: Option<f64>,
 }
 
 impl WagArgs {
@@ -231,7 +228,7 @@ impl WagArgs {
             panorama_embeddings: self.wag_panorama_embeddings.clone(),
             panorama_model: self.wag_panorama_model.clone(),
             storage: self.wag_storage.clone(),
-            sigma: self.sigma_wag,
+            sigma: self.sigma_wag.unwrap_or(loci_expert_wag::DEFAULT_SIGMA_WAG),
         }
     }
 }

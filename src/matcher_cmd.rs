@@ -47,6 +47,23 @@ pub struct PairsArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// How the simulated observations describe their landmarks (a preset of the VLM
+    /// simulator; docs/fidelity.md row 24). Default terse: the shipped model's training style,
+    /// so that the simulator's default (verbose) stays held out from training.
+    #[arg(long, default_value = TRAINING_STYLE)]
+    pub style: String,
+}
+
+/// The description style the shipped model is trained on (`loci matcher pairs`' default);
+/// the simulator's default style is another one, held out.
+pub const TRAINING_STYLE: &str = "terse";
+
+fn sim_options(style: &str) -> Result<loci_extractor_sim::SimOptions> {
+    Ok(loci_extractor_sim::SimOptions {
+        style: loci_extractor_sim::DescribeStyle::by_name(style)
+            .map_err(|m| anyhow::anyhow!("--style: {m}"))?,
+        ..Default::default()
+    })
 }
 
 /// Which value encoder to use.
@@ -145,6 +162,10 @@ pub struct EvalArgs {
     /// Seed of generated pairs.
     #[arg(long, default_value_t = 99)]
     pub seed: u64,
+    /// Description style of generated pairs (with `--map`): verbose (held out from the
+    /// shipped model's training), terse (its training style) or verbatim.
+    #[arg(long, default_value = "verbose")]
+    pub style: String,
     /// Value embeddings, for a model trained with `--encoder file`.
     #[arg(long)]
     pub embeddings: Option<PathBuf>,
@@ -205,7 +226,7 @@ fn pairs_cmd(a: &PairsArgs) -> Result<()> {
             map.extent_m()
         }),
         seed: a.seed,
-        ..Default::default()
+        sim: sim_options(&a.style)?,
     };
     let train = generate_pairs(&map, &opts);
     if train.is_empty() {
@@ -236,7 +257,7 @@ fn pairs_cmd(a: &PairsArgs) -> Result<()> {
                 positives: ((a.positives as f64) * share).round() as usize,
                 region: Some(east),
                 seed: a.seed.wrapping_add(1),
-                ..Default::default()
+                sim: sim_options(&a.style)?,
             },
         );
         write_pairs(v, &val)?;
@@ -363,6 +384,8 @@ struct EvalOut {
     pairs: usize,
     positives: usize,
     roc_auc: Option<f64>,
+    /// The hand-written tag-similarity matcher's ROC-AUC on the same pairs (the baseline).
+    tag_similarity_roc_auc: Option<f64>,
     precision_at_0_5: f64,
     recall_at_0_5: f64,
     f1_at_0_5: f64,
@@ -420,7 +443,8 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
                 &GenOptions {
                     positives: a.positives,
                     seed: a.seed,
-                    ..Default::default()
+                    region: None,
+                    sim: sim_options(&a.style)?,
                 },
             )
         }
@@ -444,6 +468,10 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
         pairs: data.labels.len(),
         positives: data.labels.iter().filter(|&&l| l == 1).count(),
         roc_auc: roc_auc(&data.labels, &scores),
+        tag_similarity_roc_auc: roc_auc(
+            &records.iter().map(|r| r.label).collect::<Vec<u8>>(),
+            &tag_similarity_scores(&records)?,
+        ),
         precision_at_0_5: p5.precision,
         recall_at_0_5: p5.recall,
         f1_at_0_5: p5.f1,
@@ -467,10 +495,12 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&out)?);
     } else {
         println!(
-            "{} pairs ({} positive): ROC-AUC {}\n  at 0.5: precision {:.3} recall {:.3} F1 {:.3}\n  at 0.8: precision {:.3} recall {:.3} F1 {:.3}",
+            "{} pairs ({} positive): ROC-AUC {} (tag-similarity matcher: {})\n  at 0.5: precision {:.3} recall {:.3} F1 {:.3}\n  at 0.8: precision {:.3} recall {:.3} F1 {:.3}",
             out.pairs,
             out.positives,
             out.roc_auc.map_or("-".into(), |v| format!("{v:.4}")),
+            out.tag_similarity_roc_auc
+                .map_or("-".into(), |v| format!("{v:.4}")),
             p5.precision,
             p5.recall,
             p5.f1,
@@ -480,6 +510,23 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The tag-similarity matcher's score of every pair (annotation side vs map side).
+fn tag_similarity_scores(records: &[PairRecord]) -> Result<Vec<f32>> {
+    use loci_core::{Matcher, TagBundle};
+    let m = loci_matcher_baseline::TagSimilarityMatcher::new();
+    let bundle = |t: &std::collections::BTreeMap<String, String>| {
+        TagBundle::pruned(t.iter().map(|(k, v)| (k.as_str(), v.as_str())))
+    };
+    records
+        .iter()
+        .map(|r| {
+            let mut s = [0.0f32];
+            m.score(&[bundle(&r.pano_tags)], &[bundle(&r.map_tags)], &mut s)?;
+            Ok(s[0])
+        })
+        .collect()
 }
 
 pub fn run(cmd: MatcherCommand) -> Result<()> {

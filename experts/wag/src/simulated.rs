@@ -54,16 +54,25 @@ pub struct SimImageParams {
     pub sigma: f64,
 }
 
+/// The calibrated peak (`loci wag calibrate-sim` on Liechtenstein calibration paths, seeds
+/// 1000: the candidate whose image-expert-alone EDC₁₀₀, 1,025 m, was nearest the 1,000 m
+/// target; docs/image-expert.md).
+pub const CALIBRATED_PEAK: f64 = 0.175;
+/// σ_WAG of the simulator at [`CALIBRATED_PEAK`]: its own half-normal maximum-likelihood fit
+/// on the calibration poses (as the paper fits σ_WAG on true pairs), not the paper's 0.1809 —
+/// which would make its log-likelihood about 3.3× too sharp.
+pub const CALIBRATED_SIGMA: f64 = 0.3309;
+
 impl Default for SimImageParams {
     fn default() -> Self {
         SimImageParams {
             seed: 0,
-            peak: 0.20,
+            peak: CALIBRATED_PEAK,
             peak_length_m: 30.0,
             confusion: 0.30,
             confusion_length_m: 200.0,
             noise: 0.08,
-            sigma: crate::DEFAULT_SIGMA_WAG,
+            sigma: CALIBRATED_SIGMA,
         }
     }
 }

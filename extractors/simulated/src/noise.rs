@@ -95,7 +95,7 @@ pub fn noisy_name(name: &str, rng: &mut impl Rng) -> String {
 
 /// Category values a VLM confuses with each other (the paper's Carnitas Don Pedro is a
 /// `restaurant` in the panorama and a `cafe` in OSM).
-const CONFUSABLE: [(&str, &[&str]); 6] = [
+pub(crate) const CONFUSABLE: [(&str, &[&str]); 6] = [
     (
         "amenity",
         &["cafe", "restaurant", "fast_food", "bar", "pub"],

@@ -1,8 +1,8 @@
 //! Correspondence pairs made from any map with the simulator's noise model, for training
 //! without a VLM teacher.
 //!
-//! * **Positive**: a landmark's bundle vs a simulated observation of it ([`report`] with
-//!   name noise and tag dropout, plus a minor tag mistake at the simulator's rate).
+//! * **Positive**: a landmark's bundle vs a simulated observation of it ([`describe`] in the
+//!   simulator's description style, plus a minor tag mistake at the simulator's rate).
 //! * **Hard negative**: a landmark of the same kind (same first category `key=value`) that
 //!   is provably another instance — a clearly different name, a different brand, an
 //!   incompatible house number, or `building:levels` differing by 3 or more — following the
@@ -13,7 +13,7 @@
 //! The observation side is always a simulated observation, the map side a map bundle, as
 //! in real data.
 
-use crate::{SimOptions, noise, report, selection_weight};
+use crate::{SimOptions, describe, noise, salience};
 use loci_core::pairs::{Difficulty, PairRecord};
 use loci_core::tags::{housenumbers_compatible, is_category_key};
 use loci_core::{LandmarkMap, RectM, TagBundle};
@@ -94,10 +94,6 @@ fn bundle_map(b: &TagBundle) -> std::collections::BTreeMap<String, String> {
 /// Generates pairs from `map` (see the module docs). Deterministic per seed.
 pub fn generate_pairs(map: &LandmarkMap, opts: &GenOptions) -> Vec<PairRecord> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(opts.seed);
-    let mut per_bundle = vec![0usize; map.bundles().len()];
-    for l in map.landmarks() {
-        per_bundle[l.bundle as usize] += 1;
-    }
     let pool: Vec<(usize, f64)> = map
         .landmarks()
         .iter()
@@ -106,12 +102,7 @@ pub fn generate_pairs(map: &LandmarkMap, opts: &GenOptions) -> Vec<PairRecord> {
             opts.region
                 .is_none_or(|r| l.geometry.anchor().is_some_and(|a| r.contains(a)))
         })
-        .map(|(i, l)| {
-            (
-                i,
-                selection_weight(map.bundle_of(l), per_bundle[l.bundle as usize]),
-            )
-        })
+        .map(|(i, l)| (i, salience(map.bundle_of(l))))
         .filter(|(_, w)| *w > 0.0)
         .collect();
     if pool.is_empty() {
@@ -137,7 +128,7 @@ pub fn generate_pairs(map: &LandmarkMap, opts: &GenOptions) -> Vec<PairRecord> {
         let u = rng.random::<f64>() * acc;
         let li = pool[cum.partition_point(|&c| c <= u).min(pool.len() - 1)].0;
         let lb = bundle(li);
-        let mut obs = report(lb, &opts.sim, &mut rng);
+        let mut obs = describe(lb, &opts.sim.style, &mut rng);
         if rng.random::<f64>() < p_minor {
             noise::minor_mistake(&mut obs, &mut rng);
         }

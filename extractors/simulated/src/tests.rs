@@ -86,9 +86,12 @@ fn counts_and_error_rates_follow_the_options() {
     let map = shops_map();
     // No reading noise, all tags kept: a valid annotation is exactly a visible bundle.
     let opts = SimOptions {
-        p_name_noise: 0.0,
-        p_keep_other_tag: 1.0,
-        p_keep_housenumber: 1.0,
+        style: DescribeStyle {
+            p_name_noise: 0.0,
+            p_keep_other_tag: 1.0,
+            p_keep_housenumber: 1.0,
+            ..describe::VERBATIM
+        },
         ..Default::default()
     };
     let sim = SimulatedExtractor::new(map.clone(), opts.clone()).unwrap();
