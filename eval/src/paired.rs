@@ -8,8 +8,11 @@
 
 use crate::metrics::PathMetrics;
 
+/// Reads one metric of a path.
+pub type MetricOf = fn(&PathMetrics) -> f64;
+
 /// The per-path metrics a paired comparison reads, with the name of their column.
-pub const PAIRED_METRICS: [(&str, fn(&PathMetrics) -> f64); 4] = [
+pub const PAIRED_METRICS: [(&str, MetricOf); 4] = [
     ("final_error_m", |p| p.final_error_m),
     ("edc_25_m", |p| p.edc_m[0]),
     ("edc_50_m", |p| p.edc_m[1]),
