@@ -415,7 +415,13 @@ pub fn run(args: DemoArgs) -> Result<()> {
         args.out.display()
     );
     println!(
-        "observations: SIMULATED — the VLM simulator and the simulated image expert (wag-sim) make every observation from the true poses of simulated random walks; these figures measure the method on simulations, not on panoramas (each summary.json's `evaluation`)"
+        "observations: SIMULATED — {} every observation from the true poses of simulated random walks (description style {}); these figures measure the method on simulations, not on panoramas (each summary.json's `evaluation`)",
+        if args.no_image_expert {
+            "the VLM simulator makes"
+        } else {
+            "the VLM simulator and the simulated image expert (wag-sim) make"
+        },
+        args.sim_style
     );
     // The methods side by side as `loci compare` tables them (CSV, Markdown, LaTeX).
     let table = crate::compare_cmd::write_tables(

@@ -544,3 +544,125 @@ fn the_wag_expert_encodes_each_poses_picture_live_with_the_bundled_backbone() {
         assert!((a - b).abs() < 1e-4, "live {a} vs stored {b}");
     }
 }
+
+/// The simulator's description styles and the out-of-sample calibration of `wag-sim`, end to
+/// end: styles change what the simulator writes (verbatim copies map tags, verbose does not),
+/// an unknown style lists the known ones, `matcher eval --style` reports the tag-similarity
+/// baseline beside the learned model, and `loci wag calibrate-sim` fits σ per candidate on
+/// calibration paths, picks the candidate nearest the target and refuses reported seeds.
+#[test]
+fn description_styles_and_the_out_of_sample_calibration_run_end_to_end() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = |n: &str| tmp.path().join(n).display().to_string();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 2, 300.0, 3);
+    let annotations = |style: &str| -> Vec<serde_json::Value> {
+        let out = d(&format!("{style}.jsonl"));
+        ok(&[
+            "simulate",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            &out,
+            "--sim-style",
+            style,
+        ]);
+        std::fs::read_to_string(&out)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let (verbatim, verbose) = (annotations("verbatim"), annotations("verbose"));
+    assert_eq!(verbatim.len(), verbose.len());
+    assert_ne!(verbatim, verbose);
+    let err = fails(&[
+        "simulate",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &d("x.jsonl"),
+        "--sim-style",
+        "chatty",
+    ]);
+    assert!(err.contains("verbose, terse, verbatim"), "{err}");
+    let eval = ok(&[
+        "matcher",
+        "eval",
+        "--map",
+        &map,
+        "--style",
+        "verbose",
+        "--positives",
+        "300",
+        "--json",
+    ]);
+    let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let (learned, baseline) = (
+        e["roc_auc"].as_f64().unwrap(),
+        e["tag_similarity_roc_auc"].as_f64().unwrap(),
+    );
+    assert!(learned > 0.9 && baseline > 0.5, "{e}");
+
+    // Calibration: paths with seed 0 are refused (reported figures use it) …
+    let err = fails(&[
+        "wag",
+        "calibrate-sim",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &d("cal0"),
+    ]);
+    assert!(err.contains("1000"), "{err}");
+    // … calibration paths of seed 1000 run.
+    let cal_paths = d("cal-paths.json");
+    ok(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &cal_paths,
+        "--count",
+        "2",
+        "--length-m",
+        "300",
+        "--seed",
+        "1000",
+    ]);
+    ok(&[
+        "wag",
+        "calibrate-sim",
+        "--map",
+        &map,
+        "--paths",
+        &cal_paths,
+        "-o",
+        &d("cal"),
+        "--peaks",
+        "0.1,0.4",
+        "--target-edc-100-m",
+        "0",
+    ]);
+    let csv = std::fs::read_to_string(d("cal/calibration.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    // The fitted σ falls as the peak rises; the sharper expert converges faster and, with a
+    // target of 0 m, is chosen.
+    let f = |s: &str| s.parse::<f64>().unwrap();
+    assert!(f(rows[0][1]) > f(rows[1][1]), "{csv}");
+    assert!(f(rows[1][3]) <= f(rows[0][3]), "{csv}");
+    assert_eq!((rows[0][6], rows[1][6]), ("0", "1"), "{csv}");
+    let chosen: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("cal/calibration.json")).unwrap()).unwrap();
+    assert_eq!(chosen["chosen"]["peak"], 0.4);
+    assert_eq!(chosen["paths_seed"], 1000);
+}
