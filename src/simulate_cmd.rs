@@ -43,7 +43,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     set.check_against(map.frame(), &map.extent_m(), &args.paths)?;
     let sim = SimulatedExtractor::new(
         map.clone(),
-        SimulatedOptions::from_flags(&args.extractor).to_sim_options(args.patch_side_m),
+        SimulatedOptions::from_flags(&args.extractor).to_sim_options(args.patch_side_m)?,
     )?;
     let records: Vec<AnnotationRecord> = set
         .paths
