@@ -35,6 +35,45 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("EDC100"), "{stdout}");
+    // This reduced configuration is a committed result summary (docs/results/README.md): the
+    // run reproduces it exactly, every method's metrics, paired differences and the
+    // provenance of its observations.
+    let collected = Command::new("python3")
+        .arg("scripts/results.py")
+        .arg("collect")
+        .arg(dir.path())
+        .args(["demo-helsinki-test", "--command", "test", "-o", "-"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        collected.status.success(),
+        "{}",
+        String::from_utf8_lossy(&collected.stderr)
+    );
+    let got: serde_json::Value = serde_json::from_slice(&collected.stdout).unwrap();
+    let want: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("docs/results/demo-helsinki-test.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    for key in [
+        "methods",
+        "map",
+        "paths",
+        "length_m",
+        "seed",
+        "sim_style",
+        "reference",
+    ] {
+        assert_eq!(
+            got[key], want[key],
+            "docs/results/demo-helsinki-test.json `{key}` no longer reproduces (regenerate it with the command it records)"
+        );
+    }
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
             .unwrap();
