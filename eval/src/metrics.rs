@@ -414,23 +414,35 @@ pub fn read_results(paths_csv: &Path, steps_csv: &Path) -> Result<Vec<PathMetric
     Ok(out)
 }
 
-/// Reads `paths.csv` alone (as [`write_path_csv`] wrote it): one [`PathMetrics`] per row
-/// with its per-path metrics and no step records. Strict as [`read_results`].
-pub fn read_paths_csv(paths_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
-    let read = |p: &Path| std::fs::read_to_string(p).map_err(io_err(p));
-    let bad = |path: &Path, line: usize, message: String| EvalError::BadResults {
+/// A results file's text.
+fn read(p: &Path) -> Result<String, EvalError> {
+    std::fs::read_to_string(p).map_err(io_err(p))
+}
+
+/// A malformed line of a results file.
+fn bad(path: &Path, line: usize, message: String) -> EvalError {
+    EvalError::BadResults {
         path: path.to_owned(),
         line,
         message,
-    };
-    let num = |path: &Path, line: usize, name: &str, s: &str| -> Result<f64, EvalError> {
-        s.parse::<f64>()
-            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a number")))
-    };
-    let int = |path: &Path, line: usize, name: &str, s: &str| -> Result<usize, EvalError> {
-        s.parse::<usize>()
-            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a count")))
-    };
+    }
+}
+
+/// A number field of a results file.
+fn num(path: &Path, line: usize, name: &str, s: &str) -> Result<f64, EvalError> {
+    s.parse::<f64>()
+        .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a number")))
+}
+
+/// A count field of a results file.
+fn int(path: &Path, line: usize, name: &str, s: &str) -> Result<usize, EvalError> {
+    s.parse::<usize>()
+        .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a count")))
+}
+
+/// Reads `paths.csv` alone (as [`write_path_csv`] wrote it): one [`PathMetrics`] per row
+/// with its per-path metrics and no step records. Strict as [`read_results`].
+pub fn read_paths_csv(paths_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
     let text = read(paths_csv)?;
     let mut lines = text.lines();
     if lines.next() != Some(PATHS_HEADER) {
@@ -471,20 +483,6 @@ pub fn read_paths_csv(paths_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
 
 /// Reads `steps.csv` into the paths `out` read from `paths.csv` (see [`read_results`]).
 fn read_steps_into(steps_csv: &Path, out: &mut [PathMetrics]) -> Result<(), EvalError> {
-    let read = |p: &Path| std::fs::read_to_string(p).map_err(io_err(p));
-    let bad = |path: &Path, line: usize, message: String| EvalError::BadResults {
-        path: path.to_owned(),
-        line,
-        message,
-    };
-    let num = |path: &Path, line: usize, name: &str, s: &str| -> Result<f64, EvalError> {
-        s.parse::<f64>()
-            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a number")))
-    };
-    let int = |path: &Path, line: usize, name: &str, s: &str| -> Result<usize, EvalError> {
-        s.parse::<usize>()
-            .map_err(|_| bad(path, line, format!("{name}: {s:?} is not a count")))
-    };
     let text = read(steps_csv)?;
     let mut lines = text.lines();
     let fields = match lines.next() {
