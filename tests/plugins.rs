@@ -12,7 +12,7 @@ mod common;
 use common::ok;
 use std::sync::OnceLock;
 
-const PLUGINS: [(&str, &str); 10] = [
+const PLUGINS: [(&str, &str); 11] = [
     ("loci-plugin-msm", "libloci_plugin_msm.so"),
     ("loci-plugin-particle", "libloci_plugin_particle.so"),
     ("loci-plugin-wag", "libloci_plugin_wag.so"),
@@ -31,6 +31,10 @@ const PLUGINS: [(&str, &str); 10] = [
     (
         "loci-test-plugin-truth-probe",
         "libloci_test_plugin_truth_probe.so",
+    ),
+    (
+        "loci-test-plugin-truth-sim",
+        "libloci_test_plugin_truth_sim.so",
     ),
 ];
 
@@ -638,4 +642,74 @@ fn a_plugin_that_is_not_a_simulator_receives_no_truth() {
     );
     // Every step was observed by the simulators, so the probe saw every panorama too.
     assert_eq!(s["config"]["observed_steps"], s["config"]["steps"]);
+
+    // A plugin whose manifest declares it a simulator is handed the truth (it fails the run
+    // without it), is named among those that saw it, and is refused on recorded paths.
+    let sim = lib("loci-test-plugin-truth-sim");
+    let m: serde_json::Value =
+        serde_json::from_slice(&ok(&["plugin", "info", &sim, "--json"]).stdout).unwrap();
+    assert_eq!(m["simulator"], true);
+    let sim_dir = tmp.path().join("sim").display().to_string();
+    ok(&[
+        "run",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        &sim_dir,
+        "--plugin",
+        &sim,
+        "--observations",
+        "truth-sim,truth-probe",
+        "--plugin",
+        &probe,
+    ]);
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&sim_dir).join("summary.json")).unwrap(),
+    )
+    .unwrap();
+    // (Plugins are assumed to read annotations, so the default simulated extractor runs too.)
+    assert_eq!(
+        s["evaluation"]["truth_seen_by"],
+        serde_json::json!(["extractor:simulated", "experts[1]:truth-sim"])
+    );
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&paths).unwrap()).unwrap();
+    let mut csv = String::from("lat,lon\n");
+    for ll in set["paths"][0]["latlon_deg"].as_array().unwrap() {
+        csv += &format!("{},{}\n", ll[0], ll[1]);
+    }
+    let traj = tmp.path().join("traj.csv").display().to_string();
+    std::fs::write(&traj, csv).unwrap();
+    let windows = tmp.path().join("windows.json").display().to_string();
+    ok(&[
+        "paths",
+        "--map",
+        &map,
+        "-o",
+        &windows,
+        "--trajectory",
+        &traj,
+        "--count",
+        "1",
+        "--length-m",
+        "150",
+    ]);
+    fails(
+        &[
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &windows,
+            "-o",
+            &tmp.path().join("refused").display().to_string(),
+            "--plugin",
+            &sim,
+            "--observations",
+            "truth-sim",
+        ],
+        "--allow-simulated-on-recorded",
+    );
 }
