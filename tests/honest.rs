@@ -36,6 +36,23 @@ fn trajectory_from_walk(walk: &str, csv: &str) -> usize {
     poses.len()
 }
 
+/// Two windows (forward and backward) of `length_m` of the trajectory `csv` into `out`.
+fn windows_of(map: &str, csv: &str, out: &str, length_m: f64) {
+    ok(&[
+        "paths",
+        "--map",
+        map,
+        "-o",
+        out,
+        "--trajectory",
+        csv,
+        "--count",
+        "2",
+        "--length-m",
+        &length_m.to_string(),
+    ]);
+}
+
 #[test]
 fn truth_reaches_simulators_only_and_every_summary_says_where_observations_came_from() {
     let tmp = tempfile::tempdir().unwrap();
@@ -166,19 +183,7 @@ fn truth_reaches_simulators_only_and_every_summary_says_where_observations_came_
     // Recorded paths: simulators are refused unless allowed, naming the flag.
     let rows = trajectory_from_walk(&paths, &d("traj.csv"));
     assert!(rows > 20);
-    ok(&[
-        "paths",
-        "--map",
-        &map,
-        "-o",
-        &d("windows.json"),
-        "--trajectory",
-        &d("traj.csv"),
-        "--count",
-        "2",
-        "--length-m",
-        "150",
-    ]);
+    windows_of(&map, &d("traj.csv"), &d("windows.json"), 150.0);
     for obs in ["wag-sim", "msm", "oracle"] {
         let err = fails(&[
             "run",
@@ -384,19 +389,7 @@ fn the_wag_expert_encodes_each_poses_picture_live_with_the_bundled_backbone() {
     let d = |n: &str| tmp.path().join(n).display().to_string();
     let (map, walk) = common::helsinki_map_and_paths(tmp.path(), 1, 300.0, 4);
     let rows = trajectory_from_walk(&walk, &d("traj.csv"));
-    ok(&[
-        "paths",
-        "--map",
-        &map,
-        "-o",
-        &d("windows.json"),
-        "--trajectory",
-        &d("traj.csv"),
-        "--count",
-        "2",
-        "--length-m",
-        "100",
-    ]);
+    windows_of(&map, &d("traj.csv"), &d("windows.json"), 100.0);
     // Real pictures: the bundled street panorama and north-up crops of the Rotterdam
     // orthophoto, one per pose in turn.
     let mut pictures = vec![d("pano.png")];
