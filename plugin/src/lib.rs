@@ -1,7 +1,9 @@
 //! # loci-plugin
 //!
-//! Dynamic plugins for LOCI-rs: experts, extractors, matchers and filters built as shared
-//! libraries (`cdylib`) and loaded at run time.
+//! The plugin SDK of LOCI-rs: experts, extractors, matchers and filters built as shared
+//! libraries (`cdylib`) and loaded at run time. Plugin authors depend on this crate alone; it
+//! does not link `libloading` — the loader is `loci-plugin-host`, which only the `loci`
+//! binary links.
 //!
 //! Key design decision: **one small versioned C ABI, data as JSON or flat `f32` buffers.**
 //! A plugin exports three symbols ([`abi`]); the host calls `loci_plugin_abi_version` first
@@ -10,14 +12,12 @@
 //! field; the bulk data (likelihoods, scores) crosses as buffers owned by the host. A plugin
 //! author writes an ordinary Rust implementation of the core trait plus [`sdk::Configure`]
 //! and exports it with one macro ([`export_expert!`] and friends); every exported entry point
-//! catches panics and returns them as errors. The host ([`host`]) wraps instances in types
-//! that implement the core traits, so the framework uses a plugin exactly like a built-in.
+//! catches panics and returns them as errors. The host (`loci-plugin-host`) wraps instances in
+//! types that implement the core traits, so the framework uses a plugin exactly like a built-in.
 
 pub mod abi;
-pub mod host;
 pub mod sdk;
 pub mod wire;
 
-pub use host::{PluginError, PluginLibrary, PluginMeta};
 pub use sdk::Configure;
 pub use wire::{PluginConfig, PluginContext};

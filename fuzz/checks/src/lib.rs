@@ -193,7 +193,7 @@ pub fn plugin_wire(data: &[u8]) {
         let _ = config.context.patch_grid();
         let _ = config.options::<serde_json::Value>();
     }
-    let _ = loci_plugin::host::parse_options_schema(text);
+    let _ = loci_plugin_host::parse_options_schema(text);
 }
 
 /// A saved matcher's JSON header, loaded as `matcher train` wrote it (beside weights that
