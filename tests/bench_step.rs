@@ -40,9 +40,10 @@ fn the_benchmarked_step_is_exactly_the_runs() {
         "expert:wag-sim",
         "expert:msm(learned)",
         "fusion",
-        "patch_to_cell_max",
+        "cells",
         "filter_update",
         "metrics",
+        "logging",
         "filter_predict",
     ] {
         assert!(r["stages"][s].as_f64().unwrap() >= 0.0, "stage {s}: {r}");

@@ -17,12 +17,14 @@ pub mod paths;
 pub mod plot;
 pub mod roads;
 pub mod runner;
+pub mod timing;
 
 pub use error::EvalError;
 pub use metrics::{PathMetrics, StepRecord, Summary, summarize};
 pub use paths::{EvalPath, PathSet, WalkOptions, WindowOptions};
 pub use roads::RoadGraph;
 pub use runner::{FilterFactory, FilterStart, Observers, TruthAccess, run_paths};
+pub use timing::{STAGES, StageTimes, StepTiming};
 
 #[cfg(test)]
 mod tests;

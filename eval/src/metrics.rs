@@ -69,7 +69,7 @@ pub struct PathMetrics {
     /// Per-step wall times, one per record, when the run measured them (empty for results
     /// read back from files).
     #[serde(skip)]
-    pub timings: Vec<crate::runner::StepTiming>,
+    pub timings: Vec<crate::timing::StepTiming>,
 }
 
 impl PathMetrics {
@@ -286,23 +286,14 @@ pub fn write_steps_csv(
     .map_err(io_err(path))
 }
 
-/// `timings.csv`'s columns: per path and step, seconds (see [`crate::runner::StepTiming`];
-/// `experts_s` sums the experts, whose own times are in `timing.json`).
-pub const TIMINGS_HEADER: &str = "path_id,step,extract_s,experts_s,fusion_s,cells_s,filter_update_s,metrics_s,logging_s,filter_predict_s,step_s";
-
 /// Writes `timings.csv` (one row per step of every path that has timings, in path order).
 pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
-        writeln!(w, "{TIMINGS_HEADER}")?;
+        writeln!(w, "{}", crate::timing::timings_header())?;
         for p in paths {
             for (r, t) in p.records.iter().zip(&p.timings) {
-                let experts: f64 = t.stages.experts_s.iter().sum();
-                write!(
-                    w,
-                    "{},{},{},{experts}",
-                    p.path_id, r.step, t.stages.extract_s
-                )?;
-                for v in t.after_experts() {
+                write!(w, "{},{}", p.path_id, r.step)?;
+                for v in t.seconds() {
                     write!(w, ",{v}")?;
                 }
                 writeln!(w)?;
@@ -361,38 +352,14 @@ pub fn mean_stage_seconds(
     paths: &[PathMetrics],
     expert_names: &[String],
 ) -> (Vec<(String, f64)>, usize) {
-    let (mut extract, mut experts, mut rest) = (0.0, Vec::<f64>::new(), [0.0; 7]);
+    let mut sum = crate::timing::StepTiming::default();
     let mut n = 0usize;
     for t in paths.iter().flat_map(|p| &p.timings) {
         n += 1;
-        let s = &t.stages;
-        extract += s.extract_s;
-        if experts.len() < s.experts_s.len() {
-            experts.resize(s.experts_s.len(), 0.0);
-        }
-        for (acc, v) in experts.iter_mut().zip(&s.experts_s) {
-            *acc += v;
-        }
-        for (acc, v) in rest.iter_mut().zip(t.after_experts()) {
-            *acc += v;
-        }
+        sum.add(t);
     }
-    let d = n.max(1) as f64;
-    let mut out = vec![("extract".to_owned(), extract / d)];
-    out.extend(experts.iter().enumerate().map(|(i, v)| {
-        let name = expert_names
-            .get(i)
-            .cloned()
-            .unwrap_or_else(|| (i + 1).to_string());
-        (format!("expert:{name}"), v / d)
-    }));
-    out.extend(
-        crate::runner::StepTiming::AFTER_EXPERTS
-            .iter()
-            .zip(rest)
-            .map(|(k, v)| ((*k).to_owned(), v / d)),
-    );
-    (out, n)
+    sum.divide(n.max(1) as f64);
+    (sum.named_seconds(expert_names), n)
 }
 
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
@@ -620,14 +587,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn timings_header_names_the_stages_in_write_order() {
-        let names: Vec<String> = TIMINGS_HEADER.split(',').map(str::to_owned).collect();
-        let tail: Vec<String> = crate::runner::StepTiming::AFTER_EXPERTS
-            .iter()
-            .map(|n| format!("{n}_s"))
-            .collect();
-        assert_eq!(names[..4], ["path_id", "step", "extract_s", "experts_s"]);
-        assert_eq!(names[4..], tail[..]);
+    fn timings_header_is_the_stage_table() {
+        assert_eq!(
+            crate::timing::timings_header(),
+            "path_id,step,extract_s,experts_s,fusion_s,cells_s,filter_update_s,metrics_s,logging_s,filter_predict_s,step_s"
+        );
     }
 
     fn rec(step: usize, distance_m: f64, m: [f64; 3]) -> StepRecord {

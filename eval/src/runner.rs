@@ -4,6 +4,7 @@
 use crate::error::EvalError;
 use crate::metrics::{PathMetrics, RADII_M, StepRecord};
 use crate::paths::{EvalPath, PathSet};
+use crate::timing::{StageTimes, StepTiming};
 use loci_core::{
     Annotation, CellPatchMap, ComponentError, Evidence, Expert, Extractor, Filter, FilterError,
     Observation, Panorama,
@@ -120,70 +121,6 @@ impl Scratch {
             cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
         }
     }
-}
-
-/// Where one observation's time went, seconds (`timings.csv`, `loci bench step`), and the
-/// fusion weights it used.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct StageTimes {
-    /// The extractor.
-    pub extract_s: f64,
-    /// Each expert's log-likelihood, in expert order (named by
-    /// [`Observers::expert_names`]; no string is made per step).
-    pub experts_s: Vec<f64>,
-    /// The weighted sum of the experts (and the fusion rule, when there is one).
-    pub fusion_s: f64,
-    /// Patch → cell maximum.
-    pub cells_s: f64,
-    /// The weight each expert got in the fusion (the configured weights, or what the fusion
-    /// rule returned), in expert order; empty when no expert was informative.
-    pub weights: Vec<f32>,
-}
-
-/// Where one step's wall time went, seconds (a run's `timings.csv`): the observation's
-/// stages, then the filter's update, the metrics, the step logger and the motion update.
-/// Wall times differ from run to run, so they are kept out of `steps.csv`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct StepTiming {
-    /// Extractor, each expert (a matcher runs inside its expert: MSM's time includes the
-    /// matching), fusion, patch → cell maximum; all zero without observations.
-    pub stages: StageTimes,
-    /// The filter's observation update.
-    pub filter_update_s: f64,
-    /// The estimate and the mass within each radius.
-    pub metrics_s: f64,
-    /// The step logger (Rerun), when there is one.
-    pub logging_s: f64,
-    /// The filter's motion update (odometry) to the next pose; zero at the last pose.
-    pub filter_predict_s: f64,
-    /// The whole step.
-    pub step_s: f64,
-}
-
-impl StepTiming {
-    /// The stages after the experts, in the order of [`StepTiming::AFTER_EXPERTS`].
-    pub fn after_experts(&self) -> [f64; 7] {
-        [
-            self.stages.fusion_s,
-            self.stages.cells_s,
-            self.filter_update_s,
-            self.metrics_s,
-            self.logging_s,
-            self.filter_predict_s,
-            self.step_s,
-        ]
-    }
-
-    /// The names of [`StepTiming::after_experts`]'s values (`timings.csv` columns without `_s`).
-    pub const AFTER_EXPERTS: [&'static str; 7] = [
-        "fusion",
-        "cells",
-        "filter_update",
-        "metrics",
-        "logging",
-        "filter_predict",
-        "step",
-    ];
 }
 
 impl Observers {

@@ -106,11 +106,11 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let mut config = ExperimentConfig::new(PathBuf::new(), PathBuf::new(), PathBuf::new());
     if !a.no_image_expert {
         config.experts.push(ExpertConfig::new(
-            ComponentConfig::new(crate::builtins::names::WAG_SIM).with("seed", a.seed),
+            ComponentConfig::new(crate::registry::builtins::names::WAG_SIM).with("seed", a.seed),
         ));
     }
     config.experts.push(ExpertConfig::new(ComponentConfig::new(
-        crate::builtins::names::MSM,
+        crate::registry::builtins::names::MSM,
     )));
     config.extractor =
         Some(ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR).with("seed", a.seed));
@@ -185,16 +185,12 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
             timed += 1;
             bar.inc(1);
             totals.push(t.step_s * 1e3);
-            let mut push = |name: String, v: f64| stage.entry(name).or_default().push(v * 1e3);
-            push("extract".into(), t.stages.extract_s);
-            for (name, s) in names.iter().zip(&t.stages.experts_s) {
-                push(format!("expert:{name}"), *s);
+            // The run loop's stage table (loci_eval::STAGES); the whole step is `ms_per_step`.
+            for (name, s) in t.named_seconds(&names) {
+                if name != "step" {
+                    stage.entry(name).or_default().push(s * 1e3);
+                }
             }
-            push("fusion".into(), t.stages.fusion_s);
-            push("patch_to_cell_max".into(), t.stages.cells_s);
-            push("filter_update".into(), t.filter_update_s);
-            push("metrics".into(), t.metrics_s);
-            push("filter_predict".into(), t.filter_predict_s);
         }
     }
     bar.finish_and_clear();
