@@ -5,14 +5,20 @@ ARCHITECTURE.md lists the library crates in layer order in the fenced block afte
 marker `<!-- layers -->`, one crate per line, top (lowest) layer first. A library crate may
 depend (normal or build dependency; dev-dependencies are test-only and exempt) only on
 crates listed *above* it. Crates not in the list (the `loci` binary, example and test
-plugins) sit below every listed crate and may depend on any of them, but no listed crate may
-depend on them. Every workspace crate whose name starts with `loci-` and that is not a
-plugin must be listed, so a new crate cannot skip the check.
+plugins: crates that build a `cdylib`) sit below every listed crate and may depend on any of
+them, but no listed crate may depend on them. Every other workspace crate must be listed, so
+a new crate cannot skip the check. A line's `# only: a, b` comment names the only crates that
+may depend on it (the plugin host: plugins link the SDK, never the loader).
+
+It also refuses a circle between the top-level modules of the binary (`src/main.rs`) and of
+`loci-eval` (`eval/src/lib.rs`): module A uses module B when a file of A names `crate::B`
+(or `crate::{…, B, …}`) outside comments.
 
 Exit status 1 with one line per violation; 0 when the layering holds.
 """
 import json
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -27,12 +33,72 @@ def layers():
     start = text.index("```", marker)
     start = text.index("\n", start) + 1
     end = text.index("```", start)
-    names = [l.split("#")[0].strip() for l in text[start:end].splitlines()]
-    return [n for n in names if n]
+    order, only = [], {}
+    for line in text[start:end].splitlines():
+        name, _, comment = line.partition("#")
+        name = name.strip()
+        if not name:
+            continue
+        order.append(name)
+        comment = comment.strip()
+        if comment.startswith("only:"):
+            only[name] = {c.strip() for c in comment[len("only:"):].split(",") if c.strip()}
+    return order, only
+
+
+def module_graph(root, root_file):
+    """Top-level modules of the crate rooted at `root/root_file` and which others each uses."""
+    text = (root / root_file).read_text(encoding="utf-8")
+    mods = re.findall(r"^\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+(\w+)\s*;", text, re.M)
+    graph = {}
+    for m in mods:
+        files = [root / f"{m}.rs"] if (root / f"{m}.rs").exists() else []
+        if (root / m).is_dir():
+            files += sorted((root / m).rglob("*.rs"))
+        uses = set()
+        for f in files:
+            body = re.sub(r"//[^\n]*", "", f.read_text(encoding="utf-8"))
+            names = re.findall(r"crate::(\w+)", body)
+            for group in re.findall(r"crate::\{([^}]*)\}", body):
+                names += re.findall(r"(\w+)", group)
+            uses |= {n for n in names if n in mods and n != m}
+        graph[m] = uses
+    return graph
+
+
+def circles(graph):
+    """Strongly connected components of more than one module (Tarjan), sorted."""
+    index, low, stack, on_stack, found = {}, {}, [], set(), []
+
+    def visit(n):
+        index[n] = low[n] = len(index)
+        stack.append(n)
+        on_stack.add(n)
+        for w in sorted(graph.get(n, ())):
+            if w not in index:
+                visit(w)
+                low[n] = min(low[n], low[w])
+            elif w in on_stack:
+                low[n] = min(low[n], index[w])
+        if low[n] == index[n]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == n:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for n in sorted(graph):
+        if n not in index:
+            visit(n)
+    return sorted(found)
 
 
 def main():
-    order = layers()
+    order, only = layers()
     rank = {name: i for i, name in enumerate(order)}
     meta = json.loads(
         subprocess.run(
@@ -52,12 +118,16 @@ def main():
         is_plugin = any("cdylib" in t["crate_types"] for t in p["targets"]) and not any(
             "lib" in t["crate_types"] or "rlib" in t["crate_types"] for t in p["targets"]
         )
-        if name not in rank and name != "loci" and not name.startswith(("loci-plugin-", "loci-test-plugin-")) and not is_plugin:
+        is_cdylib = any("cdylib" in t["crate_types"] for t in p["targets"])
+        if name not in rank and name != "loci" and not is_plugin and not is_cdylib:
             problems.append(f"`{name}` is not in the layer list of ARCHITECTURE.md")
         for d in p["dependencies"]:
             dep = d["name"]
             if dep not in members or d.get("kind") == "dev":
                 continue
+            if dep in only and name not in only[dep]:
+                allowed = ", ".join(f"`{c}`" for c in sorted(only[dep]))
+                problems.append(f"`{name}` depends on `{dep}`, which only {allowed} may depend on")
             if name in rank:
                 if dep not in rank:
                     problems.append(f"`{name}` depends on `{dep}`, which is below every layer")
@@ -66,11 +136,18 @@ def main():
                         f"`{name}` (layer {rank[name] + 1}) depends on `{dep}` (layer {rank[dep] + 1}): "
                         "a crate may depend only on crates above it in ARCHITECTURE.md"
                     )
+    crates = {"the binary": (ROOT / "src", "main.rs"), "loci-eval": (ROOT / "eval" / "src", "lib.rs")}
+    for label, (root, root_file) in crates.items():
+        for comp in circles(module_graph(root, root_file)):
+            problems.append(f"module circle in {label}: {' <-> '.join(comp)}")
     for line in problems:
         print(f"layering: {line}", file=sys.stderr)
     if problems:
         sys.exit(1)
-    print(f"layering: {len(order)} crates in order, {len(members)} workspace members checked")
+    print(
+        f"layering: {len(order)} crates in order, {len(members)} workspace members checked, "
+        "no module circle in the binary or loci-eval"
+    )
 
 
 if __name__ == "__main__":

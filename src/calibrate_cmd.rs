@@ -128,7 +128,7 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
         let (sigma, samples) = fit_on_paths(&params, grid_patches, &set)?;
         let params = SimImageParams { sigma, ..params };
         config.experts.push(ExpertConfig::new(ComponentConfig {
-            type_name: crate::builtins::names::WAG_SIM.to_owned(),
+            type_name: crate::registry::builtins::names::WAG_SIM.to_owned(),
             options: match serde_json::to_value(params)? {
                 serde_json::Value::Object(m) => m,
                 _ => bail!("the simulator's parameters are not an object"),

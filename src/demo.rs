@@ -5,10 +5,10 @@
 //! (`loci-landmarks-only`, `loci-baseline`, `coarse`, `odometry`) → the paper-style table,
 //! `summary.json`, per-path CSVs and a comparison plot.
 
-use crate::builtins::names;
 use crate::flags::RerunArgs;
 use crate::map_cmd::BuildArgs;
 use crate::paths_cmd::PathsArgs;
+use crate::registry::builtins::names;
 use crate::registry::{Registry, Shared};
 use crate::run_cmd::{RunOutput, fmt_ci};
 use crate::setup::{cells_of, patches_of};

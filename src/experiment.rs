@@ -1,14 +1,11 @@
-//! Lua experiment files: `loci run EXPERIMENT.lua [--dry-run]`, `loci print-config
-//! EXPERIMENT.lua [--lua]`.
+//! Experiment files, Lua scripts or JSON configurations: `loci run EXPERIMENT.lua|.json
+//! [--dry-run]`, `loci print-config EXPERIMENT [--lua]`, and the loading `loci sweep` shares.
 //!
-//! Scripts are run (sandboxed), included, merged and parsed strictly by `loci-lua`; this
-//! module resolves the parsed configuration against the component registry (every `type` a
-//! registered component — an error lists the known ones and names the line the key is
-//! written on) and runs fusion rules (`rule`).
-
-mod rule;
-
-pub use rule::fusion_rule;
+//! Scripts are run (sandboxed), included, merged and parsed strictly by `loci-lua`; a JSON
+//! file is what `loci print-config` prints. This module resolves either against the component
+//! registry (every `type` a registered component — an error lists the known ones and names
+//! the line the key is written on) and hands it to `run_cmd`. Fusion rules written in Lua
+//! are `fusion_rule`'s.
 
 use crate::flags::RerunArgs;
 use crate::registry::Registry;
@@ -84,7 +81,7 @@ pub fn is_experiment_file(arg: &std::ffi::OsStr) -> bool {
     name = "loci run",
     about = "Run an experiment file (Lua script or JSON configuration)"
 )]
-pub struct LuaRunArgs {
+pub struct ExperimentArgs {
     /// The experiment: a Lua script or a JSON configuration from `loci print-config`.
     pub experiment: PathBuf,
     /// Check everything a run needs without running a path: load, include, parse and
@@ -100,7 +97,7 @@ pub struct LuaRunArgs {
 }
 
 /// Runs (or dry-runs) an experiment file.
-pub fn run(a: LuaRunArgs) -> Result<()> {
+pub fn run(a: ExperimentArgs) -> Result<()> {
     let mut e = load_any(&a.experiment)?;
     a.rerun.apply_to(&mut e.config.logging);
     if let Some(format) = &a.print_config {

@@ -53,8 +53,11 @@ pub struct FitSigmaArgs {
 
 impl FitSigmaArgs {
     /// The MSM expert's options from the flags, resolved.
-    fn msm_options(&self, registry: &Registry) -> Result<crate::builtins::MsmExpertOptions> {
-        let c = loci_config::ComponentConfig::new(crate::builtins::names::MSM)
+    fn msm_options(
+        &self,
+        registry: &Registry,
+    ) -> Result<crate::registry::builtins::MsmExpertOptions> {
+        let c = loci_config::ComponentConfig::new(crate::registry::builtins::names::MSM)
             .with(
                 "matcher",
                 serde_json::to_value(self.msm.matcher_component(registry)?)?,
@@ -152,12 +155,12 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
     let mut sims = vec![0.0f32; patches.len()];
     let mut all = Vec::new();
     let observations;
-    if args.expert == crate::builtins::names::WAG {
+    if args.expert == crate::registry::builtins::names::WAG {
         let Some(file) = &args.positions else {
             bail!("--expert wag needs --positions FILE (panorama_id,lat_deg,lon_deg)");
         };
-        let o = args.wag.options();
-        let expert = crate::builtins::wag_expert(&o, &ctx)?;
+        let o = crate::registry::builtins::wag_options(&args.wag);
+        let expert = crate::registry::builtins::wag_expert(&o, &ctx)?;
         let positions = read_positions(file)?;
         observations = positions.len();
         for (id, at) in positions {
@@ -223,7 +226,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     let shared = Shared::default();
     let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
     let msm = args.msm_options(&registry)?;
-    let expert = crate::builtins::msm_expert(&msm, &ctx)?;
+    let expert = crate::registry::builtins::msm_expert(&msm, &ctx)?;
     // (panorama, position in the map frame, annotations)
     let labelled: Vec<(String, PointM, Vec<Annotation>)> = match &args.extractor.annotations {
         Some(file) => {

@@ -1,19 +1,18 @@
 //! Parsed command-line flags for components, kept apart from the validated configuration.
 //!
-//! Flags are one front end among several: [`RunFlags::to_config`] turns them into the same
-//! [`ExperimentConfig`] a Lua script or the demo produces. Component names are never spelled
+//! Flags are one front end among several: `flag_config` turns them, against the registry,
+//! into the same `ExperimentConfig` a Lua script or the demo produces; this module knows
+//! neither the registry nor the built-ins. Component names are never spelled
 //! here: `--observations`, `--matcher`, `--extractor` and `--filter` take any registered name,
 //! and each registration says which flags fill its options (`Registry::options_from_flags`).
 //! Flag defaults are the components' own default constants, so `--help` shows them.
 
-use crate::registry::{Registry, is_path};
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig, GridConfig, LoggingConfig};
+use loci_config::{GridConfig, LoggingConfig};
 use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD};
 use loci_extractor_sim::SimOptions;
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
-use loci_plugin::abi::Kind;
 use serde_json::{Map, Value};
 use std::path::PathBuf;
 
@@ -30,7 +29,7 @@ pub const PLUGIN: &str = "plugin";
 pub struct MsmArgs {
     /// Matcher: a registered name (`loci plugin list`), e.g. learned, tag-similarity,
     /// coarse, or `plugin` with `--matcher-plugin`.
-    #[arg(long, default_value = crate::builtins::DEFAULT_MATCHER)]
+    #[arg(long, default_value = loci_config::DEFAULT_MATCHER)]
     pub matcher: String,
     /// Hungarian matching threshold (paper §Approach Details: 0.8).
     #[arg(long, default_value_t = DEFAULT_THRESHOLD)]
@@ -220,19 +219,6 @@ pub struct WagArgs {
     pub sigma_wag: Option<f64>,
 }
 
-impl WagArgs {
-    /// The WAG expert's options these flags give.
-    pub fn options(&self) -> crate::builtins::WagOptions {
-        crate::builtins::WagOptions {
-            patch_embeddings: self.wag_patch_embeddings.clone(),
-            panorama_embeddings: self.wag_panorama_embeddings.clone(),
-            panorama_model: self.wag_panorama_model.clone(),
-            storage: self.wag_storage.clone(),
-            sigma: self.sigma_wag.unwrap_or(loci_expert_wag::DEFAULT_SIGMA_WAG),
-        }
-    }
-}
-
 /// Every flag group a component's options may come from (what a registration's
 /// `from_flags` reads).
 #[derive(Clone, Debug)]
@@ -289,28 +275,6 @@ pub fn json_object(text: &str, flag: &str) -> Result<Map<String, Value>> {
     }
 }
 
-/// A plugin chosen by `spec` (a registered name or a library path) as a component: the
-/// plugin itself when registered by name, else the `plugin` component with `library`.
-pub fn plugin_component(
-    registry: &Registry,
-    kind: Kind,
-    spec: &std::path::Path,
-    options: Map<String, Value>,
-) -> Result<ComponentConfig> {
-    if is_path(spec) {
-        return Ok(ComponentConfig::new(PLUGIN)
-            .with("library", spec.display().to_string())
-            .with("options", Value::Object(options)));
-    }
-    let name = spec.to_string_lossy().into_owned();
-    // A name must be a registered plugin (a built-in name is refused with a hint).
-    registry.plugin(kind, spec)?;
-    Ok(ComponentConfig {
-        type_name: name,
-        options,
-    })
-}
-
 impl ObservationArgs {
     /// The flag groups as the registrations read them.
     pub fn component_flags(&self, filter: &FilterArgs) -> ComponentFlags {
@@ -321,88 +285,6 @@ impl ObservationArgs {
             oracle_sigma_m: self.oracle_sigma_m,
             wag: self.wag.clone(),
         }
-    }
-
-    /// The extractor these flags choose, as a component.
-    pub fn extractor_component(
-        &self,
-        registry: &Registry,
-        flags: &ComponentFlags,
-    ) -> Result<ComponentConfig> {
-        let x = &self.extractor;
-        let options = json_object(&x.extractor_plugin_options, "--extractor-plugin-options")?;
-        if x.extractor == PLUGIN {
-            let Some(spec) = &x.extractor_plugin else {
-                bail!("--extractor plugin needs --extractor-plugin NAME|LIB");
-            };
-            return plugin_component(registry, Kind::Extractor, spec, options);
-        }
-        registry.options_from_flags(Kind::Extractor, &x.extractor, flags, &options)
-    }
-
-    /// The experts these flags choose: the `--observations` expert (unless none/plugins),
-    /// then every `--expert-plugin`, in that order, each at weight 1.
-    pub fn experts(
-        &self,
-        registry: &Registry,
-        flags: &ComponentFlags,
-    ) -> Result<Vec<ExpertConfig>> {
-        if self.expert_plugin_options.len() > self.expert_plugin.len() {
-            bail!(
-                "{} --expert-plugin-options for {} --expert-plugin",
-                self.expert_plugin_options.len(),
-                self.expert_plugin.len()
-            );
-        }
-        let mut experts = Vec::new();
-        let source = self.observations.as_str();
-        if source != OBSERVATIONS_NONE && source != OBSERVATIONS_PLUGINS {
-            for name in source.split(',').map(str::trim) {
-                let c = registry
-                    .options_from_flags(Kind::Expert, name, flags, &Map::new())
-                    .with_context(|| format!("--observations {source}"))?;
-                experts.push(ExpertConfig::new(c));
-            }
-        }
-        for (i, spec) in self.expert_plugin.iter().enumerate() {
-            let options = json_object(
-                self.expert_plugin_options
-                    .get(i)
-                    .map_or("{}", String::as_str),
-                "--expert-plugin-options",
-            )?;
-            experts.push(ExpertConfig::new(plugin_component(
-                registry,
-                Kind::Expert,
-                spec,
-                options,
-            )?));
-        }
-        if source == OBSERVATIONS_PLUGINS && self.expert_plugin.is_empty() {
-            bail!("--observations plugins needs at least one --expert-plugin NAME|LIB");
-        }
-        Ok(experts)
-    }
-}
-
-impl MsmArgs {
-    /// The matcher these flags choose, as a component.
-    pub fn matcher_component(&self, registry: &Registry) -> Result<ComponentConfig> {
-        let options = json_object(&self.matcher_plugin_options, "--matcher-plugin-options")?;
-        if self.matcher == PLUGIN {
-            let Some(spec) = &self.matcher_plugin else {
-                bail!("--matcher plugin needs --matcher-plugin NAME|LIB");
-            };
-            return plugin_component(registry, Kind::Matcher, spec, options);
-        }
-        let flags = ComponentFlags {
-            msm: self.clone(),
-            extractor: defaults()?,
-            filter: defaults()?,
-            oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
-            wag: defaults()?,
-        };
-        registry.options_from_flags(Kind::Matcher, &self.matcher, &flags, &options)
     }
 }
 
@@ -524,32 +406,4 @@ pub struct RunFlags {
     /// prints it as a Lua experiment script.
     #[arg(long, num_args = 0..=1, default_missing_value = "json", value_parser = ["json", "lua"])]
     pub print_config: Option<String>,
-}
-
-impl RunFlags {
-    /// The experiment these flags describe, resolved against `registry`.
-    pub fn to_config(&self, registry: &Registry) -> Result<ExperimentConfig> {
-        let flags = self.observations.component_flags(&self.filter);
-        let mut c =
-            ExperimentConfig::new(self.map.clone(), self.paths.clone(), self.output.clone());
-        c.grid = self.grid.to_config();
-        c.plugins = self.observations.plugins.clone();
-        let filter_options = json_object(&self.filter.filter_options, "--filter-options")?;
-        c.filter = registry.options_from_flags(
-            Kind::Filter,
-            &self.filter.filter,
-            &flags,
-            &filter_options,
-        )?;
-        c.experts = self.observations.experts(registry, &flags)?;
-        if registry.needs_annotations(&c) {
-            c.extractor = Some(self.observations.extractor_component(registry, &flags)?);
-        }
-        c.panoramas = self.observations.extractor.panorama_dir.clone();
-        c.allow_simulated_on_recorded = self.allow_simulated_on_recorded;
-        c.outputs.curve_step_m = self.curve_step_m;
-        c.logging = self.rerun.to_config();
-        registry.resolve_config(&mut c)?;
-        Ok(c)
-    }
 }

@@ -11,20 +11,20 @@
 //! with code 1 and a message naming the file and the element or row at fault.
 
 mod bench;
-mod builtins;
 mod calibrate_cmd;
 mod compare_cmd;
 mod demo;
 mod encoders;
+mod experiment;
 mod export_cmd;
 mod extract_cmd;
-mod extract_ocr;
 mod fit_sigma;
+mod flag_config;
 mod flags;
 mod footprint;
+mod fusion_rule;
 mod imagery_cmd;
 mod label_cmd;
-mod lua;
 mod map_cmd;
 mod matcher_cmd;
 mod paths_cmd;
@@ -115,9 +115,9 @@ enum Command {
 fn main() -> std::process::ExitCode {
     // `loci run EXPERIMENT.lua|.json [--dry-run]`: an experiment file instead of flags.
     let argv: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    if argv.len() >= 3 && argv[1] == "run" && lua::is_experiment_file(&argv[2]) {
-        let a = lua::LuaRunArgs::parse_from(argv[1..].iter());
-        return finish(lua::run(a));
+    if argv.len() >= 3 && argv[1] == "run" && experiment::is_experiment_file(&argv[2]) {
+        let a = experiment::ExperimentArgs::parse_from(argv[1..].iter());
+        return finish(experiment::run(a));
     }
     let cli = Cli::parse();
     let result = match cli.command {
@@ -136,7 +136,7 @@ fn main() -> std::process::ExitCode {
         Command::Wag(c) => wag_cmd::run(c),
         Command::Imagery(c) => imagery_cmd::run(c),
         Command::Plot(a) => plot_cmd::run(a),
-        Command::PrintConfig { experiment, lua } => lua::print_config(&experiment, lua),
+        Command::PrintConfig { experiment, lua } => experiment::print_config(&experiment, lua),
         Command::ExportTrajectory(a) => export_cmd::run(a),
         Command::Compare(a) => compare_cmd::run(a),
     };

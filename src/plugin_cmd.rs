@@ -3,7 +3,7 @@
 use crate::registry::{Origin, Registry};
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use loci_plugin::PluginLibrary;
+use loci_plugin_host::PluginLibrary;
 use std::path::PathBuf;
 
 #[derive(Subcommand)]

@@ -339,7 +339,7 @@ pub fn build_observers(
     };
     let weights: Vec<f32> = config.experts.iter().map(|e| e.weight).collect();
     let rule = match &config.fusion.rule {
-        Some(r) => Some(crate::lua::fusion_rule(r, &weights)?),
+        Some(r) => Some(crate::fusion_rule::fusion_rule(r, &weights)?),
         None => None,
     };
     let images = match &config.panoramas {
@@ -622,7 +622,7 @@ pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String>
         let weights: Vec<f32> = config.experts.iter().map(|x| x.weight).collect();
         let rule = match observers.as_ref().and_then(|o| o.rule.clone()) {
             Some(rule) => rule,
-            None => crate::lua::fusion_rule(r, &weights)?,
+            None => crate::fusion_rule::fusion_rule(r, &weights)?,
         };
         let names: Vec<String> = observers.as_ref().map_or_else(Vec::new, |o| {
             o.experts.iter().map(|e| e.name().to_owned()).collect()

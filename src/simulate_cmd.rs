@@ -1,8 +1,8 @@
 //! `loci simulate`: the VLM simulator's annotations for every pose of a path set, written
 //! in the annotation file format (so they can be inspected, edited and replayed).
 
-use crate::builtins::SimulatedOptions;
 use crate::flags::ExtractorArgs;
+use crate::registry::builtins::SimulatedOptions;
 use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;

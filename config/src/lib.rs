@@ -44,6 +44,8 @@ pub const CONFIG_VERSION: u32 = 1;
 pub const DEFAULT_FILTER: &str = "histogram";
 /// The extractor used when an expert needs annotations and none is configured.
 pub const DEFAULT_EXTRACTOR: &str = "simulated";
+/// The MSM expert's matcher when none is given (the learned correspondence classifier).
+pub const DEFAULT_MATCHER: &str = "learned";
 /// Spacing of the mass-within curves in `summary.json` and the figure, metres.
 pub const DEFAULT_CURVE_STEP_M: f64 = 10.0;
 /// Paths whose belief heatmap is logged to Rerun at every step (the first N).

@@ -1,6 +1,8 @@
 //! `loci extract`: VLM landmark extraction over a set of panoramas, resumable, with the
 //! paper's runtime statistics (§Runtime Statistics) at the end.
 
+mod ocr;
+
 use anyhow::{Context, Result};
 use clap::Args;
 use loci_extractor_vlm::backend::BackendKind;
@@ -231,7 +233,7 @@ pub fn write_json_atomically(path: &Path, value: &impl serde::Serialize) -> Resu
 pub fn run(a: ExtractArgs) -> Result<()> {
     loci_core::io::refuse_output_over_inputs(&a.output, &[("--panoramas", &a.panoramas)])?;
     if a.backend.backend.as_deref() == Some(loci_extractor_ocr::NAME) {
-        return crate::extract_ocr::run(a);
+        return ocr::run(a);
     }
     let cfg = a.backend.config()?;
     let prompt = match &a.prompt_dir {

@@ -1,7 +1,7 @@
 //! `loci extract --backend ocr`: the offline OCR extractor over a set of panoramas, with the
 //! VLM path's resumable records and statistics (latency and annotations per panorama).
 
-use crate::extract_cmd::{ExtractArgs, write_json_atomically};
+use super::{ExtractArgs, write_json_atomically};
 use anyhow::{Result, bail};
 use loci_extractor_ocr::batch::{self as ocr_batch};
 use loci_extractor_ocr::extractor::MODEL;
@@ -79,13 +79,8 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     let inputs = batch::list_panoramas(&a.panoramas)?;
     // Every check that can fail does so before the first panorama.
     let x = OcrExtractor::new(options, &crate::encoders::models_dir())?;
-    let (resume, todo) = crate::extract_cmd::resume_and_report(
-        &a.output,
-        &inputs,
-        MODEL,
-        x.version(),
-        a.retry_failed,
-    )?;
+    let (resume, todo) =
+        super::resume_and_report(&a.output, &inputs, MODEL, x.version(), a.retry_failed)?;
     let bar = crate::progress::status_bar(todo as u64, "extract");
     let progress = Bar {
         bar: bar.clone(),
@@ -133,5 +128,5 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         f(file.annotations_per_panorama_mean),
     );
     eprintln!("extract: summary in {}", path.display());
-    crate::extract_cmd::fail_if_all_failed(summary.done, summary.failed, &a.output)
+    super::fail_if_all_failed(summary.done, summary.failed, &a.output)
 }
