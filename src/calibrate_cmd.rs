@@ -16,13 +16,13 @@
 //! candidate's run folder (`OUT/peak-<peak>/`), and `OUT/calibration.json` with the chosen
 //! parameters and the command's inputs.
 
-use crate::registry::{Registry, Shared};
-use crate::setup::{load_map, patches_of};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_eval::PathSet;
 use loci_expert_wag::simulated::{SimImageExpert, SimImageParams};
+use loci_registry::setup::{load_map, patches_of};
+use loci_registry::{Registry, Shared};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -128,7 +128,7 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
         let (sigma, samples) = fit_on_paths(&params, grid_patches, &set)?;
         let params = SimImageParams { sigma, ..params };
         config.experts.push(ExpertConfig::new(ComponentConfig {
-            type_name: crate::registry::builtins::names::WAG_SIM.to_owned(),
+            type_name: loci_registry::builtins::names::WAG_SIM.to_owned(),
             options: match serde_json::to_value(params)? {
                 serde_json::Value::Object(m) => m,
                 _ => bail!("the simulator's parameters are not an object"),
@@ -138,8 +138,17 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
         eprintln!(
             "peak {peak}: σ_WAG fitted on the calibration poses = {sigma:.4} ({samples} residuals)"
         );
-        let out = crate::run_cmd::execute(&config, &registry, &map, &set, &shared, None, None)
-            .with_context(|| format!("peak {peak}"))?;
+        let out = loci_run::execute(
+            &config,
+            &registry,
+            &map,
+            &set,
+            &shared,
+            None,
+            None,
+            crate::provenance::of(&config, None),
+        )
+        .with_context(|| format!("peak {peak}"))?;
         rows.push((params, samples, out.summary));
     }
     let best = rows
@@ -186,7 +195,7 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
         "chosen: peak {} with σ_WAG {:.4} (EDC100 {} m against the target {} m); wrote {}",
         chosen.0.peak,
         chosen.0.sigma,
-        crate::run_cmd::fmt_ci(&chosen.2.edc_100_m),
+        loci_run::fmt_ci(&chosen.2.edc_100_m),
         a.target_edc_100_m,
         file.display()
     );

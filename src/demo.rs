@@ -8,10 +8,6 @@
 use crate::flags::RerunArgs;
 use crate::map_cmd::BuildArgs;
 use crate::paths_cmd::PathsArgs;
-use crate::registry::builtins::names;
-use crate::registry::{Registry, Shared};
-use crate::run_cmd::{RunOutput, fmt_ci};
-use crate::setup::{cells_of, patches_of};
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
@@ -20,6 +16,10 @@ use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
 use loci_eval::plot::{convergence_figure, mass_panels};
 use loci_extractor_sim::SimOptions;
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
+use loci_registry::builtins::names;
+use loci_registry::setup::{cells_of, patches_of};
+use loci_registry::{Registry, Shared};
+use loci_run::{RunOutput, fmt_ci};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -258,14 +258,14 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let patches = patches_of(grid, &map)?;
     // One MSM index for every MSM method.
     let shared = Shared::default();
-    let rec = crate::rerun_log::Recording::open(&args.rerun.to_config())?;
+    let rec = loci_rerun::Recording::open(&args.rerun.to_config())?;
     if let Some(r) = &rec {
         r.log_map(&map)?;
     }
     let mut outputs: Vec<(&str, &str, RunOutput)> = Vec::new();
     let started = std::time::Instant::now();
     for (m, (_, config)) in methods.iter().zip(&configs) {
-        let out = crate::run_cmd::execute(
+        let out = loci_run::execute(
             config,
             &registry,
             &map,
@@ -273,6 +273,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
             &shared,
             rec.as_ref().map(|r| (r, m.name)),
             None,
+            crate::provenance::of(config, None),
         )?;
         outputs.push((m.name, m.description, out));
     }
@@ -386,7 +387,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
                     rows.iter()
                         .find(|(k, _)| *k == m)
                         .map(|(_, d)| {
-                            crate::run_cmd::fmt_ci(&loci_eval::metrics::MeanCi {
+                            loci_run::fmt_ci(&loci_eval::metrics::MeanCi {
                                 mean: d.mean_diff,
                                 ci95: d.ci95,
                                 n: d.paths,

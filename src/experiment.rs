@@ -8,11 +8,11 @@
 //! are `fusion_rule`'s.
 
 use crate::flags::RerunArgs;
-use crate::registry::Registry;
 use anyhow::{Context, Result};
 use clap::Parser;
 use loci_config::ExperimentConfig;
 use loci_lua::locate;
+use loci_registry::Registry;
 use std::path::{Path, PathBuf};
 
 /// A loaded experiment: its resolved configuration and the scripts it read.

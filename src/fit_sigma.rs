@@ -2,13 +2,13 @@
 //! half-normal maximum likelihood on labelled observations.
 
 use crate::flags::{ExtractorArgs, GridArgs, MsmArgs, WagArgs};
-use crate::registry::{BuildContext, Registry, Shared};
-use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_core::{Annotation, AnnotationSet, LatLon, Observation, Panorama, PointM};
 use loci_eval::RoadGraph;
 use loci_expert_msm::sigma::{fit_sigma, residuals};
+use loci_registry::setup::load_map;
+use loci_registry::{BuildContext, Registry, Shared};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -56,8 +56,8 @@ impl FitSigmaArgs {
     fn msm_options(
         &self,
         registry: &Registry,
-    ) -> Result<crate::registry::builtins::MsmExpertOptions> {
-        let c = loci_config::ComponentConfig::new(crate::registry::builtins::names::MSM)
+    ) -> Result<loci_registry::builtins::MsmExpertOptions> {
+        let c = loci_config::ComponentConfig::new(loci_registry::builtins::names::MSM)
             .with(
                 "matcher",
                 serde_json::to_value(self.msm.matcher_component(registry)?)?,
@@ -66,7 +66,7 @@ impl FitSigmaArgs {
             .with("sigma_l", self.msm.sigma_l)
             .with("aggregation", self.msm.aggregation.clone());
         let c = registry.resolve(loci_plugin::abi::Kind::Expert, &c, "--observations msm")?;
-        crate::registry::typed(&c.options, "--observations msm")
+        Ok(loci_registry::typed(&c.options, "--observations msm")?)
     }
 }
 
@@ -155,12 +155,12 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
     let mut sims = vec![0.0f32; patches.len()];
     let mut all = Vec::new();
     let observations;
-    if args.expert == crate::registry::builtins::names::WAG {
+    if args.expert == loci_registry::builtins::names::WAG {
         let Some(file) = &args.positions else {
             bail!("--expert wag needs --positions FILE (panorama_id,lat_deg,lon_deg)");
         };
-        let o = crate::registry::builtins::wag_options(&args.wag);
-        let expert = crate::registry::builtins::wag_expert(&o, &ctx)?;
+        let o = crate::flag_config::wag_options(&args.wag);
+        let expert = loci_registry::builtins::wag_expert(&o, &ctx)?;
         let positions = read_positions(file)?;
         observations = positions.len();
         for (id, at) in positions {
@@ -226,7 +226,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     let shared = Shared::default();
     let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
     let msm = args.msm_options(&registry)?;
-    let expert = crate::registry::builtins::msm_expert(&msm, &ctx)?;
+    let expert = loci_registry::builtins::msm_expert(&msm, &ctx)?;
     // (panorama, position in the map frame, annotations)
     let labelled: Vec<(String, PointM, Vec<Annotation>)> = match &args.extractor.annotations {
         Some(file) => {
@@ -269,7 +269,8 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
                 oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
                 wag: crate::flags::defaults()?,
             };
-            let mut x = registry.options_from_flags(
+            let mut x = crate::flag_config::options_from_flags(
+                &registry,
                 loci_plugin::abi::Kind::Extractor,
                 &args.extractor.extractor,
                 &flags,
@@ -294,7 +295,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     if labelled.is_empty() {
         bail!("no labelled observations (annotation records need lat_deg and lon_deg)");
     }
-    let bar = crate::progress::bar(labelled.len() as u64, "scoring");
+    let bar = loci_run::progress::bar(labelled.len() as u64, "scoring");
     // The reference's samples: every positive and semi-positive patch of each observation
     // (every patch whose footprint contains its position), one residual r = 1 − s_p / max
     // each; observations whose patch scores are constant (all zero: nothing to fit) are

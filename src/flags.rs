@@ -22,7 +22,7 @@ pub const OBSERVATIONS_PLUGINS: &str = "plugins";
 pub const OBSERVATIONS_NONE: &str = "none";
 /// What `--matcher`, `--extractor`, `--expert-plugin` … take for a plugin given by path or
 /// name in their `…-plugin` flag.
-pub const PLUGIN: &str = "plugin";
+pub const PLUGIN: &str = loci_registry::builtins::names::PLUGIN;
 
 /// MSM expert flags.
 #[derive(Args, Clone, Debug)]

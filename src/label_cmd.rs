@@ -4,13 +4,13 @@
 
 use crate::extract_cmd::{BackendArgs, write_json_atomically};
 use crate::flags::GridArgs;
-use crate::setup::load_map;
 use anyhow::{Context, Result};
 use clap::Args;
 use loci_core::{AnnotationSet, LatLon, TagBundle};
 use loci_extractor_vlm::client::VlmClient;
 use loci_extractor_vlm::label::{self, LabelRecord, LabelTask, MapEntry};
 use loci_extractor_vlm::prompt::{Prompt, Stage};
+use loci_registry::setup::load_map;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -127,7 +127,7 @@ pub fn run(a: LabelArgs) -> Result<()> {
         cfg.model,
         prompt.version()
     );
-    let bar = crate::progress::bar(todo as u64, "label");
+    let bar = loci_run::progress::bar(todo as u64, "label");
     let b = bar.clone();
     let progress = Arc::new(move |r: &LabelRecord| {
         if r.status != "done" {

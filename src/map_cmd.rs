@@ -1,11 +1,11 @@
 //! `loci map build`, `loci map stats` and `loci map compose`.
 
 use crate::flags::GridArgs;
-use crate::setup::load_map;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use loci_core::{GeoBox, PatchLandmarks};
 use loci_osm::{BuildOptions, build_map};
+use loci_registry::setup::load_map;
 use serde::Serialize;
 use std::path::PathBuf;
 
@@ -63,7 +63,7 @@ pub struct ComposeTargets {
 pub fn read_source(path: &std::path::Path) -> Result<loci_core::LandmarkMap> {
     let is_pbf = path.to_string_lossy().ends_with(".pbf");
     if !is_pbf {
-        return load_map(path);
+        return Ok(load_map(path)?);
     }
     let opts = BuildOptions {
         bbox: None,
@@ -88,7 +88,7 @@ pub fn compose_map(
         target_bundles: t.target_bundles,
         ..Default::default()
     };
-    crate::footprint::check(&sources, &opts)?;
+    loci_registry::footprint::check(&sources, &opts)?;
     loci_eval::compose::compose(&sources, &opts).map_err(anyhow::Error::msg)
 }
 
@@ -187,7 +187,7 @@ pub fn build(args: &BuildArgs) -> Result<loci_core::LandmarkMap> {
         bbox,
         margin_fraction: args.margin_fraction,
     };
-    let sp = crate::progress::spinner(&format!("reading {}", args.pbf.display()));
+    let sp = loci_run::progress::spinner(&format!("reading {}", args.pbf.display()));
     let built = build_map(&args.pbf, &opts);
     sp.finish_and_clear();
     let (map, report) = built?;

@@ -1,6 +1,5 @@
 //! `loci matcher pairs|train|eval`: the learned correspondence classifier.
 
-use crate::setup::load_map;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use loci_core::pairs::{
@@ -13,6 +12,7 @@ use loci_matcher_learned::model::{Dims, ValueTable};
 use loci_matcher_learned::pairs::{BadLines, PairRecord, read_pairs, write_pairs};
 use loci_matcher_learned::saved;
 use loci_matcher_learned::train::{TrainConfig, encode_pairs, predict, train};
+use loci_registry::setup::load_map;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -102,7 +102,7 @@ impl EncoderArgs {
                 };
                 Arc::new(FileEncoder::read(f, None)?)
             }
-            EncoderKind::Minilm => crate::encoders::minilm()?,
+            EncoderKind::Minilm => loci_registry::models::minilm()?,
         })
     }
 }
@@ -313,7 +313,7 @@ fn train_cmd(a: &TrainArgs) -> Result<()> {
         dims.parameters()
     );
     let per_epoch = tr.pairs.len().div_ceil(cfg.batch_size.max(2));
-    let bar = crate::progress::bar((per_epoch * cfg.epochs) as u64, "training");
+    let bar = loci_run::progress::bar((per_epoch * cfg.epochs) as u64, "training");
     let t0 = std::time::Instant::now();
     let trained = train(
         &tr,
@@ -399,15 +399,15 @@ struct EvalOut {
 fn eval_cmd(a: &EvalArgs) -> Result<()> {
     let model = match &a.model {
         Some(m) => m.clone(),
-        None => crate::encoders::default_model().ok_or_else(|| {
+        None => loci_registry::models::default_model().ok_or_else(|| {
             anyhow::anyhow!(
                 "no --model given and the shipped model {} is missing",
-                crate::encoders::DEFAULT_MODEL
+                loci_registry::models::DEFAULT_MODEL
             )
         })?,
     };
     let header = saved::read_header(&model)?;
-    let encoder = crate::encoders::for_header(
+    let encoder = loci_registry::models::for_header(
         &header,
         &saved::header_path(&model),
         a.embeddings.as_deref(),

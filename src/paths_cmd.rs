@@ -1,6 +1,5 @@
 //! `loci paths`: evaluation paths with noisy odometry.
 
-use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_eval::paths::{
@@ -9,6 +8,7 @@ use loci_eval::paths::{
 };
 use loci_eval::{PathSet, RoadGraph, WalkOptions, WindowOptions};
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
+use loci_registry::setup::load_map;
 use std::path::PathBuf;
 
 #[derive(Args, Clone)]

@@ -140,7 +140,7 @@ pub fn panels_of(summary: &Value, file: &Path) -> Result<(Vec<Panel>, String)> {
             .as_array()
             .map(|a| a.iter().filter_map(|e| e["type"].as_str()).collect())
             .unwrap_or_default();
-        let label = crate::run_cmd::label_from(experiment["name"].as_str(), &types);
+        let label = loci_run::label_from(experiment["name"].as_str(), &types);
         let panels = [50.0, 100.0]
             .into_iter()
             .zip(mass_curves(m, &label, file)?)

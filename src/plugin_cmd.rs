@@ -1,9 +1,9 @@
 //! `loci plugin info LIB`: what a plugin library is, checked the way a run would load it.
 
-use crate::registry::{Origin, Registry};
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use loci_plugin_host::PluginLibrary;
+use loci_registry::{Origin, Registry};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]

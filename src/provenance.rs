@@ -69,7 +69,7 @@ fn walk(v: &Value, at: &str, out: &mut Vec<(String, String)>) {
             // The learned matcher's default model is a file too.
             if m.get("type").and_then(Value::as_str) == Some("learned")
                 && m["options"].get("model").is_some_and(Value::is_null)
-                && let Some(p) = crate::encoders::default_model()
+                && let Some(p) = loci_registry::models::default_model()
             {
                 out.push((
                     format!("{at}.options.model (default)"),

@@ -2,14 +2,13 @@
 //! in the annotation file format (so they can be inspected, edited and replayed).
 
 use crate::flags::ExtractorArgs;
-use crate::registry::builtins::SimulatedOptions;
-use crate::setup::load_map;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_core::annotations::{AnnotationRecord, RecordStatus, StoredAnnotation};
 use loci_core::{Extractor, Panorama};
 use loci_eval::PathSet;
 use loci_extractor_sim::SimulatedExtractor;
+use loci_registry::setup::load_map;
 use rayon::prelude::*;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -43,7 +42,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     set.check_against(map.frame(), &map.extent_m(), &args.paths)?;
     let sim = SimulatedExtractor::new(
         map.clone(),
-        SimulatedOptions::from_flags(&args.extractor).to_sim_options(args.patch_side_m)?,
+        crate::flag_config::simulated_options(&args.extractor).to_sim_options(args.patch_side_m)?,
     )?;
     let records: Vec<AnnotationRecord> = set
         .paths

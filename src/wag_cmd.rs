@@ -3,13 +3,13 @@
 
 use crate::flags::GridArgs;
 use crate::imagery_cmd::ImageryArgs;
-use crate::setup::load_map;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use loci_expert_wag::embed::{EmbedRequest, embed_patches};
 use loci_expert_wag::encoder::ImageEncoder;
 use loci_expert_wag::npy;
 use loci_expert_wag::read_picture;
+use loci_registry::setup::load_map;
 use std::path::{Path, PathBuf};
 
 #[derive(Subcommand)]
@@ -105,7 +105,7 @@ fn embed(a: EmbedArgs) -> Result<()> {
     let map = load_map(&a.map)?;
     let patches = a.grid.patches(&map)?;
     let imagery = a.imagery.open()?;
-    let runtime = crate::encoders::onnx_runtime()?;
+    let runtime = loci_registry::models::onnx_runtime()?;
     let encoder = ImageEncoder::load(&a.model, &runtime, threads(a.threads))?;
     eprintln!(
         "embedding {} patches of {} m from {} with {} ({}×{} px in, {}-d out)",
@@ -118,7 +118,7 @@ fn embed(a: EmbedArgs) -> Result<()> {
         encoder.dim()
     );
     create_parent(&a.output)?;
-    let bar = crate::progress::bar(patches.len() as u64, "patches");
+    let bar = loci_run::progress::bar(patches.len() as u64, "patches");
     let req = EmbedRequest {
         imagery: &imagery,
         frame: map.frame(),
@@ -172,7 +172,7 @@ fn embed_panoramas(a: EmbedPanoramasArgs) -> Result<()> {
         &a.output,
         &[("--panoramas", &a.panoramas), ("--model", &a.model)],
     )?;
-    let runtime = crate::encoders::onnx_runtime()?;
+    let runtime = loci_registry::models::onnx_runtime()?;
     let encoder = ImageEncoder::load(&a.model, &runtime, threads(a.threads))?;
     let mut files: Vec<PathBuf> = std::fs::read_dir(&a.panoramas)
         .with_context(|| format!("cannot list {}", a.panoramas.display()))?
@@ -189,7 +189,7 @@ fn embed_panoramas(a: EmbedPanoramasArgs) -> Result<()> {
     if files.is_empty() {
         bail!("no .png/.jpg panoramas in {}", a.panoramas.display());
     }
-    let bar = crate::progress::bar(files.len() as u64, "panoramas");
+    let bar = loci_run::progress::bar(files.len() as u64, "panoramas");
     let mut ids = Vec::with_capacity(files.len());
     let mut data = Vec::with_capacity(files.len() * encoder.dim());
     for f in &files {

@@ -88,10 +88,13 @@ pub fn run(args: &MatcherBenchArgs) -> Result<()> {
         })
         .collect();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-    let model = args.model.clone().or_else(crate::encoders::default_model);
+    let model = args
+        .model
+        .clone()
+        .or_else(loci_registry::models::default_model);
     let (matcher, label) = match &model {
         Some(m) => (
-            crate::encoders::load_matcher(m, None)?,
+            loci_registry::models::load_matcher(m, None)?,
             m.display().to_string(),
         ),
         None => {

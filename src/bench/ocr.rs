@@ -72,7 +72,7 @@ pub fn run(a: &OcrBenchArgs) -> Result<()> {
         ..OcrOptions::default()
     };
     let t = std::time::Instant::now();
-    let x = OcrExtractor::new(options, &crate::encoders::models_dir())?;
+    let x = OcrExtractor::new(options, &loci_registry::models::models_dir())?;
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let pano = Panorama::open(&a.panorama)?;
     for _ in 0..a.warmup {

@@ -7,13 +7,13 @@
 //! `timings.csv`); setup is reported separately.
 
 use super::median;
-use crate::registry::{BuildContext, Registry, Shared};
-use crate::setup::{cells_of, patches_of};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, WalkOptions, random_walks};
 use loci_eval::runner::run_single_path;
+use loci_registry::setup::{cells_of, patches_of};
+use loci_registry::{BuildContext, Registry, Shared};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -85,7 +85,7 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     }
     let mut setup = BTreeMap::new();
     let t_all = Instant::now();
-    let rss_start = crate::footprint::current_rss_mb().unwrap_or(0.0);
+    let rss_start = loci_registry::footprint::current_rss_mb().unwrap_or(0.0);
     let t = Instant::now();
     let map = Arc::new(match &a.map {
         Some(p) => {
@@ -93,24 +93,24 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
         }
         None => {
             let sources = [
-                crate::encoders::repo_file("data/liechtenstein.osm.pbf"),
-                crate::encoders::repo_file("data/helsinki.osm.pbf"),
+                loci_registry::models::repo_file("data/liechtenstein.osm.pbf"),
+                loci_registry::models::repo_file("data/helsinki.osm.pbf"),
             ];
             crate::map_cmd::compose_map(&sources, &a.targets)?.0
         }
     });
     setup.insert("map_s".to_owned(), t.elapsed().as_secs_f64());
-    let rss_map = crate::footprint::current_rss_mb();
+    let rss_map = loci_registry::footprint::current_rss_mb();
 
     let registry = Registry::new(&[])?;
     let mut config = ExperimentConfig::new(PathBuf::new(), PathBuf::new(), PathBuf::new());
     if !a.no_image_expert {
         config.experts.push(ExpertConfig::new(
-            ComponentConfig::new(crate::registry::builtins::names::WAG_SIM).with("seed", a.seed),
+            ComponentConfig::new(loci_registry::builtins::names::WAG_SIM).with("seed", a.seed),
         ));
     }
     config.experts.push(ExpertConfig::new(ComponentConfig::new(
-        crate::registry::builtins::names::MSM,
+        loci_registry::builtins::names::MSM,
     )));
     config.extractor =
         Some(ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR).with("seed", a.seed));
@@ -126,13 +126,12 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let make_filter = registry
         .build_filter(&config.filter, &ctx)
         .context("filter")?;
-    let observers =
-        crate::run_cmd::build_observers(&config, &registry, &ctx)?.context("no experts")?;
+    let observers = loci_run::build_observers(&config, &registry, &ctx)?.context("no experts")?;
     setup.insert(
         "experts_and_cell_patch_map_s".to_owned(),
         t.elapsed().as_secs_f64(),
     );
-    let rss_setup = crate::footprint::current_rss_mb();
+    let rss_setup = loci_registry::footprint::current_rss_mb();
 
     let t = Instant::now();
     let graph = loci_eval::RoadGraph::from_map(&map, &grid.bounds());
@@ -167,7 +166,7 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let mut stage: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut totals = Vec::new();
     let mut final_error_m = Vec::new();
-    let bar = crate::progress::bar(a.panoramas as u64, "steps");
+    let bar = loci_run::progress::bar(a.panoramas as u64, "steps");
     let mut timed = 0usize;
     for path in &set.paths {
         let m = run_single_path(
@@ -201,7 +200,7 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
         .copied()
         .unwrap_or(f64::NAN);
     let counts = map.counts();
-    let rss = crate::footprint::peak_rss_mb();
+    let rss = loci_registry::footprint::peak_rss_mb();
     let map_bytes = (rss_map.unwrap_or(0.0) - rss_start).max(0.0) * 1e6;
     let setup_bytes = (rss_setup.unwrap_or(0.0) - rss_map.unwrap_or(0.0)).max(0.0) * 1e6;
     let cell_bytes = observers.cells.bytes() as f64 + 8.0 * grid.len() as f64;

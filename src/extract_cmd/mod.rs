@@ -250,7 +250,7 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         prompt.version(),
         a.retry_failed,
     )?;
-    let bar = crate::progress::status_bar(todo as u64, "extract");
+    let bar = loci_run::progress::status_bar(todo as u64, "extract");
     let progress = Arc::new(Bar {
         bar: bar.clone(),
         done: AtomicUsize::new(0),

@@ -78,10 +78,10 @@ pub fn run(a: ExtractArgs) -> Result<()> {
     let options = a.ocr.options(None, a.view_px);
     let inputs = batch::list_panoramas(&a.panoramas)?;
     // Every check that can fail does so before the first panorama.
-    let x = OcrExtractor::new(options, &crate::encoders::models_dir())?;
+    let x = OcrExtractor::new(options, &loci_registry::models::models_dir())?;
     let (resume, todo) =
         super::resume_and_report(&a.output, &inputs, MODEL, x.version(), a.retry_failed)?;
-    let bar = crate::progress::status_bar(todo as u64, "extract");
+    let bar = loci_run::progress::status_bar(todo as u64, "extract");
     let progress = Bar {
         bar: bar.clone(),
         done: AtomicUsize::new(0),

@@ -1,12 +1,12 @@
 //! `loci sweep merge`: finished tasks → one result per experiment, as `loci run` writes it.
 
 use super::LOCI_VERSION;
-use crate::run_cmd::{PartialNote, RunFacts, fmt_ci, write_run_outputs};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use loci_config::ExperimentConfig;
 use loci_eval::Summary;
 use loci_eval::metrics::{MeanCi, read_results};
+use loci_run::{PartialNote, RunFacts, fmt_ci, write_run_outputs};
 use loci_sweep::Manifest;
 use loci_sweep::state::{done_dir, read_done};
 use std::fmt::Write as _;
@@ -31,7 +31,7 @@ pub struct MergeArgs {
 #[derive(serde::Deserialize)]
 struct TaskSummary {
     config: RunFacts,
-    evaluation: crate::run_cmd::Evaluation,
+    evaluation: loci_run::Evaluation,
 }
 
 struct Row {
@@ -162,6 +162,7 @@ pub fn run(a: MergeArgs) -> Result<()> {
             seconds,
             done.len(),
             partial.as_ref(),
+            crate::provenance::of(&config, facts.script.as_deref()),
         )?;
         eprintln!(
             "{}: {} paths from {} tasks{} → {} (EDC100 {} m)",

@@ -174,7 +174,7 @@ fn run_local(sweep: &Path, exe: &Path, indices: &[usize], jobs: usize) -> Result
     };
     let logs = sweep.join("logs");
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    let bar = crate::progress::bar(indices.len() as u64, "tasks");
+    let bar = loci_run::progress::bar(indices.len() as u64, "tasks");
     let mut queue = indices.iter().copied();
     let mut running: Vec<(usize, std::process::Child)> = Vec::new();
     let mut failed: Vec<(usize, String)> = Vec::new();

@@ -1,11 +1,11 @@
 //! `loci sweep task`: one task, idempotent.
 
 use super::{LOCI_VERSION, Refused, experiment_hash, file_hash};
-use crate::registry::Shared;
 use anyhow::{Context, Result};
 use clap::Args;
 use loci_config::LoggingConfig;
 use loci_eval::PathSet;
+use loci_registry::Shared;
 use loci_sweep::Manifest;
 use loci_sweep::state::{Claim, read_done, write_failure};
 use std::path::PathBuf;
@@ -132,7 +132,7 @@ fn run_range(
     let mut config = loaded.config.clone();
     config.output = dir.to_owned();
     config.logging = LoggingConfig::default();
-    let map = Arc::new(crate::setup::load_map(&config.map)?);
+    let map = Arc::new(loci_registry::setup::load_map(&config.map)?);
     let mut set = PathSet::load(&config.paths)?;
     let slice = set
         .paths
@@ -148,7 +148,7 @@ fn run_range(
         })?
         .to_vec();
     set.paths = slice;
-    crate::run_cmd::execute(
+    loci_run::execute(
         &config,
         &loaded.registry,
         &map,
@@ -156,6 +156,7 @@ fn run_range(
         &Shared::default(),
         None,
         None,
+        crate::provenance::of(&config, None),
     )?;
     Ok(())
 }

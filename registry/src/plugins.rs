@@ -2,7 +2,7 @@
 //! their entries, and building their components.
 
 use super::{BuildContext, Built, Entry, FilterStart, Origin};
-use anyhow::{Result, bail};
+use crate::error::{Result, bail};
 use loci_core::{Filter, FilterError};
 use loci_plugin::abi::Kind;
 use loci_plugin_host::PluginLibrary;
@@ -137,7 +137,6 @@ pub(super) fn plugin_entry(lib: Arc<PluginLibrary>) -> Entry {
         simulator: meta.simulator,
         defaults,
         docs,
-        from_flags: None,
         resolve: Box::new(move |options, _r, at| resolve_plugin_options(&l1, options, at)),
         build: Box::new(move |options, ctx| build_plugin(l2.kind(), &l2, options, ctx)),
         origin: Origin::Plugin(lib),

@@ -1,7 +1,7 @@
 //! An up-front estimate of the memory a composite map and a run over it need, so that a
 //! target larger than the machine allows is refused before anything is built.
 
-use anyhow::{Result, bail};
+use crate::error::{Result, bail};
 use loci_core::{Geometry, LandmarkMap};
 use loci_eval::compose::ComposeOptions;
 

@@ -1,7 +1,8 @@
 //! Fusion rules written in Lua: a function of per-expert summaries that returns the
 //! experts' weights for one step.
 
-use anyhow::{Result, bail};
+use crate::RunError;
+use crate::error::invalid;
 use loci_config::FusionRuleRef;
 use loci_eval::runner::{FusionRule, StepContext};
 use mlua::{Function, Lua, LuaSerdeExt, RegistryKey, Value};
@@ -10,25 +11,29 @@ use std::sync::{Arc, Mutex};
 
 /// The rule `r` names (the `fusion.rule` function of the experiment its script returns),
 /// with `defaults` as the weights of experts the rule does not name.
-pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn FusionRule>> {
+pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn FusionRule>, RunError> {
     let t = loci_lua::load_table(&r.script)?;
     let func = match t.table.raw_get::<Value>("fusion") {
         Ok(Value::Table(f)) => match f.raw_get::<Value>("rule") {
             Ok(Value::Function(func)) => func,
-            _ => bail!(
-                "{}: the configuration names its fusion.rule, but the script has no function there",
-                r.script.display()
-            ),
+            _ => {
+                return Err(invalid(format!(
+                    "{}: the configuration names its fusion.rule, but the script has no function there",
+                    r.script.display()
+                )));
+            }
         },
-        _ => bail!(
-            "{}: the configuration names its fusion.rule, but the script has no `fusion` table",
-            r.script.display()
-        ),
+        _ => {
+            return Err(invalid(format!(
+                "{}: the configuration names its fusion.rule, but the script has no `fusion` table",
+                r.script.display()
+            )));
+        }
     };
     let key = t
         .lua
         .create_registry_value(func)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(|e| invalid(e.to_string()))?;
     Ok(Arc::new(LuaRule {
         state: Mutex::new((t.lua, t.sandbox, key)),
         defaults: defaults.to_vec(),

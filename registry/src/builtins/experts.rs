@@ -1,10 +1,10 @@
 //! The built-in experts: MSM, the oracle, the simulated image expert and WAG — their
 //! options, flags and constructors.
 
+use super::names;
 use super::plugin_ref::{ExpertKind, register_plugin_ref};
-use super::{flags, names, parse_choice};
-use crate::registry::{BuildContext, Built, ComponentOptions, Registry, Spec};
-use anyhow::{Context, Result, bail};
+use crate::error::{Context, Result, bail};
+use crate::{BuildContext, Built, ComponentOptions, Registry, Spec};
 use loci_config::ComponentConfig;
 use loci_expert_msm::{Aggregation, MsmExpert, MsmIndex, MsmOptions};
 use loci_expert_oracle::OracleExpert;
@@ -32,14 +32,6 @@ fn msm(r: &mut Registry) {
             needs_annotations: true,
             simulator: false,
         },
-        flags(|f, r| {
-            Ok(MsmExpertOptions {
-                matcher: f.msm.matcher_component(r)?,
-                threshold: f.msm.threshold,
-                sigma_l: f.msm.sigma_l,
-                aggregation: parse_choice(&f.msm.aggregation, "--aggregation")?,
-            })
-        }),
         |o, ctx| Ok(Built::Expert(Arc::new(msm_expert(&o, ctx)?))),
     );
 }
@@ -54,11 +46,6 @@ fn oracle(r: &mut Registry) {
             needs_annotations: false,
             simulator: true,
         },
-        flags(|f, _| {
-            Ok(OracleOptions {
-                sigma_m: f.oracle_sigma_m,
-            })
-        }),
         |o, ctx| {
             Ok(Built::Expert(Arc::new(OracleExpert::new(
                 ctx.patches,
@@ -78,16 +65,6 @@ fn wag_sim(r: &mut Registry) {
             needs_annotations: false,
             simulator: true,
         },
-        flags(|f, _| {
-            Ok(SimImageOptions {
-                sigma: f
-                    .wag
-                    .sigma_wag
-                    .unwrap_or(SimImageOptions::default().sigma),
-                seed: f.extractor.sim_seed,
-                ..SimImageOptions::default()
-            })
-        }),
         |o, ctx| {
             Ok(Built::Expert(Arc::new(
                 loci_expert_wag::simulated::SimImageExpert::new(ctx.patches, o)?,
@@ -106,7 +83,6 @@ fn wag(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| Ok(wag_options(&f.wag))),
         |o, ctx| Ok(Built::Expert(Arc::new(wag_expert(&o, ctx)?))),
     );
 }
@@ -262,7 +238,7 @@ impl ComponentOptions for SimImageOptions {
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
         self.validate()
-            .map_err(|m| anyhow::anyhow!("at `{at}`: {m}"))
+            .map_err(|m| crate::error::invalid!("at `{at}`: {m}"))
     }
 }
 
@@ -319,7 +295,7 @@ impl ComponentOptions for WagOptions {
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
         loci_expert_wag::Storage::parse(&self.storage)
-            .map_err(|m| anyhow::anyhow!("at `{at}`: {m}"))?;
+            .map_err(|m| crate::error::invalid!("at `{at}`: {m}"))?;
         if self.patch_embeddings.is_none()
             || (self.panorama_embeddings.is_none() && self.panorama_model.is_none())
         {
@@ -328,17 +304,6 @@ impl ComponentOptions for WagOptions {
             );
         }
         Ok(())
-    }
-}
-
-/// The WAG expert's options the `--wag-*` flags give.
-pub fn wag_options(a: &crate::flags::WagArgs) -> WagOptions {
-    WagOptions {
-        patch_embeddings: a.wag_patch_embeddings.clone(),
-        panorama_embeddings: a.wag_panorama_embeddings.clone(),
-        panorama_model: a.wag_panorama_model.clone(),
-        storage: a.wag_storage.clone(),
-        sigma: a.sigma_wag.unwrap_or(loci_expert_wag::DEFAULT_SIGMA_WAG),
     }
 }
 
@@ -364,13 +329,14 @@ pub fn wag_expert(o: &WagOptions, ctx: &BuildContext<'_>) -> Result<loci_expert_
     let encoder = match &o.panorama_model {
         Some(m) => Some(Arc::new(loci_expert_wag::encoder::ImageEncoder::load(
             m,
-            &crate::encoders::onnx_runtime()?,
+            &crate::models::onnx_runtime()?,
             std::thread::available_parallelism().map_or(1, |n| n.get()),
         )?)),
         None => None,
     };
     let missing = patches.missing().len();
-    let storage = loci_expert_wag::Storage::parse(&o.storage).map_err(anyhow::Error::msg)?;
+    let storage = loci_expert_wag::Storage::parse(&o.storage)
+        .map_err(|message| crate::error::RegistryError::Invalid { message })?;
     let patches = loci_expert_wag::PatchMatrix::new(patches, storage);
     eprintln!(
         "wag: {} patch embeddings of dimension {} ({}, {:.0} MB; {} without imagery), {} panorama embeddings{}, σ = {}",

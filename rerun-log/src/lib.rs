@@ -1,5 +1,13 @@
+//! # loci-rerun
+//!
 //! Streaming runs to Rerun: `--rerun FILE.rrd` (save) and `--rerun-connect [URL]` (a live
 //! viewer) on `run`, `demo` and Lua experiments.
+//!
+//! Key design decision: **the run loop never waits for, or knows, Rerun.** A run hands its
+//! [`loci_eval::runner::StepLogger`] to the loop; this crate implements it over a Rerun
+//! stream, and without the `rerun` feature it compiles to a type with no values whose
+//! `open` refuses a recording with an error that says how to get one — so the rest of the
+//! workspace builds the same either way.
 //!
 //! Layout (entity paths), on the timelines `step` and `distance_m` (metres travelled):
 //! - `map/landmarks/{points,polylines,polygons}` (static): the map landmarks in metres, batched
@@ -22,6 +30,38 @@
 
 use loci_config::LoggingConfig;
 
+/// Errors opening or writing a recording. Each names the file or the viewer.
+#[derive(Debug, thiserror::Error)]
+pub enum RerunLogError {
+    /// The recording file cannot be written.
+    #[error("cannot write Rerun recording {path}: {message}")]
+    Write {
+        /// The `.rrd` file.
+        path: String,
+        /// What Rerun said.
+        message: String,
+    },
+    /// The viewer cannot be reached.
+    #[error("cannot connect to a Rerun viewer at {url}: {message}")]
+    Connect {
+        /// Its URL.
+        url: String,
+        /// What Rerun said.
+        message: String,
+    },
+    /// Logging to the recording failed.
+    #[error("cannot log to the Rerun recording {what}: {message}")]
+    Log {
+        /// The file or viewer.
+        what: String,
+        /// What Rerun said.
+        message: String,
+    },
+    /// A recording was asked for from a build without the `rerun` feature.
+    #[error("this loci was built without Rerun support (cargo feature `rerun`)")]
+    NotBuilt,
+}
+
 /// Whether any Rerun output was asked for.
 #[cfg_attr(feature = "rerun", allow(dead_code))]
 fn enabled(logging: &LoggingConfig) -> bool {
@@ -30,7 +70,7 @@ fn enabled(logging: &LoggingConfig) -> bool {
 
 #[cfg(feature = "rerun")]
 mod imp {
-    use anyhow::{Context, Result};
+    use super::RerunLogError;
     use loci_config::LoggingConfig;
     use loci_core::{CellGrid, Geometry, LandmarkMap, LocalFrame};
     use loci_eval::runner::{StepLogger, StepView};
@@ -104,11 +144,14 @@ mod imp {
 
     impl Recording {
         /// Opens the recording asked for, or `None`.
-        pub fn open(args: &LoggingConfig) -> Result<Option<Recording>> {
+        pub fn open(args: &LoggingConfig) -> Result<Option<Recording>, RerunLogError> {
             if let Some(path) = &args.rerun {
                 let rec = rerun::RecordingStreamBuilder::new("loci")
                     .save(path)
-                    .with_context(|| format!("cannot write Rerun recording {}", path.display()))?;
+                    .map_err(|e| RerunLogError::Write {
+                        path: path.display().to_string(),
+                        message: e.to_string(),
+                    })?;
                 return Ok(Some(Recording {
                     rec,
                     what: path.display().to_string(),
@@ -118,7 +161,10 @@ mod imp {
             if let Some(url) = &args.rerun_connect {
                 let rec = rerun::RecordingStreamBuilder::new("loci")
                     .connect_grpc_opts(url.clone())
-                    .with_context(|| format!("cannot connect to a Rerun viewer at {url}"))?;
+                    .map_err(|e| RerunLogError::Connect {
+                        url: url.clone(),
+                        message: e.to_string(),
+                    })?;
                 return Ok(Some(Recording {
                     rec,
                     what: url.clone(),
@@ -128,8 +174,20 @@ mod imp {
             Ok(None)
         }
 
-        /// Logs the map landmarks (static).
-        pub fn log_map(&self, map: &LandmarkMap) -> Result<()> {
+        /// A logging failure, naming this recording.
+        fn log_error(&self, e: impl std::fmt::Display) -> RerunLogError {
+            RerunLogError::Log {
+                what: self.what.clone(),
+                message: e.to_string(),
+            }
+        }
+
+        /// Logs the map's landmarks (static).
+        pub fn log_map(&self, map: &LandmarkMap) -> Result<(), RerunLogError> {
+            self.log_map_inner(map).map_err(|e| self.log_error(e))
+        }
+
+        fn log_map_inner(&self, map: &LandmarkMap) -> Result<(), rerun::RecordingStreamError> {
             let label = |b: u32| -> String {
                 map.bundles()[b as usize]
                     .iter()
@@ -198,7 +256,7 @@ mod imp {
             map: &LandmarkMap,
             grid: CellGrid,
             logging: &LoggingConfig,
-        ) -> Result<RerunLogger> {
+        ) -> Result<RerunLogger, RerunLogError> {
             let layout = {
                 // A poisoned lock only means another logging thread panicked: keep going.
                 let mut methods = match self.methods.lock() {
@@ -211,7 +269,7 @@ mod imp {
             };
             layout
                 .send(&self.rec, rerun::blueprint::BlueprintActivation::default())
-                .with_context(|| format!("cannot send the Rerun blueprint to {}", self.what))?;
+                .map_err(|e| self.log_error(e))?;
             let beliefs = logging.rerun_beliefs;
             let frame = *map.frame();
             // Where each bundle's landmarks are (one point per landmark), for the matches.
@@ -230,17 +288,19 @@ mod imp {
                 .max(1.0) as usize;
             let top = grid.origin_m.y + grid.rows as f64 * grid.cell_size_m;
             for id in 0..beliefs {
-                self.rec.log_static(
-                    format!("{method}/paths/{id}/belief"),
-                    &rerun::Transform3D::from_translation_scale(
-                        [grid.origin_m.x as f32, top as f32, 0.0],
-                        rerun::Scale3D::from([
-                            (grid.cell_size_m * block as f64) as f32,
-                            -(grid.cell_size_m * block as f64) as f32,
-                            1.0,
-                        ]),
-                    ),
-                )?;
+                self.rec
+                    .log_static(
+                        format!("{method}/paths/{id}/belief"),
+                        &rerun::Transform3D::from_translation_scale(
+                            [grid.origin_m.x as f32, top as f32, 0.0],
+                            rerun::Scale3D::from([
+                                (grid.cell_size_m * block as f64) as f32,
+                                -(grid.cell_size_m * block as f64) as f32,
+                                1.0,
+                            ]),
+                        ),
+                    )
+                    .map_err(|e| self.log_error(e))?;
             }
             Ok(RerunLogger {
                 rec: self.rec.clone(),
@@ -580,14 +640,14 @@ pub enum Recording {}
 #[cfg(not(feature = "rerun"))]
 impl Recording {
     /// An error when Rerun output was asked for.
-    pub fn open(args: &LoggingConfig) -> anyhow::Result<Option<Recording>> {
+    pub fn open(args: &LoggingConfig) -> Result<Option<Recording>, RerunLogError> {
         if enabled(args) {
-            anyhow::bail!("this loci was built without Rerun support (cargo feature `rerun`)");
+            return Err(RerunLogError::NotBuilt);
         }
         Ok(None)
     }
     /// Unreachable (no value exists).
-    pub fn log_map(&self, _map: &loci_core::LandmarkMap) -> anyhow::Result<()> {
+    pub fn log_map(&self, _map: &loci_core::LandmarkMap) -> Result<(), RerunLogError> {
         match *self {}
     }
     /// Unreachable (no value exists).
@@ -598,7 +658,7 @@ impl Recording {
         _map: &loci_core::LandmarkMap,
         _grid: loci_core::CellGrid,
         _logging: &LoggingConfig,
-    ) -> anyhow::Result<NoLogger> {
+    ) -> Result<NoLogger, RerunLogError> {
         match *self {}
     }
     /// Unreachable (no value exists).

@@ -1,3 +1,5 @@
+//! # loci-registry
+//!
 //! The component registry: every extractor, matcher, expert and filter a run can use, by
 //! name — the built-ins and the plugins — with its options schema and its constructor.
 //!
@@ -18,7 +20,7 @@
 //! MSM expert's own plugin build is tested against the built-in); a library given explicitly
 //! that clashes is an error naming both sources.
 
-use anyhow::{Context, Result, anyhow, bail};
+use crate::error::{Context, Result, bail, invalid};
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_core::{
     CellGrid, Expert, Extractor, Filter, FilterError, LandmarkMap, Matcher, PatchGrid, TagBundle,
@@ -35,8 +37,13 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 pub mod builtins;
+pub mod error;
+pub mod footprint;
+pub mod models;
 mod plugins;
+pub mod setup;
 
+pub use error::RegistryError;
 pub use loci_eval::runner::FilterStart;
 pub use plugins::{build_plugin, resolve_plugin_options};
 use plugins::{plugin_entry, same_file};
@@ -47,7 +54,7 @@ use plugins::{plugin_entry, same_file};
 pub fn start_pose_wanted(filter: &ComponentConfig) -> bool {
     let prior = match filter.options.get("options") {
         // The `plugin` reference component nests the plugin's own options.
-        Some(Value::Object(inner)) if filter.type_name == crate::flags::PLUGIN => {
+        Some(Value::Object(inner)) if filter.type_name == crate::builtins::names::PLUGIN => {
             inner.get("prior")
         }
         _ => filter.options.get("prior"),
@@ -168,9 +175,6 @@ pub trait ComponentOptions: Serialize + DeserializeOwned + Default + 'static {
     }
 }
 
-/// The parsed command-line values a component's options may come from.
-pub type FlagsFn =
-    dyn Fn(&crate::flags::ComponentFlags, &Registry) -> Result<Map<String, Value>> + Send + Sync;
 type ResolveFn =
     dyn Fn(Map<String, Value>, &Registry, &str) -> Result<Map<String, Value>> + Send + Sync;
 type BuildFn = dyn Fn(&Map<String, Value>, &BuildContext<'_>) -> Result<Built> + Send + Sync;
@@ -221,7 +225,6 @@ pub struct Entry {
     pub defaults: Option<Map<String, Value>>,
     /// One documentation line per option.
     pub docs: Vec<(String, String)>,
-    from_flags: Option<Box<FlagsFn>>,
     resolve: Box<ResolveFn>,
     build: Box<BuildFn>,
 }
@@ -305,7 +308,7 @@ const TEST_PLUGIN_PREFIX: &str = "libloci_test_plugin_";
 pub fn typed<O: DeserializeOwned>(options: &Map<String, Value>, at: &str) -> Result<O> {
     serde_path_to_error::deserialize(Value::Object(options.clone())).map_err(|e| {
         let path = e.path().to_string();
-        anyhow!("at `{}`: {}", join_at(at, &path), e.inner())
+        crate::error::invalid!("at `{}`: {}", join_at(at, &path), e.inner())
     })
 }
 
@@ -376,10 +379,9 @@ impl Registry {
         Ok(r)
     }
 
-    /// Registers a built-in component with options `O` and constructor `build`;
-    /// `from_flags` maps the command line's flags onto its options (components without
-    /// flags of their own take `None`). A second entry of the same kind and name is refused.
-    pub fn register<O, B>(&mut self, spec: Spec, from_flags: Option<Box<FlagsFn>>, build: B)
+    /// Registers a built-in component with options `O` and constructor `build`. A second
+    /// entry of the same kind and name is refused.
+    pub fn register<O, B>(&mut self, spec: Spec, build: B)
     where
         O: ComponentOptions,
         B: Fn(O, &BuildContext<'_>) -> Result<Built> + Send + Sync + 'static,
@@ -416,7 +418,6 @@ impl Registry {
                 .iter()
                 .map(|(k, d)| ((*k).to_owned(), (*d).to_owned()))
                 .collect(),
-            from_flags,
             resolve: Box::new(resolve),
             build: Box::new(build),
         });
@@ -449,7 +450,7 @@ impl Registry {
         files.sort();
         for f in files {
             if let Err(e) = self.add_library(&f) {
-                eprintln!("warning: {PLUGIN_PATH_VAR}: skipped: {e:#}");
+                eprintln!("warning: {PLUGIN_PATH_VAR}: skipped: {}", e.chain());
             }
         }
     }
@@ -546,37 +547,12 @@ impl Registry {
         }
     }
 
-    /// The options of component `name` of `kind` from the command line's flags: its own
-    /// flags for a built-in, `plugin_options` (a JSON object) for a plugin.
-    pub fn options_from_flags(
-        &self,
-        kind: Kind,
-        name: &str,
-        flags: &crate::flags::ComponentFlags,
-        plugin_options: &Map<String, Value>,
-    ) -> Result<ComponentConfig> {
-        let e = self.get(kind, name)?;
-        let options = match &e.from_flags {
-            Some(_) if !plugin_options.is_empty() => bail!(
-                "{} `{name}` is built in and takes its options from flags (see `loci plugin list`); a JSON options object is for plugins (got {})",
-                kind.name(),
-                Value::Object(plugin_options.clone())
-            ),
-            Some(f) => f(flags, self)?,
-            None => plugin_options.clone(),
-        };
-        Ok(ComponentConfig {
-            type_name: name.to_owned(),
-            options,
-        })
-    }
-
     /// `c` with its options validated strictly and completed with their defaults; `at` is
     /// its key path (`experts[2]`) for messages.
     pub fn resolve(&self, kind: Kind, c: &ComponentConfig, at: &str) -> Result<ComponentConfig> {
         let e = self
             .get(kind, &c.type_name)
-            .map_err(|err| anyhow!("at `{at}`: {err:#}"))?;
+            .map_err(|err| invalid!("at `{at}`: {}", err.chain()))?;
         let options = (e.resolve)(c.options.clone(), self, &join_at(at, "options"))?;
         Ok(ComponentConfig {
             type_name: c.type_name.clone(),
@@ -615,7 +591,7 @@ impl Registry {
     /// library it names.
     pub fn is_simulator(&self, kind: Kind, c: &ComponentConfig) -> Result<bool> {
         let e = self.get(kind, &c.type_name)?;
-        if c.type_name == crate::flags::PLUGIN
+        if c.type_name == crate::builtins::names::PLUGIN
             && matches!(e.origin, Origin::BuiltIn)
             && let Some(Value::String(lib)) = c.options.get("library")
         {

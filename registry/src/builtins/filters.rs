@@ -1,9 +1,9 @@
 //! The built-in filters: histogram and particle — their options, flags and constructors.
 
+use super::names;
 use super::plugin_ref::{FilterKind, register_plugin_ref};
-use super::{flags, names, parse_choice};
-use crate::registry::{Built, ComponentOptions, FilterStart, Registry, Spec};
-use anyhow::{Result, bail};
+use crate::error::{Result, bail};
+use crate::{Built, ComponentOptions, FilterStart, Registry, Spec};
 use loci_core::{Filter, FilterError};
 use loci_filter_histogram::{HistogramFilter, HistogramOptions, Prior};
 use loci_filter_particle::ParticleConfig;
@@ -28,25 +28,6 @@ fn histogram(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| {
-            let a = &f.filter;
-            if a.particles.is_some()
-                || a.filter_seed.is_some()
-                || a.roughening_k.is_some()
-                || a.uniform_fraction.is_some()
-                || a.resample_ess_fraction.is_some()
-            {
-                bail!(
-                    "--particles, --filter-seed, --roughening-k, --uniform-fraction and --resample-ess-fraction apply to --filter particle, not the histogram filter"
-                );
-            }
-            Ok(HistogramFilterOptions {
-                sigma_n_m_per_sqrt_m: f.filter.sigma_n_m_per_sqrt_m,
-                prior: parse_choice(&f.filter.prior, "--prior")?,
-                prior_sigma_m: f.filter.prior_sigma_m,
-                ..HistogramFilterOptions::default()
-            })
-        }),
         |o, ctx| Ok(Built::Filter(histogram_filter(&o, *ctx.grid))),
     );
 }
@@ -61,20 +42,6 @@ fn particle(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| {
-            let a = &f.filter;
-            let d = ParticleConfig::default();
-            Ok(ParticleFilterOptions(ParticleConfig {
-                particles: a.particles.unwrap_or(d.particles),
-                sigma_n_m_per_sqrt_m: a.sigma_n_m_per_sqrt_m,
-                prior: parse_choice(&a.prior, "--prior")?,
-                prior_sigma_m: a.prior_sigma_m,
-                resample_ess_fraction: a.resample_ess_fraction.unwrap_or(d.resample_ess_fraction),
-                roughening_k: a.roughening_k.unwrap_or(d.roughening_k),
-                uniform_fraction: a.uniform_fraction.unwrap_or(d.uniform_fraction),
-                seed: a.filter_seed.unwrap_or(d.seed),
-            }))
-        }),
         |o, ctx| Ok(Built::Filter(particle_filter(&o.0, *ctx.grid)?)),
     );
 }
@@ -143,7 +110,7 @@ impl ComponentOptions for HistogramFilterOptions {
 pub fn histogram_filter(
     o: &HistogramFilterOptions,
     grid: loci_core::CellGrid,
-) -> crate::registry::FilterMaker {
+) -> crate::FilterMaker {
     let opts = HistogramOptions {
         sigma_n_m_per_sqrt_m: o.sigma_n_m_per_sqrt_m,
         min_blur_cells: o.min_blur_cells,
@@ -187,7 +154,7 @@ impl ComponentOptions for ParticleFilterOptions {
 pub fn particle_filter(
     o: &ParticleConfig,
     grid: loci_core::CellGrid,
-) -> Result<crate::registry::FilterMaker> {
+) -> Result<crate::FilterMaker> {
     if o.particles == 0 || o.particles > loci_filter_particle::MAX_PARTICLES {
         bail!(
             "filter.particles = {}: must be between 1 and {}",

@@ -3,7 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use super::*;
-use crate::registry::{ComponentOptions, Spec};
+use crate::{ComponentOptions, Spec};
 use loci_config::ExpertConfig;
 use loci_core::{ComponentError, Evidence, Observation};
 use serde::Deserialize;
@@ -84,10 +84,7 @@ fn options_are_strict_and_completed_with_their_defaults() {
         serde_json::json!({"type": "learned", "options": {"model": null, "embeddings": null}})
     );
     let bad = ComponentConfig::new("msm").with("treshold", 0.5);
-    let e = format!(
-        "{:#}",
-        r.resolve(Kind::Expert, &bad, "experts[2]").unwrap_err()
-    );
+    let e = (r.resolve(Kind::Expert, &bad, "experts[2]").unwrap_err()).chain();
     assert!(
         e.contains("experts[2].options") && e.contains("unknown field `treshold`"),
         "{e}"
@@ -96,26 +93,19 @@ fn options_are_strict_and_completed_with_their_defaults() {
         "matcher",
         serde_json::json!({"type": "coarse", "model": "m"}),
     );
-    let e = format!(
-        "{:#}",
-        r.resolve(Kind::Expert, &nested, "experts[1]").unwrap_err()
-    );
+    let e = (r.resolve(Kind::Expert, &nested, "experts[1]").unwrap_err()).chain();
     assert!(
         e.contains("experts[1].options.matcher") && e.contains("unknown field `model`"),
         "{e}"
     );
     let choice = ComponentConfig::new("msm").with("aggregation", "mean");
-    let e = format!(
-        "{:#}",
-        r.resolve(Kind::Expert, &choice, "experts[1]").unwrap_err()
-    );
+    let e = (r.resolve(Kind::Expert, &choice, "experts[1]").unwrap_err()).chain();
     assert!(e.contains("aggregation") && e.contains("log-odds"), "{e}");
     let replay = ComponentConfig::new("replay");
-    let e = format!(
-        "{:#}",
-        r.resolve(Kind::Extractor, &replay, "extractor")
-            .unwrap_err()
-    );
+    let e = (r
+        .resolve(Kind::Extractor, &replay, "extractor")
+        .unwrap_err())
+    .chain();
     assert!(e.contains("needs `annotations`"), "{e}");
 }
 
@@ -192,7 +182,6 @@ fn a_toy_expert_is_one_registration() {
             needs_annotations: false,
             simulator: false,
         },
-        None,
         |o, ctx| {
             Ok(Built::Expert(Arc::new(Toy {
                 patches: ctx.patches.len(),

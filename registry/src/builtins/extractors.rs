@@ -1,11 +1,10 @@
 //! The built-in extractors: the VLM simulator, replay, the live VLM and OCR — their options,
 //! flags and constructors.
 
+use super::names;
 use super::plugin_ref::{ExtractorKind, register_plugin_ref};
-use super::{flags, names, parse_choice};
-use crate::flags::ExtractorArgs;
-use crate::registry::{Built, ComponentOptions, Registry, Spec};
-use anyhow::{Context, Result, bail};
+use crate::error::{Context, Result, bail};
+use crate::{Built, ComponentOptions, Registry, Spec};
 use loci_core::Extractor;
 use loci_extractor_replay::{Missing, ReplayExtractor};
 use loci_extractor_sim::{SimOptions, SimulatedExtractor};
@@ -33,7 +32,6 @@ fn simulated(r: &mut Registry) {
             needs_annotations: false,
             simulator: true,
         },
-        flags(|f, _| Ok(SimulatedOptions::from_flags(&f.extractor))),
         |o, ctx| {
             Ok(Built::Extractor(Arc::new(SimulatedExtractor::new(
                 ctx.map.clone(),
@@ -53,12 +51,6 @@ fn replay(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| {
-            Ok(ReplayOptions {
-                annotations: f.extractor.annotations.clone(),
-                missing: parse_choice(&f.extractor.missing_annotations, "--missing-annotations")?,
-            })
-        }),
         |o, _ctx| {
             let Some(file) = &o.annotations else {
                 bail!("replay needs `annotations` (--annotations FILE)");
@@ -98,14 +90,6 @@ fn vlm(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| {
-            Ok(VlmOptions {
-                config: f.extractor.vlm_config.clone(),
-                // `--panorama-dir` is the run's `panoramas`, handed to every component.
-                panoramas: None,
-                view_px: f.extractor.vlm_view_px,
-            })
-        }),
         |o, _ctx| {
             let Some(file) = &o.config else {
                 bail!("vlm needs `config`, a backend config JSON file (--vlm-config FILE)");
@@ -144,12 +128,8 @@ fn ocr(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| {
-            // `--panorama-dir` is the run's `panoramas`, handed to every component.
-            Ok(f.extractor.ocr.options(None, f.extractor.vlm_view_px))
-        }),
         |o, _ctx| {
-            let x = loci_extractor_ocr::OcrExtractor::new(o, &crate::encoders::models_dir())?;
+            let x = loci_extractor_ocr::OcrExtractor::new(o, &crate::models::models_dir())?;
             eprintln!(
                 "extractor: OCR {} {} (read live at every step)",
                 loci_extractor_ocr::extractor::MODEL,
@@ -223,24 +203,12 @@ impl ComponentOptions for SimulatedOptions {
     ];
     fn resolve(&mut self, _registry: &Registry, at: &str) -> Result<()> {
         loci_extractor_sim::DescribeStyle::by_name(&self.style)
-            .map_err(|m| anyhow::anyhow!("at `{at}.style`: {m}"))?;
+            .map_err(|m| crate::error::invalid!("at `{at}.style`: {m}"))?;
         Ok(())
     }
 }
 
 impl SimulatedOptions {
-    /// From the `--sim-*` flags.
-    pub fn from_flags(x: &ExtractorArgs) -> SimulatedOptions {
-        SimulatedOptions {
-            seed: x.sim_seed,
-            mean_annotations: x.sim_mean_annotations,
-            p_valid: x.sim_p_valid,
-            p_minor: x.sim_p_minor,
-            p_invalid: x.sim_p_invalid,
-            style: x.sim_style.clone(),
-        }
-    }
-
     /// The simulator's options for patches of `patch_side_m` (what the observer sees); an
     /// unknown style is an error listing the known ones.
     pub fn to_sim_options(&self, patch_side_m: f64) -> Result<SimOptions> {
@@ -250,7 +218,7 @@ impl SimulatedOptions {
             p_minor: self.p_minor,
             p_invalid: self.p_invalid,
             style: loci_extractor_sim::DescribeStyle::by_name(&self.style)
-                .map_err(anyhow::Error::msg)?,
+                .map_err(|message| crate::error::RegistryError::Invalid { message })?,
             visibility_side_m: patch_side_m,
             seed: self.seed,
         })

@@ -9,14 +9,13 @@ mod filters;
 mod matchers;
 mod plugin_ref;
 
-pub use experts::{MsmExpertOptions, msm_expert, wag_expert, wag_options};
-pub use extractors::SimulatedOptions;
+pub use experts::*;
+pub use extractors::*;
+pub use filters::*;
+pub use matchers::*;
 
-use crate::flags::ComponentFlags;
-use crate::registry::{ComponentOptions, FlagsFn, Registry};
-use anyhow::{Result, bail};
+use crate::{ComponentOptions, Registry};
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 
 /// The built-in components' names: written here once, used by the registrations below and
 /// by front ends that compose configurations in code (the demo, `fit-sigma`).
@@ -43,6 +42,8 @@ pub mod names {
     pub const WAG: &str = "wag";
     /// The simulated image expert.
     pub const WAG_SIM: &str = "wag-sim";
+    /// The reference component of each kind: a plugin given by library path or name.
+    pub const PLUGIN: &str = "plugin";
 }
 
 /// Registers every built-in component, one registration per component.
@@ -51,28 +52,6 @@ pub fn register_all(r: &mut Registry) {
     extractors::register(r);
     matchers::register(r);
     filters::register(r);
-}
-
-/// A `from_flags` that serialises typed options.
-fn flags<O: Serialize + 'static>(
-    f: impl Fn(&ComponentFlags, &Registry) -> Result<O> + Send + Sync + 'static,
-) -> Option<Box<FlagsFn>> {
-    Some(Box::new(move |flags, r| {
-        let o = f(flags, r)?;
-        match serde_json::to_value(o)? {
-            Value::Object(mut m) => {
-                m.values_mut().for_each(crate::registry::shortest_f32);
-                Ok(m)
-            }
-            other => bail!("options must be an object, got {other}"),
-        }
-    }))
-}
-
-/// A flag value as one of a serde enum's names, with the known names in the error.
-fn parse_choice<T: serde::de::DeserializeOwned>(value: &str, flag: &str) -> Result<T> {
-    serde_json::from_value(Value::String(value.to_owned()))
-        .map_err(|e| anyhow::anyhow!("{flag} {value}: {e}"))
 }
 
 /// No options.

@@ -1,6 +1,8 @@
-//! Value encoders by name, and the encoder a saved model needs (from its header).
+//! The model and data files a run needs and where they are found: the models folder, the
+//! repository's data files, the shipped matcher, the MiniLM encoder, ONNX Runtime, and the
+//! value encoder a saved model needs (from its header).
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Context, Result, bail};
 use loci_encoder_minilm::{MiniLmEncoder, ModelFiles};
 use loci_matcher_learned::encoder::{FileEncoder, HashedNgramEncoder, ValueEncoder};
 use loci_matcher_learned::saved::{self, LearnedMatcher, ModelHeader};
@@ -9,6 +11,12 @@ use std::sync::Arc;
 
 /// The shipped default model, trained on the bundled Helsinki map (see models/README.md).
 pub const DEFAULT_MODEL: &str = "models/loci-matcher-helsinki.safetensors";
+
+/// The repository this crate was built from (the workspace root, one folder above it).
+fn repo_root() -> &'static Path {
+    let crate_dir = Path::new(env!("CARGO_MANIFEST_DIR"));
+    crate_dir.parent().unwrap_or(crate_dir)
+}
 
 /// The models folder: `$LOCI_MODELS_DIR`, else `models/` in the current directory when it
 /// exists there, else the repository's `models/` this binary was built from.
@@ -20,7 +28,7 @@ pub fn models_dir() -> PathBuf {
     if local.join("fetch.sh").is_file() {
         return local;
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("models")
+    repo_root().join("models")
 }
 
 /// A file of the repository (`data/…`): relative to the current directory when it exists
@@ -30,7 +38,7 @@ pub fn repo_file(rel: &str) -> PathBuf {
     if local.exists() {
         return local;
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+    repo_root().join(rel)
 }
 
 /// The shipped model, when it exists (`loci_matcher_learned::saved::shipped_model`: the

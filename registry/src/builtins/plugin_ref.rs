@@ -1,10 +1,8 @@
 //! The `plugin` component of each kind: a plugin given by library path or registered name.
 
-use crate::flags::PLUGIN;
-use crate::registry::{
-    ComponentOptions, Registry, Spec, build_plugin, is_path, resolve_plugin_options,
-};
-use anyhow::{Context, Result, bail};
+use crate::builtins::names::PLUGIN;
+use crate::error::{Context, Result, bail};
+use crate::{ComponentOptions, Registry, Spec, build_plugin, is_path, resolve_plugin_options};
 use loci_plugin::abi::Kind;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -96,7 +94,6 @@ pub(super) fn register_plugin_ref<K: PluginKind>(r: &mut Registry, summary: &'st
             needs_annotations: true,
             simulator: false,
         },
-        None,
         |o, ctx| {
             let Some(spec) = &o.library else {
                 bail!("a plugin needs `library`");

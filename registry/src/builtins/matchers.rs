@@ -2,9 +2,9 @@
 //! constructors.
 
 use super::plugin_ref::{MatcherKind, register_plugin_ref};
-use super::{NoOptions, flags, names};
-use crate::registry::{BuildContext, Built, ComponentOptions, Registry, Spec};
-use anyhow::Result;
+use super::{NoOptions, names};
+use crate::error::Result;
+use crate::{BuildContext, Built, ComponentOptions, Registry, Spec};
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
 use loci_matcher_learned::saved::{LearnedMatcher, MapCacheStatus};
 use loci_plugin::abi::Kind;
@@ -30,12 +30,6 @@ fn learned(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        flags(|f, _| {
-            Ok(LearnedOptions {
-                model: f.msm.model.clone(),
-                embeddings: f.msm.embeddings.clone(),
-            })
-        }),
         |o, ctx| Ok(Built::Matcher(learned_matcher(&o, ctx)?)),
     );
 }
@@ -50,7 +44,6 @@ fn tag_similarity(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        None,
         |_, _| Ok(Built::Matcher(Arc::new(TagSimilarityMatcher::new()))),
     );
 }
@@ -65,7 +58,6 @@ fn coarse(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        None,
         |_, _| Ok(Built::Matcher(Arc::new(CoarseClassMatcher))),
     );
 }
@@ -106,14 +98,14 @@ pub fn learned_matcher(
 ) -> Result<Arc<dyn loci_core::Matcher>> {
     let model = match &o.model {
         Some(m) => m.clone(),
-        None => crate::encoders::default_model().ok_or_else(|| {
-            anyhow::anyhow!(
+        None => crate::models::default_model().ok_or_else(|| {
+            crate::error::invalid!(
                 "learned matcher: no `model` given and the shipped model {} is missing (train one with `loci matcher train`)",
-                crate::encoders::DEFAULT_MODEL
+                crate::models::DEFAULT_MODEL
             )
         })?,
     };
-    let mut m = crate::encoders::load_matcher(&model, o.embeddings.as_deref())?;
+    let mut m = crate::models::load_matcher(&model, o.embeddings.as_deref())?;
     if let Some(f) = ctx.map_file {
         m = m.with_map_cache(LearnedMatcher::cache_file_for(f));
     }

@@ -1,0 +1,119 @@
+//! The registry's error: what went wrong, with the component, option or file it concerns.
+
+/// Any error of a component crate, kept as the source of a [`RegistryError`].
+pub type BoxError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Errors resolving, checking or building components. Messages name the component (kind and
+/// name), the option's key path (`experts[1].options.threshold`) or the file at fault; the
+/// cause stays reachable through [`std::error::Error::source`].
+#[derive(Debug, thiserror::Error)]
+pub enum RegistryError {
+    /// A configuration the registry refuses: an unknown name (the known ones are listed), a
+    /// bad option, a clash of names, a required input that is missing.
+    #[error("{message}")]
+    Invalid {
+        /// What is wrong and where.
+        message: String,
+    },
+    /// A failure while doing `context` (building a component, reading a file).
+    #[error("{context}")]
+    Context {
+        /// What was being done.
+        context: String,
+        /// Why it failed.
+        #[source]
+        source: BoxError,
+    },
+    /// A plugin library could not be loaded or configured.
+    #[error(transparent)]
+    Plugin(#[from] loci_plugin_host::PluginError),
+    /// A component crate's own error.
+    #[error(transparent)]
+    Component(BoxError),
+}
+
+impl RegistryError {
+    /// The message with every cause after it, `": "`-separated (what `{:#}` of an
+    /// `anyhow::Error` prints), for messages that embed another error.
+    pub fn chain(&self) -> String {
+        let mut s = self.to_string();
+        let mut cause = std::error::Error::source(self);
+        while let Some(c) = cause {
+            s.push_str(": ");
+            s.push_str(&c.to_string());
+            cause = c.source();
+        }
+        s
+    }
+}
+
+/// `RegistryError::Invalid` from a format string.
+macro_rules! invalid {
+    ($($arg:tt)*) => {
+        $crate::error::RegistryError::Invalid { message: format!($($arg)*) }
+    };
+}
+pub(crate) use invalid;
+
+/// Returns early with [`invalid!`].
+macro_rules! bail {
+    ($($arg:tt)*) => {
+        return Err($crate::error::invalid!($($arg)*).into())
+    };
+}
+pub(crate) use bail;
+
+/// What was being done when an error happened (the registry's `with_context`).
+pub trait Context<T> {
+    /// Wraps the error with `context`.
+    fn context(self, context: impl Into<String>) -> Result<T, RegistryError>;
+    /// Wraps the error with the context `f` makes (only on error).
+    fn with_context<S: Into<String>>(self, f: impl FnOnce() -> S) -> Result<T, RegistryError>;
+}
+
+impl<T, E: Into<BoxError>> Context<T> for Result<T, E> {
+    fn context(self, context: impl Into<String>) -> Result<T, RegistryError> {
+        self.map_err(|e| RegistryError::Context {
+            context: context.into(),
+            source: e.into(),
+        })
+    }
+
+    fn with_context<S: Into<String>>(self, f: impl FnOnce() -> S) -> Result<T, RegistryError> {
+        self.map_err(|e| RegistryError::Context {
+            context: f().into(),
+            source: e.into(),
+        })
+    }
+}
+
+/// Component-crate errors a constructor passes on with `?`.
+macro_rules! component_errors {
+    ($($t:ty),* $(,)?) => {
+        $(impl From<$t> for RegistryError {
+            fn from(e: $t) -> RegistryError {
+                RegistryError::Component(Box::new(e))
+            }
+        })*
+    };
+}
+
+component_errors!(
+    std::io::Error,
+    serde_json::Error,
+    loci_config::ConfigError,
+    loci_core::ComponentError,
+    loci_core::FilterError,
+    loci_core::GridError,
+    loci_core::MapFileError,
+    loci_expert_wag::WagError,
+    loci_expert_wag::encoder::EncoderError,
+    loci_extractor_ocr::OcrError,
+    loci_encoder_minilm::MiniLmError,
+    loci_matcher_learned::model::ModelError,
+    loci_matcher_learned::encoder::EncoderError,
+    loci_matcher_learned::saved::SavedModelError,
+);
+
+/// The registry's result.
+pub type Result<T, E = RegistryError> = std::result::Result<T, E>;

@@ -1,0 +1,25 @@
+//! # loci-run
+//!
+//! One run of a resolved experiment configuration: everything it builds before its first
+//! path (grids, filter, experts, extractor, fusion rule, pictures — [`prepare`]), the truth
+//! gate and `summary.json`'s `evaluation` block ([`evaluation`]), running the paths
+//! ([`execute`]) and publishing its files ([`outputs`]).
+//!
+//! Key design decision: **front ends only make configurations.** Flags, Lua scripts, JSON
+//! files, the demo and sweep tasks each produce an [`loci_config::ExperimentConfig`] and hand
+//! it here; nothing in this crate reads a flag. The provenance block is made by the caller
+//! (the binary knows the commit it was built from) and passed in.
+
+pub mod error;
+pub mod evaluation;
+pub mod execute;
+pub mod fusion;
+pub mod outputs;
+pub mod prepare;
+pub mod progress;
+
+pub use error::RunError;
+pub use evaluation::{Evaluation, truth_access};
+pub use execute::{RunOutput, execute, fmt_ci};
+pub use outputs::{PartialNote, RunFacts, label_from, method_label, write_run_outputs};
+pub use prepare::{Prepared, build_observers, prepare};

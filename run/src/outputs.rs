@@ -1,0 +1,213 @@
+//! A run's files: `paths.csv`, `steps.csv`, `summary.json`, `timing.json`, `timings.csv`,
+//! `fusion_weights.csv` and `mass_within.svg`, published as one set.
+
+use crate::RunError;
+use crate::error::Context;
+use crate::evaluation::Evaluation;
+use loci_config::ExperimentConfig;
+use loci_core::io::OutputDir;
+use loci_eval::metrics::{
+    PathMetrics, mean_stage_seconds, write_json, write_path_csv, write_steps_csv,
+    write_timings_csv, write_weights_csv,
+};
+use loci_eval::plot::{convergence_figure, mass_panels};
+use loci_eval::{Summary, summarize};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// What `summary.json` says about a run besides its configuration and metrics: the same for
+/// every subset of a path set (so `loci sweep merge` can write the summary of the whole).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunFacts {
+    /// The observation side (experts, their weights, the extractor).
+    pub observers: String,
+    /// The map's source (its PBF), as the figure's title names it.
+    pub map_source: String,
+    /// Filter cell side, metres.
+    pub cell_size_m: f64,
+    /// Filter cells.
+    pub cells: usize,
+    /// Patch side, metres.
+    pub patch_side_m: f64,
+    /// Patches.
+    pub patches: usize,
+    /// The map frame's origin, `[lat, lon]` degrees (steps.csv's geographic columns).
+    pub frame_origin_deg: [f64; 2],
+    /// The experiment file the run came from (a Lua script or a resolved JSON), recorded
+    /// with its hash in the provenance block, not in `config`.
+    #[serde(skip)]
+    pub script: Option<std::path::PathBuf>,
+    /// The experts' descriptions in order: the names of their times in `timing.json`.
+    #[serde(skip)]
+    pub expert_names: Vec<String>,
+    /// `summary.json`'s `evaluation` block (written at the top level, read back by merges).
+    #[serde(skip)]
+    pub evaluation: Evaluation,
+}
+
+/// `summary.json`'s `config`.
+#[derive(Serialize)]
+struct RunRecord<'a> {
+    /// The resolved configuration that ran.
+    experiment: &'a ExperimentConfig,
+    #[serde(flatten)]
+    facts: &'a RunFacts,
+    observed_steps: usize,
+    steps: usize,
+}
+
+/// A merge of part of a sweep (`loci sweep merge --partial`): what is missing.
+#[derive(Clone, Debug, Serialize)]
+pub struct PartialNote {
+    /// Tasks of the experiment whose outputs are missing.
+    pub missing_tasks: Vec<usize>,
+    /// Paths of the experiment the summary does not cover.
+    pub missing_paths: usize,
+    /// Paths of the experiment in all.
+    pub planned_paths: usize,
+}
+
+#[derive(Serialize)]
+struct SummaryFile<'a> {
+    config: RunRecord<'a>,
+    evaluation: &'a Evaluation,
+    #[serde(flatten)]
+    summary: &'a Summary,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    partial: Option<&'a PartialNote>,
+    /// What built the numbers, from which bytes (`provenance.rs`).
+    provenance: serde_json::Value,
+}
+
+/// `timing.json`: wall time is kept out of `summary.json`, so that the summary of a run is a
+/// function of its configuration and paths alone (a sweep's merge is byte-identical to it).
+#[derive(Serialize)]
+struct TimingFile {
+    /// Wall time of the filter runs, seconds (summed over tasks for a merged sweep).
+    seconds: f64,
+    paths: usize,
+    steps: usize,
+    /// Sweep tasks merged (1 for a plain run).
+    tasks: usize,
+    /// Mean wall time per step of each stage, seconds (`extract`, `expert:<name>` — a
+    /// matcher's time is in its expert's —, `fusion`, `cells`, `filter_update`, `metrics`,
+    /// `logging`, `filter_predict`, `step`), over `timed_steps` steps; per step in
+    /// `timings.csv`. Empty for a merged sweep (each task's folder has its own).
+    per_step_s: serde_json::Map<String, serde_json::Value>,
+    timed_steps: usize,
+}
+
+/// The files of a run (`paths.csv`, `steps.csv`, `summary.json`, `timing.json`,
+/// `timings.csv` when the results were timed, `fusion_weights.csv` when a fusion rule chose
+/// the weights, `mass_within.svg`), published into the locked folder `out` as one set with
+/// `summary.json` — the completion marker — last (see [`OutputDir`]); `provenance` is the
+/// summary's `provenance` block (made by the caller). Returns the summary.
+pub fn write_run_outputs(
+    out: &OutputDir,
+    config: &ExperimentConfig,
+    facts: &RunFacts,
+    results: &[PathMetrics],
+    seconds: f64,
+    tasks: usize,
+    partial: Option<&PartialNote>,
+    provenance: serde_json::Value,
+) -> Result<Summary, RunError> {
+    let summary = summarize(results, config.outputs.curve_step_m);
+    let steps: usize = results.iter().map(|r| r.records.len()).sum();
+    let observed_steps: usize = results
+        .iter()
+        .map(|r| r.records.iter().filter(|s| s.observed).count())
+        .sum();
+    out.publish("summary.json", |stage: &Path| -> Result<(), RunError> {
+        write_path_csv(&stage.join("paths.csv"), results)?;
+        let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(
+            facts.frame_origin_deg[0],
+            facts.frame_origin_deg[1],
+        ));
+        write_steps_csv(&stage.join("steps.csv"), results, &frame)?;
+        let (per_stage, timed_steps) = mean_stage_seconds(results, &facts.expert_names);
+        if timed_steps > 0 {
+            write_timings_csv(&stage.join("timings.csv"), results)?;
+            // What a fusion rule did: the weight of every expert at every step.
+            if config.fusion.rule.is_some() {
+                let types: Vec<&str> = config
+                    .experts
+                    .iter()
+                    .map(|e| e.type_name.as_str())
+                    .collect();
+                let names: Vec<String> = types
+                    .iter()
+                    .enumerate()
+                    .map(|(i, t)| {
+                        if types.iter().filter(|u| *u == t).count() > 1 {
+                            format!("{t}#{}", i + 1)
+                        } else {
+                            (*t).to_owned()
+                        }
+                    })
+                    .collect();
+                write_weights_csv(&stage.join("fusion_weights.csv"), results, &names)?;
+            }
+        }
+        write_json(
+            &stage.join("timing.json"),
+            &TimingFile {
+                seconds,
+                paths: results.len(),
+                steps,
+                tasks,
+                per_step_s: per_stage
+                    .into_iter()
+                    .map(|(k, v)| (k, serde_json::json!(v)))
+                    .collect(),
+                timed_steps,
+            },
+        )?;
+        let title = match &config.name {
+            Some(n) => format!("{n} — {}", facts.map_source),
+            None => facts.map_source.clone(),
+        };
+        convergence_figure(
+            &stage.join("mass_within.svg"),
+            &title,
+            &mass_panels(&[(&method_label(config), &summary.mass_within)]),
+        )?;
+        let file = SummaryFile {
+            config: RunRecord {
+                experiment: config,
+                facts,
+                observed_steps,
+                steps,
+            },
+            evaluation: &facts.evaluation,
+            summary: &summary,
+            partial,
+            provenance,
+        };
+        write_json(&stage.join("summary.json"), &file)?;
+        Ok(())
+    })?
+    .with_context(|| format!("writing the run's outputs in {}", out.path().display()))?;
+    Ok(summary)
+}
+
+/// A run's name in figures and tables: the experiment's `name`, else its experts' types
+/// (`wag-sim + msm`), else `odometry only`.
+pub fn method_label(config: &ExperimentConfig) -> String {
+    let types: Vec<&str> = config
+        .experts
+        .iter()
+        .map(|e| e.type_name.as_str())
+        .collect();
+    label_from(config.name.as_deref(), &types)
+}
+
+/// [`method_label`] from an experiment's name and its experts' types (`loci plot` reads
+/// them from a summary).
+pub fn label_from(name: Option<&str>, expert_types: &[&str]) -> String {
+    match name {
+        Some(n) => n.to_owned(),
+        None if expert_types.is_empty() => "odometry only".into(),
+        None => expert_types.join(" + "),
+    }
+}
