@@ -10,7 +10,6 @@
 //! `builtins`); `run_cmd` consumes it. Every command writes its outputs atomically and exits
 //! with code 1 and a message naming the file and the element or row at fault.
 
-mod bench;
 mod calibrate_cmd;
 mod compare_cmd;
 mod demo;
@@ -71,7 +70,7 @@ enum Command {
     FitSigma(Box<fit_sigma::FitSigmaArgs>),
     /// Benchmarks.
     #[command(subcommand)]
-    Bench(bench::BenchCommand),
+    Bench(loci_bench::BenchCommand),
     /// The convergence figure (mass within 50/100 m vs distance) of a demo or run summary.
     Plot(plot_cmd::PlotArgs),
     /// Print the resolved configuration of an experiment file (Lua script or JSON) as JSON,
@@ -124,7 +123,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(a) => simulate_cmd::run(*a),
         Command::Extract(a) => extract_cmd::run(*a),
         Command::Label(a) => label_cmd::run(*a),
-        Command::Bench(c) => bench::run(c),
+        Command::Bench(c) => loci_bench::run(c).map_err(anyhow::Error::from),
         Command::Plugin(c) => plugin_cmd::run(c),
         Command::Sweep(c) => sweep::run(c),
         Command::Wag(c) => wag_cmd::run(c),

@@ -37,59 +37,10 @@ pub struct ComposeArgs {
     )]
     pub tiles: Vec<PathBuf>,
     #[command(flatten)]
-    pub targets: ComposeTargets,
+    pub targets: loci_bench::ComposeTargets,
     /// Output map file.
     #[arg(short, long)]
     pub output: PathBuf,
-}
-
-/// The composite's targets (shared by `map compose` and `bench step`).
-#[derive(Args, Clone, Debug)]
-pub struct ComposeTargets {
-    /// Target area of the extent, km² (Veluwe, the paper's largest environment: 628).
-    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_km2)]
-    pub target_km2: f64,
-    /// Target number of landmarks (Veluwe: 420,000).
-    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_landmarks)]
-    pub target_landmarks: usize,
-    /// Target number of unique tag bundles (Veluwe: ≥ 120,000): more tiles of the source with
-    /// the most named bundles per km² are added until it is reached.
-    #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_bundles)]
-    pub target_bundles: usize,
-}
-
-/// Reads a source map: an `.lmap`, or an `.osm.pbf` built in memory with the default
-/// options.
-pub fn read_source(path: &std::path::Path) -> Result<loci_core::LandmarkMap> {
-    let is_pbf = path.to_string_lossy().ends_with(".pbf");
-    if !is_pbf {
-        return Ok(load_map(path)?);
-    }
-    let opts = BuildOptions {
-        bbox: None,
-        margin_fraction: 0.1,
-    };
-    let (map, _) = build_map(path, &opts)?;
-    Ok(map)
-}
-
-/// Builds the composite for `a` (without writing it).
-pub fn compose_map(
-    tiles: &[PathBuf],
-    t: &ComposeTargets,
-) -> Result<(loci_core::LandmarkMap, Vec<loci_eval::compose::Tile>)> {
-    let sources = tiles
-        .iter()
-        .map(|p| read_source(p).with_context(|| format!("source map {}", p.display())))
-        .collect::<Result<Vec<_>>>()?;
-    let opts = loci_eval::compose::ComposeOptions {
-        target_km2: t.target_km2,
-        target_landmarks: t.target_landmarks,
-        target_bundles: t.target_bundles,
-        ..Default::default()
-    };
-    loci_registry::footprint::check(&sources, &opts)?;
-    loci_eval::compose::compose(&sources, &opts).map_err(anyhow::Error::msg)
 }
 
 fn compose(a: &ComposeArgs) -> Result<()> {
@@ -97,7 +48,7 @@ fn compose(a: &ComposeArgs) -> Result<()> {
         a.tiles.iter().map(|t| ("a tile", t.as_path())).collect();
     loci_core::io::refuse_output_over_inputs(&a.output, &tiles)?;
     let t0 = std::time::Instant::now();
-    let (map, tiles) = compose_map(&a.tiles, &a.targets)?;
+    let (map, tiles) = loci_registry::setup::compose_map(&a.tiles, &a.targets.options())?;
     map.save(&a.output)?;
     let side = a.output.with_extension("tiles.json");
     loci_core::io::write_json_atomically(&side, &tiles)

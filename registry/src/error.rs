@@ -106,6 +106,7 @@ component_errors!(
     loci_core::FilterError,
     loci_core::GridError,
     loci_core::MapFileError,
+    loci_osm::OsmError,
     loci_expert_wag::WagError,
     loci_expert_wag::encoder::EncoderError,
     loci_extractor_ocr::OcrError,

@@ -1,10 +1,12 @@
 //! The grids of a configuration (the default grid rule) and map loading, shared by `map
 //! stats`, `run`, `demo`, `fit-sigma`, `label` and the benches.
 
+use crate::RegistryError;
 use crate::error::{Context, Result};
 use loci_config::GridConfig;
 use loci_core::grid::read_patch_centres;
 use loci_core::{CellGrid, LandmarkMap, PatchGrid};
+use std::path::{Path, PathBuf};
 
 /// The patch grid of `g` for `map`: the lattice over the map's extent, or the centres of
 /// `g.patch_centres`.
@@ -71,4 +73,34 @@ pub fn load_map(path: &std::path::Path) -> Result<LandmarkMap> {
         );
     }
     Ok(map)
+}
+
+/// Reads a source map: an `.lmap`, or an `.osm.pbf` built in memory with the default options
+/// (10 % margin, no bounding box).
+pub fn read_source(path: &Path) -> Result<LandmarkMap> {
+    if !path.to_string_lossy().ends_with(".pbf") {
+        return load_map(path);
+    }
+    let opts = loci_osm::BuildOptions {
+        bbox: None,
+        margin_fraction: 0.1,
+    };
+    let (map, _) = loci_osm::build_map(path, &opts)?;
+    Ok(map)
+}
+
+/// The composite county of `tiles` (source maps, see [`read_source`]) for `options`, without
+/// writing it; targets the machine's memory cannot hold are refused first
+/// ([`crate::footprint::check`]).
+pub fn compose_map(
+    tiles: &[PathBuf],
+    options: &loci_eval::compose::ComposeOptions,
+) -> Result<(LandmarkMap, Vec<loci_eval::compose::Tile>)> {
+    let sources = tiles
+        .iter()
+        .map(|p| read_source(p).with_context(|| format!("source map {}", p.display())))
+        .collect::<Result<Vec<_>>>()?;
+    crate::footprint::check(&sources, options)?;
+    loci_eval::compose::compose(&sources, options)
+        .map_err(|message| RegistryError::Invalid { message })
 }

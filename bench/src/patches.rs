@@ -1,11 +1,12 @@
 //! `loci bench patches`: the MSM expert's patch scoring for one panorama.
 
 use super::median;
-use anyhow::{Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 use std::time::Instant;
 
+/// `loci bench patches`: the score matrix and repeats of the MSM patch scoring.
 #[derive(Args)]
 pub struct PatchBenchArgs {
     /// Map landmarks (each its own tag bundle).

@@ -7,11 +7,12 @@
 //! `timings.csv`); setup is reported separately.
 
 use super::median;
-use anyhow::{Context, Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, WalkOptions, random_walks};
 use loci_eval::runner::run_single_path;
+use loci_registry::error::Context;
 use loci_registry::setup::{cells_of, patches_of};
 use loci_registry::{BuildContext, Registry, Shared};
 use serde::Serialize;
@@ -20,6 +21,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
+/// `loci bench step`: the map (a composite or `--map`), the observation side and the panoramas timed.
 #[derive(Args)]
 pub struct StepBenchArgs {
     /// The map: an `.lmap` or `.osm.pbf` [default: a composite of the bundled Liechtenstein
@@ -28,7 +30,7 @@ pub struct StepBenchArgs {
     pub map: Option<PathBuf>,
     /// The composite's targets (without `--map`).
     #[command(flatten)]
-    pub targets: crate::map_cmd::ComposeTargets,
+    pub targets: crate::ComposeTargets,
     /// Timed panoramas (after 3 warm-up steps), along random walks of 100 steps each.
     #[arg(long, default_value_t = 200)]
     pub panoramas: usize,
@@ -89,14 +91,14 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let t = Instant::now();
     let map = Arc::new(match &a.map {
         Some(p) => {
-            crate::map_cmd::read_source(p).with_context(|| format!("map {}", p.display()))?
+            loci_registry::setup::read_source(p).with_context(|| format!("map {}", p.display()))?
         }
         None => {
             let sources = [
                 loci_registry::models::repo_file("data/liechtenstein.osm.pbf"),
                 loci_registry::models::repo_file("data/helsinki.osm.pbf"),
             ];
-            crate::map_cmd::compose_map(&sources, &a.targets)?.0
+            loci_registry::setup::compose_map(&sources, &a.targets.options())?.0
         }
     });
     setup.insert("map_s".to_owned(), t.elapsed().as_secs_f64());
@@ -126,7 +128,8 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let make_filter = registry
         .build_filter(&config.filter, &ctx)
         .context("filter")?;
-    let observers = loci_run::build_observers(&config, &registry, &ctx)?.context("no experts")?;
+    let observers = loci_run::build_observers(&config, &registry, &ctx)?
+        .ok_or_else(|| crate::invalid("no experts".to_owned()))?;
     setup.insert(
         "experts_and_cell_patch_map_s".to_owned(),
         t.elapsed().as_secs_f64(),
@@ -149,10 +152,10 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
         },
     )
     .map_err(|e| match e {
-        loci_eval::EvalError::NoRoads => anyhow::anyhow!(
+        loci_eval::EvalError::NoRoads => crate::invalid(format!(
             "{}: the map has no road graph edges to walk on (bench step needs highway ways)",
             map.source()
-        ),
+        )),
         e => e.into(),
     })?;
     setup.insert("walks_s".to_owned(), t.elapsed().as_secs_f64());

@@ -1,9 +1,10 @@
 //! `loci bench views`: decoding a panorama, the four pinhole views and their JPEG encoding.
 
 use super::median;
-use anyhow::{Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 
+/// `loci bench views`: the panorama and repeats of the extraction input.
 #[derive(Args)]
 pub struct ViewsBenchArgs {
     /// The equirectangular panorama (JPEG or PNG, 2:1).

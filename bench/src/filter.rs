@@ -1,13 +1,14 @@
 //! `loci bench filter`: one histogram-filter step at a given grid size.
 
 use super::median;
-use anyhow::{Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 use loci_core::{CellGrid, Filter, PointM, VectorM};
 use loci_filter_histogram::{HistogramFilter, HistogramOptions, Prior};
 use serde::Serialize;
 use std::time::Instant;
 
+/// `loci bench filter`: the grid and repeats of one histogram-filter step.
 #[derive(Args)]
 pub struct FilterBenchArgs {
     /// Number of cells (a square-ish grid of 20 m cells; 1,570,000 ≈ 628 km²).

@@ -1,11 +1,12 @@
 //! `loci bench matcher`: the learned matcher for one panorama against B map bundles.
 
 use super::median;
-use anyhow::{Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 use serde::Serialize;
 use std::time::Instant;
 
+/// `loci bench matcher`: annotations, bundles and repeats of the learned matcher's scoring.
 #[derive(Args)]
 pub struct MatcherBenchArgs {
     /// Unique map bundles.

@@ -3,7 +3,7 @@
 //! unit embeddings (the encoder is not part of it).
 
 use super::median;
-use anyhow::{Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 use loci_expert_wag::{
     DEFAULT_SIGMA_WAG, Embeddings, PatchMatrix, Storage, log_likelihood_in_place,
@@ -12,6 +12,7 @@ use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use std::time::Instant;
 
+/// `loci bench wag`: patches, dimension and repeats of the image expert.
 #[derive(Args)]
 pub struct WagBenchArgs {
     /// Number of patches (494,209: Veluwe, the paper's largest environment).
@@ -52,12 +53,14 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
         .patches
         .checked_mul(a.dim)
         .filter(|&v| v <= 4_000_000_000)
-        .ok_or_else(|| anyhow::anyhow!("--patches × --dim is too large"))?;
+        .ok_or_else(|| crate::invalid("--patches × --dim is too large".to_owned()))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let data: Vec<f32> = (0..values).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let storage = Storage::parse(&a.storage).map_err(anyhow::Error::msg)?;
+    let storage =
+        Storage::parse(&a.storage).map_err(|message| crate::BenchError::Invalid { message })?;
     let e = PatchMatrix::new(
-        Embeddings::new(a.patches, a.dim, data).map_err(anyhow::Error::msg)?,
+        Embeddings::new(a.patches, a.dim, data)
+            .map_err(|message| crate::BenchError::Invalid { message })?,
         storage,
     );
     let queries: Vec<Vec<f32>> = (0..a.repeats + 2)
@@ -72,7 +75,8 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
     let mut sink = 0.0f32;
     for (i, q) in queries.iter().enumerate() {
         let t0 = Instant::now();
-        e.similarities(q, &mut out).map_err(anyhow::Error::msg)?;
+        e.similarities(q, &mut out)
+            .map_err(|message| crate::BenchError::Invalid { message })?;
         let t1 = Instant::now();
         log_likelihood_in_place(&mut out, DEFAULT_SIGMA_WAG);
         let t2 = Instant::now();

@@ -2,10 +2,11 @@
 //! text detection, orientation, recognition — with the models loaded once beforehand.
 
 use super::median;
-use anyhow::{Result, bail};
+use crate::{Result, bail};
 use clap::Args;
 use loci_extractor_ocr::{OcrExtractor, OcrOptions};
 
+/// `loci bench ocr`: the panorama and repeats of the OCR extractor.
 #[derive(Args)]
 pub struct OcrBenchArgs {
     /// The equirectangular panorama (JPEG or PNG, 2:1); the default holds eight signs.
