@@ -10,6 +10,10 @@ them, but no listed crate may depend on them. Every other workspace crate must b
 a new crate cannot skip the check. A line's `# only: a, b` comment names the only crates that
 may depend on it (the plugin host: plugins link the SDK, never the loader).
 
+It also checks the code's size, counted over non-test, non-comment, non-blank Rust lines
+(inline `#[cfg(test)]` modules, `tests/` folders, `tests.rs` files, fixtures and `fuzz/`
+excluded): the binary's `src/` at most 18 % of the workspace, no file above 600 lines.
+
 It also refuses a circle between the top-level modules of the binary (`src/main.rs`) and of
 `loci-eval` (`eval/src/lib.rs`): module A uses module B when a file of A names `crate::B`
 (or `crate::{…, B, …}`) outside comments.
@@ -44,6 +48,62 @@ def layers():
         if comment.startswith("only:"):
             only[name] = {c.strip() for c in comment[len("only:"):].split(",") if c.strip()}
     return order, only
+
+
+MAX_BINARY_SHARE = 0.18
+MAX_FILE_LINES = 600
+
+
+def code_lines(text):
+    """The lines of Rust source `text` that are code: not blank, not a comment, not inside an
+    inline `#[cfg(test)]` module."""
+    lines = text.splitlines()
+    out, i, in_block = 0, 0, False
+    while i < len(lines):
+        s = lines[i].strip()
+        if s.startswith("#[cfg(test)]"):
+            j = i + 1
+            while j < len(lines) and not lines[j].strip():
+                j += 1
+            if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*;", lines[j]):
+                i = j + 1
+                continue
+            if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*\{", lines[j]):
+                depth, k = 0, j
+                while k < len(lines):
+                    depth += lines[k].count("{") - lines[k].count("}")
+                    if depth <= 0 and k > j:
+                        break
+                    k += 1
+                i = k + 1
+                continue
+        if in_block:
+            in_block = "*/" not in s
+        elif s.startswith("/*"):
+            in_block = "*/" not in s
+        elif s and not s.startswith("//"):
+            out += 1
+        i += 1
+    return out
+
+
+def code_size():
+    """(lines of the binary's src/, lines of the workspace, {file: lines} over the limit)."""
+    total, binary, big = 0, 0, {}
+    for path in sorted(ROOT.rglob("*.rs")):
+        rel = path.relative_to(ROOT)
+        parts = rel.parts
+        if parts[0] in ("target", "fuzz") or "tests" in parts or "fixtures" in parts:
+            continue
+        if path.name == "tests.rs":
+            continue
+        n = code_lines(path.read_text(encoding="utf-8"))
+        total += n
+        if parts[0] == "src":
+            binary += n
+        if n > MAX_FILE_LINES:
+            big[str(rel)] = n
+    return binary, total, big
 
 
 def module_graph(root, root_file):
@@ -140,13 +200,23 @@ def main():
     for label, (root, root_file) in crates.items():
         for comp in circles(module_graph(root, root_file)):
             problems.append(f"module circle in {label}: {' <-> '.join(comp)}")
+    binary, total, big = code_size()
+    share = binary / max(total, 1)
+    if share > MAX_BINARY_SHARE:
+        problems.append(
+            f"the binary's src/ is {binary} of {total} code lines ({share:.1%}), more than "
+            f"{MAX_BINARY_SHARE:.0%}: library logic belongs in a library crate"
+        )
+    for rel, n in big.items():
+        problems.append(f"{rel} has {n} code lines, more than {MAX_FILE_LINES}: split it")
     for line in problems:
         print(f"layering: {line}", file=sys.stderr)
     if problems:
         sys.exit(1)
     print(
         f"layering: {len(order)} crates in order, {len(members)} workspace members checked, "
-        "no module circle in the binary or loci-eval"
+        "no module circle in the binary or loci-eval; "
+        f"binary {binary} of {total} code lines ({share:.1%}), no file above {MAX_FILE_LINES}"
     )
 
 

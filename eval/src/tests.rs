@@ -1,3 +1,4 @@
+use crate::paths::walks::walk_vertices;
 use crate::paths::*;
 use crate::roads::RoadGraph;
 use crate::runner::{FilterStart, Observers, TruthAccess, run_paths};
