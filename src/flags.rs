@@ -126,7 +126,7 @@ pub struct OcrArgs {
     /// OCR: longer side of the text detector's input, px.
     #[arg(long, default_value_t = loci_extractor_ocr::OcrOptions::default().det_side_px)]
     pub ocr_det_side_px: u32,
-    /// OCR: a lexicon file, JSON {"key=value": [words]} (default: the shipped
+    /// OCR: a lexicon file, JSON {"key=value": ["word", …]} (default: the shipped
     /// extractors/ocr/lexicon.json).
     #[arg(long)]
     pub ocr_lexicon: Option<PathBuf>,

@@ -12,7 +12,7 @@
 //!
 //! A map file is untrusted input. Loading checks, in order: the magic, the version, the
 //! announced length against the file's, the checksum, a decode bounded by the payload's
-//! length, and then every decoded value ([`validate`]): the frame origin and geographic
+//! length, and then every decoded value (`validate`): the frame origin and geographic
 //! extent are finite and on the globe, the metric extent is finite, non-empty and at most
 //! [`MAX_EXTENT_SIDE_M`] a side, every vertex is finite and within [`MAX_COORDINATE_M`] of
 //! the origin, every ring and chain has its minimum vertex count, every bundle is non-empty

@@ -507,7 +507,7 @@ pub struct StepView<'a> {
     pub estimate: loci_core::Estimate,
     /// The panorama's annotations.
     pub annotations: &'a [Annotation],
-    /// The map bundles they matched, best first (from [`Expert::matches`]).
+    /// The map bundles they matched, best first (what [`loci_core::Expert::observe`] reported).
     pub matches: &'a [loci_core::BundleMatch],
     /// Per-cell log-probabilities (row-major), when the logger asked for them and the
     /// filter can give them.

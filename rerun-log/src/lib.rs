@@ -318,7 +318,7 @@ mod imp {
             })
         }
 
-        /// Flushes and closes the recording, each within [`CLOSE_TIMEOUT`]: a viewer that is
+        /// Flushes and closes the recording, each within `CLOSE_TIMEOUT`: a viewer that is
         /// gone (or never listened) is a warning, never a stalled run. The stream is dropped
         /// on a helper thread; if its sink still blocks after the timeout, the thread is
         /// left behind (the process exits without it — every output is already written).

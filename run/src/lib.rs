@@ -1,9 +1,9 @@
 //! # loci-run
 //!
 //! One run of a resolved experiment configuration: everything it builds before its first
-//! path (grids, filter, experts, extractor, fusion rule, pictures — [`prepare`]), the truth
+//! path (grids, filter, experts, extractor, fusion rule, pictures — [`mod@prepare`]), the truth
 //! gate and `summary.json`'s `evaluation` block ([`evaluation`]), running the paths
-//! ([`execute`]) and publishing its files ([`outputs`]).
+//! ([`mod@execute`]) and publishing its files ([`outputs`]).
 //!
 //! Key design decision: **front ends only make configurations.** Flags, Lua scripts, JSON
 //! files, the demo and sweep tasks each produce an [`loci_config::ExperimentConfig`] and hand

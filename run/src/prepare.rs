@@ -97,7 +97,7 @@ pub struct Prepared {
     pub evaluation: Evaluation,
 }
 
-/// Everything a run does before its first path, shared by [`execute`] and [`dry_run`]: the
+/// Everything a run does before its first path, shared by [`crate::execute()`] and `loci run --dry-run`: the
 /// grids, the path set checked against them, the curve spacing bounded, the filter and
 /// every observation component built (the first that fails stops it, named).
 pub fn prepare(

@@ -3,7 +3,7 @@
 //!
 //! The bookkeeping (manifest, markers, states, the sbatch script, squeue/sacct) is
 //! `loci-sweep`'s; this module resolves experiments, runs a task through
-//! [`crate::run_cmd::execute`] and merges through [`crate::run_cmd::write_run_outputs`], so a
+//! [`loci_run::execute()`] and merges through [`loci_run::write_run_outputs`], so a
 //! merged result is written by the same code as a local run. See docs/sweeps.md.
 
 mod merge;

@@ -16,11 +16,11 @@ pub struct SubmitArgs {
     /// The sweep folder.
     pub sweep: PathBuf,
     /// Submit one Slurm job array (`sbatch`; the script is SWEEP/slurm.sbatch, the job id is
-    /// recorded in SWEEP/jobs.json, logs go to SWEEP/logs/task-<index>-job-<job>.log).
+    /// recorded in SWEEP/jobs.json, logs go to `SWEEP/logs/task-<index>-job-<job>.log`).
     #[arg(long)]
     pub slurm: bool,
     /// Run the tasks on this machine instead, `--jobs` at a time, without Slurm (logs in
-    /// SWEEP/logs/task-<index>-local.log).
+    /// `SWEEP/logs/task-<index>-local.log`).
     #[arg(long)]
     pub local: bool,
     /// Only the tasks that are not complete (failed, interrupted or never run), leaving out

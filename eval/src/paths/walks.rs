@@ -33,7 +33,7 @@ impl Default for WalkOptions {
 }
 
 /// Fresh starts one path may take before it is dropped (each start explores the graph
-/// from a new random segment; see [`walk_vertices`]).
+/// from a new random segment; see `walk_vertices`).
 pub const MAX_STARTS_PER_PATH: usize = 20;
 
 /// Vertex sequence of one walk of at least `length_m` over `graph`, starting on a
@@ -183,7 +183,7 @@ pub fn resample(pts: &[PointM], step_m: f64, length_m: f64) -> Vec<PointM> {
 
 /// Random walks over the road graph (see [`WalkOptions`] and docs/method.md's turn model:
 /// softmax over the cosine between heading and neighbour direction, never revisiting a
-/// vertex — [`walk_vertices`]). Each walk starts on the largest connected component. The
+/// vertex — `walk_vertices`). Each walk starts on the largest connected component. The
 /// set's paths are those [`random_walks_reported`] kept.
 pub fn random_walks(
     graph: &RoadGraph,

@@ -8,7 +8,7 @@
 use crate::extractor::{OcrExtractor, OcrOptions, default_models_dir};
 use loci_plugin::{Configure, PluginConfig};
 
-/// The plugin schema: every option of [`OPTION_DOCS`] with its [`OcrOptions::default`].
+/// The plugin schema: every option of [`crate::extractor::OPTION_DOCS`] with its [`OcrOptions::default`].
 pub const OPTIONS_SCHEMA: &str = r#"{
     "models_dir": {"default": "", "doc": "folder of det.onnx, rec.onnx, cls.onnx (empty: pp-ocrv4 in $LOCI_MODELS_DIR or models/)"},
     "onnx_runtime": {"default": "", "doc": "libonnxruntime.so (empty: onnxruntime/libonnxruntime.so in the models folder)"},

@@ -1,7 +1,7 @@
 //! Correspondence pairs made from any map with the simulator's noise model, for training
 //! without a VLM teacher.
 //!
-//! * **Positive**: a landmark's bundle vs a simulated observation of it ([`describe`] in the
+//! * **Positive**: a landmark's bundle vs a simulated observation of it ([`crate::describe()`] in the
 //!   simulator's description style, plus a minor tag mistake at the simulator's rate).
 //! * **Hard negative**: a landmark of the same kind (same first category `key=value`) that
 //!   is provably another instance — a clearly different name, a different brand, an

@@ -4,7 +4,7 @@
 //! header against the encoder in use; a model trained with another encoder is an error.
 //!
 //! Modules: this one is the file format; `matcher` is [`LearnedMatcher`], the classifier as a
-//! [`Matcher`]; `cache` is its map-side cache file next to the map.
+//! [`loci_core::Matcher`]; `cache` is its map-side cache file next to the map.
 
 use crate::encoder::ValueEncoder;
 use crate::model::{Classifier, Dims, ModelError, init_vars};
