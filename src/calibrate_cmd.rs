@@ -145,8 +145,10 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
             &set,
             &shared,
             None,
-            None,
-            crate::provenance::of(&config, None),
+            loci_run::RunOrigin {
+                script: None,
+                provenance: crate::provenance::of(&config, None),
+            },
         )
         .with_context(|| format!("peak {peak}"))?;
         rows.push((params, samples, out.summary));

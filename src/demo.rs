@@ -39,8 +39,8 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of random-walk paths (20: on Liechtenstein the methods' 95 % intervals separate
-    /// and the demo takes about 5 minutes on 2 cores).
+    /// Number of random-walk paths (20 on Liechtenstein: 366 s for the 8 methods on a quiet
+    /// 2-core machine, 757 s on a shared one, release build; the cost grows with N).
     #[arg(long, default_value_t = 20)]
     pub paths: usize,
     /// Length of each path, metres.
@@ -272,8 +272,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
             &set,
             &shared,
             rec.as_ref().map(|r| (r, m.name)),
-            None,
-            crate::provenance::of(config, None),
+            loci_run::RunOrigin {
+                script: None,
+                provenance: crate::provenance::of(config, None),
+            },
         )?;
         outputs.push((m.name, m.description, out));
     }

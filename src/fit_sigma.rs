@@ -7,6 +7,7 @@ use clap::Args;
 use loci_core::{Annotation, AnnotationSet, LatLon, Observation, Panorama, PointM};
 use loci_eval::RoadGraph;
 use loci_expert_msm::sigma::{fit_sigma, residuals};
+use loci_registry::builtins::names;
 use loci_registry::setup::load_map;
 use loci_registry::{BuildContext, Registry, Shared};
 use rand::SeedableRng;
@@ -23,7 +24,7 @@ pub struct FitSigmaArgs {
     /// Whose σ: `msm` (σ_l of eq. 5), `wag` (σ_WAG of eq. 6 on real embeddings, with
     /// `--positions`) or `wag-sim` (σ_WAG of the simulated image expert at random road
     /// positions).
-    #[arg(long, default_value = "msm")]
+    #[arg(long, default_value = names::MSM)]
     pub expert: String,
     /// `--expert wag`: the true positions of the embedded panoramas, CSV
     /// `panorama_id,lat_deg,lon_deg`.
@@ -215,8 +216,8 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
 
 pub fn run(args: FitSigmaArgs) -> Result<()> {
     match args.expert.as_str() {
-        "msm" => {}
-        "wag" | "wag-sim" => return run_wag(&args),
+        names::MSM => {}
+        names::WAG | names::WAG_SIM => return run_wag(&args),
         other => bail!("--expert `{other}` is not one of msm, wag, wag-sim"),
     }
     let map = Arc::new(load_map(&args.map)?);

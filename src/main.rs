@@ -1,14 +1,18 @@
 //! `loci`: the LOCI-rs command-line tool, the composition root of the workspace.
 //!
-//! Commands: `map build|stats`, `paths`, `run` (flags, or an experiment file: `loci run
-//! FILE.lua|FILE.json [--dry-run] [--print-config [lua]]`), `print-config`, `demo`,
-//! `simulate`, `fit-sigma`, `extract`, `label`, `matcher pairs|train|eval`, `wag patches`,
-//! `bench filter|patches|matcher|views|wag|step`, `plot`, `plugin info|list`, `sweep
-//! plan|task|submit|status|merge`. Every front end of a run
-//! (flags, Lua, JSON, the demo) produces one [`loci_config::ExperimentConfig`], resolved
-//! against the component registry (`registry`, with every built-in registered in
-//! `builtins`); `run_cmd` consumes it. Every command writes its outputs atomically and exits
-//! with code 1 and a message naming the file and the element or row at fault.
+//! Commands: `map build|stats|compose`, `paths`, `run` (flags, or an experiment file: `loci
+//! run FILE.lua|FILE.json [--dry-run] [--print-config [lua]]`), `print-config`, `demo`,
+//! `simulate`, `fit-sigma`, `extract`, `label`, `matcher pairs|train|eval`, `wag
+//! patches|embed|embed-panoramas|calibrate-sim`, `imagery crop|info`, `bench
+//! filter|patches|matcher|views|ocr|wag|step`, `plot`, `plugin info|list`, `sweep
+//! plan|task|submit|status|merge`, `export-trajectory`, `compare`.
+//!
+//! The binary is thin: one module per command, and the command line's flags (`flags`,
+//! parsed) apart from the configuration they make (`flag_config`, resolved against the
+//! registry). Every front end of a run (flags, Lua, JSON, the demo, sweep tasks) produces one
+//! [`loci_config::ExperimentConfig`], resolved against `loci_registry`'s component registry
+//! and run by `loci_run`. Every command writes its outputs atomically and exits with code 1
+//! and a message naming the file and the element or row at fault.
 
 mod calibrate_cmd;
 mod compare_cmd;
@@ -56,8 +60,10 @@ enum Command {
     /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua|.json
     /// [--dry-run]` runs an experiment file instead; see scripts/README.md).
     Run(Box<flags::RunFlags>),
-    /// The paper's landmark study on the bundled Helsinki extract (or any city's PBF):
-    /// `loci`, `loci-baseline`, `coarse` and `odometry` side by side.
+    /// The paper's study on the bundled Liechtenstein extract (or any city's PBF), every
+    /// observation simulated: `wag`, `wag+coarse`, `loci`, `loci-particles`,
+    /// `loci-landmarks-only`, `loci-baseline`, `coarse` and `odometry` on the same paths, with
+    /// each method's paired difference from `loci`.
     Demo(demo::DemoArgs),
     /// VLM landmark extraction over panoramas (resumable; appends annotation JSONL).
     Extract(Box<extract_cmd::ExtractArgs>),

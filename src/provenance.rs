@@ -67,7 +67,7 @@ fn walk(v: &Value, at: &str, out: &mut Vec<(String, String)>) {
         }
         Value::Object(m) => {
             // The learned matcher's default model is a file too.
-            if m.get("type").and_then(Value::as_str) == Some("learned")
+            if m.get("type").and_then(Value::as_str) == Some(loci_config::DEFAULT_MATCHER)
                 && m["options"].get("model").is_some_and(Value::is_null)
                 && let Some(p) = loci_registry::models::default_model()
             {

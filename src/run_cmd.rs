@@ -102,8 +102,10 @@ pub fn run_config(
         &set,
         &Shared::default(),
         rec.as_ref().map(|r| (r, method)),
-        script,
-        crate::provenance::of(config, script),
+        loci_run::RunOrigin {
+            script,
+            provenance: crate::provenance::of(config, script),
+        },
     )?;
     if let Some(r) = rec {
         r.finish();

@@ -14,6 +14,15 @@ use loci_registry::{Registry, Shared};
 use std::path::Path;
 use std::sync::Arc;
 
+/// Where a run comes from, for its summary: the experiment file (a Lua script or a JSON
+/// configuration; `None` for flags and the demo) and the `provenance` block its caller made.
+pub struct RunOrigin<'a> {
+    /// The experiment file.
+    pub script: Option<&'a Path>,
+    /// `summary.json`'s `provenance`.
+    pub provenance: serde_json::Value,
+}
+
 /// What a run produced.
 pub struct RunOutput {
     /// Aggregates.
@@ -23,8 +32,7 @@ pub struct RunOutput {
 }
 
 /// Runs a resolved configuration on `map` and `set` and writes its outputs. `shared` holds
-/// what several runs on the same map may share (the demo's MSM index); `script` is the
-/// experiment file the run came from and `provenance` the summary's provenance block.
+/// what several runs on the same map may share (the demo's MSM index).
 pub fn execute(
     config: &ExperimentConfig,
     registry: &Registry,
@@ -32,9 +40,9 @@ pub fn execute(
     set: &PathSet,
     shared: &Shared,
     rerun: Option<(&loci_rerun::Recording, &str)>,
-    script: Option<&Path>,
-    provenance: serde_json::Value,
+    origin: RunOrigin<'_>,
 ) -> Result<RunOutput, RunError> {
+    let RunOrigin { script, provenance } = origin;
     let Prepared {
         grid,
         patches,
@@ -103,7 +111,15 @@ pub fn execute(
             .map_or_else(Vec::new, Observers::expert_names),
         evaluation,
     };
-    let summary = write_run_outputs(&out, config, &facts, &results, seconds, 1, None, provenance)?;
+    let summary = write_run_outputs(
+        &out,
+        config,
+        &facts,
+        &results,
+        seconds,
+        crate::outputs::Tasks::ONE,
+        provenance,
+    )?;
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
     let observed_steps: usize = results
         .iter()

@@ -56,6 +56,24 @@ struct RunRecord<'a> {
     steps: usize,
 }
 
+/// How many sweep tasks a summary covers and, for a partial merge, what is missing (a plain
+/// run: [`Tasks::ONE`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Tasks<'a> {
+    /// Tasks merged (1 for a plain run).
+    pub tasks: usize,
+    /// What a partial merge lacks.
+    pub partial: Option<&'a PartialNote>,
+}
+
+impl Tasks<'_> {
+    /// A plain run: one task, nothing missing.
+    pub const ONE: Tasks<'static> = Tasks {
+        tasks: 1,
+        partial: None,
+    };
+}
+
 /// A merge of part of a sweep (`loci sweep merge --partial`): what is missing.
 #[derive(Clone, Debug, Serialize)]
 pub struct PartialNote {
@@ -108,10 +126,10 @@ pub fn write_run_outputs(
     facts: &RunFacts,
     results: &[PathMetrics],
     seconds: f64,
-    tasks: usize,
-    partial: Option<&PartialNote>,
+    tasks: Tasks<'_>,
     provenance: serde_json::Value,
 ) -> Result<Summary, RunError> {
+    let Tasks { tasks, partial } = tasks;
     let summary = summarize(results, config.outputs.curve_step_m);
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
     let observed_steps: usize = results

@@ -160,8 +160,10 @@ pub fn run(a: MergeArgs) -> Result<()> {
             &facts,
             &results,
             seconds,
-            done.len(),
-            partial.as_ref(),
+            loci_run::Tasks {
+                tasks: done.len(),
+                partial: partial.as_ref(),
+            },
             crate::provenance::of(&config, facts.script.as_deref()),
         )?;
         eprintln!(

@@ -155,8 +155,10 @@ fn run_range(
         &set,
         &Shared::default(),
         None,
-        None,
-        crate::provenance::of(&config, None),
+        loci_run::RunOrigin {
+            script: None,
+            provenance: crate::provenance::of(&config, None),
+        },
     )?;
     Ok(())
 }

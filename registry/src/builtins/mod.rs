@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 /// by front ends that compose configurations in code (the demo, `fit-sigma`).
 pub mod names {
     /// The MSM expert.
-    pub const MSM: &str = "msm";
+    pub const MSM: &str = loci_expert_msm::NAME;
     /// The oracle expert.
     pub const ORACLE: &str = "oracle";
     /// The particle filter.
