@@ -11,6 +11,8 @@ use crate::paths_cmd::PathsArgs;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
+use loci_core::LandmarkMap;
+use loci_eval::PathSet;
 use loci_eval::metrics::write_json;
 use loci_eval::paths::{DEFAULT_STEP_M, DEFAULT_TURN_TEMPERATURE, MIN_STEP_M};
 use loci_eval::plot::{convergence_figure, mass_panels};
@@ -219,6 +221,58 @@ fn method_config(
 }
 
 pub fn run(args: DemoArgs) -> Result<()> {
+    let (map, map_path, set, paths_path) = demo_inputs(&args)?;
+    let registry = Registry::new(&[])?;
+    let methods: Vec<&Method> = METHODS
+        .iter()
+        .filter(|m| !(args.no_image_expert && m.image))
+        .collect();
+    let configs = methods
+        .iter()
+        .map(|m| {
+            Ok((
+                m.name,
+                method_config(&args, m, &map_path, &paths_path, &registry)?,
+            ))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let grid = &configs[0].1.grid;
+    let rec = loci_rerun::Recording::open(&args.rerun.to_config())?;
+    if let Some(r) = &rec {
+        r.log_map(&map)?;
+    }
+    let started = std::time::Instant::now();
+    let outputs = run_methods(&methods, &configs, &registry, &map, &set, rec.as_ref())?;
+    let wall_s = started.elapsed().as_secs_f64();
+    let patches = patches_of(grid, &map)?;
+    let cells = cells_of(grid, &map)?;
+    write_summary(
+        &args,
+        &map,
+        &set,
+        &configs,
+        &outputs,
+        patches.len(),
+        cells.len(),
+    )?;
+    if let Some(r) = rec {
+        r.finish();
+    }
+    print_results(&args, &methods, &outputs, &set, &map, cells.len(), wall_s)?;
+    // The methods side by side as `loci compare` tables them (CSV, Markdown, LaTeX).
+    let table = crate::compare_cmd::write_tables(
+        &outputs
+            .iter()
+            .map(|(name, _, _)| args.out.join(name))
+            .collect::<Vec<_>>(),
+        &args.out.join("compare"),
+    )?;
+    eprintln!("tables: {table}");
+    Ok(())
+}
+
+/// The demo's map (built from the PBF into the output folder) and its random walks.
+fn demo_inputs(args: &DemoArgs) -> Result<(Arc<LandmarkMap>, PathBuf, PathSet, PathBuf)> {
     std::fs::create_dir_all(&args.out)?;
     let map_path = args.out.join("map.lmap");
     let map = Arc::new(crate::map_cmd::build(&BuildArgs {
@@ -240,38 +294,31 @@ pub fn run(args: DemoArgs) -> Result<()> {
         sigma_n_m_per_sqrt_m: DEFAULT_SIGMA_N_M_PER_SQRT_M,
         seed: args.seed,
     })?;
-    let registry = Registry::new(&[])?;
-    let methods: Vec<&Method> = METHODS
-        .iter()
-        .filter(|m| !(args.no_image_expert && m.image))
-        .collect();
-    let configs = methods
-        .iter()
-        .map(|m| {
-            Ok((
-                m.name,
-                method_config(&args, m, &map_path, &paths_path, &registry)?,
-            ))
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let grid = &configs[0].1.grid;
-    let patches = patches_of(grid, &map)?;
-    // One MSM index for every MSM method.
+    Ok((map, map_path, set, paths_path))
+}
+
+/// A method's name, description and what its run produced.
+type MethodOutput = (&'static str, &'static str, RunOutput);
+
+/// Runs every method on the same map and paths, one MSM index shared by the MSM methods.
+fn run_methods(
+    methods: &[&Method],
+    configs: &[(&'static str, ExperimentConfig)],
+    registry: &Registry,
+    map: &Arc<LandmarkMap>,
+    set: &PathSet,
+    rec: Option<&loci_rerun::Recording>,
+) -> Result<Vec<MethodOutput>> {
     let shared = Shared::default();
-    let rec = loci_rerun::Recording::open(&args.rerun.to_config())?;
-    if let Some(r) = &rec {
-        r.log_map(&map)?;
-    }
-    let mut outputs: Vec<(&str, &str, RunOutput)> = Vec::new();
-    let started = std::time::Instant::now();
-    for (m, (_, config)) in methods.iter().zip(&configs) {
+    let mut outputs = Vec::new();
+    for (m, (_, config)) in methods.iter().zip(configs) {
         let out = loci_run::execute(
             config,
-            &registry,
-            &map,
-            &set,
+            registry,
+            map,
+            set,
             &shared,
-            rec.as_ref().map(|r| (r, m.name)),
+            rec.map(|r| (r, m.name)),
             loci_run::RunOrigin {
                 script: None,
                 provenance: crate::provenance::of(config, None),
@@ -279,10 +326,21 @@ pub fn run(args: DemoArgs) -> Result<()> {
         )?;
         outputs.push((m.name, m.description, out));
     }
-    let wall_s = started.elapsed().as_secs_f64();
+    Ok(outputs)
+}
 
+/// The demo's `summary.json` (every method's run summary with its description and wall
+/// time, the map's figures, the demo's configuration) and its convergence figures.
+fn write_summary(
+    args: &DemoArgs,
+    map: &LandmarkMap,
+    set: &PathSet,
+    configs: &[(&'static str, ExperimentConfig)],
+    outputs: &[MethodOutput],
+    patches: usize,
+    cells: usize,
+) -> Result<()> {
     let counts = map.counts();
-    let cells = cells_of(grid, &map)?;
     let distance_m = outputs
         .iter()
         .map(|o| &o.2.summary.mass_within.distance_m)
@@ -312,8 +370,8 @@ pub fn run(args: DemoArgs) -> Result<()> {
             "polylines": counts.polylines,
             "polygons": counts.polygons,
             "area_km2": counts.area_km2,
-            "patches": patches.len(),
-            "cells": cells.len(),
+            "patches": patches,
+            "cells": cells,
         }),
         config: DemoConfig {
             pbf: args.map.clone(),
@@ -338,14 +396,25 @@ pub fn run(args: DemoArgs) -> Result<()> {
     for file in ["convergence.png", "convergence.svg", "convergence.pdf"] {
         convergence_figure(&args.out.join(file), &title, &panels)?;
     }
-    if let Some(r) = rec {
-        r.finish();
-    }
+    Ok(())
+}
 
+/// Prints each method's mean ± CI beside its paired difference from the reference method
+/// (`loci`, or `loci-landmarks-only` without the image expert) on the same paths.
+fn print_results(
+    args: &DemoArgs,
+    methods: &[&Method],
+    outputs: &[MethodOutput],
+    set: &PathSet,
+    map: &LandmarkMap,
+    cells: usize,
+    wall_s: f64,
+) -> Result<()> {
+    let counts = map.counts();
     let mean_length_m = set
         .paths
         .iter()
-        .map(crate::paths_cmd::path_length_m)
+        .map(loci_eval::EvalPath::length_m)
         .sum::<f64>()
         / set.paths.len().max(1) as f64;
     println!(
@@ -356,7 +425,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         map.source(),
         counts.landmarks,
         counts.area_km2,
-        cells.len()
+        cells
     );
     // Every method ran on the same paths: the honest comparison with LOCI is the paired
     // difference per path (method − loci), beside each method's own mean ± CI.
@@ -380,7 +449,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         "final error (m)",
         format!("final − {reference_name} (m)")
     );
-    for (name, _, o) in &outputs {
+    for (name, _, o) in outputs {
         let s = &o.summary;
         let (d100, dfinal) = match &reference {
             Some(r) if *name != reference_name => {
@@ -426,14 +495,5 @@ pub fn run(args: DemoArgs) -> Result<()> {
         },
         args.sim_style
     );
-    // The methods side by side as `loci compare` tables them (CSV, Markdown, LaTeX).
-    let table = crate::compare_cmd::write_tables(
-        &outputs
-            .iter()
-            .map(|(name, _, _)| args.out.join(name))
-            .collect::<Vec<_>>(),
-        &args.out.join("compare"),
-    )?;
-    eprintln!("tables: {table}");
     Ok(())
 }
