@@ -40,9 +40,9 @@ pub fn dry_run(config: &ExperimentConfig, registry: &Registry) -> Result<String>
             Some(rule) => rule,
             None => loci_run::fusion::fusion_rule(r, &weights)?,
         };
-        let names: Vec<String> = observers.as_ref().map_or_else(Vec::new, |o| {
-            o.experts.iter().map(|e| e.name().to_owned()).collect()
-        });
+        let names: Vec<String> = observers
+            .as_ref()
+            .map_or_else(Vec::new, loci_eval::Observers::expert_keys);
         let step = loci_eval::runner::StepContext {
             path_id: 0,
             step: 0,

@@ -38,7 +38,7 @@ fn the_benchmarked_step_is_exactly_the_runs() {
     for s in [
         "extract",
         "expert:wag-sim",
-        "expert:msm(learned)",
+        "expert:msm",
         "fusion",
         "cells",
         "filter_update",

@@ -361,6 +361,39 @@ fn a_lua_experiment_runs_with_weights_and_a_fusion_rule() {
         "{weights}"
     );
     assert!(!dir.path().join("msm/fusion_weights.csv").exists());
+    // Two experts of one type are two keys (`msm#1`, `msm#2`): a rule weights them apart, and
+    // the weights file and the timings name them so.
+    let twins = script(
+        "twins.lua",
+        r#"experts = { { type = "msm", matcher = { type = "tag-similarity" } },
+                       { type = "msm", matcher = { type = "coarse" } } },
+           fusion = { rule = function(step)
+             assert(step.experts[1].name == "msm#1" and step.experts[2].name == "msm#2")
+             return { ["msm#1"] = 1, ["msm#2"] = 0 }
+           end }"#,
+    );
+    ok(&["run", &twins]);
+    let weights = std::fs::read_to_string(dir.path().join("twins/fusion_weights.csv")).unwrap();
+    let mut lines = weights.lines();
+    assert_eq!(lines.next(), Some("path_id,step,msm#1,msm#2"));
+    assert!(
+        lines.any(|l| l.ends_with(",1,0")),
+        "the rule's weights per key: {weights}"
+    );
+    let timing: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("twins/timing.json")).unwrap(),
+    )
+    .unwrap();
+    for key in ["expert:msm#1", "expert:msm#2"] {
+        assert!(timing["per_step_s"][key].is_number(), "{key}: {timing}");
+    }
+    // With msm#2 weighted 0 the run is the tag-similarity expert alone.
+    let alone = std::fs::read_to_string(dir.path().join("msm/steps.csv")).unwrap();
+    let both = std::fs::read_to_string(dir.path().join("twins/steps.csv")).unwrap();
+    assert_eq!(
+        both, alone,
+        "weight 0 leaves the second expert out of the product"
+    );
     // Printed, converted back and run: the same result, the rule included.
     let mut printed: serde_json::Value =
         serde_json::from_slice(&ok(&["print-config", &silent]).stdout).unwrap();

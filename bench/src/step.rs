@@ -165,7 +165,7 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let setup_s = t_all.elapsed().as_secs_f64();
 
     // The steps: loci_eval's run loop itself, one path at a time, with its stage times.
-    let names = observers.expert_names();
+    let names = observers.expert_keys();
     let mut stage: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut totals = Vec::new();
     let mut final_error_m = Vec::new();

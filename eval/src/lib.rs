@@ -11,6 +11,7 @@
 
 pub mod compose;
 pub mod error;
+pub mod fusion;
 pub mod metrics;
 pub mod paired;
 pub mod paths;

@@ -9,6 +9,8 @@ use loci_core::{
     Annotation, CellPatchMap, ComponentError, Evidence, Expert, Extractor, Filter, FilterError,
     Observation, Panorama,
 };
+
+pub use crate::fusion::{ExpertSummary, FusionRule, StepContext};
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -72,38 +74,6 @@ pub struct FilterStart {
     pub start_m: Option<loci_core::PointM>,
 }
 
-/// What a fusion rule sees of one expert at one step.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct ExpertSummary {
-    /// Registry name (`Expert::name`).
-    pub name: String,
-    /// Whether the expert had anything to say.
-    pub informative: bool,
-    /// Largest patch log-likelihood (−∞ when none is finite).
-    pub max_ll: f32,
-    /// Mean of the finite patch log-likelihoods (0 when none).
-    pub mean_ll: f32,
-}
-
-/// What a fusion rule sees of one step.
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
-pub struct StepContext {
-    /// Path id.
-    pub path_id: usize,
-    /// Step index on the path.
-    pub step: usize,
-    /// Annotations the extractor returned.
-    pub annotations: usize,
-    /// One summary per expert, in `experts` order.
-    pub experts: Vec<ExpertSummary>,
-}
-
-/// Decides the product-of-experts weights per step (e.g. a Lua function).
-pub trait FusionRule: Send + Sync + std::fmt::Debug {
-    /// One weight per expert (≥ 0, finite), in `ctx.experts` order.
-    fn weights(&self, ctx: &StepContext) -> Result<Vec<f32>, String>;
-}
-
 /// Scratch buffers of one worker, sized once.
 #[derive(Default)]
 struct Scratch {
@@ -136,16 +106,21 @@ impl Observers {
         }
     }
 
-    /// The experts' descriptions, in order (the names of [`StageTimes::experts_s`]).
-    pub fn expert_names(&self) -> Vec<String> {
-        self.experts.iter().map(|e| e.describe()).collect()
+    /// The experts' keys, in order: one per expert instance — its name ([`Expert::name`]),
+    /// with `#i` (its 1-based position) when several experts share the name. What fusion
+    /// rules, `fusion_weights.csv` and the per-expert times of `timing.json` and `loci bench
+    /// step` name experts by ([`crate::fusion::expert_keys`]).
+    pub fn expert_keys(&self) -> Vec<String> {
+        let names: Vec<&str> = self.experts.iter().map(|e| e.name()).collect();
+        crate::fusion::expert_keys(&names)
     }
 
     /// Fills `scratch.cell_ll` for `panorama` (which carries no truth; a simulator gets a
-    /// copy with `truth_m`); returns false when no expert was informative,
-    /// and the panorama's annotations. With `matches`, every expert also reports the map
-    /// bundles its annotations matched ([`Expert::observe`], scored once), sorted best first.
-    /// With `times`, each stage's wall time is recorded.
+    /// copy with `truth_m`); returns false when no expert was informative, and the
+    /// panorama's annotations. The pipeline: extract → score experts → fuse → to cells,
+    /// each stage timed here into `times` when given. With `matches`, every expert also
+    /// reports the map bundles its annotations matched ([`Expert::observe`], scored once),
+    /// sorted best first.
     #[allow(clippy::too_many_arguments)]
     fn cell_log_likelihood(
         &self,
@@ -157,13 +132,7 @@ impl Observers {
         mut matches: Option<&mut Vec<loci_core::BundleMatch>>,
         mut times: Option<&mut StageTimes>,
     ) -> Result<(bool, Vec<Annotation>), ComponentError> {
-        let mut clock = std::time::Instant::now();
-        let mut lap = || {
-            let now = std::time::Instant::now();
-            let s = (now - clock).as_secs_f64();
-            clock = now;
-            s
-        };
+        let mut clock = Stopwatch::start();
         // The truth gate: only simulators see the copy with the true position.
         let sighted = self.truth.any().then(|| Panorama {
             true_position_m: Some(truth_m),
@@ -177,13 +146,75 @@ impl Observers {
             Some(x) => x.extract(for_component(self.truth.extractor))?,
             None => Vec::new(),
         };
+        let extract_s = clock.lap();
         if let Some(t) = times.as_deref_mut() {
-            t.extract_s = lap();
+            t.extract_s = extract_s;
             t.experts_s.clear();
             t.weights.clear();
-        } else {
-            lap();
         }
+        let informative = self.score_experts(
+            &annotations,
+            &for_component,
+            scratch,
+            matches.as_deref_mut(),
+            &mut clock,
+            times.as_deref_mut().map(|t| &mut t.experts_s),
+        )?;
+        if let Some(m) = matches {
+            m.sort_by(|x, y| y.score.total_cmp(&x.score));
+        }
+        if !informative.iter().any(|&x| x) {
+            return Ok((false, annotations));
+        }
+        let step_info = crate::fusion::StepInfo {
+            path_id,
+            step,
+            annotations: annotations.len(),
+        };
+        let names: Vec<&str> = self.experts.iter().map(|e| e.name()).collect();
+        let experts = crate::fusion::Experts {
+            names: &names,
+            weights: &self.weights,
+            rule: self.rule.as_deref(),
+            patches: self.patches,
+        };
+        let fused = crate::fusion::fuse(
+            &experts,
+            &step_info,
+            &informative,
+            &scratch.per_expert,
+            &mut scratch.patch_sum,
+        )?;
+        let fusion_s = clock.lap();
+        if let Some(t) = times.as_deref_mut() {
+            t.weights.clone_from(&fused.weights);
+            t.fusion_s = fusion_s;
+        }
+        if !fused.used {
+            return Ok((false, annotations));
+        }
+        self.cells
+            .max_to_cells(&scratch.patch_sum, &mut scratch.cell_ll)
+            .map_err(|e| ComponentError::new("fusion", e.to_string()))?;
+        let cells_s = clock.lap();
+        if let Some(t) = times {
+            t.cells_s = cells_s;
+        }
+        Ok((true, annotations))
+    }
+
+    /// Every expert's patch log-likelihoods into `scratch.per_expert` (expert `i` at
+    /// `i·P..(i+1)·P`), checked (patch count; no NaN or +∞, named by the expert); returns
+    /// which experts were informative. Each expert's time is pushed to `expert_s`.
+    fn score_experts<'p>(
+        &self,
+        annotations: &[Annotation],
+        for_component: &dyn Fn(bool) -> &'p Panorama,
+        scratch: &mut Scratch,
+        mut matches: Option<&mut Vec<loci_core::BundleMatch>>,
+        clock: &mut Stopwatch,
+        mut expert_s: Option<&mut Vec<f64>>,
+    ) -> Result<Vec<bool>, ComponentError> {
         let p = self.patches;
         scratch.per_expert.resize(self.experts.len() * p, 0.0);
         let mut informative = vec![false; self.experts.len()];
@@ -200,7 +231,7 @@ impl Observers {
             let out = &mut scratch.per_expert[i * p..(i + 1) * p];
             let obs = Observation {
                 panorama: for_component(self.truth.expert(i)),
-                annotations: &annotations,
+                annotations,
             };
             let evidence = match matches.as_deref_mut() {
                 Some(m) => e.observe(&obs, out, m)?,
@@ -218,111 +249,72 @@ impl Observers {
                 ));
             }
             informative[i] = evidence == Evidence::Informative;
-            let s = lap();
-            if let Some(t) = times.as_deref_mut() {
-                t.experts_s.push(s);
+            let s = clock.lap();
+            if let Some(t) = expert_s.as_deref_mut() {
+                t.push(s);
             }
         }
-        if let Some(m) = matches {
-            m.sort_by(|x, y| y.score.total_cmp(&x.score));
-        }
-        if !informative.iter().any(|&x| x) {
-            return Ok((false, annotations));
-        }
-        let mut weights: Vec<f32> = (0..self.experts.len())
-            .map(|i| self.weights.get(i).copied().unwrap_or(1.0))
-            .collect();
-        if let Some(rule) = &self.rule {
-            let ctx = StepContext {
-                path_id,
-                step,
-                annotations: annotations.len(),
-                experts: self
-                    .experts
-                    .iter()
-                    .enumerate()
-                    .map(|(i, e)| {
-                        summary(
-                            e.name(),
-                            informative[i],
-                            &scratch.per_expert[i * p..(i + 1) * p],
-                        )
-                    })
-                    .collect(),
-            };
-            weights = rule
-                .weights(&ctx)
-                .map_err(|m| ComponentError::new("fusion rule", m))?;
-            if weights.len() != self.experts.len()
-                || weights.iter().any(|w| !(w.is_finite() && *w >= 0.0))
-            {
-                return Err(ComponentError::new(
-                    "fusion rule",
-                    format!(
-                        "returned weights {weights:?} for {} experts; each must be finite and >= 0",
-                        self.experts.len()
-                    ),
-                ));
-            }
-        }
-        if let Some(t) = times.as_deref_mut() {
-            t.weights.clone_from(&weights);
-        }
-        scratch.patch_sum.fill(0.0);
-        let mut used = false;
-        for (i, &w) in weights.iter().enumerate() {
-            if !informative[i] || w == 0.0 {
-                continue;
-            }
-            used = true;
-            let ll = &scratch.per_expert[i * p..(i + 1) * p];
-            if w == 1.0 {
-                for (s, v) in scratch.patch_sum.iter_mut().zip(ll) {
-                    *s += v;
-                }
-            } else {
-                for (s, v) in scratch.patch_sum.iter_mut().zip(ll) {
-                    // −∞ stays −∞ for any w > 0.
-                    *s += w * v;
-                }
-            }
-        }
-        if let Some(t) = times.as_deref_mut() {
-            t.fusion_s = lap();
-        }
-        if !used {
-            return Ok((false, annotations));
-        }
-        self.cells
-            .max_to_cells(&scratch.patch_sum, &mut scratch.cell_ll)
-            .map_err(|e| ComponentError::new("fusion", e.to_string()))?;
-        if let Some(t) = times {
-            t.cells_s = lap();
-        }
-        Ok((true, annotations))
+        Ok(informative)
     }
 }
 
-fn summary(name: &str, informative: bool, ll: &[f32]) -> ExpertSummary {
-    let (mut max, mut sum, mut n) = (f32::NEG_INFINITY, 0.0f64, 0usize);
-    for &v in ll {
-        if v.is_finite() {
-            max = max.max(v);
-            sum += f64::from(v);
-            n += 1;
-        }
+/// Wall time between laps, seconds.
+struct Stopwatch(std::time::Instant);
+
+impl Stopwatch {
+    fn start() -> Stopwatch {
+        Stopwatch(std::time::Instant::now())
     }
-    ExpertSummary {
-        name: name.to_owned(),
-        informative,
-        max_ll: max,
-        mean_ll: if n > 0 { (sum / n as f64) as f32 } else { 0.0 },
+
+    /// Seconds since the last lap (or the start).
+    fn lap(&mut self) -> f64 {
+        let now = std::time::Instant::now();
+        let s = (now - self.0).as_secs_f64();
+        self.0 = now;
+        s
     }
 }
 
 /// Builds the filter for one path from what it may know of it ([`FilterStart`]).
 pub type FilterFactory<'a> =
     dyn Fn(&FilterStart) -> Result<Box<dyn Filter>, FilterError> + Sync + 'a;
+
+/// Where a record is taken: the step, the distance travelled to it, the true pose and its
+/// recorded time.
+struct Pose {
+    step: usize,
+    distance_m: f64,
+    truth_m: loci_core::PointM,
+    time_s: Option<f64>,
+}
+
+/// The metrics of the filter's belief at `at` (its estimate, the mass within each radius of
+/// the truth), and the estimate.
+fn record(
+    filter: &dyn Filter,
+    at: &Pose,
+    observed: bool,
+) -> Result<(StepRecord, loci_core::Estimate), FilterError> {
+    let truth = at.truth_m;
+    let est = filter.estimate()?;
+    let mut mass_within = [0.0; RADII_M.len()];
+    for (m, r) in mass_within.iter_mut().zip(RADII_M) {
+        *m = filter.mass_within(truth, r)?;
+    }
+    let rec = StepRecord {
+        step: at.step,
+        distance_m: at.distance_m,
+        mass_within,
+        error_mean_m: (est.mean_m - truth).norm(),
+        error_mode_m: (est.mode_m - truth).norm(),
+        observed,
+        mean_m: [est.mean_m.x, est.mean_m.y],
+        mode_m: [est.mode_m.x, est.mode_m.y],
+        truth_m: [truth.x, truth.y],
+        time_s: at.time_s,
+    };
+    Ok((rec, est))
+}
 
 /// Runs one path.
 fn run_path(
@@ -354,24 +346,13 @@ fn run_path(
     // The prior, before any observation, around the first pose (steps.csv step −1).
     let prior = match path.positions_m.first() {
         Some(_) => {
-            let truth = path.position(0);
-            let est = filter.estimate().map_err(fail(0))?;
-            let mut mass_within = [0.0; RADII_M.len()];
-            for (m, r) in mass_within.iter_mut().zip(RADII_M) {
-                *m = filter.mass_within(truth, r).map_err(fail(0))?;
-            }
-            Some(StepRecord {
+            let at = Pose {
                 step: 0,
                 distance_m: 0.0,
-                mass_within,
-                error_mean_m: (est.mean_m - truth).norm(),
-                error_mode_m: (est.mode_m - truth).norm(),
-                observed: false,
-                mean_m: [est.mean_m.x, est.mean_m.y],
-                mode_m: [est.mode_m.x, est.mode_m.y],
-                truth_m: [truth.x, truth.y],
+                truth_m: path.position(0),
                 time_s: path.times_s.first().copied(),
-            })
+            };
+            Some(record(filter.as_ref(), &at, false).map_err(fail(0))?.0)
         }
         None => None,
     };
@@ -414,23 +395,14 @@ fn run_path(
             }
         }
         let t = std::time::Instant::now();
-        let est = filter.estimate().map_err(fail(k))?;
-        let mut mass_within = [0.0; RADII_M.len()];
-        for (m, r) in mass_within.iter_mut().zip(RADII_M) {
-            *m = filter.mass_within(truth, r).map_err(fail(k))?;
-        }
-        records.push(StepRecord {
+        let at = Pose {
             step: k,
             distance_m,
-            mass_within,
-            error_mean_m: (est.mean_m - truth).norm(),
-            error_mode_m: (est.mode_m - truth).norm(),
-            observed,
-            mean_m: [est.mean_m.x, est.mean_m.y],
-            mode_m: [est.mode_m.x, est.mode_m.y],
-            truth_m: [truth.x, truth.y],
+            truth_m: truth,
             time_s: path.times_s.get(k).copied(),
-        });
+        };
+        let (rec, est) = record(filter.as_ref(), &at, observed).map_err(fail(k))?;
+        records.push(rec);
         timing.metrics_s = t.elapsed().as_secs_f64();
         if let Some(l) = logger {
             let t = std::time::Instant::now();

@@ -28,7 +28,7 @@ pub struct StageTimes {
     /// The extractor.
     pub extract_s: f64,
     /// Each expert's log-likelihood, in expert order (named by
-    /// [`crate::Observers::expert_names`]; no string is made per step).
+    /// [`crate::Observers::expert_keys`]; no string is made per step).
     pub experts_s: Vec<f64>,
     /// The weighted sum of the experts (and the fusion rule, when there is one).
     pub fusion_s: f64,
@@ -110,14 +110,14 @@ impl StepTiming {
     }
 
     /// Seconds per stage by name, in the order of [`STAGES`], with `experts` expanded to
-    /// `expert:<name>` per expert (`expert_names` in expert order; the number `i + 1` for an
+    /// `expert:<name>` per expert (`expert_keys` in expert order; the number `i + 1` for an
     /// expert without a name).
-    pub fn named_seconds(&self, expert_names: &[String]) -> Vec<(String, f64)> {
+    pub fn named_seconds(&self, expert_keys: &[String]) -> Vec<(String, f64)> {
         let mut out = Vec::with_capacity(STAGES.len() + self.stages.experts_s.len());
         for (stage, s) in STAGES.iter().zip(self.seconds()) {
             if *stage == "experts" {
                 out.extend(self.stages.experts_s.iter().enumerate().map(|(i, v)| {
-                    let name = expert_names
+                    let name = expert_keys
                         .get(i)
                         .cloned()
                         .unwrap_or_else(|| (i + 1).to_string());

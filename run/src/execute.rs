@@ -106,9 +106,9 @@ pub fn execute(
             [o.lat_deg, o.lon_deg]
         },
         script: script.map(Path::to_owned),
-        expert_names: observers
+        expert_keys: observers
             .as_ref()
-            .map_or_else(Vec::new, Observers::expert_names),
+            .map_or_else(Vec::new, Observers::expert_keys),
         evaluation,
     };
     let summary = write_run_outputs(

@@ -37,9 +37,10 @@ pub struct RunFacts {
     /// with its hash in the provenance block, not in `config`.
     #[serde(skip)]
     pub script: Option<std::path::PathBuf>,
-    /// The experts' descriptions in order: the names of their times in `timing.json`.
+    /// The experts' keys in order ([`loci_eval::Observers::expert_keys`]): the names of
+    /// their times in `timing.json` and of the columns of `fusion_weights.csv`.
     #[serde(skip)]
-    pub expert_names: Vec<String>,
+    pub expert_keys: Vec<String>,
     /// `summary.json`'s `evaluation` block (written at the top level, read back by merges).
     #[serde(skip)]
     pub evaluation: Evaluation,
@@ -143,28 +144,16 @@ pub fn write_run_outputs(
             facts.frame_origin_deg[1],
         ));
         write_steps_csv(&stage.join("steps.csv"), results, &frame)?;
-        let (per_stage, timed_steps) = mean_stage_seconds(results, &facts.expert_names);
+        let (per_stage, timed_steps) = mean_stage_seconds(results, &facts.expert_keys);
         if timed_steps > 0 {
             write_timings_csv(&stage.join("timings.csv"), results)?;
             // What a fusion rule did: the weight of every expert at every step.
             if config.fusion.rule.is_some() {
-                let types: Vec<&str> = config
-                    .experts
-                    .iter()
-                    .map(|e| e.type_name.as_str())
-                    .collect();
-                let names: Vec<String> = types
-                    .iter()
-                    .enumerate()
-                    .map(|(i, t)| {
-                        if types.iter().filter(|u| *u == t).count() > 1 {
-                            format!("{t}#{}", i + 1)
-                        } else {
-                            (*t).to_owned()
-                        }
-                    })
-                    .collect();
-                write_weights_csv(&stage.join("fusion_weights.csv"), results, &names)?;
+                write_weights_csv(
+                    &stage.join("fusion_weights.csv"),
+                    results,
+                    &facts.expert_keys,
+                )?;
             }
         }
         write_json(

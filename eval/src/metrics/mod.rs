@@ -16,8 +16,13 @@
 //! * Aggregates: mean ± 1.96·SEM over paths (normal-approximation 95 % interval).
 
 use crate::error::EvalError;
+
+mod steps_csv;
+
 use serde::Serialize;
 use std::path::Path;
+use steps_csv::read_steps_into;
+pub use steps_csv::{STEPS_COLUMNS, write_steps_csv};
 
 /// Radii of the EDC and mass metrics, metres (paper: 25, 50, 100).
 pub const RADII_M: [f64; 3] = [25.0, 50.0, 100.0];
@@ -242,50 +247,6 @@ pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErro
     .map_err(io_err(path))
 }
 
-/// Writes `steps.csv` (one row per path and step) atomically. The positions (mean, mode,
-/// truth) are written in the map frame and, through `frame`, as latitude and longitude; the
-/// geographic columns are derived, so reading ignores them.
-pub fn write_steps_csv(
-    path: &Path,
-    paths: &[PathMetrics],
-    frame: &loci_core::LocalFrame,
-) -> Result<(), EvalError> {
-    loci_core::io::write_atomically(path, |w| {
-        writeln!(w, "{STEPS_HEADER}")?;
-        for p in paths {
-            let prior = p.prior.iter().map(|r| (-1i64, r));
-            let rows = p.records.iter().map(|r| (r.step as i64, r));
-            for (step, r) in prior.chain(rows) {
-                write!(
-                    w,
-                    "{},{step},{},{},{},{},{},{},{}",
-                    p.path_id,
-                    r.distance_m,
-                    r.mass_within[0],
-                    r.mass_within[1],
-                    r.mass_within[2],
-                    r.error_mean_m,
-                    r.error_mode_m,
-                    r.observed as u8
-                )?;
-                for q in [r.mean_m, r.mode_m, r.truth_m] {
-                    write!(w, ",{},{}", q[0], q[1])?;
-                }
-                for q in [r.mean_m, r.mode_m, r.truth_m] {
-                    let g = frame.to_geo(loci_core::PointM::new(q[0], q[1]));
-                    write!(w, ",{},{}", g.lat_deg, g.lon_deg)?;
-                }
-                match r.time_s {
-                    Some(t) => writeln!(w, ",{t}")?,
-                    None => writeln!(w, ",")?,
-                }
-            }
-        }
-        Ok(())
-    })
-    .map_err(io_err(path))
-}
-
 /// Writes `timings.csv` (one row per step of every path that has timings, in path order).
 pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
@@ -345,12 +306,12 @@ pub fn csv_field(s: &str) -> String {
 }
 
 /// Mean seconds per step of each stage over every timed step, by stage name (`extract`,
-/// `expert:<name>` for each expert, named by `expert_names` in order, `fusion`, `cells`,
+/// `expert:<name>` for each expert, named by `expert_keys` in order, `fusion`, `cells`,
 /// `filter_update`, `metrics`, `logging`, `filter_predict`, `step`), and the number of timed
 /// steps.
 pub fn mean_stage_seconds(
     paths: &[PathMetrics],
-    expert_names: &[String],
+    expert_keys: &[String],
 ) -> (Vec<(String, f64)>, usize) {
     let mut sum = crate::timing::StepTiming::default();
     let mut n = 0usize;
@@ -359,16 +320,10 @@ pub fn mean_stage_seconds(
         sum.add(t);
     }
     sum.divide(n.max(1) as f64);
-    (sum.named_seconds(expert_names), n)
+    (sum.named_seconds(expert_keys), n)
 }
 
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";
-const STEPS_HEADER: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg,time_s";
-/// Fields of a `steps.csv` row.
-const STEPS_FIELDS: usize = 22;
-/// The header before `time_s` was added (still read: its rows have no times).
-const STEPS_HEADER_21: &str = "path_id,step,distance_m,mass_within_25m,mass_within_50m,mass_within_100m,error_mean_m,error_mode_m,observed,mean_x_m,mean_y_m,mode_x_m,mode_y_m,true_x_m,true_y_m,mean_lat_deg,mean_lon_deg,mode_lat_deg,mode_lon_deg,true_lat_deg,true_lon_deg";
-
 /// Reads `paths.csv` and `steps.csv` as [`write_path_csv`] and [`write_steps_csv`] wrote
 /// them, back into the per-path metrics, exactly: numbers are written in shortest
 /// round-trip form, so writing the result again reproduces both files byte for byte and
@@ -446,135 +401,6 @@ pub fn read_paths_csv(paths_csv: &Path) -> Result<Vec<PathMetrics>, EvalError> {
         });
     }
     Ok(out)
-}
-
-/// Reads `steps.csv` into the paths `out` read from `paths.csv` (see [`read_results`]).
-fn read_steps_into(steps_csv: &Path, out: &mut [PathMetrics]) -> Result<(), EvalError> {
-    let text = read(steps_csv)?;
-    let mut lines = text.lines();
-    let fields = match lines.next() {
-        Some(STEPS_HEADER) => STEPS_FIELDS,
-        Some(STEPS_HEADER_21) => STEPS_FIELDS - 1,
-        _ => {
-            return Err(bad(
-                steps_csv,
-                1,
-                format!("expected the header {STEPS_HEADER}"),
-            ));
-        }
-    };
-    let mut current = 0usize;
-    for (i, l) in lines.enumerate() {
-        let line = i + 2;
-        let f: Vec<&str> = l.split(',').collect();
-        if f.len() != fields {
-            return Err(bad(
-                steps_csv,
-                line,
-                format!("{} fields, expected {fields}", f.len()),
-            ));
-        }
-        let path_id = int(steps_csv, line, "path_id", f[0])?;
-        // Rows come grouped by path, in paths.csv's order.
-        if let Some(p) = out.get(current)
-            && p.path_id != path_id
-        {
-            if p.records.len() != p.steps {
-                return Err(bad(
-                    steps_csv,
-                    line,
-                    format!(
-                        "path {} has {} step rows, paths.csv says {}",
-                        p.path_id,
-                        p.records.len(),
-                        p.steps
-                    ),
-                ));
-            }
-            current += 1;
-        }
-        let Some(p) = out.get_mut(current).filter(|p| p.path_id == path_id) else {
-            return Err(bad(
-                steps_csv,
-                line,
-                format!("path {path_id} is out of order or not in paths.csv"),
-            ));
-        };
-        let record = StepRecord {
-            step: 0,
-            distance_m: num(steps_csv, line, "distance_m", f[2])?,
-            mass_within: [
-                num(steps_csv, line, "mass_within_25m", f[3])?,
-                num(steps_csv, line, "mass_within_50m", f[4])?,
-                num(steps_csv, line, "mass_within_100m", f[5])?,
-            ],
-            error_mean_m: num(steps_csv, line, "error_mean_m", f[6])?,
-            error_mode_m: num(steps_csv, line, "error_mode_m", f[7])?,
-            mean_m: [
-                num(steps_csv, line, "mean_x_m", f[9])?,
-                num(steps_csv, line, "mean_y_m", f[10])?,
-            ],
-            mode_m: [
-                num(steps_csv, line, "mode_x_m", f[11])?,
-                num(steps_csv, line, "mode_y_m", f[12])?,
-            ],
-            truth_m: [
-                num(steps_csv, line, "true_x_m", f[13])?,
-                num(steps_csv, line, "true_y_m", f[14])?,
-            ],
-            time_s: match f.get(21) {
-                None | Some(&"") => None,
-                Some(t) => Some(num(steps_csv, line, "time_s", t)?),
-            },
-            observed: match f[8] {
-                "0" => false,
-                "1" => true,
-                o => {
-                    return Err(bad(
-                        steps_csv,
-                        line,
-                        format!("observed: {o:?} is not 0 or 1"),
-                    ));
-                }
-            },
-        };
-        if f[1] == "-1" {
-            if p.prior.is_some() || !p.records.is_empty() {
-                return Err(bad(
-                    steps_csv,
-                    line,
-                    format!("path {path_id}: a prior row (step -1) after its first row"),
-                ));
-            }
-            p.prior = Some(StepRecord { step: 0, ..record });
-        } else {
-            let step = int(steps_csv, line, "step", f[1])?;
-            if p.records.len() >= p.steps {
-                return Err(bad(
-                    steps_csv,
-                    line,
-                    format!(
-                        "path {path_id} has more than the {} steps paths.csv gives",
-                        p.steps
-                    ),
-                ));
-            }
-            p.records.push(StepRecord { step, ..record });
-        }
-    }
-    if let Some(p) = out.iter().find(|p| p.records.len() != p.steps) {
-        return Err(bad(
-            steps_csv,
-            text.lines().count(),
-            format!(
-                "path {} has {} step rows, paths.csv says {}",
-                p.path_id,
-                p.records.len(),
-                p.steps
-            ),
-        ));
-    }
-    Ok(())
 }
 
 /// Writes a JSON document atomically.
