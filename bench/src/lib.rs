@@ -149,17 +149,8 @@ macro_rules! bail {
 }
 pub(crate) use bail;
 
-macro_rules! component_errors {
-    ($($t:ty),* $(,)?) => {
-        $(impl From<$t> for BenchError {
-            fn from(e: $t) -> BenchError {
-                BenchError::Component(Box::new(e))
-            }
-        })*
-    };
-}
-
-component_errors!(
+loci_registry::boxed_errors!(
+    BenchError::Component;
     std::io::Error,
     serde_json::Error,
     loci_core::MapFileError,

@@ -24,6 +24,7 @@
 //! - The composite stops growing once its extent reaches the target area and it holds the
 //!   target number of landmarks.
 
+use crate::error::EvalError;
 use loci_core::{GeoBox, LandmarkInput, LandmarkMap, PointM, RectM, TagBundle, VectorM};
 
 /// Keys whose values are made unique per copy.
@@ -100,22 +101,28 @@ fn renamed(tags: &TagBundle, copy: usize) -> TagBundle {
 pub fn compose(
     sources: &[LandmarkMap],
     opts: &ComposeOptions,
-) -> Result<(LandmarkMap, Vec<Tile>), String> {
+) -> Result<(LandmarkMap, Vec<Tile>), EvalError> {
     if sources.is_empty() {
-        return Err("no source maps".into());
+        return Err(EvalError::Compose("no source maps".into()));
     }
     if !(opts.target_km2.is_finite() && opts.target_km2 > 0.0 && opts.target_km2 <= 100_000.0) {
-        return Err(format!(
+        return Err(EvalError::Compose(format!(
             "target area {} km² is outside (0, 100000]",
             opts.target_km2
-        ));
+        )));
     }
     if !(opts.gap_m.is_finite() && opts.gap_m >= 0.0) {
-        return Err(format!("gap {} m must be finite and ≥ 0", opts.gap_m));
+        return Err(EvalError::Compose(format!(
+            "gap {} m must be finite and ≥ 0",
+            opts.gap_m
+        )));
     }
     for (i, s) in sources.iter().enumerate() {
         if s.landmarks().is_empty() {
-            return Err(format!("source {i} ({}) has no landmarks", s.source()));
+            return Err(EvalError::Compose(format!(
+                "source {i} ({}) has no landmarks",
+                s.source()
+            )));
         }
     }
     // Which tiles.
@@ -123,10 +130,10 @@ pub fn compose(
     let density = |i: usize| sources[i].landmarks().len() as f64 / area(i).max(1.0);
     let biggest = (0..sources.len())
         .max_by(|&a, &b| area(a).total_cmp(&area(b)).then(b.cmp(&a)))
-        .ok_or("no sources")?;
+        .ok_or_else(|| EvalError::Compose("no sources".into()))?;
     let densest = (0..sources.len())
         .max_by(|&a, &b| density(a).total_cmp(&density(b)).then(b.cmp(&a)))
-        .ok_or("no sources")?;
+        .ok_or_else(|| EvalError::Compose("no sources".into()))?;
     // The fewest big tiles whose area, with the dense tiles the landmark target then needs,
     // reaches the target area.
     let target_area_m2 = opts.target_km2 * 1e6;
@@ -152,10 +159,10 @@ pub fn compose(
         }
     }
     if order.is_empty() {
-        return Err(format!(
+        return Err(EvalError::Compose(format!(
             "{MAX_TILES} tiles do not reach {} km² and {} landmarks",
             opts.target_km2, opts.target_landmarks
-        ));
+        )));
     }
     // Unique bundles: the union of the unnamed bundles of the sources used, plus every named
     // bundle once per copy. More copies of the source with the most named bundles until the
@@ -206,7 +213,7 @@ pub fn compose(
     }
     let mut best: Option<(f64, Vec<(f64, f64)>)> = None;
     for w in widths {
-        let places = pack(&sizes, w, opts.gap_m)?;
+        let places = pack(&sizes, w, opts.gap_m).map_err(EvalError::Compose)?;
         let (mx, my) = places
             .iter()
             .zip(&sizes)
@@ -218,7 +225,7 @@ pub fn compose(
             best = Some((a, places));
         }
     }
-    let (_, places) = best.ok_or("no packing")?;
+    let (_, places) = best.ok_or_else(|| EvalError::Compose("no packing".into()))?;
     let mut copies = vec![0usize; sources.len()];
     let mut tiles: Vec<Tile> = Vec::new();
     let mut inputs: Vec<LandmarkInput> = Vec::with_capacity(sum_lm);
@@ -252,7 +259,7 @@ pub fn compose(
             landmarks: src.landmarks().len(),
         });
     }
-    let extent = extent.ok_or("no tiles")?;
+    let extent = extent.ok_or_else(|| EvalError::Compose("no tiles".into()))?;
     let frame = *sources[0].frame();
     let sw = frame.to_geo(extent.min);
     let ne = frame.to_geo(extent.max);

@@ -72,6 +72,10 @@ pub enum EvalError {
     /// An option is out of range.
     #[error("bad option: {0}")]
     BadOption(String),
+    /// A composite county cannot be made from these sources and targets
+    /// ([`crate::compose::compose`]).
+    #[error("{0}")]
+    Compose(String),
     /// The filter refused a step.
     #[error("path {path_id} step {step}: {source}")]
     Filter {

@@ -87,18 +87,22 @@ impl<T, E: Into<BoxError>> Context<T> for Result<T, E> {
     }
 }
 
-/// Component-crate errors a constructor passes on with `?`.
-macro_rules! component_errors {
-    ($($t:ty),* $(,)?) => {
-        $(impl From<$t> for RegistryError {
-            fn from(e: $t) -> RegistryError {
-                RegistryError::Component(Box::new(e))
+/// Implements `From<E> for Target` as `Target::Variant(Box::new(e))` for each listed error
+/// type: the component-crate errors that code passes on with `?`, kept as the source. One
+/// definition for the errors of `loci-registry`, `loci-run` and `loci-bench`.
+#[macro_export]
+macro_rules! boxed_errors {
+    ($target:ident :: $variant:ident; $($t:ty),* $(,)?) => {
+        $(impl From<$t> for $target {
+            fn from(e: $t) -> $target {
+                $target::$variant(Box::new(e))
             }
         })*
     };
 }
 
-component_errors!(
+crate::boxed_errors!(
+    RegistryError::Component;
     std::io::Error,
     serde_json::Error,
     loci_config::ConfigError,
@@ -107,6 +111,7 @@ component_errors!(
     loci_core::GridError,
     loci_core::MapFileError,
     loci_osm::OsmError,
+    loci_eval::EvalError,
     loci_expert_wag::WagError,
     loci_expert_wag::encoder::EncoderError,
     loci_extractor_ocr::OcrError,

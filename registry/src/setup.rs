@@ -1,7 +1,6 @@
 //! The grids of a configuration (the default grid rule) and map loading, shared by `map
 //! stats`, `run`, `demo`, `fit-sigma`, `label` and the benches.
 
-use crate::RegistryError;
 use crate::error::{Context, Result};
 use loci_config::GridConfig;
 use loci_core::grid::read_patch_centres;
@@ -101,6 +100,5 @@ pub fn compose_map(
         .map(|p| read_source(p).with_context(|| format!("source map {}", p.display())))
         .collect::<Result<Vec<_>>>()?;
     crate::footprint::check(&sources, options)?;
-    loci_eval::compose::compose(&sources, options)
-        .map_err(|message| RegistryError::Invalid { message })
+    Ok(loci_eval::compose::compose(&sources, options)?)
 }

@@ -28,17 +28,8 @@ pub(crate) fn invalid(message: String) -> RunError {
     RunError::Registry(RegistryError::Invalid { message })
 }
 
-macro_rules! component_errors {
-    ($($t:ty),* $(,)?) => {
-        $(impl From<$t> for RunError {
-            fn from(e: $t) -> RunError {
-                RunError::Component(Box::new(e))
-            }
-        })*
-    };
-}
-
-component_errors!(
+loci_registry::boxed_errors!(
+    RunError::Component;
     std::io::Error,
     loci_core::MapFileError,
     loci_core::GridError,
