@@ -294,7 +294,59 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
     for i in &a.inputs {
         rows.extend(rows_of(i)?);
     }
-    if let Some(labels) = &a.labels {
+    label_rows(&mut rows, a.labels.as_deref())?;
+    let Tables {
+        csv,
+        md,
+        tex,
+        panels,
+    } = tables(&rows)?;
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("creating {}", a.output.display()))?;
+    for (name, text) in [
+        ("compare.csv", &csv),
+        ("compare.md", &md),
+        ("compare.tex", &tex),
+    ] {
+        let path = a.output.join(name);
+        loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    let paired = if a.paired {
+        Some(write_paired(&rows, &a.output)?)
+    } else {
+        None
+    };
+    if !figure {
+        return Ok(());
+    }
+    let opts = a.figure.to_options();
+    for name in ["convergence.svg", "convergence.png", "convergence.pdf"] {
+        convergence_figure_with(&a.output.join(name), &a.title, &panels, &opts)?;
+    }
+    print!("{md}");
+    if let Some(p) = &paired {
+        print!(
+            "\npaired differences (the same paths in both runs; mean ± 1.96·SEM of a − b):\n{p}"
+        );
+    }
+    eprintln!(
+        "wrote {} rows to {}/compare.{{csv,md,tex}}{} and convergence.{{svg,png,pdf}}",
+        rows.len(),
+        a.output.display(),
+        if paired.is_some() {
+            ", paired.{csv,md}"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}
+
+/// Sets the rows' labels: `labels` in order, or — without them — each row's own label, told
+/// apart by its folder where experiments share a name (scripts including one base).
+fn label_rows(rows: &mut [Row], labels: Option<&[String]>) -> Result<()> {
+    if let Some(labels) = labels {
         if labels.len() != rows.len() {
             bail!(
                 "--labels has {} labels for {} rows ({})",
@@ -313,7 +365,7 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         // Experiments that share a name (scripts including one base) are told apart by
         // their folders.
         let names: Vec<String> = rows.iter().map(|r| r.label.clone()).collect();
-        for r in &mut rows {
+        for r in rows.iter_mut() {
             if names.iter().filter(|n| **n == r.label).count() > 1
                 && let Some(folder) = r.source.parent().and_then(Path::file_name)
             {
@@ -321,6 +373,20 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
             }
         }
     }
+    Ok(())
+}
+
+/// The comparison as CSV, Markdown and LaTeX (booktabs) text, and the overlaid convergence
+/// panels.
+struct Tables {
+    csv: String,
+    md: String,
+    tex: String,
+    panels: Vec<Panel>,
+}
+
+/// The rows as [`Tables`].
+fn tables(rows: &[Row]) -> Result<Tables> {
     let mut csv = String::from("label,source,paths");
     for (_, stem) in METRICS {
         write!(csv, ",{stem}_mean,{stem}_ci95")?;
@@ -333,7 +399,7 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         "% loci compare: mean ± 1.96·SEM over paths (needs \\usepackage{booktabs})\n\\begin{tabular}{lrrrrr}\n\\toprule\nmethod & paths & final error (m) & EDC$_{25}$ (m) & EDC$_{50}$ (m) & EDC$_{100}$ (m) \\\\\n\\midrule\n",
     );
     let mut panels: Vec<Panel> = Vec::new();
-    for r in &rows {
+    for r in rows {
         let paths = r.summary["paths"].as_u64().unwrap_or(0);
         write!(
             csv,
@@ -393,44 +459,10 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         }
     }
     tex.push_str("\\bottomrule\n\\end{tabular}\n");
-    std::fs::create_dir_all(&a.output)
-        .with_context(|| format!("creating {}", a.output.display()))?;
-    for (name, text) in [
-        ("compare.csv", &csv),
-        ("compare.md", &md),
-        ("compare.tex", &tex),
-    ] {
-        let path = a.output.join(name);
-        loci_core::io::write_atomically(&path, |w| w.write_all(text.as_bytes()))
-            .with_context(|| format!("writing {}", path.display()))?;
-    }
-    let paired = if a.paired {
-        Some(write_paired(&rows, &a.output)?)
-    } else {
-        None
-    };
-    if !figure {
-        return Ok(());
-    }
-    let opts = a.figure.to_options();
-    for name in ["convergence.svg", "convergence.png", "convergence.pdf"] {
-        convergence_figure_with(&a.output.join(name), &a.title, &panels, &opts)?;
-    }
-    print!("{md}");
-    if let Some(p) = &paired {
-        print!(
-            "\npaired differences (the same paths in both runs; mean ± 1.96·SEM of a − b):\n{p}"
-        );
-    }
-    eprintln!(
-        "wrote {} rows to {}/compare.{{csv,md,tex}}{} and convergence.{{svg,png,pdf}}",
-        rows.len(),
-        a.output.display(),
-        if paired.is_some() {
-            ", paired.{csv,md}"
-        } else {
-            ""
-        }
-    );
-    Ok(())
+    Ok(Tables {
+        csv,
+        md,
+        tex,
+        panels,
+    })
 }

@@ -316,6 +316,53 @@ fn record(
     Ok((rec, est))
 }
 
+/// The observation of pose `k` of `path`: its panorama (id and picture, no truth) through
+/// the observers into `scratch.cell_ll`; whether it was observed, and its annotations.
+fn observe(
+    obs: &Observers,
+    path: &EvalPath,
+    k: usize,
+    scratch: &mut Scratch,
+    matches: Option<&mut Vec<loci_core::BundleMatch>>,
+    stages: &mut StageTimes,
+) -> Result<(bool, Vec<Annotation>), EvalError> {
+    let id = path.panorama_id(k);
+    let pano = Panorama {
+        image_path: obs.images.as_ref().and_then(|m| m.get(&id).cloned()),
+        id,
+        true_position_m: None,
+    };
+    obs.cell_log_likelihood(
+        &pano,
+        path.position(k),
+        path.id,
+        k,
+        scratch,
+        matches,
+        Some(stages),
+    )
+    .map_err(|source| EvalError::Component {
+        path_id: path.id,
+        step: k,
+        source,
+    })
+}
+
+/// The prior's record, before any observation, around the path's first pose (`None` for a
+/// path without poses).
+fn prior_record(filter: &dyn Filter, path: &EvalPath) -> Result<Option<StepRecord>, FilterError> {
+    if path.positions_m.is_empty() {
+        return Ok(None);
+    }
+    let at = Pose {
+        step: 0,
+        distance_m: 0.0,
+        truth_m: path.position(0),
+        time_s: path.times_s.first().copied(),
+    };
+    Ok(Some(record(filter, &at, false)?.0))
+}
+
 /// Runs one path.
 fn run_path(
     path: &EvalPath,
@@ -344,18 +391,7 @@ fn run_path(
     .map_err(fail(0))?;
     let mut records = Vec::with_capacity(n);
     // The prior, before any observation, around the first pose (steps.csv step −1).
-    let prior = match path.positions_m.first() {
-        Some(_) => {
-            let at = Pose {
-                step: 0,
-                distance_m: 0.0,
-                truth_m: path.position(0),
-                time_s: path.times_s.first().copied(),
-            };
-            Some(record(filter.as_ref(), &at, false).map_err(fail(0))?.0)
-        }
-        None => None,
-    };
+    let prior = prior_record(filter.as_ref(), path).map_err(fail(0))?;
     let mut distance_m = 0.0;
     let mut timings = Vec::with_capacity(n);
     for k in 0..n {
@@ -366,28 +402,14 @@ fn run_path(
         let mut annotations = Vec::new();
         let mut matches = Vec::new();
         if let Some(obs) = observers {
-            let id = path.panorama_id(k);
-            let pano = Panorama {
-                image_path: obs.images.as_ref().and_then(|m| m.get(&id).cloned()),
-                id,
-                true_position_m: None,
-            };
-            let component = |source| EvalError::Component {
-                path_id: path.id,
-                step: k,
-                source,
-            };
-            (observed, annotations) = obs
-                .cell_log_likelihood(
-                    &pano,
-                    truth,
-                    path.id,
-                    k,
-                    scratch,
-                    logger.is_some().then_some(&mut matches),
-                    Some(&mut timing.stages),
-                )
-                .map_err(component)?;
+            (observed, annotations) = observe(
+                obs,
+                path,
+                k,
+                scratch,
+                logger.is_some().then_some(&mut matches),
+                &mut timing.stages,
+            )?;
             if observed {
                 let t = std::time::Instant::now();
                 filter.update(&scratch.cell_ll).map_err(fail(k))?;

@@ -5,12 +5,12 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use loci_config::ExperimentConfig;
 use loci_eval::Summary;
-use loci_eval::metrics::{MeanCi, read_results};
+use loci_eval::metrics::{MeanCi, PathMetrics, read_results};
 use loci_run::{PartialNote, RunFacts, fmt_ci, write_run_outputs};
-use loci_sweep::Manifest;
 use loci_sweep::state::{done_dir, read_done};
+use loci_sweep::{DoneMarker, ExperimentEntry, Manifest, TaskEntry};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// `loci sweep merge SWEEP -o RESULTS [--partial]`.
 #[derive(Args)]
@@ -55,17 +55,7 @@ pub fn run(a: MergeArgs) -> Result<()> {
             a.output.display()
         );
     }
-    // Which tasks are complete (outputs checked against their markers' hashes).
-    let mut missing: Vec<String> = Vec::new();
-    let mut markers = vec![None; manifest.tasks.len()];
-    for t in &manifest.tasks {
-        match read_done(&sweep, t, true) {
-            Ok(Some(m)) => markers[t.index] = Some(m),
-            Ok(None) => missing.push(t.describe()),
-            Err(e) => missing.push(format!("{} (bad outputs: {e})", t.describe())),
-        }
-    }
-    let complete: Vec<bool> = markers.iter().map(Option::is_some).collect();
+    let (markers, missing) = complete_tasks(&sweep, &manifest);
     if !missing.is_empty() && !a.partial {
         bail!(
             "{} of {} tasks are not complete:\n  {}\n`loci sweep submit {} --slurm --only-failed` (or --local) runs them; --partial merges what exists",
@@ -77,110 +67,9 @@ pub fn run(a: MergeArgs) -> Result<()> {
     }
     let mut rows = Vec::new();
     for e in &manifest.experiments {
-        let tasks: Vec<_> = manifest
-            .tasks
-            .iter()
-            .filter(|t| t.experiment == e.id)
-            .collect();
-        let done: Vec<_> = tasks.iter().filter(|t| complete[t.index]).collect();
-        if done.is_empty() {
-            eprintln!("{}: no task complete; left out", e.id);
-            continue;
+        if let Some(row) = merge_experiment(&sweep, &manifest, e, &markers, &a.output)? {
+            rows.push(row);
         }
-        let cfg_path = sweep.join(&e.config_file);
-        let text = std::fs::read_to_string(&cfg_path)
-            .with_context(|| format!("reading {}", cfg_path.display()))?;
-        let config = ExperimentConfig::from_json(&text, &cfg_path.display().to_string())?;
-        // The stored configuration must be the one that was planned, bit for bit.
-        if config.to_json_pretty() != text.trim_end() {
-            bail!(
-                "{}: does not read back to the configuration it holds (edited by hand?)",
-                cfg_path.display()
-            );
-        }
-        let mut results = Vec::with_capacity(e.path_count);
-        let mut facts: Option<RunFacts> = None;
-        let mut seconds = 0.0;
-        for t in &done {
-            let dir = done_dir(&sweep, t);
-            let part = read_results(&dir.join("paths.csv"), &dir.join("steps.csv"))?;
-            if part.len() != t.path_count() {
-                bail!(
-                    "{}: {} holds {} paths, the task has {}",
-                    t.describe(),
-                    dir.join("paths.csv").display(),
-                    part.len(),
-                    t.path_count()
-                );
-            }
-            results.extend(part);
-            let s_path = dir.join("summary.json");
-            let s: TaskSummary = serde_json::from_str(
-                &std::fs::read_to_string(&s_path)
-                    .with_context(|| format!("reading {}", s_path.display()))?,
-            )
-            .with_context(|| format!("{}", s_path.display()))?;
-            let mut task_facts = s.config;
-            task_facts.evaluation = s.evaluation;
-            match &facts {
-                None => facts = Some(task_facts),
-                Some(f) if *f != task_facts => bail!(
-                    "{}: the run differs from the experiment's other tasks (observers, grid, map or evaluation: {:?} vs {:?})",
-                    t.describe(),
-                    task_facts,
-                    f
-                ),
-                Some(_) => {}
-            }
-            if let Some(m) = &markers[t.index] {
-                seconds += m.seconds;
-            }
-        }
-        let Some(mut facts) = facts else { continue };
-        // The experiment file, as a direct `loci run FILE` records it.
-        facts.script = Some(e.source.clone());
-        let partial = (done.len() < tasks.len()).then(|| PartialNote {
-            missing_tasks: tasks
-                .iter()
-                .filter(|t| !complete[t.index])
-                .map(|t| t.index)
-                .collect(),
-            missing_paths: tasks
-                .iter()
-                .filter(|t| !complete[t.index])
-                .map(|t| t.path_count())
-                .sum(),
-            planned_paths: e.path_count,
-        });
-        let out = a.output.join(&e.id);
-        let held = loci_core::io::OutputDir::lock(&out)?;
-        let summary = write_run_outputs(
-            &held,
-            &config,
-            &facts,
-            &results,
-            seconds,
-            loci_run::Tasks {
-                tasks: done.len(),
-                partial: partial.as_ref(),
-            },
-            crate::provenance::of(&config, facts.script.as_deref()),
-        )?;
-        eprintln!(
-            "{}: {} paths from {} tasks{} → {} (EDC100 {} m)",
-            e.id,
-            results.len(),
-            done.len(),
-            if partial.is_some() { " (partial)" } else { "" },
-            out.display(),
-            fmt_ci(&summary.edc_100_m)
-        );
-        rows.push(Row {
-            id: e.id.clone(),
-            name: e.name.clone().unwrap_or_default(),
-            summary,
-            complete: partial.is_none(),
-        });
     }
     write_tables(&a.output, &rows)?;
     eprintln!(
@@ -194,6 +83,156 @@ pub fn run(a: MergeArgs) -> Result<()> {
         }
     );
     Ok(())
+}
+
+/// Each task's completion marker (outputs checked against its hashes), by task index, and a
+/// line for every task that is not complete.
+fn complete_tasks(sweep: &Path, manifest: &Manifest) -> (Vec<Option<DoneMarker>>, Vec<String>) {
+    let mut missing: Vec<String> = Vec::new();
+    let mut markers = vec![None; manifest.tasks.len()];
+    for t in &manifest.tasks {
+        match read_done(sweep, t, true) {
+            Ok(Some(m)) => markers[t.index] = Some(m),
+            Ok(None) => missing.push(t.describe()),
+            Err(e) => missing.push(format!("{} (bad outputs: {e})", t.describe())),
+        }
+    }
+    (markers, missing)
+}
+
+/// The configuration a sweep stored for experiment `e`, which must read back to itself.
+fn stored_config(sweep: &Path, e: &ExperimentEntry) -> Result<ExperimentConfig> {
+    let cfg_path = sweep.join(&e.config_file);
+    let text = std::fs::read_to_string(&cfg_path)
+        .with_context(|| format!("reading {}", cfg_path.display()))?;
+    let config = ExperimentConfig::from_json(&text, &cfg_path.display().to_string())?;
+    // The stored configuration must be the one that was planned, bit for bit.
+    if config.to_json_pretty() != text.trim_end() {
+        bail!(
+            "{}: does not read back to the configuration it holds (edited by hand?)",
+            cfg_path.display()
+        );
+    }
+    Ok(config)
+}
+
+/// The finished tasks of one experiment read back: their paths' metrics in task order, the
+/// run facts they share (refused when two tasks differ) and their summed wall time.
+fn gather(
+    sweep: &Path,
+    done: &[&TaskEntry],
+    markers: &[Option<DoneMarker>],
+    path_count: usize,
+) -> Result<(Vec<PathMetrics>, Option<RunFacts>, f64)> {
+    let mut results = Vec::with_capacity(path_count);
+    let mut facts: Option<RunFacts> = None;
+    let mut seconds = 0.0;
+    for t in done {
+        let dir = done_dir(sweep, t);
+        let part = read_results(&dir.join("paths.csv"), &dir.join("steps.csv"))?;
+        if part.len() != t.path_count() {
+            bail!(
+                "{}: {} holds {} paths, the task has {}",
+                t.describe(),
+                dir.join("paths.csv").display(),
+                part.len(),
+                t.path_count()
+            );
+        }
+        results.extend(part);
+        let s_path = dir.join("summary.json");
+        let s: TaskSummary = serde_json::from_str(
+            &std::fs::read_to_string(&s_path)
+                .with_context(|| format!("reading {}", s_path.display()))?,
+        )
+        .with_context(|| format!("{}", s_path.display()))?;
+        let mut task_facts = s.config;
+        task_facts.evaluation = s.evaluation;
+        match &facts {
+            None => facts = Some(task_facts),
+            Some(f) if *f != task_facts => bail!(
+                "{}: the run differs from the experiment's other tasks (observers, grid, map or evaluation: {:?} vs {:?})",
+                t.describe(),
+                task_facts,
+                f
+            ),
+            Some(_) => {}
+        }
+        if let Some(m) = &markers[t.index] {
+            seconds += m.seconds;
+        }
+    }
+    Ok((results, facts, seconds))
+}
+
+/// Merges experiment `e`'s finished tasks into `output/<id>` as one `loci run` would write
+/// it; `None` when none of its tasks is complete.
+fn merge_experiment(
+    sweep: &Path,
+    manifest: &Manifest,
+    e: &ExperimentEntry,
+    markers: &[Option<DoneMarker>],
+    output: &Path,
+) -> Result<Option<Row>> {
+    let tasks: Vec<&TaskEntry> = manifest
+        .tasks
+        .iter()
+        .filter(|t| t.experiment == e.id)
+        .collect();
+    let done: Vec<&TaskEntry> = tasks
+        .iter()
+        .copied()
+        .filter(|t| markers[t.index].is_some())
+        .collect();
+    if done.is_empty() {
+        eprintln!("{}: no task complete; left out", e.id);
+        return Ok(None);
+    }
+    let config = stored_config(sweep, e)?;
+    let (results, facts, seconds) = gather(sweep, &done, markers, e.path_count)?;
+    let Some(mut facts) = facts else {
+        return Ok(None);
+    };
+    // The experiment file, as a direct `loci run FILE` records it.
+    facts.script = Some(e.source.clone());
+    let missing: Vec<&&TaskEntry> = tasks
+        .iter()
+        .filter(|t| markers[t.index].is_none())
+        .collect();
+    let partial = (done.len() < tasks.len()).then(|| PartialNote {
+        missing_tasks: missing.iter().map(|t| t.index).collect(),
+        missing_paths: missing.iter().map(|t| t.path_count()).sum(),
+        planned_paths: e.path_count,
+    });
+    let out = output.join(&e.id);
+    let held = loci_core::io::OutputDir::lock(&out)?;
+    let summary = write_run_outputs(
+        &held,
+        &config,
+        &facts,
+        &results,
+        seconds,
+        loci_run::Tasks {
+            tasks: done.len(),
+            partial: partial.as_ref(),
+        },
+        crate::provenance::of(&config, facts.script.as_deref()),
+    )?;
+    eprintln!(
+        "{}: {} paths from {} tasks{} → {} (EDC100 {} m)",
+        e.id,
+        results.len(),
+        done.len(),
+        if partial.is_some() { " (partial)" } else { "" },
+        out.display(),
+        fmt_ci(&summary.edc_100_m)
+    );
+    Ok(Some(Row {
+        id: e.id.clone(),
+        name: e.name.clone().unwrap_or_default(),
+        summary,
+        complete: partial.is_none(),
+    }))
 }
 
 fn ci(m: &MeanCi) -> String {
