@@ -68,9 +68,11 @@ pub(crate) struct Fused {
     pub(crate) used: bool,
 }
 
-/// The experts of a fusion: their names (in order), configured weights (missing: 1), the
-/// rule, if any, and the number of patches each scores.
+/// The experts of a fusion: how many, their names in order (needed, and given, only with a
+/// rule), configured weights (missing: 1), the rule, if any, and the number of patches each
+/// scores.
 pub(crate) struct Experts<'a> {
+    pub(crate) count: usize,
     pub(crate) names: &'a [&'a str],
     pub(crate) weights: &'a [f32],
     pub(crate) rule: Option<&'a dyn FusionRule>,
@@ -88,7 +90,7 @@ pub(crate) fn fuse(
     per_expert: &[f32],
     patch_sum: &mut [f32],
 ) -> Result<Fused, ComponentError> {
-    let n = experts.names.len();
+    let n = experts.count;
     let p = experts.patches;
     let mut weights: Vec<f32> = (0..n)
         .map(|i| experts.weights.get(i).copied().unwrap_or(1.0))

@@ -171,8 +171,13 @@ impl Observers {
             step,
             annotations: annotations.len(),
         };
-        let names: Vec<&str> = self.experts.iter().map(|e| e.name()).collect();
+        // The names are for the rule's keys; without a rule nothing is made per step.
+        let names: Vec<&str> = match self.rule {
+            Some(_) => self.experts.iter().map(|e| e.name()).collect(),
+            None => Vec::new(),
+        };
         let experts = crate::fusion::Experts {
+            count: self.experts.len(),
             names: &names,
             weights: &self.weights,
             rule: self.rule.as_deref(),
