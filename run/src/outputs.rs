@@ -94,7 +94,7 @@ struct SummaryFile<'a> {
     summary: &'a Summary,
     #[serde(skip_serializing_if = "Option::is_none")]
     partial: Option<&'a PartialNote>,
-    /// What built the numbers, from which bytes (`provenance.rs`).
+    /// What built the numbers, from which bytes (made by the caller: the binary's `provenance`).
     provenance: serde_json::Value,
 }
 
