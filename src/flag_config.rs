@@ -9,11 +9,12 @@ use crate::flags::{
 };
 use anyhow::{Context, Result, bail};
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
+use loci_filter_histogram::HistogramConfig;
 use loci_filter_particle::ParticleConfig;
 use loci_plugin::abi::Kind;
 use loci_registry::builtins::{
-    HistogramFilterOptions, LearnedOptions, MsmExpertOptions, OracleOptions, ParticleFilterOptions,
-    ReplayOptions, SimImageOptions, SimulatedOptions, VlmOptions, WagOptions, names,
+    LearnedOptions, MsmExpertOptions, OracleOptions, ReplayOptions, SimImageOptions,
+    SimulatedOptions, VlmOptions, WagOptions, names,
 };
 use loci_registry::{Origin, Registry, is_path};
 use serde_json::{Map, Value};
@@ -229,7 +230,7 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
             },
         ),
         (Kind::Filter, loci_config::DEFAULT_FILTER) => flags(
-            |f: &ComponentFlags, _: &Registry| -> Result<HistogramFilterOptions> {
+            |f: &ComponentFlags, _: &Registry| -> Result<HistogramConfig> {
                 let a = &f.filter;
                 if a.particles.is_some()
                     || a.filter_seed.is_some()
@@ -241,19 +242,19 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                         "--particles, --filter-seed, --roughening-k, --uniform-fraction and --resample-ess-fraction apply to --filter particle, not the histogram filter"
                     );
                 }
-                Ok(HistogramFilterOptions {
+                Ok(HistogramConfig {
                     sigma_n_m_per_sqrt_m: f.filter.sigma_n_m_per_sqrt_m,
                     prior: parse_choice(&f.filter.prior, "--prior")?,
                     prior_sigma_m: f.filter.prior_sigma_m,
-                    ..HistogramFilterOptions::default()
+                    ..HistogramConfig::default()
                 })
             },
         ),
         (Kind::Filter, names::PARTICLE) => flags(
-            |f: &ComponentFlags, _: &Registry| -> Result<ParticleFilterOptions> {
+            |f: &ComponentFlags, _: &Registry| -> Result<ParticleConfig> {
                 let a = &f.filter;
                 let d = ParticleConfig::default();
-                Ok(ParticleFilterOptions(ParticleConfig {
+                Ok(ParticleConfig {
                     particles: a.particles.unwrap_or(d.particles),
                     sigma_n_m_per_sqrt_m: a.sigma_n_m_per_sqrt_m,
                     prior: parse_choice(&a.prior, "--prior")?,
@@ -264,7 +265,7 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                     roughening_k: a.roughening_k.unwrap_or(d.roughening_k),
                     uniform_fraction: a.uniform_fraction.unwrap_or(d.uniform_fraction),
                     seed: a.filter_seed.unwrap_or(d.seed),
-                }))
+                })
             },
         ),
         _ => return None,
@@ -346,4 +347,260 @@ pub fn options_from_flags(
         type_name: name.to_owned(),
         options,
     })
+}
+
+/// A flag that sets one option of one built-in: its help text is that option's
+/// documentation line (the doc comment of the option's field in the component's crate), so
+/// the text is written once. Such flags carry no doc comment in `flags`.
+struct OptionFlag {
+    /// The flag's clap id (the field name).
+    id: &'static str,
+    /// The component's kind.
+    kind: Kind,
+    /// The component's registered name.
+    component: &'static str,
+    /// The option's key.
+    key: &'static str,
+}
+
+const fn option_flag(
+    id: &'static str,
+    kind: Kind,
+    component: &'static str,
+    key: &'static str,
+) -> OptionFlag {
+    OptionFlag {
+        id,
+        kind,
+        component,
+        key,
+    }
+}
+
+/// Every flag that fills exactly one built-in option (flags that fill several, such as
+/// `--sim-seed` or `--sigma-wag`, keep their own help).
+const OPTION_FLAGS: &[OptionFlag] = &[
+    option_flag("threshold", Kind::Expert, names::MSM, "threshold"),
+    option_flag("sigma_l", Kind::Expert, names::MSM, "sigma_l"),
+    option_flag("aggregation", Kind::Expert, names::MSM, "aggregation"),
+    option_flag("oracle_sigma_m", Kind::Expert, names::ORACLE, "sigma_m"),
+    option_flag(
+        "wag_patch_embeddings",
+        Kind::Expert,
+        names::WAG,
+        "patch_embeddings",
+    ),
+    option_flag(
+        "wag_panorama_embeddings",
+        Kind::Expert,
+        names::WAG,
+        "panorama_embeddings",
+    ),
+    option_flag(
+        "wag_panorama_model",
+        Kind::Expert,
+        names::WAG,
+        "panorama_model",
+    ),
+    option_flag("wag_storage", Kind::Expert, names::WAG, "storage"),
+    option_flag("model", Kind::Matcher, names::LEARNED, "model"),
+    option_flag("embeddings", Kind::Matcher, names::LEARNED, "embeddings"),
+    option_flag("annotations", Kind::Extractor, names::REPLAY, "annotations"),
+    option_flag(
+        "missing_annotations",
+        Kind::Extractor,
+        names::REPLAY,
+        "missing",
+    ),
+    option_flag(
+        "sim_mean_annotations",
+        Kind::Extractor,
+        names::SIMULATED,
+        "mean_annotations",
+    ),
+    option_flag("sim_p_valid", Kind::Extractor, names::SIMULATED, "p_valid"),
+    option_flag("sim_p_minor", Kind::Extractor, names::SIMULATED, "p_minor"),
+    option_flag(
+        "sim_p_invalid",
+        Kind::Extractor,
+        names::SIMULATED,
+        "p_invalid",
+    ),
+    option_flag("sim_style", Kind::Extractor, names::SIMULATED, "style"),
+    option_flag("vlm_config", Kind::Extractor, names::VLM, "config"),
+    option_flag("ocr_models_dir", Kind::Extractor, names::OCR, "models_dir"),
+    option_flag(
+        "ocr_min_text_score",
+        Kind::Extractor,
+        names::OCR,
+        "min_text_score",
+    ),
+    option_flag(
+        "ocr_det_side_px",
+        Kind::Extractor,
+        names::OCR,
+        "det_side_px",
+    ),
+    option_flag("ocr_lexicon", Kind::Extractor, names::OCR, "lexicon"),
+    option_flag("ocr_threads", Kind::Extractor, names::OCR, "threads"),
+    option_flag("prior", Kind::Filter, names::HISTOGRAM, "prior"),
+    option_flag(
+        "prior_sigma_m",
+        Kind::Filter,
+        names::HISTOGRAM,
+        "prior_sigma_m",
+    ),
+    option_flag(
+        "sigma_n_m_per_sqrt_m",
+        Kind::Filter,
+        names::HISTOGRAM,
+        "sigma_n_m_per_sqrt_m",
+    ),
+    option_flag("particles", Kind::Filter, names::PARTICLE, "particles"),
+    option_flag("filter_seed", Kind::Filter, names::PARTICLE, "seed"),
+    option_flag(
+        "roughening_k",
+        Kind::Filter,
+        names::PARTICLE,
+        "roughening_k",
+    ),
+    option_flag(
+        "uniform_fraction",
+        Kind::Filter,
+        names::PARTICLE,
+        "uniform_fraction",
+    ),
+    option_flag(
+        "resample_ess_fraction",
+        Kind::Filter,
+        names::PARTICLE,
+        "resample_ess_fraction",
+    ),
+];
+
+/// The help text of one option flag: `<component> option <key>: <doc>`, with the option's
+/// default when clap shows none (flags whose absence means "the component's default").
+fn option_help(f: &OptionFlag, registry: &Registry, clap_default: bool) -> Option<String> {
+    let entry = registry.get(f.kind, f.component).ok()?;
+    let doc = entry.docs.iter().find(|(k, _)| k == f.key)?.1.as_str();
+    let default = entry
+        .defaults
+        .as_ref()
+        .and_then(|d| d.get(f.key))
+        .filter(|v| !clap_default && !v.is_null());
+    Some(match default {
+        Some(v) => format!("{} option `{}`: {doc} [default: {v}]", f.component, f.key),
+        None => format!("{} option `{}`: {doc}", f.component, f.key),
+    })
+}
+
+/// `cmd` and all its subcommands with the help of every [`OPTION_FLAGS`] flag that has none
+/// taken from its option's documentation in `registry` (flags of the same id that carry
+/// their own doc comment, in other commands, are left alone).
+pub fn with_option_help(cmd: clap::Command, registry: &Registry) -> clap::Command {
+    cmd.mut_args(|a| {
+        let Some(f) = OPTION_FLAGS.iter().find(|f| a.get_id() == f.id) else {
+            return a;
+        };
+        if a.get_help().is_some() {
+            return a;
+        }
+        let clap_default = !a.get_default_values().is_empty();
+        match option_help(f, registry, clap_default) {
+            Some(h) => a.help(h),
+            None => a,
+        }
+    })
+    .mut_subcommands(|c| with_option_help(c, registry))
+}
+
+/// The options reference (docs/options.md): for every entry of `registry`, its options with
+/// their defaults, the flag that sets each (when one does) and its documentation line — all
+/// derived from the components' options types.
+pub fn options_markdown(registry: &Registry) -> String {
+    let cell = |t: &str| t.replace('|', "\\|");
+    let mut out = String::from(
+        "# Component options\n\nGenerated by `loci plugin list --markdown` from each component's options type (the doc\ncomments of its fields, the values of its `Default`); a test keeps this file equal to that\noutput. In Lua write an option as a key of the component's table (`{ type = \"msm\", threshold\n= 0.5 }`); in JSON under `options`. A `null` default means none: the option is optional, or\nrequired where its meaning says so.\n",
+    );
+    for e in registry.entries() {
+        out.push_str(&format!(
+            "\n## {} `{}`\n\n{}\n",
+            e.kind.name(),
+            e.name,
+            cell(&e.summary)
+        ));
+        if e.docs.is_empty() {
+            out.push_str("\nNo options.\n");
+            continue;
+        }
+        out.push_str("\n| option | default | flag | meaning |\n|---|---|---|---|\n");
+        for (key, doc) in &e.docs {
+            let default = e
+                .defaults
+                .as_ref()
+                .and_then(|d| d.get(key))
+                .map_or("null".to_owned(), ToString::to_string);
+            let flag = OPTION_FLAGS
+                .iter()
+                .find(|f| f.kind == e.kind && f.component == e.name && f.key == key)
+                .map_or(String::new(), |f| format!("`--{}`", f.id.replace('_', "-")));
+            out.push_str(&format!(
+                "| `{key}` | `{}` | {flag} | {} |\n",
+                cell(&default),
+                cell(doc)
+            ));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_option_flag_takes_its_help_from_its_option() {
+        let r = Registry::built_in();
+        let cmd = with_option_help(crate::Cli::command(), &r);
+        cmd.clone().debug_assert();
+        let run = cmd.find_subcommand("run").unwrap();
+        for f in OPTION_FLAGS {
+            let a = run
+                .get_arguments()
+                .find(|a| a.get_id() == f.id)
+                .unwrap_or_else(|| panic!("`loci run` has no flag `{}`", f.id));
+            let help = a.get_help().map(ToString::to_string).unwrap_or_default();
+            let entry = r.get(f.kind, f.component).unwrap();
+            let doc = &entry.docs.iter().find(|(k, _)| k == f.key).unwrap().1;
+            assert!(help.contains(doc.as_str()), "{}: {help}", f.id);
+        }
+        let particles = run
+            .get_arguments()
+            .find(|a| a.get_id() == "particles")
+            .unwrap();
+        let help = particles.get_help().unwrap().to_string();
+        assert!(help.ends_with("[default: 100000]"), "{help}");
+        // No flag of `run` is left without help.
+        for a in run.get_arguments() {
+            assert!(
+                a.get_help().is_some() || a.is_positional(),
+                "--{} has no help",
+                a.get_id()
+            );
+        }
+    }
+
+    #[test]
+    fn docs_options_md_is_the_generated_reference() {
+        let want = options_markdown(&Registry::built_in());
+        let have = include_str!("../docs/options.md");
+        assert!(
+            have == want,
+            "docs/options.md is stale: regenerate it with `env -u LOCI_PLUGIN_PATH loci plugin list --markdown > docs/options.md`"
+        );
+        assert!(
+            want.contains("| `threshold` | `0.8` | `--threshold` | Hungarian matching threshold")
+        );
+    }
 }

@@ -31,20 +31,14 @@ pub struct MsmArgs {
     /// coarse, or `plugin` with `--matcher-plugin`.
     #[arg(long, default_value = loci_config::DEFAULT_MATCHER)]
     pub matcher: String,
-    /// Hungarian matching threshold (paper §Approach Details: 0.8).
     #[arg(long, default_value_t = DEFAULT_THRESHOLD)]
     pub threshold: f32,
-    /// σ_l of the landmark likelihood, eq. 5 (paper: 0.4673, fit on Seattle).
     #[arg(long, default_value_t = DEFAULT_SIGMA_L)]
     pub sigma_l: f64,
-    /// How kept matches are combined into a patch score: sum (paper), max, log-odds.
     #[arg(long, default_value = "sum")]
     pub aggregation: String,
-    /// Trained model for `--matcher learned` (its `.json` header beside it; default: the
-    /// shipped Helsinki model, models/loci-matcher-helsinki.safetensors).
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Value embeddings for a model trained with a file encoder.
     #[arg(long)]
     pub embeddings: Option<PathBuf>,
     /// Matcher plugin for `--matcher plugin`: a registered name or a library path.
@@ -62,27 +56,18 @@ pub struct ExtractorArgs {
     /// `--extractor-plugin`.
     #[arg(long, default_value = loci_config::DEFAULT_EXTRACTOR)]
     pub extractor: String,
-    /// Annotation file (JSONL) for `--extractor replay`.
     #[arg(long)]
     pub annotations: Option<PathBuf>,
-    /// Panoramas missing from the annotation file: error or empty.
     #[arg(long, default_value = "error")]
     pub missing_annotations: String,
-    /// Simulator: mean annotations per panorama (paper dataset table, Chicago: 2.5).
     #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
     pub sim_mean_annotations: f64,
-    /// Simulator: share of valid annotations (paper human evaluation: 0.809).
     #[arg(long, default_value_t = SimOptions::default().p_valid)]
     pub sim_p_valid: f64,
-    /// Simulator: share valid with a minor tag mistake (0.046).
     #[arg(long, default_value_t = SimOptions::default().p_minor)]
     pub sim_p_minor: f64,
-    /// Simulator: share invalid, hallucinated or not present (0.145).
     #[arg(long, default_value_t = SimOptions::default().p_invalid)]
     pub sim_p_invalid: f64,
-    /// Simulator: how a valid annotation describes its landmark — verbose (held out from
-    /// the shipped matcher's training), terse (its training style) or verbatim (the map's
-    /// tags copied, names noisy).
     #[arg(long, default_value = SimOptions::default().style.name)]
     pub sim_style: String,
     /// Seed of the simulated observations: the VLM simulator and the simulated image expert
@@ -95,7 +80,6 @@ pub struct ExtractorArgs {
     /// Its options (or those of the plugin `--extractor NAME`), a JSON object.
     #[arg(long, default_value = "{}")]
     pub extractor_plugin_options: String,
-    /// Backend config (JSON, the keys of `loci extract --config`) for `--extractor vlm`.
     #[arg(long)]
     pub vlm_config: Option<PathBuf>,
     /// Each pose's picture, by panorama id: a directory in the VIGOR naming or a CSV
@@ -115,22 +99,14 @@ pub struct ExtractorArgs {
 /// its options are set in a Lua configuration (docs/ocr-extractor.md).
 #[derive(Args, Clone, Debug)]
 pub struct OcrArgs {
-    /// OCR: folder of det.onnx, rec.onnx, cls.onnx (default: models/pp-ocrv4, fetched by
-    /// `bash models/fetch.sh`).
     #[arg(long)]
     pub ocr_models_dir: Option<PathBuf>,
-    /// OCR: least recognition score (mean character probability) of a line that becomes
-    /// an annotation.
     #[arg(long, default_value_t = loci_extractor_ocr::OcrOptions::default().min_text_score)]
     pub ocr_min_text_score: f32,
-    /// OCR: longer side of the text detector's input, px.
     #[arg(long, default_value_t = loci_extractor_ocr::OcrOptions::default().det_side_px)]
     pub ocr_det_side_px: u32,
-    /// OCR: a lexicon file, JSON {"key=value": ["word", …]} (default: the shipped
-    /// extractors/ocr/lexicon.json).
     #[arg(long)]
     pub ocr_lexicon: Option<PathBuf>,
-    /// OCR: ONNX Runtime threads per model (0: every core).
     #[arg(long, default_value_t = 0)]
     pub ocr_threads: usize,
 }
@@ -164,32 +140,20 @@ pub struct FilterArgs {
     /// Options of a filter plugin, a JSON object.
     #[arg(long, default_value = "{}")]
     pub filter_options: String,
-    /// Initial belief: uniform (the paper's setting) or start (Gaussian around each path's
-    /// true start, for tracking studies).
     #[arg(long, default_value = "uniform")]
     pub prior: String,
-    /// σ of the `start` prior, metres.
-    #[arg(long, default_value_t = loci_filter_histogram::DEFAULT_PRIOR_SIGMA_M)]
+    #[arg(long, default_value_t = loci_config::DEFAULT_PRIOR_SIGMA_M)]
     pub prior_sigma_m: f64,
-    /// Motion blur σ_n of the filter, m/√m (paper §Approach D: 0.141).
     #[arg(long, default_value_t = DEFAULT_SIGMA_N_M_PER_SQRT_M)]
     pub sigma_n_m_per_sqrt_m: f64,
-    /// `--filter particle`: number of particles N [default: 100000].
     #[arg(long)]
     pub particles: Option<usize>,
-    /// `--filter particle`: seed of the particle draws (each path's stream derives from it and
-    /// the path id) [default: 0].
     #[arg(long)]
     pub filter_seed: Option<u64>,
-    /// `--filter particle`: roughening constant K of resampled particles (0 = off)
-    /// [default: 0].
     #[arg(long)]
     pub roughening_k: Option<f64>,
-    /// `--filter particle`: share of particles re-drawn uniformly at each resampling
-    /// (0 = off) [default: 0].
     #[arg(long)]
     pub uniform_fraction: Option<f64>,
-    /// `--filter particle`: resample when the effective sample size < this × N [default: 0.5].
     #[arg(long)]
     pub resample_ess_fraction: Option<f64>,
 }
@@ -197,20 +161,12 @@ pub struct FilterArgs {
 /// WAG image expert flags.
 #[derive(Args, Clone, Debug)]
 pub struct WagArgs {
-    /// Patch embeddings for `--observations wag`: a `.wag` store (`loci wag embed`) or `.npy`
-    /// float32 `[patches, dim]` in the run's patch order (`loci wag patches` lists it).
     #[arg(long)]
     pub wag_patch_embeddings: Option<PathBuf>,
-    /// Panorama encoder (ONNX + `<model>.onnx.json`) for panoramas without a precomputed
-    /// embedding: their pictures are encoded during the run.
     #[arg(long)]
     pub wag_panorama_model: Option<PathBuf>,
-    /// Patch embeddings in memory: `f32`, `int8` (a quarter of the memory traffic) or `auto`
-    /// (int8 above 64 MiB of f32).
     #[arg(long, default_value = "auto")]
     pub wag_storage: String,
-    /// Panorama embeddings for `--observations wag`: `.npy` float32 `[panoramas, dim]` with
-    /// `<file>.csv` naming each row's `panorama_id`.
     #[arg(long)]
     pub wag_panorama_embeddings: Option<PathBuf>,
     /// σ_WAG of eq. 6 [default: the paper's 0.1809 (§Baselines, fit on Seattle) for `wag`;
@@ -243,7 +199,6 @@ pub struct ObservationArgs {
     /// the `--expert-plugin` experts).
     #[arg(long, default_value = OBSERVATIONS_NONE)]
     pub observations: String,
-    /// σ of the oracle's simulated position fix, metres.
     #[arg(long, default_value_t = loci_expert_oracle::DEFAULT_SIGMA_M)]
     pub oracle_sigma_m: f64,
     #[command(flatten)]

@@ -37,7 +37,7 @@ mod simulate_cmd;
 mod sweep;
 mod wag_cmd;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// LOCI-rs: city-scale cross-view localization against OpenStreetMap.
 #[derive(Parser)]
@@ -118,7 +118,13 @@ fn main() -> std::process::ExitCode {
         let a = experiment::ExperimentArgs::parse_from(argv[1..].iter());
         return finish(experiment::run(a));
     }
-    let cli = Cli::parse();
+    // Flags that set one component option take their help from that option's docs.
+    let command =
+        flag_config::with_option_help(Cli::command(), &loci_registry::Registry::built_in());
+    let cli = match Cli::from_arg_matches(&command.get_matches()) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
     let result = match cli.command {
         Command::Map(c) => map_cmd::run(c),
         Command::Matcher(c) => matcher_cmd::run(c),

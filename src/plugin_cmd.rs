@@ -24,6 +24,9 @@ pub struct ListArgs {
     /// Print one JSON array.
     #[arg(long)]
     pub json: bool,
+    /// Print the options reference as Markdown (docs/options.md is this, for the built-ins).
+    #[arg(long, conflicts_with = "json")]
+    pub markdown: bool,
 }
 
 #[derive(Args)]
@@ -54,7 +57,9 @@ pub fn run(c: PluginCommand) -> Result<()> {
         }
         PluginCommand::List(a) => {
             let r = Registry::new(&a.plugins)?;
-            if a.json {
+            if a.markdown {
+                print!("{}", crate::flag_config::options_markdown(&r));
+            } else if a.json {
                 let v: Vec<serde_json::Value> = r.entries().iter().map(|e| e.to_json()).collect();
                 println!("{}", serde_json::to_string(&v)?);
             } else {

@@ -42,7 +42,9 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     set.check_against(map.frame(), &map.extent_m(), &args.paths)?;
     let sim = SimulatedExtractor::new(
         map.clone(),
-        crate::flag_config::simulated_options(&args.extractor).to_sim_options(args.patch_side_m)?,
+        crate::flag_config::simulated_options(&args.extractor)
+            .to_sim_options(args.patch_side_m)
+            .map_err(anyhow::Error::msg)?,
     )?;
     let records: Vec<AnnotationRecord> = set
         .paths

@@ -23,6 +23,10 @@
 //! [`ComponentConfig::from_table`] also accepts the Cartographer-style flat form that Lua
 //! scripts use, `{type = "msm", threshold = 0.8}`.
 
+pub mod options;
+
+pub use options::{DEFAULT_PRIOR_SIGMA_M, OptionDoc, PriorChoice, option_docs, plugin_schema};
+
 use loci_core::grid::DEFAULT_PATCH_SIDE_M;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
@@ -40,12 +44,46 @@ pub fn f32_shortest<S: serde::Serializer>(x: &f32, s: S) -> Result<S::Ok, S::Err
 /// Version of the configuration format (printed in every resolved configuration).
 pub const CONFIG_VERSION: u32 = 1;
 
+/// The built-in components' registered names, written once: the registry registers them,
+/// front ends that compose configurations in code (the demo, `fit-sigma`) and the component
+/// crates' plugin builds (the MSM plugin's matchers) use them.
+pub mod names {
+    /// The MSM expert.
+    pub const MSM: &str = "msm";
+    /// The oracle expert.
+    pub const ORACLE: &str = "oracle";
+    /// The WAG image expert.
+    pub const WAG: &str = "wag";
+    /// The simulated image expert.
+    pub const WAG_SIM: &str = "wag-sim";
+    /// The simulated extractor.
+    pub const SIMULATED: &str = "simulated";
+    /// The replay extractor.
+    pub const REPLAY: &str = "replay";
+    /// The live VLM extractor.
+    pub const VLM: &str = "vlm";
+    /// The offline OCR extractor.
+    pub const OCR: &str = "ocr";
+    /// The learned matcher.
+    pub const LEARNED: &str = "learned";
+    /// The tag-similarity matcher.
+    pub const TAG_SIMILARITY: &str = "tag-similarity";
+    /// The coarse-class matcher.
+    pub const COARSE: &str = "coarse";
+    /// The histogram filter.
+    pub const HISTOGRAM: &str = "histogram";
+    /// The particle filter.
+    pub const PARTICLE: &str = "particle";
+    /// The reference component of each kind: a plugin given by library path or name.
+    pub const PLUGIN: &str = "plugin";
+}
+
 /// The default filter's registered name.
-pub const DEFAULT_FILTER: &str = "histogram";
+pub const DEFAULT_FILTER: &str = names::HISTOGRAM;
 /// The extractor used when an expert needs annotations and none is configured.
-pub const DEFAULT_EXTRACTOR: &str = "simulated";
+pub const DEFAULT_EXTRACTOR: &str = names::SIMULATED;
 /// The MSM expert's matcher when none is given (the learned correspondence classifier).
-pub const DEFAULT_MATCHER: &str = "learned";
+pub const DEFAULT_MATCHER: &str = names::LEARNED;
 /// Spacing of the mass-within curves in `summary.json` and the figure, metres.
 pub const DEFAULT_CURVE_STEP_M: f64 = 10.0;
 /// Paths whose belief heatmap is logged to Rerun at every step (the first N).
@@ -197,6 +235,20 @@ pub struct ComponentConfig {
     pub type_name: String,
     /// Its options; the registry validates them against the component's schema.
     pub options: Map<String, Value>,
+}
+
+impl schemars::JsonSchema for ComponentConfig {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "ComponentConfig".into()
+    }
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "description": "A component table: its registered `type` and its options.",
+            "type": "object",
+            "properties": {"type": {"type": "string"}},
+            "required": ["type"]
+        })
+    }
 }
 
 impl ComponentConfig {

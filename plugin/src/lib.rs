@@ -21,3 +21,17 @@ pub mod wire;
 
 pub use sdk::Configure;
 pub use wire::{PluginConfig, PluginContext};
+
+/// The options schema of a plugin whose options are the type `T` (serde with
+/// `#[serde(default, deny_unknown_fields)]`, a `Default` and a doc comment per field, and
+/// `#[derive(schemars::JsonSchema)]`): each field's default and doc line, in the shape
+/// [`Configure::options_schema`] returns. Use it so the schema cannot drift from the type
+/// `configure` parses:
+/// `fn options_schema() -> Result<String, String> { loci_plugin::options_schema::<MyOptions>() }`.
+///
+/// # Errors
+/// `T` is not a struct of named fields.
+pub fn options_schema<T: schemars::JsonSchema + Default + serde::Serialize>()
+-> Result<String, String> {
+    loci_config::plugin_schema::<T>().map_err(|e| e.to_string())
+}

@@ -27,7 +27,17 @@ pub trait Configure: Sized + Send + Sync + 'static {
     /// not given, so `configure` names it). Empty (the default): options are passed through as
     /// given.
     /// A schema that is not valid JSON makes the host refuse the library.
+    ///
+    /// A plugin with an options type writes [`Configure::options_schema`] instead (derived
+    /// from the type); this constant is what that method returns by default.
     const OPTIONS_SCHEMA: &'static str = "";
+    /// The options schema (the format of [`Configure::OPTIONS_SCHEMA`]), computed once when
+    /// the host first asks. Default: [`Configure::OPTIONS_SCHEMA`]. A plugin whose options are
+    /// one serde type derives it with [`crate::options_schema`]; an error (the type is not a
+    /// struct of named fields) makes the host refuse the library, naming it.
+    fn options_schema() -> Result<String, String> {
+        Ok(Self::OPTIONS_SCHEMA.to_owned())
+    }
     /// Whether this component is a simulator: it makes observations from the ground truth
     /// (the true pose of each panorama) instead of the panorama itself. Exported in the
     /// manifest (ABI 1.2, `loci_plugin_manifest`); only a simulator is handed
@@ -37,6 +47,18 @@ pub trait Configure: Sized + Send + Sync + 'static {
     const SIMULATOR: bool = false;
     /// Configures an instance; the error names what is wrong with the options or context.
     fn configure(config: &PluginConfig) -> Result<Self, String>;
+}
+
+/// The text `loci_plugin_options_schema` returns for `T`: its schema, or on an error (or a
+/// panic) a text that is not JSON and names the problem, so the host refuses the library
+/// with that message.
+#[doc(hidden)]
+pub fn options_schema_text<T: Configure>() -> String {
+    match catch_unwind(T::options_schema) {
+        Ok(Ok(s)) => s,
+        Ok(Err(m)) => format!("options schema error: {m}"),
+        Err(p) => format!("options schema error: {}", panic_message(p)),
+    }
 }
 
 /// A buffer from bytes (ownership passes to the receiver, who returns it to [`free_buf`]).
@@ -446,6 +468,9 @@ pub const fn base_table(
 impl<T: Extractor + Configure> Configure for Wrap<T> {
     const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
     const SIMULATOR: bool = T::SIMULATOR;
+    fn options_schema() -> Result<String, String> {
+        T::options_schema()
+    }
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         T::configure(c).map(Wrap)
     }
@@ -454,6 +479,9 @@ impl<T: Extractor + Configure> Configure for Wrap<T> {
 impl<T: Matcher + Configure> Configure for MatcherCell<T> {
     const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
     const SIMULATOR: bool = T::SIMULATOR;
+    fn options_schema() -> Result<String, String> {
+        T::options_schema()
+    }
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         Ok(MatcherCell {
             matcher: T::configure(c)?,
@@ -465,6 +493,9 @@ impl<T: Matcher + Configure> Configure for MatcherCell<T> {
 impl<T: Filter + Configure> Configure for FilterCell<T> {
     const OPTIONS_SCHEMA: &'static str = T::OPTIONS_SCHEMA;
     const SIMULATOR: bool = T::SIMULATOR;
+    fn options_schema() -> Result<String, String> {
+        T::options_schema()
+    }
     fn configure(c: &PluginConfig) -> Result<Self, String> {
         T::configure(c).map(|f| FilterCell(Mutex::new(f)))
     }
@@ -512,10 +543,12 @@ macro_rules! __export_common {
         #[allow(unsafe_code)]
         #[unsafe(no_mangle)]
         pub extern "C" fn loci_plugin_options_schema() -> $crate::abi::LociStr {
-            const SCHEMA: &str = <$inner as $crate::sdk::Configure>::OPTIONS_SCHEMA;
+            static SCHEMA: ::std::sync::OnceLock<::std::string::String> =
+                ::std::sync::OnceLock::new();
+            let schema = SCHEMA.get_or_init($crate::sdk::options_schema_text::<$inner>);
             $crate::abi::LociStr {
-                ptr: SCHEMA.as_ptr(),
-                len: SCHEMA.len(),
+                ptr: schema.as_ptr(),
+                len: schema.len(),
             }
         }
 

@@ -161,12 +161,13 @@ impl<'a> BuildContext<'a> {
 
 struct BundlesOf(Arc<Vec<TagBundle>>);
 
-/// The typed options of a built-in component.
-pub trait ComponentOptions: Serialize + DeserializeOwned + Default + 'static {
-    /// One line per option, in declaration order: its name and what it means, with its
-    /// unit and where its default comes from. (A unit test checks the names against the
-    /// fields.)
-    const DOCS: &'static [(&'static str, &'static str)];
+/// The typed options of a built-in component: the one options type of its crate (serde
+/// with defaults and `deny_unknown_fields`, a doc comment per field, `JsonSchema`), from
+/// which the entry's defaults and documentation lines are derived
+/// ([`loci_config::option_docs`]).
+pub trait ComponentOptions:
+    Serialize + DeserializeOwned + Default + schemars::JsonSchema + 'static
+{
     /// Checks that need several options together, and resolves nested components; `at` is
     /// the key path of these options for messages.
     fn resolve(&mut self, registry: &Registry, at: &str) -> Result<()> {
@@ -397,6 +398,14 @@ impl Registry {
             return;
         }
         let defaults = to_map(&O::default()).ok();
+        let docs = match loci_config::option_docs::<O>() {
+            Ok(d) => d.into_iter().map(|d| (d.key, d.doc)).collect(),
+            // A bug in the built-in's options type, caught by the registry's tests.
+            Err(e) => {
+                eprintln!("warning: {} `{}`: {e}", spec.kind.name(), spec.name);
+                Vec::new()
+            }
+        };
         let resolve = |options: Map<String, Value>, r: &Registry, at: &str| {
             let mut o: O = typed(&options, at)?;
             o.resolve(r, at)?;
@@ -414,10 +423,7 @@ impl Registry {
             needs_annotations: spec.needs_annotations,
             simulator: spec.simulator,
             defaults,
-            docs: O::DOCS
-                .iter()
-                .map(|(k, d)| ((*k).to_owned(), (*d).to_owned()))
-                .collect(),
+            docs,
             resolve: Box::new(resolve),
             build: Box::new(build),
         });

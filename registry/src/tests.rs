@@ -136,16 +136,14 @@ fn resolving_an_experiment_adds_the_default_extractor_only_when_needed() {
 }
 
 // A toy expert: everything it takes to add a component is this one registration.
-#[derive(Default, Serialize, Deserialize)]
+#[derive(Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 struct ToyOptions {
+    /// The patch the toy expert believes in.
     peak_patch: usize,
 }
 
-impl ComponentOptions for ToyOptions {
-    const DOCS: &'static [(&'static str, &'static str)] =
-        &[("peak_patch", "the patch the toy expert believes in")];
-}
+impl ComponentOptions for ToyOptions {}
 
 struct Toy {
     patches: usize,

@@ -1,11 +1,14 @@
 //! Template expert plugin: a weak position fix (a coarse GNSS or Wi-Fi estimate) as a
 //! Gaussian over patch centres. Copy this crate, rename it, and replace the likelihood.
 //!
-//! Options (strict): `centre_m = [east, north]` (metres, map frame), `sigma_m` (> 0).
+//! Options (strict): `centre_m = [east, north]` (metres, map frame), `sigma_m` (> 0). They
+//! are one serde type, [`FixPriorOptions`]: its doc comments and defaults become the schema
+//! `loci plugin list` shows and the host checks (`Configure::options_schema`), so the
+//! schema cannot drift from what `configure` parses.
 
 use loci_core::{ComponentError, Evidence, Expert, Observation, PointM};
 use loci_plugin::{Configure, PluginConfig};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The expert: one Gaussian, the same at every step.
 pub struct FixPrior {
@@ -14,23 +17,27 @@ pub struct FixPrior {
     sigma_m: f64,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Options {
-    centre_m: [f64; 2],
-    sigma_m: f64,
+/// The plugin's options (a `None` default: required).
+#[derive(Default, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct FixPriorOptions {
+    /// The prior's centre [x, y] in the map's metric frame, metres (required).
+    pub centre_m: Option<[f64; 2]>,
+    /// Its standard deviation, metres (required, > 0).
+    pub sigma_m: Option<f64>,
 }
 
 impl Configure for FixPrior {
-    // What `loci plugin list` shows and the host checks; `null`: required.
-    const OPTIONS_SCHEMA: &'static str = r#"{
-        "centre_m": {"default": null, "doc": "the prior's centre [x, y] in the map's metric frame, metres (required)"},
-        "sigma_m": {"default": null, "doc": "its standard deviation, metres (required, > 0)"}
-    }"#;
+    fn options_schema() -> Result<String, String> {
+        loci_plugin::options_schema::<FixPriorOptions>()
+    }
     fn configure(config: &PluginConfig) -> Result<Self, String> {
-        let o: Options = config.options()?;
-        if !(o.sigma_m > 0.0 && o.sigma_m.is_finite()) {
-            return Err(format!("sigma_m must be > 0, got {}", o.sigma_m));
+        let o: FixPriorOptions = config.options()?;
+        let (Some(centre_m), Some(sigma_m)) = (o.centre_m, o.sigma_m) else {
+            return Err("fix-prior needs `centre_m` and `sigma_m`".into());
+        };
+        if !(sigma_m > 0.0 && sigma_m.is_finite()) {
+            return Err(format!("sigma_m must be > 0, got {sigma_m}"));
         }
         if config.context.patch_centres_m.is_empty() {
             return Err("the context has no patch centres".into());
@@ -42,8 +49,8 @@ impl Configure for FixPrior {
                 .iter()
                 .map(|&[x, y]| PointM::new(x, y))
                 .collect(),
-            centre_m: PointM::new(o.centre_m[0], o.centre_m[1]),
-            sigma_m: o.sigma_m,
+            centre_m: PointM::new(centre_m[0], centre_m[1]),
+            sigma_m,
         })
     }
 }

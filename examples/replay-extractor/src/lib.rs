@@ -6,39 +6,23 @@
 //! `"empty"`: what a panorama absent from the file gets; default `"error"`).
 
 use loci_core::{Annotation, ComponentError, Extractor, Panorama};
-use loci_extractor_replay::{Missing, ReplayExtractor};
+use loci_extractor_replay::{ReplayExtractor, ReplayOptions};
 use loci_plugin::{Configure, PluginConfig};
-use serde::Deserialize;
-use std::path::PathBuf;
 
 /// The plugin: the replay extractor of the framework, configured from options.
 pub struct ReplayPlugin(ReplayExtractor);
 
-fn default_missing() -> String {
-    "error".into()
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Options {
-    annotations: PathBuf,
-    #[serde(default = "default_missing")]
-    missing: String,
-}
-
 impl Configure for ReplayPlugin {
-    const OPTIONS_SCHEMA: &'static str = r#"{
-        "annotations": {"default": null, "doc": "the annotation JSONL file (required)"},
-        "missing": {"default": "error", "doc": "panoramas missing from the file: error or empty"}
-    }"#;
+    // The built-in replay's own options type: the same keys, defaults and docs.
+    fn options_schema() -> Result<String, String> {
+        loci_plugin::options_schema::<ReplayOptions>()
+    }
     fn configure(config: &PluginConfig) -> Result<Self, String> {
-        let o: Options = config.options()?;
-        let missing = match o.missing.as_str() {
-            "error" => Missing::Error,
-            "empty" => Missing::Empty,
-            other => return Err(format!("missing = {other:?}; known: error, empty")),
+        let o: ReplayOptions = config.options()?;
+        let Some(annotations) = o.annotations else {
+            return Err("replay-plugin needs `annotations`, an annotation JSONL file".into());
         };
-        ReplayExtractor::from_file(&o.annotations, missing)
+        ReplayExtractor::from_file(&annotations, o.missing)
             .map(ReplayPlugin)
             .map_err(|e| e.to_string())
     }

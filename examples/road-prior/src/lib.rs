@@ -8,7 +8,7 @@
 
 use loci_core::{ComponentError, Evidence, Expert, Geometry, LandmarkMap, Observation, PointM};
 use loci_plugin::{Configure, PluginConfig};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The expert: a per-patch log-likelihood computed once at configuration.
 pub struct RoadPrior {
@@ -17,20 +17,23 @@ pub struct RoadPrior {
     roads: usize,
 }
 
-fn default_sigma() -> f64 {
-    15.0
-}
-fn default_cap() -> f64 {
-    60.0
+/// The plugin's options; their doc comments and defaults are its schema.
+#[derive(Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoadPriorOptions {
+    /// σ of the Gaussian in the distance to the nearest road, metres.
+    pub sigma_m: f64,
+    /// Distances are capped here (patches farther from every road), metres.
+    pub cap_m: f64,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Options {
-    #[serde(default = "default_sigma")]
-    sigma_m: f64,
-    #[serde(default = "default_cap")]
-    cap_m: f64,
+impl Default for RoadPriorOptions {
+    fn default() -> Self {
+        RoadPriorOptions {
+            sigma_m: 15.0,
+            cap_m: 60.0,
+        }
+    }
 }
 
 /// Distance from `p` to the segment `a–b`.
@@ -89,12 +92,11 @@ impl Buckets {
 }
 
 impl Configure for RoadPrior {
-    const OPTIONS_SCHEMA: &'static str = r#"{
-        "sigma_m": {"default": 15.0, "doc": "σ of the Gaussian in the distance to the nearest road, metres"},
-        "cap_m": {"default": 60.0, "doc": "distances are capped here (patches farther from every road), metres"}
-    }"#;
+    fn options_schema() -> Result<String, String> {
+        loci_plugin::options_schema::<RoadPriorOptions>()
+    }
     fn configure(config: &PluginConfig) -> Result<Self, String> {
-        let o: Options = config.options()?;
+        let o: RoadPriorOptions = config.options()?;
         if !(o.sigma_m > 0.0 && o.cap_m > 0.0) {
             return Err(format!(
                 "sigma_m and cap_m must be > 0, got {} and {}",

@@ -22,7 +22,10 @@
 //! reference the tests compare against.
 
 pub mod assign;
+pub mod options;
 pub mod plugin;
+
+pub use options::MsmExpertOptions;
 pub mod sigma;
 
 use assign::assign_with_dummies;
@@ -33,15 +36,27 @@ use loci_core::{
 use std::sync::Arc;
 
 /// Registry name of the MSM expert.
-pub const NAME: &str = "msm";
+pub const NAME: &str = loci_config::names::MSM;
 /// Hungarian matching threshold (paper §Approach Details: 0.8; the reference code uses 0.3).
 pub const DEFAULT_THRESHOLD: f32 = 0.8;
 /// σ_l of eq. 5 (paper §Approach Details: fit on Seattle, excluding true patches that
 /// scored 0; 0.7370 with them).
 pub const DEFAULT_SIGMA_L: f64 = 0.4673;
 
-/// How kept matches of a patch are combined into its score.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+/// How kept matches of a patch are combined into its score (configurations write `sum`,
+/// `max`, `log-odds`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
 pub enum Aggregation {
     /// Σ w_i · C_ij (the paper's choice).
     #[default]
@@ -49,6 +64,7 @@ pub enum Aggregation {
     /// max w_i · C_ij.
     Max,
     /// Σ w_i · max(0, logit C_ij).
+    #[serde(rename = "log-odds")]
     WeightedLogOdds,
 }
 

@@ -11,18 +11,18 @@
 //! reads models with hashed n-gram value encoders (the shipped one) or, with `embeddings`,
 //! a file encoder; a MiniLM model needs the built-in `msm` (ONNX Runtime is not linked here).
 
-use crate::{Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmExpert, MsmOptions};
+use crate::options::MsmPluginOptions;
+use crate::{MsmExpert, MsmOptions};
+use loci_config::names;
 use loci_core::Matcher;
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
 use loci_matcher_learned::encoder::{FileEncoder, HashedNgramEncoder, ValueEncoder};
 use loci_matcher_learned::saved::{self, LearnedMatcher};
 use loci_plugin::{Configure, PluginConfig};
-use serde::Deserialize;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
-/// Matchers the plugin build can use.
-pub const PLUGIN_MATCHERS: [&str; 3] = ["learned", "tag-similarity", "coarse"];
+pub use crate::options::PLUGIN_MATCHERS;
 
 /// The learned matcher of `model` (or the shipped one), its map side prepared for `map`
 /// and cached next to `map_file` like the built-in's.
@@ -66,65 +66,29 @@ fn learned(
     Ok(Arc::new(m))
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Options {
-    #[serde(default = "default_matcher")]
-    matcher: String,
-    #[serde(default)]
-    model: Option<PathBuf>,
-    #[serde(default)]
-    embeddings: Option<PathBuf>,
-    #[serde(default = "default_threshold")]
-    threshold: f32,
-    #[serde(default = "default_sigma_l")]
-    sigma_l: f64,
-    #[serde(default = "default_aggregation")]
-    aggregation: String,
-}
-
-fn default_matcher() -> String {
-    "learned".into()
-}
-fn default_threshold() -> f32 {
-    DEFAULT_THRESHOLD
-}
-fn default_sigma_l() -> f64 {
-    DEFAULT_SIGMA_L
-}
-fn default_aggregation() -> String {
-    "sum".into()
-}
-
 impl Configure for MsmExpert {
-    // The defaults are the crate's constants (a test checks they agree).
-    const OPTIONS_SCHEMA: &'static str = r#"{
-        "matcher": {"default": "learned", "doc": "learned (the built-in's default, the shipped model), tag-similarity or coarse"},
-        "model": {"default": null, "doc": "the learned matcher's model (.safetensors with its .json header; default: the shipped loci-matcher-helsinki.safetensors)"},
-        "embeddings": {"default": null, "doc": "value embeddings (JSONL) for a model trained with a file encoder"},
-        "threshold": {"default": 0.8, "doc": "Hungarian matching threshold in (0, 1] (paper §Approach Details: 0.8)"},
-        "sigma_l": {"default": 0.4673, "doc": "σ_l of eq. 5 (paper: 0.4673, fit on Seattle)"},
-        "aggregation": {"default": "sum", "doc": "how kept matches make a patch score: sum (paper), max, log-odds"}
-    }"#;
+    fn options_schema() -> Result<String, String> {
+        loci_plugin::options_schema::<MsmPluginOptions>()
+    }
     fn configure(config: &PluginConfig) -> Result<Self, String> {
-        let o: Options = config.options()?;
+        let o: MsmPluginOptions = config.options()?;
         let map = config.context.load_map()?;
         let patches = config.context.patch_grid()?;
-        if o.matcher != "learned" && (o.model.is_some() || o.embeddings.is_some()) {
+        if o.matcher != names::LEARNED && (o.model.is_some() || o.embeddings.is_some()) {
             return Err(format!(
                 "`model` and `embeddings` are options of the learned matcher, not of `{}`",
                 o.matcher
             ));
         }
         let matcher: Arc<dyn Matcher> = match o.matcher.as_str() {
-            "learned" => learned(
+            names::LEARNED => learned(
                 o.model.as_deref(),
                 o.embeddings.as_deref(),
                 &map,
                 config.context.map_path.as_deref(),
             )?,
-            "tag-similarity" => Arc::new(TagSimilarityMatcher::new()),
-            "coarse" => Arc::new(CoarseClassMatcher),
+            names::TAG_SIMILARITY => Arc::new(TagSimilarityMatcher::new()),
+            names::COARSE => Arc::new(CoarseClassMatcher),
             other => {
                 return Err(format!(
                     "unknown matcher `{other}` (known: {})",
@@ -132,10 +96,6 @@ impl Configure for MsmExpert {
                 ));
             }
         };
-        let aggregation: Aggregation = o
-            .aggregation
-            .parse()
-            .map_err(|e| format!("aggregation: {e}"))?;
         MsmExpert::new(
             &map,
             &patches,
@@ -143,7 +103,7 @@ impl Configure for MsmExpert {
             MsmOptions {
                 threshold: o.threshold,
                 sigma_l: o.sigma_l,
-                aggregation,
+                aggregation: o.aggregation,
             },
         )
         .map_err(|e| e.to_string())
@@ -155,16 +115,14 @@ mod schema_tests {
     use super::*;
 
     #[test]
-    fn the_declared_defaults_are_the_crates() {
+    fn the_schema_is_the_options_type_with_the_built_ins_defaults() {
         let v: serde_json::Value =
-            serde_json::from_str(<MsmExpert as Configure>::OPTIONS_SCHEMA).unwrap();
-        assert_eq!(v["matcher"]["default"], default_matcher());
-        assert_eq!(v["aggregation"]["default"], default_aggregation());
-        assert_eq!(
-            v["threshold"]["default"].as_f64().unwrap() as f32,
-            DEFAULT_THRESHOLD
-        );
-        assert_eq!(v["sigma_l"]["default"].as_f64().unwrap(), DEFAULT_SIGMA_L);
+            serde_json::from_str(&<MsmExpert as Configure>::options_schema().unwrap()).unwrap();
+        let built_in = crate::MsmExpertOptions::default();
+        assert_eq!(v["matcher"]["default"], built_in.matcher.type_name.as_str());
+        assert_eq!(v["aggregation"]["default"], "sum");
+        assert_eq!(v["threshold"]["default"], serde_json::json!(0.8));
+        assert_eq!(v["sigma_l"]["default"].as_f64().unwrap(), built_in.sigma_l);
         assert!(v["model"]["default"].is_null() && v["embeddings"]["default"].is_null());
         assert_eq!(v.as_object().unwrap().len(), 6);
     }

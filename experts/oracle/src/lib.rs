@@ -17,6 +17,22 @@ pub const NAME: &str = "oracle";
 /// number from the paper).
 pub const DEFAULT_SIGMA_M: f64 = 50.0;
 
+/// Options of `{ type = "oracle", … }`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct OracleOptions {
+    /// σ of the simulated position fix, metres (50).
+    pub sigma_m: f64,
+}
+
+impl Default for OracleOptions {
+    fn default() -> Self {
+        OracleOptions {
+            sigma_m: DEFAULT_SIGMA_M,
+        }
+    }
+}
+
 /// The oracle expert (see the crate docs).
 pub struct OracleExpert {
     centres: Vec<PointM>,

@@ -21,9 +21,12 @@
 pub mod embed;
 pub mod encoder;
 pub mod npy;
+pub mod options;
 pub mod plugin;
 pub mod simulated;
 pub mod store;
+
+pub use options::WagOptions;
 
 use loci_core::{ComponentError, Evidence, Expert, Observation};
 use multiversion::multiversion;

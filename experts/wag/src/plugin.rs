@@ -6,55 +6,28 @@
 //! (`auto`, `f32`, `int8`), `sigma`. The context must name the map file and the patch grid
 //! (the patch embeddings must have been made for it).
 
+use crate::options::WagPluginOptions;
 use crate::{Embeddings, PanoramaEmbeddings, PatchMatrix, Storage, WagExpert};
 use loci_plugin::{Configure, PluginConfig};
-use serde::Deserialize;
-use std::path::PathBuf;
 use std::sync::Arc;
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct Options {
-    patch_embeddings: PathBuf,
-    #[serde(default)]
-    panorama_embeddings: Option<PathBuf>,
-    #[serde(default)]
-    panorama_model: Option<PathBuf>,
-    #[serde(default)]
-    onnx_runtime: Option<PathBuf>,
-    #[serde(default = "default_storage")]
-    storage: String,
-    #[serde(default = "default_sigma")]
-    sigma: f64,
-}
-
-fn default_storage() -> String {
-    "auto".into()
-}
-fn default_sigma() -> f64 {
-    crate::DEFAULT_SIGMA_WAG
-}
-
 impl Configure for WagExpert {
-    const OPTIONS_SCHEMA: &'static str = r#"{
-        "patch_embeddings": {"default": null, "doc": "patch embeddings: a .wag store (loci wag embed) or .npy [patches, dim] in the run's patch order (required)"},
-        "panorama_embeddings": {"default": "", "doc": ".npy [panoramas, dim] with <file>.csv naming each row's panorama_id"},
-        "panorama_model": {"default": "", "doc": "panorama encoder (ONNX + <model>.onnx.json) for panoramas not in panorama_embeddings"},
-        "onnx_runtime": {"default": "", "doc": "path of libonnxruntime.so (needed with panorama_model)"},
-        "storage": {"default": "auto", "doc": "patch embeddings in memory: auto, f32 or int8"},
-        "sigma": {"default": 0.1809, "doc": "σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle)"}
-    }"#;
+    fn options_schema() -> Result<String, String> {
+        loci_plugin::options_schema::<WagPluginOptions>()
+    }
     fn configure(config: &PluginConfig) -> Result<Self, String> {
-        let o: Options = config.options()?;
+        let o: WagPluginOptions = config.options()?;
+        let Some(patch_embeddings) = o.patch_embeddings else {
+            return Err("the wag plugin needs `patch_embeddings`".into());
+        };
         let map = config.context.load_map()?;
         let patches = config.context.patch_grid()?;
         let hash = crate::embed::patches_hash(map.frame(), &patches);
-        let e =
-            Embeddings::from_file(&o.patch_embeddings, Some(&hash)).map_err(|e| e.to_string())?;
+        let e = Embeddings::from_file(&patch_embeddings, Some(&hash)).map_err(|e| e.to_string())?;
         if e.rows() != patches.len() {
             return Err(format!(
                 "{}: {} patch embeddings for {} patches",
-                o.patch_embeddings.display(),
+                patch_embeddings.display(),
                 e.rows(),
                 patches.len()
             ));
@@ -95,12 +68,19 @@ mod schema_tests {
     use super::*;
 
     #[test]
-    fn the_declared_defaults_are_the_crates() {
+    fn the_schema_is_the_options_type_with_the_built_ins_defaults() {
         let v: serde_json::Value =
-            serde_json::from_str(<WagExpert as Configure>::OPTIONS_SCHEMA).unwrap();
-        assert_eq!(v["storage"]["default"], default_storage());
-        assert_eq!(v["sigma"]["default"].as_f64().unwrap(), default_sigma());
+            serde_json::from_str(&<WagExpert as Configure>::options_schema().unwrap()).unwrap();
+        let built_in = crate::WagOptions::default();
+        assert_eq!(v["storage"]["default"], built_in.storage.as_str());
+        assert_eq!(v["sigma"]["default"].as_f64().unwrap(), built_in.sigma);
         assert!(v["patch_embeddings"]["default"].is_null());
         assert_eq!(v.as_object().unwrap().len(), 6);
+        assert!(
+            v["onnx_runtime"]["doc"]
+                .as_str()
+                .unwrap()
+                .contains("libonnxruntime")
+        );
     }
 }

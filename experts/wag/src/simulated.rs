@@ -35,22 +35,27 @@ const FEATURES: usize = 48;
 
 /// Parameters of the simulated image expert (see the module docs); also its registry options
 /// (strict: unknown keys are refused, missing ones take the defaults).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimImageParams {
-    /// Seed of the appearance field and the noise.
+    /// Seed of the appearance field and of the noise (per panorama id).
     pub seed: u64,
-    /// Height of the peak at the true position (cosine-similarity units).
+    /// Height of the similarity peak at the true position (cosine units).
     pub peak: f64,
-    /// Width ℓ of the peak, metres.
+    /// Gaussian width ℓ of the peak, metres (patches holding the truth off-centre get part:
+    /// semi-positives).
     pub peak_length_m: f64,
-    /// Weight of the appearance similarity.
+    /// Weight of the appearance similarity ⟨a(patch), a(truth)⟩ (self-similar areas).
     pub confusion: f64,
-    /// Correlation length of the appearance field, metres.
+    /// Correlation length of the random appearance field, metres (how slowly confusion
+    /// changes along a path).
     pub confusion_length_m: f64,
-    /// Standard deviation of the per-patch noise.
+    /// σ of independent per-patch noise.
     pub noise: f64,
-    /// σ of eq. 6.
+    /// σ_WAG of eq. 6: the simulator's own maximum-likelihood fit on its calibration set
+    /// (0.3309; docs/image-expert.md), not the paper's 0.1809.
     pub sigma: f64,
 }
 

@@ -13,7 +13,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 /// Registry name.
-pub const NAME: &str = "ocr";
+pub const NAME: &str = loci_config::names::OCR;
 
 /// Model name written into records.
 pub const MODEL: &str = "PP-OCRv4";
@@ -22,40 +22,45 @@ pub const MODEL: &str = "PP-OCRv4";
 pub const RULES_VERSION: &str = "ocr-v1";
 
 /// Options of the OCR extractor. Strict (unknown keys are errors); every key has a default.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Each field's doc comment is its documentation line (`loci plugin list`, the plugin
+/// schema, docs/ocr-extractor.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct OcrOptions {
-    /// Folder of `det.onnx`, `rec.onnx`, `cls.onnx` (empty: `pp-ocrv4` in the models folder,
-    /// `$LOCI_MODELS_DIR` or `models/`).
+    /// Folder of det.onnx, rec.onnx, cls.onnx (empty: pp-ocrv4 in $LOCI_MODELS_DIR or
+    /// models/).
     pub models_dir: PathBuf,
-    /// `libonnxruntime.so` (empty: `onnxruntime/libonnxruntime.so` in the models folder).
+    /// libonnxruntime.so (empty: onnxruntime/libonnxruntime.so in the models folder).
     pub onnx_runtime: PathBuf,
-    /// Panorama images for live runs: a directory in the VIGOR naming or a CSV (empty: each
-    /// panorama's own image path).
+    /// Panorama images for live runs: a VIGOR-named directory or a CSV path,lat,lon (empty:
+    /// each panorama's image path).
     pub panoramas: PathBuf,
-    /// Side of the four pinhole views, px (0: the VLM's rule, 1024, or 2048 for panoramas
-    /// wider than 4096).
+    /// Side of the four pinhole views, px (0: 1024, 2048 for panoramas wider than 4096).
     pub view_px: u32,
-    /// Longer side of the detector's input, px (a 1024 px view is scaled to it).
+    /// Longer side of the detector input, px (a 1024 px view is scaled to it).
     pub det_side_px: u32,
     /// Binarisation threshold of the detection map (PP-OCRv4: 0.3).
+    #[serde(serialize_with = "loci_config::f32_shortest")]
     pub det_threshold: f32,
     /// Least mean detection probability in a box (PP-OCRv4: 0.5).
+    #[serde(serialize_with = "loci_config::f32_shortest")]
     pub box_threshold: f32,
     /// Growth of detected boxes (PP-OCRv4: 1.6).
     pub unclip_ratio: f64,
     /// Check each line's orientation and turn upside-down ones (PP-OCR's `use_cls`).
     pub use_orientation: bool,
-    /// Least "upside down" probability before a line is turned (PP-OCR: 0.9).
+    /// Least upside-down probability before a line is turned (PP-OCR: 0.9).
+    #[serde(serialize_with = "loci_config::f32_shortest")]
     pub orientation_threshold: f32,
     /// Least recognition score (mean character probability) of a line that becomes an
     /// annotation; lower lines stay in the record's `texts`, marked not kept.
+    #[serde(serialize_with = "loci_config::f32_shortest")]
     pub min_text_score: f32,
-    /// Least letters of a `name`.
+    /// Least letters of a name.
     pub min_name_chars: usize,
     /// Lines per recogniser batch.
     pub rec_batch_size: usize,
-    /// A lexicon file (JSON `{"key=value": [words]}`; empty: the shipped
+    /// Lexicon file, JSON {"key=value": [words]} (empty: the shipped
     /// extractors/ocr/lexicon.json).
     pub lexicon: PathBuf,
     /// ONNX Runtime threads per model (0: every core).
@@ -84,56 +89,6 @@ impl Default for OcrOptions {
         }
     }
 }
-
-/// One option's name, default and documentation (for `loci plugin list`, the plugin schema
-/// and docs/ocr-extractor.md).
-pub const OPTION_DOCS: [(&str, &str); 15] = [
-    (
-        "models_dir",
-        "folder of det.onnx, rec.onnx, cls.onnx (empty: pp-ocrv4 in $LOCI_MODELS_DIR or models/)",
-    ),
-    (
-        "onnx_runtime",
-        "libonnxruntime.so (empty: onnxruntime/libonnxruntime.so in the models folder)",
-    ),
-    (
-        "panoramas",
-        "panorama images for live runs: a VIGOR-named directory or a CSV path,lat,lon (empty: each panorama's image path)",
-    ),
-    (
-        "view_px",
-        "side of the four pinhole views, px (0: 1024, 2048 for panoramas wider than 4096)",
-    ),
-    ("det_side_px", "longer side of the detector input, px"),
-    (
-        "det_threshold",
-        "binarisation threshold of the detection map (PP-OCRv4: 0.3)",
-    ),
-    (
-        "box_threshold",
-        "least mean detection probability in a box (PP-OCRv4: 0.5)",
-    ),
-    ("unclip_ratio", "growth of detected boxes (PP-OCRv4: 1.6)"),
-    (
-        "use_orientation",
-        "check each line's orientation and turn upside-down ones",
-    ),
-    (
-        "orientation_threshold",
-        "least upside-down probability before a line is turned (PP-OCR: 0.9)",
-    ),
-    (
-        "min_text_score",
-        "least recognition score of a line that becomes an annotation",
-    ),
-    ("min_name_chars", "least letters of a name"),
-    ("rec_batch_size", "lines per recogniser batch"),
-    (
-        "lexicon",
-        "lexicon file, JSON {\"key=value\": [words]} (empty: the shipped one)",
-    ),
-    ("threads", "ONNX Runtime threads per model (0: every core)"),
-];
 
 fn non_empty(p: &Path) -> Option<&Path> {
     (!p.as_os_str().is_empty()).then_some(p)

@@ -8,10 +8,26 @@ use loci_core::{Annotation, AnnotationSet, ComponentError, Extractor, Panorama};
 use std::path::{Path, PathBuf};
 
 /// Registry name of the replay extractor.
-pub const NAME: &str = "replay";
+pub const NAME: &str = loci_config::names::REPLAY;
 
-/// What to do with a panorama the file does not mention.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub mod options;
+
+pub use options::ReplayOptions;
+
+/// What to do with a panorama the file does not mention (configurations write `error`,
+/// `empty`).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[serde(rename_all = "kebab-case")]
 pub enum Missing {
     /// An error naming the panorama and the file (default: a silent gap would turn the run
     /// into odometry only without anyone noticing).

@@ -28,9 +28,11 @@
 
 pub mod describe;
 pub mod noise;
+pub mod options;
 pub mod pairs;
 
 pub use describe::{DescribeStyle, describe, salience};
+pub use options::SimulatedOptions;
 
 use loci_core::{
     Annotation, ComponentError, Extractor, LandmarkMap, Panorama, PointM, RectM, TagBundle,

@@ -17,7 +17,9 @@ pub mod client;
 pub mod extract;
 pub mod extractor;
 pub mod label;
+pub mod options;
 pub mod pinhole;
 pub mod prompt;
 
 pub use extractor::VlmExtractor;
+pub use options::VlmOptions;

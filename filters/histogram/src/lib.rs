@@ -28,7 +28,10 @@
 //! Errors never corrupt the belief: each step writes into scratch buffers and swaps them in
 //! only when it succeeds.
 
+pub mod config;
 pub mod fastmath;
+
+pub use config::HistogramConfig;
 
 use fastmath::fast_exp;
 use loci_core::{CellGrid, Estimate, Filter, FilterError, PointM, VectorM};
@@ -51,8 +54,8 @@ pub const DEFAULT_MIN_BLUR_CELLS: f64 = 0.1;
 pub const LOG_FLOOR_RELATIVE: f32 = -92.103_4;
 
 /// Default σ of the Gaussian start prior ([`Prior::Gaussian`]), metres (for tracking
-/// studies; the paper starts from a uniform prior).
-pub const DEFAULT_PRIOR_SIGMA_M: f64 = 50.0;
+/// studies; the paper starts from a uniform prior); one value for every filter.
+pub use loci_config::DEFAULT_PRIOR_SIGMA_M;
 
 /// Elements per chunk of the flat passes (fits in L2 with room to spare).
 const FLAT_CHUNK: usize = 16 * 1024;

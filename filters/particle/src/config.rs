@@ -3,42 +3,32 @@
 //! by the registry and by the plugin, so both build the same filter for the same options.
 
 use crate::{ParticleFilter, ParticleOptions, Prior};
+use loci_config::{DEFAULT_PRIOR_SIGMA_M, PriorChoice};
 use loci_core::{CellGrid, FilterError, PointM};
 use serde::{Deserialize, Serialize};
 
-/// The initial belief, by name.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PriorChoice {
-    /// Uniform over the grid (the paper).
-    #[default]
-    Uniform,
-    /// Gaussian around each path's true start.
-    Start,
-}
-
-/// Default σ of the start prior, metres (the histogram filter's).
-pub const DEFAULT_PRIOR_SIGMA_M: f64 = 50.0;
-
-/// Options of `filter = { type = "particle", … }`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Options of `filter = { type = "particle", … }`; each field's doc comment is its
+/// documentation line (`loci plugin list`, the plugin's schema).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct ParticleConfig {
-    /// Number of particles N.
+    /// Number of particles N (100000; memory ≈ 60 bytes per particle per path in flight).
     pub particles: usize,
-    /// Motion noise σ_n, m/√m.
+    /// Motion noise σ_n per axis, m/√m (paper §Approach D: 0.141, as the histogram filter).
     pub sigma_n_m_per_sqrt_m: f64,
-    /// Initial belief.
+    /// Initial belief: uniform over the grid (the paper) or start (Gaussian around each
+    /// path's true start).
     pub prior: PriorChoice,
-    /// σ of the start prior, metres.
+    /// σ of the start prior, metres (50).
     pub prior_sigma_m: f64,
-    /// Resample when ESS < this fraction of N.
+    /// Systematic resampling when the effective sample size < this × N (0.5).
     pub resample_ess_fraction: f64,
-    /// Roughening constant K (0: off).
+    /// Roughening K: resampled particles jittered by K·extent·N^(-1/2) per axis (0 = off).
     pub roughening_k: f64,
-    /// Share re-drawn uniformly at each resampling (0: off).
+    /// Share of particles re-drawn uniformly over the grid at each resampling, for recovery
+    /// from a wrong mode (0 = off).
     pub uniform_fraction: f64,
-    /// Seed; each path's stream is derived from it and the path id.
+    /// Seed of every draw; path p uses a stream derived from (seed, p) (0).
     pub seed: u64,
 }
 
@@ -57,39 +47,6 @@ impl Default for ParticleConfig {
         }
     }
 }
-
-/// One line per option: name and meaning, with units and defaults.
-pub const OPTION_DOCS: &[(&str, &str)] = &[
-    (
-        "particles",
-        "number of particles N (100000; memory ≈ 60 bytes per particle per path in flight)",
-    ),
-    (
-        "sigma_n_m_per_sqrt_m",
-        "motion noise σ_n per axis, m/√m (paper §Approach D: 0.141, as the histogram filter)",
-    ),
-    (
-        "prior",
-        "initial belief: uniform over the grid (the paper) or start (Gaussian around each path's true start)",
-    ),
-    ("prior_sigma_m", "σ of the start prior, metres (50)"),
-    (
-        "resample_ess_fraction",
-        "systematic resampling when the effective sample size < this × N (0.5)",
-    ),
-    (
-        "roughening_k",
-        "roughening K: resampled particles jittered by K·extent·N^(-1/2) per axis (0 = off)",
-    ),
-    (
-        "uniform_fraction",
-        "share of particles re-drawn uniformly over the grid at each resampling, for recovery from a wrong mode (0 = off)",
-    ),
-    (
-        "seed",
-        "seed of every draw; path p uses a stream derived from (seed, p) (0)",
-    ),
-];
 
 /// The seed of path `path_id`'s filter: a SplitMix64 mix of both, so paths get independent
 /// streams and a path's result does not depend on which other paths run.
@@ -133,16 +90,9 @@ impl ParticleConfig {
 
 /// The plugin face: `export_filter!(ParticleFilter, "particle", …)` in `loci-plugin-particle`.
 impl loci_plugin::Configure for ParticleFilter {
-    const OPTIONS_SCHEMA: &'static str = r#"{
-  "particles": {"default": 100000, "doc": "number of particles N"},
-  "sigma_n_m_per_sqrt_m": {"default": 0.141, "doc": "motion noise σ_n per axis, m/√m"},
-  "prior": {"default": "uniform", "doc": "uniform or start"},
-  "prior_sigma_m": {"default": 50.0, "doc": "σ of the start prior, metres"},
-  "resample_ess_fraction": {"default": 0.5, "doc": "resample when ESS < this × N"},
-  "roughening_k": {"default": 0.0, "doc": "roughening K (0 = off)"},
-  "uniform_fraction": {"default": 0.0, "doc": "share re-drawn uniformly at each resampling (0 = off)"},
-  "seed": {"default": 0, "doc": "seed; each path's stream derives from (seed, path id)"}
-}"#;
+    fn options_schema() -> Result<String, String> {
+        loci_plugin::options_schema::<ParticleConfig>()
+    }
 
     fn configure(config: &loci_plugin::PluginConfig) -> Result<Self, String> {
         let o: ParticleConfig = config.options()?;

@@ -305,9 +305,10 @@ fn bad_options_and_bad_likelihoods_are_refused_and_leave_the_belief_intact() {
 }
 
 #[test]
-fn the_plugin_schema_defaults_are_the_configuration_defaults() {
+fn the_plugin_schema_is_the_options_type() {
     use loci_plugin::Configure;
-    let schema: serde_json::Value = serde_json::from_str(ParticleFilter::OPTIONS_SCHEMA).unwrap();
+    let text = ParticleFilter::options_schema().unwrap();
+    let schema: serde_json::Value = serde_json::from_str(&text).unwrap();
     let defaults: serde_json::Map<String, serde_json::Value> = schema
         .as_object()
         .unwrap()
@@ -317,11 +318,12 @@ fn the_plugin_schema_defaults_are_the_configuration_defaults() {
     let from_schema: ParticleConfig =
         serde_json::from_value(serde_json::Value::Object(defaults.clone())).unwrap();
     assert_eq!(from_schema, ParticleConfig::default());
-    // … and it names every option the registry documents.
-    let documented: Vec<&str> = config::OPTION_DOCS.iter().map(|(k, _)| *k).collect();
-    let mut keys: Vec<&str> = defaults.keys().map(String::as_str).collect();
-    keys.sort_unstable();
-    let mut doc_sorted = documented.clone();
-    doc_sorted.sort_unstable();
-    assert_eq!(keys, doc_sorted);
+    assert_eq!(defaults.len(), 8);
+    assert!(
+        schema["particles"]["doc"]
+            .as_str()
+            .unwrap()
+            .starts_with("Number of particles N"),
+        "{schema}"
+    );
 }

@@ -19,8 +19,10 @@ pub mod fast;
 pub mod features;
 pub mod metrics;
 pub mod model;
+pub mod options;
 /// The correspondence-pair file format (owned by `loci-core`, re-exported here).
 pub use loci_core::pairs;
+pub use options::LearnedOptions;
 pub mod saved;
 pub mod train;
 

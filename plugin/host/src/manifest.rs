@@ -25,7 +25,11 @@ pub fn parse_manifest(text: &str) -> Result<bool, String> {
 pub fn parse_options_schema(
     text: &str,
 ) -> Result<serde_json::Map<String, serde_json::Value>, String> {
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| format!("not JSON: {e}"))?;
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| {
+        // The SDK reports a schema it could not derive as text that is not JSON; show it.
+        let head: String = text.chars().take(300).collect();
+        format!("not JSON ({e}): {head}")
+    })?;
     let serde_json::Value::Object(m) = v else {
         return Err(format!("expected a JSON object of options, got {v}"));
     };

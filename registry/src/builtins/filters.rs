@@ -5,10 +5,9 @@ use super::plugin_ref::{FilterKind, register_plugin_ref};
 use crate::error::{Result, bail};
 use crate::{Built, ComponentOptions, FilterStart, Registry, Spec};
 use loci_core::{Filter, FilterError};
-use loci_filter_histogram::{HistogramFilter, HistogramOptions, Prior};
+use loci_filter_histogram::HistogramConfig;
 use loci_filter_particle::ParticleConfig;
 use loci_plugin::abi::Kind;
-use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Registers every built-in filter.
@@ -20,7 +19,7 @@ pub(super) fn register(r: &mut Registry) {
 
 /// The histogram filter.
 fn histogram(r: &mut Registry) {
-    r.register::<HistogramFilterOptions, _>(
+    r.register::<HistogramConfig, _>(
         Spec {
             kind: Kind::Filter,
             name: loci_config::DEFAULT_FILTER,
@@ -34,7 +33,7 @@ fn histogram(r: &mut Registry) {
 
 /// The particle filter.
 fn particle(r: &mut Registry) {
-    r.register::<ParticleFilterOptions, _>(
+    r.register::<ParticleConfig, _>(
         Spec {
             kind: Kind::Filter,
             name: names::PARTICLE,
@@ -42,7 +41,7 @@ fn particle(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        |o, ctx| Ok(Built::Filter(particle_filter(&o.0, *ctx.grid)?)),
+        |o, ctx| Ok(Built::Filter(particle_filter(&o, *ctx.grid)?)),
     );
 }
 
@@ -51,103 +50,19 @@ fn plugin_ref(r: &mut Registry) {
     register_plugin_ref::<FilterKind>(r, "a filter plugin given by library path or name");
 }
 
-/// The initial belief.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PriorChoice {
-    /// Uniform over the whole grid (the paper's setting).
-    #[default]
-    Uniform,
-    /// Gaussian around each path's true start (tracking studies).
-    Start,
-}
-
-/// Options of the histogram filter.
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct HistogramFilterOptions {
-    /// Motion blur σ_n, m/√m.
-    pub sigma_n_m_per_sqrt_m: f64,
-    /// Initial belief.
-    pub prior: PriorChoice,
-    /// σ of the start prior, metres.
-    pub prior_sigma_m: f64,
-    /// Blur below this many cells is skipped.
-    pub min_blur_cells: f64,
-}
-
-impl Default for HistogramFilterOptions {
-    fn default() -> Self {
-        let d = HistogramOptions::default();
-        HistogramFilterOptions {
-            sigma_n_m_per_sqrt_m: d.sigma_n_m_per_sqrt_m,
-            prior: PriorChoice::Uniform,
-            prior_sigma_m: loci_filter_histogram::DEFAULT_PRIOR_SIGMA_M,
-            min_blur_cells: d.min_blur_cells,
-        }
-    }
-}
-
-impl ComponentOptions for HistogramFilterOptions {
-    const DOCS: &'static [(&'static str, &'static str)] = &[
-        (
-            "sigma_n_m_per_sqrt_m",
-            "motion blur σ_n, m/√m (paper §Approach D: 0.141; the reference code 0.05)",
-        ),
-        (
-            "prior",
-            "initial belief: uniform (the paper) or start (Gaussian around each path's true start)",
-        ),
-        ("prior_sigma_m", "σ of the start prior, metres (50)"),
-        (
-            "min_blur_cells",
-            "blur below this many cells is skipped (the reference's 0.1)",
-        ),
-    ];
-}
+impl ComponentOptions for HistogramConfig {}
 
 /// One histogram filter per path for `o` over `grid`.
-pub fn histogram_filter(
-    o: &HistogramFilterOptions,
-    grid: loci_core::CellGrid,
-) -> crate::FilterMaker {
-    let opts = HistogramOptions {
-        sigma_n_m_per_sqrt_m: o.sigma_n_m_per_sqrt_m,
-        min_blur_cells: o.min_blur_cells,
-    };
-    let (prior, prior_sigma_m) = (o.prior, o.prior_sigma_m);
+pub fn histogram_filter(o: &HistogramConfig, grid: loci_core::CellGrid) -> crate::FilterMaker {
+    let o = o.clone();
     Arc::new(
         move |p: &FilterStart| -> Result<Box<dyn Filter>, FilterError> {
-            let prior = match (prior, p.start_m) {
-                (PriorChoice::Uniform, _) => Prior::Uniform,
-                (PriorChoice::Start, Some(centre_m)) => Prior::Gaussian {
-                    centre_m,
-                    sigma_m: prior_sigma_m,
-                },
-                (PriorChoice::Start, None) => {
-                    return Err(FilterError::Component(loci_core::ComponentError::new(
-                        loci_config::DEFAULT_FILTER,
-                        format!(
-                            "prior = start, but path {} came without its start pose",
-                            p.path_id
-                        ),
-                    )));
-                }
-            };
-            Ok(Box::new(HistogramFilter::new(grid, opts, prior)?))
+            Ok(Box::new(o.build(grid, p.path_id, p.start_m)?))
         },
     )
 }
 
-/// Options of the particle filter (`loci_filter_particle::ParticleConfig`, shared with its
-/// plugin).
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(transparent)]
-pub struct ParticleFilterOptions(pub ParticleConfig);
-
-impl ComponentOptions for ParticleFilterOptions {
-    const DOCS: &'static [(&'static str, &'static str)] = loci_filter_particle::config::OPTION_DOCS;
-}
+impl ComponentOptions for ParticleConfig {}
 
 /// One particle filter per path (seeded from the path id), after checking that the
 /// particles of every path in flight fit in memory.
@@ -182,7 +97,7 @@ pub fn particle_filter(
     // run starts.
     loci_filter_particle::ParticleConfig {
         particles: 1,
-        prior: loci_filter_particle::config::PriorChoice::Uniform,
+        prior: loci_config::PriorChoice::Uniform,
         ..o.clone()
     }
     .build(grid, 0, None)?;

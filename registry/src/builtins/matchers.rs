@@ -8,8 +8,6 @@ use crate::{BuildContext, Built, ComponentOptions, Registry, Spec};
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
 use loci_matcher_learned::saved::{LearnedMatcher, MapCacheStatus};
 use loci_plugin::abi::Kind;
-use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
 use std::sync::Arc;
 
 /// Registers every built-in matcher.
@@ -67,28 +65,10 @@ fn plugin_ref(r: &mut Registry) {
     register_plugin_ref::<MatcherKind>(r, "a matcher plugin given by library path or name");
 }
 
-/// Options of the learned matcher.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct LearnedOptions {
-    /// Model weights (default: the shipped model).
-    pub model: Option<PathBuf>,
-    /// Value embeddings for file-encoder models.
-    pub embeddings: Option<PathBuf>,
-}
+/// The learned matcher's options (defined in `loci-matcher-learned`).
+pub use loci_matcher_learned::LearnedOptions;
 
-impl ComponentOptions for LearnedOptions {
-    const DOCS: &'static [(&'static str, &'static str)] = &[
-        (
-            "model",
-            "trained model (.safetensors with its .json header; default: the shipped models/loci-matcher-helsinki.safetensors)",
-        ),
-        (
-            "embeddings",
-            "value embeddings (JSONL) for a model trained with a file encoder",
-        ),
-    ];
-}
+impl ComponentOptions for LearnedOptions {}
 
 /// The learned matcher for `o`, its map side prepared for `ctx.bundles` now (and cached
 /// next to the map file).

@@ -38,12 +38,13 @@ impl PluginKind for FilterKind {
 /// `{ type = "plugin", library = PATH|NAME, options = { … } }`: a plugin given by its
 /// library path (not opened until the run, so a script can be checked before its plugin is
 /// built) or by its registered name (then its options are checked against its schema).
-#[derive(Serialize, Deserialize)]
+#[derive(Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields, bound = "")]
+#[schemars(bound = "")]
 pub struct PluginRef<K: PluginKind> {
-    /// The library path or registered name (required).
+    /// The plugin: a library path (.so) or the name it is registered under (required).
     pub library: Option<PathBuf>,
-    /// The plugin's own options.
+    /// The plugin's own options, a table.
     pub options: Map<String, Value>,
     #[serde(skip)]
     kind: PhantomData<K>,
@@ -60,13 +61,6 @@ impl<K: PluginKind> Default for PluginRef<K> {
 }
 
 impl<K: PluginKind> ComponentOptions for PluginRef<K> {
-    const DOCS: &'static [(&'static str, &'static str)] = &[
-        (
-            "library",
-            "the plugin: a library path (.so) or the name it is registered under (required)",
-        ),
-        ("options", "the plugin's own options, a table"),
-    ];
     fn resolve(&mut self, registry: &Registry, at: &str) -> Result<()> {
         let Some(lib) = &self.library else {
             bail!("at `{at}`: a plugin needs `library`, a library path or a registered name");

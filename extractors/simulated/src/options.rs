@@ -1,0 +1,58 @@
+//! The simulated extractor's options as a configuration names them (Lua `extractor = {
+//! type = "simulated", … }`, the `--sim-*` flags): one serde type whose doc comments are the
+//! documentation lines. Defaults: the paper's human evaluation of VLM annotations.
+
+use crate::{DescribeStyle, SimOptions};
+use serde::{Deserialize, Serialize};
+
+/// Options of `{ type = "simulated", … }`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimulatedOptions {
+    /// Seed of the simulated observations.
+    pub seed: u64,
+    /// Mean annotations per panorama, Poisson (paper dataset table, Chicago: 2.5).
+    pub mean_annotations: f64,
+    /// Share of valid annotations (paper human evaluation: 0.809).
+    pub p_valid: f64,
+    /// Share valid with a minor tag mistake (paper human evaluation: 0.046).
+    pub p_minor: f64,
+    /// Share invalid, hallucinated or not present (paper human evaluation: 0.145).
+    pub p_invalid: f64,
+    /// How a valid annotation describes its landmark: verbose (default; held out from the
+    /// shipped matcher's training), terse (the shipped matcher's training style) or verbatim
+    /// (the map's tags copied, names noisy: the former simulator); docs/fidelity.md row 24.
+    pub style: String,
+}
+
+impl Default for SimulatedOptions {
+    fn default() -> Self {
+        let d = SimOptions::default();
+        SimulatedOptions {
+            seed: d.seed,
+            mean_annotations: d.mean_annotations_per_panorama,
+            p_valid: d.p_valid,
+            p_minor: d.p_minor,
+            p_invalid: d.p_invalid,
+            style: d.style.name.to_owned(),
+        }
+    }
+}
+
+impl SimulatedOptions {
+    /// The simulator's options for patches of `patch_side_m` (what the observer sees).
+    ///
+    /// # Errors
+    /// An unknown style, listing the known ones.
+    pub fn to_sim_options(&self, patch_side_m: f64) -> Result<SimOptions, String> {
+        Ok(SimOptions {
+            mean_annotations_per_panorama: self.mean_annotations,
+            p_valid: self.p_valid,
+            p_minor: self.p_minor,
+            p_invalid: self.p_invalid,
+            style: DescribeStyle::by_name(&self.style)?,
+            visibility_side_m: patch_side_m,
+            seed: self.seed,
+        })
+    }
+}
