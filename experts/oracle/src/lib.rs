@@ -12,7 +12,7 @@
 use loci_core::{ComponentError, Evidence, Expert, Observation, PatchGrid, PointM};
 
 /// Registry name of the oracle expert.
-pub const NAME: &str = "oracle";
+pub const NAME: &str = loci_config::names::ORACLE;
 /// Default σ of the simulated position fix, metres (an upper bound for comparisons, not a
 /// number from the paper).
 pub const DEFAULT_SIGMA_M: f64 = 50.0;

@@ -36,7 +36,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Registry name of the WAG expert.
-pub const NAME: &str = "wag";
+pub const NAME: &str = loci_config::names::WAG;
 /// σ_WAG of eq. 6 (paper §Baselines and Ablations: 0.1809, the maximum-likelihood fit on
 /// true panorama–patch pairs of Seattle).
 pub const DEFAULT_SIGMA_WAG: f64 = 0.1809;

@@ -27,7 +27,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 
 /// Registry name of the simulated image expert.
-pub const NAME: &str = "wag-sim";
+pub const NAME: &str = loci_config::names::WAG_SIM;
 /// Dimension of the appearance field.
 pub const APPEARANCE_DIM: usize = 4;
 /// Random Fourier features per appearance dimension.

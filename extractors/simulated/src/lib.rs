@@ -43,7 +43,7 @@ use rand_distr::{Distribution, Poisson};
 use std::sync::Arc;
 
 /// Registry name of the simulated extractor.
-pub const NAME: &str = "simulated";
+pub const NAME: &str = loci_config::names::SIMULATED;
 /// The largest mean number of annotations per panorama the simulator accepts (a panorama
 /// shows dozens of landmarks at most; each annotation is drawn and scored per step).
 pub const MAX_MEAN_ANNOTATIONS: f64 = 1000.0;

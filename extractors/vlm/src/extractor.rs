@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Registry name.
-pub const NAME: &str = "vlm";
+pub const NAME: &str = loci_config::names::VLM;
 
 /// A VLM backend as an extractor.
 pub struct VlmExtractor {

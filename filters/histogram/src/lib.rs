@@ -493,7 +493,7 @@ impl HistogramFilter {
 
 impl Filter for HistogramFilter {
     fn name(&self) -> &str {
-        "histogram"
+        loci_config::names::HISTOGRAM
     }
 
     fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {

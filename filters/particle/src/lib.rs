@@ -482,7 +482,7 @@ impl ParticleFilter {
 
 impl Filter for ParticleFilter {
     fn name(&self) -> &str {
-        "particle"
+        loci_config::names::PARTICLE
     }
 
     fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {

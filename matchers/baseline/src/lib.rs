@@ -22,9 +22,9 @@ use std::collections::HashMap;
 use std::sync::RwLock;
 
 /// Registry name of [`TagSimilarityMatcher`].
-pub const TAG_SIMILARITY: &str = "tag-similarity";
+pub const TAG_SIMILARITY: &str = loci_config::names::TAG_SIMILARITY;
 /// Registry name of [`CoarseClassMatcher`].
-pub const COARSE: &str = "coarse";
+pub const COARSE: &str = loci_config::names::COARSE;
 
 /// Values that VLMs and mappers use for the same kind of thing; a swap inside a group is a
 /// "minor tag mistake", not a different landmark.

@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Registry name of the learned matcher.
-pub const NAME: &str = "learned";
+pub const NAME: &str = loci_config::names::LEARNED;
 /// Format name in the header.
 pub const MODEL_FORMAT: &str = "loci-matcher";
 /// Header version.
