@@ -56,11 +56,9 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
         .ok_or_else(|| crate::invalid("--patches × --dim is too large".to_owned()))?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let data: Vec<f32> = (0..values).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let storage =
-        Storage::parse(&a.storage).map_err(|message| crate::BenchError::Invalid { message })?;
+    let storage = Storage::parse(&a.storage).map_err(|e| crate::invalid(e.to_string()))?;
     let e = PatchMatrix::new(
-        Embeddings::new(a.patches, a.dim, data)
-            .map_err(|message| crate::BenchError::Invalid { message })?,
+        Embeddings::new(a.patches, a.dim, data).map_err(|e| crate::invalid(e.to_string()))?,
         storage,
     );
     let queries: Vec<Vec<f32>> = (0..a.repeats + 2)
@@ -76,7 +74,7 @@ pub fn run(a: &WagBenchArgs) -> Result<()> {
     for (i, q) in queries.iter().enumerate() {
         let t0 = Instant::now();
         e.similarities(q, &mut out)
-            .map_err(|message| crate::BenchError::Invalid { message })?;
+            .map_err(|e| crate::invalid(e.to_string()))?;
         let t1 = Instant::now();
         log_likelihood_in_place(&mut out, DEFAULT_SIGMA_WAG);
         let t2 = Instant::now();

@@ -223,6 +223,61 @@ pub enum FilterError {
     },
 }
 
+/// A value that breaks a rule — an option, a name, a parameter — with what it is, so the
+/// message names it. Shared by the component crates for their option checks and parsers.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ValueError {
+    /// A name that is not one of the known ones.
+    #[error("unknown {what} `{got}`; known: {known}")]
+    UnknownName {
+        /// What kind of name (`description style`, `storage`, `backend`).
+        what: &'static str,
+        /// The name given.
+        got: String,
+        /// The known names, comma-separated.
+        known: String,
+    },
+    /// A value outside its range.
+    #[error("{what} = {value}: {rule}")]
+    OutOfRange {
+        /// The option or field.
+        what: String,
+        /// The value given.
+        value: String,
+        /// The rule it breaks (`not a probability`, `must be > 0`).
+        rule: String,
+    },
+    /// Text that does not parse as the expected form.
+    #[error("`{text}` is not {expected}")]
+    Unparsable {
+        /// The text given.
+        text: String,
+        /// The form expected, with examples.
+        expected: String,
+    },
+    /// Something that must not be empty.
+    #[error("{what} is empty")]
+    Empty {
+        /// What.
+        what: String,
+    },
+}
+
+impl ValueError {
+    /// `what = value rule`.
+    pub fn out_of_range(
+        what: impl Into<String>,
+        value: impl ToString,
+        rule: impl Into<String>,
+    ) -> Self {
+        ValueError::OutOfRange {
+            what: what.into(),
+            value: value.to_string(),
+            rule: rule.into(),
+        }
+    }
+}
+
 /// An error raised by an [`crate::Extractor`], [`crate::Matcher`] or [`crate::Expert`]
 /// implementation. It always names the component.
 #[derive(Debug, thiserror::Error)]

@@ -128,27 +128,35 @@ pub const DEFAULT_DPI: f64 = 96.0;
 impl FigureOptions {
     /// Checks the sizes: each in 100..=10000 px, `x_max_m` positive and finite, `dpi` in
     /// 24..=1200.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), loci_core::ValueError> {
         if let Some(d) = self.dpi
             && !(24.0..=1200.0).contains(&d)
         {
-            return Err(format!(
-                "dpi = {d}: the resolution must be 24..=1200 pixels per inch"
+            return Err(loci_core::ValueError::out_of_range(
+                "dpi",
+                d,
+                "the resolution must be 24..=1200 pixels per inch",
             ));
         }
         for (name, v) in [("width_px", self.width_px), ("height_px", self.height_px)] {
             if let Some(v) = v
                 && !(100..=10_000).contains(&v)
             {
-                return Err(format!(
-                    "{name} = {v}: a figure side must be 100..=10000 px"
+                return Err(loci_core::ValueError::out_of_range(
+                    name,
+                    v,
+                    "a figure side must be 100..=10000 px",
                 ));
             }
         }
         if let Some(x) = self.x_max_m
             && !(x > 0.0 && x.is_finite())
         {
-            return Err(format!("x_max_m = {x} must be a positive distance"));
+            return Err(loci_core::ValueError::out_of_range(
+                "x_max_m",
+                x,
+                "must be a positive distance",
+            ));
         }
         Ok(())
     }

@@ -11,7 +11,7 @@ impl Imagery {
         options
             .sample_range
             .validate()
-            .map_err(ImageryError::Request)?;
+            .map_err(|e| ImageryError::Request(e.to_string()))?;
         let meta = std::fs::metadata(path).map_err(io_err(path))?;
         let mut crss = CrsTable::default();
         let mut items = Vec::new();
@@ -48,7 +48,10 @@ impl Imagery {
                     let (w, h) = image::image_dimensions(p)
                         .map_err(|e| bad(p, format!("not a readable picture: {e}")))?;
                     check_picture_side(p, w, h)?;
-                    let (cx, cy) = crss.get(merc).from_wgs84(centre).map_err(|m| bad(p, m))?;
+                    let (cx, cy) = crss
+                        .get(merc)
+                        .from_wgs84(centre)
+                        .map_err(|e| bad(p, e.to_string()))?;
                     let model_from_pixel = Affine {
                         x0: cx - f64::from(w) / 2.0 * res_m,
                         xu: res_m,
@@ -126,7 +129,10 @@ impl Imagery {
                         };
                         let (cx, cy) =
                             model_from_pixel.apply(f64::from(w) / 2.0, f64::from(h) / 2.0);
-                        let centre = crss.get(merc).to_wgs84(cx, cy).map_err(|m| bad(&tile, m))?;
+                        let centre = crss
+                            .get(merc)
+                            .to_wgs84(cx, cy)
+                            .map_err(|e| bad(&tile, e.to_string()))?;
                         items.push(picture_item(&tile, merc, model_from_pixel, w, h, centre)?);
                     }
                 }
@@ -243,9 +249,9 @@ impl CrsTable {
         if let Some(i) = self.0.iter().position(|c| c.code() == code) {
             return Ok(i);
         }
-        let c = Crs::epsg(code).map_err(|message| ImageryError::UnknownCrs {
+        let c = Crs::epsg(code).map_err(|e| ImageryError::UnknownCrs {
             path: file.to_owned(),
-            message,
+            message: e.to_string(),
         })?;
         self.0.push(c);
         Ok(self.0.len() - 1)
@@ -286,7 +292,10 @@ fn geotiff_item(
     let (cx, cy) = header
         .model_from_pixel
         .apply(header.width as f64 / 2.0, header.height as f64 / 2.0);
-    let centre = crss.get(crs).to_wgs84(cx, cy).map_err(|m| bad(path, m))?;
+    let centre = crss
+        .get(crs)
+        .to_wgs84(cx, cy)
+        .map_err(|e| bad(path, e.to_string()))?;
     Ok(Item {
         path: path.to_owned(),
         decode: Decode::GeoTiff,

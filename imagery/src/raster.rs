@@ -1,5 +1,7 @@
 //! Decoded rasters: 8-bit RGB in memory, and how other sample formats become it.
 
+use loci_core::ValueError;
+
 /// An 8-bit RGB raster, row-major, interleaved (`3 · width · height` bytes).
 ///
 /// Invariant: `data.len() == 3 · width · height`, both sides ≥ 1.
@@ -99,15 +101,16 @@ impl Default for SampleRange {
 impl SampleRange {
     /// Parses `auto` (the default percentiles), `pLOW:pHIGH` (percentiles, e.g. `p2:p98`) or
     /// `LOW:HIGH` (fixed values, e.g. `0:2047`).
-    pub fn parse(text: &str) -> Result<SampleRange, String> {
+    pub fn parse(text: &str) -> Result<SampleRange, ValueError> {
         let t = text.trim();
         if t == "auto" {
             return Ok(SampleRange::default());
         }
-        let bad = || {
-            format!(
-                "`{text}` is not a sample range; write auto, pLOW:pHIGH (e.g. p0.5:p99.5) or LOW:HIGH (e.g. 0:2047)"
-            )
+        let bad = || ValueError::Unparsable {
+            text: text.to_owned(),
+            expected:
+                "a sample range; write auto, pLOW:pHIGH (e.g. p0.5:p99.5) or LOW:HIGH (e.g. 0:2047)"
+                    .into(),
         };
         let (a, b) = t.split_once(':').ok_or_else(bad)?;
         let range = match (a.strip_prefix('p'), b.strip_prefix('p')) {
@@ -126,14 +129,16 @@ impl SampleRange {
     }
 
     /// Checks the bounds are finite and ordered.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ValueError> {
         match *self {
             SampleRange::Percentiles { low_pct, high_pct } => {
                 if (0.0..100.0).contains(&low_pct) && high_pct > low_pct && high_pct <= 100.0 {
                     Ok(())
                 } else {
-                    Err(format!(
-                        "percentiles {low_pct}:{high_pct} must satisfy 0 ≤ low < high ≤ 100"
+                    Err(ValueError::out_of_range(
+                        "percentiles",
+                        format!("{low_pct}:{high_pct}"),
+                        "must satisfy 0 ≤ low < high ≤ 100",
                     ))
                 }
             }
@@ -141,7 +146,11 @@ impl SampleRange {
                 if low.is_finite() && high.is_finite() && high > low {
                     Ok(())
                 } else {
-                    Err(format!("range {low}:{high} must be finite with low < high"))
+                    Err(ValueError::out_of_range(
+                        "range",
+                        format!("{low}:{high}"),
+                        "must be finite with low < high",
+                    ))
                 }
             }
         }

@@ -17,14 +17,31 @@ use std::sync::OnceLock;
 /// The process's ONNX Runtime environment, created on first use from the runtime library at
 /// `runtime` (`libonnxruntime.so`, ≥ 1.31). Errors carry ONNX Runtime's message (a missing or
 /// too old library).
-pub fn environment(runtime: &Path) -> Result<ort::environment::Environment, String> {
-    static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
+pub fn environment(runtime: &Path) -> Result<ort::environment::Environment, OnnxError> {
+    static ENV: OnceLock<Result<ort::environment::Environment, OnnxError>> = OnceLock::new();
+    let fail = |message: String| OnnxError::Runtime {
+        runtime: runtime.to_owned(),
+        message,
+    };
     ENV.get_or_init(|| {
         ort::init_from(runtime)
-            .map_err(|e| format!("{}: {e}", runtime.display()))?
+            .map_err(|e| fail(e.to_string()))?
             .with_name("loci")
             .build()
-            .map_err(|e| e.to_string())
+            .map_err(|e| fail(e.to_string()))
     })
     .clone()
+}
+
+/// The ONNX Runtime library could not be loaded or its environment built.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum OnnxError {
+    /// Loading `runtime` or building the environment failed (a missing or too old library).
+    #[error("{}: {message}", runtime.display())]
+    Runtime {
+        /// The runtime library the first caller named.
+        runtime: std::path::PathBuf,
+        /// ONNX Runtime's message.
+        message: String,
+    },
 }

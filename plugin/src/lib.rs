@@ -14,6 +14,11 @@
 //! and exports it with one macro ([`export_expert!`] and friends); every exported entry point
 //! catches panics and returns them as errors. The host (`loci-plugin-host`) wraps instances in
 //! types that implement the core traits, so the framework uses a plugin exactly like a built-in.
+//!
+//! Errors: the plugin-facing functions (`Configure::configure`, the [`PluginConfig`] helpers,
+//! [`sdk::guard`]) speak `Result<_, String>` on purpose — an error crosses the ABI as its
+//! message, and a plugin author should not need this crate's types to report one. Everything
+//! on the host's side is typed (`loci_plugin_host::PluginError`).
 
 pub mod abi;
 pub mod sdk;

@@ -15,6 +15,9 @@ pub enum RegistryError {
         /// What is wrong and where.
         message: String,
     },
+    /// An option value that breaks its rule.
+    #[error(transparent)]
+    Value(#[from] loci_core::ValueError),
     /// A failure while doing `context` (building a component, reading a file).
     #[error("{context}")]
     Context {

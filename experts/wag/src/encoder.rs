@@ -150,9 +150,9 @@ impl ImageEncoder {
         let bytes =
             std::fs::read(model).map_err(|e| merr(format!("cannot read the model: {e}")))?;
         let model_hash = loci_core::hash::stable_hash(&bytes);
-        let env = loci_onnx::environment(runtime).map_err(|m| EncoderError::Model {
+        let env = loci_onnx::environment(runtime).map_err(|e| EncoderError::Model {
             path: runtime.to_owned(),
-            message: m,
+            message: e.to_string(),
         })?;
         let session = ort::session::Session::builder(&env)
             .map_err(|e| merr(e.to_string()))?

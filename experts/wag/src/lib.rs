@@ -68,6 +68,64 @@ pub enum WagError {
     },
 }
 
+/// Embeddings or a query that cannot be used, naming the row or the shapes.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum EmbeddingsError {
+    /// A zero dimension.
+    #[error("embeddings have dimension 0")]
+    ZeroDimension,
+    /// A buffer whose length is not rows × dim.
+    #[error("{values} values for {rows} rows of dimension {dim}")]
+    Length {
+        /// Values given.
+        values: usize,
+        /// Rows.
+        rows: usize,
+        /// Dimension.
+        dim: usize,
+    },
+    /// A row with a non-finite value (and not all NaN: a missing row).
+    #[error("row {row} has a non-finite value at column {column}")]
+    NonFinite {
+        /// The row.
+        row: usize,
+        /// The column.
+        column: usize,
+    },
+    /// An all-zero row.
+    #[error("row {row} is all zeros (no direction to compare)")]
+    ZeroRow {
+        /// The row.
+        row: usize,
+    },
+    /// A query of another dimension than the patch embeddings.
+    #[error("the panorama embedding has dimension {query}, the patch embeddings {dim}")]
+    QueryDimension {
+        /// The query's dimension.
+        query: usize,
+        /// The embeddings' dimension.
+        dim: usize,
+    },
+    /// An output buffer of another length than the rows.
+    #[error("output has {out} entries for {rows} patches")]
+    OutputLength {
+        /// The buffer's length.
+        out: usize,
+        /// The rows.
+        rows: usize,
+    },
+}
+
+/// A picture that cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {message}", path.display())]
+pub struct PictureError {
+    /// The file.
+    pub path: PathBuf,
+    /// What failed (opening, the format, decoding within the limits).
+    pub message: String,
+}
+
 /// L2-normalised embeddings, one row per item, row-major. A row of NaNs in the input marks
 /// an item without an embedding (a patch the imagery does not cover): it is kept as
 /// *missing*, and its similarity is NaN (no evidence; see [`log_likelihood_in_place`]).
@@ -83,15 +141,16 @@ impl Embeddings {
     /// From a row-major `rows × dim` buffer; every row is L2-normalised, rows of NaNs are
     /// missing. Errors on a length mismatch, a zero dimension, a non-finite value in a row
     /// that is not all NaN, or an all-zero row (naming the row).
-    pub fn new(rows: usize, dim: usize, mut data: Vec<f32>) -> Result<Embeddings, String> {
+    pub fn new(rows: usize, dim: usize, mut data: Vec<f32>) -> Result<Embeddings, EmbeddingsError> {
         if dim == 0 {
-            return Err("embeddings have dimension 0".into());
+            return Err(EmbeddingsError::ZeroDimension);
         }
-        if data.len() != rows * dim {
-            return Err(format!(
-                "{} values for {rows} rows of dimension {dim}",
-                data.len()
-            ));
+        if Some(data.len()) != rows.checked_mul(dim) {
+            return Err(EmbeddingsError::Length {
+                values: data.len(),
+                rows,
+                dim,
+            });
         }
         let mut missing = Vec::new();
         for (r, row) in data.chunks_exact_mut(dim).enumerate() {
@@ -101,7 +160,7 @@ impl Embeddings {
                 continue;
             }
             if let Some(c) = row.iter().position(|v| !v.is_finite()) {
-                return Err(format!("row {r} has a non-finite value at column {c}"));
+                return Err(EmbeddingsError::NonFinite { row: r, column: c });
             }
             let norm = row
                 .iter()
@@ -109,7 +168,7 @@ impl Embeddings {
                 .sum::<f64>()
                 .sqrt();
             if norm == 0.0 {
-                return Err(format!("row {r} is all zeros (no direction to compare)"));
+                return Err(EmbeddingsError::ZeroRow { row: r });
             }
             for v in row.iter_mut() {
                 *v = (f64::from(*v) / norm) as f32;
@@ -146,9 +205,9 @@ impl Embeddings {
                 ),
             });
         }
-        Embeddings::new(h.patches, h.dim, data).map_err(|message| WagError::Bad {
+        Embeddings::new(h.patches, h.dim, data).map_err(|e| WagError::Bad {
             path: path.to_owned(),
-            message,
+            message: e.to_string(),
         })
     }
 
@@ -160,9 +219,9 @@ impl Embeddings {
     /// From a `.npy` file `[rows, dim]`.
     pub fn from_npy(path: &Path) -> Result<Embeddings, WagError> {
         let a = npy::read(path)?;
-        Embeddings::new(a.rows, a.dim, a.data).map_err(|message| WagError::Bad {
+        Embeddings::new(a.rows, a.dim, a.data).map_err(|e| WagError::Bad {
             path: path.to_owned(),
-            message,
+            message: e.to_string(),
         })
     }
 
@@ -229,12 +288,16 @@ pub const AUTO_INT8_ABOVE_BYTES: usize = 64 << 20;
 
 impl Storage {
     /// Parses `auto`, `f32` or `int8`.
-    pub fn parse(text: &str) -> Result<Storage, String> {
+    pub fn parse(text: &str) -> Result<Storage, loci_core::ValueError> {
         match text {
             "auto" => Ok(Storage::Auto),
             "f32" => Ok(Storage::F32),
             "int8" => Ok(Storage::Int8),
-            other => Err(format!("storage `{other}` is not one of auto, f32, int8")),
+            other => Err(loci_core::ValueError::UnknownName {
+                what: "storage",
+                got: other.to_owned(),
+                known: "auto, f32, int8".into(),
+            }),
         }
     }
 
@@ -346,14 +409,12 @@ fn quantise_query(q: &[f32]) -> (Vec<i16>, f32) {
 }
 
 /// The query must have the patches' dimension and the output one entry per patch.
-fn check_shapes(q: usize, out: usize, dim: usize, rows: usize) -> Result<(), String> {
+fn check_shapes(q: usize, out: usize, dim: usize, rows: usize) -> Result<(), EmbeddingsError> {
     if q != dim {
-        return Err(format!(
-            "the panorama embedding has dimension {q}, the patch embeddings {dim}"
-        ));
+        return Err(EmbeddingsError::QueryDimension { query: q, dim });
     }
     if out != rows {
-        return Err(format!("output has {out} entries for {rows} patches"));
+        return Err(EmbeddingsError::OutputLength { out, rows });
     }
     Ok(())
 }
@@ -363,7 +424,7 @@ pub fn similarities_int8(
     patches: &Int8Embeddings,
     q: &[f32],
     out: &mut [f32],
-) -> Result<(), String> {
+) -> Result<(), EmbeddingsError> {
     check_shapes(q.len(), out.len(), patches.dim, patches.rows)?;
     let (qi, q_scale) = quantise_query(q);
     out.par_chunks_mut(CHUNK_ROWS)
@@ -427,7 +488,7 @@ impl PatchMatrix {
     }
 
     /// Cosine similarities of the unit query with every row (NaN for missing rows).
-    pub fn similarities(&self, q: &[f32], out: &mut [f32]) -> Result<(), String> {
+    pub fn similarities(&self, q: &[f32], out: &mut [f32]) -> Result<(), EmbeddingsError> {
         match self {
             PatchMatrix::F32(e) => similarities(e, q, out),
             PatchMatrix::Int8(e) => similarities_int8(e, q, out),
@@ -438,7 +499,11 @@ impl PatchMatrix {
 /// Cosine similarities of the unit query `q` with every row of `patches` into `out` (length
 /// `patches.rows()`), in parallel over chunks of rows; NaN for missing rows. Errors on a
 /// length mismatch.
-pub fn similarities(patches: &Embeddings, q: &[f32], out: &mut [f32]) -> Result<(), String> {
+pub fn similarities(
+    patches: &Embeddings,
+    q: &[f32],
+    out: &mut [f32],
+) -> Result<(), EmbeddingsError> {
     check_shapes(q.len(), out.len(), patches.dim, patches.rows)?;
     out.par_chunks_mut(CHUNK_ROWS)
         .zip(patches.data.par_chunks(CHUNK_ROWS * patches.dim))
@@ -671,7 +736,7 @@ impl WagExpert {
                 }),
             ));
         };
-        let picture = read_picture(path).map_err(|m| ComponentError::new(NAME, m))?;
+        let picture = read_picture(path).map_err(|e| ComponentError::new(NAME, e.to_string()))?;
         let q = enc
             .encode_picture(&picture)
             .map_err(|e| ComponentError::new(NAME, e.to_string()))?;
@@ -683,11 +748,15 @@ impl WagExpert {
 const MAX_PICTURE_SIDE_PX: u32 = 16_384;
 
 /// Reads a picture with decoding limits (pictures are untrusted input).
-pub fn read_picture(path: &Path) -> Result<image::RgbImage, String> {
+pub fn read_picture(path: &Path) -> Result<image::RgbImage, PictureError> {
+    let fail = |message: String| PictureError {
+        path: path.to_owned(),
+        message,
+    };
     let mut reader = image::ImageReader::open(path)
-        .map_err(|e| format!("{}: {e}", path.display()))?
+        .map_err(|e| fail(e.to_string()))?
         .with_guessed_format()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+        .map_err(|e| fail(e.to_string()))?;
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_PICTURE_SIDE_PX);
     limits.max_image_height = Some(MAX_PICTURE_SIDE_PX);
@@ -695,7 +764,7 @@ pub fn read_picture(path: &Path) -> Result<image::RgbImage, String> {
     reader.limits(limits);
     Ok(reader
         .decode()
-        .map_err(|e| format!("{}: not a decodable picture: {e}", path.display()))?
+        .map_err(|e| fail(format!("not a decodable picture: {e}")))?
         .to_rgb8())
 }
 
@@ -716,7 +785,7 @@ impl Expert for WagExpert {
         let q = self.embedding(observation.panorama)?;
         self.patches
             .similarities(&q, patch_ll)
-            .map_err(|m| ComponentError::new(NAME, m))?;
+            .map_err(|e| ComponentError::new(NAME, e.to_string()))?;
         Ok(log_likelihood_in_place(patch_ll, self.sigma))
     }
 }
@@ -761,6 +830,6 @@ impl WagExpert {
         let q = self.embedding(panorama)?;
         self.patches
             .similarities(&q, out)
-            .map_err(|m| ComponentError::new(NAME, m))
+            .map_err(|e| ComponentError::new(NAME, e.to_string()))
     }
 }

@@ -32,7 +32,7 @@ impl Configure for WagExpert {
                 patches.len()
             ));
         }
-        let storage = Storage::parse(&o.storage)?;
+        let storage = Storage::parse(&o.storage).map_err(|e| e.to_string())?;
         let panoramas = match o.panorama_embeddings.filter(|p| !p.as_os_str().is_empty()) {
             Some(p) => Some(Arc::new(
                 PanoramaEmbeddings::read(&p).map_err(|e| e.to_string())?,

@@ -84,7 +84,7 @@ impl Default for SimImageParams {
 
 impl SimImageParams {
     /// Checks every parameter is finite and in range, naming the first that is not.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), loci_core::ValueError> {
         for (name, v, positive) in [
             ("peak", self.peak, false),
             ("peak_length_m", self.peak_length_m, true),
@@ -95,9 +95,13 @@ impl SimImageParams {
         ] {
             let ok = v.is_finite() && if positive { v > 0.0 } else { v >= 0.0 };
             if !ok {
-                return Err(format!(
-                    "{name} must be a finite number {} 0, got {v}",
-                    if positive { ">" } else { "≥" }
+                return Err(loci_core::ValueError::out_of_range(
+                    name,
+                    v,
+                    format!(
+                        "must be a finite number {} 0",
+                        if positive { ">" } else { "≥" }
+                    ),
                 ));
             }
         }
@@ -161,7 +165,7 @@ impl SimImageExpert {
     ) -> Result<SimImageExpert, ComponentError> {
         params
             .validate()
-            .map_err(|m| ComponentError::new(NAME, m))?;
+            .map_err(|m| ComponentError::new(NAME, m.to_string()))?;
         let field = Field::new(params.seed, params.confusion_length_m);
         let appearance = patches.centres().iter().map(|&c| field.at(c)).collect();
         Ok(SimImageExpert {

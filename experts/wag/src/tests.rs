@@ -78,9 +78,10 @@ fn embeddings_are_normalised_and_bad_rows_named() {
     assert_eq!(e.row(0).unwrap(), &[0.6, 0.8]);
     assert_eq!(e.row(1).unwrap(), &[0.0, -1.0]);
     let err = Embeddings::new(2, 2, vec![1.0, 0.0, 0.0, 0.0]).unwrap_err();
-    assert!(err.contains("row 1 is all zeros"), "{err}");
+    assert_eq!(err, EmbeddingsError::ZeroRow { row: 1 });
+    assert!(err.to_string().contains("row 1 is all zeros"), "{err}");
     let err = Embeddings::new(1, 2, vec![1.0, f32::NAN]).unwrap_err();
-    assert!(err.contains("row 0") && err.contains("column 1"), "{err}");
+    assert_eq!(err, EmbeddingsError::NonFinite { row: 0, column: 1 });
     assert!(Embeddings::new(1, 2, vec![1.0]).is_err());
 }
 

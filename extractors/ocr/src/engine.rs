@@ -234,9 +234,9 @@ impl Engine {
         if !missing.is_empty() {
             return Err(OcrError::Missing(missing));
         }
-        let env = loci_onnx::environment(runtime).map_err(|message| OcrError::Model {
+        let env = loci_onnx::environment(runtime).map_err(|e| OcrError::Model {
             path: runtime.to_owned(),
-            message,
+            message: e.to_string(),
         })?;
         let (det, det_bytes) = Model::load(&files.det, &env, threads)?;
         let (cls, cls_bytes) = Model::load(&files.cls, &env, threads)?;
@@ -257,7 +257,7 @@ impl Engine {
                     .into(),
             ));
         };
-        let dict = Dictionary::from_metadata(&chars).map_err(|m| rec.err(m))?;
+        let dict = Dictionary::from_metadata(&chars).map_err(|e| rec.err(e.to_string()))?;
         let mut h = loci_core::hash::StableHash::new();
         h.part(&det_bytes).part(&cls_bytes).part(&rec_bytes);
         Ok(Engine {

@@ -33,7 +33,7 @@ pub struct Dictionary {
 impl Dictionary {
     /// From the model metadata's `character` value: one character per line (a trailing
     /// newline is ignored); the space class is appended. Errors on an empty dictionary.
-    pub fn from_metadata(text: &str) -> Result<Dictionary, String> {
+    pub fn from_metadata(text: &str) -> Result<Dictionary, loci_core::ValueError> {
         let mut chars: Vec<String> = text
             .strip_suffix('\n')
             .unwrap_or(text)
@@ -41,7 +41,9 @@ impl Dictionary {
             .map(|l| l.strip_suffix('\r').unwrap_or(l).to_owned())
             .collect();
         if chars.iter().all(|c| c.is_empty()) {
-            return Err("the character dictionary is empty".into());
+            return Err(loci_core::ValueError::Empty {
+                what: "the character dictionary".into(),
+            });
         }
         chars.push(" ".into());
         Ok(Dictionary { chars })

@@ -26,8 +26,8 @@
 //! `verbatim` (the former simulator: map tags copied, only names noisy — for ablations).
 
 use crate::noise;
-use loci_core::TagBundle;
 use loci_core::tags::is_category_key;
+use loci_core::{TagBundle, ValueError};
 use rand::Rng;
 use rand::seq::IndexedRandom;
 
@@ -107,21 +107,20 @@ impl Default for DescribeStyle {
 
 impl DescribeStyle {
     /// The preset `name`; an unknown name lists the known ones.
-    pub fn by_name(name: &str) -> Result<DescribeStyle, String> {
+    pub fn by_name(name: &str) -> Result<DescribeStyle, ValueError> {
         STYLES
             .iter()
             .copied()
             .find(|s| s.name == name)
-            .ok_or_else(|| {
-                format!(
-                    "unknown description style `{name}`; known: {}",
-                    STYLES.map(|s| s.name).join(", ")
-                )
+            .ok_or_else(|| ValueError::UnknownName {
+                what: "description style",
+                got: name.to_owned(),
+                known: STYLES.map(|s| s.name).join(", "),
             })
     }
 
     /// Every probability in [0, 1]; the first that is not is named.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), ValueError> {
         for (k, v) in [
             ("p_name_noise", self.p_name_noise),
             ("p_partial_name", self.p_partial_name),
@@ -133,7 +132,7 @@ impl DescribeStyle {
             ("p_extra_tag", self.p_extra_tag),
         ] {
             if !(0.0..=1.0).contains(&v) {
-                return Err(format!("{k} = {v} is not a probability"));
+                return Err(ValueError::out_of_range(k, v, "not a probability"));
             }
         }
         Ok(())
@@ -470,6 +469,7 @@ mod tests {
         assert!(
             DescribeStyle::by_name("chatty")
                 .unwrap_err()
+                .to_string()
                 .contains("verbose, terse, verbatim")
         );
     }

@@ -44,7 +44,7 @@ impl SimulatedOptions {
     ///
     /// # Errors
     /// An unknown style, listing the known ones.
-    pub fn to_sim_options(&self, patch_side_m: f64) -> Result<SimOptions, String> {
+    pub fn to_sim_options(&self, patch_side_m: f64) -> Result<SimOptions, loci_core::ValueError> {
         Ok(SimOptions {
             mean_annotations_per_panorama: self.mean_annotations,
             p_valid: self.p_valid,

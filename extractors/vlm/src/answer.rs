@@ -180,9 +180,24 @@ fn json_error(e: &serde_json::Error) -> String {
     )
 }
 
+/// An answer that does not follow its schema. The message names the field (`landmarks[2].
+/// primary_tag.key`) and the rule; it is what the model is told when it is asked again.
+#[derive(Clone, Debug, Default, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct AnswerError {
+    /// What is wrong, for the model and the log.
+    pub message: String,
+}
+
+impl From<String> for AnswerError {
+    fn from(message: String) -> Self {
+        AnswerError { message }
+    }
+}
+
 impl ExtractionAnswer {
     /// Parses and validates an answer text.
-    pub fn parse(text: &str) -> Result<ExtractionAnswer, String> {
+    pub fn parse(text: &str) -> Result<ExtractionAnswer, AnswerError> {
         let (v, normalised) =
             numbers_from_strings(text, &["yaw_angle", "ymin", "xmin", "ymax", "xmax"])?;
         let mut a: ExtractionAnswer = serde_json::from_value(v).map_err(|e| json_error(&e))?;
@@ -192,7 +207,11 @@ impl ExtractionAnswer {
     }
 
     /// Checks the enumerations and ranges the schema states.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), AnswerError> {
+        self.check().map_err(AnswerError::from)
+    }
+
+    fn check(&self) -> Result<(), String> {
         for (i, l) in self.landmarks.iter().enumerate() {
             let at = format!("landmarks[{i}]");
             if !PRIMARY_KEYS.contains(&l.primary_tag.key.as_str()) {
@@ -301,7 +320,7 @@ pub struct TeacherAnswer {
 
 impl TeacherAnswer {
     /// Parses an answer and validates it for sets of `set_1` and `set_2` entries.
-    pub fn parse(text: &str, set_1: usize, set_2: usize) -> Result<TeacherAnswer, String> {
+    pub fn parse(text: &str, set_1: usize, set_2: usize) -> Result<TeacherAnswer, AnswerError> {
         let (v, _) = numbers_from_strings(
             text,
             &["set_1_id", "set_2_matches", "uniqueness_score", "set_2_id"],
@@ -313,7 +332,11 @@ impl TeacherAnswer {
 
     /// Ids in range (from 1), each Set 1 id once, uniqueness 1–5, at most two negatives of
     /// `hard`/`easy`, none of them also a match.
-    pub fn validate(&self, set_1: usize, set_2: usize) -> Result<(), String> {
+    pub fn validate(&self, set_1: usize, set_2: usize) -> Result<(), AnswerError> {
+        self.check(set_1, set_2).map_err(AnswerError::from)
+    }
+
+    fn check(&self, set_1: usize, set_2: usize) -> Result<(), String> {
         let mut seen = vec![false; set_1 + 1];
         for (i, m) in self.matches.iter().enumerate() {
             let at = format!("matches[{i}]");
@@ -440,23 +463,31 @@ mod tests {
             "\"amenity\", \"value\": \"cafe\"",
             "\"cuisine\", \"value\": \"x\"",
         );
-        let e = ExtractionAnswer::parse(&bad).err().unwrap_or_default();
+        let e = ExtractionAnswer::parse(&bad)
+            .err()
+            .unwrap_or_default()
+            .message;
         assert!(
             e.contains("landmarks[0].primary_tag.key = \"cuisine\""),
             "{e}"
         );
         let bad = GOOD.replace("\"yaw_angle\": 90", "\"yaw_angle\": 45");
-        let e = ExtractionAnswer::parse(&bad).err().unwrap_or_default();
+        let e = ExtractionAnswer::parse(&bad)
+            .err()
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("yaw_angle = 45"), "{e}");
         let bad = GOOD.replace("\"high\"", "\"certain\"");
         assert!(ExtractionAnswer::parse(&bad).is_err());
         let e = ExtractionAnswer::parse("{\"location_type\": \"x\", \"landmarks\": [")
             .err()
-            .unwrap_or_default();
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("not valid JSON"), "{e}");
         let e = ExtractionAnswer::parse("{\"landmarks\": []}")
             .err()
-            .unwrap_or_default();
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("location_type"), "{e}");
     }
 
@@ -465,19 +496,25 @@ mod tests {
         let ok = r#"{"matches": [{"set_1_id": 1, "set_2_matches": [2], "uniqueness_score": 4,
             "negatives": [{"set_2_id": 1, "difficulty": "easy"}]}]}"#;
         assert!(TeacherAnswer::parse(ok, 1, 2).is_ok());
-        let e = TeacherAnswer::parse(ok, 1, 1).err().unwrap_or_default();
+        let e = TeacherAnswer::parse(ok, 1, 1)
+            .err()
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("set_2_matches has 2"), "{e}");
         let e = TeacherAnswer::parse(&ok.replace("\"easy\"", "\"medium\""), 1, 2)
             .err()
-            .unwrap_or_default();
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("difficulty"), "{e}");
         let e = TeacherAnswer::parse(&ok.replace("\"set_2_id\": 1", "\"set_2_id\": 2"), 1, 2)
             .err()
-            .unwrap_or_default();
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("both a match and a negative"), "{e}");
         let e = TeacherAnswer::parse(&ok.replace(": 4", ": 9"), 1, 2)
             .err()
-            .unwrap_or_default();
+            .unwrap_or_default()
+            .message;
         assert!(e.contains("uniqueness_score = 9"), "{e}");
     }
 }

@@ -30,13 +30,15 @@ impl BackendKind {
     }
 
     /// From its name; an unknown one lists the known.
-    pub fn from_name(s: &str) -> Result<BackendKind, String> {
+    pub fn from_name(s: &str) -> Result<BackendKind, loci_core::ValueError> {
         match s {
             "openai-compatible" => Ok(BackendKind::OpenaiCompatible),
             "gemini" => Ok(BackendKind::Gemini),
-            _ => Err(format!(
-                "unknown backend `{s}`; known backends: openai-compatible, gemini"
-            )),
+            _ => Err(loci_core::ValueError::UnknownName {
+                what: "backend",
+                got: s.to_owned(),
+                known: "openai-compatible, gemini".into(),
+            }),
         }
     }
 
@@ -233,7 +235,7 @@ pub fn gemini_schema(v: &serde_json::Value) -> serde_json::Value {
 }
 
 /// What a response body says: the answer text and the usage, or why it cannot be read.
-pub fn read_response(
+pub(crate) fn read_response(
     kind: BackendKind,
     body: &serde_json::Value,
 ) -> Result<(String, Usage), String> {

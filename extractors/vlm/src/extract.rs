@@ -99,7 +99,7 @@ pub struct Asked<T> {
 pub async fn ask<T>(
     client: &VlmClient,
     mut req: VlmRequest,
-    parse: impl Fn(&str) -> Result<T, String>,
+    parse: impl Fn(&str) -> Result<T, crate::answer::AnswerError>,
 ) -> Asked<T> {
     let mut out = Asked {
         answer: None,
@@ -136,7 +136,7 @@ pub async fn ask<T>(
                         }
                         req.feedback.push(Feedback {
                             answer: a.text,
-                            error,
+                            error: error.message,
                         });
                     }
                 }

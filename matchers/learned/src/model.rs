@@ -56,18 +56,20 @@ impl Dims {
     /// Checks widths read from a file before anything is allocated from them: `keys` is the
     /// vocabulary's size, `value_in` the encoder's width, and every other width in
     /// `1..=MAX_WIDTH` (the paper's are 32–128).
-    pub fn check(&self, encoder_dim: usize) -> Result<(), String> {
+    pub fn check(&self, encoder_dim: usize) -> Result<(), loci_core::ValueError> {
+        use loci_core::ValueError;
         if self.keys != VOCABULARY.len() {
-            return Err(format!(
-                "dims.keys is {} but the vocabulary has {} keys",
+            return Err(ValueError::out_of_range(
+                "dims.keys",
                 self.keys,
-                VOCABULARY.len()
+                format!("the vocabulary has {} keys", VOCABULARY.len()),
             ));
         }
         if self.value_in != encoder_dim {
-            return Err(format!(
-                "dims.value_in is {} but the encoder's width is {encoder_dim}",
-                self.value_in
+            return Err(ValueError::out_of_range(
+                "dims.value_in",
+                self.value_in,
+                format!("the encoder's width is {encoder_dim}"),
             ));
         }
         for (name, w) in [
@@ -77,8 +79,10 @@ impl Dims {
             ("head", self.head),
         ] {
             if !(1..=MAX_WIDTH).contains(&w) {
-                return Err(format!(
-                    "dims.{name} is {w}; widths must be 1..={MAX_WIDTH}"
+                return Err(ValueError::out_of_range(
+                    format!("dims.{name}"),
+                    w,
+                    format!("widths must be 1..={MAX_WIDTH}"),
                 ));
             }
         }

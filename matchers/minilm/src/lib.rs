@@ -85,10 +85,6 @@ impl ModelFiles {
     }
 }
 
-fn environment(runtime: &Path) -> Result<ort::environment::Environment, String> {
-    loci_onnx::environment(runtime)
-}
-
 /// all-MiniLM-L6-v2 as a [`ValueEncoder`].
 pub struct MiniLmEncoder {
     session: Mutex<ort::session::Session>,
@@ -106,10 +102,7 @@ impl MiniLmEncoder {
             path: path.to_owned(),
             message: e.to_string(),
         };
-        let env = environment(&files.runtime).map_err(|m| MiniLmError::Runtime {
-            path: files.runtime.clone(),
-            message: m,
-        })?;
+        let env = loci_onnx::environment(&files.runtime).map_err(|e| rt(&files.runtime, &e))?;
         let session = ort::session::Session::builder(&env)
             .map_err(|e| rt(&files.model, &e))?
             .with_intra_threads(2)

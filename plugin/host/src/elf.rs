@@ -6,7 +6,7 @@ use std::path::Path;
 /// segment's file range and the section header table lie inside the file. Only the layout is
 /// checked (64- and 32-bit, either byte order); a file that passes can still fail to load,
 /// with the loader's own message. Off Linux nothing is checked.
-pub fn check_elf(path: &Path) -> Result<(), String> {
+pub(crate) fn check_elf(path: &Path) -> Result<(), String> {
     if !cfg!(target_os = "linux") {
         return Ok(());
     }

@@ -18,10 +18,10 @@ mod instance;
 mod library;
 mod manifest;
 
-pub use elf::check_elf;
+use elf::check_elf;
 pub use instance::{PluginExpert, PluginExtractor, PluginFilter, PluginMatcher};
 pub use library::PluginLibrary;
-pub use manifest::{parse_manifest, parse_options_schema};
+pub use manifest::{SchemaError, parse_options_schema};
 
 use loci_plugin::abi::{ABI_MAJOR, ABI_VERSION, Kind};
 use std::path::PathBuf;

@@ -2,7 +2,7 @@
 
 /// Parses a plugin manifest (ABI 1.2): a JSON object with an optional boolean `simulator`
 /// (empty text: no declarations); returns whether the plugin is a simulator.
-pub fn parse_manifest(text: &str) -> Result<bool, String> {
+pub(crate) fn parse_manifest(text: &str) -> Result<bool, String> {
     if text.trim().is_empty() {
         return Ok(false);
     }
@@ -20,18 +20,47 @@ pub fn parse_manifest(text: &str) -> Result<bool, String> {
     }
 }
 
+/// An options schema that is not of the ABI's form.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum SchemaError {
+    /// Not JSON (the SDK reports a schema it could not derive as such text: shown).
+    #[error("not JSON ({message}): {head}")]
+    NotJson {
+        /// The parser's message.
+        message: String,
+        /// The text's first 300 characters.
+        head: String,
+    },
+    /// JSON, but not an object of options.
+    #[error("expected a JSON object of options, got {got}")]
+    NotAnObject {
+        /// The value given.
+        got: String,
+    },
+    /// An option not of the form `{"default": …, "doc": "…"}`.
+    #[error("option `{key}`: expected {{\"default\": …, \"doc\": \"…\"}}, got {got}")]
+    BadOption {
+        /// The option.
+        key: String,
+        /// Its value.
+        got: String,
+    },
+}
+
 /// Parses an options schema: a JSON object whose every value is an object with a
 /// `default` (any JSON) and an optional string `doc`.
+///
+/// # Errors
+/// [`SchemaError`], naming the option at fault.
 pub fn parse_options_schema(
     text: &str,
-) -> Result<serde_json::Map<String, serde_json::Value>, String> {
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| {
-        // The SDK reports a schema it could not derive as text that is not JSON; show it.
-        let head: String = text.chars().take(300).collect();
-        format!("not JSON ({e}): {head}")
+) -> Result<serde_json::Map<String, serde_json::Value>, SchemaError> {
+    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| SchemaError::NotJson {
+        message: e.to_string(),
+        head: text.chars().take(300).collect(),
     })?;
     let serde_json::Value::Object(m) = v else {
-        return Err(format!("expected a JSON object of options, got {v}"));
+        return Err(SchemaError::NotAnObject { got: v.to_string() });
     };
     for (k, spec) in &m {
         let ok = spec.as_object().is_some_and(|o| {
@@ -40,9 +69,10 @@ pub fn parse_options_schema(
                 && o.keys().all(|k| k == "default" || k == "doc")
         });
         if !ok {
-            return Err(format!(
-                "option `{k}`: expected {{\"default\": …, \"doc\": \"…\"}}, got {spec}"
-            ));
+            return Err(SchemaError::BadOption {
+                key: k.clone(),
+                got: spec.to_string(),
+            });
         }
     }
     Ok(m)

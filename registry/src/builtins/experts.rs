@@ -172,8 +172,7 @@ pub fn wag_expert(o: &WagOptions, ctx: &BuildContext<'_>) -> Result<loci_expert_
         None => None,
     };
     let missing = patches.missing().len();
-    let storage = loci_expert_wag::Storage::parse(&o.storage)
-        .map_err(|message| crate::error::RegistryError::Invalid { message })?;
+    let storage = loci_expert_wag::Storage::parse(&o.storage)?;
     let patches = loci_expert_wag::PatchMatrix::new(patches, storage);
     eprintln!(
         "wag: {} patch embeddings of dimension {} ({}, {:.0} MB; {} without imagery), {} panorama embeddings{}, σ = {}",

@@ -33,8 +33,7 @@ fn simulated(r: &mut Registry) {
         |o, ctx| {
             Ok(Built::Extractor(Arc::new(SimulatedExtractor::new(
                 ctx.map.clone(),
-                o.to_sim_options(ctx.patches.side_m())
-                    .map_err(|message| crate::error::RegistryError::Invalid { message })?,
+                o.to_sim_options(ctx.patches.side_m())?,
             )?)))
         },
     );

@@ -228,7 +228,7 @@ pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, S
     header
         .dims
         .check(encoder.dim())
-        .map_err(|m| file_err(&hp, m))?;
+        .map_err(|e| file_err(&hp, e.to_string()))?;
     let dev = Device::Cpu;
     let mut varmap = VarMap::new();
     init_vars(
