@@ -61,33 +61,18 @@ struct MatcherBench {
 
 pub fn run(args: &MatcherBenchArgs) -> Result<()> {
     use loci_core::{Matcher, TagBundle};
-    use loci_matcher_learned::encoder::{HashedNgramEncoder, ValueEncoder};
-    use loci_matcher_learned::model::{Classifier, Dims, init_vars};
-    use loci_matcher_learned::saved::{EncoderInfo, LearnedMatcher, LoadedModel, ModelHeader};
     use rand::{Rng, SeedableRng};
-    use std::sync::Arc;
     if args.bundles == 0 || args.annotations == 0 || args.repeats == 0 {
         bail!("--bundles, --annotations and --repeats must be >= 1");
     }
     let (map, _) = loci_osm::build_map(&args.pbf, &Default::default())?;
-    let base = map.bundles();
-    // B distinct bundles: the map's own, then copies whose name (or an added name) carries a
-    // number.
-    let bundles: Vec<TagBundle> = (0..args.bundles)
-        .map(|i| {
-            let b = &base[i % base.len()];
-            if i < base.len() {
-                return b.clone();
-            }
-            let name = format!("{} {}", b.get("name").unwrap_or("Kohde"), i / base.len());
-            TagBundle::pruned(
-                b.iter()
-                    .filter(|(k, _)| *k != "name")
-                    .map(|(k, v)| (k.to_owned(), v.to_owned()))
-                    .chain(std::iter::once(("name".to_owned(), name))),
-            )
-        })
-        .collect();
+    if map.bundles().is_empty() {
+        bail!(
+            "{}: the map has no tag bundles to score",
+            args.pbf.display()
+        );
+    }
+    let bundles = distinct_bundles(map.bundles(), args.bundles);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let model = args
         .model
@@ -98,41 +83,10 @@ pub fn run(args: &MatcherBenchArgs) -> Result<()> {
             loci_registry::models::load_matcher(m, None)?,
             m.display().to_string(),
         ),
-        None => {
-            let enc: Arc<dyn ValueEncoder> = Arc::new(HashedNgramEncoder::new(256));
-            let dims = Dims::paper(256);
-            let varmap = candle_nn::VarMap::new();
-            init_vars(&varmap, &dims, &mut rng, &candle_core::Device::Cpu)?;
-            let model = Classifier::new(&varmap, dims, &candle_core::Device::Cpu)?;
-            let header = ModelHeader {
-                format: loci_matcher_learned::saved::MODEL_FORMAT.into(),
-                version: loci_matcher_learned::saved::MODEL_VERSION,
-                vocabulary: loci_core::VOCABULARY
-                    .iter()
-                    .map(|s| s.to_string())
-                    .collect(),
-                dims,
-                parameters: dims.parameters(),
-                encoder: EncoderInfo {
-                    id: enc.id().to_owned(),
-                    dim: enc.dim(),
-                },
-                training: Default::default(),
-                epochs: Vec::new(),
-                best_epoch: 0,
-                data: "random weights (benchmark)".into(),
-                trained_on_maps: Vec::new(),
-            };
-            let loaded = LoadedModel {
-                header,
-                model,
-                varmap,
-            };
-            (
-                LearnedMatcher::new(loaded, enc)?,
-                "random weights, hashed-ngrams-v1-256".into(),
-            )
-        }
+        None => (
+            random_matcher(&mut rng)?,
+            "random weights, hashed-ngrams-v1-256".into(),
+        ),
     };
     let matcher = matcher.with_rank(args.rank);
     let mut out = vec![0.0f32; args.annotations * bundles.len()];
@@ -182,8 +136,74 @@ pub fn run(args: &MatcherBenchArgs) -> Result<()> {
         min_ms: min,
         max_ms: max,
     };
-    if args.json {
-        println!("{}", serde_json::to_string(&b)?);
+    report(&b, args.repeats, args.json)
+}
+
+/// `n` distinct bundles: the map's own, then copies whose name (or an added name) carries a
+/// number.
+fn distinct_bundles(base: &[loci_core::TagBundle], n: usize) -> Vec<loci_core::TagBundle> {
+    use loci_core::TagBundle;
+    (0..n)
+        .map(|i| {
+            let b = &base[i % base.len()];
+            if i < base.len() {
+                return b.clone();
+            }
+            let name = format!("{} {}", b.get("name").unwrap_or("Kohde"), i / base.len());
+            TagBundle::pruned(
+                b.iter()
+                    .filter(|(k, _)| *k != "name")
+                    .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                    .chain(std::iter::once(("name".to_owned(), name))),
+            )
+        })
+        .collect()
+}
+
+/// A learned matcher with random weights and the hashed n-gram encoder (no model file).
+fn random_matcher(
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Result<loci_matcher_learned::saved::LearnedMatcher> {
+    use loci_matcher_learned::encoder::{HashedNgramEncoder, ValueEncoder};
+    use loci_matcher_learned::model::{Classifier, Dims, init_vars};
+    use loci_matcher_learned::saved::{EncoderInfo, LearnedMatcher, LoadedModel, ModelHeader};
+    use std::sync::Arc;
+    let enc: Arc<dyn ValueEncoder> = Arc::new(HashedNgramEncoder::new(256));
+    let dims = Dims::paper(256);
+    let varmap = candle_nn::VarMap::new();
+    init_vars(&varmap, &dims, rng, &candle_core::Device::Cpu)?;
+    let model = Classifier::new(&varmap, dims, &candle_core::Device::Cpu)?;
+    let header = ModelHeader {
+        format: loci_matcher_learned::saved::MODEL_FORMAT.into(),
+        version: loci_matcher_learned::saved::MODEL_VERSION,
+        vocabulary: loci_core::VOCABULARY
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        dims,
+        parameters: dims.parameters(),
+        encoder: EncoderInfo {
+            id: enc.id().to_owned(),
+            dim: enc.dim(),
+        },
+        training: Default::default(),
+        epochs: Vec::new(),
+        best_epoch: 0,
+        data: "random weights (benchmark)".into(),
+        trained_on_maps: Vec::new(),
+    };
+    let loaded = LoadedModel {
+        header,
+        model,
+        varmap,
+    };
+    Ok(LearnedMatcher::new(loaded, enc)?)
+}
+
+/// Prints `b`: one JSON object, or one line.
+fn report(b: &MatcherBench, repeats: usize, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(b)?);
     } else {
         println!(
             "{} bundles, {} annotations ({}): {:.1} ms per panorama (median of {}; min {:.1}, max {:.1}; stages: annotations {:.1}, bound {:.1}, exact {:.1}); {:.2} % of pairs evaluated exactly at threshold {} ({:.2} % at or above it); one-time map preparation ≈ {:.0} ms",
@@ -191,9 +211,9 @@ pub fn run(args: &MatcherBenchArgs) -> Result<()> {
             b.annotations,
             b.model,
             b.ms_per_panorama,
-            args.repeats,
-            min,
-            max,
+            repeats,
+            b.min_ms,
+            b.max_ms,
             b.annotations_ms,
             b.bound_ms,
             b.exact_ms,

@@ -89,35 +89,12 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let t_all = Instant::now();
     let rss_start = loci_registry::footprint::current_rss_mb().unwrap_or(0.0);
     let t = Instant::now();
-    let map = Arc::new(match &a.map {
-        Some(p) => {
-            loci_registry::setup::read_source(p).with_context(|| format!("map {}", p.display()))?
-        }
-        None => {
-            let sources = [
-                loci_registry::models::repo_file("data/liechtenstein.osm.pbf"),
-                loci_registry::models::repo_file("data/helsinki.osm.pbf"),
-            ];
-            loci_registry::setup::compose_map(&sources, &a.targets.options())?.0
-        }
-    });
+    let map = Arc::new(bench_map(a)?);
     setup.insert("map_s".to_owned(), t.elapsed().as_secs_f64());
     let rss_map = loci_registry::footprint::current_rss_mb();
 
     let registry = Registry::new(&[])?;
-    let mut config = ExperimentConfig::new(PathBuf::new(), PathBuf::new(), PathBuf::new());
-    if !a.no_image_expert {
-        config.experts.push(ExpertConfig::new(
-            ComponentConfig::new(loci_registry::builtins::names::WAG_SIM).with("seed", a.seed),
-        ));
-    }
-    config.experts.push(ExpertConfig::new(ComponentConfig::new(
-        loci_registry::builtins::names::MSM,
-    )));
-    config.extractor =
-        Some(ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR).with("seed", a.seed));
-    registry.resolve_config(&mut config)?;
-
+    let config = bench_config(a, &registry)?;
     let t = Instant::now();
     let grid = cells_of(&config.grid, &map)?;
     let patches = patches_of(&config.grid, &map)?;
@@ -137,9 +114,94 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let rss_setup = loci_registry::footprint::current_rss_mb();
 
     let t = Instant::now();
-    let graph = loci_eval::RoadGraph::from_map(&map, &grid.bounds());
+    let set = bench_walks(a, &map, &grid)?;
+    setup.insert("walks_s".to_owned(), t.elapsed().as_secs_f64());
+    if let Some(p) = &a.write_paths {
+        set.save(p)?;
+    }
+    let setup_s = t_all.elapsed().as_secs_f64();
+
+    let mut timed = time_steps(a, &set, grid.len(), &make_filter, &observers)?;
+    let mut sorted = timed.totals_ms.clone();
+    sorted.sort_by(f64::total_cmp);
+    let p95 = sorted
+        .get(((sorted.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
+        .copied()
+        .unwrap_or(f64::NAN);
+    let counts = map.counts();
+    let rss = loci_registry::footprint::peak_rss_mb();
+    let map_bytes = (rss_map.unwrap_or(0.0) - rss_start).max(0.0) * 1e6;
+    let setup_bytes = (rss_setup.unwrap_or(0.0) - rss_map.unwrap_or(0.0)).max(0.0) * 1e6;
+    let cell_bytes = observers.cells.bytes() as f64 + 8.0 * grid.len() as f64;
+    let r = StepBench {
+        ms_per_step: median(&mut timed.totals_ms),
+        p95_ms: p95,
+        stages: timed
+            .stage_ms
+            .into_iter()
+            .map(|(k, mut v)| (k, median(&mut v)))
+            .collect(),
+        cells: grid.len(),
+        patches: patches.len(),
+        landmarks: counts.landmarks,
+        bundles: counts.unique_tag_bundles,
+        area_km2: counts.area_km2,
+        panoramas: timed.steps,
+        threads: rayon::current_num_threads(),
+        peak_rss_mb: rss,
+        setup_s,
+        setup,
+        bytes_per_landmark: map_bytes / counts.landmarks.max(1) as f64,
+        bytes_per_patch: (setup_bytes - cell_bytes).max(0.0) / patches.len().max(1) as f64,
+        bytes_per_cell: cell_bytes / grid.len().max(1) as f64,
+        final_error_m: timed.final_error_m,
+    };
+    report(&r, a.json)
+}
+
+/// The map of `--map`, or the default composite of the bundled extracts.
+fn bench_map(a: &StepBenchArgs) -> Result<loci_core::LandmarkMap> {
+    Ok(match &a.map {
+        Some(p) => {
+            loci_registry::setup::read_source(p).with_context(|| format!("map {}", p.display()))?
+        }
+        None => {
+            let sources = [
+                loci_registry::models::repo_file("data/liechtenstein.osm.pbf"),
+                loci_registry::models::repo_file("data/helsinki.osm.pbf"),
+            ];
+            loci_registry::setup::compose_map(&sources, &a.targets.options())?.0
+        }
+    })
+}
+
+/// The benchmarked configuration: the simulated image expert (unless `--no-image-expert`)
+/// and the MSM expert on the simulated extractor, resolved.
+fn bench_config(a: &StepBenchArgs, registry: &Registry) -> Result<ExperimentConfig> {
+    let mut config = ExperimentConfig::new(PathBuf::new(), PathBuf::new(), PathBuf::new());
+    if !a.no_image_expert {
+        config.experts.push(ExpertConfig::new(
+            ComponentConfig::new(loci_registry::builtins::names::WAG_SIM).with("seed", a.seed),
+        ));
+    }
+    config.experts.push(ExpertConfig::new(ComponentConfig::new(
+        loci_registry::builtins::names::MSM,
+    )));
+    config.extractor =
+        Some(ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR).with("seed", a.seed));
+    registry.resolve_config(&mut config)?;
+    Ok(config)
+}
+
+/// Random walks on the map's roads, enough for `--panoramas` timed steps.
+fn bench_walks(
+    a: &StepBenchArgs,
+    map: &loci_core::LandmarkMap,
+    grid: &loci_core::CellGrid,
+) -> Result<loci_eval::PathSet> {
+    let graph = loci_eval::RoadGraph::from_map(map, &grid.bounds());
     let walks = a.panoramas.div_ceil(STEPS_PER_WALK).max(1);
-    let set = random_walks(
+    random_walks(
         &graph,
         map.frame(),
         &WalkOptions {
@@ -157,80 +219,60 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
             map.source()
         )),
         e => e.into(),
-    })?;
-    setup.insert("walks_s".to_owned(), t.elapsed().as_secs_f64());
-    if let Some(p) = &a.write_paths {
-        set.save(p)?;
-    }
-    let setup_s = t_all.elapsed().as_secs_f64();
+    })
+}
 
-    // The steps: loci_eval's run loop itself, one path at a time, with its stage times.
+/// The timed steps: per step its total and stage times (ms), per path its final error.
+struct TimedSteps {
+    totals_ms: Vec<f64>,
+    stage_ms: BTreeMap<String, Vec<f64>>,
+    final_error_m: Vec<f64>,
+    steps: usize,
+}
+
+/// The steps: loci_eval's run loop itself, one path at a time, with its stage times (the
+/// first [`WARMUP`] steps of each path untimed).
+fn time_steps(
+    a: &StepBenchArgs,
+    set: &loci_eval::PathSet,
+    cells: usize,
+    make_filter: &loci_registry::FilterMaker,
+    observers: &loci_eval::runner::Observers,
+) -> Result<TimedSteps> {
     let names = observers.expert_keys();
-    let mut stage: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    let mut totals = Vec::new();
-    let mut final_error_m = Vec::new();
+    let mut out = TimedSteps {
+        totals_ms: Vec::new(),
+        stage_ms: BTreeMap::new(),
+        final_error_m: Vec::new(),
+        steps: 0,
+    };
     let bar = loci_run::progress::bar(a.panoramas as u64, "steps");
-    let mut timed = 0usize;
     for path in &set.paths {
-        let m = run_single_path(
-            path,
-            grid.len(),
-            &|p| make_filter(p),
-            Some(&observers),
-            &|| {},
-        )?;
-        final_error_m.push(m.final_error_m);
+        let m = run_single_path(path, cells, &|p| make_filter(p), Some(observers), &|| {})?;
+        out.final_error_m.push(m.final_error_m);
         for t in m.timings.iter().skip(WARMUP) {
-            if timed == a.panoramas {
+            if out.steps == a.panoramas {
                 break;
             }
-            timed += 1;
+            out.steps += 1;
             bar.inc(1);
-            totals.push(t.step_s * 1e3);
+            out.totals_ms.push(t.step_s * 1e3);
             // The run loop's stage table (loci_eval::STAGES); the whole step is `ms_per_step`.
             for (name, s) in t.named_seconds(&names) {
                 if name != "step" {
-                    stage.entry(name).or_default().push(s * 1e3);
+                    out.stage_ms.entry(name).or_default().push(s * 1e3);
                 }
             }
         }
     }
     bar.finish_and_clear();
-    let mut sorted = totals.clone();
-    sorted.sort_by(f64::total_cmp);
-    let p95 = sorted
-        .get(((sorted.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
-        .copied()
-        .unwrap_or(f64::NAN);
-    let counts = map.counts();
-    let rss = loci_registry::footprint::peak_rss_mb();
-    let map_bytes = (rss_map.unwrap_or(0.0) - rss_start).max(0.0) * 1e6;
-    let setup_bytes = (rss_setup.unwrap_or(0.0) - rss_map.unwrap_or(0.0)).max(0.0) * 1e6;
-    let cell_bytes = observers.cells.bytes() as f64 + 8.0 * grid.len() as f64;
-    let r = StepBench {
-        ms_per_step: median(&mut totals),
-        p95_ms: p95,
-        stages: stage
-            .into_iter()
-            .map(|(k, mut v)| (k, median(&mut v)))
-            .collect(),
-        cells: grid.len(),
-        patches: patches.len(),
-        landmarks: counts.landmarks,
-        bundles: counts.unique_tag_bundles,
-        area_km2: counts.area_km2,
-        panoramas: timed,
-        threads: rayon::current_num_threads(),
-        peak_rss_mb: rss,
-        setup_s,
-        setup,
-        bytes_per_landmark: map_bytes / counts.landmarks.max(1) as f64,
-        bytes_per_patch: (setup_bytes - cell_bytes).max(0.0) / patches.len().max(1) as f64,
-        bytes_per_cell: cell_bytes / grid.len().max(1) as f64,
-        final_error_m,
-    };
-    if a.json {
-        println!("{}", serde_json::to_string(&r)?);
+    Ok(out)
+}
+
+/// Prints `r`: one JSON object, or a line and the stage table.
+fn report(r: &StepBench, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(r)?);
     } else {
         println!(
             "step: {:.1} ms median, {:.1} ms p95 over {} panoramas ({} cells, {} patches, {} landmarks, {} bundles, {:.0} km²; setup {:.1} s; peak RSS {:.0} MB)",

@@ -102,6 +102,16 @@ pub fn compose(
     sources: &[LandmarkMap],
     opts: &ComposeOptions,
 ) -> Result<(LandmarkMap, Vec<Tile>), EvalError> {
+    check_inputs(sources, opts)?;
+    let (mut order, biggest) = tile_order(sources, opts)?;
+    add_named_copies(sources, opts, &mut order);
+    let sum_lm: usize = order.iter().map(|&i| sources[i].landmarks().len()).sum();
+    let (places, sizes) = placement(sources, &order, biggest, opts)?;
+    assemble(sources, &order, &places, &sizes, sum_lm)
+}
+
+/// Sources and targets a composite can be built from.
+fn check_inputs(sources: &[LandmarkMap], opts: &ComposeOptions) -> Result<(), EvalError> {
     if sources.is_empty() {
         return Err(EvalError::Compose("no source maps".into()));
     }
@@ -125,7 +135,15 @@ pub fn compose(
             )));
         }
     }
-    // Which tiles.
+    Ok(())
+}
+
+/// Which tiles, in order (and the biggest source): the fewest copies of the biggest source
+/// that, with the copies of the densest the landmark target then needs, reach the targets.
+fn tile_order(
+    sources: &[LandmarkMap],
+    opts: &ComposeOptions,
+) -> Result<(Vec<usize>, usize), EvalError> {
     let area = |i: usize| sources[i].extent_m().area_m2();
     let density = |i: usize| sources[i].landmarks().len() as f64 / area(i).max(1.0);
     let biggest = (0..sources.len())
@@ -164,6 +182,12 @@ pub fn compose(
             opts.target_km2, opts.target_landmarks
         )));
     }
+    Ok((order, biggest))
+}
+
+/// More copies of the source richest in named bundles until the unique-bundle target is met.
+fn add_named_copies(sources: &[LandmarkMap], opts: &ComposeOptions, order: &mut Vec<usize>) {
+    let area = |i: usize| sources[i].extent_m().area_m2();
     // Unique bundles: the union of the unnamed bundles of the sources used, plus every named
     // bundle once per copy. More copies of the source with the most named bundles until the
     // target is met.
@@ -190,12 +214,21 @@ pub fn compose(
         (0..sources.len()).max_by(|&a, &b| per_area(a).total_cmp(&per_area(b)).then(b.cmp(&a)))
         && named_count[richest] > 0
     {
-        while estimate(&order) < opts.target_bundles && order.len() < MAX_TILES {
+        while estimate(order) < opts.target_bundles && order.len() < MAX_TILES {
             order.push(richest);
         }
     }
-    let sum_lm: usize = order.iter().map(|&i| lm(i)).sum();
-    // Where: the strip width with the smallest extent.
+}
+
+/// Where each tile goes: the strip width with the smallest extent; the tiles' places and
+/// sizes, in `order`.
+#[allow(clippy::type_complexity)]
+fn placement(
+    sources: &[LandmarkMap],
+    order: &[usize],
+    biggest: usize,
+    opts: &ComposeOptions,
+) -> Result<(Vec<(f64, f64)>, Vec<(f64, f64)>), EvalError> {
     let sizes: Vec<(f64, f64)> = order
         .iter()
         .map(|&i| {
@@ -226,11 +259,22 @@ pub fn compose(
         }
     }
     let (_, places) = best.ok_or_else(|| EvalError::Compose("no packing".into()))?;
+    Ok((places, sizes))
+}
+
+/// The composite map of the tiles at their places.
+fn assemble(
+    sources: &[LandmarkMap],
+    order: &[usize],
+    places: &[(f64, f64)],
+    sizes: &[(f64, f64)],
+    sum_lm: usize,
+) -> Result<(LandmarkMap, Vec<Tile>), EvalError> {
     let mut copies = vec![0usize; sources.len()];
     let mut tiles: Vec<Tile> = Vec::new();
     let mut inputs: Vec<LandmarkInput> = Vec::with_capacity(sum_lm);
     let mut extent: Option<RectM> = None;
-    for ((&si, &(x, y)), &(w, h)) in order.iter().zip(&places).zip(&sizes) {
+    for ((&si, &(x, y)), &(w, h)) in order.iter().zip(places).zip(sizes) {
         let src = &sources[si];
         let e = src.extent_m();
         let offset = VectorM::new(x - e.min.x, y - e.min.y);

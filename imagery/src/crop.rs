@@ -40,75 +40,19 @@ impl Imagery {
         .iter()
         .map(|&(a, b)| frame.to_geo(local(a, b)))
         .collect();
-        let lo = [
-            corners
-                .iter()
-                .map(|c| c.lon_deg)
-                .fold(f64::INFINITY, f64::min),
-            corners
-                .iter()
-                .map(|c| c.lat_deg)
-                .fold(f64::INFINITY, f64::min),
-        ];
-        let hi = [
-            corners
-                .iter()
-                .map(|c| c.lon_deg)
-                .fold(f64::NEG_INFINITY, f64::max),
-            corners
-                .iter()
-                .map(|c| c.lat_deg)
-                .fold(f64::NEG_INFINITY, f64::max),
-        ];
-        let centre_geo = frame.to_geo(centre_m);
-        let coslat = centre_geo.lat_deg.to_radians().cos();
-        let mut candidates: Vec<(f64, usize)> = self
-            .tree
-            .locate_in_envelope_intersecting(&AABB::from_corners(lo, hi))
-            .map(|r| {
-                let c = self.items[r.data].centre;
-                let d = ((c.lon_deg - centre_geo.lon_deg) * coslat).powi(2)
-                    + (c.lat_deg - centre_geo.lat_deg).powi(2);
-                (d, r.data)
-            })
-            .collect();
-        candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let candidates = self.candidates(&corners, frame.to_geo(centre_m));
 
         let nodes = node_positions(px);
         let mut filled = vec![false; px * px];
         let mut acc = vec![0.0f32; 3 * px * px];
         let mut covered = 0usize;
         let mut node_uv = vec![(f64::NAN, f64::NAN); nodes.len() * nodes.len()];
-        for (_, i) in candidates {
+        for i in candidates {
             if covered == px * px {
                 break;
             }
             let item = &self.items[i];
-            let crs = &self.crss[item.crs];
-            for (na, &a) in nodes.iter().enumerate() {
-                for (nb, &b) in nodes.iter().enumerate() {
-                    let g = frame.to_geo(local(a as f64, b as f64));
-                    node_uv[na * nodes.len() + nb] = match crs.from_wgs84(g) {
-                        Ok((x, y)) => item.pixel_from_model.apply(x, y),
-                        Err(_) => (f64::NAN, f64::NAN),
-                    };
-                }
-            }
-            let (umin, umax, vmin, vmax) = node_uv.iter().fold(
-                (
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                    f64::INFINITY,
-                    f64::NEG_INFINITY,
-                ),
-                |(a, b, c, d), &(u, v)| (a.min(u), b.max(u), c.min(v), d.max(v)),
-            );
-            let margin = NODE_STEP_PX as f64;
-            if umax < -margin
-                || vmax < -margin
-                || umin > item.width as f64 + margin
-                || vmin > item.height as f64 + margin
-            {
+            if !self.project_nodes(i, frame, &nodes, &local, &mut node_uv) {
                 continue;
             }
             let raster = self.raster(i)?;
@@ -150,6 +94,72 @@ impl Imagery {
             rgb,
             covered_px: covered,
         })
+    }
+
+    /// The rasters whose bounds meet the box of `corners` (WGS84), nearest `centre` first.
+    fn candidates(&self, corners: &[LatLon], centre: LatLon) -> Vec<usize> {
+        let fold = |f: fn(&LatLon) -> f64, start: f64, pick: fn(f64, f64) -> f64| {
+            corners.iter().map(f).fold(start, pick)
+        };
+        let lo = [
+            fold(|c| c.lon_deg, f64::INFINITY, f64::min),
+            fold(|c| c.lat_deg, f64::INFINITY, f64::min),
+        ];
+        let hi = [
+            fold(|c| c.lon_deg, f64::NEG_INFINITY, f64::max),
+            fold(|c| c.lat_deg, f64::NEG_INFINITY, f64::max),
+        ];
+        let coslat = centre.lat_deg.to_radians().cos();
+        let mut candidates: Vec<(f64, usize)> = self
+            .tree
+            .locate_in_envelope_intersecting(&AABB::from_corners(lo, hi))
+            .map(|r| {
+                let c = self.items[r.data].centre;
+                let d = ((c.lon_deg - centre.lon_deg) * coslat).powi(2)
+                    + (c.lat_deg - centre.lat_deg).powi(2);
+                (d, r.data)
+            })
+            .collect();
+        candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        candidates.into_iter().map(|(_, i)| i).collect()
+    }
+
+    /// Projects the crop's lattice `nodes` (rows × columns, crop pixels; `local` maps one to
+    /// the frame) into raster `i`'s pixels, into `node_uv`; false when the lattice misses the
+    /// raster by more than one node step.
+    fn project_nodes(
+        &self,
+        i: usize,
+        frame: &LocalFrame,
+        nodes: &[usize],
+        local: &dyn Fn(f64, f64) -> PointM,
+        node_uv: &mut [(f64, f64)],
+    ) -> bool {
+        let item = &self.items[i];
+        let crs = &self.crss[item.crs];
+        for (na, &a) in nodes.iter().enumerate() {
+            for (nb, &b) in nodes.iter().enumerate() {
+                let g = frame.to_geo(local(a as f64, b as f64));
+                node_uv[na * nodes.len() + nb] = match crs.from_wgs84(g) {
+                    Ok((x, y)) => item.pixel_from_model.apply(x, y),
+                    Err(_) => (f64::NAN, f64::NAN),
+                };
+            }
+        }
+        let (umin, umax, vmin, vmax) = node_uv.iter().fold(
+            (
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+            ),
+            |(a, b, c, d), &(u, v)| (a.min(u), b.max(u), c.min(v), d.max(v)),
+        );
+        let margin = NODE_STEP_PX as f64;
+        !(umax < -margin
+            || vmax < -margin
+            || umin > item.width as f64 + margin
+            || vmin > item.height as f64 + margin)
     }
 
     /// The decoded raster `i`, from the cache or decoded now.

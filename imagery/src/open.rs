@@ -14,137 +14,14 @@ impl Imagery {
             .map_err(|e| ImageryError::Request(e.to_string()))?;
         let meta = std::fs::metadata(path).map_err(io_err(path))?;
         let mut crss = CrsTable::default();
-        let mut items = Vec::new();
-        let layout;
-        if meta.is_file() {
-            layout = Layout::GeoTiff;
-            items.push(geotiff_item(path, options, &mut crss)?);
+        let (layout, items) = if meta.is_file() {
+            (
+                Layout::GeoTiff,
+                vec![geotiff_item(path, options, &mut crss)?],
+            )
         } else {
-            let entries = sorted_entries(path)?;
-            let vigor: Vec<&PathBuf> = entries
-                .iter()
-                .filter(|p| {
-                    p.file_name()
-                        .and_then(|n| n.to_str())
-                        .and_then(loci_core::grid::parse_vigor_satellite_name)
-                        .is_some()
-                })
-                .collect();
-            let zooms: Vec<(u32, &PathBuf)> = entries
-                .iter()
-                .filter(|p| p.is_dir())
-                .filter_map(|p| numeric_name(p).filter(|z| *z <= 30).map(|z| (z, p)))
-                .collect();
-            if !vigor.is_empty() {
-                layout = Layout::Vigor;
-                let merc = crss.index(3857, path)?;
-                let res_m = 2.0 * MERCATOR_HALF_M / (256.0 * f64::from(1u32 << VIGOR_ZOOM));
-                for p in vigor {
-                    let centre = p
-                        .file_name()
-                        .and_then(|n| n.to_str())
-                        .and_then(loci_core::grid::parse_vigor_satellite_name)
-                        .ok_or_else(|| bad(p, "not a VIGOR satellite name"))?;
-                    let (w, h) = image::image_dimensions(p)
-                        .map_err(|e| bad(p, format!("not a readable picture: {e}")))?;
-                    check_picture_side(p, w, h)?;
-                    let (cx, cy) = crss
-                        .get(merc)
-                        .from_wgs84(centre)
-                        .map_err(|e| bad(p, e.to_string()))?;
-                    let model_from_pixel = Affine {
-                        x0: cx - f64::from(w) / 2.0 * res_m,
-                        xu: res_m,
-                        xv: 0.0,
-                        y0: cy + f64::from(h) / 2.0 * res_m,
-                        yu: 0.0,
-                        yv: -res_m,
-                    };
-                    items.push(picture_item(p, merc, model_from_pixel, w, h, centre)?);
-                }
-            } else if !zooms.is_empty() {
-                let zoom = match options.zoom {
-                    Some(z) => u32::from(z),
-                    None => zooms.iter().map(|(z, _)| *z).max().unwrap_or(0),
-                };
-                let dir = zooms
-                    .iter()
-                    .find(|(z, _)| *z == zoom)
-                    .map(|(_, d)| (*d).clone())
-                    .ok_or_else(|| {
-                        bad(
-                            path,
-                            format!(
-                                "no zoom level {zoom} in this tile folder (present: {})",
-                                zooms
-                                    .iter()
-                                    .map(|(z, _)| z.to_string())
-                                    .collect::<Vec<_>>()
-                                    .join(", ")
-                            ),
-                        )
-                    })?;
-                layout = Layout::Xyz { zoom: zoom as u8 };
-                let merc = crss.index(3857, path)?;
-                let n = f64::from(1u32 << zoom);
-                let tile_m = 2.0 * MERCATOR_HALF_M / n;
-                let mut size: Option<(u32, u32)> = None;
-                for xdir in sorted_entries(&dir)?.into_iter().filter(|p| p.is_dir()) {
-                    let Some(x) = numeric_name(&xdir) else {
-                        continue;
-                    };
-                    for tile in sorted_entries(&xdir)? {
-                        if !has_ext(&tile, &["png", "jpg", "jpeg"]) {
-                            continue;
-                        }
-                        let Some(y) = numeric_name(&tile) else {
-                            continue;
-                        };
-                        if f64::from(x) >= n || f64::from(y) >= n {
-                            return Err(bad(
-                                &tile,
-                                format!("tile {zoom}/{x}/{y} does not exist at zoom {zoom}"),
-                            ));
-                        }
-                        let (w, h) = match size {
-                            Some(s) => s,
-                            None => {
-                                let s = image::image_dimensions(&tile).map_err(|e| {
-                                    bad(&tile, format!("not a readable picture: {e}"))
-                                })?;
-                                check_picture_side(&tile, s.0, s.1)?;
-                                size = Some(s);
-                                s
-                            }
-                        };
-                        let x0 = -MERCATOR_HALF_M + f64::from(x) * tile_m;
-                        let y0 = MERCATOR_HALF_M - f64::from(y) * tile_m;
-                        let model_from_pixel = Affine {
-                            x0,
-                            xu: tile_m / f64::from(w),
-                            xv: 0.0,
-                            y0,
-                            yu: 0.0,
-                            yv: -tile_m / f64::from(h),
-                        };
-                        let (cx, cy) =
-                            model_from_pixel.apply(f64::from(w) / 2.0, f64::from(h) / 2.0);
-                        let centre = crss
-                            .get(merc)
-                            .to_wgs84(cx, cy)
-                            .map_err(|e| bad(&tile, e.to_string()))?;
-                        items.push(picture_item(&tile, merc, model_from_pixel, w, h, centre)?);
-                    }
-                }
-            } else {
-                layout = Layout::GeoTiff;
-                let mut tiffs = Vec::new();
-                walk_tiffs(path, &mut tiffs, 0)?;
-                for t in &tiffs {
-                    items.push(geotiff_item(t, options, &mut crss)?);
-                }
-            }
-        }
+            folder_items(path, options, &mut crss)?
+        };
         if items.is_empty() {
             return Err(bad(
                 path,
@@ -182,6 +59,159 @@ impl Imagery {
             bounds,
         })
     }
+}
+
+/// The layout and rasters of the folder `path`: VIGOR pictures, else numeric zoom folders
+/// (XYZ tiles), else GeoTIFFs found recursively.
+fn folder_items(
+    path: &Path,
+    options: &ImageryOptions,
+    crss: &mut CrsTable,
+) -> Result<(Layout, Vec<Item>), ImageryError> {
+    let entries = sorted_entries(path)?;
+    let vigor: Vec<&PathBuf> = entries
+        .iter()
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .and_then(loci_core::grid::parse_vigor_satellite_name)
+                .is_some()
+        })
+        .collect();
+    let zooms: Vec<(u32, &PathBuf)> = entries
+        .iter()
+        .filter(|p| p.is_dir())
+        .filter_map(|p| numeric_name(p).filter(|z| *z <= 30).map(|z| (z, p)))
+        .collect();
+    if !vigor.is_empty() {
+        Ok((Layout::Vigor, vigor_items(path, &vigor, crss)?))
+    } else if !zooms.is_empty() {
+        let zoom = match options.zoom {
+            Some(z) => u32::from(z),
+            None => zooms.iter().map(|(z, _)| *z).max().unwrap_or(0),
+        };
+        let dir = zooms
+            .iter()
+            .find(|(z, _)| *z == zoom)
+            .map(|(_, d)| (*d).clone())
+            .ok_or_else(|| {
+                bad(
+                    path,
+                    format!(
+                        "no zoom level {zoom} in this tile folder (present: {})",
+                        zooms
+                            .iter()
+                            .map(|(z, _)| z.to_string())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                )
+            })?;
+        let items = xyz_items(path, &dir, zoom, crss)?;
+        Ok((Layout::Xyz { zoom: zoom as u8 }, items))
+    } else {
+        let mut tiffs = Vec::new();
+        walk_tiffs(path, &mut tiffs, 0)?;
+        let items = tiffs
+            .iter()
+            .map(|t| geotiff_item(t, options, crss))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok((Layout::GeoTiff, items))
+    }
+}
+
+/// VIGOR satellite pictures: zoom-20 Web Mercator squares centred on the position their name
+/// gives.
+fn vigor_items(
+    root: &Path,
+    pictures: &[&PathBuf],
+    crss: &mut CrsTable,
+) -> Result<Vec<Item>, ImageryError> {
+    let merc = crss.index(3857, root)?;
+    let res_m = 2.0 * MERCATOR_HALF_M / (256.0 * f64::from(1u32 << VIGOR_ZOOM));
+    let mut items = Vec::with_capacity(pictures.len());
+    for p in pictures {
+        let centre = p
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(loci_core::grid::parse_vigor_satellite_name)
+            .ok_or_else(|| bad(p, "not a VIGOR satellite name"))?;
+        let (w, h) = image::image_dimensions(p)
+            .map_err(|e| bad(p, format!("not a readable picture: {e}")))?;
+        check_picture_side(p, w, h)?;
+        let (cx, cy) = crss
+            .get(merc)
+            .from_wgs84(centre)
+            .map_err(|e| bad(p, e.to_string()))?;
+        let model_from_pixel = Affine {
+            x0: cx - f64::from(w) / 2.0 * res_m,
+            xu: res_m,
+            xv: 0.0,
+            y0: cy + f64::from(h) / 2.0 * res_m,
+            yu: 0.0,
+            yv: -res_m,
+        };
+        items.push(picture_item(p, merc, model_from_pixel, w, h, centre)?);
+    }
+    Ok(items)
+}
+
+/// The tiles `{x}/{y}.png|jpg` of zoom folder `dir` (every tile the size of the first).
+fn xyz_items(
+    root: &Path,
+    dir: &Path,
+    zoom: u32,
+    crss: &mut CrsTable,
+) -> Result<Vec<Item>, ImageryError> {
+    let merc = crss.index(3857, root)?;
+    let n = f64::from(1u32 << zoom);
+    let tile_m = 2.0 * MERCATOR_HALF_M / n;
+    let mut size: Option<(u32, u32)> = None;
+    let mut items = Vec::new();
+    for xdir in sorted_entries(dir)?.into_iter().filter(|p| p.is_dir()) {
+        let Some(x) = numeric_name(&xdir) else {
+            continue;
+        };
+        for tile in sorted_entries(&xdir)? {
+            if !has_ext(&tile, &["png", "jpg", "jpeg"]) {
+                continue;
+            }
+            let Some(y) = numeric_name(&tile) else {
+                continue;
+            };
+            if f64::from(x) >= n || f64::from(y) >= n {
+                return Err(bad(
+                    &tile,
+                    format!("tile {zoom}/{x}/{y} does not exist at zoom {zoom}"),
+                ));
+            }
+            let (w, h) = match size {
+                Some(s) => s,
+                None => {
+                    let s = image::image_dimensions(&tile)
+                        .map_err(|e| bad(&tile, format!("not a readable picture: {e}")))?;
+                    check_picture_side(&tile, s.0, s.1)?;
+                    size = Some(s);
+                    s
+                }
+            };
+            let model_from_pixel = Affine {
+                x0: -MERCATOR_HALF_M + f64::from(x) * tile_m,
+                xu: tile_m / f64::from(w),
+                xv: 0.0,
+                y0: MERCATOR_HALF_M - f64::from(y) * tile_m,
+                yu: 0.0,
+                yv: -tile_m / f64::from(h),
+            };
+            let (cx, cy) = model_from_pixel.apply(f64::from(w) / 2.0, f64::from(h) / 2.0);
+            let centre = crss
+                .get(merc)
+                .to_wgs84(cx, cy)
+                .map_err(|e| bad(&tile, e.to_string()))?;
+            items.push(picture_item(&tile, merc, model_from_pixel, w, h, centre)?);
+        }
+    }
+    Ok(items)
 }
 
 fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, ImageryError> {

@@ -458,6 +458,58 @@ mod imp {
             (bytes, [w as u32, h as u32])
         }
 
+        /// One line per annotation: its tags and how many landmarks it matched.
+        fn annotation_lines(&self, v: &StepView<'_>) -> Vec<String> {
+            v.annotations
+                .iter()
+                .enumerate()
+                .map(|(i, a)| {
+                    let mine = v.matches.iter().filter(|m| m.annotation == i);
+                    let (n, best) = mine.fold((0usize, 0.0f32), |(n, b), m| {
+                        (
+                            n + self.bundle_points[m.bundle as usize].len(),
+                            b.max(m.score),
+                        )
+                    });
+                    let tags = bundle_text(&a.tags);
+                    if n == 0 {
+                        format!("{}. {tags}  (no match)", i + 1)
+                    } else {
+                        format!(
+                            "{}. {tags}  → {n} landmarks matched (best {best:.2})",
+                            i + 1
+                        )
+                    }
+                })
+                .collect()
+        }
+
+        /// The matched landmarks' points (at most [`MAX_MATCHED_LANDMARKS`]), labels and
+        /// colours (one colour per annotation).
+        fn matched_points(
+            &self,
+            v: &StepView<'_>,
+        ) -> (Vec<[f32; 2]>, Vec<String>, Vec<rerun::Color>) {
+            let (mut pts, mut labels, mut colors) = (Vec::new(), Vec::new(), Vec::new());
+            'all: for m in v.matches {
+                let [cr, cg, cb] = PALETTE[m.annotation % PALETTE.len()];
+                for p in &self.bundle_points[m.bundle as usize] {
+                    if pts.len() == MAX_MATCHED_LANDMARKS {
+                        break 'all;
+                    }
+                    pts.push(*p);
+                    labels.push(format!(
+                        "{}. {} ({:.2})",
+                        m.annotation + 1,
+                        self.bundle_labels[m.bundle as usize],
+                        m.score
+                    ));
+                    colors.push(rerun::Color::from_rgb(cr, cg, cb));
+                }
+            }
+            (pts, labels, colors)
+        }
+
         fn log(&self, v: &StepView<'_>) -> Result<(), rerun::RecordingStreamError> {
             let r = &self.rec;
             r.set_time_sequence("step", v.record.step as i64);
@@ -520,46 +572,8 @@ mod imp {
                 format!("{base}/error_m"),
                 &rerun::Scalars::single(v.record.error_mean_m),
             )?;
-            let text: Vec<String> = v
-                .annotations
-                .iter()
-                .enumerate()
-                .map(|(i, a)| {
-                    let mine = v.matches.iter().filter(|m| m.annotation == i);
-                    let (n, best) = mine.fold((0usize, 0.0f32), |(n, b), m| {
-                        (
-                            n + self.bundle_points[m.bundle as usize].len(),
-                            b.max(m.score),
-                        )
-                    });
-                    let tags = bundle_text(&a.tags);
-                    if n == 0 {
-                        format!("{}. {tags}  (no match)", i + 1)
-                    } else {
-                        format!(
-                            "{}. {tags}  → {n} landmarks matched (best {best:.2})",
-                            i + 1
-                        )
-                    }
-                })
-                .collect();
-            let (mut pts, mut labels, mut colors) = (Vec::new(), Vec::new(), Vec::new());
-            'all: for m in v.matches {
-                let [cr, cg, cb] = PALETTE[m.annotation % PALETTE.len()];
-                for p in &self.bundle_points[m.bundle as usize] {
-                    if pts.len() == MAX_MATCHED_LANDMARKS {
-                        break 'all;
-                    }
-                    pts.push(*p);
-                    labels.push(format!(
-                        "{}. {} ({:.2})",
-                        m.annotation + 1,
-                        self.bundle_labels[m.bundle as usize],
-                        m.score
-                    ));
-                    colors.push(rerun::Color::from_rgb(cr, cg, cb));
-                }
-            }
+            let text = self.annotation_lines(v);
+            let (pts, labels, colors) = self.matched_points(v);
             r.log(
                 format!("{base}/matched_landmarks"),
                 &rerun::Points2D::new(pts)

@@ -211,59 +211,7 @@ pub(super) fn read_steps_into(steps_csv: &Path, out: &mut [PathMetrics]) -> Resu
                 format!("path {path_id} is out of order or not in paths.csv"),
             ));
         };
-        let record = StepRecord {
-            step: 0,
-            distance_m: num(steps_csv, line, "distance_m", f[col(Col::DistanceM)])?,
-            mass_within: [
-                num(
-                    steps_csv,
-                    line,
-                    "mass_within_25m",
-                    f[col(Col::MassWithin25)],
-                )?,
-                num(
-                    steps_csv,
-                    line,
-                    "mass_within_50m",
-                    f[col(Col::MassWithin50)],
-                )?,
-                num(
-                    steps_csv,
-                    line,
-                    "mass_within_100m",
-                    f[col(Col::MassWithin100)],
-                )?,
-            ],
-            error_mean_m: num(steps_csv, line, "error_mean_m", f[col(Col::ErrorMeanM)])?,
-            error_mode_m: num(steps_csv, line, "error_mode_m", f[col(Col::ErrorModeM)])?,
-            mean_m: [
-                num(steps_csv, line, "mean_x_m", f[col(Col::MeanXM)])?,
-                num(steps_csv, line, "mean_y_m", f[col(Col::MeanYM)])?,
-            ],
-            mode_m: [
-                num(steps_csv, line, "mode_x_m", f[col(Col::ModeXM)])?,
-                num(steps_csv, line, "mode_y_m", f[col(Col::ModeYM)])?,
-            ],
-            truth_m: [
-                num(steps_csv, line, "true_x_m", f[col(Col::TrueXM)])?,
-                num(steps_csv, line, "true_y_m", f[col(Col::TrueYM)])?,
-            ],
-            time_s: match f.get(col(Col::TimeS)) {
-                None | Some(&"") => None,
-                Some(t) => Some(num(steps_csv, line, "time_s", t)?),
-            },
-            observed: match f[col(Col::Observed)] {
-                "0" => false,
-                "1" => true,
-                o => {
-                    return Err(bad(
-                        steps_csv,
-                        line,
-                        format!("observed: {o:?} is not 0 or 1"),
-                    ));
-                }
-            },
-        };
+        let record = step_row(steps_csv, line, &f)?;
         if f[col(Col::Step)] == "-1" {
             if p.prior.is_some() || !p.records.is_empty() {
                 return Err(bad(
@@ -301,4 +249,61 @@ pub(super) fn read_steps_into(steps_csv: &Path, out: &mut [PathMetrics]) -> Resu
         ));
     }
     Ok(())
+}
+
+/// One row of `steps.csv` (its fields split) as a record with step 0; `line` for messages.
+fn step_row(steps_csv: &Path, line: usize, f: &[&str]) -> Result<StepRecord, EvalError> {
+    Ok(StepRecord {
+        step: 0,
+        distance_m: num(steps_csv, line, "distance_m", f[col(Col::DistanceM)])?,
+        mass_within: [
+            num(
+                steps_csv,
+                line,
+                "mass_within_25m",
+                f[col(Col::MassWithin25)],
+            )?,
+            num(
+                steps_csv,
+                line,
+                "mass_within_50m",
+                f[col(Col::MassWithin50)],
+            )?,
+            num(
+                steps_csv,
+                line,
+                "mass_within_100m",
+                f[col(Col::MassWithin100)],
+            )?,
+        ],
+        error_mean_m: num(steps_csv, line, "error_mean_m", f[col(Col::ErrorMeanM)])?,
+        error_mode_m: num(steps_csv, line, "error_mode_m", f[col(Col::ErrorModeM)])?,
+        mean_m: [
+            num(steps_csv, line, "mean_x_m", f[col(Col::MeanXM)])?,
+            num(steps_csv, line, "mean_y_m", f[col(Col::MeanYM)])?,
+        ],
+        mode_m: [
+            num(steps_csv, line, "mode_x_m", f[col(Col::ModeXM)])?,
+            num(steps_csv, line, "mode_y_m", f[col(Col::ModeYM)])?,
+        ],
+        truth_m: [
+            num(steps_csv, line, "true_x_m", f[col(Col::TrueXM)])?,
+            num(steps_csv, line, "true_y_m", f[col(Col::TrueYM)])?,
+        ],
+        time_s: match f.get(col(Col::TimeS)) {
+            None | Some(&"") => None,
+            Some(t) => Some(num(steps_csv, line, "time_s", t)?),
+        },
+        observed: match f[col(Col::Observed)] {
+            "0" => false,
+            "1" => true,
+            o => {
+                return Err(bad(
+                    steps_csv,
+                    line,
+                    format!("observed: {o:?} is not 0 or 1"),
+                ));
+            }
+        },
+    })
 }

@@ -133,6 +133,61 @@ pub fn predict(model: &Classifier, data: &Dataset, table: &Tensor) -> Result<Vec
     model.probabilities(&data.pairs, table, 4096)
 }
 
+/// Inverted dropout on the head: `rows × head` entries, each kept (scaled by 1 / keep) with
+/// probability 1 − `dropout`, drawn from `rng` in row-major order.
+fn dropout_mask(
+    rng: &mut rand_chacha::ChaCha8Rng,
+    rows: usize,
+    head: usize,
+    dropout: f32,
+    dev: &Device,
+) -> Result<Tensor, ModelError> {
+    let keep = 1.0 - dropout;
+    let mask: Vec<f32> = (0..rows * head)
+        .map(|_| {
+            if rng.random::<f32>() < keep {
+                1.0 / keep
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    Ok(Tensor::from_vec(mask, (rows, head), dev)?)
+}
+
+/// Scales the gradients of `trainable` so their global L2 norm is at most `clip_norm`.
+fn clip_gradients(
+    grads: &mut candle_core::backprop::GradStore,
+    trainable: &[Var],
+    clip_norm: f64,
+) -> Result<(), ModelError> {
+    let mut norm2 = 0.0f64;
+    for v in trainable {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            norm2 += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
+        }
+    }
+    let norm = norm2.sqrt();
+    if norm > clip_norm {
+        let scale = clip_norm / norm;
+        for v in trainable {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                let g = (g * scale)?;
+                grads.insert(v.as_tensor(), g);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A copy of every variable's current value, by name.
+fn snapshot(varmap: &VarMap) -> Result<HashMap<String, Tensor>, ModelError> {
+    Ok(named_vars(varmap)?
+        .into_iter()
+        .map(|(k, v)| Ok((k, v.as_tensor().copy()?)))
+        .collect::<Result<HashMap<_, _>, candle_core::Error>>()?)
+}
+
 /// Trains a classifier of `dims` (see the module docs). `on_batch` is called after every
 /// batch, `on_epoch` after every epoch.
 pub fn train(
@@ -192,36 +247,11 @@ pub fn train(
             }
             let pairs: Vec<&EncodedPair> = chunk.iter().map(|&i| &train.pairs[i]).collect();
             let y: Vec<f32> = chunk.iter().map(|&i| f32::from(train.labels[i])).collect();
-            let keep = 1.0 - cfg.dropout;
-            let mask: Vec<f32> = (0..chunk.len() * dims.head)
-                .map(|_| {
-                    if rng.random::<f32>() < keep {
-                        1.0 / keep
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            let mask = Tensor::from_vec(mask, (chunk.len(), dims.head), &dev)?;
+            let mask = dropout_mask(&mut rng, chunk.len(), dims.head, cfg.dropout, &dev)?;
             let logits = model.logits(&pairs, &table_t, true, Some(&mask))?;
             let loss = bce_with_logits(&logits, &Tensor::from_vec(y, chunk.len(), &dev)?)?;
             let mut grads = loss.backward()?;
-            let mut norm2 = 0.0f64;
-            for v in &trainable {
-                if let Some(g) = grads.get(v.as_tensor()) {
-                    norm2 += f64::from(g.sqr()?.sum_all()?.to_scalar::<f32>()?);
-                }
-            }
-            let norm = norm2.sqrt();
-            if norm > cfg.clip_norm {
-                let scale = cfg.clip_norm / norm;
-                for v in &trainable {
-                    if let Some(g) = grads.get(v.as_tensor()) {
-                        let g = (g * scale)?;
-                        grads.insert(v.as_tensor(), g);
-                    }
-                }
-            }
+            clip_gradients(&mut grads, &trainable, cfg.clip_norm)?;
             opt.set_learning_rate(lr_at(step, total, cfg));
             opt.step(&grads)?;
             step += 1;
@@ -248,11 +278,7 @@ pub fn train(
         on_epoch(&log);
         let key = val_auc.or(train_auc).unwrap_or(0.0);
         if best.as_ref().is_none_or(|b| key > b.0) {
-            let snapshot = named_vars(&varmap)?
-                .into_iter()
-                .map(|(k, v)| Ok((k, v.as_tensor().copy()?)))
-                .collect::<Result<HashMap<_, _>, candle_core::Error>>()?;
-            best = Some((key, epoch, snapshot));
+            best = Some((key, epoch, snapshot(&varmap)?));
         }
         logs.push(log);
     }
