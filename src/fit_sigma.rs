@@ -228,70 +228,9 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
     let msm = args.msm_options(&registry)?;
     let expert = loci_registry::builtins::msm_expert(&msm, &ctx)?;
-    // (panorama, position in the map frame, annotations)
-    let labelled: Vec<(String, PointM, Vec<Annotation>)> = match &args.extractor.annotations {
-        Some(file) => {
-            let set = AnnotationSet::read(file)?;
-            let placed: Vec<(String, PointM, Vec<Annotation>)> = set
-                .all
-                .iter()
-                .filter_map(|r| {
-                    let (lat, lon) = (r.lat_deg?, r.lon_deg?);
-                    let (anns, _) = r.pruned_annotations();
-                    Some((
-                        r.panorama_id.clone(),
-                        map.frame().to_local(LatLon::new(lat, lon)),
-                        anns,
-                    ))
-                })
-                .collect();
-            let unplaced = set.all.len() - placed.len();
-            if placed.is_empty() && unplaced > 0 {
-                anyhow::bail!(
-                    "{}: none of its {unplaced} records has lat_deg/lon_deg; fit-sigma needs where each panorama was taken",
-                    file.display()
-                );
-            }
-            if unplaced > 0 {
-                eprintln!(
-                    "warning: {}: {unplaced} of {} records have no lat_deg/lon_deg and are left out",
-                    file.display(),
-                    set.all.len()
-                );
-            }
-            placed
-        }
-        None => {
-            let points = road_points(&args, &map)?;
-            let flags = crate::flags::ComponentFlags {
-                msm: args.msm.clone(),
-                extractor: args.extractor.clone(),
-                filter: crate::flags::defaults()?,
-                oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
-                wag: crate::flags::defaults()?,
-            };
-            let mut x = crate::flag_config::options_from_flags(
-                &registry,
-                loci_plugin::abi::Kind::Extractor,
-                &args.extractor.extractor,
-                &flags,
-                &serde_json::Map::new(),
-            )?;
-            x = registry.resolve(loci_plugin::abi::Kind::Extractor, &x, "--extractor")?;
-            let extractor = registry.build_extractor(&x, &ctx)?;
-            points
-                .par_iter()
-                .enumerate()
-                .map(|(i, &p)| {
-                    let pano = Panorama {
-                        id: format!("calibration-{i}"),
-                        true_position_m: Some(p),
-                        ..Default::default()
-                    };
-                    Ok((pano.id.clone(), p, extractor.extract(&pano)?))
-                })
-                .collect::<Result<_, loci_core::ComponentError>>()?
-        }
+    let labelled = match &args.extractor.annotations {
+        Some(file) => placed_annotations(file, &map)?,
+        None => simulated_annotations(&args, &map, &registry, &ctx)?,
     };
     if labelled.is_empty() {
         bail!("no labelled observations (annotation records need lat_deg and lon_deg)");
@@ -352,4 +291,82 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A labelled observation: panorama id, position in the map frame, annotations.
+type Labelled = (String, PointM, Vec<Annotation>);
+
+/// The records of annotation file `file` that say where they were taken, placed on `map`.
+fn placed_annotations(
+    file: &std::path::Path,
+    map: &loci_core::LandmarkMap,
+) -> Result<Vec<Labelled>> {
+    let set = AnnotationSet::read(file)?;
+    let placed: Vec<(String, PointM, Vec<Annotation>)> = set
+        .all
+        .iter()
+        .filter_map(|r| {
+            let (lat, lon) = (r.lat_deg?, r.lon_deg?);
+            let (anns, _) = r.pruned_annotations();
+            Some((
+                r.panorama_id.clone(),
+                map.frame().to_local(LatLon::new(lat, lon)),
+                anns,
+            ))
+        })
+        .collect();
+    let unplaced = set.all.len() - placed.len();
+    if placed.is_empty() && unplaced > 0 {
+        anyhow::bail!(
+            "{}: none of its {unplaced} records has lat_deg/lon_deg; fit-sigma needs where each panorama was taken",
+            file.display()
+        );
+    }
+    if unplaced > 0 {
+        eprintln!(
+            "warning: {}: {unplaced} of {} records have no lat_deg/lon_deg and are left out",
+            file.display(),
+            set.all.len()
+        );
+    }
+    Ok(placed)
+}
+
+/// Simulated annotations at points along the map's roads, from the extractor of the flags.
+fn simulated_annotations(
+    args: &FitSigmaArgs,
+    map: &loci_core::LandmarkMap,
+    registry: &Registry,
+    ctx: &BuildContext<'_>,
+) -> Result<Vec<Labelled>> {
+    let points = road_points(args, map)?;
+    let flags = crate::flags::ComponentFlags {
+        msm: args.msm.clone(),
+        extractor: args.extractor.clone(),
+        filter: crate::flags::defaults()?,
+        oracle_sigma_m: loci_expert_oracle::DEFAULT_SIGMA_M,
+        wag: crate::flags::defaults()?,
+    };
+    let mut x = crate::flag_config::options_from_flags(
+        registry,
+        loci_plugin::abi::Kind::Extractor,
+        &args.extractor.extractor,
+        &flags,
+        &serde_json::Map::new(),
+    )?;
+    x = registry.resolve(loci_plugin::abi::Kind::Extractor, &x, "--extractor")?;
+    let extractor = registry.build_extractor(&x, ctx)?;
+    points
+        .par_iter()
+        .enumerate()
+        .map(|(i, &p)| {
+            let pano = Panorama {
+                id: format!("calibration-{i}"),
+                true_position_m: Some(p),
+                ..Default::default()
+            };
+            Ok((pano.id.clone(), p, extractor.extract(&pano)?))
+        })
+        .collect::<Result<_, loci_core::ComponentError>>()
+        .map_err(anyhow::Error::from)
 }

@@ -66,17 +66,6 @@ pub fn read_header(path: &Path) -> Result<GeoTiffHeader, ImageryError> {
     if width == 0 || height == 0 {
         return Err(bad(path, format!("empty image ({width}×{height} px)")));
     }
-    let f64s =
-        |dec: &mut Decoder<BufReader<File>>, tag: Tag| -> Result<Option<Vec<f64>>, ImageryError> {
-            match dec.find_tag(tag) {
-                Ok(None) => Ok(None),
-                Ok(Some(v)) => v
-                    .into_f64_vec()
-                    .map(Some)
-                    .map_err(|e| bad(path, format!("tag {tag:?} is not a list of numbers: {e}"))),
-                Err(e) => Err(bad(path, format!("tag {tag:?}: {e}"))),
-            }
-        };
     let keys: Vec<u16> = match dec.find_tag(Tag::GeoKeyDirectoryTag) {
         Ok(None) => Vec::new(),
         Ok(Some(v)) => v.into_u16_vec().map_err(|e| {
@@ -87,63 +76,8 @@ pub fn read_header(path: &Path) -> Result<GeoTiffHeader, ImageryError> {
         })?,
         Err(e) => return Err(bad(path, format!("GeoKeyDirectory: {e}"))),
     };
-    let key = |id: u16| -> Option<u16> {
-        // Header of 4 shorts, then entries (id, location, count, value); location 0 = inline.
-        let n = usize::from(*keys.get(3)?);
-        keys.get(4..)?
-            .chunks_exact(4)
-            .take(n)
-            .find(|e| e[0] == id && e[1] == 0)
-            .map(|e| e[3])
-    };
-    let pixel_is_point = key(GT_RASTER_TYPE) == Some(RASTER_PIXEL_IS_POINT);
-
-    let mut model_from_pixel = if let Some(m) = f64s(&mut dec, Tag::ModelTransformationTag)? {
-        if m.len() != 16 {
-            return Err(bad(
-                path,
-                format!("ModelTransformation has {} values, not 16", m.len()),
-            ));
-        }
-        Affine {
-            x0: m[3],
-            xu: m[0],
-            xv: m[1],
-            y0: m[7],
-            yu: m[4],
-            yv: m[5],
-        }
-    } else {
-        let tie = f64s(&mut dec, Tag::ModelTiepointTag)?
-            .ok_or_else(|| bad(path, "no georeferencing: neither ModelTransformation nor ModelTiepoint (is this a plain TIFF?)"))?;
-        let scale = f64s(&mut dec, Tag::ModelPixelScaleTag)?
-            .ok_or_else(|| bad(path, "ModelTiepoint without ModelPixelScale"))?;
-        if tie.len() < 6 || scale.len() < 2 {
-            return Err(bad(
-                path,
-                "ModelTiepoint needs 6 values and ModelPixelScale 2",
-            ));
-        }
-        if tie.len() > 6 {
-            return Err(bad(
-                path,
-                format!(
-                    "{} tie points (a warped, not an affine, georeferencing); rectify the image first (e.g. gdalwarp)",
-                    tie.len() / 6
-                ),
-            ));
-        }
-        let (i, j, x, y) = (tie[0], tie[1], tie[3], tie[4]);
-        let (sx, sy) = (scale[0], scale[1]);
-        Affine {
-            x0: x - i * sx,
-            xu: sx,
-            xv: 0.0,
-            y0: y + j * sy,
-            yu: 0.0,
-            yv: -sy,
-        }
-    };
+    let pixel_is_point = geo_key(&keys, GT_RASTER_TYPE) == Some(RASTER_PIXEL_IS_POINT);
+    let mut model_from_pixel = model_transform(&mut dec, path)?;
     if pixel_is_point {
         // The model position names the centre of pixel (0, 0): the corner is half a pixel off.
         model_from_pixel = model_from_pixel.shifted_pixels(-0.5, -0.5);
@@ -154,11 +88,106 @@ pub fn read_header(path: &Path) -> Result<GeoTiffHeader, ImageryError> {
             "the georeferencing is degenerate (zero pixel size)",
         ));
     }
-    let (epsg, epsg_missing) = if keys.is_empty() {
+    let (epsg, epsg_missing) = epsg_of(&keys);
+    Ok(GeoTiffHeader {
+        width,
+        height,
+        model_from_pixel,
+        epsg,
+        epsg_missing,
+    })
+}
+
+/// A numeric tag as `f64`s (`None` when absent).
+fn f64_tag(
+    dec: &mut Decoder<BufReader<File>>,
+    path: &Path,
+    tag: Tag,
+) -> Result<Option<Vec<f64>>, ImageryError> {
+    match dec.find_tag(tag) {
+        Ok(None) => Ok(None),
+        Ok(Some(v)) => v
+            .into_f64_vec()
+            .map(Some)
+            .map_err(|e| bad(path, format!("tag {tag:?} is not a list of numbers: {e}"))),
+        Err(e) => Err(bad(path, format!("tag {tag:?}: {e}"))),
+    }
+}
+
+/// The value of GeoKey `id` stored inline in the GeoKeyDirectory `keys` (a header of 4
+/// shorts, then entries `(id, location, count, value)`; location 0 = inline).
+fn geo_key(keys: &[u16], id: u16) -> Option<u16> {
+    let n = usize::from(*keys.get(3)?);
+    keys.get(4..)?
+        .chunks_exact(4)
+        .take(n)
+        .find(|e| e[0] == id && e[1] == 0)
+        .map(|e| e[3])
+}
+
+/// The pixel → model map of the ModelTransformation tag, or of one tie point and the pixel
+/// scale (several tie points, a warped georeferencing, are refused).
+fn model_transform(
+    dec: &mut Decoder<BufReader<File>>,
+    path: &Path,
+) -> Result<Affine, ImageryError> {
+    Ok(
+        if let Some(m) = f64_tag(dec, path, Tag::ModelTransformationTag)? {
+            if m.len() != 16 {
+                return Err(bad(
+                    path,
+                    format!("ModelTransformation has {} values, not 16", m.len()),
+                ));
+            }
+            Affine {
+                x0: m[3],
+                xu: m[0],
+                xv: m[1],
+                y0: m[7],
+                yu: m[4],
+                yv: m[5],
+            }
+        } else {
+            let tie = f64_tag(dec, path, Tag::ModelTiepointTag)?
+            .ok_or_else(|| bad(path, "no georeferencing: neither ModelTransformation nor ModelTiepoint (is this a plain TIFF?)"))?;
+            let scale = f64_tag(dec, path, Tag::ModelPixelScaleTag)?
+                .ok_or_else(|| bad(path, "ModelTiepoint without ModelPixelScale"))?;
+            if tie.len() < 6 || scale.len() < 2 {
+                return Err(bad(
+                    path,
+                    "ModelTiepoint needs 6 values and ModelPixelScale 2",
+                ));
+            }
+            if tie.len() > 6 {
+                return Err(bad(
+                    path,
+                    format!(
+                        "{} tie points (a warped, not an affine, georeferencing); rectify the image first (e.g. gdalwarp)",
+                        tie.len() / 6
+                    ),
+                ));
+            }
+            let (i, j, x, y) = (tie[0], tie[1], tie[3], tie[4]);
+            let (sx, sy) = (scale[0], scale[1]);
+            Affine {
+                x0: x - i * sx,
+                xu: sx,
+                xv: 0.0,
+                y0: y + j * sy,
+                yu: 0.0,
+                yv: -sy,
+            }
+        },
+    )
+}
+
+/// The EPSG code of the GeoKeys, or why there is none.
+fn epsg_of(keys: &[u16]) -> (Option<u16>, Option<String>) {
+    if keys.is_empty() {
         (None, Some("no GeoKeyDirectory".to_owned()))
     } else {
-        match key(GT_MODEL_TYPE) {
-            Some(1) => match key(PROJECTED_CS_TYPE) {
+        match geo_key(keys, GT_MODEL_TYPE) {
+            Some(1) => match geo_key(keys, PROJECTED_CS_TYPE) {
                 Some(USER_DEFINED) | None => (
                     None,
                     Some(
@@ -168,7 +197,7 @@ pub fn read_header(path: &Path) -> Result<GeoTiffHeader, ImageryError> {
                 ),
                 Some(c) => (Some(c), None),
             },
-            Some(2) => match key(GEOGRAPHIC_TYPE) {
+            Some(2) => match geo_key(keys, GEOGRAPHIC_TYPE) {
                 Some(USER_DEFINED) | None => (
                     None,
                     Some(
@@ -186,14 +215,7 @@ pub fn read_header(path: &Path) -> Result<GeoTiffHeader, ImageryError> {
             ),
             None => (None, Some("no GTModelTypeGeoKey".into())),
         }
-    };
-    Ok(GeoTiffHeader {
-        width,
-        height,
-        model_from_pixel,
-        epsg,
-        epsg_missing,
-    })
+    }
 }
 
 fn bytes_per_sample(r: &DecodingResult) -> usize {

@@ -185,100 +185,128 @@ pub fn assemble(
 
     for w in records.ways.iter().filter(|w| has_primary_key(&w.tags)) {
         stats.candidates[1] += 1;
-        let coords: Vec<LatLon> = w.refs.iter().filter_map(|&r| records.coord(r)).collect();
-        if coords.len() < w.refs.len() {
-            stats.ways_missing_nodes += 1;
+        if let Some(geometry) = way_geometry(w, records, region, frame, &mut stats) {
+            let osm = OsmRef {
+                kind: OsmKind::Way,
+                id: w.id,
+            };
+            keep(osm, &w.tags, geometry, &mut stats);
         }
-        if coords.len() < 2 {
-            stats.degenerate_ways += 1;
-            continue;
-        }
-        if !coords.iter().any(|&p| region.contains(p)) {
-            stats.outside_region += 1;
-            continue;
-        }
-        let mut pts: Vec<PointM> = coords.iter().map(|&p| frame.to_local(p)).collect();
-        let closed = w.refs.len() >= 4 && w.refs.first() == w.refs.last() && pts.len() >= 4;
-        let geometry = if closed {
-            pts.pop();
-            Geometry::Polygons(vec![Polygon {
-                exterior: pts,
-                holes: vec![],
-            }])
-        } else {
-            Geometry::Polyline(pts)
-        };
-        let osm = OsmRef {
-            kind: OsmKind::Way,
-            id: w.id,
-        };
-        keep(osm, &w.tags, geometry, &mut stats);
     }
 
     for r in &records.relations {
         stats.candidates[2] += 1;
-        let mut outer_chains = Vec::new();
-        let mut inner_chains = Vec::new();
-        for &(way_id, inner) in &r.way_members {
-            if let Some(w) = records.way(way_id)
-                && w.refs.len() >= 2
-            {
-                if inner {
-                    inner_chains.push(w.refs.clone());
-                } else {
-                    outer_chains.push(w.refs.clone());
-                }
-            }
+        if let Some(polygons) = relation_polygons(r, records, region, frame, &mut stats) {
+            let osm = OsmRef {
+                kind: OsmKind::Relation,
+                id: r.id,
+            };
+            keep(osm, &r.tags, Geometry::Polygons(polygons), &mut stats);
         }
-        let (outer, u1) = join_rings(outer_chains);
-        let (inner, u2) = join_rings(inner_chains);
-        stats.unclosed_rings += u1 + u2;
-        let resolve = |ring: &[i64]| -> Option<Vec<LatLon>> {
-            // Drop the repeated closing vertex.
-            ring[..ring.len() - 1]
-                .iter()
-                .map(|&id| records.coord(id))
-                .collect()
-        };
-        let (n_outer, n_inner) = (outer.len(), inner.len());
-        let outer: Vec<Vec<LatLon>> = outer.iter().filter_map(|r| resolve(r)).collect();
-        let inner: Vec<Vec<LatLon>> = inner.iter().filter_map(|r| resolve(r)).collect();
-        stats.rings_missing_nodes += n_outer - outer.len() + n_inner - inner.len();
-        if outer.is_empty() {
-            stats.relations_without_polygon += 1;
-            continue;
-        }
-        if !outer.iter().flatten().any(|&p| region.contains(p)) {
-            stats.outside_region += 1;
-            continue;
-        }
-        let project = |ring: &Vec<LatLon>| -> Vec<PointM> {
-            ring.iter().map(|&p| frame.to_local(p)).collect()
-        };
-        let mut polygons: Vec<Polygon> = outer
-            .iter()
-            .map(|ring| Polygon {
-                exterior: project(ring),
-                holes: vec![],
-            })
-            .collect();
-        for ring in &inner {
-            let hole = project(ring);
-            match polygons
-                .iter_mut()
-                .find(|p| ring_contains(&p.exterior, hole[0]))
-            {
-                Some(p) => p.holes.push(hole),
-                None => stats.orphan_inner_rings += 1,
-            }
-        }
-        let osm = OsmRef {
-            kind: OsmKind::Relation,
-            id: r.id,
-        };
-        keep(osm, &r.tags, Geometry::Polygons(polygons), &mut stats);
     }
     (out, stats)
+}
+
+/// The geometry of way `w` (a polygon when closed, else a polyline), or `None` — counted in
+/// `stats` — when it has under two known nodes or lies outside `region`.
+fn way_geometry(
+    w: &RawWay,
+    records: &Records,
+    region: &GeoBox,
+    frame: &LocalFrame,
+    stats: &mut AssemblyStats,
+) -> Option<Geometry> {
+    let coords: Vec<LatLon> = w.refs.iter().filter_map(|&r| records.coord(r)).collect();
+    if coords.len() < w.refs.len() {
+        stats.ways_missing_nodes += 1;
+    }
+    if coords.len() < 2 {
+        stats.degenerate_ways += 1;
+        return None;
+    }
+    if !coords.iter().any(|&p| region.contains(p)) {
+        stats.outside_region += 1;
+        return None;
+    }
+    let mut pts: Vec<PointM> = coords.iter().map(|&p| frame.to_local(p)).collect();
+    let closed = w.refs.len() >= 4 && w.refs.first() == w.refs.last() && pts.len() >= 4;
+    let geometry = if closed {
+        pts.pop();
+        Geometry::Polygons(vec![Polygon {
+            exterior: pts,
+            holes: vec![],
+        }])
+    } else {
+        Geometry::Polyline(pts)
+    };
+    Some(geometry)
+}
+
+/// The polygons of multipolygon relation `r` (outer rings with the inner rings they hold as
+/// holes), or `None` — counted in `stats` — when no outer ring closes or it lies outside
+/// `region`.
+fn relation_polygons(
+    r: &RawRelation,
+    records: &Records,
+    region: &GeoBox,
+    frame: &LocalFrame,
+    stats: &mut AssemblyStats,
+) -> Option<Vec<Polygon>> {
+    let mut outer_chains = Vec::new();
+    let mut inner_chains = Vec::new();
+    for &(way_id, inner) in &r.way_members {
+        if let Some(w) = records.way(way_id)
+            && w.refs.len() >= 2
+        {
+            if inner {
+                inner_chains.push(w.refs.clone());
+            } else {
+                outer_chains.push(w.refs.clone());
+            }
+        }
+    }
+    let (outer, u1) = join_rings(outer_chains);
+    let (inner, u2) = join_rings(inner_chains);
+    stats.unclosed_rings += u1 + u2;
+    let resolve = |ring: &[i64]| -> Option<Vec<LatLon>> {
+        // Drop the repeated closing vertex.
+        ring[..ring.len() - 1]
+            .iter()
+            .map(|&id| records.coord(id))
+            .collect()
+    };
+    let (n_outer, n_inner) = (outer.len(), inner.len());
+    let outer: Vec<Vec<LatLon>> = outer.iter().filter_map(|r| resolve(r)).collect();
+    let inner: Vec<Vec<LatLon>> = inner.iter().filter_map(|r| resolve(r)).collect();
+    stats.rings_missing_nodes += n_outer - outer.len() + n_inner - inner.len();
+    if outer.is_empty() {
+        stats.relations_without_polygon += 1;
+        return None;
+    }
+    if !outer.iter().flatten().any(|&p| region.contains(p)) {
+        stats.outside_region += 1;
+        return None;
+    }
+    let project =
+        |ring: &Vec<LatLon>| -> Vec<PointM> { ring.iter().map(|&p| frame.to_local(p)).collect() };
+    let mut polygons: Vec<Polygon> = outer
+        .iter()
+        .map(|ring| Polygon {
+            exterior: project(ring),
+            holes: vec![],
+        })
+        .collect();
+    for ring in &inner {
+        let hole = project(ring);
+        match polygons
+            .iter_mut()
+            .find(|p| ring_contains(&p.exterior, hole[0]))
+        {
+            Some(p) => p.holes.push(hole),
+            None => stats.orphan_inner_rings += 1,
+        }
+    }
+    Some(polygons)
 }
 
 /// Joins node-id chains that share end points into closed rings (first id == last id, at
