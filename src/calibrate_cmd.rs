@@ -103,55 +103,18 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
     let map = Arc::new(load_map(&a.map)?);
     let registry = Registry::new(&[])?;
     let shared = Shared::default();
-    let mut csv = String::from(
-        "peak,sigma_fit,samples,edc_100_m_mean,edc_100_m_ci95,final_error_m_mean,chosen\n",
-    );
     let mut rows = Vec::new();
     let mut patches = None;
     for &peak in &a.peaks {
-        let params = SimImageParams {
+        rows.push(calibrate_peak(
+            &a,
             peak,
-            seed: a.sim_seed,
-            ..SimImageParams::default()
-        };
-        params.validate().map_err(anyhow::Error::msg)?;
-        let mut config = ExperimentConfig::new(
-            a.map.clone(),
-            a.paths.clone(),
-            a.output.join(format!("peak-{peak}")),
-        );
-        config.name = Some(format!("wag-sim peak {peak}"));
-        let grid_patches = match &patches {
-            Some(p) => p,
-            None => patches.insert(patches_of(&config.grid, &map)?),
-        };
-        let (sigma, samples) = fit_on_paths(&params, grid_patches, &set)?;
-        let params = SimImageParams { sigma, ..params };
-        config.experts.push(ExpertConfig::new(ComponentConfig {
-            type_name: loci_registry::builtins::names::WAG_SIM.to_owned(),
-            options: match serde_json::to_value(params)? {
-                serde_json::Value::Object(m) => m,
-                _ => bail!("the simulator's parameters are not an object"),
-            },
-        }));
-        registry.resolve_config(&mut config)?;
-        eprintln!(
-            "peak {peak}: σ_WAG fitted on the calibration poses = {sigma:.4} ({samples} residuals)"
-        );
-        let out = loci_run::execute(
-            &config,
-            &registry,
             &map,
             &set,
+            &registry,
             &shared,
-            None,
-            loci_run::RunOrigin {
-                script: None,
-                provenance: crate::provenance::of(&config, None),
-            },
-        )
-        .with_context(|| format!("peak {peak}"))?;
-        rows.push((params, samples, out.summary));
+            &mut patches,
+        )?);
     }
     let best = rows
         .iter()
@@ -163,6 +126,9 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
             d(x).total_cmp(&d(y))
         })
         .map_or(0, |(i, _)| i);
+    let mut csv = String::from(
+        "peak,sigma_fit,samples,edc_100_m_mean,edc_100_m_ci95,final_error_m_mean,chosen\n",
+    );
     for (i, (p, samples, s)) in rows.iter().enumerate() {
         writeln!(
             csv,
@@ -202,4 +168,63 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
         file.display()
     );
     Ok(())
+}
+
+/// One candidate's row: its parameters (σ fitted), residual count and the run's summary.
+type CalibrationRow = (SimImageParams, usize, loci_eval::Summary);
+
+/// Candidate `peak`: σ_WAG fitted on the calibration poses, then the image expert alone run on
+/// the calibration paths (the patch grid made once, in `patches`).
+fn calibrate_peak(
+    a: &CalibrateSimArgs,
+    peak: f64,
+    map: &Arc<loci_core::LandmarkMap>,
+    set: &PathSet,
+    registry: &Registry,
+    shared: &Shared,
+    patches: &mut Option<loci_core::PatchGrid>,
+) -> Result<CalibrationRow> {
+    let params = SimImageParams {
+        peak,
+        seed: a.sim_seed,
+        ..SimImageParams::default()
+    };
+    params.validate().map_err(anyhow::Error::msg)?;
+    let mut config = ExperimentConfig::new(
+        a.map.clone(),
+        a.paths.clone(),
+        a.output.join(format!("peak-{peak}")),
+    );
+    config.name = Some(format!("wag-sim peak {peak}"));
+    let grid_patches = match &patches {
+        Some(p) => p,
+        None => patches.insert(patches_of(&config.grid, map)?),
+    };
+    let (sigma, samples) = fit_on_paths(&params, grid_patches, set)?;
+    let params = SimImageParams { sigma, ..params };
+    config.experts.push(ExpertConfig::new(ComponentConfig {
+        type_name: loci_registry::builtins::names::WAG_SIM.to_owned(),
+        options: match serde_json::to_value(params)? {
+            serde_json::Value::Object(m) => m,
+            _ => bail!("the simulator's parameters are not an object"),
+        },
+    }));
+    registry.resolve_config(&mut config)?;
+    eprintln!(
+        "peak {peak}: σ_WAG fitted on the calibration poses = {sigma:.4} ({samples} residuals)"
+    );
+    let out = loci_run::execute(
+        &config,
+        registry,
+        map,
+        set,
+        shared,
+        None,
+        loci_run::RunOrigin {
+            script: None,
+            provenance: crate::provenance::of(&config, None),
+        },
+    )
+    .with_context(|| format!("peak {peak}"))?;
+    Ok((params, samples, out.summary))
 }

@@ -157,8 +157,18 @@ impl RunFlags {
 /// flags of its own and takes a JSON options object, as plugins do). Flags are this binary's
 /// front end, so the table lives here, keyed by the registry's names.
 fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
-    Some(match (kind, name) {
-        (Kind::Expert, names::MSM) => flags(
+    match kind {
+        Kind::Expert => expert_flags(name),
+        Kind::Extractor => extractor_flags(name),
+        Kind::Matcher => matcher_flags(name),
+        Kind::Filter => filter_flags(name),
+    }
+}
+
+/// [`builtin_flags`] for the built-in experts.
+fn expert_flags(name: &str) -> Option<FlagsFn> {
+    Some(match name {
+        names::MSM => flags(
             |f: &ComponentFlags, r: &Registry| -> Result<MsmExpertOptions> {
                 Ok(MsmExpertOptions {
                     matcher: f.msm.matcher_component(r)?,
@@ -168,14 +178,14 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                 })
             },
         ),
-        (Kind::Expert, names::ORACLE) => flags(
+        names::ORACLE => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<OracleOptions> {
                 Ok(OracleOptions {
                     sigma_m: f.oracle_sigma_m,
                 })
             },
         ),
-        (Kind::Expert, names::WAG_SIM) => flags(
+        names::WAG_SIM => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<SimImageOptions> {
                 Ok(SimImageOptions {
                     sigma: f.wag.sigma_wag.unwrap_or(SimImageOptions::default().sigma),
@@ -184,17 +194,22 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                 })
             },
         ),
-        (Kind::Expert, names::WAG) => {
-            flags(|f: &ComponentFlags, _: &Registry| -> Result<WagOptions> {
-                Ok(wag_options(&f.wag))
-            })
-        }
-        (Kind::Extractor, loci_config::DEFAULT_EXTRACTOR) => flags(
+        names::WAG => flags(|f: &ComponentFlags, _: &Registry| -> Result<WagOptions> {
+            Ok(wag_options(&f.wag))
+        }),
+        _ => return None,
+    })
+}
+
+/// [`builtin_flags`] for the built-in extractors.
+fn extractor_flags(name: &str) -> Option<FlagsFn> {
+    Some(match name {
+        loci_config::DEFAULT_EXTRACTOR => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<SimulatedOptions> {
                 Ok(simulated_options(&f.extractor))
             },
         ),
-        (Kind::Extractor, names::REPLAY) => flags(
+        names::REPLAY => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<ReplayOptions> {
                 Ok(ReplayOptions {
                     annotations: f.extractor.annotations.clone(),
@@ -205,7 +220,7 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                 })
             },
         ),
-        (Kind::Extractor, names::VLM) => {
+        names::VLM => {
             flags(|f: &ComponentFlags, _: &Registry| -> Result<VlmOptions> {
                 Ok(VlmOptions {
                     config: f.extractor.vlm_config.clone(),
@@ -215,13 +230,20 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                 })
             })
         }
-        (Kind::Extractor, names::OCR) => flags(
+        names::OCR => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<loci_extractor_ocr::OcrOptions> {
                 // `--panorama-dir` is the run's `panoramas`, handed to every component.
                 Ok(f.extractor.ocr.options(None, f.extractor.vlm_view_px))
             },
         ),
-        (Kind::Matcher, loci_config::DEFAULT_MATCHER) => flags(
+        _ => return None,
+    })
+}
+
+/// [`builtin_flags`] for the built-in matchers.
+fn matcher_flags(name: &str) -> Option<FlagsFn> {
+    Some(match name {
+        loci_config::DEFAULT_MATCHER => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<LearnedOptions> {
                 Ok(LearnedOptions {
                     model: f.msm.model.clone(),
@@ -229,7 +251,14 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                 })
             },
         ),
-        (Kind::Filter, loci_config::DEFAULT_FILTER) => flags(
+        _ => return None,
+    })
+}
+
+/// [`builtin_flags`] for the built-in filters.
+fn filter_flags(name: &str) -> Option<FlagsFn> {
+    Some(match name {
+        loci_config::DEFAULT_FILTER => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<HistogramConfig> {
                 let a = &f.filter;
                 if a.particles.is_some()
@@ -250,7 +279,7 @@ fn builtin_flags(kind: Kind, name: &str) -> Option<FlagsFn> {
                 })
             },
         ),
-        (Kind::Filter, names::PARTICLE) => flags(
+        names::PARTICLE => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<ParticleConfig> {
                 let a = &f.filter;
                 let d = ParticleConfig::default();
