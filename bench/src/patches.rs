@@ -43,52 +43,13 @@ struct PatchBench {
 }
 
 pub fn run(args: &PatchBenchArgs) -> Result<()> {
-    use loci_core::Csr;
-    use loci_expert_msm::{
-        MsmIndex, MsmOptions, dense_patch_scores, log_likelihood, sparse_patch_scores,
-    };
+    use loci_expert_msm::{MsmOptions, dense_patch_scores, log_likelihood, sparse_patch_scores};
     use rand::{Rng, SeedableRng};
     if args.landmarks == 0 || args.patches == 0 || args.annotations == 0 || args.repeats == 0 {
         bail!("--landmarks, --patches, --annotations and --repeats must be >= 1");
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
-    let side = (args.patches as f64).sqrt().ceil() as usize;
-    let mut by_landmark: Vec<Vec<u32>> = Vec::with_capacity(args.landmarks);
-    for _ in 0..args.landmarks {
-        let home = rng.random_range(0..args.patches);
-        let (r, c) = ((home / side) as i64, (home % side) as i64);
-        let mut ps = vec![home as u32];
-        let n = rng.random_range(1..=8usize);
-        let mut ring: Vec<u32> = (-1..=1i64)
-            .flat_map(|dr| (-1..=1i64).map(move |dc| (dr, dc)))
-            .filter(|&(dr, dc)| (dr, dc) != (0, 0))
-            .filter_map(|(dr, dc)| {
-                let (rr, cc) = (r + dr, c + dc);
-                let i = rr * side as i64 + cc;
-                (rr >= 0 && cc >= 0 && cc < side as i64 && i < args.patches as i64)
-                    .then_some(i as u32)
-            })
-            .collect();
-        for k in 0..(n - 1).min(ring.len()) {
-            let j = rng.random_range(k..ring.len());
-            ring.swap(k, j);
-            ps.push(ring[k]);
-        }
-        ps.sort_unstable();
-        by_landmark.push(ps);
-    }
-    let mut by_patch = vec![Vec::new(); args.patches];
-    for (l, ps) in by_landmark.iter().enumerate() {
-        for &p in ps {
-            by_patch[p as usize].push(l as u32);
-        }
-    }
-    let index = MsmIndex::from_parts(
-        (0..args.landmarks as u32).collect(),
-        args.landmarks,
-        Csr::from_lists(by_patch),
-        Csr::from_lists(by_landmark),
-    );
+    let index = synthetic_index(args, &mut rng);
     // Score matrices: low background, a handful (3–10) of landmarks above the threshold per
     // annotation.
     let k = args.annotations;
@@ -141,8 +102,60 @@ pub fn run(args: &PatchBenchArgs) -> Result<()> {
         mean_scored_patches: scored as f64 / args.repeats as f64,
         dense_ms_per_panorama: dense_ms,
     };
-    if args.json {
-        println!("{}", serde_json::to_string(&b)?);
+    report(&b, args.json)
+}
+
+/// A synthetic map structure: each landmark in a random home patch and up to 7 of its
+/// neighbours on a square lattice of `--patches`.
+fn synthetic_index(
+    args: &PatchBenchArgs,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> loci_expert_msm::MsmIndex {
+    use loci_core::Csr;
+    use rand::Rng;
+    let side = (args.patches as f64).sqrt().ceil() as usize;
+    let mut by_landmark: Vec<Vec<u32>> = Vec::with_capacity(args.landmarks);
+    for _ in 0..args.landmarks {
+        let home = rng.random_range(0..args.patches);
+        let (r, c) = ((home / side) as i64, (home % side) as i64);
+        let mut ps = vec![home as u32];
+        let n = rng.random_range(1..=8usize);
+        let mut ring: Vec<u32> = (-1..=1i64)
+            .flat_map(|dr| (-1..=1i64).map(move |dc| (dr, dc)))
+            .filter(|&(dr, dc)| (dr, dc) != (0, 0))
+            .filter_map(|(dr, dc)| {
+                let (rr, cc) = (r + dr, c + dc);
+                let i = rr * side as i64 + cc;
+                (rr >= 0 && cc >= 0 && cc < side as i64 && i < args.patches as i64)
+                    .then_some(i as u32)
+            })
+            .collect();
+        for k in 0..(n - 1).min(ring.len()) {
+            let j = rng.random_range(k..ring.len());
+            ring.swap(k, j);
+            ps.push(ring[k]);
+        }
+        ps.sort_unstable();
+        by_landmark.push(ps);
+    }
+    let mut by_patch = vec![Vec::new(); args.patches];
+    for (l, ps) in by_landmark.iter().enumerate() {
+        for &p in ps {
+            by_patch[p as usize].push(l as u32);
+        }
+    }
+    loci_expert_msm::MsmIndex::from_parts(
+        (0..args.landmarks as u32).collect(),
+        args.landmarks,
+        Csr::from_lists(by_patch),
+        Csr::from_lists(by_landmark),
+    )
+}
+
+/// Prints `b`: one JSON object, or a line (and the dense reference when measured).
+fn report(b: &PatchBench, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(b)?);
     } else {
         println!(
             "{} landmarks, {} patches, {} annotations: {:.3} ms per panorama (median of {}; min {:.3}, max {:.3}); {:.0} patches scored",
@@ -151,11 +164,11 @@ pub fn run(args: &PatchBenchArgs) -> Result<()> {
             b.annotations,
             b.ms_per_panorama,
             b.repeats,
-            min,
-            max,
+            b.min_ms,
+            b.max_ms,
             b.mean_scored_patches
         );
-        if let Some(d) = dense_ms {
+        if let Some(d) = b.dense_ms_per_panorama {
             println!("dense reference (every non-empty patch solved): {d:.1} ms");
         }
     }

@@ -218,6 +218,78 @@ fn epsg_of(keys: &[u16]) -> (Option<u16>, Option<String>) {
     }
 }
 
+/// The bands of a colour type that make the RGB picture: 1 (gray, replicated) or 3.
+fn bands_used(colortype: tiff::ColorType, path: &Path) -> Result<usize, ImageryError> {
+    Ok(match colortype {
+        tiff::ColorType::Gray(_) | tiff::ColorType::GrayA(_) => 1,
+        tiff::ColorType::RGB(_) | tiff::ColorType::RGBA(_) => 3,
+        tiff::ColorType::Multiband { num_samples, .. } if num_samples >= 3 => 3,
+        tiff::ColorType::Multiband {
+            num_samples: 1 | 2, ..
+        } => 1,
+        other => {
+            return Err(bad(
+                path,
+                format!("colour type {other:?} is not supported (gray, RGB, RGBA or multiband)"),
+            ));
+        }
+    })
+}
+
+/// The decoded samples as 8-bit RGB: `index(i, band)` is where sample `band` of pixel `i`
+/// lies in `result`; samples wider than 8 bits are scaled by `range`.
+fn to_rgb8(
+    result: &DecodingResult,
+    pixels: usize,
+    bands_used: usize,
+    index: &dyn Fn(usize, usize) -> usize,
+    range: &SampleRange,
+    path: &Path,
+) -> Result<Vec<u8>, ImageryError> {
+    let mut out = vec![0u8; pixels * 3];
+    let fill = |out: &mut [u8], value: &dyn Fn(usize, usize) -> u8| {
+        for (i, px) in out.chunks_exact_mut(3).enumerate() {
+            for (k, o) in px.iter_mut().enumerate() {
+                *o = value(i, if bands_used == 1 { 0 } else { k });
+            }
+        }
+    };
+    match result {
+        DecodingResult::U8(v) => fill(&mut out, &|i, b| v[index(i, b)]),
+        DecodingResult::U16(v) => {
+            let used: Vec<u16> = (0..pixels)
+                .flat_map(|i| (0..bands_used).map(move |b| (i, b)))
+                .map(|(i, b)| v[index(i, b)])
+                .collect();
+            let bounds = range.bounds_u16(&used);
+            fill(&mut out, &|i, b| {
+                scale_to_u8(f64::from(v[index(i, b)]), bounds)
+            });
+        }
+        DecodingResult::I16(v) => {
+            let as_f: Vec<f64> = v.iter().map(|&s| f64::from(s)).collect();
+            let bounds = range.bounds_f64(&as_f);
+            fill(&mut out, &|i, b| scale_to_u8(as_f[index(i, b)], bounds));
+        }
+        DecodingResult::F32(v) => {
+            let as_f: Vec<f64> = v.iter().map(|&s| f64::from(s)).collect();
+            let bounds = range.bounds_f64(&as_f);
+            fill(&mut out, &|i, b| scale_to_u8(as_f[index(i, b)], bounds));
+        }
+        DecodingResult::F64(v) => {
+            let bounds = range.bounds_f64(v);
+            fill(&mut out, &|i, b| scale_to_u8(v[index(i, b)], bounds));
+        }
+        _ => {
+            return Err(bad(
+                path,
+                "sample format not supported (8/16-bit unsigned, 16-bit signed, 32/64-bit float)",
+            ));
+        }
+    }
+    Ok(out)
+}
+
 fn bytes_per_sample(r: &DecodingResult) -> usize {
     match r {
         DecodingResult::U8(_) => 1,
@@ -240,20 +312,7 @@ pub fn decode(path: &Path, range: &SampleRange, max_bytes: usize) -> Result<Rgb8
         .colortype()
         .map_err(|e| bad(path, format!("colour type: {e}")))?;
     let spp = usize::from(colortype.num_samples());
-    let bands_used = match colortype {
-        tiff::ColorType::Gray(_) | tiff::ColorType::GrayA(_) => 1,
-        tiff::ColorType::RGB(_) | tiff::ColorType::RGBA(_) => 3,
-        tiff::ColorType::Multiband { num_samples, .. } if num_samples >= 3 => 3,
-        tiff::ColorType::Multiband {
-            num_samples: 1 | 2, ..
-        } => 1,
-        other => {
-            return Err(bad(
-                path,
-                format!("colour type {other:?} is not supported (gray, RGB, RGBA or multiband)"),
-            ));
-        }
-    };
+    let bands_used = bands_used(colortype, path)?;
     let pixels = width
         .checked_mul(height)
         .filter(|n| n.checked_mul(3).is_some_and(|b| b <= max_bytes))
@@ -305,46 +364,6 @@ pub fn decode(path: &Path, range: &SampleRange, max_bytes: usize) -> Result<Rgb8
             ),
         ));
     }
-    let mut out = vec![0u8; pixels * 3];
-    let fill = |out: &mut [u8], value: &dyn Fn(usize, usize) -> u8| {
-        for (i, px) in out.chunks_exact_mut(3).enumerate() {
-            for (k, o) in px.iter_mut().enumerate() {
-                *o = value(i, if bands_used == 1 { 0 } else { k });
-            }
-        }
-    };
-    match &result {
-        DecodingResult::U8(v) => fill(&mut out, &|i, b| v[index(i, b)]),
-        DecodingResult::U16(v) => {
-            let used: Vec<u16> = (0..pixels)
-                .flat_map(|i| (0..bands_used).map(move |b| (i, b)))
-                .map(|(i, b)| v[index(i, b)])
-                .collect();
-            let bounds = range.bounds_u16(&used);
-            fill(&mut out, &|i, b| {
-                scale_to_u8(f64::from(v[index(i, b)]), bounds)
-            });
-        }
-        DecodingResult::I16(v) => {
-            let as_f: Vec<f64> = v.iter().map(|&s| f64::from(s)).collect();
-            let bounds = range.bounds_f64(&as_f);
-            fill(&mut out, &|i, b| scale_to_u8(as_f[index(i, b)], bounds));
-        }
-        DecodingResult::F32(v) => {
-            let as_f: Vec<f64> = v.iter().map(|&s| f64::from(s)).collect();
-            let bounds = range.bounds_f64(&as_f);
-            fill(&mut out, &|i, b| scale_to_u8(as_f[index(i, b)], bounds));
-        }
-        DecodingResult::F64(v) => {
-            let bounds = range.bounds_f64(v);
-            fill(&mut out, &|i, b| scale_to_u8(v[index(i, b)], bounds));
-        }
-        _ => {
-            return Err(bad(
-                path,
-                "sample format not supported (8/16-bit unsigned, 16-bit signed, 32/64-bit float)",
-            ));
-        }
-    }
+    let out = to_rgb8(&result, pixels, bands_used, &index, range, path)?;
     Rgb8::new(width, height, out).ok_or_else(|| bad(path, "pixel buffer size mismatch"))
 }
