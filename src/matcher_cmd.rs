@@ -349,19 +349,7 @@ fn train_cmd(a: &TrainArgs) -> Result<()> {
             .as_ref()
             .map_or(String::new(), |v| format!(", validation {}", v.display()))
     );
-    // The maps the pairs came from (their `.source.json`), recorded in the header.
-    let mut maps: Vec<String> = Vec::new();
-    for f in std::iter::once(&a.train).chain(a.val.as_ref()) {
-        match read_pairs_source(f)? {
-            Some(s) if !maps.contains(&s.map_source) => maps.push(s.map_source),
-            Some(_) => {}
-            None => eprintln!(
-                "note: {} has no {} (pairs not from `loci matcher pairs`): the model will not record its training map",
-                f.display(),
-                source_file_for(f).display()
-            ),
-        }
-    }
+    let maps = training_maps(a)?;
     let header = saved::save(&trained, encoder.as_ref(), &cfg, &data, &maps, &a.output)?;
     let best = &header.epochs[header
         .best_epoch
@@ -377,6 +365,24 @@ fn train_cmd(a: &TrainArgs) -> Result<()> {
         saved::header_path(&a.output).display()
     );
     Ok(())
+}
+
+/// The maps the training pairs came from (their `.source.json`), recorded in the model's
+/// header.
+fn training_maps(a: &TrainArgs) -> Result<Vec<String>> {
+    let mut maps: Vec<String> = Vec::new();
+    for f in std::iter::once(&a.train).chain(a.val.as_ref()) {
+        match read_pairs_source(f)? {
+            Some(s) if !maps.contains(&s.map_source) => maps.push(s.map_source),
+            Some(_) => {}
+            None => eprintln!(
+                "note: {} has no {} (pairs not from `loci matcher pairs`): the model will not record its training map",
+                f.display(),
+                source_file_for(f).display()
+            ),
+        }
+    }
+    Ok(maps)
 }
 
 #[derive(Serialize)]
@@ -413,43 +419,7 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
         a.embeddings.as_deref(),
     )?;
     let loaded = saved::load(&model, encoder.as_ref())?;
-    let records = match (&a.pairs, &a.map) {
-        (Some(p), _) => {
-            if let Some(s) = read_pairs_source(p)?
-                && header.trained_on_maps.contains(&s.map_source)
-                && !s.split.starts_with("validation")
-            {
-                eprintln!(
-                    "warning: {} comes from the {} part of {}, where {} was trained; these numbers measure fit, not generalization (use the held-out validation pairs or another map)",
-                    p.display(),
-                    s.split,
-                    s.map_source,
-                    model.display()
-                );
-            }
-            read(p, a.bad_lines)?
-        }
-        (None, Some(m)) => {
-            let map = load_map(m)?;
-            if header.trained_on_maps.iter().any(|s| s == map.source()) {
-                eprintln!(
-                    "warning: {} was trained on pairs from {} — the map evaluated here; these numbers measure fit, not generalization (evaluate on another city's map, or with --pairs held out from training)",
-                    model.display(),
-                    map.source()
-                );
-            }
-            generate_pairs(
-                &map,
-                &GenOptions {
-                    positives: a.positives,
-                    seed: a.seed,
-                    region: None,
-                    sim: sim_options(&a.style)?,
-                },
-            )
-        }
-        (None, None) => bail!("give --pairs FILE or --map FILE"),
-    };
+    let records = eval_records(a, &header, &model)?;
     let cached = CachedEncoder::new(encoder.clone());
     let mut table = ValueTable::new(encoder.dim());
     let data = encode_pairs(&records, &mut table, &cached)?;
@@ -491,8 +461,59 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
         })
         .with_context(|| format!("writing {}", path.display()))?;
     }
-    if a.json {
-        println!("{}", serde_json::to_string(&out)?);
+    print_eval(&out, a.json)
+}
+
+/// The pairs `loci matcher eval` scores: `--pairs`, or pairs generated from `--map`, with a
+/// warning when they come from where `model` was trained.
+fn eval_records(
+    a: &EvalArgs,
+    header: &saved::ModelHeader,
+    model: &std::path::Path,
+) -> Result<Vec<PairRecord>> {
+    Ok(match (&a.pairs, &a.map) {
+        (Some(p), _) => {
+            if let Some(s) = read_pairs_source(p)?
+                && header.trained_on_maps.contains(&s.map_source)
+                && !s.split.starts_with("validation")
+            {
+                eprintln!(
+                    "warning: {} comes from the {} part of {}, where {} was trained; these numbers measure fit, not generalization (use the held-out validation pairs or another map)",
+                    p.display(),
+                    s.split,
+                    s.map_source,
+                    model.display()
+                );
+            }
+            read(p, a.bad_lines)?
+        }
+        (None, Some(m)) => {
+            let map = load_map(m)?;
+            if header.trained_on_maps.iter().any(|s| s == map.source()) {
+                eprintln!(
+                    "warning: {} was trained on pairs from {} — the map evaluated here; these numbers measure fit, not generalization (evaluate on another city's map, or with --pairs held out from training)",
+                    model.display(),
+                    map.source()
+                );
+            }
+            generate_pairs(
+                &map,
+                &GenOptions {
+                    positives: a.positives,
+                    seed: a.seed,
+                    region: None,
+                    sim: sim_options(&a.style)?,
+                },
+            )
+        }
+        (None, None) => bail!("give --pairs FILE or --map FILE"),
+    })
+}
+
+/// Prints `out`: one JSON object, or three lines.
+fn print_eval(out: &EvalOut, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(out)?);
     } else {
         println!(
             "{} pairs ({} positive): ROC-AUC {} (tag-similarity matcher: {})\n  at 0.5: precision {:.3} recall {:.3} F1 {:.3}\n  at 0.8: precision {:.3} recall {:.3} F1 {:.3}",
@@ -501,12 +522,12 @@ fn eval_cmd(a: &EvalArgs) -> Result<()> {
             out.roc_auc.map_or("-".into(), |v| format!("{v:.4}")),
             out.tag_similarity_roc_auc
                 .map_or("-".into(), |v| format!("{v:.4}")),
-            p5.precision,
-            p5.recall,
-            p5.f1,
-            p8.precision,
-            p8.recall,
-            p8.f1
+            out.precision_at_0_5,
+            out.recall_at_0_5,
+            out.f1_at_0_5,
+            out.precision_at_0_8,
+            out.recall_at_0_8,
+            out.f1_at_0_8
         );
     }
     Ok(())
