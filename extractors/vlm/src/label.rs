@@ -186,6 +186,49 @@ pub struct LabelSummary {
     pub latency_p90_s: Option<f64>,
 }
 
+/// The teacher's question for `task`: Set 1, Set 2's tag sets, the answer schema.
+fn teacher_request(prompt: &Prompt, task: &LabelTask) -> VlmRequest {
+    VlmRequest {
+        prompt: prompt.render_teacher(
+            &task.set_1,
+            &task
+                .set_2
+                .iter()
+                .map(|e| e.tags.clone())
+                .collect::<Vec<_>>(),
+        ),
+        images: Vec::new(),
+        schema: prompt.schema().clone(),
+        feedback: Vec::new(),
+    }
+}
+
+/// The log record of `task` before its answer is counted (status `failed`, no pairs).
+fn failed_record(
+    task: &LabelTask,
+    asked: &crate::extract::Asked<TeacherAnswer>,
+    latency_s: f64,
+    model: &str,
+    prompt_version: &str,
+) -> LabelRecord {
+    LabelRecord {
+        panorama_id: task.panorama_id.clone(),
+        status: "failed".into(),
+        set_1: task.set_1.len(),
+        set_2: task.set_2.len(),
+        positives: 0,
+        hard_negatives: 0,
+        easy_negatives: 0,
+        model: model.to_owned(),
+        prompt_version: prompt_version.into(),
+        usage: asked.usage,
+        latency_s,
+        http_attempts: asked.http_attempts,
+        answer_attempts: asked.answer_attempts,
+        error: asked.error.clone(),
+    }
+}
+
 /// Labels every task not in `skip`; appends pairs to `pairs` and records to `log`.
 pub async fn run_label(
     client: Arc<VlmClient>,
@@ -222,19 +265,7 @@ pub async fn run_label(
             let Some(task) = queue.next() else { break };
             let (client, prompt) = (client.clone(), prompt.clone());
             set.spawn(async move {
-                let req = VlmRequest {
-                    prompt: prompt.render_teacher(
-                        &task.set_1,
-                        &task
-                            .set_2
-                            .iter()
-                            .map(|e| e.tags.clone())
-                            .collect::<Vec<_>>(),
-                    ),
-                    images: Vec::new(),
-                    schema: prompt.schema().clone(),
-                    feedback: Vec::new(),
-                };
+                let req = teacher_request(&prompt, &task);
                 let (n1, n2) = (task.set_1.len(), task.set_2.len());
                 let t = std::time::Instant::now();
                 let asked = ask(&client, req, |text| TeacherAnswer::parse(text, n1, n2)).await;
@@ -249,22 +280,7 @@ pub async fn run_label(
             source: std::io::Error::other(format!("a labelling task failed: {e}")),
         })?;
         let cfg = client.config();
-        let mut rec = LabelRecord {
-            panorama_id: task.panorama_id.clone(),
-            status: "failed".into(),
-            set_1: task.set_1.len(),
-            set_2: task.set_2.len(),
-            positives: 0,
-            hard_negatives: 0,
-            easy_negatives: 0,
-            model: cfg.model.clone(),
-            prompt_version: prompt.version().into(),
-            usage: asked.usage,
-            latency_s,
-            http_attempts: asked.http_attempts,
-            answer_attempts: asked.answer_attempts,
-            error: asked.error.clone(),
-        };
+        let mut rec = failed_record(&task, &asked, latency_s, &cfg.model, prompt.version());
         if let Some(a) = &asked.answer {
             let lines = pairs_of(&task, a, &cfg.model, prompt.version());
             for l in &lines {

@@ -188,6 +188,41 @@ fn snapshot(varmap: &VarMap) -> Result<HashMap<String, Tensor>, ModelError> {
         .collect::<Result<HashMap<_, _>, candle_core::Error>>()?)
 }
 
+/// ROC-AUC on the training sample and on the validation set (when given).
+fn aucs(
+    model: &Classifier,
+    train_sample: &Dataset,
+    val: Option<&Dataset>,
+    table: &Tensor,
+) -> Result<(Option<f64>, Option<f64>), ModelError> {
+    let train_auc = roc_auc(&train_sample.labels, &predict(model, train_sample, table)?);
+    let val_auc = match val {
+        Some(v) => roc_auc(&v.labels, &predict(model, v, table)?),
+        None => None,
+    };
+    Ok((train_auc, val_auc))
+}
+
+/// Sets every variable of `varmap` that `snapshot` holds back to its value there.
+fn restore(varmap: &VarMap, snapshot: &HashMap<String, Tensor>) -> Result<(), ModelError> {
+    for (name, var) in named_vars(varmap)? {
+        if let Some(t) = snapshot.get(&name) {
+            var.set(t)?;
+        }
+    }
+    Ok(())
+}
+
+/// Every k-th pair of `data`, about `at_most` of them (the training ROC-AUC's sample).
+fn subsample(data: &Dataset, at_most: usize) -> Dataset {
+    let n = data.pairs.len();
+    let sample: Vec<usize> = (0..n).step_by((n / at_most).max(1)).collect();
+    Dataset {
+        pairs: sample.iter().map(|&i| data.pairs[i].clone()).collect(),
+        labels: sample.iter().map(|&i| data.labels[i]).collect(),
+    }
+}
+
 /// Trains a classifier of `dims` (see the module docs). `on_batch` is called after every
 /// batch, `on_epoch` after every epoch.
 pub fn train(
@@ -232,11 +267,7 @@ pub fn train(
     let mut step = 0;
     let mut logs = Vec::new();
     let mut best: Option<(f64, usize, HashMap<String, Tensor>)> = None;
-    let sample: Vec<usize> = (0..n).step_by((n / 20_000).max(1)).collect();
-    let train_sample = Dataset {
-        pairs: sample.iter().map(|&i| train.pairs[i].clone()).collect(),
-        labels: sample.iter().map(|&i| train.labels[i]).collect(),
-    };
+    let train_sample = subsample(train, 20_000);
     for epoch in 1..=cfg.epochs {
         let t0 = std::time::Instant::now();
         order.shuffle(&mut rng);
@@ -259,14 +290,7 @@ pub fn train(
             loss_n += chunk.len();
             on_batch();
         }
-        let train_auc = roc_auc(
-            &train_sample.labels,
-            &predict(&model, &train_sample, &table_t)?,
-        );
-        let val_auc = match val {
-            Some(v) => roc_auc(&v.labels, &predict(&model, v, &table_t)?),
-            None => None,
-        };
+        let (train_auc, val_auc) = aucs(&model, &train_sample, val, &table_t)?;
         let log = EpochLog {
             epoch,
             loss: loss_sum / loss_n.max(1) as f64,
@@ -284,11 +308,7 @@ pub fn train(
     }
     let best_epoch = match best {
         Some((_, epoch, snapshot)) => {
-            for (name, var) in named_vars(&varmap)? {
-                if let Some(t) = snapshot.get(&name) {
-                    var.set(t)?;
-                }
-            }
+            restore(&varmap, &snapshot)?;
             epoch
         }
         None => 0,
