@@ -128,6 +128,33 @@ pub fn downsample(pts: &[PointM], min_spacing_m: f64) -> Vec<usize> {
     keep
 }
 
+/// `n` window starts spread evenly over [0, `span`] (one: at 0).
+fn window_starts(n: usize, span: f64) -> Vec<f64> {
+    (0..n)
+        .map(|k| {
+            if n > 1 {
+                span * k as f64 / (n - 1) as f64
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// The points (by index, in travel order) whose arc length `s` — measured from the end when
+/// `reversed` — lies in [start, start + length].
+fn window_indices(s: &[f64], total: f64, start: f64, length: f64, reversed: bool) -> Vec<usize> {
+    let inside = |x: f64| x >= start - 1e-9 && x <= start + length + 1e-9;
+    if reversed {
+        (0..s.len())
+            .rev()
+            .filter(|&i| inside(total - s[i]))
+            .collect()
+    } else {
+        (0..s.len()).filter(|&i| inside(s[i])).collect()
+    }
+}
+
 /// Windows of `length_m` over a trajectory (paper §Path sampling): the trajectory is
 /// downsampled to `min_spacing_m`, then half the windows run forward with starts spread
 /// evenly over [0, total − length], half over the reversed trajectory likewise. A window
@@ -180,34 +207,10 @@ pub fn trajectory_windows(
     }
     let n_fwd = opts.count.div_ceil(2);
     let n_rev = opts.count / 2;
-    let starts = |n: usize| -> Vec<f64> {
-        let span = total - opts.length_m;
-        (0..n)
-            .map(|k| {
-                if n > 1 {
-                    span * k as f64 / (n - 1) as f64
-                } else {
-                    0.0
-                }
-            })
-            .collect()
-    };
     let mut paths = Vec::with_capacity(opts.count);
     for (reversed, n) in [(false, n_fwd), (true, n_rev)] {
-        for start in starts(n) {
-            let idx: Vec<usize> = if reversed {
-                (0..kept.len())
-                    .rev()
-                    .filter(|&i| {
-                        let sr = total - s[i];
-                        sr >= start - 1e-9 && sr <= start + opts.length_m + 1e-9
-                    })
-                    .collect()
-            } else {
-                (0..kept.len())
-                    .filter(|&i| s[i] >= start - 1e-9 && s[i] <= start + opts.length_m + 1e-9)
-                    .collect()
-            };
+        for start in window_starts(n, total - opts.length_m) {
+            let idx = window_indices(&s, total, start, opts.length_m, reversed);
             let id = paths.len();
             paths.push(make_path(
                 id,

@@ -20,12 +20,14 @@
 
 pub mod embed;
 pub mod encoder;
+pub mod error;
 pub mod npy;
 pub mod options;
 pub mod plugin;
 pub mod simulated;
 pub mod store;
 
+pub use error::{EmbeddingsError, PictureError, WagError};
 pub use options::WagOptions;
 
 use loci_core::{ComponentError, Evidence, Expert, Observation};
@@ -42,89 +44,6 @@ pub const NAME: &str = loci_config::names::WAG;
 pub const DEFAULT_SIGMA_WAG: f64 = 0.1809;
 /// Patches per parallel task of [`similarities`].
 const CHUNK_ROWS: usize = 4096;
-
-/// Errors of the WAG expert's inputs.
-#[derive(Debug, thiserror::Error)]
-pub enum WagError {
-    /// An embedding file.
-    #[error(transparent)]
-    Npy(#[from] npy::NpyError),
-    /// Overhead imagery.
-    #[error(transparent)]
-    Imagery(#[from] loci_imagery::ImageryError),
-    /// An ONNX encoder.
-    #[error(transparent)]
-    Encoder(#[from] encoder::EncoderError),
-    /// Imagery that does not cover the patches.
-    #[error("{0}")]
-    Coverage(String),
-    /// Embeddings that cannot be used.
-    #[error("{}: {message}", path.display())]
-    Bad {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-}
-
-/// Embeddings or a query that cannot be used, naming the row or the shapes.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum EmbeddingsError {
-    /// A zero dimension.
-    #[error("embeddings have dimension 0")]
-    ZeroDimension,
-    /// A buffer whose length is not rows × dim.
-    #[error("{values} values for {rows} rows of dimension {dim}")]
-    Length {
-        /// Values given.
-        values: usize,
-        /// Rows.
-        rows: usize,
-        /// Dimension.
-        dim: usize,
-    },
-    /// A row with a non-finite value (and not all NaN: a missing row).
-    #[error("row {row} has a non-finite value at column {column}")]
-    NonFinite {
-        /// The row.
-        row: usize,
-        /// The column.
-        column: usize,
-    },
-    /// An all-zero row.
-    #[error("row {row} is all zeros (no direction to compare)")]
-    ZeroRow {
-        /// The row.
-        row: usize,
-    },
-    /// A query of another dimension than the patch embeddings.
-    #[error("the panorama embedding has dimension {query}, the patch embeddings {dim}")]
-    QueryDimension {
-        /// The query's dimension.
-        query: usize,
-        /// The embeddings' dimension.
-        dim: usize,
-    },
-    /// An output buffer of another length than the rows.
-    #[error("output has {out} entries for {rows} patches")]
-    OutputLength {
-        /// The buffer's length.
-        out: usize,
-        /// The rows.
-        rows: usize,
-    },
-}
-
-/// A picture that cannot be read.
-#[derive(Debug, thiserror::Error)]
-#[error("{}: {message}", path.display())]
-pub struct PictureError {
-    /// The file.
-    pub path: PathBuf,
-    /// What failed (opening, the format, decoding within the limits).
-    pub message: String,
-}
 
 /// L2-normalised embeddings, one row per item, row-major. A row of NaNs in the input marks
 /// an item without an embedding (a patch the imagery does not cover): it is kept as

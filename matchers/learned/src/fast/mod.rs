@@ -429,27 +429,7 @@ impl FastMap {
                 continue;
             }
             let ea = enc.get(&tag.value)?;
-            let dim = ea.len();
-            let cos: Vec<f32> = if kp.sparse_offsets.is_empty() {
-                kp.emb
-                    .par_chunks_exact(dim.max(1))
-                    .with_min_len(4096)
-                    .map(|e| dot(&ea, e))
-                    .collect()
-            } else {
-                // Sparse rows in column order: the same sum as the dense sequential cosine.
-                kp.sparse_offsets
-                    .windows(2)
-                    .map(|w| {
-                        let (lo, hi) = (w[0] as usize, w[1] as usize);
-                        kp.sparse_cols[lo..hi]
-                            .iter()
-                            .zip(&kp.sparse_vals[lo..hi])
-                            .map(|(&c, &x)| ea.get(usize::from(c)).copied().unwrap_or(0.0) * x)
-                            .sum()
-                    })
-                    .collect()
-            };
+            let cos = kp.cosines(&ea);
             let is_name = tag.key() == "name";
             let hn: Option<Vec<bool>> = (tag.key() == "addr:housenumber").then(|| {
                 kp.values
@@ -502,6 +482,34 @@ struct PreparedAnnotation {
     shared: Vec<bool>,
     /// Zeros `[h]` (the exact pass's `e`).
     zero: Vec<f32>,
+}
+
+impl KeyPostings {
+    /// The cosine of the unit embedding `ea` with each of this key's values (dense rows in
+    /// parallel, or the sparse rows in column order: the same sum as the dense sequential
+    /// cosine).
+    fn cosines(&self, ea: &[f32]) -> Vec<f32> {
+        let dim = ea.len();
+        if self.sparse_offsets.is_empty() {
+            self.emb
+                .par_chunks_exact(dim.max(1))
+                .with_min_len(4096)
+                .map(|e| dot(ea, e))
+                .collect()
+        } else {
+            self.sparse_offsets
+                .windows(2)
+                .map(|w| {
+                    let (lo, hi) = (w[0] as usize, w[1] as usize);
+                    self.sparse_cols[lo..hi]
+                        .iter()
+                        .zip(&self.sparse_vals[lo..hi])
+                        .map(|(&c, &x)| ea.get(usize::from(c)).copied().unwrap_or(0.0) * x)
+                        .sum()
+                })
+                .collect()
+        }
+    }
 }
 
 #[cfg(test)]
