@@ -198,68 +198,7 @@ impl PathSet {
                     p.id
                 )));
             }
-            let n = p.positions_m.len();
-            for (what, len, optional) in [
-                ("latlon_deg", p.latlon_deg.len(), false),
-                ("source_rows", p.source_rows.len(), true),
-                ("panorama_ids", p.panorama_ids.len(), true),
-                ("times_s", p.times_s.len(), true),
-            ] {
-                if len != n && !(optional && len == 0) {
-                    return Err(bad(format!(
-                        "path {}: {what} has {len} entries for {n} poses",
-                        p.id
-                    )));
-                }
-            }
-            let finite = |v: &[[f64; 2]]| {
-                v.iter()
-                    .position(|q| !(q[0].is_finite() && q[1].is_finite()))
-            };
-            for (what, v) in [
-                ("positions_m", &p.positions_m),
-                ("odometry_m", &p.odometry_m),
-                ("latlon_deg", &p.latlon_deg),
-            ] {
-                if let Some(k) = finite(v) {
-                    return Err(bad(format!(
-                        "path {}: {what}[{k}] = {:?} is not finite",
-                        p.id, v[k]
-                    )));
-                }
-            }
-            if let Some(k) = p
-                .latlon_deg
-                .iter()
-                .position(|q| q[0].abs() > 90.0 || q[1].abs() > 180.0)
-            {
-                return Err(bad(format!(
-                    "path {}: latlon_deg[{k}] = {:?} is not a position on Earth",
-                    p.id, p.latlon_deg[k]
-                )));
-            }
-            if let Some(k) = p.times_s.iter().position(|t| !t.is_finite()).or_else(|| {
-                p.times_s
-                    .windows(2)
-                    .position(|w| w[1] < w[0])
-                    .map(|k| k + 1)
-            }) {
-                return Err(bad(format!(
-                    "path {}: times_s[{k}] = {} is not finite or runs backwards (times are seconds, non-decreasing)",
-                    p.id, p.times_s[k]
-                )));
-            }
-            if p.positions_m.is_empty() || p.odometry_m.len() + 1 != p.positions_m.len() {
-                return Err(EvalError::BadPathFile {
-                    path: path.to_owned(),
-                    message: format!(
-                        "path {} has {} poses and {} odometry steps (need poses = steps + 1 >= 1)",
-                        p.id,
-                        p.positions_m.len(),
-                        p.odometry_m.len()
-                    ),
-                });
-            }
+            check_path(p).map_err(bad)?;
         }
         Ok(set)
     }
@@ -395,3 +334,69 @@ fn check_common(step_m: f64, length_m: f64, count: usize) -> Result<(), EvalErro
 pub const MAX_PATHS: usize = 1_000_000;
 /// Most poses of one generated path (10,000 km at the default 10 m spacing).
 pub const MAX_POSES_PER_PATH: usize = 1_000_000;
+
+/// The shape of one stored path: every per-pose list as long as its poses (or empty where
+/// optional), finite numbers, positions on Earth, non-decreasing times, one more pose than
+/// odometry steps.
+fn check_path(p: &EvalPath) -> Result<(), String> {
+    let n = p.positions_m.len();
+    for (what, len, optional) in [
+        ("latlon_deg", p.latlon_deg.len(), false),
+        ("source_rows", p.source_rows.len(), true),
+        ("panorama_ids", p.panorama_ids.len(), true),
+        ("times_s", p.times_s.len(), true),
+    ] {
+        if len != n && !(optional && len == 0) {
+            return Err(format!(
+                "path {}: {what} has {len} entries for {n} poses",
+                p.id
+            ));
+        }
+    }
+    let finite = |v: &[[f64; 2]]| {
+        v.iter()
+            .position(|q| !(q[0].is_finite() && q[1].is_finite()))
+    };
+    for (what, v) in [
+        ("positions_m", &p.positions_m),
+        ("odometry_m", &p.odometry_m),
+        ("latlon_deg", &p.latlon_deg),
+    ] {
+        if let Some(k) = finite(v) {
+            return Err(format!(
+                "path {}: {what}[{k}] = {:?} is not finite",
+                p.id, v[k]
+            ));
+        }
+    }
+    if let Some(k) = p
+        .latlon_deg
+        .iter()
+        .position(|q| q[0].abs() > 90.0 || q[1].abs() > 180.0)
+    {
+        return Err(format!(
+            "path {}: latlon_deg[{k}] = {:?} is not a position on Earth",
+            p.id, p.latlon_deg[k]
+        ));
+    }
+    if let Some(k) = p.times_s.iter().position(|t| !t.is_finite()).or_else(|| {
+        p.times_s
+            .windows(2)
+            .position(|w| w[1] < w[0])
+            .map(|k| k + 1)
+    }) {
+        return Err(format!(
+            "path {}: times_s[{k}] = {} is not finite or runs backwards (times are seconds, non-decreasing)",
+            p.id, p.times_s[k]
+        ));
+    }
+    if p.positions_m.is_empty() || p.odometry_m.len() + 1 != p.positions_m.len() {
+        return Err(format!(
+            "path {} has {} poses and {} odometry steps (need poses = steps + 1 >= 1)",
+            p.id,
+            p.positions_m.len(),
+            p.odometry_m.len()
+        ));
+    }
+    Ok(())
+}

@@ -39,23 +39,8 @@ pub(crate) fn check_elf(path: &Path) -> Result<(), String> {
         2 => false,
         d => return Err(format!("not an ELF shared library (data encoding {d})")),
     };
-    // Field `at..at + n` of `buf` (which starts at file offset `base`), in the file's order.
-    let field = |buf: &[u8], base: u64, at: u64, n: usize| -> Result<u64, String> {
-        let b = at
-            .checked_sub(base)
-            .and_then(|d| usize::try_from(d).ok())
-            .and_then(|i| buf.get(i..i.saturating_add(n)))
-            .filter(|b| b.len() == n)
-            .ok_or_else(|| {
-                format!("truncated: {size} bytes, the ELF layout needs more (offset {at})")
-            })?;
-        let mut v = 0u64;
-        for k in 0..n {
-            let byte = if little { b[n - 1 - k] } else { b[k] };
-            v = (v << 8) | u64::from(byte);
-        }
-        Ok(v)
-    };
+    let field =
+        |buf: &[u8], base: u64, at: u64, n: usize| read_field(buf, base, at, n, little, size);
     let read = |at: u64, n: usize| field(&head, 0, at, n);
     // (e_phoff, e_shoff, e_phentsize, e_phnum, e_shentsize, e_shnum) offsets and widths.
     let (phoff, shoff, phentsize, phnum, shentsize, shnum) = if wide {
@@ -115,4 +100,30 @@ pub(crate) fn check_elf(path: &Path) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// Field `at..at + n` of `buf` (which starts at file offset `base`), in the file's byte
+/// order (`little`); `size`, the file's, names how short it is.
+fn read_field(
+    buf: &[u8],
+    base: u64,
+    at: u64,
+    n: usize,
+    little: bool,
+    size: u64,
+) -> Result<u64, String> {
+    let b = at
+        .checked_sub(base)
+        .and_then(|d| usize::try_from(d).ok())
+        .and_then(|i| buf.get(i..i.saturating_add(n)))
+        .filter(|b| b.len() == n)
+        .ok_or_else(|| {
+            format!("truncated: {size} bytes, the ELF layout needs more (offset {at})")
+        })?;
+    let mut v = 0u64;
+    for k in 0..n {
+        let byte = if little { b[n - 1 - k] } else { b[k] };
+        v = (v << 8) | u64::from(byte);
+    }
+    Ok(v)
 }
