@@ -132,6 +132,49 @@ fn dims(t: &ort::value::ValueType) -> Option<Vec<i64>> {
     t.tensor_shape().map(|s| s.to_vec())
 }
 
+/// Checks that the graph has the sidecar's input, float32 `[N, 3, H, W]` with H, W as the
+/// sidecar says (or dynamic).
+fn check_input(session: &ort::session::Session, sidecar: &Sidecar) -> Result<(), String> {
+    let input = session
+        .inputs()
+        .iter()
+        .find(|o| o.name() == sidecar.input_name)
+        .ok_or_else(|| {
+            format!(
+                "the sidecar's input_name `{}` is not an input of the graph (inputs: {})",
+                sidecar.input_name,
+                session
+                    .inputs()
+                    .iter()
+                    .map(|o| o.name().to_owned())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+    if input.dtype().tensor_type() != Some(ort::value::TensorElementType::Float32) {
+        return Err(format!(
+            "input `{}` is {}, not a float32 tensor",
+            sidecar.input_name,
+            input.dtype()
+        ));
+    }
+    let shape = dims(input.dtype()).unwrap_or_default();
+    let want = [-1, 3, sidecar.height_px as i64, sidecar.width_px as i64];
+    let fits = shape.len() == 4
+        && shape
+            .iter()
+            .zip(want)
+            .enumerate()
+            .all(|(i, (&d, w))| d < 0 || (i == 0) || d == w);
+    if !fits {
+        return Err(format!(
+            "input `{}` has shape {shape:?}; the sidecar says [N, 3, {}, {}]",
+            sidecar.input_name, sidecar.height_px, sidecar.width_px
+        ));
+    }
+    Ok(())
+}
+
 impl ImageEncoder {
     /// Loads the model and its sidecar with ONNX Runtime from `runtime`, `threads` intra-op
     /// threads, and checks that the sidecar matches the graph: the input exists, is float32
@@ -160,43 +203,7 @@ impl ImageEncoder {
             .map_err(|e| merr(e.to_string()))?
             .commit_from_memory(&bytes)
             .map_err(|e| merr(format!("ONNX Runtime cannot load it: {e}")))?;
-        let input = session
-            .inputs()
-            .iter()
-            .find(|o| o.name() == sidecar.input_name)
-            .ok_or_else(|| {
-                merr(format!(
-                    "the sidecar's input_name `{}` is not an input of the graph (inputs: {})",
-                    sidecar.input_name,
-                    session
-                        .inputs()
-                        .iter()
-                        .map(|o| o.name().to_owned())
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                ))
-            })?;
-        if input.dtype().tensor_type() != Some(ort::value::TensorElementType::Float32) {
-            return Err(merr(format!(
-                "input `{}` is {}, not a float32 tensor",
-                sidecar.input_name,
-                input.dtype()
-            )));
-        }
-        let shape = dims(input.dtype()).unwrap_or_default();
-        let want = [-1, 3, sidecar.height_px as i64, sidecar.width_px as i64];
-        let fits = shape.len() == 4
-            && shape
-                .iter()
-                .zip(want)
-                .enumerate()
-                .all(|(i, (&d, w))| d < 0 || (i == 0) || d == w);
-        if !fits {
-            return Err(merr(format!(
-                "input `{}` has shape {shape:?}; the sidecar says [N, 3, {}, {}]",
-                sidecar.input_name, sidecar.height_px, sidecar.width_px
-            )));
-        }
+        check_input(&session, &sidecar).map_err(merr)?;
         let output = session
             .outputs()
             .iter()

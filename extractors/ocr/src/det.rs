@@ -101,17 +101,7 @@ pub fn boxes_from_map(
     }
     let raw: Vec<bool> = prob.iter().map(|&p| p > o.threshold).collect();
     let bitmap = if o.dilate {
-        let mut d = vec![false; n];
-        for y in 0..height {
-            for x in 0..width {
-                let at = |xx: usize, yy: usize| raw[yy * width + xx];
-                d[y * width + x] = at(x, y)
-                    || (x > 0 && at(x - 1, y))
-                    || (y > 0 && at(x, y - 1))
-                    || (x > 0 && y > 0 && at(x - 1, y - 1));
-            }
-        }
-        d
+        dilated(&raw, width, height)
     } else {
         raw
     };
@@ -155,25 +145,7 @@ pub fn boxes_from_map(
                 }
             }
         }
-        // Boundary pixels: a 4-neighbour outside the component or the map.
-        let inside = |x: i64, y: i64| {
-            x >= 0
-                && y >= 0
-                && x < width as i64
-                && y < height as i64
-                && label[y as usize * width + x as usize] == id
-        };
-        let boundary: Vec<[f64; 2]> = members
-            .iter()
-            .filter_map(|&i| {
-                let (x, y) = ((i % width) as i64, (i / width) as i64);
-                let edge = !inside(x - 1, y)
-                    || !inside(x + 1, y)
-                    || !inside(x, y - 1)
-                    || !inside(x, y + 1);
-                edge.then_some([x as f64, y as f64])
-            })
-            .collect();
+        let boundary = boundary_of(&members, &label, id, width, height);
         let Some(rect) = min_area_rect(&boundary) else {
             continue;
         };
@@ -192,6 +164,48 @@ pub fn boxes_from_map(
         out.push(DetectedBox { rect: grown, score });
     }
     out
+}
+
+/// `raw` dilated by the 2 × 2 square up and to the left (PP-OCR's `use_dilation`).
+fn dilated(raw: &[bool], width: usize, height: usize) -> Vec<bool> {
+    let mut d = vec![false; raw.len()];
+    for y in 0..height {
+        for x in 0..width {
+            let at = |xx: usize, yy: usize| raw[yy * width + xx];
+            d[y * width + x] = at(x, y)
+                || (x > 0 && at(x - 1, y))
+                || (y > 0 && at(x, y - 1))
+                || (x > 0 && y > 0 && at(x - 1, y - 1));
+        }
+    }
+    d
+}
+
+/// The boundary pixels of component `id` (its `members`): those with a 4-neighbour outside
+/// the component or the map.
+fn boundary_of(
+    members: &[usize],
+    label: &[u32],
+    id: u32,
+    width: usize,
+    height: usize,
+) -> Vec<[f64; 2]> {
+    let inside = |x: i64, y: i64| {
+        x >= 0
+            && y >= 0
+            && x < width as i64
+            && y < height as i64
+            && label[y as usize * width + x as usize] == id
+    };
+    members
+        .iter()
+        .filter_map(|&i| {
+            let (x, y) = ((i % width) as i64, (i / width) as i64);
+            let edge =
+                !inside(x - 1, y) || !inside(x + 1, y) || !inside(x, y - 1) || !inside(x, y + 1);
+            edge.then_some([x as f64, y as f64])
+        })
+        .collect()
 }
 
 /// Mean of the map over the pixels whose centres lie within `rect` grown by half a pixel.
