@@ -12,7 +12,8 @@ may depend on it (the plugin host: plugins link the SDK, never the loader).
 
 It also checks the code's size, counted over non-test, non-comment, non-blank Rust lines
 (inline `#[cfg(test)]` modules, `tests/` folders, `tests.rs` files, fixtures and `fuzz/`
-excluded): the binary's `src/` at most 18 % of the workspace, no file above 600 lines.
+excluded): the binary's `src/` at most 18 % of the workspace, no file above 600 lines, no
+non-test function above 100 lines.
 
 It also refuses a circle between the top-level modules of the binary (`src/main.rs`) and of
 `loci-eval` (`eval/src/lib.rs`): module A uses module B when a file of A names `crate::B`
@@ -52,6 +53,60 @@ def layers():
 
 MAX_BINARY_SHARE = 0.18
 MAX_FILE_LINES = 600
+MAX_FUNCTION_LINES = 100
+
+FN_RE = re.compile(
+    r'(\s*)(?:pub(?:\([^)]*\))?\s+)?(?:const\s+)?(?:async\s+)?(?:unsafe\s+)?'
+    r'(?:extern\s+"C"\s+)?fn\s+(\w+)'
+)
+
+
+def test_module_lines(lines):
+    """Indices of the lines inside inline `#[cfg(test)] mod … { … }` blocks."""
+    skip, i = set(), 0
+    while i < len(lines):
+        if lines[i].strip().startswith("#[cfg(test)]"):
+            j = i + 1
+            if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*\{", lines[j]):
+                depth, k = 0, j
+                while k < len(lines):
+                    depth += lines[k].count("{") - lines[k].count("}")
+                    if depth <= 0 and k > j:
+                        break
+                    k += 1
+                skip.update(range(i, k + 1))
+                i = k + 1
+                continue
+        i += 1
+    return skip
+
+
+def long_functions(text):
+    """(name, first line, code lines) of every non-test function of `text` longer than
+    MAX_FUNCTION_LINES code lines (rustfmt layout: the body closes at the `fn`'s indent)."""
+    lines = text.split("\n")
+    skip = test_module_lines(lines)
+    out = []
+    for i, line in enumerate(lines):
+        m = FN_RE.match(line)
+        if i in skip or not m:
+            continue
+        indent = len(m.group(1))
+        j = i
+        while j < len(lines) and "{" not in lines[j] and not lines[j].rstrip().endswith(";"):
+            j += 1
+        if j >= len(lines) or "{" not in lines[j] or lines[j].rstrip().endswith("}"):
+            continue  # a declaration, or a one-line body
+        k = j + 1
+        while k < len(lines) and not (
+            lines[k].startswith(" " * indent + "}")
+            and len(lines[k]) - len(lines[k].lstrip()) == indent
+        ):
+            k += 1
+        n = sum(1 for x in lines[i : k + 1] if x.strip() and not x.strip().startswith("//"))
+        if n > MAX_FUNCTION_LINES:
+            out.append((m.group(2), i + 1, n))
+    return out
 
 
 def code_lines(text):
@@ -88,8 +143,9 @@ def code_lines(text):
 
 
 def code_size():
-    """(lines of the binary's src/, lines of the workspace, {file: lines} over the limit)."""
-    total, binary, big = 0, 0, {}
+    """(lines of the binary's src/, lines of the workspace, {file: lines} over the limit,
+    [(file, function, line, lines)] over the function limit)."""
+    total, binary, big, long_fns = 0, 0, {}, []
     for path in sorted(ROOT.rglob("*.rs")):
         rel = path.relative_to(ROOT)
         parts = rel.parts
@@ -97,13 +153,15 @@ def code_size():
             continue
         if path.name == "tests.rs":
             continue
-        n = code_lines(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        n = code_lines(text)
+        long_fns.extend((str(rel), *f) for f in long_functions(text))
         total += n
         if parts[0] == "src":
             binary += n
         if n > MAX_FILE_LINES:
             big[str(rel)] = n
-    return binary, total, big
+    return binary, total, big, long_fns
 
 
 def module_graph(root, root_file):
@@ -200,7 +258,7 @@ def main():
     for label, (root, root_file) in crates.items():
         for comp in circles(module_graph(root, root_file)):
             problems.append(f"module circle in {label}: {' <-> '.join(comp)}")
-    binary, total, big = code_size()
+    binary, total, big, long_fns = code_size()
     share = binary / max(total, 1)
     if share > MAX_BINARY_SHARE:
         problems.append(
@@ -209,6 +267,10 @@ def main():
         )
     for rel, n in big.items():
         problems.append(f"{rel} has {n} code lines, more than {MAX_FILE_LINES}: split it")
+    for rel, name, line, n in long_fns:
+        problems.append(
+            f"{rel}:{line}: fn {name} has {n} code lines, more than {MAX_FUNCTION_LINES}: split it"
+        )
     for line in problems:
         print(f"layering: {line}", file=sys.stderr)
     if problems:
@@ -216,7 +278,8 @@ def main():
     print(
         f"layering: {len(order)} crates in order, {len(members)} workspace members checked, "
         "no module circle in the binary or loci-eval; "
-        f"binary {binary} of {total} code lines ({share:.1%}), no file above {MAX_FILE_LINES}"
+        f"binary {binary} of {total} code lines ({share:.1%}), no file above {MAX_FILE_LINES}, "
+        f"no function above {MAX_FUNCTION_LINES}"
     )
 
 
