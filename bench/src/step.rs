@@ -236,7 +236,7 @@ fn time_steps(
     a: &StepBenchArgs,
     set: &loci_eval::PathSet,
     cells: usize,
-    make_filter: &loci_registry::FilterMaker,
+    make_filter: &loci_registry::SharedFilterFactory,
     observers: &loci_eval::runner::Observers,
 ) -> Result<TimedSteps> {
     let names = observers.expert_keys();

@@ -280,9 +280,10 @@ impl Stopwatch {
     }
 }
 
-/// Builds the filter for one path from what it may know of it ([`FilterStart`]).
+/// Builds the filter for one path from what it may know of it ([`FilterStart`]). The
+/// registry hands one out shared, as `loci_registry::SharedFilterFactory`.
 pub type FilterFactory<'a> =
-    dyn Fn(&FilterStart) -> Result<Box<dyn Filter>, FilterError> + Sync + 'a;
+    dyn Fn(&FilterStart) -> Result<Box<dyn Filter>, FilterError> + Send + Sync + 'a;
 
 /// Where a record is taken: the step, the distance travelled to it, the true pose and its
 /// recorded time.

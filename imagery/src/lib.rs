@@ -301,11 +301,6 @@ impl Imagery {
         self.items.len()
     }
 
-    /// The EPSG codes of the rasters' CRSs.
-    pub fn crs_codes(&self) -> Vec<u16> {
-        self.crss.iter().map(Crs::code).collect()
-    }
-
     /// One line for messages: path, layout, rasters, CRSs and the geographic bounds.
     pub fn describe(&self) -> String {
         format!(

@@ -22,9 +22,7 @@
 
 use crate::error::{Context, Result, bail, invalid};
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
-use loci_core::{
-    CellGrid, Expert, Extractor, Filter, FilterError, LandmarkMap, Matcher, PatchGrid, TagBundle,
-};
+use loci_core::{CellGrid, Expert, Extractor, LandmarkMap, Matcher, PatchGrid, TagBundle};
 use loci_plugin::PluginContext;
 use loci_plugin::abi::Kind;
 use loci_plugin_host::PluginLibrary;
@@ -62,9 +60,8 @@ pub fn start_pose_wanted(filter: &ComponentConfig) -> bool {
     prior.and_then(Value::as_str) == Some("start")
 }
 
-/// Makes one filter per path.
-pub type FilterMaker =
-    Arc<dyn Fn(&FilterStart) -> Result<Box<dyn Filter>, FilterError> + Send + Sync>;
+/// A filter factory (`loci_eval::FilterFactory`: one filter per path), shared.
+pub type SharedFilterFactory = Arc<loci_eval::FilterFactory<'static>>;
 
 /// What a constructor returns, by kind.
 pub enum Built {
@@ -75,7 +72,7 @@ pub enum Built {
     /// A matcher.
     Matcher(Arc<dyn Matcher>),
     /// A filter factory.
-    Filter(FilterMaker),
+    Filter(SharedFilterFactory),
 }
 
 /// Values built once per map and patch grid and shared by the components of one or several
@@ -666,7 +663,11 @@ impl Registry {
     }
 
     /// Builds filter `c` (a factory of one filter per path).
-    pub fn build_filter(&self, c: &ComponentConfig, ctx: &BuildContext<'_>) -> Result<FilterMaker> {
+    pub fn build_filter(
+        &self,
+        c: &ComponentConfig,
+        ctx: &BuildContext<'_>,
+    ) -> Result<SharedFilterFactory> {
         match self.build(Kind::Filter, c, ctx)? {
             Built::Filter(f) => Ok(f),
             _ => bail!(

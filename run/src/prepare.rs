@@ -90,7 +90,7 @@ pub struct Prepared {
     /// The patch grid every expert scores.
     pub patches: loci_core::PatchGrid,
     /// One filter per path (the start pose only for a filter with a start prior).
-    pub make_filter: loci_registry::FilterMaker,
+    pub make_filter: loci_registry::SharedFilterFactory,
     /// The observation side; `None` for an odometry-only run.
     pub observers: Option<Observers>,
     /// `summary.json`'s `evaluation` block.
@@ -119,7 +119,7 @@ pub fn prepare(
         .context("filter")?;
     // The truth gate for filters: the start pose reaches only a filter with a start prior.
     let wants_start = loci_registry::start_pose_wanted(&config.filter);
-    let make_filter: loci_registry::FilterMaker = Arc::new(move |s| {
+    let make_filter: loci_registry::SharedFilterFactory = Arc::new(move |s| {
         inner(&loci_eval::FilterStart {
             path_id: s.path_id,
             start_m: s.start_m.filter(|_| wants_start),

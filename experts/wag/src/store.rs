@@ -225,11 +225,6 @@ impl StoreWriter {
         self.rows_done += rows.len() / dim;
         Ok(())
     }
-
-    /// Whether every row is written.
-    pub fn is_complete(&self) -> bool {
-        self.rows_done == self.header.patches
-    }
 }
 
 /// Reads a complete store: its header and the rows (`patches · dim` values).

@@ -53,7 +53,10 @@ fn plugin_ref(r: &mut Registry) {
 impl ComponentOptions for HistogramConfig {}
 
 /// One histogram filter per path for `o` over `grid`.
-pub fn histogram_filter(o: &HistogramConfig, grid: loci_core::CellGrid) -> crate::FilterMaker {
+pub fn histogram_filter(
+    o: &HistogramConfig,
+    grid: loci_core::CellGrid,
+) -> crate::SharedFilterFactory {
     let o = o.clone();
     Arc::new(
         move |p: &FilterStart| -> Result<Box<dyn Filter>, FilterError> {
@@ -69,7 +72,7 @@ impl ComponentOptions for ParticleConfig {}
 pub fn particle_filter(
     o: &ParticleConfig,
     grid: loci_core::CellGrid,
-) -> Result<crate::FilterMaker> {
+) -> Result<crate::SharedFilterFactory> {
     if o.particles == 0 || o.particles > loci_filter_particle::MAX_PARTICLES {
         bail!(
             "filter.particles = {}: must be between 1 and {}",

@@ -88,11 +88,6 @@ impl LearnedMatcher {
         self.last.lock().map(|s| *s).unwrap_or_default()
     }
 
-    /// The value encoder's id.
-    pub fn encoder_id(&self) -> &str {
-        self.encoder.id()
-    }
-
     /// The model header.
     pub fn header(&self) -> &ModelHeader {
         &self.loaded.header
