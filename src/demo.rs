@@ -351,10 +351,10 @@ fn write_summary(
         methods: outputs
             .iter()
             .map(|(name, description, o)| {
-                let file = args.out.join(name).join("summary.json");
-                let mut run = crate::compare_cmd::read_summary(&file)?;
+                // The object the method's run wrote to its own summary.json.
+                let mut run = o.summary_json.clone();
                 let Some(entry) = run.as_object_mut() else {
-                    bail!("{}: not a run summary", file.display());
+                    bail!("{name}: the run's summary is not an object");
                 };
                 entry.insert("description".into(), serde_json::json!(description));
                 entry.insert("seconds".into(), serde_json::json!(o.seconds));

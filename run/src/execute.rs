@@ -27,6 +27,8 @@ pub struct RunOrigin<'a> {
 pub struct RunOutput {
     /// Aggregates.
     pub summary: Summary,
+    /// The `summary.json` object the run wrote.
+    pub summary_json: serde_json::Value,
     /// Wall time of the filter runs, seconds.
     pub seconds: f64,
 }
@@ -111,7 +113,7 @@ pub fn execute(
             .map_or_else(Vec::new, Observers::expert_keys),
         evaluation,
     };
-    let summary = write_run_outputs(
+    let (summary, summary_json) = write_run_outputs(
         &out,
         config,
         &facts,
@@ -132,7 +134,11 @@ pub fn execute(
         fmt_ci(&summary.edc_50_m),
         fmt_ci(&summary.edc_100_m)
     );
-    Ok(RunOutput { summary, seconds })
+    Ok(RunOutput {
+        summary,
+        summary_json,
+        seconds,
+    })
 }
 
 /// `mean ± ci95`.

@@ -120,7 +120,9 @@ struct TimingFile {
 /// `timings.csv` when the results were timed, `fusion_weights.csv` when a fusion rule chose
 /// the weights, `mass_within.svg`), published into the locked folder `out` as one set with
 /// `summary.json` — the completion marker — last (see [`OutputDir`]); `provenance` is the
-/// summary's `provenance` block (made by the caller). Returns the summary.
+/// summary's `provenance` block (made by the caller). Returns the summary and the
+/// `summary.json` object as written (so a caller that gathers summaries need not read the
+/// file back).
 pub fn write_run_outputs(
     out: &OutputDir,
     config: &ExperimentConfig,
@@ -129,8 +131,9 @@ pub fn write_run_outputs(
     seconds: f64,
     tasks: Tasks<'_>,
     provenance: serde_json::Value,
-) -> Result<Summary, RunError> {
+) -> Result<(Summary, serde_json::Value), RunError> {
     let Tasks { tasks, partial } = tasks;
+    let mut written = serde_json::Value::Null;
     let summary = summarize(results, config.outputs.curve_step_m);
     let steps: usize = results.iter().map(|r| r.records.len()).sum();
     let observed_steps: usize = results
@@ -192,10 +195,11 @@ pub fn write_run_outputs(
             provenance,
         };
         write_json(&stage.join("summary.json"), &file)?;
+        written = serde_json::to_value(&file).map_err(|e| RunError::Component(Box::new(e)))?;
         Ok(())
     })?
     .with_context(|| format!("writing the run's outputs in {}", out.path().display()))?;
-    Ok(summary)
+    Ok((summary, written))
 }
 
 /// A run's name in figures and tables: the experiment's `name`, else its experts' types

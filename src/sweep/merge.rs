@@ -206,7 +206,7 @@ fn merge_experiment(
     });
     let out = output.join(&e.id);
     let held = loci_core::io::OutputDir::lock(&out)?;
-    let summary = write_run_outputs(
+    let (summary, _) = write_run_outputs(
         &held,
         &config,
         &facts,
