@@ -226,3 +226,64 @@ fn vigor_folders_define_centres_and_cover_about_73_m_at_chicago() {
         c.covered_px
     );
 }
+
+/// Writes a 64 × 64 px GeoTIFF at 1 m in EPSG:27700 (British National Grid) with the
+/// GeoKeys `GTModelType = 1`, `GTRasterType = 1`, `ProjectedCSType = 27700` and, when given,
+/// `GeogTOWGS84GeoKey` (its seven doubles in GeoDoubleParams).
+fn british_tiff(path: &std::path::Path, towgs84: Option<[f64; 7]>) {
+    use tiff::tags::Tag;
+    let (w, h) = (64u32, 64u32);
+    let pixels: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
+    let mut keys: Vec<u16> = vec![1, 1, 0, 3, 1024, 0, 1, 1, 1025, 0, 1, 1, 3072, 0, 1, 27700];
+    if towgs84.is_some() {
+        keys[3] = 4;
+        // GeogTOWGS84GeoKey (2062) sorts before ProjectedCSTypeGeoKey (3072).
+        keys.splice(12..12, [2062, 34736, 7, 0]);
+    }
+    let f = std::fs::File::create(path).unwrap();
+    let mut enc = tiff::encoder::TiffEncoder::new(f).unwrap();
+    let mut img = enc
+        .new_image::<tiff::encoder::colortype::RGB8>(w, h)
+        .unwrap();
+    let e = img.encoder();
+    e.write_tag(Tag::Unknown(33550), &[1.0f64, 1.0, 0.0][..])
+        .unwrap();
+    e.write_tag(
+        Tag::Unknown(33922),
+        &[0.0f64, 0.0, 0.0, 530_000.0, 180_064.0, 0.0][..],
+    )
+    .unwrap();
+    e.write_tag(Tag::Unknown(34735), &keys[..]).unwrap();
+    if let Some(t) = towgs84 {
+        e.write_tag(Tag::Unknown(34736), &t[..]).unwrap();
+    }
+    img.write_data(&pixels).unwrap();
+}
+
+/// A GeoTIFF whose GeoKeys name an EPSG code is read as that code, with the code's own datum
+/// shift, whatever `GeogTOWGS84GeoKey` beside it says — as GDAL reads it (rasterio 1.4.4 /
+/// GDAL 3.10.3 give such a file the CRS EPSG:27700, no TOWGS84). So a file with the key and
+/// one without crop to the same pixels.
+#[test]
+fn an_epsg_code_wins_over_a_towgs84_key_beside_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (plain, keyed) = (dir.path().join("plain.tif"), dir.path().join("keyed.tif"));
+    british_tiff(&plain, None);
+    british_tiff(
+        &keyed,
+        Some([546.448, -125.157, 542.06, 0.0, 0.0, 0.0, 0.0]),
+    );
+    let (a, b) = (
+        Imagery::open(&plain, &ImageryOptions::default()).unwrap(),
+        Imagery::open(&keyed, &ImageryOptions::default()).unwrap(),
+    );
+    assert_eq!(a.crss[a.items[0].crs].code(), 27700);
+    assert_eq!(b.crss[b.items[0].crs].code(), 27700);
+    let centre = a.items[0].centre;
+    let frame = LocalFrame::new(centre);
+    let (ca, cb) = (
+        a.crop(&frame, PointM::new(0.0, 0.0), 40.0, 40).unwrap(),
+        b.crop(&frame, PointM::new(0.0, 0.0), 40.0, 40).unwrap(),
+    );
+    assert!(ca.covered_px == 40 * 40 && ca.rgb == cb.rgb);
+}

@@ -50,7 +50,8 @@ fn projected_coordinates_agree_with_proj_to_a_centimetre() {
         worst = worst.max(d);
         n += 1;
     }
-    assert!(n >= 15, "{n} reference points");
+    eprintln!("{n} reference points, worst disagreement with PROJ {worst:.4} m");
+    assert!(n >= 45, "{n} reference points");
     // Datum shifts by Helmert (OSGB36, CH1903+, …) and the projections themselves.
     assert!(worst < 0.01, "worst disagreement with PROJ: {worst} m");
 }
