@@ -841,3 +841,45 @@ fn the_teacher_turns_located_annotations_into_matcher_pairs_resumably() {
     assert_eq!(std::fs::read_to_string(&pairs).unwrap(), before);
     assert!(!before.contains(KEY) && !stderr.contains(KEY));
 }
+
+/// Issue 28: a key that occurs inside every answer (here `k`, in `"landmarks"` and in
+/// `Annankatu`) must not break parsing — the answer is parsed as the model wrote it — while
+/// what is stored is redacted: every record is `done`, and the stored name reads
+/// `Annan<redacted>atu`.
+#[test]
+fn a_key_inside_the_answer_is_redacted_in_the_records_never_before_parsing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("p");
+    let (_, keys) = panoramas(&dir, 4);
+    let short_key = "k";
+    let server = Server::start(
+        Api::Openai,
+        short_key,
+        MODEL,
+        keys,
+        Box::new(|_, _| Fault::None),
+        Box::new(answer),
+    );
+    let base = server.base_url();
+    let out = tmp.path().join("k.jsonl");
+    let (d, o) = (dir.display().to_string(), out.display().to_string());
+    let output = loci_cmd(&extract_args(&d, &base, &o, "openai-compatible"))
+        .env(KEY_VAR, short_key)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+    assert!(output.status.success(), "{stderr}");
+    let recs = records(&out);
+    assert_eq!(recs.len(), 4);
+    for r in &recs {
+        assert_eq!(r["status"], "done", "{r}");
+        let names: Vec<&str> = r["annotations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter_map(|a| a["name"].as_str())
+            .collect();
+        assert!(names.contains(&"Annan<redacted>atu"), "{names:?}");
+        assert!(!names.iter().any(|n| n.contains('k')), "{names:?}");
+    }
+}

@@ -114,7 +114,7 @@ pub fn run_batch(
         (Vec::new(), [Vec::new(), Vec::new(), Vec::new(), Vec::new()]);
     for p in &todo {
         let record = read_one(x, p);
-        batch::append_record(&mut file, out, &record)?;
+        batch::append_record(&mut file, out, &record, &|l| l)?;
         if record.base.status == "done" {
             summary.done += 1;
             latencies.push(record.base.latency_s);

@@ -509,13 +509,16 @@ pub fn open_for_append(out: &Path) -> Result<std::fs::File, BatchError> {
         .map_err(io(out))
 }
 
-/// Appends `record` to `file` (the output `out`) as one line in one `write`, flushed.
+/// Appends `record` to `file` (the output `out`) as one line in one `write`, flushed, after
+/// `redact` (the VLM client's `redact_line`; the identity where there is no secret).
 pub fn append_record(
     file: &mut std::fs::File,
     out: &Path,
     record: &impl Serialize,
+    redact: &dyn Fn(String) -> String,
 ) -> Result<(), BatchError> {
-    let mut line = serde_json::to_string(record).map_err(|e| io(out)(std::io::Error::other(e)))?;
+    let line = serde_json::to_string(record).map_err(|e| io(out)(std::io::Error::other(e)))?;
+    let mut line = redact(line);
     line.push('\n');
     file.write_all(line.as_bytes()).map_err(io(out))?;
     file.flush().map_err(io(out))
@@ -582,7 +585,7 @@ pub async fn run_batch(
                 });
             }
         };
-        append_record(&mut file, out, &record)?;
+        append_record(&mut file, out, &record, &|l| client.redact_line(l))?;
         if record.status == "done" {
             summary.done += 1;
             latencies.push(record.latency_s);

@@ -204,6 +204,16 @@ pub struct VlmClient {
     in_flight: AtomicUsize,
 }
 
+/// Replaces `key` in every string value of `v` (not in object keys).
+fn redact_strings(v: &mut serde_json::Value, key: &str) {
+    match v {
+        serde_json::Value::String(s) if s.contains(key) => *s = s.replace(key, "<redacted>"),
+        serde_json::Value::Array(a) => a.iter_mut().for_each(|x| redact_strings(x, key)),
+        serde_json::Value::Object(m) => m.values_mut().for_each(|x| redact_strings(x, key)),
+        _ => {}
+    }
+}
+
 /// The start of a body, at most 200 characters, one line, without `secret`.
 fn excerpt(body: &str, secret: Option<&str>) -> String {
     // Redact the whole body first, so a key across the cut cannot leak in part.
@@ -284,7 +294,28 @@ impl VlmClient {
         self.in_flight.load(Ordering::Relaxed)
     }
 
-    /// Removes the key from a text (for anything derived from a response).
+    /// A JSON line to log or store with the key removed from its string values (object
+    /// keys, the format's field names, are kept): unchanged unless it holds the key.
+    pub fn redact_line(&self, line: String) -> String {
+        let Some(k) = self.key.as_deref().filter(|k| !k.is_empty()) else {
+            return line;
+        };
+        let escaped = serde_json::to_string(k).unwrap_or_default();
+        let escaped = escaped.trim_matches('"');
+        if !line.contains(k) && !line.contains(escaped) {
+            return line;
+        }
+        match serde_json::from_str::<serde_json::Value>(&line) {
+            Ok(mut v) => {
+                redact_strings(&mut v, k);
+                v.to_string()
+            }
+            Err(_) => self.redact(&line),
+        }
+    }
+
+    /// Removes the key from a text (for anything derived from a response that is logged or
+    /// stored; never from what is parsed).
     pub fn redact(&self, text: &str) -> String {
         match &self.key {
             Some(k) if !k.is_empty() => text.replace(k.as_str(), "<redacted>"),
@@ -395,8 +426,10 @@ impl VlmClient {
         let parsed: Result<serde_json::Value, String> =
             serde_json::from_str(&text).map_err(|e| e.to_string());
         match parsed.and_then(|v| read_response(self.cfg.backend, &v)) {
+            // The answer is parsed as the model wrote it; what is logged or stored from it is
+            // redacted (`redact`, `redact_line`).
             Ok((text, usage)) => Outcome::Done(Answered {
-                text: self.redact(&text),
+                text,
                 usage,
                 attempts: 0,
             }),

@@ -127,10 +127,11 @@ pub async fn ask<T>(
                         return out;
                     }
                     Err(error) => {
-                        out.error = Some(format!(
+                        // Stored with the record: redacted (the error may quote the answer).
+                        out.error = Some(client.redact(&format!(
                             "answer {} of {max} rejected: {error}",
                             out.answer_attempts
-                        ));
+                        )));
                         if out.answer_attempts >= max {
                             return out;
                         }

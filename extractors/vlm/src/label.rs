@@ -292,7 +292,7 @@ pub async fn run_label(
             }
             let mut text = String::new();
             for l in &lines {
-                text.push_str(&l.to_string());
+                text.push_str(&client.redact_line(l.to_string()));
                 text.push('\n');
             }
             pf.write_all(text.as_bytes()).map_err(io(pairs))?;
@@ -300,7 +300,7 @@ pub async fn run_label(
             rec.status = "done".into();
             latencies.push(latency_s);
         }
-        let line = serde_json::to_string(&rec).unwrap_or_default() + "\n";
+        let line = client.redact_line(serde_json::to_string(&rec).unwrap_or_default()) + "\n";
         lf.write_all(line.as_bytes()).map_err(io(log))?;
         lf.flush().map_err(io(log))?;
         if rec.status == "done" {
