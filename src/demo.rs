@@ -220,7 +220,18 @@ fn method_config(
     Ok(c)
 }
 
-pub fn run(args: DemoArgs) -> Result<()> {
+pub fn run(mut args: DemoArgs) -> Result<()> {
+    // The bundled default is found from the binary's install root, wherever the shell is.
+    let given = args.map.clone();
+    args.map = loci_core::install::data_file(&given);
+    if !args.map.is_file() {
+        bail!(
+            "{}: no such map file (looked for {}; the bundled extracts are found through {} or the data/ folder of the binary's install root)",
+            given.display(),
+            loci_core::install::data_file_places(&given),
+            loci_core::install::DATA_DIR_VAR
+        );
+    }
     let (map, map_path, set, paths_path) = demo_inputs(&args)?;
     let registry = Registry::new(&[])?;
     let methods: Vec<&Method> = METHODS

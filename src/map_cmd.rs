@@ -44,11 +44,16 @@ pub struct ComposeArgs {
 }
 
 fn compose(a: &ComposeArgs) -> Result<()> {
+    let sources: Vec<PathBuf> = a
+        .tiles
+        .iter()
+        .map(|t| loci_core::install::data_file(t))
+        .collect();
     let tiles: Vec<(&str, &std::path::Path)> =
-        a.tiles.iter().map(|t| ("a tile", t.as_path())).collect();
+        sources.iter().map(|t| ("a tile", t.as_path())).collect();
     loci_core::io::refuse_output_over_inputs(&a.output, &tiles)?;
     let t0 = std::time::Instant::now();
-    let (map, tiles) = loci_registry::setup::compose_map(&a.tiles, &a.targets.options())?;
+    let (map, tiles) = loci_registry::setup::compose_map(&sources, &a.targets.options())?;
     map.save(&a.output)?;
     let side = a.output.with_extension("tiles.json");
     loci_core::io::write_json_atomically(&side, &tiles)

@@ -563,3 +563,51 @@ fn sizes_from_flags_are_estimated_before_allocating() {
     ]);
     assert!(e.contains("a.jsonl:1") && e.contains("lat_deg 95"), "{e}");
 }
+
+/// Issue 28 items 4 and 12: the bundled data and the shipped model are found from the
+/// binary's install root, not the working directory, and a `models/fetch.sh` in the working
+/// directory is never run. From a folder holding a hostile `models/fetch.sh` (it would write
+/// a marker) and no data, `loci bench matcher` (default `--pbf data/helsinki.osm.pbf`, the
+/// shipped model) runs on the repository's files and the script stays untouched.
+#[test]
+fn bundled_files_are_found_from_the_binary_and_no_script_runs_from_the_working_directory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let models = tmp.path().join("models");
+    std::fs::create_dir_all(&models).unwrap();
+    let marker = tmp.path().join("ran");
+    std::fs::write(
+        models.join("fetch.sh"),
+        format!("touch {}\n", marker.display()),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args([
+            "bench",
+            "matcher",
+            "--bundles",
+            "50",
+            "--annotations",
+            "2",
+            "--repeats",
+            "1",
+            "--json",
+        ])
+        .current_dir(tmp.path())
+        .env_remove("LOCI_MODELS_DIR")
+        .env_remove("LOCI_DATA_DIR")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let model = v["model"].as_str().unwrap();
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .canonicalize()
+        .unwrap();
+    assert!(
+        model.starts_with(root.to_str().unwrap())
+            && model.ends_with("models/loci-matcher-helsinki.safetensors"),
+        "{model}"
+    );
+    assert!(!marker.exists(), "the working directory's fetch.sh ran");
+}

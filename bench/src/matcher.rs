@@ -65,7 +65,8 @@ pub fn run(args: &MatcherBenchArgs) -> Result<()> {
     if args.bundles == 0 || args.annotations == 0 || args.repeats == 0 {
         bail!("--bundles, --annotations and --repeats must be >= 1");
     }
-    let (map, _) = loci_osm::build_map(&args.pbf, &Default::default())?;
+    let pbf = loci_core::install::data_file(&args.pbf);
+    let (map, _) = loci_osm::build_map(&pbf, &Default::default())?;
     if map.bundles().is_empty() {
         bail!(
             "{}: the map has no tag bundles to score",

@@ -20,6 +20,7 @@ pub mod frame;
 pub mod geometry;
 pub mod grid;
 pub mod hash;
+pub mod install;
 pub mod io;
 pub mod map;
 pub mod motion;

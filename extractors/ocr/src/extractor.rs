@@ -27,8 +27,8 @@ pub const RULES_VERSION: &str = "ocr-v1";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct OcrOptions {
-    /// Folder of det.onnx, rec.onnx, cls.onnx (empty: pp-ocrv4 in $LOCI_MODELS_DIR or
-    /// models/).
+    /// Folder of det.onnx, rec.onnx, cls.onnx (empty: pp-ocrv4 in the models folder,
+    /// $LOCI_MODELS_DIR or the install root's models/).
     pub models_dir: PathBuf,
     /// libonnxruntime.so (empty: onnxruntime/libonnxruntime.so in the models folder).
     pub onnx_runtime: PathBuf,
@@ -220,9 +220,10 @@ impl std::fmt::Debug for OcrExtractor {
     }
 }
 
-/// The models folder without a binary to ask: `$LOCI_MODELS_DIR`, else `models`.
+/// The models folder (`loci_core::install::models_dir`: `$LOCI_MODELS_DIR`, else the
+/// install root's `models/`).
 pub fn default_models_dir() -> PathBuf {
-    std::env::var_os("LOCI_MODELS_DIR").map_or_else(|| PathBuf::from("models"), PathBuf::from)
+    loci_core::install::models_dir()
 }
 
 /// The confidence of a recognition score.

@@ -100,17 +100,12 @@ pub fn header_path(weights: &Path) -> PathBuf {
 /// The shipped model's file name (`models/`, trained on the bundled Helsinki extract).
 pub const SHIPPED_MODEL_FILE: &str = "loci-matcher-helsinki.safetensors";
 
-/// The shipped model, when it is there: in `$LOCI_MODELS_DIR` when that is set, else in
-/// `models/` of the current directory when it is the repository's (it holds `fetch.sh`),
-/// else in the `models/` of the repository this was built from. The one lookup of the
-/// built-in learned matcher and the MSM plugin's.
+/// The shipped model, when it is there: in the models folder of
+/// `loci_core::install::models_dir` (`$LOCI_MODELS_DIR`, else the install root found from
+/// the executable; never the working directory). The one lookup of the built-in learned
+/// matcher and the MSM plugin's.
 pub fn shipped_model() -> Option<PathBuf> {
-    let dir = match std::env::var_os("LOCI_MODELS_DIR") {
-        Some(d) => PathBuf::from(d),
-        None if Path::new("models/fetch.sh").is_file() => PathBuf::from("models"),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models"),
-    };
-    let p = dir.join(SHIPPED_MODEL_FILE);
+    let p = loci_core::install::models_dir().join(SHIPPED_MODEL_FILE);
     p.is_file().then_some(p)
 }
 
