@@ -401,6 +401,29 @@ fn submit_writes_one_job_array_and_reports_a_missing_or_failing_sbatch() {
         "{e}"
     );
     assert!(!Path::new(&sweep).join("jobs.json").exists());
+    // Issue 28 item 5: an sbatch that finds no configuration is explained.
+    let fake_noconf = p("sbatch-noconf");
+    std::fs::write(
+        &fake_noconf,
+        "#!/bin/sh\necho 'sbatch: error: resolve_ctls_from_dns_srv: res_nsearch error: Unknown host' >&2\necho 'sbatch: error: fetch_config: DNS SRV lookup failed' >&2\necho 'sbatch: error: _establish_config_source: failed to fetch config' >&2\necho 'sbatch: fatal: Could not establish a configuration source' >&2\nexit 1\n",
+    )
+    .unwrap();
+    Command::new("chmod")
+        .args(["+x", &fake_noconf])
+        .status()
+        .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(["sweep", "submit", &sweep, "--slurm"])
+        .env("LOCI_SBATCH", &fake_noconf)
+        .env_remove("SLURM_CONF")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        e.contains("SLURM_CONF is not set") && e.contains("eval \"$(scripts/slurm-local.sh up)\""),
+        "{e}"
+    );
     // Bad option values never reach the script.
     let e = common::fails(&[
         "sweep",

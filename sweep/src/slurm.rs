@@ -289,6 +289,32 @@ fn run_bounded(program: &str, args: &[String]) -> Result<String, SweepError> {
     Ok(stdout)
 }
 
+/// Says what is missing when Slurm's tools find no configuration (no `SLURM_CONF`, no
+/// `slurm.conf` in its default place, no configless server).
+fn explain_missing_configuration(e: SweepError) -> SweepError {
+    match e {
+        SweepError::SlurmFailed {
+            command,
+            status,
+            stderr,
+        } if stderr.contains("Could not establish a configuration source")
+            || stderr.contains("slurm.conf") =>
+        {
+            let hint = if std::env::var_os("SLURM_CONF").is_some() {
+                "SLURM_CONF is set but Slurm cannot use it: check the file it names"
+            } else {
+                "Slurm found no configuration: SLURM_CONF is not set in this shell (for the local test cluster run `eval \"$(scripts/slurm-local.sh up)\"`, which exports it)"
+            };
+            SweepError::SlurmFailed {
+                command,
+                status,
+                stderr: format!("{stderr} — {hint}"),
+            }
+        }
+        e => e,
+    }
+}
+
 /// Submits the script with `sbatch --parsable`; returns the array job id.
 pub fn sbatch(script: &Path) -> Result<String, SweepError> {
     let program = tool("LOCI_SBATCH", "sbatch");
@@ -298,7 +324,8 @@ pub fn sbatch(script: &Path) -> Result<String, SweepError> {
             "--parsable".to_owned(),
             script.to_string_lossy().into_owned(),
         ],
-    )?;
+    )
+    .map_err(explain_missing_configuration)?;
     // `--parsable` prints `jobid` or `jobid;cluster`.
     let id = out.trim().split(';').next().unwrap_or("").trim().to_owned();
     if id.is_empty() || !id.bytes().all(|b| b.is_ascii_digit()) {
