@@ -293,8 +293,8 @@ pub struct RerunArgs {
     /// Stream to a running Rerun viewer (default URL rerun+http://127.0.0.1:9876/proxy).
     #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
     pub rerun_connect: Option<String>,
-    /// Paths whose belief heatmap is logged at every step (the first N).
-    #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_BELIEFS)]
+    /// Paths whose belief heatmap is logged at every step (the first N). (0–1,000)
+    #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_BELIEFS, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(0..=1000))]
     pub rerun_beliefs: usize,
     /// Size budget of the recording, MB; steps past it are not logged (with a warning).
     #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_MAX_MB)]

@@ -59,8 +59,8 @@ pub struct EmbedArgs {
     /// Patches per encoder batch.
     #[arg(long, default_value_t = 16)]
     pub batch: usize,
-    /// ONNX Runtime intra-op threads [default: all cores].
-    #[arg(long)]
+    /// ONNX Runtime intra-op threads [default: all cores]. (1–256)
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=256))]
     pub threads: Option<usize>,
     #[command(flatten)]
     pub grid: GridArgs,
@@ -77,8 +77,8 @@ pub struct EmbedPanoramasArgs {
     /// Output `.npy` (ids in `<output>.csv`).
     #[arg(short, long)]
     pub output: PathBuf,
-    /// ONNX Runtime intra-op threads [default: all cores].
-    #[arg(long)]
+    /// ONNX Runtime intra-op threads [default: all cores]. (1–256)
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=256))]
     pub threads: Option<usize>,
 }
 

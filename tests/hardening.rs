@@ -611,3 +611,67 @@ fn bundled_files_are_found_from_the_binary_and_no_script_runs_from_the_working_d
     );
     assert!(!marker.exists(), "the working directory's fetch.sh ran");
 }
+
+/// Issue 28 item 8: numbers without an upper bound are refused before anything runs, with
+/// the flag or key and its range: clap's range for the bench sizes and `--rerun-beliefs`
+/// (exit 2), the backend config's ranges and the view side for `loci extract` (exit 1,
+/// nothing written).
+#[test]
+fn numeric_options_have_checked_ranges() {
+    for (args, name) in [
+        (
+            vec!["bench", "filter", "--cells", "100000000000"],
+            "--cells",
+        ),
+        (
+            vec!["bench", "patches", "--landmarks", "1000000000"],
+            "--landmarks",
+        ),
+        (vec!["bench", "matcher", "--repeats", "0"], "--repeats"),
+    ] {
+        let out = common::loci(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let e = String::from_utf8_lossy(&out.stderr);
+        assert!(e.contains(name) && e.contains("not in"), "{e}");
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let pano = tmp.path().join("p");
+    std::fs::create_dir_all(&pano).unwrap();
+    image::RgbImage::new(64, 32)
+        .save(pano.join("a,60.17,24.94,.jpg"))
+        .unwrap();
+    let out = tmp.path().join("out.jsonl");
+    let (p, o) = (pano.display().to_string(), out.display().to_string());
+    let base = [
+        "extract",
+        "--panoramas",
+        p.as_str(),
+        "--backend",
+        "openai-compatible",
+        "--base-url",
+        "http://127.0.0.1:9",
+        "--model",
+        "m",
+        "-o",
+        o.as_str(),
+    ];
+    for (extra, want) in [
+        (vec!["--view-px", "100000"], "16–8192"),
+        (vec!["--timeout-s", "1e300"], "timeout_s = "),
+        (
+            vec!["--max-in-flight", "18446744073709551615"],
+            "max_in_flight = ",
+        ),
+        (
+            vec!["--requests-per-minute", "1e-300"],
+            "requests_per_minute = ",
+        ),
+        (vec!["--max-retries", "4294967295"], "max_retries = "),
+    ] {
+        let mut args: Vec<&str> = base.to_vec();
+        args.extend(&extra);
+        let e = common::fails(&args);
+        assert!(e.contains(want), "{extra:?}: {e}");
+        assert!(!out.exists(), "{extra:?} wrote {o}");
+    }
+}

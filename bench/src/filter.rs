@@ -11,11 +11,11 @@ use std::time::Instant;
 /// `loci bench filter`: the grid and repeats of one histogram-filter step.
 #[derive(Args)]
 pub struct FilterBenchArgs {
-    /// Number of cells (a square-ish grid of 20 m cells; 1,570,000 ≈ 628 km²).
-    #[arg(long, default_value_t = 1_570_000)]
+    /// Number of cells (a square-ish grid of 20 m cells; 1,570,000 ≈ 628 km²). (1–100,000,000)
+    #[arg(long, default_value_t = 1_570_000, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100000000))]
     pub cells: usize,
-    /// Timed steps (after 3 warm-up steps).
-    #[arg(long, default_value_t = 30)]
+    /// Timed steps (after 3 warm-up steps). (1–100,000)
+    #[arg(long, default_value_t = 30, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100000))]
     pub repeats: usize,
     /// Print one JSON object.
     #[arg(long)]

@@ -9,11 +9,11 @@ use std::time::Instant;
 /// `loci bench matcher`: annotations, bundles and repeats of the learned matcher's scoring.
 #[derive(Args)]
 pub struct MatcherBenchArgs {
-    /// Unique map bundles.
-    #[arg(long, default_value_t = 28_582)]
+    /// Unique map bundles. (1–10,000,000)
+    #[arg(long, default_value_t = 28_582, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=10000000))]
     pub bundles: usize,
-    /// Annotations per panorama.
-    #[arg(long, default_value_t = 5)]
+    /// Annotations per panorama. (1–1,000)
+    #[arg(long, default_value_t = 5, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1000))]
     pub annotations: usize,
     /// Trained model (default: the shipped model; random weights of the same architecture,
     /// hashed-256, only when it is missing).
@@ -22,8 +22,8 @@ pub struct MatcherBenchArgs {
     /// Map whose bundles seed the tag sets.
     #[arg(long, default_value = "data/helsinki.osm.pbf")]
     pub pbf: std::path::PathBuf,
-    /// Timed panoramas.
-    #[arg(long, default_value_t = 5)]
+    /// Timed panoramas. (1–100,000)
+    #[arg(long, default_value_t = 5, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100000))]
     pub repeats: usize,
     /// Matching threshold: scores at or above it are exact, pairs provably below it are
     /// skipped (the MSM expert's default, 0.8); 0 scores every pair exactly.

@@ -9,17 +9,17 @@ use std::time::Instant;
 /// `loci bench patches`: the score matrix and repeats of the MSM patch scoring.
 #[derive(Args)]
 pub struct PatchBenchArgs {
-    /// Map landmarks (each its own tag bundle).
-    #[arg(long, default_value_t = 120_000)]
+    /// Map landmarks (each its own tag bundle). (1–20,000,000)
+    #[arg(long, default_value_t = 120_000, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=20000000))]
     pub landmarks: usize,
-    /// Patches (a square lattice; each landmark lies in 1–8 neighbouring patches).
-    #[arg(long, default_value_t = 500_000)]
+    /// Patches (a square lattice; each landmark lies in 1–8 neighbouring patches). (1–20,000,000)
+    #[arg(long, default_value_t = 500_000, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=20000000))]
     pub patches: usize,
-    /// Annotations per panorama.
-    #[arg(long, default_value_t = 5)]
+    /// Annotations per panorama. (1–1,000)
+    #[arg(long, default_value_t = 5, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1000))]
     pub annotations: usize,
-    /// Timed panoramas (after 2 warm-up ones).
-    #[arg(long, default_value_t = 20)]
+    /// Timed panoramas (after 2 warm-up ones). (1–100,000)
+    #[arg(long, default_value_t = 20, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100000))]
     pub repeats: usize,
     /// Also time the dense reference (every non-empty patch solved) once.
     #[arg(long)]

@@ -88,6 +88,8 @@ pub const DEFAULT_MATCHER: &str = names::LEARNED;
 pub const DEFAULT_CURVE_STEP_M: f64 = 10.0;
 /// Paths whose belief heatmap is logged to Rerun at every step (the first N).
 pub const DEFAULT_RERUN_BELIEFS: usize = 3;
+/// Most paths whose beliefs a recording may log at every step.
+pub const MAX_RERUN_BELIEFS: usize = 1000;
 /// Default size budget of a Rerun recording, MB (steps past it are not logged, with a
 /// warning): a few paths of beliefs on a county grid stay well inside it.
 pub const DEFAULT_RERUN_MAX_MB: f64 = 1024.0;
@@ -547,6 +549,13 @@ impl ExperimentConfig {
         }
         positive("outputs.curve_step_m", self.outputs.curve_step_m)?;
         positive("logging.rerun_max_mb", self.logging.rerun_max_mb)?;
+        if self.logging.rerun_beliefs > MAX_RERUN_BELIEFS {
+            return Err(ConfigError::OutOfRange {
+                at: "logging.rerun_beliefs".into(),
+                value: self.logging.rerun_beliefs.to_string(),
+                why: format!("must be 0–{MAX_RERUN_BELIEFS} paths"),
+            });
+        }
         for (i, e) in self.experts.iter().enumerate() {
             e.check(&format!("experts[{}]", i + 1))?;
         }

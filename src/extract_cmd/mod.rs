@@ -44,22 +44,22 @@ pub struct BackendArgs {
     /// Do not send the answer schema as a constraint (for servers that reject it).
     #[arg(long)]
     pub no_json_schema: bool,
-    /// Per-request timeout, seconds (default 120).
+    /// Per-request timeout, seconds (default 120; at most 3600).
     #[arg(long)]
     pub timeout_s: Option<f64>,
-    /// Most requests in flight (default 4).
+    /// Most requests in flight (default 4; 1–1024).
     #[arg(long)]
     pub max_in_flight: Option<usize>,
-    /// Most requests started per minute (default: no limit).
+    /// Most requests started per minute (default: no limit; 0.001–1000000).
     #[arg(long)]
     pub requests_per_minute: Option<f64>,
-    /// Retries of a request after a transient failure (default 5).
+    /// Retries of a request after a transient failure (default 5; 0–100).
     #[arg(long)]
     pub max_retries: Option<u32>,
-    /// First retry backoff, seconds (default 1; doubles, ±50 % jitter).
+    /// First retry backoff, seconds (default 1; doubles, ±50 % jitter; 0–3600).
     #[arg(long)]
     pub backoff_initial_s: Option<f64>,
-    /// Times an invalid answer is sent back with its error (default 2).
+    /// Times an invalid answer is sent back with its error (default 2; 0–100).
     #[arg(long)]
     pub max_answer_retries: Option<u32>,
     /// Price per million input tokens (cost estimate).
@@ -165,7 +165,8 @@ pub struct ExtractArgs {
     /// prompts/extraction/v1).
     #[arg(long)]
     pub prompt_dir: Option<PathBuf>,
-    /// Side of each pinhole view, px (default: 1024, or 2048 for panoramas wider than 4096).
+    /// Side of each pinhole view, px (default: 1024, or 2048 for panoramas wider than 4096;
+    /// 16–8192).
     #[arg(long)]
     pub view_px: Option<u32>,
     /// Retry panoramas whose record for this model and prompt failed.
@@ -236,6 +237,11 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         return ocr::run(a);
     }
     let cfg = a.backend.config()?;
+    let views = ViewOptions {
+        side_px: a.view_px,
+        ..ViewOptions::default()
+    };
+    views.check().context("--view-px")?;
     let prompt = match &a.prompt_dir {
         Some(d) => Prompt::load(Stage::Extraction, d)?,
         None => Prompt::extraction(),
@@ -259,10 +265,6 @@ pub fn run(a: ExtractArgs) -> Result<()> {
         input_tokens: AtomicU64::new(0),
         output_tokens: AtomicU64::new(0),
     });
-    let views = ViewOptions {
-        side_px: a.view_px,
-        ..ViewOptions::default()
-    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()

@@ -18,6 +18,9 @@ pub const NAME: &str = loci_config::names::OCR;
 /// Model name written into records.
 pub const MODEL: &str = "PP-OCRv4";
 
+/// Most ONNX Runtime threads per model an option may ask for.
+pub const MAX_THREADS: usize = 256;
+
 /// Version of the text → tag rules (part of every record's `prompt_version`).
 pub const RULES_VERSION: &str = "ocr-v1";
 
@@ -131,6 +134,22 @@ impl OcrOptions {
             return bad(
                 "rec_batch_size",
                 format!("{} is outside 1–256", self.rec_batch_size),
+            );
+        }
+        // ONNX Runtime crashes far above the core count (100000 threads segfaulted).
+        if self.threads > MAX_THREADS {
+            return bad(
+                "threads",
+                format!(
+                    "{} is outside 0–{MAX_THREADS} (0: every core)",
+                    self.threads
+                ),
+            );
+        }
+        if !(1..=64).contains(&self.min_name_chars) {
+            return bad(
+                "min_name_chars",
+                format!("{} is outside 1–64", self.min_name_chars),
             );
         }
         Ok(())

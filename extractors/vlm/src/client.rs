@@ -204,6 +204,80 @@ pub struct VlmClient {
     in_flight: AtomicUsize,
 }
 
+/// Longest per-request timeout, backoff or `Retry-After` honoured, seconds (one hour).
+pub const MAX_WAIT_S: f64 = 3600.0;
+/// Most requests in flight at once.
+pub const MAX_IN_FLIGHT: usize = 1024;
+/// Most retries of one request, and most answers sent back.
+pub const MAX_RETRIES: u32 = 100;
+
+/// The documented range of every number of a backend config, checked before anything runs:
+/// `timeout_s` in (0, 3600], `max_in_flight` 1–1024, `requests_per_minute` in [0.001,
+/// 1000000], `max_retries` and `max_answer_retries` 0–100, `backoff_initial_s` and
+/// `backoff_max_s` in [0, 3600] (a zero backoff only with few retries), prices finite ≥ 0.
+fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
+    let bad = |what: &str, value: String, rule: &str| {
+        Err(ConfigError::Bad(format!("{what} = {value}: {rule}")))
+    };
+    if !(cfg.timeout_s.is_finite() && cfg.timeout_s > 0.0 && cfg.timeout_s <= MAX_WAIT_S) {
+        return bad(
+            "timeout_s",
+            cfg.timeout_s.to_string(),
+            "must be in (0, 3600] seconds",
+        );
+    }
+    if !(1..=MAX_IN_FLIGHT).contains(&cfg.max_in_flight) {
+        return bad(
+            "max_in_flight",
+            cfg.max_in_flight.to_string(),
+            "must be 1–1024",
+        );
+    }
+    if let Some(r) = cfg.requests_per_minute
+        && !(r.is_finite() && (1e-3..=1e6).contains(&r))
+    {
+        return bad(
+            "requests_per_minute",
+            r.to_string(),
+            "must be in [0.001, 1000000]",
+        );
+    }
+    for (what, v) in [
+        ("max_retries", cfg.max_retries),
+        ("max_answer_retries", cfg.max_answer_retries),
+    ] {
+        if v > MAX_RETRIES {
+            return bad(what, v.to_string(), "must be 0–100");
+        }
+    }
+    for (what, v) in [
+        ("backoff_initial_s", cfg.backoff_initial_s),
+        ("backoff_max_s", cfg.backoff_max_s),
+    ] {
+        if !(v.is_finite() && (0.0..=MAX_WAIT_S).contains(&v)) {
+            return bad(what, v.to_string(), "must be in [0, 3600] seconds");
+        }
+    }
+    if cfg.backoff_max_s == 0.0 && cfg.max_retries > 10 {
+        return bad(
+            "max_retries",
+            cfg.max_retries.to_string(),
+            "more than 10 retries need a backoff (backoff_max_s > 0)",
+        );
+    }
+    for (what, v) in [
+        ("price_input_per_mtok", cfg.price_input_per_mtok),
+        ("price_output_per_mtok", cfg.price_output_per_mtok),
+    ] {
+        if let Some(p) = v
+            && !(p.is_finite() && p >= 0.0)
+        {
+            return bad(what, p.to_string(), "must be a finite price >= 0");
+        }
+    }
+    Ok(())
+}
+
 /// Replaces `key` in every string value of `v` (not in object keys).
 fn redact_strings(v: &mut serde_json::Value, key: &str) {
     match v {
@@ -247,21 +321,7 @@ impl VlmClient {
             },
             None => None,
         };
-        if !cfg.timeout_s.is_finite() || cfg.timeout_s <= 0.0 {
-            return Err(ConfigError::Bad(format!(
-                "timeout_s = {} must be > 0",
-                cfg.timeout_s
-            )));
-        }
-        if cfg.max_in_flight == 0 {
-            return Err(ConfigError::Bad("max_in_flight must be at least 1".into()));
-        }
-        if cfg
-            .requests_per_minute
-            .is_some_and(|r| !r.is_finite() || r <= 0.0)
-        {
-            return Err(ConfigError::Bad("requests_per_minute must be > 0".into()));
-        }
+        check_ranges(&cfg)?;
         let http = reqwest::Client::builder()
             .timeout(Duration::from_secs_f64(cfg.timeout_s))
             .connect_timeout(Duration::from_secs_f64(cfg.timeout_s.min(30.0)))
@@ -403,7 +463,8 @@ impl VlmClient {
             .and_then(|v| v.to_str().ok())
             .and_then(|s| s.trim().parse::<f64>().ok())
             .filter(|s| s.is_finite() && *s >= 0.0)
-            .map(Duration::from_secs_f64);
+            // Capped before it becomes a Duration (1e20 s would panic there).
+            .map(|s| Duration::from_secs_f64(s.min(self.cfg.backoff_max_s)));
         let text = match resp.text().await {
             Ok(t) => t,
             Err(e) => return Outcome::Retry(self.transport_error(&clean_url, &e), None),

@@ -28,6 +28,33 @@ impl Default for ViewOptions {
 }
 
 impl ViewOptions {
+    /// Smallest and largest view side, px (a 100000 px view would need 160 GB).
+    pub const SIDE_PX: std::ops::RangeInclusive<u32> = 16..=8192;
+
+    /// Checks the documented ranges: `side_px` 16–8192, `jpeg_quality` 1–100.
+    ///
+    /// # Errors
+    /// The first value out of range.
+    pub fn check(&self) -> Result<(), loci_core::ValueError> {
+        if let Some(s) = self.side_px
+            && !Self::SIDE_PX.contains(&s)
+        {
+            return Err(loci_core::ValueError::out_of_range(
+                "view_px",
+                s,
+                "must be 16–8192 pixels",
+            ));
+        }
+        if !(1..=100).contains(&self.jpeg_quality) {
+            return Err(loci_core::ValueError::out_of_range(
+                "jpeg_quality",
+                self.jpeg_quality,
+                "must be 1–100",
+            ));
+        }
+        Ok(())
+    }
+
     /// The side used for `pano`.
     pub fn side_for(&self, pano: &Panorama) -> u32 {
         self.side_px.unwrap_or(if pano.image().width() > 4096 {

@@ -33,6 +33,9 @@ impl VlmExtractor {
         panoramas: Option<&Path>,
         views: ViewOptions,
     ) -> Result<VlmExtractor, ComponentError> {
+        views
+            .check()
+            .map_err(|e| ComponentError::new(NAME, e.to_string()))?;
         let client = VlmClient::new(cfg)
             .map_err(|e: ConfigError| ComponentError::new(NAME, e.to_string()))?;
         let images = match panoramas {
