@@ -62,11 +62,18 @@ FN_RE = re.compile(
 
 
 def test_module_lines(lines):
-    """Indices of the lines inside inline `#[cfg(test)] mod … { … }` blocks."""
+    """Indices of the lines of inline `#[cfg(test)] mod … { … }` blocks and of
+    `#[cfg(test)] mod …;` declarations."""
     skip, i = set(), 0
     while i < len(lines):
         if lines[i].strip().startswith("#[cfg(test)]"):
             j = i + 1
+            while j < len(lines) and not lines[j].strip():
+                j += 1
+            if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*;", lines[j]):
+                skip.update(range(i, j + 1))
+                i = j + 1
+                continue
             if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*\{", lines[j]):
                 depth, k = 0, j
                 while k < len(lines):
@@ -113,32 +120,18 @@ def code_lines(text):
     """The lines of Rust source `text` that are code: not blank, not a comment, not inside an
     inline `#[cfg(test)]` module."""
     lines = text.splitlines()
-    out, i, in_block = 0, 0, False
-    while i < len(lines):
-        s = lines[i].strip()
-        if s.startswith("#[cfg(test)]"):
-            j = i + 1
-            while j < len(lines) and not lines[j].strip():
-                j += 1
-            if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*;", lines[j]):
-                i = j + 1
-                continue
-            if j < len(lines) and re.match(r"\s*(pub\s+)?mod\s+\w+\s*\{", lines[j]):
-                depth, k = 0, j
-                while k < len(lines):
-                    depth += lines[k].count("{") - lines[k].count("}")
-                    if depth <= 0 and k > j:
-                        break
-                    k += 1
-                i = k + 1
-                continue
+    skip = test_module_lines(lines)
+    out, in_block = 0, False
+    for i, line in enumerate(lines):
+        if i in skip:
+            continue
+        s = line.strip()
         if in_block:
             in_block = "*/" not in s
         elif s.startswith("/*"):
             in_block = "*/" not in s
         elif s and not s.startswith("//"):
             out += 1
-        i += 1
     return out
 
 
