@@ -21,7 +21,7 @@ pub struct FixPrior {
 #[derive(Default, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(default, deny_unknown_fields)]
 pub struct FixPriorOptions {
-    /// The prior's centre [x, y] in the map's metric frame, metres (required).
+    /// The prior's centre `[x, y]` in the map's metric frame, metres (required).
     pub centre_m: Option<[f64; 2]>,
     /// Its standard deviation, metres (required, > 0).
     pub sigma_m: Option<f64>,

@@ -11,10 +11,10 @@ use std::path::PathBuf;
 #[serde(default, deny_unknown_fields)]
 pub struct WagOptions {
     /// Overhead-patch embeddings: a .wag store from `loci wag embed`, or .npy float32
-    /// [patches, dim] in the run's patch order (`loci wag patches` lists the order)
+    /// `[patches, dim]` in the run's patch order (`loci wag patches` lists the order)
     /// (required).
     pub patch_embeddings: Option<PathBuf>,
-    /// Panorama embeddings, .npy float32 [panoramas, dim], with `<file>.csv` naming each
+    /// Panorama embeddings, .npy float32 `[panoramas, dim]`, with `<file>.csv` naming each
     /// row's panorama_id (`loci wag embed-panoramas`); this or panorama_model is required.
     pub panorama_embeddings: Option<PathBuf>,
     /// Panorama encoder, ONNX with its `<model>.onnx.json` sidecar: encodes the pictures of
@@ -46,9 +46,9 @@ impl Default for WagOptions {
 #[serde(default, deny_unknown_fields)]
 pub struct WagPluginOptions {
     /// Overhead-patch embeddings: a .wag store from `loci wag embed`, or .npy float32
-    /// [patches, dim] in the run's patch order (required).
+    /// `[patches, dim]` in the run's patch order (required).
     pub patch_embeddings: Option<PathBuf>,
-    /// Panorama embeddings, .npy float32 [panoramas, dim], with `<file>.csv` naming each
+    /// Panorama embeddings, .npy float32 `[panoramas, dim]`, with `<file>.csv` naming each
     /// row's panorama_id.
     pub panorama_embeddings: Option<PathBuf>,
     /// Panorama encoder, ONNX with its `<model>.onnx.json` sidecar, for panoramas not in

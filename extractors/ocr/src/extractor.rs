@@ -63,7 +63,7 @@ pub struct OcrOptions {
     pub min_name_chars: usize,
     /// Lines per recogniser batch.
     pub rec_batch_size: usize,
-    /// Lexicon file, JSON {"key=value": [words]} (empty: the shipped
+    /// Lexicon file, JSON `{"key=value": [words]}` (empty: the shipped
     /// extractors/ocr/lexicon.json).
     pub lexicon: PathBuf,
     /// ONNX Runtime threads per model (0: every core).

@@ -12,7 +12,7 @@ pub struct VlmOptions {
     /// Backend config JSON, the keys of `loci extract --config` (required).
     pub config: Option<PathBuf>,
     /// Panorama images of this extractor alone: a directory in the VIGOR naming or a CSV
-    /// path,lat,lon[,id] (the run's `panoramas`, `--panorama-dir`, come first).
+    /// `path,lat,lon[,id]` (the run's `panoramas`, `--panorama-dir`, come first).
     pub panoramas: Option<PathBuf>,
     /// Side of the four pinhole views, px (default 1024; 2048 for panoramas wider than
     /// 4096).
