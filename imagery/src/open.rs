@@ -76,11 +76,12 @@ fn folder_items(
                 .and_then(|n| n.to_str())
                 .and_then(loci_core::grid::parse_vigor_satellite_name)
                 .is_some()
+                && readable_file(p)
         })
         .collect();
     let zooms: Vec<(u32, &PathBuf)> = entries
         .iter()
-        .filter(|p| p.is_dir())
+        .filter(|p| entry_kind(p) == EntryKind::Dir)
         .filter_map(|p| numeric_name(p).filter(|z| *z <= 30).map(|z| (z, p)))
         .collect();
     if !vigor.is_empty() {
@@ -168,12 +169,15 @@ fn xyz_items(
     let tile_m = 2.0 * MERCATOR_HALF_M / n;
     let mut size: Option<(u32, u32)> = None;
     let mut items = Vec::new();
-    for xdir in sorted_entries(dir)?.into_iter().filter(|p| p.is_dir()) {
+    for xdir in sorted_entries(dir)?
+        .into_iter()
+        .filter(|p| entry_kind(p) == EntryKind::Dir)
+    {
         let Some(x) = numeric_name(&xdir) else {
             continue;
         };
         for tile in sorted_entries(&xdir)? {
-            if !has_ext(&tile, &["png", "jpg", "jpeg"]) {
+            if !has_ext(&tile, &["png", "jpg", "jpeg"]) || !readable_file(&tile) {
                 continue;
             }
             let Some(y) = numeric_name(&tile) else {
@@ -223,12 +227,77 @@ fn sorted_entries(dir: &Path) -> Result<Vec<PathBuf>, ImageryError> {
     Ok(out)
 }
 
+/// What a folder entry is to the mosaic walk: regular files (or links to one) are read;
+/// folders are walked unless reached through a link (a link cycle would never end); anything
+/// else — FIFOs, sockets, devices, dangling links — is skipped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum EntryKind {
+    File,
+    Dir,
+    Skip(&'static str),
+}
+
+fn entry_kind(p: &Path) -> EntryKind {
+    let Ok(lm) = std::fs::symlink_metadata(p) else {
+        return EntryKind::Skip("cannot be read");
+    };
+    let t = lm.file_type();
+    if t.is_dir() {
+        return EntryKind::Dir;
+    }
+    if t.is_file() {
+        return EntryKind::File;
+    }
+    if t.is_symlink() {
+        return match std::fs::metadata(p) {
+            Ok(m) if m.is_file() => EntryKind::File,
+            Ok(m) if m.is_dir() => EntryKind::Skip("a link to a folder (links are not followed)"),
+            Ok(_) => EntryKind::Skip("a link to something that is not a regular file"),
+            Err(_) => EntryKind::Skip("a dangling link"),
+        };
+    }
+    EntryKind::Skip("not a regular file (a FIFO, socket or device)")
+}
+
+/// Whether `p` is a regular file (or a link to one); anything else is skipped with a warning.
+fn readable_file(p: &Path) -> bool {
+    match entry_kind(p) {
+        EntryKind::File => true,
+        EntryKind::Dir => false,
+        EntryKind::Skip(why) => {
+            eprintln!("warning: imagery: skipped {}: {why}", p.display());
+            false
+        }
+    }
+}
+
+/// Every GeoTIFF under `dir` (at most 8 folders deep), each file once (a link to a file
+/// already found is not counted again), without following folder links.
 fn walk_tiffs(dir: &Path, out: &mut Vec<PathBuf>, depth: usize) -> Result<(), ImageryError> {
+    let mut seen = std::collections::HashSet::new();
+    walk_tiffs_into(dir, out, depth, &mut seen)
+}
+
+fn walk_tiffs_into(
+    dir: &Path,
+    out: &mut Vec<PathBuf>,
+    depth: usize,
+    seen: &mut std::collections::HashSet<PathBuf>,
+) -> Result<(), ImageryError> {
     for p in sorted_entries(dir)? {
-        if p.is_dir() && depth < 8 {
-            walk_tiffs(&p, out, depth + 1)?;
-        } else if has_ext(&p, &["tif", "tiff"]) {
-            out.push(p);
+        match entry_kind(&p) {
+            EntryKind::Dir if depth < 8 => walk_tiffs_into(&p, out, depth + 1, seen)?,
+            EntryKind::Dir => {}
+            EntryKind::File if has_ext(&p, &["tif", "tiff"]) => {
+                let key = p.canonicalize().unwrap_or_else(|_| p.clone());
+                if seen.insert(key) {
+                    out.push(p);
+                }
+            }
+            EntryKind::File => {}
+            EntryKind::Skip(why) => {
+                eprintln!("warning: imagery: skipped {}: {why}", p.display());
+            }
         }
     }
     Ok(())

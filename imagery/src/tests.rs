@@ -287,3 +287,26 @@ fn an_epsg_code_wins_over_a_towgs84_key_beside_it() {
     );
     assert!(ca.covered_px == 40 * 40 && ca.rgb == cb.rgb);
 }
+
+/// Issue 28 item 10: a mosaic folder is walked without following folder links, reads only
+/// regular files (or links to one) and counts each raster once: beside one GeoTIFF, ten
+/// links to the folder itself, a link to the GeoTIFF, a FIFO and a dangling link, all named
+/// `.tif`, give one raster, at once.
+#[test]
+fn a_mosaic_ignores_link_cycles_fifos_and_dangling_links() {
+    let dir = tempfile::tempdir().unwrap();
+    british_tiff(&dir.path().join("a.tif"), None);
+    for i in 0..10 {
+        std::os::unix::fs::symlink(dir.path(), dir.path().join(format!("self{i}"))).unwrap();
+    }
+    std::os::unix::fs::symlink(dir.path().join("a.tif"), dir.path().join("b.tif")).unwrap();
+    std::os::unix::fs::symlink(dir.path().join("missing.tif"), dir.path().join("d.tif")).unwrap();
+    let fifo = dir.path().join("c.tif");
+    let made = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(made.success());
+    let img = Imagery::open(dir.path(), &ImageryOptions::default()).unwrap();
+    assert_eq!(img.rasters(), 1);
+}
