@@ -52,47 +52,155 @@ fn format_err(path: &Path, message: impl Into<String>) -> NpyError {
     }
 }
 
-/// Parses the header dictionary: `{'descr': '<f4', 'fortran_order': False, 'shape': (r, d), }`.
-fn parse_header(path: &Path, text: &str) -> Result<(usize, usize), NpyError> {
-    let t = text.trim().trim_end_matches(',');
-    let inner = t
-        .strip_prefix('{')
-        .and_then(|x| x.trim_end().strip_suffix('}'))
-        .ok_or_else(|| format_err(path, format!("header is not a dictionary: {text:?}")))?;
-    let get = |key: &str| -> Option<&str> {
-        let k = format!("'{key}':");
-        let i = inner.find(&k)?;
-        Some(inner[i + k.len()..].trim_start())
+/// A value of the header dictionary (a Python literal).
+#[derive(Debug, PartialEq)]
+enum HeaderValue {
+    Str(String),
+    Bool(bool),
+    /// A tuple of integers, as written.
+    Tuple(Vec<String>),
+}
+
+/// Parses the header's Python dictionary literal strictly: quoted keys, values that are
+/// quoted strings, `True`/`False` or tuples of integers; nothing after the closing brace but
+/// whitespace. Keys are matched whole (a key's name inside another value is just text).
+fn parse_dict(text: &str) -> Result<Vec<(String, HeaderValue)>, String> {
+    let mut chars = text.trim().char_indices().peekable();
+    let src = text.trim();
+    let skip_ws = |it: &mut std::iter::Peekable<std::str::CharIndices<'_>>| {
+        while it.peek().is_some_and(|(_, c)| c.is_whitespace()) {
+            it.next();
+        }
     };
-    let descr = get("descr").ok_or_else(|| format_err(path, "header has no 'descr'"))?;
-    if !(descr.starts_with("'<f4'") || descr.starts_with("'float32'")) {
-        return Err(format_err(
-            path,
-            format!(
-                "dtype {} is not little-endian float32 ('<f4'); save with .astype('<f4')",
-                descr.split(',').next().unwrap_or(descr)
-            ),
-        ));
+    let string =
+        |it: &mut std::iter::Peekable<std::str::CharIndices<'_>>| -> Result<String, String> {
+            let Some((_, q)) = it.next().filter(|(_, c)| *c == '\'' || *c == '"') else {
+                return Err("expected a quoted string".into());
+            };
+            let mut out = String::new();
+            for (_, c) in it.by_ref() {
+                match c {
+                    c if c == q => return Ok(out),
+                    '\\' => return Err("escapes are not accepted in the header".into()),
+                    c => out.push(c),
+                }
+            }
+            Err("an unterminated string".into())
+        };
+    if chars.next().map(|(_, c)| c) != Some('{') {
+        return Err("the header is not a dictionary".into());
     }
-    let fortran =
-        get("fortran_order").ok_or_else(|| format_err(path, "header has no 'fortran_order'"))?;
-    if !fortran.starts_with("False") {
-        return Err(format_err(
-            path,
-            "Fortran-ordered arrays are not accepted; save a C-ordered array",
-        ));
+    let mut out = Vec::new();
+    loop {
+        skip_ws(&mut chars);
+        if chars.peek().is_some_and(|(_, c)| *c == '}') {
+            chars.next();
+            break;
+        }
+        let key = string(&mut chars)?;
+        skip_ws(&mut chars);
+        if chars.next().map(|(_, c)| c) != Some(':') {
+            return Err(format!("no ':' after the key '{key}'"));
+        }
+        skip_ws(&mut chars);
+        let value = match chars.peek().map(|(_, c)| *c) {
+            Some('\'' | '"') => HeaderValue::Str(string(&mut chars)?),
+            Some('(') => {
+                chars.next();
+                let mut inner = String::new();
+                loop {
+                    match chars.next() {
+                        Some((_, ')')) => break,
+                        Some((_, c)) if c.is_ascii_digit() || c == ',' || c.is_whitespace() => {
+                            inner.push(c);
+                        }
+                        _ => {
+                            return Err(format!("the value of '{key}' is not a tuple of integers"));
+                        }
+                    }
+                }
+                HeaderValue::Tuple(
+                    inner
+                        .split(',')
+                        .map(str::trim)
+                        .filter(|x| !x.is_empty())
+                        .map(str::to_owned)
+                        .collect(),
+                )
+            }
+            _ => {
+                let start = chars.peek().map_or(src.len(), |(i, _)| *i);
+                let word: String = src[start..]
+                    .chars()
+                    .take_while(|c| c.is_ascii_alphabetic())
+                    .collect();
+                for _ in 0..word.chars().count() {
+                    chars.next();
+                }
+                match word.as_str() {
+                    "True" => HeaderValue::Bool(true),
+                    "False" => HeaderValue::Bool(false),
+                    _ => {
+                        return Err(format!(
+                            "the value of '{key}' is not a string, bool or tuple"
+                        ));
+                    }
+                }
+            }
+        };
+        if out.iter().any(|(k, _)| *k == key) {
+            return Err(format!("the key '{key}' appears twice"));
+        }
+        out.push((key, value));
+        skip_ws(&mut chars);
+        match chars.next().map(|(_, c)| c) {
+            Some(',') => {}
+            Some('}') => break,
+            _ => return Err("expected ',' or '}' in the header".into()),
+        }
     }
-    let shape = get("shape").ok_or_else(|| format_err(path, "header has no 'shape'"))?;
-    let close = shape
-        .find(')')
-        .ok_or_else(|| format_err(path, "the shape is not a tuple"))?;
-    let dims: Vec<&str> = shape
-        .get(1..close)
-        .unwrap_or("")
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .collect();
+    if chars.any(|(_, c)| !c.is_whitespace()) {
+        return Err("text after the header dictionary".into());
+    }
+    Ok(out)
+}
+
+/// Parses the header dictionary: `{'descr': '<f4', 'fortran_order': False, 'shape': (r, d), }`
+/// (exactly these three keys).
+fn parse_header(path: &Path, text: &str) -> Result<(usize, usize), NpyError> {
+    let dict = parse_dict(text).map_err(|m| format_err(path, format!("{m}: {text:?}")))?;
+    if let Some((k, _)) = dict
+        .iter()
+        .find(|(k, _)| !["descr", "fortran_order", "shape"].contains(&k.as_str()))
+    {
+        return Err(format_err(path, format!("unknown header key '{k}'")));
+    }
+    let get = |key: &str| dict.iter().find(|(k, _)| k == key).map(|(_, v)| v);
+    match get("descr") {
+        Some(HeaderValue::Str(d)) if d == "<f4" || d == "float32" => {}
+        Some(HeaderValue::Str(d)) => {
+            return Err(format_err(
+                path,
+                format!(
+                    "dtype '{d}' is not little-endian float32 ('<f4'); save with .astype('<f4')"
+                ),
+            ));
+        }
+        _ => return Err(format_err(path, "header has no 'descr' string")),
+    }
+    match get("fortran_order") {
+        Some(HeaderValue::Bool(false)) => {}
+        Some(HeaderValue::Bool(true)) => {
+            return Err(format_err(
+                path,
+                "Fortran-ordered arrays are not accepted; save a C-ordered array",
+            ));
+        }
+        _ => return Err(format_err(path, "header has no 'fortran_order' bool")),
+    }
+    let Some(HeaderValue::Tuple(dims)) = get("shape") else {
+        return Err(format_err(path, "header has no 'shape' tuple"));
+    };
     if dims.len() != 2 {
         return Err(format_err(
             path,
@@ -106,7 +214,7 @@ fn parse_header(path: &Path, text: &str) -> Result<(usize, usize), NpyError> {
         s.parse::<usize>()
             .map_err(|_| format_err(path, format!("bad dimension {s:?} in the shape")))
     };
-    Ok((parse(dims[0])?, parse(dims[1])?))
+    Ok((parse(&dims[0])?, parse(&dims[1])?))
 }
 
 /// Reads a 2-D float32 `.npy` file.
@@ -152,16 +260,17 @@ pub fn read(path: &Path) -> Result<Array2, NpyError> {
     let text =
         std::str::from_utf8(&header).map_err(|_| format_err(path, "the header is not text"))?;
     let (rows, dim) = parse_header(path, text)?;
-    let values = rows
-        .checked_mul(dim)
-        .ok_or_else(|| format_err(path, format!("shape ({rows}, {dim}) overflows")))?;
-    let expected = (prefix + header_len) as u64 + 4 * values as u64;
+    let overflow = || format_err(path, format!("shape ({rows}, {dim}) overflows"));
+    let values = rows.checked_mul(dim).ok_or_else(overflow)?;
+    let payload = (values as u64).checked_mul(4).ok_or_else(overflow)?;
+    let expected = ((prefix + header_len) as u64)
+        .checked_add(payload)
+        .ok_or_else(overflow)?;
     if expected != file_len {
         return Err(format_err(
             path,
             format!(
-                "shape ({rows}, {dim}) needs {} payload bytes but the file holds {}",
-                4 * values as u64,
+                "shape ({rows}, {dim}) needs {payload} payload bytes but the file holds {}",
                 file_len.saturating_sub((prefix + header_len) as u64)
             ),
         ));
@@ -251,7 +360,7 @@ mod tests {
             v.extend(std::iter::repeat_n(0u8, payload));
             v
         };
-        let cases: [(Vec<u8>, &str); 6] = [
+        let cases: [(Vec<u8>, &str); 9] = [
             (
                 b"PK\x03\x04 a zip archive, not numpy".to_vec(),
                 "not a .npy file",
@@ -291,6 +400,29 @@ mod tests {
                     0,
                 ),
                 "bad dimension",
+            ),
+            // Issue 28: a key's name inside another value is text, not the key.
+            (
+                with_header(
+                    "{'x': \"'descr': '<f4', \", 'descr': '|u1', 'fortran_order': False, 'shape': (1, 1), }\n",
+                    4,
+                ),
+                "unknown header key 'x'",
+            ),
+            (
+                with_header(
+                    "{'descr': '|u1', 'fortran_order': False, 'shape': (1, 1), 'x': \"'descr': '<f4'\"}\n",
+                    4,
+                ),
+                "unknown header key 'x'",
+            ),
+            // rows × dim fits, × 4 bytes does not.
+            (
+                with_header(
+                    "{'descr': '<f4', 'fortran_order': False, 'shape': (4611686018427387904, 2), }\n",
+                    0,
+                ),
+                "overflows",
             ),
         ];
         for (bytes, needle) in cases {
