@@ -131,6 +131,51 @@ impl Default for Limits {
     }
 }
 
+/// Folders beside the experiment tree that includes may also read, colon-separated.
+pub const INCLUDE_DIRS_VAR: &str = "LOCI_LUA_INCLUDE_DIRS";
+
+/// Where the includes of the experiment `top` may read: the experiment's tree — its folder
+/// and the folder above it, where shared bases live (`scripts/helsinki/loci.lua` includes
+/// `../base/helsinki.lua`) — and the folders of `$LOCI_LUA_INCLUDE_DIRS`.
+fn include_roots(top: &Path) -> Vec<PathBuf> {
+    let canon = |p: &Path| std::fs::canonicalize(p).ok();
+    let dir = top
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let mut roots: Vec<PathBuf> = canon(dir)
+        .map(|d| d.parent().map_or_else(|| d.clone(), Path::to_path_buf))
+        .into_iter()
+        .collect();
+    if let Some(extra) = std::env::var_os(INCLUDE_DIRS_VAR) {
+        roots.extend(std::env::split_paths(&extra).filter_map(|d| canon(&d)));
+    }
+    roots
+}
+
+/// The include rule: a `.lua` file inside one of `roots` (so `include "/etc/passwd"` is
+/// refused before anything is read, and its text never reaches an error message).
+fn check_include(name: &str, target: &Path, roots: &[PathBuf]) -> Result<(), String> {
+    if target.extension().is_none_or(|e| e != "lua") {
+        return Err(format!("include {name:?}: only .lua files can be included"));
+    }
+    let Ok(real) = std::fs::canonicalize(target) else {
+        return Ok(()); // Missing: the caller names the file it looked for.
+    };
+    if roots.iter().any(|r| real.starts_with(r)) {
+        return Ok(());
+    }
+    Err(format!(
+        "include {name:?}: {} lies outside the experiment's folders ({}); allow more with {INCLUDE_DIRS_VAR}",
+        real.display(),
+        roots
+            .iter()
+            .map(|r| r.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    ))
+}
+
 /// Runs `path` in the sandbox with `include` and `merge` defined, within the default
 /// [`Limits`], and checks that it returns a table.
 pub fn load_table(path: &Path) -> Result<LoadedTable, LuaConfigError> {
@@ -144,6 +189,7 @@ pub fn load_table_with(path: &Path, limits: &Limits) -> Result<LoadedTable, LuaC
         sandbox::Sandbox::with_memory_limit(limits.memory_limit_bytes).map_err(lua_err)?;
     let lua = sandbox.lua.clone();
     let stack: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
+    let roots = include_roots(path);
     let sources: Arc<Mutex<Vec<PathBuf>>> = Arc::new(Mutex::new(vec![path.to_owned()]));
     {
         let (stack, sources) = (stack.clone(), sources.clone());
@@ -157,6 +203,7 @@ pub fn load_table_with(path: &Path, limits: &Limits) -> Result<LoadedTable, LuaC
                     .unwrap_or_default();
                 let dir = current.parent().map(Path::to_path_buf).unwrap_or_default();
                 let target = dir.join(&name);
+                check_include(&name, &target, &roots).map_err(mlua::Error::runtime)?;
                 {
                     let st = stack
                         .lock()
@@ -343,6 +390,42 @@ mod tests {
             e.contains("unknown field `outptu`") && e.contains("bad.lua:2"),
             "{e}"
         );
+    }
+
+    /// Issue 28: includes read only `.lua` files of the experiment's tree (its folder and the
+    /// one above); `/etc/passwd` is refused without being read.
+    #[test]
+    fn includes_stay_inside_the_experiments_folders() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let inner = dir.path().join("a/b");
+        std::fs::create_dir_all(&inner).unwrap_or_else(|e| panic!("{e}"));
+        script(
+            &dir.path().join("a"),
+            "shared.lua",
+            r#"return { map = "m.lmap", paths = "p.json", output = "o" }"#,
+        );
+        script(dir.path(), "outside.lua", "return {}");
+        let ok = script(&inner, "ok.lua", r#"return include "../shared.lua""#);
+        assert!(parse_experiment(&ok).is_ok());
+        for (name, text, want) in [
+            (
+                "passwd.lua",
+                r#"return include "/etc/passwd""#,
+                "only .lua files",
+            ),
+            (
+                "out.lua",
+                r#"return include "../../outside.lua""#,
+                "outside the experiment's folders",
+            ),
+        ] {
+            let p = script(&inner, name, text);
+            let e = parse_experiment(&p)
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default();
+            assert!(e.contains(want) && !e.contains("root:"), "{e}");
+        }
     }
 
     #[test]
