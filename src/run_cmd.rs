@@ -88,6 +88,17 @@ pub fn run_config(
     registry: &Registry,
     script: Option<&Path>,
 ) -> Result<()> {
+    if let Some(rrd) = &config.logging.rerun {
+        // The recording is written over whatever is there: never over an input.
+        let mut inputs = vec![
+            ("map", config.map.as_path()),
+            ("paths", config.paths.as_path()),
+        ];
+        if let Some(s) = script {
+            inputs.push(("the experiment", s));
+        }
+        loci_core::io::refuse_output_over_inputs(rrd, &inputs)?;
+    }
     let map = Arc::new(load_map(&config.map)?);
     let set = PathSet::load(&config.paths)?;
     let rec = loci_rerun::Recording::open(&config.logging)?;

@@ -94,14 +94,22 @@ fn create_parent(p: &Path) -> Result<()> {
 }
 
 fn embed(a: EmbedArgs) -> Result<()> {
-    loci_core::io::refuse_output_over_inputs(
-        &a.output,
-        &[
-            ("--map", &a.map),
-            ("--model", &a.model),
-            ("--imagery", &a.imagery.imagery),
-        ],
-    )?;
+    let inputs = [
+        ("--map", a.map.as_path()),
+        ("--model", a.model.as_path()),
+        ("--imagery", a.imagery.imagery.as_path()),
+    ];
+    loci_core::io::refuse_output_over_inputs(&a.output, &inputs)?;
+    if let Some(npy_path) = &a.npy {
+        // `--npy` and the `<npy>.csv` beside it are outputs too: never over an input or the
+        // store they are made from.
+        let csv = PathBuf::from(format!("{}.csv", npy_path.display()));
+        let mut all = inputs.to_vec();
+        all.push(("-o (the store)", a.output.as_path()));
+        loci_core::io::refuse_output_over_inputs(npy_path, &all)?;
+        all.push(("--npy", npy_path.as_path()));
+        loci_core::io::refuse_output_over_inputs(&csv, &all)?;
+    }
     let map = load_map(&a.map)?;
     let patches = a.grid.patches(&map)?;
     let imagery = a.imagery.open()?;
@@ -172,6 +180,28 @@ fn embed_panoramas(a: EmbedPanoramasArgs) -> Result<()> {
         &a.output,
         &[("--panoramas", &a.panoramas), ("--model", &a.model)],
     )?;
+    // Nothing already in the input folder is written over (a panorama named like the output).
+    let csv = PathBuf::from(format!("{}.csv", a.output.display()));
+    let folder = a.panoramas.canonicalize().ok();
+    for out in [&a.output, &csv] {
+        let parent = out
+            .parent()
+            .map(|p| {
+                if p.as_os_str().is_empty() {
+                    Path::new(".")
+                } else {
+                    p
+                }
+            })
+            .and_then(|p| p.canonicalize().ok());
+        if out.exists() && parent.is_some() && parent == folder {
+            anyhow::bail!(
+                "{}: the output would replace a file of --panoramas {}; write it elsewhere",
+                out.display(),
+                a.panoramas.display()
+            );
+        }
+    }
     let runtime = loci_registry::models::onnx_runtime()?;
     let encoder = ImageEncoder::load(&a.model, &runtime, threads(a.threads))?;
     let mut files: Vec<PathBuf> = std::fs::read_dir(&a.panoramas)

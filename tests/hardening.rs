@@ -675,3 +675,71 @@ fn numeric_options_have_checked_ranges() {
         assert!(!out.exists(), "{extra:?} wrote {o}");
     }
 }
+
+/// Issue 28 item 7 (part): outputs that used to be written over inputs are refused before
+/// anything is read or written: `run --rerun` onto `--paths`, `wag embed --npy` onto `--map`
+/// (and its `<npy>.csv` onto the store), `wag embed-panoramas -o` onto a panorama.
+#[test]
+fn extra_outputs_never_land_on_inputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 1, 200.0, 3);
+    let before = std::fs::read(&paths).unwrap();
+    let out = tmp.path().join("run").display().to_string();
+    let e = common::fails(&[
+        "run", "--map", &map, "--paths", &paths, "-o", &out, "--rerun", &paths,
+    ]);
+    assert!(e.contains("paths") && e.contains("input"), "{e}");
+    assert_eq!(std::fs::read(&paths).unwrap(), before);
+    let store = tmp.path().join("s.wag").display().to_string();
+    let map_bytes = std::fs::read(&map).unwrap();
+    let e = common::fails(&[
+        "wag",
+        "embed",
+        "--map",
+        &map,
+        "--model",
+        "none.onnx",
+        "--imagery",
+        "data/imagery",
+        "-o",
+        &store,
+        "--npy",
+        &map,
+    ]);
+    assert!(e.contains("--map"), "{e}");
+    assert_eq!(std::fs::read(&map).unwrap(), map_bytes);
+    let csv_over_store = format!("{}.csv", tmp.path().join("e.npy").display());
+    std::fs::write(&csv_over_store, b"mine").unwrap();
+    let e = common::fails(&[
+        "wag",
+        "embed",
+        "--map",
+        &map,
+        "--model",
+        "none.onnx",
+        "--imagery",
+        "data/imagery",
+        "-o",
+        &csv_over_store,
+        "--npy",
+        &tmp.path().join("e.npy").display().to_string(),
+    ]);
+    assert!(e.contains("-o (the store)"), "{e}");
+    assert_eq!(std::fs::read(&csv_over_store).unwrap(), b"mine");
+    let panos = tmp.path().join("panos");
+    std::fs::create_dir_all(&panos).unwrap();
+    let pano = panos.join("a.jpg");
+    image::RgbImage::new(8, 4).save(&pano).unwrap();
+    let e = common::fails(&[
+        "wag",
+        "embed-panoramas",
+        "--panoramas",
+        &panos.display().to_string(),
+        "--model",
+        "none.onnx",
+        "-o",
+        &pano.display().to_string(),
+    ]);
+    assert!(e.contains("replace a file of --panoramas"), "{e}");
+    assert!(image::open(&pano).is_ok());
+}
