@@ -14,28 +14,11 @@
 //! and run by `loci_run`. Every command writes its outputs atomically and exits with code 1
 //! and a message naming the file and the element or row at fault.
 
-mod calibrate_cmd;
-mod compare_cmd;
-mod demo;
-mod experiment;
-mod export_cmd;
-mod extract_cmd;
-mod fit_sigma;
+mod commands;
 mod flag_config;
 mod flags;
-mod imagery_cmd;
-mod label_cmd;
-mod map_cmd;
-mod matcher_cmd;
-mod paths_cmd;
-mod plot_cmd;
-mod plugin_cmd;
 mod provenance;
-mod run_cmd;
 mod setup;
-mod simulate_cmd;
-mod sweep;
-mod wag_cmd;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
@@ -51,12 +34,12 @@ struct Cli {
 enum Command {
     /// Build or inspect landmark maps.
     #[command(subcommand)]
-    Map(map_cmd::MapCommand),
+    Map(commands::map::MapCommand),
     /// The learned correspondence classifier: generate pairs, train, evaluate.
     #[command(subcommand)]
-    Matcher(matcher_cmd::MatcherCommand),
+    Matcher(commands::matcher::MatcherCommand),
     /// Make evaluation paths (random walks on the road graph, or trajectory windows).
-    Paths(paths_cmd::PathsArgs),
+    Paths(commands::paths::PathsArgs),
     /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua|.json
     /// [--dry-run]` runs an experiment file instead; see scripts/README.md).
     Run(Box<flags::RunFlags>),
@@ -64,21 +47,21 @@ enum Command {
     /// observation simulated: `wag`, `wag+coarse`, `loci`, `loci-particles`,
     /// `loci-landmarks-only`, `loci-baseline`, `coarse` and `odometry` on the same paths, with
     /// each method's paired difference from `loci`.
-    Demo(demo::DemoArgs),
+    Demo(commands::demo::DemoArgs),
     /// VLM landmark extraction over panoramas (resumable; appends annotation JSONL).
-    Extract(Box<extract_cmd::ExtractArgs>),
+    Extract(Box<commands::extract::ExtractArgs>),
     /// The VLM teacher: label correspondences between annotations and nearby map bundles
     /// (resumable; appends matcher pairs JSONL).
-    Label(Box<label_cmd::LabelArgs>),
+    Label(Box<commands::label::LabelArgs>),
     /// Write the VLM simulator's annotations for every pose of a path set (annotation JSONL).
-    Simulate(Box<simulate_cmd::SimulateArgs>),
+    Simulate(Box<commands::simulate::SimulateArgs>),
     /// Fit σ of the landmark likelihood (eq. 5) by half-normal maximum likelihood.
-    FitSigma(Box<fit_sigma::FitSigmaArgs>),
+    FitSigma(Box<commands::fit_sigma::FitSigmaArgs>),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(loci_bench::BenchCommand),
     /// The convergence figure (mass within 50/100 m vs distance) of a demo or run summary.
-    Plot(plot_cmd::PlotArgs),
+    Plot(commands::plot::PlotArgs),
     /// Print the resolved configuration of an experiment file (Lua script or JSON) as JSON,
     /// or with `--lua` as a Lua script.
     PrintConfig {
@@ -91,32 +74,32 @@ enum Command {
     /// Overhead imagery: `loci imagery crop` renders a north-up crop, `loci imagery info`
     /// describes a GeoTIFF, mosaic, tile folder or VIGOR folder.
     #[command(subcommand)]
-    Imagery(imagery_cmd::ImageryCommand),
+    Imagery(commands::imagery::ImageryCommand),
     /// The WAG image expert's inputs: `loci wag patches` lists the patches to embed, `loci wag
     /// embed` embeds a map's overhead imagery, `loci wag embed-panoramas` the panoramas.
     #[command(subcommand)]
-    Wag(wag_cmd::WagCommand),
+    Wag(commands::wag::WagCommand),
     /// Evaluation sweeps on Slurm (or this machine): `plan` experiments into tasks, `submit`
     /// them as a job array, follow their `status`, run one `task`, `merge` the results.
     #[command(subcommand)]
-    Sweep(sweep::SweepCommand),
+    Sweep(commands::sweep::SweepCommand),
     /// Dynamic plugins (experts, extractors, matchers, filters).
     #[command(subcommand)]
-    Plugin(plugin_cmd::PluginCommand),
+    Plugin(commands::plugin::PluginCommand),
     /// A run's estimated and true trajectories per path, as TUM or KITTI files (evo reads
     /// both).
-    ExportTrajectory(export_cmd::ExportTrajectoryArgs),
+    ExportTrajectory(commands::export::ExportTrajectoryArgs),
     /// One table (CSV, Markdown, LaTeX) and one overlaid convergence figure across runs,
     /// experiments or seeds.
-    Compare(compare_cmd::CompareArgs),
+    Compare(commands::compare::CompareArgs),
 }
 
 fn main() -> std::process::ExitCode {
     // `loci run EXPERIMENT.lua|.json [--dry-run]`: an experiment file instead of flags.
     let argv: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    if argv.len() >= 3 && argv[1] == "run" && experiment::is_experiment_file(&argv[2]) {
-        let a = experiment::ExperimentArgs::parse_from(argv[1..].iter());
-        return finish(experiment::run(a));
+    if argv.len() >= 3 && argv[1] == "run" && commands::experiment::is_experiment_file(&argv[2]) {
+        let a = commands::experiment::ExperimentArgs::parse_from(argv[1..].iter());
+        return finish(commands::experiment::run(a));
     }
     // Flags that set one component option take their help from that option's docs.
     let command =
@@ -126,24 +109,26 @@ fn main() -> std::process::ExitCode {
         Err(e) => e.exit(),
     };
     let result = match cli.command {
-        Command::Map(c) => map_cmd::run(c),
-        Command::Matcher(c) => matcher_cmd::run(c),
-        Command::Paths(a) => paths_cmd::run(a),
-        Command::Run(a) => run_cmd::run(*a),
-        Command::Demo(a) => demo::run(a),
-        Command::FitSigma(a) => fit_sigma::run(*a),
-        Command::Simulate(a) => simulate_cmd::run(*a),
-        Command::Extract(a) => extract_cmd::run(*a),
-        Command::Label(a) => label_cmd::run(*a),
+        Command::Map(c) => commands::map::run(c),
+        Command::Matcher(c) => commands::matcher::run(c),
+        Command::Paths(a) => commands::paths::run(a),
+        Command::Run(a) => commands::run::run(*a),
+        Command::Demo(a) => commands::demo::run(a),
+        Command::FitSigma(a) => commands::fit_sigma::run(*a),
+        Command::Simulate(a) => commands::simulate::run(*a),
+        Command::Extract(a) => commands::extract::run(*a),
+        Command::Label(a) => commands::label::run(*a),
         Command::Bench(c) => loci_bench::run(c).map_err(anyhow::Error::from),
-        Command::Plugin(c) => plugin_cmd::run(c),
-        Command::Sweep(c) => sweep::run(c),
-        Command::Wag(c) => wag_cmd::run(c),
-        Command::Imagery(c) => imagery_cmd::run(c),
-        Command::Plot(a) => plot_cmd::run(a),
-        Command::PrintConfig { experiment, lua } => experiment::print_config(&experiment, lua),
-        Command::ExportTrajectory(a) => export_cmd::run(a),
-        Command::Compare(a) => compare_cmd::run(a),
+        Command::Plugin(c) => commands::plugin::run(c),
+        Command::Sweep(c) => commands::sweep::run(c),
+        Command::Wag(c) => commands::wag::run(c),
+        Command::Imagery(c) => commands::imagery::run(c),
+        Command::Plot(a) => commands::plot::run(a),
+        Command::PrintConfig { experiment, lua } => {
+            commands::experiment::print_config(&experiment, lua)
+        }
+        Command::ExportTrajectory(a) => commands::export::run(a),
+        Command::Compare(a) => commands::compare::run(a),
     };
     finish(result)
 }
@@ -172,7 +157,7 @@ fn finish(result: anyhow::Result<()>) -> std::process::ExitCode {
         Err(e) => {
             eprintln!("error: {}", error_chain(&e));
             // A sweep task that cannot run as planned exits 2 (see `loci sweep task`).
-            if e.downcast_ref::<sweep::Refused>().is_some() {
+            if e.downcast_ref::<commands::sweep::Refused>().is_some() {
                 std::process::ExitCode::from(2)
             } else {
                 std::process::ExitCode::FAILURE

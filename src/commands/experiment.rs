@@ -101,11 +101,11 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
     let mut e = load_any(&a.experiment)?;
     a.rerun.apply_to(&mut e.config.logging);
     if let Some(format) = &a.print_config {
-        crate::run_cmd::print_config(&e.config, format);
+        crate::commands::run::print_config(&e.config, format);
         return Ok(());
     }
     if a.dry_run {
-        let checked = crate::run_cmd::dry_run(&e.config, &e.registry)?;
+        let checked = crate::commands::run::dry_run(&e.config, &e.registry)?;
         eprintln!(
             "{}: ok ({} scripts; {} experts; output {}): {checked}",
             a.experiment.display(),
@@ -115,13 +115,13 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         );
         return Ok(());
     }
-    crate::run_cmd::run_config(&e.config, &e.registry, Some(&a.experiment))
+    crate::commands::run::run_config(&e.config, &e.registry, Some(&a.experiment))
 }
 
 /// `loci print-config FILE [--lua]`: the resolved configuration as JSON (or as a Lua
 /// script).
 pub fn print_config(path: &Path, lua: bool) -> Result<()> {
     let e = load_any(path)?;
-    crate::run_cmd::print_config(&e.config, if lua { "lua" } else { "json" });
+    crate::commands::run::print_config(&e.config, if lua { "lua" } else { "json" });
     Ok(())
 }

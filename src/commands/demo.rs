@@ -5,9 +5,9 @@
 //! (`loci-landmarks-only`, `loci-baseline`, `coarse`, `odometry`) → the paper-style table,
 //! `summary.json`, per-path CSVs and a comparison plot.
 
+use crate::commands::map::BuildArgs;
+use crate::commands::paths::PathsArgs;
 use crate::flags::RerunArgs;
-use crate::map_cmd::BuildArgs;
-use crate::paths_cmd::PathsArgs;
 use anyhow::{Result, bail};
 use clap::Args;
 use loci_config::{ComponentConfig, ExperimentConfig, ExpertConfig};
@@ -271,7 +271,7 @@ pub fn run(mut args: DemoArgs) -> Result<()> {
     }
     print_results(&args, &methods, &outputs, &set, &map, cells.len(), wall_s)?;
     // The methods side by side as `loci compare` tables them (CSV, Markdown, LaTeX).
-    let table = crate::compare_cmd::write_tables(
+    let table = crate::commands::compare::write_tables(
         &outputs
             .iter()
             .map(|(name, _, _)| args.out.join(name))
@@ -286,14 +286,14 @@ pub fn run(mut args: DemoArgs) -> Result<()> {
 fn demo_inputs(args: &DemoArgs) -> Result<(Arc<LandmarkMap>, PathBuf, PathSet, PathBuf)> {
     std::fs::create_dir_all(&args.out)?;
     let map_path = args.out.join("map.lmap");
-    let map = Arc::new(crate::map_cmd::build(&BuildArgs {
+    let map = Arc::new(crate::commands::map::build(&BuildArgs {
         pbf: args.map.clone(),
         output: map_path.clone(),
         bbox: None,
         margin_fraction: 0.1,
     })?);
     let paths_path = args.out.join("paths.json");
-    let set = crate::paths_cmd::make(&PathsArgs {
+    let set = crate::commands::paths::make(&PathsArgs {
         map: map_path.clone(),
         output: paths_path.clone(),
         trajectory: None,

@@ -1,8 +1,8 @@
 //! `loci wag patches|embed|embed-panoramas`: the WAG expert's inputs — the patch order, the
 //! patch embeddings of a map's imagery and the panoramas' embeddings, through ONNX encoders.
 
+use crate::commands::imagery::ImageryArgs;
 use crate::flags::GridArgs;
-use crate::imagery_cmd::ImageryArgs;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use loci_expert_wag::embed::{EmbedRequest, embed_patches};
@@ -31,7 +31,7 @@ pub enum WagCommand {
     /// Calibrate the simulated image expert (`wag-sim`) out of sample: per candidate peak,
     /// σ_WAG by maximum likelihood on calibration paths (seeds ≥ 1000, which no reported
     /// figure uses) and the image expert's EDC₁₀₀ there; the peak nearest the target wins.
-    CalibrateSim(Box<crate::calibrate_cmd::CalibrateSimArgs>),
+    CalibrateSim(Box<crate::commands::calibrate::CalibrateSimArgs>),
 }
 
 #[derive(Args)]
@@ -284,7 +284,7 @@ pub fn run(c: WagCommand) -> Result<()> {
     match c {
         WagCommand::Embed(a) => embed(*a),
         WagCommand::EmbedPanoramas(a) => embed_panoramas(a),
-        WagCommand::CalibrateSim(a) => crate::calibrate_cmd::run(*a),
+        WagCommand::CalibrateSim(a) => crate::commands::calibrate::run(*a),
         WagCommand::Patches(a) => {
             loci_core::io::refuse_output_over_inputs(&a.output, &[("--map", &a.map)])?;
             let map = load_map(&a.map)?;

@@ -85,7 +85,7 @@ pub fn run(a: TaskArgs) -> Result<()> {
             manifest.workdir.display()
         ))
     })?;
-    let loaded = crate::experiment::load_any(&experiment.source)
+    let loaded = crate::commands::experiment::load_any(&experiment.source)
         .map_err(|e| refused(format!("experiment `{}`: {e:#}", experiment.id)))?;
     let hash = experiment_hash(&loaded.config).map_err(|e| refused(format!("{e:#}")))?;
     if hash != experiment.config_hash {
@@ -125,7 +125,7 @@ pub fn run(a: TaskArgs) -> Result<()> {
 /// Runs the experiment over paths `[start, end)` of its path set into `dir`, without live
 /// logging (a task's recording would be one of many; run the experiment itself for that).
 fn run_range(
-    loaded: &crate::experiment::LoadedExperiment,
+    loaded: &crate::commands::experiment::LoadedExperiment,
     range: &[usize; 2],
     dir: &std::path::Path,
 ) -> Result<()> {

@@ -2,7 +2,7 @@
 //! panorama's annotations, Set 2 from the map bundles of its positive and semi-positive
 //! patches — writing correspondence pairs for `loci matcher train`.
 
-use crate::extract_cmd::{BackendArgs, write_json_atomically};
+use crate::commands::extract::{BackendArgs, write_json_atomically};
 use crate::flags::GridArgs;
 use anyhow::{Context, Result};
 use clap::Args;

@@ -45,7 +45,7 @@ pub struct CompareArgs {
     #[arg(long)]
     pub paired: bool,
     #[command(flatten)]
-    pub figure: crate::plot_cmd::FigureArgs,
+    pub figure: crate::commands::plot::FigureArgs,
 }
 
 /// The metrics columns: summary key, column stem.
@@ -171,7 +171,7 @@ pub fn write_tables(inputs: &[PathBuf], output: &Path) -> Result<String> {
         labels: None,
         title: String::new(),
         paired: true,
-        figure: crate::plot_cmd::FigureArgs::default(),
+        figure: crate::commands::plot::FigureArgs::default(),
     };
     compare(&a, false)?;
     Ok(format!(
@@ -444,7 +444,7 @@ fn tables(rows: &[Row]) -> Result<Tables> {
             latex_escape(&r.label),
             shown_tex.join(" & ")
         )?;
-        let (mut p, _) = crate::plot_cmd::panels_of(&r.summary, &r.source)?;
+        let (mut p, _) = crate::commands::plot::panels_of(&r.summary, &r.source)?;
         for panel in &mut p {
             for c in &mut panel.curves {
                 c.label = r.label.clone();

@@ -28,7 +28,7 @@ pub fn run(a: PlanArgs) -> Result<()> {
     let ids = experiment_ids(&a.experiments)?;
     let mut planned = Vec::with_capacity(a.experiments.len());
     for (file, id) in a.experiments.iter().zip(ids) {
-        let e = crate::experiment::load_any(file)?;
+        let e = crate::commands::experiment::load_any(file)?;
         let source = file
             .canonicalize()
             .with_context(|| format!("cannot resolve {}", file.display()))?;
