@@ -7,7 +7,7 @@
 //! filter|patches|matcher|views|ocr|wag|step`, `plot`, `plugin info|list`, `sweep
 //! plan|task|submit|status|merge`, `export-trajectory`, `compare`.
 //!
-//! The binary is thin: one module per command, and the command line's flags (`flags`,
+//! The binary is thin: one module per command (`commands`), and the command line's flags (`flags`,
 //! parsed) apart from the configuration they make (`flag_config`, resolved against the
 //! registry). Every front end of a run (flags, Lua, JSON, the demo, sweep tasks) produces one
 //! [`loci_config::ExperimentConfig`], resolved against `loci_registry`'s component registry
