@@ -180,6 +180,11 @@ fn json_error(e: &serde_json::Error) -> String {
     )
 }
 
+/// Most landmarks one extraction answer may list (the paper's panoramas average 2.5).
+pub const MAX_LANDMARKS_PER_ANSWER: usize = 100;
+/// Longest tag key, value or description of an answer, characters.
+pub const MAX_ANSWER_TEXT_CHARS: usize = 1000;
+
 /// An answer that does not follow its schema. The message names the field (`landmarks[2].
 /// primary_tag.key`) and the rule; it is what the model is told when it is asked again.
 #[derive(Clone, Debug, Default, PartialEq, thiserror::Error)]
@@ -212,8 +217,27 @@ impl ExtractionAnswer {
     }
 
     fn check(&self) -> Result<(), String> {
+        if self.landmarks.len() > MAX_LANDMARKS_PER_ANSWER {
+            return Err(format!(
+                "{} landmarks; at most {MAX_LANDMARKS_PER_ANSWER} per panorama",
+                self.landmarks.len()
+            ));
+        }
         for (i, l) in self.landmarks.iter().enumerate() {
             let at = format!("landmarks[{i}]");
+            let texts = std::iter::once(&l.primary_tag)
+                .chain(&l.additional_tags)
+                .flat_map(|t| [&t.key, &t.value])
+                .chain([&l.description, &l.confidence]);
+            if let Some(t) = texts
+                .into_iter()
+                .find(|t| t.chars().count() > MAX_ANSWER_TEXT_CHARS)
+            {
+                return Err(format!(
+                    "{at}: a text of {} characters; at most {MAX_ANSWER_TEXT_CHARS}",
+                    t.chars().count()
+                ));
+            }
             if !PRIMARY_KEYS.contains(&l.primary_tag.key.as_str()) {
                 return Err(format!(
                     "{at}.primary_tag.key = {:?} is not allowed; use one of {}",
@@ -516,5 +540,28 @@ mod tests {
             .unwrap_or_default()
             .message;
         assert!(e.contains("uniqueness_score = 9"), "{e}");
+    }
+
+    /// Issue 28 item 9: an answer of 101 landmarks, or with a 2000-character name, is
+    /// refused (so records stay small whatever a server sends).
+    #[test]
+    fn huge_answers_are_refused() {
+        let json = &GOOD[GOOD.find('{').unwrap()..=GOOD.rfind('}').unwrap()];
+        let mut v: serde_json::Value = serde_json::from_str(json).unwrap();
+        let one = v["landmarks"][0].clone();
+        v["landmarks"] = serde_json::Value::Array(vec![one.clone(); 101]);
+        let e = ExtractionAnswer::parse(&v.to_string())
+            .err()
+            .unwrap_or_default()
+            .message;
+        assert!(e.contains("at most 100"), "{e}");
+        let mut long = one;
+        long["primary_tag"]["value"] = serde_json::Value::String("x".repeat(2000));
+        v["landmarks"] = serde_json::Value::Array(vec![long]);
+        let e = ExtractionAnswer::parse(&v.to_string())
+            .err()
+            .unwrap_or_default()
+            .message;
+        assert!(e.contains("2000 characters"), "{e}");
     }
 }

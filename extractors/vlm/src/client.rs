@@ -204,6 +204,37 @@ pub struct VlmClient {
     in_flight: AtomicUsize,
 }
 
+/// Largest response body read, bytes: an answer is a few kB; an endless or huge body stops
+/// here instead of filling memory.
+pub const MAX_RESPONSE_BYTES: usize = 16 << 20;
+
+/// Why a body was not read.
+enum BodyRead {
+    Transport(reqwest::Error),
+    TimedOut,
+    TooLarge,
+}
+
+/// The body of `resp`, at most [`MAX_RESPONSE_BYTES`], read within `within` (the timeout
+/// covers the whole body, not only its start).
+async fn read_body(mut resp: reqwest::Response, within: Duration) -> Result<String, BodyRead> {
+    let read = async {
+        let mut buf: Vec<u8> = Vec::new();
+        while let Some(chunk) = resp.chunk().await.map_err(BodyRead::Transport)? {
+            if buf.len().saturating_add(chunk.len()) > MAX_RESPONSE_BYTES {
+                return Err(BodyRead::TooLarge);
+            }
+            buf.extend_from_slice(&chunk);
+        }
+        Ok(buf)
+    };
+    match tokio::time::timeout(within, read).await {
+        Ok(Ok(bytes)) => Ok(String::from_utf8_lossy(&bytes).into_owned()),
+        Ok(Err(e)) => Err(e),
+        Err(_) => Err(BodyRead::TimedOut),
+    }
+}
+
 /// Longest per-request timeout, backoff or `Retry-After` honoured, seconds (one hour).
 pub const MAX_WAIT_S: f64 = 3600.0;
 /// Most requests in flight at once.
@@ -465,9 +496,32 @@ impl VlmClient {
             .filter(|s| s.is_finite() && *s >= 0.0)
             // Capped before it becomes a Duration (1e20 s would panic there).
             .map(|s| Duration::from_secs_f64(s.min(self.cfg.backoff_max_s)));
-        let text = match resp.text().await {
+        let text = match read_body(resp, Duration::from_secs_f64(self.cfg.timeout_s)).await {
             Ok(t) => t,
-            Err(e) => return Outcome::Retry(self.transport_error(&clean_url, &e), None),
+            Err(BodyRead::Transport(e)) => {
+                return Outcome::Retry(self.transport_error(&clean_url, &e), None);
+            }
+            Err(BodyRead::TimedOut) => {
+                return Outcome::Retry(
+                    CallError::Timeout {
+                        url: clean_url,
+                        timeout_s: self.cfg.timeout_s,
+                    },
+                    None,
+                );
+            }
+            // A body this large is not an answer; asking again would read it again.
+            Err(BodyRead::TooLarge) => {
+                return Outcome::Fail(CallError::Body {
+                    status: status.as_u16(),
+                    url: clean_url,
+                    message: format!(
+                        "the body is larger than {} MiB (MAX_RESPONSE_BYTES)",
+                        MAX_RESPONSE_BYTES >> 20
+                    ),
+                    excerpt: String::new(),
+                });
+            }
         };
         let key = self.key.as_deref();
         if !status.is_success() {
@@ -545,6 +599,40 @@ mod tests {
             e.contains("LOCI_TEST_SURELY_UNSET_KEY_VAR") && e.contains("not set"),
             "{e}"
         );
+    }
+
+    /// Issue 28 item 9: a server that streams an endless chunked body is cut off at
+    /// [`MAX_RESPONSE_BYTES`] (not buffered whole), as a failure that is not retried.
+    #[tokio::test]
+    async fn an_endless_body_is_cut_off_at_the_cap() {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        tokio::spawn(async move {
+            let (mut sock, _) = listener.accept().await.unwrap();
+            let mut req = vec![0u8; 65536];
+            let _ = sock.read(&mut req).await;
+            let head = "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ntransfer-encoding: chunked\r\n\r\n";
+            if sock.write_all(head.as_bytes()).await.is_err() {
+                return;
+            }
+            let chunk = format!("{:x}\r\n{}\r\n", 65536, "x".repeat(65536));
+            while sock.write_all(chunk.as_bytes()).await.is_ok() {}
+        });
+        let mut cfg = BackendConfig::new(BackendKind::OpenaiCompatible, "m");
+        cfg.base_url = Some(format!("http://{addr}/v1"));
+        cfg.max_retries = 0;
+        let client = VlmClient::new(cfg).unwrap();
+        let req = VlmRequest {
+            prompt: "p".into(),
+            images: Vec::new(),
+            schema: serde_json::json!({}),
+            feedback: Vec::new(),
+        };
+        let (e, attempts) = client.call(&req).await.err().unwrap();
+        assert_eq!(attempts, 1);
+        let e = e.to_string();
+        assert!(e.contains("larger than 16 MiB"), "{e}");
     }
 
     #[test]
