@@ -674,6 +674,16 @@ fn numeric_options_have_checked_ranges() {
         assert!(e.contains(want), "{extra:?}: {e}");
         assert!(!out.exists(), "{extra:?} wrote {o}");
     }
+    // A malformed base URL is refused up front, not retried per panorama.
+    let mut args: Vec<&str> = base.to_vec();
+    let at = args
+        .iter()
+        .position(|a| *a == "http://127.0.0.1:9")
+        .unwrap();
+    args[at] = "ht!tp//no-host";
+    let e = common::fails(&args);
+    assert!(e.contains("base_url") && e.contains("not an http"), "{e}");
+    assert!(!out.exists());
 }
 
 /// Issue 28 item 7 (part): outputs that used to be written over inputs are refused before

@@ -364,6 +364,15 @@ impl VlmClient {
             .unwrap_or_else(|| cfg.backend.default_base_url().to_owned())
             .trim_end_matches('/')
             .to_owned();
+        // A malformed URL is refused here, not retried per panorama.
+        match reqwest::Url::parse(&base_url) {
+            Ok(u) if matches!(u.scheme(), "http" | "https") && u.host().is_some() => {}
+            _ => {
+                return Err(ConfigError::Bad(format!(
+                    "base_url = {base_url:?}: not an http:// or https:// URL with a host"
+                )));
+            }
+        }
         Ok(VlmClient {
             permits: Arc::new(tokio::sync::Semaphore::new(cfg.max_in_flight)),
             cfg,
