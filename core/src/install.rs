@@ -26,6 +26,12 @@ fn is_root(dir: &Path) -> bool {
 /// The install root (see the module docs), `None` when neither the executable's folders nor
 /// the build's repository hold one.
 pub fn install_root() -> Option<PathBuf> {
+    // Found once per process: the executable does not move while it runs.
+    static ROOT: std::sync::OnceLock<Option<PathBuf>> = std::sync::OnceLock::new();
+    ROOT.get_or_init(find_install_root).clone()
+}
+
+fn find_install_root() -> Option<PathBuf> {
     let exe = std::env::current_exe().ok();
     let exe = exe.and_then(|e| e.canonicalize().ok());
     if let Some(found) = exe
