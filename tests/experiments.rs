@@ -60,7 +60,7 @@ fn dry_runs_check_every_input(files: &[PathBuf]) {
         "--length-m",
         "200",
     ]);
-    let road = common::build_plugin("loci-plugin-road-prior", "libloci_plugin_road_prior.so");
+    let road = common::plugin_lib("loci-plugin-road-prior");
     let release = tmp.path().join("target/release");
     std::fs::create_dir_all(&release).unwrap();
     std::fs::copy(&road, release.join("libloci_plugin_road_prior.so")).unwrap();

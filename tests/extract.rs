@@ -498,7 +498,7 @@ fn a_missing_key_variable_or_backend_fails_before_any_request() {
 
 /// The VLM extractor's plugin library, built.
 fn vlm_plugin() -> String {
-    common::build_plugin("loci-plugin-vlm", "libloci_plugin_vlm.so")
+    common::plugin_lib("loci-plugin-vlm")
 }
 
 /// An extraction answer for stored annotations: each annotation's first tag with a primary

@@ -22,7 +22,7 @@ fn records(path: &Path) -> Vec<serde_json::Value> {
 
 /// The OCR extractor's plugin library, built.
 fn ocr_plugin() -> String {
-    common::build_plugin("loci-plugin-ocr", "libloci_plugin_ocr.so")
+    common::plugin_lib("loci-plugin-ocr")
 }
 
 /// The text a sign shows for an annotation: its house number or its (Latin) name.

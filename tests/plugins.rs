@@ -5,66 +5,14 @@
 //! replay, and a bad plugin a clear error without taking the host down.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 mod common;
 use common::ok;
-use std::sync::OnceLock;
-
-const PLUGINS: [(&str, &str); 11] = [
-    ("loci-plugin-msm", "libloci_plugin_msm.so"),
-    ("loci-plugin-particle", "libloci_plugin_particle.so"),
-    ("loci-plugin-wag", "libloci_plugin_wag.so"),
-    ("loci-plugin-template", "libloci_plugin_template.so"),
-    ("loci-plugin-road-prior", "libloci_plugin_road_prior.so"),
-    ("loci-plugin-replay", "libloci_plugin_replay.so"),
-    (
-        "loci-test-plugin-abi-mismatch",
-        "libloci_test_plugin_abi_mismatch.so",
-    ),
-    ("loci-test-plugin-panics", "libloci_test_plugin_panics.so"),
-    (
-        "loci-test-plugin-bad-schema",
-        "libloci_test_plugin_bad_schema.so",
-    ),
-    (
-        "loci-test-plugin-truth-probe",
-        "libloci_test_plugin_truth_probe.so",
-    ),
-    (
-        "loci-test-plugin-truth-sim",
-        "libloci_test_plugin_truth_sim.so",
-    ),
-];
-
-/// Builds the plugin libraries once; returns their directory.
-fn plugin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-        let target = root.join("target").join("plugin-tests");
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.current_dir(root)
-            .args(["build", "--offline", "--target-dir"])
-            .arg(&target);
-        for (p, _) in PLUGINS {
-            cmd.args(["-p", p]);
-        }
-        let out = cmd.output().unwrap();
-        assert!(
-            out.status.success(),
-            "building plugins: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        target.join("debug")
-    })
-}
 
 fn lib(name: &str) -> String {
-    let file = PLUGINS.iter().find(|(p, _)| *p == name).unwrap().1;
-    plugin_dir().join(file).display().to_string()
+    common::plugin_lib(name)
 }
 
 fn fails(args: &[&str], needle: &str) {

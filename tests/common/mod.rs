@@ -61,22 +61,70 @@ pub fn helsinki_map_and_paths(
     (map, paths)
 }
 
-/// Builds the plugin package `package` in the plugin tests' own target directory (so it never
-/// waits on the cargo that runs the tests) and returns the path of its library `file`.
-pub fn build_plugin(package: &str, file: &str) -> String {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let target = root.join("target").join("plugin-tests");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .current_dir(root)
-        .args(["build", "--offline", "-p", package, "--target-dir"])
-        .arg(&target)
-        .output()
-        .expect("run cargo");
-    assert!(
-        out.status.success(),
-        "building {package}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    target.join("debug").join(file).display().to_string()
+/// Every plugin package of the workspace with its library file. The tests build them all in
+/// one `cargo build` so that every test binary asks for the same package set: one feature
+/// resolution, one build of the dependencies in `target/plugin-tests`, and later calls are
+/// no-ops. (A per-test package subset resolves features differently and rebuilds shared
+/// dependencies such as `image`, `ort` and `reqwest` once per subset.)
+pub const PLUGINS: [(&str, &str); 13] = [
+    ("loci-plugin-msm", "libloci_plugin_msm.so"),
+    ("loci-plugin-particle", "libloci_plugin_particle.so"),
+    ("loci-plugin-wag", "libloci_plugin_wag.so"),
+    ("loci-plugin-vlm", "libloci_plugin_vlm.so"),
+    ("loci-plugin-ocr", "libloci_plugin_ocr.so"),
+    ("loci-plugin-template", "libloci_plugin_template.so"),
+    ("loci-plugin-road-prior", "libloci_plugin_road_prior.so"),
+    ("loci-plugin-replay", "libloci_plugin_replay.so"),
+    (
+        "loci-test-plugin-abi-mismatch",
+        "libloci_test_plugin_abi_mismatch.so",
+    ),
+    ("loci-test-plugin-panics", "libloci_test_plugin_panics.so"),
+    (
+        "loci-test-plugin-bad-schema",
+        "libloci_test_plugin_bad_schema.so",
+    ),
+    (
+        "loci-test-plugin-truth-probe",
+        "libloci_test_plugin_truth_probe.so",
+    ),
+    (
+        "loci-test-plugin-truth-sim",
+        "libloci_test_plugin_truth_sim.so",
+    ),
+];
+
+/// Builds every plugin of [`PLUGINS`] once per test binary, in the plugin tests' own target
+/// directory (so it never waits on the cargo that runs the tests); returns its `debug` folder.
+pub fn plugin_dir() -> &'static std::path::Path {
+    static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let target = root.join("target").join("plugin-tests");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(root)
+            .args(["build", "--offline", "--target-dir"])
+            .arg(&target);
+        for (package, _) in PLUGINS {
+            cmd.args(["-p", package]);
+        }
+        let out = cmd.output().expect("run cargo");
+        assert!(
+            out.status.success(),
+            "building plugins: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        target.join("debug")
+    })
+}
+
+/// The path of the library of plugin package `package` (built with all others on first use).
+pub fn plugin_lib(package: &str) -> String {
+    let file = PLUGINS
+        .iter()
+        .find(|(p, _)| *p == package)
+        .unwrap_or_else(|| panic!("{package} is not in PLUGINS"))
+        .1;
+    plugin_dir().join(file).display().to_string()
 }
