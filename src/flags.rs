@@ -34,6 +34,7 @@ pub struct MsmArgs {
     #[arg(long, default_value_t = DEFAULT_THRESHOLD)]
     pub threshold: f32,
     #[arg(long, default_value_t = DEFAULT_SIGMA_L)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sigma_l: f64,
     #[arg(long, default_value = "sum")]
     pub aggregation: String,
@@ -61,12 +62,16 @@ pub struct ExtractorArgs {
     #[arg(long, default_value = "error")]
     pub missing_annotations: String,
     #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sim_mean_annotations: f64,
     #[arg(long, default_value_t = SimOptions::default().p_valid)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sim_p_valid: f64,
     #[arg(long, default_value_t = SimOptions::default().p_minor)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sim_p_minor: f64,
     #[arg(long, default_value_t = SimOptions::default().p_invalid)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sim_p_invalid: f64,
     #[arg(long, default_value = SimOptions::default().style.name)]
     pub sim_style: String,
@@ -143,18 +148,23 @@ pub struct FilterArgs {
     #[arg(long, default_value = "uniform")]
     pub prior: String,
     #[arg(long, default_value_t = loci_config::DEFAULT_PRIOR_SIGMA_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub prior_sigma_m: f64,
     #[arg(long, default_value_t = DEFAULT_SIGMA_N_M_PER_SQRT_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sigma_n_m_per_sqrt_m: f64,
     #[arg(long)]
     pub particles: Option<usize>,
     #[arg(long)]
     pub filter_seed: Option<u64>,
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub roughening_k: Option<f64>,
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub uniform_fraction: Option<f64>,
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub resample_ess_fraction: Option<f64>,
 }
 
@@ -172,6 +182,7 @@ pub struct WagArgs {
     /// σ_WAG of eq. 6 [default: the paper's 0.1809 (§Baselines, fit on Seattle) for `wag`;
     /// its own maximum-likelihood fit on its calibration set for `wag-sim`].
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sigma_wag: Option<f64>,
 }
 
@@ -200,6 +211,7 @@ pub struct ObservationArgs {
     #[arg(long, default_value = OBSERVATIONS_NONE)]
     pub observations: String,
     #[arg(long, default_value_t = loci_expert_oracle::DEFAULT_SIGMA_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub oracle_sigma_m: f64,
     #[command(flatten)]
     pub msm: MsmArgs,
@@ -256,9 +268,11 @@ pub fn defaults<T: Args + clap::FromArgMatches>() -> Result<T> {
 pub struct GridArgs {
     /// Side of the square overhead patches, metres (paper §Dataset: 640 px at zoom 20 ≈ 73 m).
     #[arg(long, default_value_t = loci_core::grid::DEFAULT_PATCH_SIDE_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub patch_side_m: f64,
     /// Distance between patch centres, metres [default: half the side, 50 % overlap].
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub patch_stride_m: Option<f64>,
     /// Patch centres from a file (VIGOR `satellite_<lat>_<lon>.png` names or `lat,lon`
     /// lines) or a VIGOR satellite folder, instead of the lattice.
@@ -269,6 +283,7 @@ pub struct GridArgs {
     /// reference); the paper says ~20 m]. Another value covers the map with cells of that
     /// side, not aligned with the patches.
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub cell_size_m: Option<f64>,
 }
 
@@ -298,6 +313,7 @@ pub struct RerunArgs {
     pub rerun_beliefs: usize,
     /// Size budget of the recording, MB; steps past it are not logged (with a warning).
     #[arg(long, default_value_t = loci_config::DEFAULT_RERUN_MAX_MB)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub rerun_max_mb: f64,
 }
 
@@ -347,6 +363,7 @@ pub struct RunFlags {
     pub filter: FilterArgs,
     /// Spacing of the mass-within curves in summary.json and the plot, metres.
     #[arg(long, default_value_t = loci_config::DEFAULT_CURVE_STEP_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub curve_step_m: f64,
     #[command(flatten)]
     pub grid: GridArgs,
@@ -361,4 +378,18 @@ pub struct RunFlags {
     /// prints it as a Lua experiment script.
     #[arg(long, num_args = 0..=1, default_missing_value = "json", value_parser = ["json", "lua"])]
     pub print_config: Option<String>,
+}
+
+/// The value parser of every floating-point flag: a finite number (`NaN` and `inf` parse as
+/// `f64` but are never a meaningful setting, and would reach the configuration as JSON `null`).
+pub fn finite_f64(text: &str) -> std::result::Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("`{text}` is not a finite number"))
+    }
 }

@@ -193,6 +193,81 @@ fn trajectories_export_to_tum_and_kitti_and_runs_compare() {
     // A folder that is not a run is named.
     let e = common::fails(&["compare", &d("tum"), "-o", &d("cmp2")]);
     assert!(e.contains("neither a run's output"), "{e}");
+    // A file that is not a run's summary is refused, not taken for its folder's runs.
+    let e = common::fails(&["compare", &d("msm/timing.json"), "-o", &d("cmp2")]);
+    assert!(e.contains("timing.json: not a run's summary.json"), "{e}");
+    // Runs over different path sets are marked (path_set column, a warning in the table and
+    // on stderr); the same path file is not.
+    let same = std::fs::read_to_string(d("cmp/compare.md")).unwrap();
+    assert!(!same.contains("different path sets"), "{same}");
+    let mut other: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("odo/summary.json")).unwrap()).unwrap();
+    for f in other["provenance"]["files"].as_array_mut().unwrap() {
+        if f["role"] == "paths" {
+            f["fnv1a64"] = "0123456789abcdef".into();
+        }
+    }
+    std::fs::create_dir_all(d("other")).unwrap();
+    std::fs::write(d("other/summary.json"), other.to_string()).unwrap();
+    let out = ok(&["compare", &d("msm"), &d("other"), "-o", &d("cmp4")]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("2 different path sets"), "{err}");
+    let md = std::fs::read_to_string(d("cmp4/compare.md")).unwrap();
+    assert!(md.contains("2 different path sets"), "{md}");
+    let csv = std::fs::read_to_string(d("cmp4/compare.csv")).unwrap();
+    assert!(
+        csv.lines().next().unwrap().ends_with(",path_set") && csv.contains(",0123456789abcdef\n"),
+        "{csv}"
+    );
+    // export-trajectory wants a finished run (its summary.json) and refuses numbers that are
+    // not finite or out of range, naming the file, path and step; nothing is written.
+    let e = common::fails(&[
+        "export-trajectory",
+        &d("tum"),
+        "--format",
+        "tum",
+        "-o",
+        &d("x"),
+    ]);
+    assert!(
+        e.contains("no steps.csv") || e.contains("no summary.json"),
+        "{e}"
+    );
+    std::fs::create_dir_all(d("torn")).unwrap();
+    for f in ["paths.csv", "steps.csv"] {
+        std::fs::copy(d(&format!("msm/{f}")), d(&format!("torn/{f}"))).unwrap();
+    }
+    let e = common::fails(&[
+        "export-trajectory",
+        &d("torn"),
+        "--format",
+        "tum",
+        "-o",
+        &d("x"),
+    ]);
+    assert!(e.contains("no summary.json"), "{e}");
+    std::fs::copy(d("msm/summary.json"), d("torn/summary.json")).unwrap();
+    let steps = std::fs::read_to_string(d("torn/steps.csv")).unwrap();
+    let mut lines: Vec<String> = steps.lines().map(str::to_owned).collect();
+    let mut cells: Vec<String> = lines[3].split(',').map(str::to_owned).collect();
+    let (path, step) = (cells[0].clone(), cells[1].clone());
+    cells[9] = "1e308".into();
+    lines[3] = cells.join(",");
+    std::fs::write(d("torn/steps.csv"), lines.join("\n") + "\n").unwrap();
+    let e = common::fails(&[
+        "export-trajectory",
+        &d("torn"),
+        "--format",
+        "tum",
+        "-o",
+        &d("x"),
+    ]);
+    assert!(
+        e.contains("steps.csv")
+            && e.contains(&format!("path {path}, step {step}: the mean x is 1e308")),
+        "{e}"
+    );
+    assert!(!Path::new(&d("x")).exists());
     // Experiments sharing a name (one base script) are told apart by their folders.
     for (run, folder) in [("msm", "same-a"), ("odo", "same-b")] {
         let mut s: serde_json::Value = serde_json::from_str(

@@ -92,13 +92,18 @@ pub struct ComposeTargets {
     /// Target area of the extent, km² (Veluwe, the paper's largest environment: 628).
     #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_km2)]
     pub target_km2: f64,
-    /// Target number of landmarks (Veluwe: 420,000).
+    /// Target number of landmarks (Veluwe: 420,000); a minimum, 0 for none.
     #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_landmarks)]
     pub target_landmarks: usize,
     /// Target number of unique tag bundles (Veluwe: ≥ 120,000): more tiles of the source with
-    /// the most named bundles per km² are added until it is reached.
+    /// the most named bundles per km² are added until it is reached; a minimum, 0 for none.
     #[arg(long, default_value_t = loci_eval::compose::ComposeOptions::default().target_bundles)]
     pub target_bundles: usize,
+    /// The most landmarks the composite may have: a plan that needs more to reach the targets
+    /// (e.g. 628 km² from 1.7 km² tiles: 3.4 million) is refused, naming the target that
+    /// drives it.
+    #[arg(long, default_value_t = loci_eval::compose::DEFAULT_MAX_LANDMARKS)]
+    pub max_landmarks: usize,
 }
 
 impl ComposeTargets {
@@ -108,6 +113,7 @@ impl ComposeTargets {
             target_km2: self.target_km2,
             target_landmarks: self.target_landmarks,
             target_bundles: self.target_bundles,
+            max_landmarks: self.max_landmarks,
             ..Default::default()
         }
     }

@@ -272,9 +272,33 @@ impl ValueError {
     ) -> Self {
         ValueError::OutOfRange {
             what: what.into(),
-            value: value.to_string(),
+            value: short_number_text(&value.to_string()),
             rule: rule.into(),
         }
+    }
+}
+
+/// A number for a message: `NaN`, `inf`, plain digits for magnitudes in `[1e-4, 1e9)` (and
+/// 0), else scientific (`1e300`, not 301 digits).
+pub fn fmt_number(v: f64) -> String {
+    let a = v.abs();
+    if v.is_nan() {
+        "NaN".to_owned()
+    } else if v.is_infinite() {
+        if v > 0.0 { "inf" } else { "-inf" }.to_owned()
+    } else if a == 0.0 || (1e-4..1e9).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
+/// `text` as given, unless it is a long number (over 20 characters), which is shown as
+/// [`fmt_number`] writes it.
+fn short_number_text(text: &str) -> String {
+    match text.parse::<f64>() {
+        Ok(v) if text.len() > 20 => fmt_number(v),
+        _ => text.to_owned(),
     }
 }
 
@@ -326,5 +350,27 @@ pub fn number(v: f64) -> String {
             Some((m, e)) => format!("{}e{e}", trim(m.to_owned())),
             None => s,
         }
+    }
+}
+
+#[cfg(test)]
+mod number_tests {
+    use super::*;
+
+    #[test]
+    fn numbers_in_messages_are_short() {
+        assert_eq!(fmt_number(1e300), "1e300");
+        assert_eq!(fmt_number(-2.5e-300), "-2.5e-300");
+        assert_eq!(fmt_number(f64::NAN), "NaN");
+        assert_eq!(fmt_number(f64::NEG_INFINITY), "-inf");
+        assert_eq!(fmt_number(30.0), "30");
+        assert_eq!(fmt_number(0.25), "0.25");
+        let e = ValueError::out_of_range("timeout_s", 1e300, "must be at most 3600");
+        assert_eq!(e.to_string(), "timeout_s = 1e300: must be at most 3600");
+        let e = ValueError::out_of_range("max_in_flight", u64::MAX, "must be at most 256");
+        assert_eq!(
+            e.to_string(),
+            "max_in_flight = 18446744073709551615: must be at most 256"
+        );
     }
 }

@@ -29,7 +29,7 @@ pub mod tags;
 pub mod traits;
 
 pub use annotations::{AnnotationRecord, AnnotationSet};
-pub use error::{ComponentError, FilterError, GridError, MapFileError, ValueError};
+pub use error::{ComponentError, FilterError, GridError, MapFileError, ValueError, fmt_number};
 pub use frame::{GeoBox, LatLon, LocalFrame, PointM, VectorM};
 pub use geometry::{Geometry, GeometryKind, Polygon, RectM};
 pub use grid::{CellGrid, CellPatchMap, Csr, PatchGrid, PatchLandmarks, PatchLayout};

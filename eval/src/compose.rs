@@ -53,7 +53,14 @@ pub struct ComposeOptions {
     pub target_bundles: usize,
     /// Gap between tiles, metres.
     pub gap_m: f64,
+    /// The most landmarks a composite may have: a plan that needs more to reach its targets
+    /// (a large area from small sources) is refused, naming the target that drives it.
+    pub max_landmarks: usize,
 }
+
+/// The default [`ComposeOptions::max_landmarks`]: 3.5 × the paper's largest map (Veluwe,
+/// 420,000 landmarks), about 2 GB of matcher scores per panorama at the learned matcher.
+pub const DEFAULT_MAX_LANDMARKS: usize = 1_500_000;
 
 impl Default for ComposeOptions {
     /// The Veluwe figures of the paper's dataset table.
@@ -63,6 +70,7 @@ impl Default for ComposeOptions {
             target_landmarks: 420_000,
             target_bundles: 120_000,
             gap_m: 200.0,
+            max_landmarks: DEFAULT_MAX_LANDMARKS,
         }
     }
 }
@@ -106,8 +114,44 @@ pub fn compose(
     let (mut order, biggest) = tile_order(sources, opts)?;
     add_named_copies(sources, opts, &mut order);
     let sum_lm: usize = order.iter().map(|&i| sources[i].landmarks().len()).sum();
+    if sum_lm > opts.max_landmarks {
+        return Err(EvalError::Compose(too_many_landmarks(
+            sources, opts, &order, sum_lm,
+        )));
+    }
     let (places, sizes) = placement(sources, &order, biggest, opts)?;
     assemble(sources, &order, &places, &sizes, sum_lm)
+}
+
+/// Why a plan of `sum_lm` landmarks is refused: which target needs that many tiles.
+fn too_many_landmarks(
+    sources: &[LandmarkMap],
+    opts: &ComposeOptions,
+    order: &[usize],
+    sum_lm: usize,
+) -> String {
+    let area_km2: f64 = order
+        .iter()
+        .map(|&i| sources[i].extent_m().area_m2() / 1e6)
+        .sum();
+    let driver = if sum_lm > opts.target_landmarks.saturating_mul(2) {
+        let per_tile = area_km2 / order.len().max(1) as f64;
+        if area_km2 >= opts.target_km2 && per_tile * 2.0 < opts.target_km2 {
+            format!(
+                "the area target {} km² with tiles of {per_tile:.1} km² on average",
+                opts.target_km2
+            )
+        } else {
+            format!("the unique-bundle target {}", opts.target_bundles)
+        }
+    } else {
+        format!("the landmark target {}", opts.target_landmarks)
+    };
+    format!(
+        "reaching the targets needs {} tiles and {sum_lm} landmarks ({driver}), more than the limit of {} landmarks; lower the targets (0 turns the landmark and bundle targets off) or raise --max-landmarks",
+        order.len(),
+        opts.max_landmarks
+    )
 }
 
 /// Sources and targets a composite can be built from.
@@ -402,6 +446,7 @@ mod tests {
             target_landmarks: 900,
             target_bundles: 0,
             gap_m: 100.0,
+            max_landmarks: DEFAULT_MAX_LANDMARKS,
         };
         let (m, tiles) = compose(&srcs, &opts).unwrap();
         let c = m.counts();
@@ -447,6 +492,25 @@ mod tests {
         let copies_b = tiles.iter().filter(|t| t.source == 1).count();
         assert_eq!(c.unique_tag_bundles, 1 + 50 * copies_a + 25 * copies_b);
         assert!(compose(&[], &opts).is_err());
+        // A plan past the landmark limit is refused before anything is assembled, naming
+        // the target that drives it (issue 28 item 14: 628 km² of 1.7 km² tiles).
+        let e = compose(
+            &srcs,
+            &ComposeOptions {
+                target_km2: 2000.0,
+                target_landmarks: 0,
+                max_landmarks: 10_000,
+                ..opts.clone()
+            },
+        )
+        .err()
+        .unwrap()
+        .to_string();
+        assert!(
+            e.contains("more than the limit of 10000 landmarks")
+                && e.contains("the area target 2000 km²"),
+            "{e}"
+        );
         assert!(
             compose(
                 &srcs[..1],

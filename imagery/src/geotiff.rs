@@ -139,6 +139,7 @@ fn model_transform(
                     format!("ModelTransformation has {} values, not 16", m.len()),
                 ));
             }
+            finite_values(path, "ModelTransformation", &m)?;
             Affine {
                 x0: m[3],
                 xu: m[0],
@@ -167,8 +168,16 @@ fn model_transform(
                     ),
                 ));
             }
+            finite_values(path, "ModelTiepoint", &tie)?;
+            finite_values(path, "ModelPixelScale", &scale)?;
             let (i, j, x, y) = (tie[0], tie[1], tie[3], tie[4]);
             let (sx, sy) = (scale[0], scale[1]);
+            if sx == 0.0 || sy == 0.0 {
+                return Err(bad(
+                    path,
+                    format!("ModelPixelScale is {sx} × {sy}: a pixel size of zero"),
+                ));
+            }
             Affine {
                 x0: x - i * sx,
                 xu: sx,
@@ -179,6 +188,22 @@ fn model_transform(
             }
         },
     )
+}
+
+/// Refuses a georeferencing tag with a value that is not a finite number, naming it.
+fn finite_values(path: &Path, tag: &str, values: &[f64]) -> Result<(), ImageryError> {
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(i) => Err(bad(
+            path,
+            format!(
+                "{tag} value {} of {} is {} (the georeferencing must be finite numbers)",
+                i + 1,
+                values.len(),
+                loci_core::fmt_number(values[i])
+            ),
+        )),
+        None => Ok(()),
+    }
 }
 
 /// The EPSG code of the GeoKeys, or why there is none.

@@ -231,6 +231,11 @@ fn vigor_folders_define_centres_and_cover_about_73_m_at_chicago() {
 /// GeoKeys `GTModelType = 1`, `GTRasterType = 1`, `ProjectedCSType = 27700` and, when given,
 /// `GeogTOWGS84GeoKey` (its seven doubles in GeoDoubleParams).
 fn british_tiff(path: &std::path::Path, towgs84: Option<[f64; 7]>) {
+    british_tiff_scaled(path, towgs84, [1.0, 1.0]);
+}
+
+/// [`british_tiff`] with the pixel scale `scale` (x, y) in ModelPixelScale.
+fn british_tiff_scaled(path: &std::path::Path, towgs84: Option<[f64; 7]>, scale: [f64; 2]) {
     use tiff::tags::Tag;
     let (w, h) = (64u32, 64u32);
     let pixels: Vec<u8> = (0..w * h * 3).map(|i| (i * 37 % 251) as u8).collect();
@@ -246,7 +251,7 @@ fn british_tiff(path: &std::path::Path, towgs84: Option<[f64; 7]>) {
         .new_image::<tiff::encoder::colortype::RGB8>(w, h)
         .unwrap();
     let e = img.encoder();
-    e.write_tag(Tag::Unknown(33550), &[1.0f64, 1.0, 0.0][..])
+    e.write_tag(Tag::Unknown(33550), &[scale[0], scale[1], 0.0][..])
         .unwrap();
     e.write_tag(
         Tag::Unknown(33922),
@@ -309,4 +314,24 @@ fn a_mosaic_ignores_link_cycles_fifos_and_dangling_links() {
     assert!(made.success());
     let img = Imagery::open(dir.path(), &ImageryOptions::default()).unwrap();
     assert_eq!(img.rasters(), 1);
+}
+
+/// Issue 28 item 14: a NaN or infinite pixel scale is named as such, a zero one as zero, with
+/// the file — not as "degenerate".
+#[test]
+fn a_non_finite_or_zero_pixel_scale_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    for (scale, want) in [
+        ([f64::NAN, 1.0], "ModelPixelScale value 1 of 3 is NaN"),
+        ([1.0, f64::INFINITY], "ModelPixelScale value 2 of 3 is inf"),
+        ([0.0, 1.0], "ModelPixelScale is 0 × 1: a pixel size of zero"),
+    ] {
+        let f = dir.path().join("bad.tif");
+        british_tiff_scaled(&f, None, scale);
+        let e = Imagery::open(&f, &ImageryOptions::default())
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains(want) && e.contains("bad.tif"), "{e}");
+    }
 }

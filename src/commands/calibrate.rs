@@ -54,6 +54,7 @@ pub struct CalibrateSimArgs {
     /// The EDC₁₀₀ the image expert alone should reach, metres (default: between the
     /// paper's WAG in its 30–60 km² cities, 430–720 m, and at ~630 km², ~1,000–2,100 m).
     #[arg(long, default_value_t = 1000.0)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub target_edc_100_m: f64,
     /// Seed of the simulated expert (at least 1000: the calibration range).
     #[arg(long, default_value_t = CALIBRATION_SEED_MIN)]

@@ -5,8 +5,8 @@
 //! folder whose subfolders are runs (a sweep's merged output, a demo's output): each such
 //! subfolder becomes a row. Labels default to the experiment's `name`, else the folder's
 //! name; rows whose names repeat get their folder's name added (`helsinki (loci)`). Writes `DIR/compare.csv` (one row per input: `label`, `source`, `paths`, and for
-//! final error and EDC_25/50/100 the mean and its 1.96·SEM half-width, `mean_length_m`),
-//! `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png`/`.pdf` (mass
+//! final error and EDC_25/50/100 the mean and its 1.96·SEM half-width, `mean_length_m`, `observations`, `truth_seen_by`, `path_set`: the path file's FNV-1a hash, else
+//! `n=…,mean_m=…`), `compare.md` and `compare.tex` (mean ± 1.96·SEM), and `convergence.svg`/`.png`/`.pdf` (mass
 //! within 50 and 100 m vs distance, every input overlaid). Each row also says where its
 //! observations came from (`evaluation.observations`: simulated, real or mixed) and which
 //! components saw the ground truth.
@@ -100,6 +100,13 @@ fn rows_of(input: &Path) -> Result<Vec<Row>> {
                 source: file,
                 summary: v,
             }]);
+        }
+        if input.is_file() {
+            // A file names one run; its folder's other runs are not what was asked for.
+            bail!(
+                "{}: not a run's summary.json (it has no `mass_within`/`edc_100_m`); pass a run's folder, its summary.json, or a folder of runs",
+                input.display()
+            );
         }
     }
     if dir.is_dir() {
@@ -217,6 +224,39 @@ fn paths_of(r: &Row) -> Result<Vec<loci_eval::metrics::PathMetrics>> {
     })
 }
 
+/// A row's path set: the FNV-1a hash of its path file when provenance records one, else its
+/// path count and mean length (`n=…,mean_m=…`) — rows with different path sets are not
+/// comparable path by path.
+fn path_set(v: &Value) -> String {
+    match path_file_hash(v) {
+        Some(h) => h.to_owned(),
+        None => format!(
+            "n={},mean_m={:.1}",
+            v["paths"].as_u64().unwrap_or(0),
+            v["mean_length_m"].as_f64().unwrap_or(f64::NAN)
+        ),
+    }
+}
+
+/// A warning when the rows ran over more than one path set (also printed on stderr).
+fn path_sets_note(rows: &[Row]) -> Option<String> {
+    let mut sets: Vec<String> = rows.iter().map(|r| path_set(&r.summary)).collect();
+    sets.sort();
+    sets.dedup();
+    if sets.len() < 2 {
+        return None;
+    }
+    let by_row: Vec<String> = rows
+        .iter()
+        .map(|r| format!("{}: {}", r.label, path_set(&r.summary)))
+        .collect();
+    Some(format!(
+        "warning: these rows ran over {} different path sets ({}); their means are over different paths, not a like-for-like comparison",
+        sets.len(),
+        by_row.join("; ")
+    ))
+}
+
 /// The hash of the path file a summary's provenance records, when it does.
 fn path_file_hash(v: &Value) -> Option<&str> {
     v["provenance"]["files"]
@@ -295,6 +335,9 @@ fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
         rows.extend(rows_of(i)?);
     }
     label_rows(&mut rows, a.labels.as_deref())?;
+    if let Some(note) = path_sets_note(&rows) {
+        eprintln!("{note}");
+    }
     let Tables {
         csv,
         md,
@@ -391,7 +434,7 @@ fn tables(rows: &[Row]) -> Result<Tables> {
     for (_, stem) in METRICS {
         write!(csv, ",{stem}_mean,{stem}_ci95")?;
     }
-    csv.push_str(",mean_length_m,observations,truth_seen_by\n");
+    csv.push_str(",mean_length_m,observations,truth_seen_by,path_set\n");
     let mut md = String::from(
         "| method | paths | final error (m) | EDC25 (m) | EDC50 (m) | EDC100 (m) | observations |\n|---|---:|---:|---:|---:|---:|---|\n",
     );
@@ -420,9 +463,10 @@ fn tables(rows: &[Row]) -> Result<Tables> {
         let observations = observations_of(&r.summary);
         writeln!(
             csv,
-            ",{},{observations},{}",
+            ",{},{observations},{},{}",
             r.summary["mean_length_m"].as_f64().unwrap_or(f64::NAN),
-            csv_field(&truth_seen_by(&r.summary))
+            csv_field(&truth_seen_by(&r.summary)),
+            path_set(&r.summary)
         )?;
         let shown: Vec<String> = cells.iter().map(|&(m, c)| pm(m, c)).collect();
         writeln!(
@@ -459,6 +503,10 @@ fn tables(rows: &[Row]) -> Result<Tables> {
         }
     }
     tex.push_str("\\bottomrule\n\\end{tabular}\n");
+    if let Some(note) = path_sets_note(rows) {
+        writeln!(md, "\n{note}")?;
+        writeln!(tex, "% {note}")?;
+    }
     Ok(Tables {
         csv,
         md,

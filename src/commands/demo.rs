@@ -47,12 +47,14 @@ pub struct DemoArgs {
     pub paths: usize,
     /// Length of each path, metres.
     #[arg(long, default_value_t = 3000.0)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub length_m: f64,
     /// Seed of the walks, the odometry noise and the simulated observations.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Mean simulated annotations per panorama (paper dataset table: 0.4–3.7; Chicago 2.5).
     #[arg(long, default_value_t = SimOptions::default().mean_annotations_per_panorama)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub annotations_per_panorama: f64,
     #[command(flatten)]
     pub rerun: RerunArgs,

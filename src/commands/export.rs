@@ -42,6 +42,39 @@ fn kitti_line(w: &mut dyn Write, p: [f64; 2]) -> std::io::Result<()> {
     writeln!(w, "1 0 0 {} 0 1 0 {} 0 0 1 0", p[0], p[1])
 }
 
+/// The largest coordinate exported, metres: 10⁸ m is more than twice the Earth's
+/// circumference, so anything larger is a damaged `steps.csv`, not a position.
+const MAX_ABS_COORDINATE_M: f64 = 1e8;
+/// The largest time exported: 10¹² s (Unix time for the next 30 000 years, or metres of
+/// distance travelled far beyond any path).
+const MAX_ABS_TIME: f64 = 1e12;
+
+/// Refuses a pose whose numbers are not finite or out of range (a damaged `steps.csv` would
+/// otherwise become `NaN` or 309-digit numbers in the export), naming where it is.
+fn check_pose(steps_csv: &std::path::Path, path_id: usize, r: &StepRecord) -> Result<()> {
+    let values = [
+        ("mean x", r.mean_m[0], MAX_ABS_COORDINATE_M),
+        ("mean y", r.mean_m[1], MAX_ABS_COORDINATE_M),
+        ("mode x", r.mode_m[0], MAX_ABS_COORDINATE_M),
+        ("mode y", r.mode_m[1], MAX_ABS_COORDINATE_M),
+        ("true x", r.truth_m[0], MAX_ABS_COORDINATE_M),
+        ("true y", r.truth_m[1], MAX_ABS_COORDINATE_M),
+        ("distance", r.distance_m, MAX_ABS_TIME),
+        ("time", r.time_s.unwrap_or(0.0), MAX_ABS_TIME),
+    ];
+    for (what, v, limit) in values {
+        if !v.is_finite() || v.abs() > limit {
+            bail!(
+                "{}: path {path_id}, step {}: the {what} is {} (expected a finite number of at most {limit:e} in magnitude); the file is damaged",
+                steps_csv.display(),
+                r.step,
+                loci_core::fmt_number(v)
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Runs the command.
 pub fn run(a: ExportTrajectoryArgs) -> Result<()> {
     let (pc, sc) = (a.run_dir.join("paths.csv"), a.run_dir.join("steps.csv"));
@@ -51,7 +84,19 @@ pub fn run(a: ExportTrajectoryArgs) -> Result<()> {
             a.run_dir.display()
         );
     }
+    let summary = a.run_dir.join("summary.json");
+    if !summary.is_file() {
+        bail!(
+            "{}: no summary.json here, so the run did not finish (or this is not a run's folder); export a finished run",
+            a.run_dir.display()
+        );
+    }
     let results = read_results(&pc, &sc)?;
+    for p in &results {
+        for r in &p.records {
+            check_pose(&sc, p.path_id, r)?;
+        }
+    }
     std::fs::create_dir_all(&a.output)
         .with_context(|| format!("creating {}", a.output.display()))?;
     let estimate = |r: &StepRecord| {

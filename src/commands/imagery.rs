@@ -70,12 +70,15 @@ pub struct CropArgs {
     pub imagery: ImageryArgs,
     /// Latitude of the crop centre, degrees.
     #[arg(long, allow_hyphen_values = true)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub lat: f64,
     /// Longitude of the crop centre, degrees.
     #[arg(long, allow_hyphen_values = true)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub lon: f64,
     /// Side of the square, metres.
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub side_m: f64,
     /// Side of the output, pixels.
     #[arg(long)]

@@ -84,6 +84,7 @@ pub struct BuildArgs {
     pub bbox: Option<String>,
     /// Landmarks are kept in the extent grown by this fraction per side (docs/method.md: 0.1).
     #[arg(long, default_value_t = 0.1)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub margin_fraction: f64,
 }
 

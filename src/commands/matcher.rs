@@ -40,6 +40,7 @@ pub struct PairsArgs {
     pub val_output: Option<PathBuf>,
     /// Share of the map's width (east side) used for validation.
     #[arg(long, default_value_t = 0.3)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub val_east_fraction: f64,
     /// Positives to generate for training (validation gets a proportional number).
     #[arg(long, default_value_t = 20_000)]
@@ -128,6 +129,7 @@ pub struct TrainArgs {
     pub batch_size: usize,
     /// Peak learning rate (paper: 3e-4).
     #[arg(long, default_value_t = 3e-4)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub lr: f64,
     /// Seed.
     #[arg(long, default_value_t = 0)]

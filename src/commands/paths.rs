@@ -28,18 +28,23 @@ pub struct PathsArgs {
     pub count: Option<usize>,
     /// Length of each path, metres.
     #[arg(long, default_value_t = DEFAULT_LENGTH_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub length_m: f64,
     /// Pose spacing of random walks, metres (at least 5).
     #[arg(long, default_value_t = DEFAULT_STEP_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub step_m: f64,
     /// Trajectory downsampling: minimum spacing of kept points, metres.
     #[arg(long, default_value_t = MIN_STEP_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub min_spacing_m: f64,
     /// Softmax temperature of the random walk's turn model.
     #[arg(long, default_value_t = DEFAULT_TURN_TEMPERATURE)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub turn_temperature: f64,
     /// Odometry noise σ_n, m/√m (paper: 0.141).
     #[arg(long, default_value_t = DEFAULT_SIGMA_N_M_PER_SQRT_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub sigma_n_m_per_sqrt_m: f64,
     /// Seed of walks and odometry noise.
     #[arg(long, default_value_t = 0)]

@@ -33,6 +33,7 @@ pub struct FigureArgs {
     pub height_px: Option<u32>,
     /// Right end of the distance axis, metres [default: the longest curve].
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub x_max_m: Option<f64>,
     /// A logarithmic distance axis.
     #[arg(long)]
@@ -40,6 +41,7 @@ pub struct FigureArgs {
     /// Pixels per inch: the figure is width-px / dpi inches wide (PNG and PDF record it);
     /// text and lines scale with it [default: 96].
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub dpi: Option<f64>,
 }
 

@@ -26,6 +26,7 @@ pub struct SimulateArgs {
     pub output: PathBuf,
     /// Side of the square the observer sees, metres (the patch side).
     #[arg(long, default_value_t = loci_core::grid::DEFAULT_PATCH_SIDE_M)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub patch_side_m: f64,
     /// Simulator options (`--extractor` is ignored: this command always simulates).
     #[command(flatten)]

@@ -2,7 +2,7 @@
 //! and failure records.
 //!
 //! * **done**: `tasks/<id>/<s>-<e>/DONE.json` exists, names this task and its configuration
-//!   hash, and every file it lists has the recorded size.
+//!   hash, and every file it lists has the recorded size and hash (as `merge` checks them).
 //! * **running**: a partial folder `.<s>-<e>.partial-<host>-<pid>` whose owner is alive (on
 //!   this host: its process exists; elsewhere: Slurm says so — see [`crate::slurm`]).
 //! * **failed**: a failure record `.<s>-<e>.failed.json` (the task returned an error), or a
@@ -312,7 +312,8 @@ pub fn task_states(
                 detail,
                 owner,
             };
-            match read_done(sweep, t, false) {
+            // Hashes too, as `merge` checks them: a task `status` calls done must merge.
+            match read_done(sweep, t, true) {
                 Ok(Some(m)) => {
                     return status(
                         TaskState::Done,

@@ -213,6 +213,15 @@ fn a_claim_becomes_done_only_with_its_marker_and_a_dead_owner_reads_as_failed() 
     std::fs::write(done.join("paths.csv"), "a\n2\n").unwrap();
     let e = read_done(dir.path(), t, true).unwrap_err().to_string();
     assert!(e.contains("paths.csv has hash"), "{e}");
+    // Same size, other bytes: `status` checks the hashes as `merge` does, so it does not
+    // call the task done (issue 28 item 14).
+    let s = task_states(dir.path(), &m.tasks, &never);
+    assert_eq!(s[1].state, TaskState::Failed);
+    assert!(
+        s[1].detail.contains("paths.csv has hash"),
+        "{}",
+        s[1].detail
+    );
     std::fs::write(done.join("paths.csv"), "a\n22\n").unwrap();
     assert_eq!(
         task_states(dir.path(), &m.tasks, &never)[1].state,

@@ -419,6 +419,10 @@ pub fn dense_patch_scores(
     }
 }
 
+/// The σ_l accepted (eq. 5): at 0.01 a score difference of 1 is 5000 nats, far beyond any
+/// useful sharpness but still finite in `f32`; at 100 the likelihood is flat to 5·10⁻⁵ nats.
+pub const SIGMA_L_RANGE: std::ops::RangeInclusive<f64> = 0.01..=100.0;
+
 /// Writes eq. 5 for `scores` into `patch_ll` (length = patches): log p = −½·(r/σ_l)² with
 /// r = 1 − s_p / max_q s_q — the reference's form, the Gaussian whose maximum-likelihood σ is
 /// the half-normal fit of [`sigma::fit_sigma`] (the paper typesets it without the ½, which
@@ -477,10 +481,15 @@ impl MsmExpert {
                 format!("threshold must be in (0, 1], got {}", opts.threshold),
             ));
         }
-        if !(opts.sigma_l.is_finite() && opts.sigma_l > 0.0) {
+        if !SIGMA_L_RANGE.contains(&opts.sigma_l) {
             return Err(ComponentError::new(
                 NAME,
-                format!("sigma_l must be > 0, got {}", opts.sigma_l),
+                format!(
+                    "sigma_l = {} is outside [{}, {}] (eq. 5 is −½·(r/σ_l)² with r in [0, 1]: a σ_l below the range overflows the likelihood, one above it makes it flat; the paper's is 0.4673)",
+                    loci_core::fmt_number(opts.sigma_l),
+                    SIGMA_L_RANGE.start(),
+                    SIGMA_L_RANGE.end()
+                ),
             ));
         }
         if opts.aggregation == Aggregation::WeightedLogOdds && opts.threshold < 0.5 {

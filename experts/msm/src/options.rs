@@ -23,7 +23,7 @@ pub struct MsmExpertOptions {
     /// code 0.3).
     #[serde(serialize_with = "loci_config::f32_shortest")]
     pub threshold: f32,
-    /// σ_l of the landmark likelihood, eq. 5 (paper: 0.4673, fit on Seattle).
+    /// σ_l of the landmark likelihood, eq. 5, in [0.01, 100] (paper: 0.4673, fit on Seattle).
     pub sigma_l: f64,
     /// How kept matches make a patch score: sum (paper), max, log-odds.
     pub aggregation: Aggregation,
@@ -65,7 +65,7 @@ pub struct MsmPluginOptions {
     /// Hungarian matching threshold in (0, 1] (paper §Approach Details: 0.8).
     #[serde(serialize_with = "loci_config::f32_shortest")]
     pub threshold: f32,
-    /// σ_l of eq. 5 (paper: 0.4673, fit on Seattle).
+    /// σ_l of eq. 5, in [0.01, 100] (paper: 0.4673, fit on Seattle).
     pub sigma_l: f64,
     /// How kept matches make a patch score: sum (paper), max, log-odds.
     pub aggregation: Aggregation,

@@ -253,7 +253,7 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
     if !(cfg.timeout_s.is_finite() && cfg.timeout_s > 0.0 && cfg.timeout_s <= MAX_WAIT_S) {
         return bad(
             "timeout_s",
-            cfg.timeout_s.to_string(),
+            loci_core::fmt_number(cfg.timeout_s),
             "must be in (0, 3600] seconds",
         );
     }
@@ -269,7 +269,7 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
     {
         return bad(
             "requests_per_minute",
-            r.to_string(),
+            loci_core::fmt_number(r),
             "must be in [0.001, 1000000]",
         );
     }
@@ -286,7 +286,11 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
         ("backoff_max_s", cfg.backoff_max_s),
     ] {
         if !(v.is_finite() && (0.0..=MAX_WAIT_S).contains(&v)) {
-            return bad(what, v.to_string(), "must be in [0, 3600] seconds");
+            return bad(
+                what,
+                loci_core::fmt_number(v),
+                "must be in [0, 3600] seconds",
+            );
         }
     }
     if cfg.backoff_max_s == 0.0 && cfg.max_retries > 10 {
@@ -303,7 +307,11 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
         if let Some(p) = v
             && !(p.is_finite() && p >= 0.0)
         {
-            return bad(what, p.to_string(), "must be a finite price >= 0");
+            return bad(
+                what,
+                loci_core::fmt_number(p),
+                "must be a finite price >= 0",
+            );
         }
     }
     Ok(())

@@ -37,6 +37,7 @@ pub struct BackendArgs {
     pub api_key_env: Option<String>,
     /// Sampling temperature.
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub temperature: Option<f64>,
     /// Thinking level (`minimal`, `low`, `medium`, `high`).
     #[arg(long)]
@@ -46,27 +47,32 @@ pub struct BackendArgs {
     pub no_json_schema: bool,
     /// Per-request timeout, seconds (default 120; at most 3600).
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub timeout_s: Option<f64>,
     /// Most requests in flight (default 4; 1–1024).
     #[arg(long)]
     pub max_in_flight: Option<usize>,
     /// Most requests started per minute (default: no limit; 0.001–1000000).
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub requests_per_minute: Option<f64>,
     /// Retries of a request after a transient failure (default 5; 0–100).
     #[arg(long)]
     pub max_retries: Option<u32>,
     /// First retry backoff, seconds (default 1; doubles, ±50 % jitter; 0–3600).
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub backoff_initial_s: Option<f64>,
     /// Times an invalid answer is sent back with its error (default 2; 0–100).
     #[arg(long)]
     pub max_answer_retries: Option<u32>,
     /// Price per million input tokens (cost estimate).
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub price_input_per_mtok: Option<f64>,
     /// Price per million output tokens.
     #[arg(long)]
+    #[arg(value_parser = crate::flags::finite_f64)]
     pub price_output_per_mtok: Option<f64>,
 }
 

@@ -55,6 +55,7 @@ pub fn run(a: MergeArgs) -> Result<()> {
             a.output.display()
         );
     }
+    check_output_folder(&a.output, &manifest)?;
     let (markers, missing) = complete_tasks(&sweep, &manifest);
     if !missing.is_empty() && !a.partial {
         bail!(
@@ -82,6 +83,42 @@ pub fn run(a: MergeArgs) -> Result<()> {
             format!(" — partial: {} tasks missing", missing.len())
         }
     );
+    Ok(())
+}
+
+/// Refuses an output folder that holds anything but an earlier merge of this sweep
+/// (`table.csv`, `table.md` and one folder per experiment id): merging into a run's folder,
+/// or any other folder of files, would mix the two.
+fn check_output_folder(output: &Path, manifest: &Manifest) -> Result<()> {
+    let entries = match std::fs::read_dir(output) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotADirectory => {
+            bail!("{}: the results folder is a file", output.display())
+        }
+        Err(e) => return Err(e).with_context(|| format!("listing {}", output.display())),
+    };
+    for entry in entries {
+        let entry = entry.with_context(|| format!("listing {}", output.display()))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_dir = entry.file_type().is_ok_and(|t| t.is_dir());
+        let ours = if is_dir {
+            manifest.experiments.iter().any(|e| e.id == name)
+        } else {
+            name == "table.csv" || name == "table.md"
+        };
+        if !ours {
+            bail!(
+                "the results folder {} already holds {name}{}, which a merge of this sweep does not write; merge into a new or empty folder",
+                output.display(),
+                if name == "summary.json" {
+                    " (it is a run's output)"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
     Ok(())
 }
 

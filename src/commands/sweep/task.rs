@@ -52,7 +52,7 @@ pub fn run(a: TaskArgs) -> Result<()> {
         .task(&sweep, index)
         .map_err(|e| refuse(e.to_string()))?
         .clone();
-    match read_done(&sweep, &task, false) {
+    match read_done(&sweep, &task, true) {
         Ok(Some(m)) => {
             eprintln!(
                 "{}: already complete ({:.1} s on {}); skipped",
