@@ -111,6 +111,61 @@ fn appending_outputs_must_be_record_files() {
         std::fs::read_to_string(&notes).unwrap(),
         "my notes\nmore notes\nunfinished"
     );
+    // Issue 28 item 7: a path file as `json.dump` writes it (one JSON document, no final
+    // newline) is not a torn record, and another command's JSONL is not ours: `extract -o`
+    // and `label -o` refuse both, and leave them as they were (the path file used to be cut
+    // to nothing, the JSONL appended to).
+    let path_file = d("paths.json");
+    let dumped = r#"{"frame": {"origin_deg": [60.17, 24.94]}, "paths": [{"id": 0}]}"#;
+    std::fs::write(&path_file, dumped).unwrap();
+    let other = d("other.jsonl");
+    std::fs::write(&other, "{\"id\": 1}\n{\"id\": 2}\n").unwrap();
+    let annotations = d("a.jsonl");
+    std::fs::write(
+        &annotations,
+        "{\"panorama_id\":\"p1\",\"lat_deg\":60.1699,\"lon_deg\":24.9384,\"status\":\"done\",\"annotations\":[]}\n",
+    )
+    .unwrap();
+    for target in [&path_file, &other] {
+        let before = std::fs::read(target).unwrap();
+        let e = fails(&[
+            "extract",
+            "--backend",
+            "ocr",
+            "--panoramas",
+            &p,
+            "-o",
+            target,
+        ]);
+        assert!(
+            e.contains("refusing to append") && e.contains(target.as_str()),
+            "{e}"
+        );
+        let e = fails(&[
+            "label",
+            "--annotations",
+            &annotations,
+            "--map",
+            &map,
+            "--backend",
+            "openai-compatible",
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+            "--model",
+            "m",
+            "-o",
+            target,
+        ]);
+        assert!(
+            e.contains("refusing to append") && e.contains("matcher pairs"),
+            "{e}"
+        );
+        assert_eq!(
+            std::fs::read(target).unwrap(),
+            before,
+            "{target} was modified"
+        );
+    }
 }
 
 /// Path files are validated whole at load: duplicate ids, per-pose arrays of the wrong
@@ -700,6 +755,21 @@ fn extra_outputs_never_land_on_inputs() {
     ]);
     assert!(e.contains("paths") && e.contains("input"), "{e}");
     assert_eq!(std::fs::read(&paths).unwrap(), before);
+    // A hard link to an input is that input.
+    let link = tmp.path().join("link.json");
+    std::fs::hard_link(&paths, &link).unwrap();
+    let link = link.display().to_string();
+    let e = common::fails(&[
+        "run", "--map", &map, "--paths", &paths, "-o", &out, "--rerun", &link,
+    ]);
+    assert!(e.contains("refusing to overwrite an input"), "{e}");
+    assert_eq!(std::fs::read(&paths).unwrap(), before);
+    // Folder outputs too: `compare -o` onto one of its runs, `export-trajectory -o` onto
+    // the run it exports.
+    let e = common::fails(&["compare", &map, "-o", &map]);
+    assert!(e.contains("refusing to overwrite an input"), "{e}");
+    let e = common::fails(&["export-trajectory", &out, "--format", "tum", "-o", &out]);
+    assert!(e.contains("refusing to overwrite an input"), "{e}");
     let store = tmp.path().join("s.wag").display().to_string();
     let map_bytes = std::fs::read(&map).unwrap();
     let e = common::fails(&[

@@ -48,7 +48,8 @@ pub struct CalibrateSimArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "0.15,0.2,0.25,0.3,0.35,0.4"
+        default_value = "0.15,0.2,0.25,0.3,0.35,0.4",
+        value_parser = crate::flags::finite_f64
     )]
     pub peaks: Vec<f64>,
     /// The EDC₁₀₀ the image expert alone should reach, metres (default: between the
@@ -91,6 +92,10 @@ pub fn run(a: CalibrateSimArgs) -> Result<()> {
     if a.peaks.is_empty() {
         bail!("--peaks: give at least one candidate");
     }
+    loci_core::io::refuse_output_over_inputs(
+        &a.output,
+        &[("--map", &a.map), ("--paths", &a.paths)],
+    )?;
     let set = PathSet::load(&a.paths)?;
     if !a.allow_reported_seeds
         && (set.seed < CALIBRATION_SEED_MIN || a.sim_seed < CALIBRATION_SEED_MIN)

@@ -330,6 +330,8 @@ pub fn run(a: CompareArgs) -> Result<()> {
 }
 
 fn compare(a: &CompareArgs, figure: bool) -> Result<()> {
+    let inputs: Vec<(&str, &Path)> = a.inputs.iter().map(|i| ("an input", i.as_path())).collect();
+    loci_core::io::refuse_output_over_inputs(&a.output, &inputs)?;
     let mut rows = Vec::new();
     for i in &a.inputs {
         rows.extend(rows_of(i)?);

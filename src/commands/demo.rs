@@ -226,6 +226,7 @@ pub fn run(mut args: DemoArgs) -> Result<()> {
     // The bundled default is found from the binary's install root, wherever the shell is.
     let given = args.map.clone();
     args.map = loci_core::install::data_file(&given);
+    loci_core::io::refuse_output_over_inputs(&args.out, &[("--map", &args.map)])?;
     if !args.map.is_file() {
         bail!(
             "{}: no such map file (looked for {}; the bundled extracts are found through {} or the data/ folder of the binary's install root)",

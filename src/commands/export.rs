@@ -77,6 +77,7 @@ fn check_pose(steps_csv: &std::path::Path, path_id: usize, r: &StepRecord) -> Re
 
 /// Runs the command.
 pub fn run(a: ExportTrajectoryArgs) -> Result<()> {
+    loci_core::io::refuse_output_over_inputs(&a.output, &[("RUN_DIR", &a.run_dir)])?;
     let (pc, sc) = (a.run_dir.join("paths.csv"), a.run_dir.join("steps.csv"));
     if !sc.is_file() {
         bail!(

@@ -262,17 +262,65 @@ impl ExtractRecord {
     }
 }
 
-/// Reads a JSONL file that a killed run may have left with a partial last line, cuts that
-/// line off on disk, and returns the whole lines and the number of bytes cut (a missing
-/// file is empty).
-pub fn cut_partial_line(path: &Path) -> Result<(String, u64), BatchError> {
+/// Which records a JSONL output of ours holds, so that only such a file is appended to or has
+/// a torn last line cut off: a file given by mistake as the output (a map, a path file, the
+/// JSONL of another command) is refused and left as it was.
+#[derive(Clone, Copy, Debug)]
+pub struct RecordFormat {
+    /// What the records are, for messages (`annotation records of loci extract`).
+    pub what: &'static str,
+    /// Keys every record has.
+    pub required: &'static [&'static str],
+    /// Keys a record may start with as we write it (a torn last line must start with
+    /// `{"KEY"`, one of these).
+    pub first_keys: &'static [&'static str],
+}
+
+/// The records of `loci extract` (VLM and OCR: [`ExtractRecord`]).
+pub const EXTRACT_RECORDS: RecordFormat = RecordFormat {
+    what: "annotation records of loci extract",
+    required: &["panorama_id", "status"],
+    first_keys: &["panorama_id"],
+};
+
+/// The log of `loci label` (`<pairs>.log.jsonl`, one [`crate::label::LabelRecord`] per
+/// panorama).
+pub const LABEL_LOG_RECORDS: RecordFormat = RecordFormat {
+    what: "label log records of loci label",
+    required: &["panorama_id", "status"],
+    first_keys: &["panorama_id"],
+};
+
+/// The pair file of `loci label` (the matcher's pair format).
+pub const PAIR_RECORDS: RecordFormat = RecordFormat {
+    what: "matcher pairs of loci label",
+    required: &["pano_tags", "map_tags", "label"],
+    first_keys: &[
+        "difficulty",
+        "label",
+        "map_osm",
+        "map_tags",
+        "pano_id",
+        "pano_tags",
+        "prompt_version",
+        "set_1_id",
+        "set_2_id",
+        "teacher_model",
+        "uniqueness_score",
+    ],
+};
+
+/// Reads a JSONL file of `format` that a killed run may have left with a partial last line,
+/// cuts that line off on disk, and returns the whole lines and the number of bytes cut (a
+/// missing file is empty). A file that is not recognisably of `format` is refused untouched.
+pub fn cut_partial_line(path: &Path, format: RecordFormat) -> Result<(String, u64), BatchError> {
     let bytes = match std::fs::read(path) {
         Ok(b) => b,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((String::new(), 0)),
         Err(e) => return Err(io(path)(e)),
     };
     let whole = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
-    check_records_file(path, &bytes, whole)?;
+    check_records_file(path, &bytes, whole, format)?;
     if whole < bytes.len() {
         let f = std::fs::OpenOptions::new()
             .write(true)
@@ -287,16 +335,24 @@ pub fn cut_partial_line(path: &Path) -> Result<(String, u64), BatchError> {
     ))
 }
 
-/// Refuses to touch a file that is not a JSONL record file: every whole line (up to `whole`)
-/// must be a JSON object and a partial last line must start like one — so that appending to
-/// (or cutting the tail of) a map, a model or any other file given by mistake as the output
-/// is an error naming it, and the file is left as it was.
-fn check_records_file(path: &Path, bytes: &[u8], whole: usize) -> Result<(), BatchError> {
+/// Refuses to touch a file that is not a JSONL file of `format`: every whole line (up to
+/// `whole`) must be a JSON object with the format's keys, and a last line without its newline
+/// must be either such a record or the start of one as we write it (`{"KEY"…` with a first
+/// key of the format) — so that appending to (or cutting the tail of) a map, a path file as
+/// `json.dump` writes it, another command's JSONL or any other file given by mistake as the
+/// output is an error naming it, and the file is left as it was.
+fn check_records_file(
+    path: &Path,
+    bytes: &[u8],
+    whole: usize,
+    format: RecordFormat,
+) -> Result<(), BatchError> {
     let refuse = |line: usize, what: String| BatchError::BadLine {
         path: path.to_owned(),
         line,
         message: format!(
-            "{what}: this is not a JSONL record file; refusing to append to it (choose another output)"
+            "{what}: this is not a file of {}; refusing to append to it (choose another output)",
+            format.what
         ),
     };
     let Ok(text) = std::str::from_utf8(&bytes[..whole]) else {
@@ -307,30 +363,52 @@ fn check_records_file(path: &Path, bytes: &[u8], whole: usize) -> Result<(), Bat
             .max(1);
         return Err(refuse(line, "not UTF-8 text".into()));
     };
+    let missing_key = |v: &serde_json::Value| format.required.iter().find(|k| v.get(**k).is_none());
     for (n, line) in text.lines().enumerate() {
         let line = line.trim_start_matches('\u{feff}');
         if line.trim().is_empty() {
             continue;
         }
         match serde_json::from_str::<serde_json::Value>(line) {
-            Ok(v) if v.is_object() => {}
+            Ok(v) if v.is_object() => {
+                if let Some(k) = missing_key(&v) {
+                    return Err(refuse(n + 1, format!("a record without `{k}`")));
+                }
+            }
             Ok(_) => return Err(refuse(n + 1, "a line that is not a JSON object".into())),
             Err(e) => return Err(refuse(n + 1, format!("not JSON ({e})"))),
         }
     }
-    let tail = &bytes[whole..];
-    let starts_like_record = tail
-        .iter()
-        .find(|b| !b.is_ascii_whitespace())
-        .is_none_or(|&b| b == b'{');
-    if !starts_like_record || std::str::from_utf8(tail).is_err() {
-        let line = text.lines().count() + 1;
-        return Err(refuse(
-            line,
-            "a last line that is not the start of a JSON record".into(),
-        ));
+    let line = text.lines().count() + 1;
+    let Ok(tail) = std::str::from_utf8(&bytes[whole..]) else {
+        return Err(refuse(line, "a last line that is not UTF-8 text".into()));
+    };
+    let tail = tail.trim_start_matches('\u{feff}').trim_start();
+    if tail.is_empty() {
+        return Ok(());
     }
-    Ok(())
+    match serde_json::from_str::<serde_json::Value>(tail) {
+        // A whole JSON document without its newline: ours only if it is one of our records.
+        Ok(v) => match missing_key(&v) {
+            Some(k) if v.is_object() => Err(refuse(line, format!("a last record without `{k}`"))),
+            Some(_) => Err(refuse(line, "a last line that is not a JSON object".into())),
+            None => Ok(()),
+        },
+        Err(_) => {
+            let ours = format.first_keys.iter().any(|k| {
+                let start = format!("{{\"{k}\"");
+                start.starts_with(tail) || tail.starts_with(&start)
+            });
+            if ours {
+                Ok(())
+            } else {
+                Err(refuse(
+                    line,
+                    "a last line that is not the start of one of its records".into(),
+                ))
+            }
+        }
+    }
 }
 
 /// What an existing output says before a run.
@@ -354,7 +432,7 @@ pub fn resume(
     retry_failed: bool,
 ) -> Result<Resume, BatchError> {
     let mut r = Resume::default();
-    let (text, cut) = cut_partial_line(out)?;
+    let (text, cut) = cut_partial_line(out, EXTRACT_RECORDS)?;
     r.cut_bytes = cut;
     for (n, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -721,11 +799,26 @@ mod tests {
             ("map.lmap", b"LMAP\x00\x01\x02binary\xff\xfe".to_vec()),
             ("notes.txt", b"line one\nline two\npartial".to_vec()),
             ("array.json", b"[1, 2, 3]\n".to_vec()),
-            ("tail.jsonl", b"{\"panorama_id\": \"a\"}\nGARBAGE".to_vec()),
+            (
+                "tail.jsonl",
+                b"{\"panorama_id\": \"a\", \"status\": \"done\"}\nGARBAGE".to_vec(),
+            ),
+            // Issue 28 item 7: a path file as `json.dump` writes it (no final newline) is a
+            // whole JSON document, not a torn record; other JSONL is not ours either.
+            (
+                "paths.json",
+                b"{\"frame\": {\"origin\": [60.1, 24.9]}, \"paths\": []}".to_vec(),
+            ),
+            ("other.jsonl", b"{\"id\": 1}\n{\"id\": 2}\n".to_vec()),
+            (
+                "pairs.jsonl",
+                b"{\"pano_tags\": {}, \"map_tags\": {}, \"label\": 1}\n".to_vec(),
+            ),
+            ("torn-other.jsonl", b"{\"id\": 1}\n{\"id\": ".to_vec()),
         ] {
             let p = dir.path().join(name);
             std::fs::write(&p, &bytes).unwrap_or_else(|e| panic!("{e}"));
-            let e = cut_partial_line(&p)
+            let e = cut_partial_line(&p, EXTRACT_RECORDS)
                 .err()
                 .map(|e| e.to_string())
                 .unwrap_or_default();
@@ -739,11 +832,28 @@ mod tests {
                 "{name} was modified"
             );
         }
-        // A killed run's partial record is still cut.
-        let p = dir.path().join("ok.jsonl");
-        std::fs::write(&p, b"{\"a\": 1}\n{\"b\": ").unwrap_or_else(|e| panic!("{e}"));
-        let (text, cut) = cut_partial_line(&p).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!((text.as_str(), cut), ("{\"a\": 1}\n", 6));
+        // A killed run's partial record is still cut (torn anywhere, even inside its first
+        // key), and one that lost only its newline too.
+        let done = "{\"panorama_id\":\"a\",\"status\":\"done\"}\n";
+        for tail in [
+            "{\"panorama_id\":\"b\",\"sta",
+            "{\"pano",
+            "{",
+            done.trim_end(),
+        ] {
+            let p = dir.path().join("ok.jsonl");
+            std::fs::write(&p, format!("{done}{tail}")).unwrap_or_else(|e| panic!("{e}"));
+            let (text, cut) =
+                cut_partial_line(&p, EXTRACT_RECORDS).unwrap_or_else(|e| panic!("{tail}: {e}"));
+            assert_eq!((text.as_str(), cut), (done, tail.len() as u64));
+        }
+        // The pair file's own format is its own.
+        let p = dir.path().join("pairs.jsonl");
+        let pair = "{\"difficulty\":\"positive\",\"label\":1,\"map_tags\":{},\"pano_tags\":{}}\n";
+        std::fs::write(&p, format!("{pair}{{\"difficulty\":\"ha"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let (text, _) = cut_partial_line(&p, PAIR_RECORDS).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(text, pair);
     }
 
     #[test]

@@ -133,7 +133,12 @@ pub fn resume_label(
 ) -> Result<HashSet<String>, BatchError> {
     let mut done = HashSet::new();
     for (path, is_log) in [(log, true), (pairs, false)] {
-        let (text, _) = cut_partial_line(path)?;
+        let format = if is_log {
+            crate::batch::LABEL_LOG_RECORDS
+        } else {
+            crate::batch::PAIR_RECORDS
+        };
+        let (text, _) = cut_partial_line(path, format)?;
         for (n, line) in text.lines().enumerate() {
             if line.trim().is_empty() {
                 continue;

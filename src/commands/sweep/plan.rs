@@ -29,6 +29,14 @@ pub fn run(a: PlanArgs) -> Result<()> {
     let mut planned = Vec::with_capacity(a.experiments.len());
     for (file, id) in a.experiments.iter().zip(ids) {
         let e = crate::commands::experiment::load_any(file)?;
+        loci_core::io::refuse_output_over_inputs(
+            &a.output,
+            &[
+                ("an experiment", file.as_path()),
+                ("its map", &e.config.map),
+                ("its paths", &e.config.paths),
+            ],
+        )?;
         let source = file
             .canonicalize()
             .with_context(|| format!("cannot resolve {}", file.display()))?;
