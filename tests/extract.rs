@@ -883,3 +883,54 @@ fn a_key_inside_the_answer_is_redacted_in_the_records_never_before_parsing() {
         assert!(!names.iter().any(|n| n.contains('k')), "{names:?}");
     }
 }
+
+/// Issue 28 item 8: a `Retry-After` of 10²⁰ s, `inf`, a negative or a malformed one neither
+/// panics nor stalls the run: it is capped at `backoff_max_s` (here 1 s, from --config) or
+/// ignored for the ordinary backoff, and every panorama is answered on its retry.
+#[test]
+fn absurd_retry_after_headers_are_capped_not_fatal() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("p");
+    let (ids, keys) = panoramas(&dir, 4);
+    let plan = |i: usize, attempt: u32| match (i, attempt) {
+        (0, 0) => Fault::RetryAfterText("1e20"),
+        (1, 0) => Fault::RetryAfterText("inf"),
+        (2, 0) => Fault::RetryAfterText("-3"),
+        (3, 0) => Fault::RetryAfterText("Wed, 21 Oct 2015 07:28:00 GMT"),
+        _ => Fault::None,
+    };
+    let server = Server::start(
+        Api::Openai,
+        KEY,
+        MODEL,
+        keys,
+        Box::new(plan),
+        Box::new(answer),
+    );
+    let base = server.base_url();
+    let cfg = tmp.path().join("c.json");
+    std::fs::write(&cfg, r#"{"backoff_max_s": 1.0}"#).unwrap();
+    let out = tmp.path().join("r.jsonl");
+    let (d, o, c) = (
+        dir.display().to_string(),
+        out.display().to_string(),
+        cfg.display().to_string(),
+    );
+    let mut args = extract_args(&d, &base, &o, "openai-compatible");
+    args.extend(["--config", &c]);
+    let run_ = run(&args);
+    let stderr = String::from_utf8_lossy(&run_.stderr).into_owned();
+    assert!(run_.status.success(), "{stderr}");
+    let recs = records(&out);
+    assert_eq!(recs.len(), 4);
+    assert!(recs.iter().all(|r| r["status"] == "done"), "{recs:?}");
+    let seen = server.state.seen.lock().unwrap();
+    let p0 = &seen.requests[&0];
+    let waited = p0[1].0 - p0[0].0;
+    // Capped at backoff_max_s = 1 s (not 10²⁰ s, not a panic).
+    assert!(
+        waited >= Duration::from_millis(900) && waited < Duration::from_secs(10),
+        "{waited:?}"
+    );
+    assert_eq!(ids.len(), 4);
+}

@@ -19,6 +19,8 @@ pub enum Fault {
     None,
     /// 429 with `Retry-After: s`.
     TooMany(u32),
+    /// 429 with this `Retry-After` text (huge, infinite, negative, malformed).
+    RetryAfterText(&'static str),
     /// 500.
     ServerError,
     /// 401 (not retryable).
@@ -329,6 +331,15 @@ async fn handle(
             );
             r.headers_mut()
                 .insert("retry-after", s.to_string().parse().unwrap());
+            r
+        }
+        Fault::RetryAfterText(text) => {
+            let mut r = response(
+                429,
+                "application/json",
+                "{\"error\": \"rate limited\"}".into(),
+            );
+            r.headers_mut().insert("retry-after", text.parse().unwrap());
             r
         }
         Fault::ServerError => response(
