@@ -140,6 +140,14 @@ fn embed(a: EmbedArgs) -> Result<()> {
         bar.set_position(done as u64)
     })?;
     bar.finish_and_clear();
+    if report.damaged_cut > 0 {
+        eprintln!(
+            "{}: {} rows from row {} failed their checksums (a damaged store) and were embedded again",
+            a.output.display(),
+            report.damaged_cut,
+            report.resumed_from
+        );
+    }
     eprintln!(
         "wrote {}: {} patches ({} resumed, {} embedded now at {:.1} patches/s, {} without imagery)",
         a.output.display(),

@@ -38,8 +38,11 @@ pub struct EmbedRequest<'a> {
 pub struct EmbedReport {
     /// Patches in the store.
     pub patches: usize,
-    /// Rows already present when this run started (a resumed store).
+    /// Rows already present when this run started (a resumed store), all checked.
     pub resumed_from: usize,
+    /// Whole rows of the resumed store that failed their checksum (the first and all after
+    /// it), cut and embedded again.
+    pub damaged_cut: usize,
     /// Patches embedded by this run.
     pub embedded: usize,
     /// Patches the imagery does not cover (NaN rows).
@@ -115,7 +118,7 @@ pub fn embed_patches(
         )));
     }
     let header = StoreHeader {
-        format_version: 1,
+        format_version: crate::store::FORMAT_VERSION,
         model: req.model_label.clone(),
         model_hash: format!("{:016x}", req.encoder.model_hash()),
         imagery_hash: format!("{:016x}", req.imagery.content_hash()?),
@@ -128,6 +131,7 @@ pub fn embed_patches(
     };
     let mut store = StoreWriter::open(out, header.clone())?;
     let resumed_from = store.rows_done();
+    let damaged_cut = store.damaged_rows_cut();
     let dim = header.dim;
     let batch = req.batch.max(1);
     let start = Instant::now();
@@ -174,6 +178,7 @@ pub fn embed_patches(
     Ok(EmbedReport {
         patches: n,
         resumed_from,
+        damaged_cut,
         embedded,
         uncovered,
         seconds: start.elapsed().as_secs_f64(),

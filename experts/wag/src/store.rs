@@ -1,12 +1,16 @@
 //! `.wag` patch-embedding stores: what `loci wag embed` writes and the WAG expert reads.
 //!
-//! Layout: the magic `LOCIWAG1`, a little-endian `u32` header length, a JSON [`StoreHeader`],
-//! then one row of `dim` little-endian `f32` per patch, in the run's patch order. A row of
-//! NaNs marks a patch without imagery (no image evidence). Rows are appended in order, so a
-//! store is complete exactly when it holds `patches` whole rows; an interrupted `embed`
-//! resumes after the last whole row (a torn tail is cut), and a reader refuses an incomplete
-//! store. The header keys the cache: the model's and the imagery's content hashes and the
-//! patch grid's hash; a resumed or read store must match all three.
+//! Layout (format 2): the magic `LOCIWAG1`, a little-endian `u32` header length, a JSON
+//! [`StoreHeader`], then one row per patch in the run's patch order: `dim` little-endian
+//! `f32` and a little-endian `u64` checksum — FNV-1a 64 of the row's index (`u64` LE) and its
+//! value bytes, so a flipped bit, a torn write or two swapped rows fail the row they are in.
+//! A row of NaNs marks a patch without imagery (no image evidence). Rows are appended in
+//! order, so a store is complete exactly when it holds `patches` whole rows; an interrupted
+//! `embed` resumes after the last whole row whose checksum holds (a torn or damaged tail is
+//! cut and embedded again), and a reader refuses an incomplete store or one with a row that
+//! fails its checksum, naming the row. The header keys the cache: the model's and the
+//! imagery's content hashes and the patch grid's hash; a resumed or read store must match
+//! all three. Format 1 (no checksums) is refused: re-embed it.
 
 use crate::WagError;
 use serde::{Deserialize, Serialize};
@@ -20,12 +24,16 @@ pub const MAGIC: &[u8; 8] = b"LOCIWAG1";
 const MAX_HEADER_BYTES: u32 = 1 << 20;
 /// Largest embedding dimension accepted.
 pub const MAX_DIM: usize = 1 << 16;
+/// The format this build writes and reads (2: a checksum per row).
+pub const FORMAT_VERSION: u32 = 2;
+/// Bytes of a row's checksum.
+const CHECKSUM_BYTES: usize = 8;
 
 /// The JSON header of a `.wag` store.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct StoreHeader {
-    /// Format version (1).
+    /// Format version ([`FORMAT_VERSION`]).
     pub format_version: u32,
     /// The encoder model file, as given.
     pub model: String,
@@ -48,9 +56,9 @@ pub struct StoreHeader {
 }
 
 impl StoreHeader {
-    /// Bytes per row.
+    /// Bytes per row on disk: `dim` values and the row's checksum.
     pub fn row_bytes(&self) -> usize {
-        self.dim * 4
+        self.dim * 4 + CHECKSUM_BYTES
     }
 
     /// Where this header's key differs from `other`'s (model, imagery, patches, dim), as a
@@ -96,6 +104,21 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> WagError + '_ {
     move |e| bad(path, e.to_string())
 }
 
+/// The checksum of row `index` with value bytes `values`.
+fn row_checksum(index: usize, values: &[u8]) -> u64 {
+    let mut h = loci_core::hash::StableHash::new();
+    h.bytes(&(index as u64).to_le_bytes()).bytes(values);
+    h.finish()
+}
+
+/// Whether on-disk row `index` (values and checksum, [`StoreHeader::row_bytes`] long) holds.
+fn row_holds(index: usize, row: &[u8]) -> bool {
+    let (values, sum) = row.split_at(row.len() - CHECKSUM_BYTES);
+    let mut stored = [0u8; CHECKSUM_BYTES];
+    stored.copy_from_slice(sum);
+    u64::from_le_bytes(stored) == row_checksum(index, values)
+}
+
 /// Reads the header; returns it with the byte offset of row 0.
 pub fn read_header(path: &Path) -> Result<(StoreHeader, u64), WagError> {
     let mut f = File::open(path).map_err(io(path))?;
@@ -123,10 +146,13 @@ pub fn read_header(path: &Path) -> Result<(StoreHeader, u64), WagError> {
         .map_err(|_| bad(path, "truncated header"))?;
     let h: StoreHeader =
         serde_json::from_slice(&buf).map_err(|e| bad(path, format!("header: {e}")))?;
-    if h.format_version != 1 {
+    if h.format_version != FORMAT_VERSION {
         return Err(bad(
             path,
-            format!("format version {} (this build reads 1)", h.format_version),
+            format!(
+                "format version {} (this build reads {FORMAT_VERSION}, whose rows carry checksums); embed it again with `loci wag embed` into a new file",
+                h.format_version
+            ),
         ));
     }
     if h.dim == 0 || h.dim > MAX_DIM {
@@ -144,6 +170,7 @@ pub struct StoreWriter {
     file: File,
     header: StoreHeader,
     rows_done: usize,
+    damaged_cut: usize,
 }
 
 impl StoreWriter {
@@ -166,13 +193,16 @@ impl StoreWriter {
                 .map_err(io(path))?;
             let len = file.metadata().map_err(io(path))?.len();
             let row = header.row_bytes() as u64;
-            let rows = (len.saturating_sub(start) / row).min(header.patches as u64);
-            file.set_len(start + rows * row).map_err(io(path))?;
+            let whole = (len.saturating_sub(start) / row).min(header.patches as u64);
+            let held = rows_that_hold(&file, path, start, whole as usize, &header)?;
+            let damaged_cut = whole as usize - held;
+            file.set_len(start + held as u64 * row).map_err(io(path))?;
             let mut w = StoreWriter {
                 path: path.to_owned(),
                 file,
                 header,
-                rows_done: rows as usize,
+                rows_done: held,
+                damaged_cut,
             };
             w.file.seek(SeekFrom::End(0)).map_err(io(path))?;
             return Ok(w);
@@ -193,7 +223,14 @@ impl StoreWriter {
             file,
             header,
             rows_done: 0,
+            damaged_cut: 0,
         })
+    }
+
+    /// Whole rows of a resumed store that failed their checksum (the first such row and every
+    /// row after it), cut to be embedded again; 0 for a new store.
+    pub fn damaged_rows_cut(&self) -> usize {
+        self.damaged_cut
     }
 
     /// Rows already in the store.
@@ -216,9 +253,15 @@ impl StoreWriter {
                 ),
             ));
         }
-        let mut bytes = Vec::with_capacity(rows.len() * 4);
-        for v in rows {
-            bytes.extend_from_slice(&v.to_le_bytes());
+        let k = rows.len() / dim;
+        let mut bytes = Vec::with_capacity(k * self.header.row_bytes());
+        for (i, row) in rows.chunks_exact(dim).enumerate() {
+            let from = bytes.len();
+            for v in row {
+                bytes.extend_from_slice(&v.to_le_bytes());
+            }
+            let sum = row_checksum(self.rows_done + i, &bytes[from..]);
+            bytes.extend_from_slice(&sum.to_le_bytes());
         }
         self.file.write_all(&bytes).map_err(io(&self.path))?;
         self.file.sync_data().map_err(io(&self.path))?;
@@ -255,9 +298,43 @@ pub fn read(path: &Path) -> Result<(StoreHeader, Vec<f32>), WagError> {
     f.seek(SeekFrom::Start(start)).map_err(io(path))?;
     let mut bytes = vec![0u8; (want - start) as usize];
     f.read_exact(&mut bytes).map_err(io(path))?;
-    let data = bytes
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    let mut data = Vec::with_capacity(h.patches * h.dim);
+    for (i, row) in bytes.chunks_exact(h.row_bytes()).enumerate() {
+        if !row_holds(i, row) {
+            return Err(bad(
+                path,
+                format!(
+                    "row {i} (patch {i}) fails its checksum: the store is damaged; embed it again with `loci wag embed` (a resumed run re-embeds from the first damaged row)"
+                ),
+            ));
+        }
+        data.extend(
+            row[..h.dim * 4]
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+        );
+    }
     Ok((h, data))
+}
+
+/// How many of the first `whole` rows of an open store hold their checksums, in order (the
+/// rows up to the first that fails).
+fn rows_that_hold(
+    file: &File,
+    path: &Path,
+    start: u64,
+    whole: usize,
+    header: &StoreHeader,
+) -> Result<usize, WagError> {
+    let mut f = file.try_clone().map_err(io(path))?;
+    f.seek(SeekFrom::Start(start)).map_err(io(path))?;
+    let mut reader = std::io::BufReader::new(f);
+    let mut row = vec![0u8; header.row_bytes()];
+    for i in 0..whole {
+        reader.read_exact(&mut row).map_err(io(path))?;
+        if !row_holds(i, &row) {
+            return Ok(i);
+        }
+    }
+    Ok(whole)
 }

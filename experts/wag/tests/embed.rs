@@ -110,6 +110,45 @@ fn a_store_is_complete_resumable_and_keyed() {
     assert_eq!((r.resumed_from, r.embedded), (10, patches.len() - 10));
     assert_eq!(std::fs::read(&out).unwrap(), full);
 
+    // Issue 28 item 11: every single-bit flip of the payload (20 positions over the rows,
+    // values and checksums alike) is refused by the reader, naming its row; a resumed run
+    // keeps the rows before it, embeds again from it, and restores the store exactly.
+    let row_bytes = h.row_bytes();
+    let payload = full.len() - start as usize;
+    for k in 0..20usize {
+        let at = start as usize + (k * 7919 + 13) % payload;
+        let bit = 1u8 << (k % 8);
+        let mut flipped = full.clone();
+        flipped[at] ^= bit;
+        std::fs::write(&out, &flipped).unwrap();
+        let row = (at - start as usize) / row_bytes;
+        let err = Embeddings::from_file(&out, None).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("row {row} (patch {row}) fails its checksum")),
+            "flip at byte {at}: {err}"
+        );
+        if k < 3 {
+            let r = embed_patches(&request(&s, &patches, false), &out, &mut |_, _| {}).unwrap();
+            assert_eq!(
+                (r.resumed_from, r.damaged_cut, r.embedded),
+                (row, patches.len() - row, patches.len() - row)
+            );
+            assert_eq!(std::fs::read(&out).unwrap(), full);
+        }
+    }
+    // Two whole rows swapped: each fails (the checksum covers the row's index).
+    let mut swapped = full.clone();
+    let (a, b) = (start as usize, start as usize + row_bytes);
+    let first: Vec<u8> = swapped[a..b].to_vec();
+    swapped.copy_within(b..b + row_bytes, a);
+    swapped[b..b + row_bytes].copy_from_slice(&first);
+    if swapped != full {
+        std::fs::write(&out, &swapped).unwrap();
+        let err = Embeddings::from_file(&out, None).unwrap_err().to_string();
+        assert!(err.contains("row 0 (patch 0) fails its checksum"), "{err}");
+    }
+    std::fs::write(&out, &full).unwrap();
+
     // Another patch grid: the run refuses the store.
     let other = grid(100.0);
     let err = Embeddings::from_file(&out, Some(&patches_hash(&s.frame, &other)))
