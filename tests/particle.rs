@@ -162,9 +162,35 @@ fn bad_particle_options_are_refused_before_the_run() {
         &["--filter", "particle", "--particles", "1000000000"],
     );
     assert!(
-        e.contains("GB for their particles") && e.contains("are available"),
+        e.contains("filter.particles = 1000000000")
+            && e.contains("this process may still allocate"),
         "{e}"
     );
+    // Issue 28 item 13: the limit is what the process may really allocate, not the machine's
+    // RAM: 2^27 particles under a 6 GB address-space limit (as under Slurm `--mem` or
+    // `ulimit -v`) are refused up front, naming the limit, instead of aborting mid-run.
+    let a = with(
+        &p("e"),
+        &["--filter", "particle", "--particles", "134217728"],
+    );
+    let quoted: Vec<String> = a.iter().map(|s| format!("'{s}'")).collect();
+    let out = std::process::Command::new("bash")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 6000000 && exec '{}' {}",
+            env!("CARGO_BIN_EXE_loci"),
+            quoted.join(" ")
+        ))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("filter.particles = 134217728") && e.contains("RLIMIT_AS (ulimit -v)"),
+        "{e}"
+    );
+    assert!(!Path::new(&p("e")).join("steps.csv").exists());
     let e = run_fails(
         &p("c"),
         &["--filter", "particle", "--uniform-fraction", "1.5"],

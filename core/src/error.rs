@@ -278,26 +278,11 @@ impl ValueError {
     }
 }
 
-/// A number for a message: `NaN`, `inf`, plain digits for magnitudes in `[1e-4, 1e9)` (and
-/// 0), else scientific (`1e300`, not 301 digits).
-pub fn fmt_number(v: f64) -> String {
-    let a = v.abs();
-    if v.is_nan() {
-        "NaN".to_owned()
-    } else if v.is_infinite() {
-        if v > 0.0 { "inf" } else { "-inf" }.to_owned()
-    } else if a == 0.0 || (1e-4..1e9).contains(&a) {
-        format!("{v}")
-    } else {
-        format!("{v:e}")
-    }
-}
-
 /// `text` as given, unless it is a long number (over 20 characters), which is shown as
-/// [`fmt_number`] writes it.
+/// [`number`] writes it.
 fn short_number_text(text: &str) -> String {
     match text.parse::<f64>() {
-        Ok(v) if text.len() > 20 => fmt_number(v),
+        Ok(v) if text.len() > 20 => number(v),
         _ => text.to_owned(),
     }
 }
@@ -359,12 +344,12 @@ mod number_tests {
 
     #[test]
     fn numbers_in_messages_are_short() {
-        assert_eq!(fmt_number(1e300), "1e300");
-        assert_eq!(fmt_number(-2.5e-300), "-2.5e-300");
-        assert_eq!(fmt_number(f64::NAN), "NaN");
-        assert_eq!(fmt_number(f64::NEG_INFINITY), "-inf");
-        assert_eq!(fmt_number(30.0), "30");
-        assert_eq!(fmt_number(0.25), "0.25");
+        assert_eq!(number(1e300), "1e300");
+        assert_eq!(number(-2.5e-300), "-2.5e-300");
+        assert_eq!(number(f64::NAN), "NaN");
+        assert_eq!(number(f64::NEG_INFINITY), "-inf");
+        assert_eq!(number(30.0), "30");
+        assert_eq!(number(0.25), "0.25");
         let e = ValueError::out_of_range("timeout_s", 1e300, "must be at most 3600");
         assert_eq!(e.to_string(), "timeout_s = 1e300: must be at most 3600");
         let e = ValueError::out_of_range("max_in_flight", u64::MAX, "must be at most 256");

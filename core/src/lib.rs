@@ -23,13 +23,14 @@ pub mod hash;
 pub mod install;
 pub mod io;
 pub mod map;
+pub mod memory;
 pub mod motion;
 pub mod pairs;
 pub mod tags;
 pub mod traits;
 
 pub use annotations::{AnnotationRecord, AnnotationSet};
-pub use error::{ComponentError, FilterError, GridError, MapFileError, ValueError, fmt_number};
+pub use error::{ComponentError, FilterError, GridError, MapFileError, ValueError};
 pub use frame::{GeoBox, LatLon, LocalFrame, PointM, VectorM};
 pub use geometry::{Geometry, GeometryKind, Polygon, RectM};
 pub use grid::{CellGrid, CellPatchMap, Csr, PatchGrid, PatchLandmarks, PatchLayout};

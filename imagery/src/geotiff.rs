@@ -199,7 +199,7 @@ fn finite_values(path: &Path, tag: &str, values: &[f64]) -> Result<(), ImageryEr
                 "{tag} value {} of {} is {} (the georeferencing must be finite numbers)",
                 i + 1,
                 values.len(),
-                loci_core::fmt_number(values[i])
+                loci_core::error::number(values[i])
             ),
         )),
         None => Ok(()),

@@ -27,6 +27,9 @@ pub enum RegistryError {
         #[source]
         source: BoxError,
     },
+    /// An allocation larger than this process may make.
+    #[error(transparent)]
+    Memory(#[from] loci_core::memory::MemoryError),
     /// A plugin library could not be loaded or configured.
     #[error(transparent)]
     Plugin(#[from] loci_plugin_host::PluginError),

@@ -1,7 +1,7 @@
 //! An up-front estimate of the memory a composite map and a run over it need, so that a
 //! target larger than the machine allows is refused before anything is built.
 
-use crate::error::{Result, bail};
+use crate::error::Result;
 use loci_core::{Geometry, LandmarkMap};
 use loci_eval::compose::ComposeOptions;
 
@@ -58,28 +58,17 @@ pub fn estimate_bytes(sources: &[LandmarkMap], opts: &ComposeOptions) -> f64 {
         + copies * bundles as f64 * BUNDLE_BYTES
 }
 
-/// Memory available to this process, bytes (`MemAvailable` of /proc/meminfo), when known.
-pub fn available_bytes() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024.0)
-}
-
-/// Refuses a target whose estimate exceeds 80 % of the available memory, with the figures.
+/// Refuses a target whose estimate exceeds what this process may allocate
+/// ([`loci_core::memory::check`]), with the figures.
 pub fn check(sources: &[LandmarkMap], opts: &ComposeOptions) -> Result<()> {
-    let need = estimate_bytes(sources, opts);
-    if let Some(avail) = available_bytes()
-        && need > 0.8 * avail
-    {
-        bail!(
-            "a composite of {} km² with {} landmarks needs about {:.1} GB (map, cells, patches, the matcher's map side), more than 80 % of the {:.1} GB available; lower --target-km2 / --target-landmarks",
-            opts.target_km2,
-            opts.target_landmarks,
-            need / 1e9,
-            avail / 1e9
-        );
-    }
+    loci_core::memory::check(
+        &format!(
+            "a composite of {} km² with {} landmarks (map, cells, patches, the matcher's map side)",
+            opts.target_km2, opts.target_landmarks
+        ),
+        estimate_bytes(sources, opts),
+        "lower --target-km2 / --target-landmarks",
+    )?;
     Ok(())
 }
 

@@ -68,7 +68,7 @@ fn check_pose(steps_csv: &std::path::Path, path_id: usize, r: &StepRecord) -> Re
                 "{}: path {path_id}, step {}: the {what} is {} (expected a finite number of at most {limit:e} in magnitude); the file is damaged",
                 steps_csv.display(),
                 r.step,
-                loci_core::fmt_number(v)
+                loci_core::error::number(v)
             );
         }
     }

@@ -486,7 +486,7 @@ impl MsmExpert {
                 NAME,
                 format!(
                     "sigma_l = {} is outside [{}, {}] (eq. 5 is −½·(r/σ_l)² with r in [0, 1]: a σ_l below the range overflows the likelihood, one above it makes it flat; the paper's is 0.4673)",
-                    loci_core::fmt_number(opts.sigma_l),
+                    loci_core::error::number(opts.sigma_l),
                     SIGMA_L_RANGE.start(),
                     SIGMA_L_RANGE.end()
                 ),

@@ -253,7 +253,7 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
     if !(cfg.timeout_s.is_finite() && cfg.timeout_s > 0.0 && cfg.timeout_s <= MAX_WAIT_S) {
         return bad(
             "timeout_s",
-            loci_core::fmt_number(cfg.timeout_s),
+            loci_core::error::number(cfg.timeout_s),
             "must be in (0, 3600] seconds",
         );
     }
@@ -269,7 +269,7 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
     {
         return bad(
             "requests_per_minute",
-            loci_core::fmt_number(r),
+            loci_core::error::number(r),
             "must be in [0.001, 1000000]",
         );
     }
@@ -288,7 +288,7 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
         if !(v.is_finite() && (0.0..=MAX_WAIT_S).contains(&v)) {
             return bad(
                 what,
-                loci_core::fmt_number(v),
+                loci_core::error::number(v),
                 "must be in [0, 3600] seconds",
             );
         }
@@ -309,7 +309,7 @@ fn check_ranges(cfg: &BackendConfig) -> Result<(), ConfigError> {
         {
             return bad(
                 what,
-                loci_core::fmt_number(p),
+                loci_core::error::number(p),
                 "must be a finite price >= 0",
             );
         }

@@ -27,7 +27,7 @@ fn histogram(r: &mut Registry) {
             needs_annotations: false,
             simulator: false,
         },
-        |o, ctx| Ok(Built::Filter(histogram_filter(&o, *ctx.grid))),
+        |o, ctx| Ok(Built::Filter(histogram_filter(&o, *ctx.grid)?)),
     );
 }
 
@@ -56,13 +56,24 @@ impl ComponentOptions for HistogramConfig {}
 pub fn histogram_filter(
     o: &HistogramConfig,
     grid: loci_core::CellGrid,
-) -> crate::SharedFilterFactory {
+) -> Result<crate::SharedFilterFactory> {
+    // Three f32 planes of the grid (belief and two scratch planes) and a row-chunk plane
+    // per filter, one filter per path in flight.
+    let in_flight = rayon::current_num_threads().max(1) as f64;
+    loci_core::memory::check(
+        &format!(
+            "the histogram filter over {} cells × {in_flight} paths in flight",
+            grid.len()
+        ),
+        grid.len() as f64 * 16.0 * in_flight,
+        "choose a larger grid.cell_size_m or fewer threads (RAYON_NUM_THREADS)",
+    )?;
     let o = o.clone();
-    Arc::new(
+    Ok(Arc::new(
         move |p: &FilterStart| -> Result<Box<dyn Filter>, FilterError> {
             Ok(Box::new(o.build(grid, p.path_id, p.start_m)?))
         },
-    )
+    ))
 }
 
 impl ComponentOptions for ParticleConfig {}
@@ -81,20 +92,17 @@ pub fn particle_filter(
         );
     }
     let in_flight = rayon::current_num_threads().max(1) as f64;
-    let need = loci_filter_particle::bytes_for(o.particles, grid.len()) as f64 * in_flight;
-    if let Some(avail) = crate::footprint::available_bytes()
-        && need > 0.8 * avail
-    {
-        bail!(
-            "filter.particles = {}: {} paths in flight need about {:.1} GB for their particles ({:.0} bytes per particle, {} cells), but {:.1} GB are available; use fewer particles or fewer threads (RAYON_NUM_THREADS)",
+    let per_filter = loci_filter_particle::bytes_for(o.particles, grid.len()) as f64;
+    loci_core::memory::check(
+        &format!(
+            "filter.particles = {}: {in_flight} paths in flight ({:.0} bytes per particle, {} cells)",
             o.particles,
-            in_flight,
-            need / 1e9,
             loci_filter_particle::bytes_for(o.particles, 0) as f64 / o.particles as f64,
-            grid.len(),
-            avail / 1e9
-        );
-    }
+            grid.len()
+        ),
+        per_filter * in_flight,
+        "use fewer particles or fewer threads (RAYON_NUM_THREADS)",
+    )?;
     let o = o.clone();
     // Options are checked once now, on a one-particle filter, so bad values fail before the
     // run starts.
