@@ -511,3 +511,98 @@ fn scripts_cannot_run_commands_read_files_loop_forever_or_exhaust_memory() {
     let e = fails(&["run", &rule]);
     assert!(e.contains("time limit") && e.contains("rule.lua"), "{e}");
 }
+
+/// Issue 28 item 6: the seven ways the instruction hook alone could be escaped end within the
+/// time limit plus 5 s, with a message naming the limit they hit: protected calls in a loop
+/// (`pcall`, `coroutine.resume`, `xpcall` with a looping handler) re-raise the expired limit,
+/// C-level loops are refused up front (`string.rep` of an empty string, `table.move`,
+/// backtracking patterns), `__gc` and `__tostring` metamethods are refused, and a fusion
+/// rule stuck inside a C function is ended by the watchdog — the run's output folder left as
+/// a failed run leaves it (no `.loci-lock`).
+#[test]
+fn lua_time_limit_escapes_end_within_the_limit() {
+    let tmp = tempfile::tempdir().unwrap();
+    let write = |name: &str, body: &str| {
+        let p = tmp.path().join(name);
+        std::fs::write(&p, body).unwrap();
+        p.display().to_string()
+    };
+    let base = "return { map = 'm.lmap', paths = 'p.json', output = 'out/x', experts = {} }";
+    let cases = [
+        (
+            "pcall.lua",
+            "while true do pcall(function() while true do end end) end",
+            "time limit of 10 s",
+        ),
+        (
+            "resume.lua",
+            "while true do coroutine.resume(coroutine.create(function() while true do end end)) end",
+            "time limit of 10 s",
+        ),
+        (
+            "xpcall.lua",
+            "while true do xpcall(function() while true do end end, function(m) while true do end end) end",
+            "time limit of 10 s",
+        ),
+        (
+            "rep.lua",
+            "local s = string.rep('', 2^62)",
+            "copies of an empty string, more than the 16777216",
+        ),
+        (
+            "move.lua",
+            "table.move({}, 1, math.maxinteger - 1, 2)",
+            "elements, more than the 16777216 a configuration script may move",
+        ),
+        (
+            "pattern.lua",
+            "string.find(string.rep('a', 40), string.rep('a*', 40) .. 'b')",
+            "(at most 1e10 in a configuration script)",
+        ),
+        (
+            "gc.lua",
+            "setmetatable({}, { __gc = function() while true do end end }) collectgarbage()",
+            "`__gc` is not allowed",
+        ),
+        (
+            "tostring.lua",
+            "error(setmetatable({}, { __tostring = function() while true do end end }))",
+            "`__tostring` is not allowed",
+        ),
+    ];
+    let files: Vec<(String, &str)> = cases
+        .iter()
+        .map(|(name, body, says)| (write(name, &format!("{body}\n{base}")), *says))
+        .collect();
+    std::thread::scope(|scope| {
+        for (f, says) in &files {
+            scope.spawn(move || {
+                let t0 = std::time::Instant::now();
+                let e = fails(&["print-config", f]);
+                let took = t0.elapsed().as_secs_f64();
+                assert!(e.contains(says), "{f}: {e}");
+                assert!(took < 15.0, "{f}: {took:.1} s");
+            });
+        }
+    });
+    // A fusion rule stuck inside a C function (an unanchored pattern over a megabyte: about
+    // 5·10¹¹ steps the hook cannot interrupt) is ended by the watchdog 2 s past its 2 s
+    // limit; the folder the run created is removed with its lock.
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 1, 100.0, 3);
+    let out = tmp.path().join("stuck-out");
+    let rule = write(
+        "stuck.lua",
+        &format!(
+            "return {{ map = {map:?}, paths = {paths:?}, output = {:?}, experts = {{ {{ type = 'oracle' }} }}, fusion = {{ rule = function(step) local s = string.rep('a', 1000000) string.find(s, '.-b') return {{}} end }} }}",
+            out.display().to_string()
+        ),
+    );
+    let t0 = std::time::Instant::now();
+    let e = fails(&["run", &rule]);
+    assert!(t0.elapsed().as_secs_f64() < 2.0 + 5.0 + 5.0, "{e}");
+    assert!(
+        e.contains("stuck.lua") && e.contains("after its time limit of 2 s"),
+        "{e}"
+    );
+    assert!(!out.join(".loci-lock").exists() && !out.exists(), "{e}");
+}

@@ -103,11 +103,45 @@ pub struct OutputDir {
 
 impl Drop for OutputDir {
     fn drop(&mut self) {
+        if let Ok(mut held) = HELD_OUTPUTS.lock() {
+            held.retain(|h| h.dir != self.dir);
+        }
         if self.created && !self.published.load(std::sync::atomic::Ordering::Relaxed) {
             let _ = std::fs::remove_file(self.dir.join(OUTPUT_LOCK_FILE));
             let _ = std::fs::remove_dir(&self.dir);
         }
     }
+}
+
+/// An output folder this process holds, for [`exit_abandoning_outputs`].
+struct HeldOutput {
+    dir: std::path::PathBuf,
+    created: bool,
+}
+
+/// Every [`OutputDir`] held now.
+static HELD_OUTPUTS: std::sync::Mutex<Vec<HeldOutput>> = std::sync::Mutex::new(Vec::new());
+
+/// Ends the process with `code` after printing `message` (as `error: …`), leaving every
+/// output folder it holds as a failed run leaves it: this process's staging folder removed,
+/// and a folder it created and never published into removed with its lock file. For the
+/// watchdog that stops a script stuck where it cannot be interrupted (the Lua sandbox's);
+/// ordinary failures return errors and unwind instead.
+pub fn exit_abandoning_outputs(code: i32, message: &str) -> ! {
+    let held = HELD_OUTPUTS
+        .lock()
+        .map(|h| h.iter().map(|h| (h.dir.clone(), h.created)).collect())
+        .unwrap_or_else(|_| Vec::new());
+    for (dir, created) in held {
+        let _ =
+            std::fs::remove_dir_all(dir.join(format!("{STAGING_PREFIX}{}", std::process::id())));
+        if created {
+            let _ = std::fs::remove_file(dir.join(OUTPUT_LOCK_FILE));
+            let _ = std::fs::remove_dir(&dir);
+        }
+    }
+    eprintln!("error: {message}");
+    std::process::exit(code)
 }
 
 impl OutputDir {
@@ -155,6 +189,12 @@ impl OutputDir {
                     let _ = std::fs::remove_dir_all(e.path());
                 }
             }
+        }
+        if let Ok(mut held) = HELD_OUTPUTS.lock() {
+            held.push(HeldOutput {
+                dir: dir.to_owned(),
+                created,
+            });
         }
         Ok(OutputDir {
             dir: dir.to_owned(),

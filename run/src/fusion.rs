@@ -13,6 +13,8 @@ use std::sync::{Arc, Mutex};
 /// with `defaults` as the weights of experts the rule does not name.
 pub fn fusion_rule(r: &FusionRuleRef, defaults: &[f32]) -> Result<Arc<dyn FusionRule>, RunError> {
     let t = loci_lua::load_table(&r.script)?;
+    // Loading is done; each call of the rule gets its own budget.
+    t.sandbox.end_budget();
     let func = match t.table.raw_get::<Value>("fusion") {
         Ok(Value::Table(f)) => match f.raw_get::<Value>("rule") {
             Ok(Value::Function(func)) => func,
@@ -61,13 +63,14 @@ impl FusionRule for LuaRule {
             .lock()
             .map_err(|_| "Lua state poisoned".to_string())?;
         let (lua, sandbox, key) = &*g;
-        // Each call gets its own time budget (the sandbox's hook stops an endless rule).
+        // Each call gets its own time budget (the sandbox's hook stops an endless rule, its
+        // watchdog one stuck where the hook cannot reach), ended when the call returns.
         sandbox.start_budget(loci_lua::sandbox::CALL_BUDGET);
         let func: Function = lua.registry_value(key).map_err(|e| e.to_string())?;
         let arg = lua.to_value(ctx).map_err(|e| e.to_string())?;
-        let out: Value = func
-            .call(arg)
-            .map_err(|e| format!("{}: {e}", self.source.display()))?;
+        let out = func.call::<Value>(arg);
+        sandbox.end_budget();
+        let out = out.map_err(|e| format!("{}: {e}", self.source.display()))?;
         let Value::Table(t) = out else {
             return Err(format!(
                 "{}: fusion.rule must return a table of weights by expert name, it returned {}",

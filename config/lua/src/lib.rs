@@ -261,6 +261,7 @@ pub fn load_table_with(path: &Path, limits: &Limits) -> Result<LoadedTable, LuaC
             .map_err(lua_err)?;
         lua.globals().set("merge", merge).map_err(lua_err)?;
     }
+    sandbox.set_label(path.display().to_string());
     sandbox.start_budget(budget);
     let value = eval_file(&lua, path).map_err(lua_err)?;
     let Value::Table(table) = value else {
