@@ -114,6 +114,11 @@ pub struct OcrArgs {
     pub ocr_lexicon: Option<PathBuf>,
     #[arg(long, default_value_t = 0)]
     pub ocr_threads: usize,
+    /// Read only the four views, not the four turned by 45° as well (ocr option `seam_views`
+    /// false): about half the reading time, but a sign on a seam between two views is read
+    /// as two fragments.
+    #[arg(long)]
+    pub ocr_no_seam_views: bool,
 }
 
 impl OcrArgs {
@@ -131,6 +136,7 @@ impl OcrArgs {
             det_side_px: self.ocr_det_side_px,
             lexicon: self.ocr_lexicon.clone().unwrap_or_default(),
             threads: self.ocr_threads,
+            seam_views: !self.ocr_no_seam_views,
             ..loci_extractor_ocr::OcrOptions::default()
         }
     }

@@ -222,3 +222,76 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
     );
     assert_eq!(from_plugin, replayed);
 }
+
+/// Issue 28 item 2: a sign centred on the seam between two views (225°, between the 180° and
+/// 270° views; 45°, between 0° and 90°) comes back whole through `loci extract --backend
+/// ocr`, from the view turned by 45°; with `--ocr-no-seam-views` (the four views only) the
+/// same sign is not read whole, so the test would fail without the seam views.
+#[test]
+fn a_sign_on_a_view_seam_is_read_whole() {
+    signs::models();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("panoramas");
+    std::fs::create_dir_all(&dir).unwrap();
+    let words = [("PANETTERIA", 225.0), ("KIRJASTO", 45.0)];
+    let mut pano = signs::panorama();
+    for (text, az) in words {
+        signs::composite(
+            &mut pano,
+            &signs::Sign {
+                text,
+                azimuth_deg: az,
+                elevation_deg: 4.0,
+                size_px: 14.0,
+                ink: [20, 20, 20],
+                paper: [240, 240, 230],
+            },
+        );
+    }
+    pano.save(dir.join("seam,60.17,24.94,.png")).unwrap();
+    let d = dir.display().to_string();
+    let read = |out: &str, extra: &[&str]| -> Vec<(String, i64)> {
+        let o = tmp.path().join(out).display().to_string();
+        let mut args = vec!["extract", "--backend", "ocr", "--panoramas", &d, "-o", &o];
+        args.extend_from_slice(extra);
+        common::ok(&args);
+        let r = &records(Path::new(&o))[0];
+        r["texts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| {
+                (
+                    t["text"].as_str().unwrap().to_owned(),
+                    t["bounding_box"]["yaw_angle"].as_i64().unwrap(),
+                )
+            })
+            .collect()
+    };
+    let whole = |texts: &[(String, i64)], word: &str| {
+        texts
+            .iter()
+            .any(|(t, _)| signs::edit_distance(t, word) <= 1)
+    };
+    let texts = read("seams.jsonl", &[]);
+    for (word, az) in words {
+        assert!(whole(&texts, word), "{word} at {az}°: {texts:?}");
+        // Read once, from the view centred on it; no fragment of it is left from the views
+        // it straddles.
+        let pieces: Vec<&(String, i64)> = texts
+            .iter()
+            .filter(|(t, _)| {
+                let t = t.to_uppercase();
+                t.len() >= 3 && (word.contains(&t) || t.contains(word))
+            })
+            .collect();
+        assert_eq!(pieces.len(), 1, "{word}: {texts:?}");
+        assert_eq!(pieces[0].1, az as i64, "{word}: {texts:?}");
+    }
+    let four = read("four.jsonl", &["--ocr-no-seam-views"]);
+    eprintln!("four views only: {four:?}");
+    assert!(
+        words.iter().any(|(w, _)| !whole(&four, w)),
+        "the four views alone read both seam signs whole: {four:?}"
+    );
+}

@@ -1,4 +1,5 @@
-//! `loci bench ocr`: the OCR extractor on one panorama — decoding, the four pinhole views,
+//! `loci bench ocr`: the OCR extractor on one panorama — decoding, the pinhole views (four,
+//! and four seam views unless `--no-seam-views`),
 //! text detection, orientation, recognition — with the models loaded once beforehand.
 
 use super::median;
@@ -30,6 +31,9 @@ pub struct OcrBenchArgs {
     /// Timed repetitions (the median is reported).
     #[arg(long, default_value_t = 7)]
     pub repeats: usize,
+    /// Read only the four views (not the four seam views as well), as `--ocr-no-seam-views`.
+    #[arg(long)]
+    pub no_seam_views: bool,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -43,6 +47,8 @@ struct OcrBench {
     det_side_px: u32,
     rec_batch_size: usize,
     threads: usize,
+    /// Views read: 8 with the seam views, else 4.
+    views: usize,
     load_ms: f64,
     decode_ms: f64,
     views_ms: f64,
@@ -70,6 +76,7 @@ pub fn run(a: &OcrBenchArgs) -> Result<()> {
         det_side_px: a.det_side_px,
         rec_batch_size: a.rec_batch_size,
         threads,
+        seam_views: !a.no_seam_views,
         ..OcrOptions::default()
     };
     let t = std::time::Instant::now();
@@ -116,6 +123,7 @@ pub fn run(a: &OcrBenchArgs) -> Result<()> {
         det_side_px: a.det_side_px,
         rec_batch_size: a.rec_batch_size,
         threads,
+        views: if a.no_seam_views { 4 } else { 8 },
         load_ms,
         decode_ms: median(&mut decode),
         views_ms: median(&mut views),
@@ -131,10 +139,11 @@ pub fn run(a: &OcrBenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&b)?);
     } else {
         println!(
-            "ocr: {} ({}×{} px), four {} px views, detector {} px, {} threads: {:.0} ms per panorama (median of {}) — decode {:.0}, views {:.0}, detection {:.0}, orientation {:.0}, recognition {:.0} ms; {} lines read, {} annotations; models loaded once in {:.0} ms",
+            "ocr: {} ({}×{} px), {} views of {} px, detector {} px, {} threads: {:.0} ms per panorama (median of {}) — decode {:.0}, views {:.0}, detection {:.0}, orientation {:.0}, recognition {:.0} ms; {} lines read, {} annotations; models loaded once in {:.0} ms",
             b.panorama,
             size[0],
             size[1],
+            b.views,
             b.view_px,
             b.det_side_px,
             b.threads,

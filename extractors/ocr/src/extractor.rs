@@ -3,11 +3,12 @@
 
 use crate::det::DetOptions;
 use crate::engine::{Engine, EngineOptions, ModelFiles, OcrError, Timing};
+use crate::seams::{TURNED_YAWS_DEG, keep_once};
 use crate::text::{Lexicon, TextOptions, tags_of};
 use loci_core::{Annotation, ComponentError, Confidence, Extractor, Panorama, TagBundle};
 use loci_extractor_vlm::answer::BoundingBox;
 use loci_extractor_vlm::extract::ViewOptions;
-use loci_extractor_vlm::pinhole::{Panorama as PanoramaImage, VIEW_YAWS_DEG};
+use loci_extractor_vlm::pinhole::{Panorama as PanoramaImage, VIEW_FOV_DEG, VIEW_YAWS_DEG};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -68,6 +69,10 @@ pub struct OcrOptions {
     pub lexicon: PathBuf,
     /// ONNX Runtime threads per model (0: every core).
     pub threads: usize,
+    /// Also read four views turned by 45° (the seams of the four views are their centres)
+    /// and keep each text once, from the view where it is whole and most central: a sign on
+    /// a seam is read whole; twice the views, about twice the reading time.
+    pub seam_views: bool,
 }
 
 impl Default for OcrOptions {
@@ -89,6 +94,7 @@ impl Default for OcrOptions {
             rec_batch_size: 8,
             lexicon: PathBuf::new(),
             threads: 0,
+            seam_views: true,
         }
     }
 }
@@ -183,6 +189,7 @@ impl OcrOptions {
             "min_text_score": self.min_text_score,
             "min_name_chars": self.min_name_chars,
             "rec_batch_size": self.rec_batch_size,
+            "seam_views": self.seam_views,
         });
         v.to_string()
     }
@@ -197,8 +204,8 @@ pub struct ReadText {
     pub score: f32,
     /// Detection score of its box.
     pub det_score: f32,
-    /// Its box in its view (the VLM's format: yaw 0/90/180/270, 0–1000 scaled, (0, 0) top
-    /// left).
+    /// Its box in its view (the VLM's format: yaw 0/90/180/270 — or 45/135/225/315 for the
+    /// seam views — 0–1000 scaled, (0, 0) top left).
     pub bounding_box: BoundingBox,
     /// Whether the orientation classifier turned it upside down.
     pub turned: bool,
@@ -211,7 +218,7 @@ pub struct ReadText {
 /// What one panorama gave.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Reading {
-    /// Every line read, in view order, then top to bottom.
+    /// Every line read (each sign once), in view order, then top to bottom.
     pub texts: Vec<ReadText>,
     /// The kept lines' tags, one annotation each.
     pub annotations: Vec<BTreeMap<String, String>>,
@@ -332,21 +339,47 @@ impl OcrExtractor {
         &self.lexicon
     }
 
-    /// Reads a panorama: four pinhole views (yaw 0°, 90°, 180°, 270°), every line of text,
-    /// and the tags of the lines that pass the threshold.
+    /// Reads a panorama: four pinhole views (yaw 0°, 90°, 180°, 270°) — and with
+    /// `seam_views` four more at 45°, 135°, 225°, 315°, each text kept once
+    /// ([`crate::seams::keep_once`]) — every line of text, and the tags of the lines that
+    /// pass the threshold.
     pub fn read(&self, pano: &PanoramaImage) -> Result<Reading, ReadError> {
         let side = ViewOptions {
             side_px: (self.options.view_px != 0).then_some(self.options.view_px),
             ..ViewOptions::default()
         }
         .side_for(pano);
-        let views = pano
-            .four_views(side)
-            .map_err(|e| ReadError::Image(e.to_string()))?;
-        let (lines, timing) = self
+        let image_error =
+            |e: loci_extractor_vlm::pinhole::PanoramaError| ReadError::Image(e.to_string());
+        let mut views = pano.four_views(side).map_err(image_error)?;
+        let mut yaws: Vec<f64> = VIEW_YAWS_DEG.to_vec();
+        if self.options.seam_views {
+            let turned: Vec<_> = std::thread::scope(|s| {
+                let handles: Vec<_> = TURNED_YAWS_DEG
+                    .iter()
+                    .map(|&y| s.spawn(move || pano.view(y, VIEW_FOV_DEG, side)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .zip(TURNED_YAWS_DEG)
+                    .map(|(h, y)| {
+                        h.join()
+                            .unwrap_or_else(|_| pano.view(y, VIEW_FOV_DEG, side))
+                    })
+                    .collect()
+            });
+            for v in turned {
+                views.push(v.map_err(image_error)?);
+            }
+            yaws.extend(TURNED_YAWS_DEG);
+        }
+        let (mut lines, timing) = self
             .engine
             .read(&views, &self.options.engine_options())
             .map_err(ReadError::Ocr)?;
+        if self.options.seam_views {
+            lines = keep_once(lines, &yaws, side);
+        }
         let text_opts = TextOptions {
             min_name_chars: self.options.min_name_chars,
         };
@@ -375,7 +408,7 @@ impl OcrExtractor {
                 score: l.score,
                 det_score: l.det_score,
                 bounding_box: BoundingBox {
-                    yaw_angle: VIEW_YAWS_DEG.get(l.view).copied().unwrap_or(0.0) as i64,
+                    yaw_angle: yaws.get(l.view).copied().unwrap_or(0.0) as i64,
                     ymin: s(y0, h),
                     xmin: s(x0, w),
                     ymax: s(y1, h),

@@ -25,6 +25,7 @@ pub mod extractor;
 pub mod geom;
 pub mod plugin;
 pub mod rec;
+pub mod seams;
 pub mod text;
 
 pub use engine::{Engine, ModelFiles, OcrError};

@@ -34,7 +34,7 @@ mod tests {
         let parsed: OcrOptions = serde_json::from_value(serde_json::Value::Object(defaults))
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(parsed, OcrOptions::default());
-        assert_eq!(schema.len(), 15);
+        assert_eq!(schema.len(), 16);
         assert_eq!(schema["det_threshold"]["default"], serde_json::json!(0.3));
         assert!(
             schema

@@ -62,16 +62,18 @@ const CONTRASTS: [(&str, [u8; 3], [u8; 3]); 3] = [
 /// Azimuths of the four signs of one panorama: inside the four views, off their centres.
 const AZIMUTHS_DEG: [f64; 4] = [-15.0, 100.0, 170.0, 285.0];
 
-fn view_of(azimuth_deg: f64) -> i64 {
-    (((azimuth_deg.rem_euclid(360.0) + 45.0) / 90.0).floor() as i64 % 4) * 90
-}
-
-/// Whether `reading` holds an annotation with the case's tags, read in the right view.
-fn found(reading: &Reading, case: &Case, view: i64) -> bool {
+/// Whether `reading` holds an annotation with the case's tags, read in a view that sees the
+/// sign's azimuth `azimuth_deg` (within 45° of its centre: one of the four views or one of
+/// the seam views turned by 45°).
+fn found(reading: &Reading, case: &Case, azimuth_deg: f64) -> bool {
+    let sees = |yaw: i64| {
+        let d = (azimuth_deg - yaw as f64).rem_euclid(360.0);
+        d.min(360.0 - d) < 45.0
+    };
     reading
         .texts
         .iter()
-        .filter(|t| t.kept && t.bounding_box.yaw_angle == view)
+        .filter(|t| t.kept && sees(t.bounding_box.yaw_angle))
         .any(|t| {
             case.tags.len() == t.tags.len()
                 && case.tags.iter().all(|(k, v)| match t.tags.get(*k) {
@@ -125,7 +127,7 @@ fn composited_signs_are_read_with_their_view_and_tags_and_the_bare_panorama_give
                 let e = table.entry((size_px, contrast)).or_default();
                 for (case, az) in cases.iter().zip(AZIMUTHS_DEG) {
                     e.1 += 1;
-                    if found(&r, case, view_of(az)) {
+                    if found(&r, case, az) {
                         e.0 += 1;
                     } else {
                         misses.push(format!(
@@ -235,7 +237,7 @@ fn the_shipped_signs_panorama_is_the_composite_and_reads_back() {
             .find(|c| c.text == sign.text)
             .unwrap_or_else(|| panic!("{} is not a case", sign.text));
         assert!(
-            found(&r, case, view_of(sign.azimuth_deg)),
+            found(&r, case, sign.azimuth_deg),
             "{:?} not read: {:?}",
             sign.text,
             r.texts

@@ -278,11 +278,12 @@ impl ExtractionAnswer {
     }
 
     /// The annotations, each the landmark's primary and additional tags pruned to the
-    /// vocabulary (landmarks left empty are dropped), and what was dropped.
+    /// vocabulary (landmarks left empty are dropped), after the pieces of a sign cut by a
+    /// view seam are joined ([`merge_seam_fragments`]), and what was dropped.
     pub fn annotations(&self) -> (Vec<Annotation>, Dropped) {
         let mut dropped = Dropped::default();
         let mut out = Vec::new();
-        for l in &self.landmarks {
+        for l in &merge_seam_fragments(&self.landmarks) {
             let pairs: Vec<(&str, &str)> = std::iter::once(&l.primary_tag)
                 .chain(&l.additional_tags)
                 .map(|kv| (kv.key.as_str(), kv.value.as_str()))
@@ -307,6 +308,92 @@ impl ExtractionAnswer {
         }
         (out, dropped)
     }
+}
+
+/// A box edge within this many units (of 1000) of its view's left or right edge is on the
+/// seam with the neighbouring view.
+const SEAM_UNITS: f64 = 15.0;
+
+/// The `name` a landmark gives (primary or additional tag).
+fn name_of(l: &LandmarkAnswer) -> Option<&str> {
+    std::iter::once(&l.primary_tag)
+        .chain(&l.additional_tags)
+        .find(|kv| kv.key == "name")
+        .map(|kv| kv.value.as_str())
+}
+
+/// Whether `a` (in the view at `a.yaw_angle`) ends on the right seam where `b`, in the next
+/// view clockwise, begins, with their rows overlapping by half the lower one.
+fn across_seam(a: &BoundingBox, b: &BoundingBox) -> bool {
+    let next = (a.yaw_angle + 90).rem_euclid(360) == b.yaw_angle.rem_euclid(360);
+    let overlap = a.ymax.min(b.ymax) - a.ymin.max(b.ymin);
+    let lower = (a.ymax - a.ymin).min(b.ymax - b.ymin).max(1.0);
+    next && a.xmax >= 1000.0 - SEAM_UNITS && b.xmin <= SEAM_UNITS && overlap >= 0.5 * lower
+}
+
+/// The landmarks with each sign that a view seam cut in two joined again: a landmark whose
+/// box ends on a view's right edge and one whose box starts on the next view's left edge, on
+/// the same rows, with the same primary tag or both named, are one sign read in two views
+/// (the VLM sees four 90° views; a shop front across the 225° seam comes back as `Panet` in
+/// the 180° view and `teria` in the 270° one). The joined landmark has the left piece's
+/// primary tag, both pieces' further tags (the left one's value where they differ), the name
+/// written across the seam (`Panet` + `teria`; the longer when one contains the other), both
+/// boxes and the higher confidence.
+pub fn merge_seam_fragments(landmarks: &[LandmarkAnswer]) -> Vec<LandmarkAnswer> {
+    let rank = |c: &str| match c {
+        "high" => 2,
+        "medium" => 1,
+        _ => 0,
+    };
+    let mut out: Vec<Option<LandmarkAnswer>> = landmarks.iter().cloned().map(Some).collect();
+    for i in 0..out.len() {
+        for j in 0..out.len() {
+            if i == j {
+                continue;
+            }
+            let (Some(a), Some(b)) = (&out[i], &out[j]) else {
+                continue;
+            };
+            let joined_boxes = a
+                .bounding_boxes
+                .iter()
+                .any(|ba| b.bounding_boxes.iter().any(|bb| across_seam(ba, bb)));
+            let alike =
+                a.primary_tag == b.primary_tag || (name_of(a).is_some() && name_of(b).is_some());
+            if !(joined_boxes && alike) {
+                continue;
+            }
+            let mut m = a.clone();
+            let name = match (name_of(a), name_of(b)) {
+                (Some(x), Some(y)) if x.contains(y) => Some(x.to_owned()),
+                (Some(x), Some(y)) if y.contains(x) => Some(y.to_owned()),
+                (Some(x), Some(y)) => Some(format!("{x}{y}")),
+                (x, y) => x.or(y).map(str::to_owned),
+            };
+            for kv in std::iter::once(&b.primary_tag).chain(&b.additional_tags) {
+                let known = std::iter::once(&m.primary_tag)
+                    .chain(&m.additional_tags)
+                    .any(|k| k.key == kv.key);
+                if !known {
+                    m.additional_tags.push(kv.clone());
+                }
+            }
+            if let Some(n) = name {
+                for kv in std::iter::once(&mut m.primary_tag).chain(m.additional_tags.iter_mut()) {
+                    if kv.key == "name" {
+                        kv.value = n.clone();
+                    }
+                }
+            }
+            m.bounding_boxes.extend(b.bounding_boxes.iter().cloned());
+            if rank(&b.confidence) > rank(&m.confidence) {
+                m.confidence = b.confidence.clone();
+            }
+            out[i] = Some(m);
+            out[j] = None;
+        }
+    }
+    out.into_iter().flatten().collect()
 }
 
 /// A negative of the teacher's answer.
@@ -563,5 +650,97 @@ mod tests {
             .unwrap_or_default()
             .message;
         assert!(e.contains("2000 characters"), "{e}");
+    }
+
+    /// Issue 28 item 2: a sign the VLM reads in two views across a seam is one landmark.
+    #[test]
+    fn pieces_of_a_sign_across_a_view_seam_are_joined() {
+        let kv = |k: &str, v: &str| KeyValue {
+            key: k.into(),
+            value: v.into(),
+        };
+        let b = |yaw: i64, xmin: f64, xmax: f64| BoundingBox {
+            yaw_angle: yaw,
+            ymin: 400.0,
+            xmin,
+            ymax: 480.0,
+            xmax,
+        };
+        let l = |primary: KeyValue, extra: Vec<KeyValue>, boxes: Vec<BoundingBox>, c: &str| {
+            LandmarkAnswer {
+                primary_tag: primary,
+                additional_tags: extra,
+                confidence: c.into(),
+                bounding_boxes: boxes,
+                description: String::new(),
+            }
+        };
+        let pieces = vec![
+            l(
+                kv("shop", "bakery"),
+                vec![kv("name", "Panet")],
+                vec![b(180, 700.0, 998.0)],
+                "medium",
+            ),
+            l(
+                kv("shop", "bakery"),
+                vec![kv("name", "teria")],
+                vec![b(270, 2.0, 300.0)],
+                "high",
+            ),
+            // Beside them: a cafe in the middle of the 270° view, and a sign on the far side
+            // of the 270° view that does not continue into 0° at these rows.
+            l(
+                kv("amenity", "cafe"),
+                vec![],
+                vec![b(270, 400.0, 600.0)],
+                "high",
+            ),
+            l(
+                kv("shop", "florist"),
+                vec![],
+                vec![b(270, 900.0, 999.0)],
+                "low",
+            ),
+            l(
+                kv("amenity", "bank"),
+                vec![],
+                vec![BoundingBox {
+                    ymin: 10.0,
+                    ymax: 90.0,
+                    ..b(0, 0.0, 200.0)
+                }],
+                "low",
+            ),
+        ];
+        let joined = merge_seam_fragments(&pieces);
+        assert_eq!(joined.len(), 4, "{joined:#?}");
+        assert_eq!(joined[0].additional_tags, [kv("name", "Panetteria")]);
+        assert_eq!(
+            (
+                joined[0].bounding_boxes.len(),
+                joined[0].confidence.as_str()
+            ),
+            (2, "high")
+        );
+        assert_eq!(joined[1].primary_tag, kv("amenity", "cafe"));
+        // A whole name read in both views is kept once, not doubled.
+        let twice = vec![
+            l(
+                kv("name", "Kirjasto"),
+                vec![],
+                vec![b(0, 900.0, 1000.0)],
+                "high",
+            ),
+            l(
+                kv("name", "Kirjasto"),
+                vec![],
+                vec![b(90, 0.0, 80.0)],
+                "high",
+            ),
+        ];
+        let once = merge_seam_fragments(&twice);
+        assert_eq!(once.len(), 1);
+        assert_eq!(once[0].primary_tag, kv("name", "Kirjasto"));
     }
 }
