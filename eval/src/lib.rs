@@ -12,7 +12,9 @@
 pub mod compose;
 pub mod error;
 pub mod fusion;
+pub mod localizer;
 pub mod metrics;
+pub mod observers;
 pub mod paired;
 pub mod paths;
 pub mod plot;
@@ -21,6 +23,7 @@ pub mod runner;
 pub mod timing;
 
 pub use error::EvalError;
+pub use localizer::{LocalizeError, Localizer, ObserveExtras, Observed};
 pub use metrics::{PathMetrics, StepRecord, Summary, summarize};
 pub use paths::{EvalPath, PathSet, WalkOptions, WindowOptions};
 pub use roads::RoadGraph;
