@@ -43,6 +43,9 @@ enum Command {
     /// Run the filter over a path set and write the metrics (`loci run EXPERIMENT.lua|.json
     /// [--dry-run]` runs an experiment file instead; see scripts/README.md).
     Run(Box<flags::RunFlags>),
+    /// The live localizer for a robot: JSON lines in (odometry, annotations, panoramas,
+    /// reset, checkpoint, estimate), estimates out, over --stdio or --listen (docs/serve.md).
+    Serve(Box<commands::serve::ServeArgs>),
     /// The paper's study on the bundled Liechtenstein extract (or any city's PBF), every
     /// observation simulated: `wag`, `wag+coarse`, `loci`, `loci-particles`,
     /// `loci-landmarks-only`, `loci-baseline`, `coarse` and `odometry` on the same paths, with
@@ -114,6 +117,7 @@ fn main() -> std::process::ExitCode {
         Command::Paths(a) => commands::paths::run(a),
         Command::Run(a) => commands::run::run(*a),
         Command::Demo(a) => commands::demo::run(a),
+        Command::Serve(a) => commands::serve::run(*a),
         Command::FitSigma(a) => commands::fit_sigma::run(*a),
         Command::Simulate(a) => commands::simulate::run(*a),
         Command::Extract(a) => commands::extract::run(*a),

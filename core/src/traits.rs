@@ -249,4 +249,29 @@ pub trait Filter: Send + Sync {
         let _ = out;
         false
     }
+    /// Replaces the belief with `log_p`, one log-probability (up to a constant; −∞ allowed)
+    /// per cell, row-major — a live localizer's reset to a region or a given belief. Errors
+    /// as [`Filter::update`] does; the default says the filter cannot.
+    fn set_log_belief(&mut self, log_p: &[f32]) -> Result<(), FilterError> {
+        let _ = log_p;
+        Err(FilterError::Component(ComponentError::new(
+            self.name(),
+            "this filter cannot be given a belief",
+        )))
+    }
+    /// The filter's whole state as bytes, for a checkpoint: a filter built from the same
+    /// configuration and given them by [`Filter::restore_state`] continues bit for bit as
+    /// this one would. `None` (the default): the filter cannot be checkpointed.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        None
+    }
+    /// Restores what [`Filter::save_state`] gave (errors on bytes of another filter, grid or
+    /// format, naming what differs).
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), FilterError> {
+        let _ = state;
+        Err(FilterError::Component(ComponentError::new(
+            self.name(),
+            "this filter cannot be restored from a checkpoint",
+        )))
+    }
 }

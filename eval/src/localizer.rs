@@ -104,6 +104,16 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
         self.filter.as_ref()
     }
 
+    /// The filter, to change (restore a checkpoint's state into it).
+    pub fn filter_mut(&mut self) -> &mut dyn Filter {
+        self.filter.as_mut()
+    }
+
+    /// Sets the observation count (a restored checkpoint's).
+    pub fn set_observations(&mut self, observations: usize) {
+        self.observations = observations;
+    }
+
     /// Replaces the filter (a reset to another prior); the observation count restarts.
     pub fn replace_filter(&mut self, filter: Box<dyn Filter>) {
         self.filter = filter;

@@ -18,6 +18,7 @@ pub mod paths;
 pub mod plot;
 pub mod plugin;
 pub mod run;
+pub mod serve;
 pub mod simulate;
 pub mod sweep;
 pub mod wag;

@@ -78,6 +78,10 @@ impl Default for HistogramOptions {
     }
 }
 
+/// The first bytes of a histogram filter's saved state ([`Filter::save_state`]), then
+/// `cols`, `rows` (u32), `log_z`, `w_max` (f32) and every cell's weight (f32), little-endian.
+const STATE_MAGIC: &[u8; 8] = b"LOCIHST1";
+
 /// The initial belief (shared by every filter; defined with the motion model in `loci-core`).
 pub use loci_core::motion::Prior;
 
@@ -510,6 +514,64 @@ impl Filter for HistogramFilter {
     fn log_belief(&self, out: &mut Vec<f32>) -> bool {
         self.copy_log_probabilities(out);
         true
+    }
+
+    fn set_log_belief(&mut self, log_p: &[f32]) -> Result<(), FilterError> {
+        self.w.fill(0.0);
+        self.w_max = 0.0;
+        self.log_z = 0.0;
+        self.update_from(log_p, "the given belief")
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        let mut out = Vec::with_capacity(STATE_MAGIC.len() + 16 + 4 * self.w.len());
+        out.extend_from_slice(STATE_MAGIC);
+        out.extend_from_slice(&(self.grid.cols as u32).to_le_bytes());
+        out.extend_from_slice(&(self.grid.rows as u32).to_le_bytes());
+        out.extend_from_slice(&self.log_z.to_le_bytes());
+        out.extend_from_slice(&self.w_max.to_le_bytes());
+        for v in &self.w {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        Some(out)
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), FilterError> {
+        let bad = |message: String| {
+            FilterError::Component(loci_core::ComponentError::new(
+                loci_config::names::HISTOGRAM,
+                message,
+            ))
+        };
+        let head = STATE_MAGIC.len() + 16;
+        if state.len() < head || &state[..STATE_MAGIC.len()] != STATE_MAGIC {
+            return Err(bad("the checkpoint holds no histogram filter state".into()));
+        }
+        let word = |i: usize| {
+            let at = STATE_MAGIC.len() + 4 * i;
+            [state[at], state[at + 1], state[at + 2], state[at + 3]]
+        };
+        let (cols, rows) = (u32::from_le_bytes(word(0)), u32::from_le_bytes(word(1)));
+        if (cols as usize, rows as usize) != (self.grid.cols, self.grid.rows) {
+            return Err(bad(format!(
+                "the checkpoint's grid is {cols} × {rows} cells, this filter's {} × {}",
+                self.grid.cols, self.grid.rows
+            )));
+        }
+        if state.len() != head + 4 * self.w.len() {
+            return Err(bad(format!(
+                "the checkpoint's state has {} bytes, {} expected",
+                state.len(),
+                head + 4 * self.w.len()
+            )));
+        }
+        let (log_z, w_max) = (f32::from_le_bytes(word(2)), f32::from_le_bytes(word(3)));
+        for (w, b) in self.w.iter_mut().zip(state[head..].chunks_exact(4)) {
+            *w = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        }
+        self.log_z = log_z;
+        self.w_max = w_max;
+        Ok(())
     }
 
     fn estimate(&self) -> Result<Estimate, FilterError> {

@@ -1,0 +1,410 @@
+//! A live session: a [`Template`] built once from a configuration (map, grids, the filter's
+//! factory, the observation side — shared by every session) and a [`Session`] per client,
+//! each with its own belief.
+
+use crate::ServeError;
+use crate::checkpoint;
+use crate::estimate::{LiveEstimate, LostTracker, estimate};
+use crate::protocol::{
+    DEFAULT_MAX_ANNOTATIONS, DEFAULT_MAX_LINE_BYTES, MAX_DISPLACEMENT_M, Message, PriorSpec,
+    Region, error_reply,
+};
+use loci_config::ExperimentConfig;
+use loci_core::annotations::{AnnotationRecord, StoredAnnotation};
+use loci_core::{Annotation, CellGrid, LandmarkMap, LatLon, Panorama, PointM, VectorM};
+use loci_eval::{FilterStart, Localizer, ObserveExtras, Observers};
+use loci_registry::{BuildContext, Registry, Shared, SharedFilterFactory};
+use std::sync::Arc;
+
+/// Caps on what one message may carry.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// Longest line, bytes.
+    pub max_line_bytes: usize,
+    /// Most annotations per message.
+    pub max_annotations: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_line_bytes: DEFAULT_MAX_LINE_BYTES,
+            max_annotations: DEFAULT_MAX_ANNOTATIONS,
+        }
+    }
+}
+
+/// What every session of one configuration shares.
+pub struct Template {
+    /// The map.
+    pub map: Arc<LandmarkMap>,
+    /// The filter's grid.
+    pub grid: CellGrid,
+    /// Patch centres, map metres, in the experts' patch order.
+    pub patch_centres_m: Vec<PointM>,
+    /// The filter of a new session (uniform or the configured prior; never the truth).
+    pub make_filter: SharedFilterFactory,
+    /// The observation side (`None`: odometry only).
+    pub observers: Option<Arc<Observers>>,
+    /// The configuration's content hash (a checkpoint restores only into the same one).
+    pub config_hash: u64,
+    /// Message caps.
+    pub limits: Limits,
+}
+
+impl Template {
+    /// Builds everything a session needs from a resolved configuration (its `paths` and
+    /// `output` are not used). A configuration with a simulator (a component given the
+    /// true position) is refused: a live localizer has no ground truth.
+    pub fn build(
+        config: &ExperimentConfig,
+        registry: &Registry,
+        limits: Limits,
+    ) -> Result<Template, ServeError> {
+        let map = Arc::new(loci_registry::setup::load_map(&config.map)?);
+        let grid = loci_registry::setup::cells_of(&config.grid, &map)?;
+        let patches = loci_registry::setup::patches_of(&config.grid, &map)?;
+        let truth = loci_run::truth_access(config, registry)?;
+        if truth.any() {
+            return Err(ServeError::Config(
+                "the configuration has a simulator (a component that is given the true position: the VLM simulator, oracle, wag-sim, a simulator plugin); a live localizer has no ground truth — use real components (replayed annotations, the msm expert, …)".into(),
+            ));
+        }
+        let shared = Shared::default();
+        let ctx = BuildContext::new(registry, &map, Some(&config.map), &patches, &grid, &shared);
+        let inner = registry.build_filter(&config.filter, &ctx)?;
+        let make_filter: SharedFilterFactory = Arc::new(move |s| {
+            inner(&FilterStart {
+                path_id: s.path_id,
+                start_m: None,
+            })
+        });
+        let observers = loci_run::build_observers(config, registry, &ctx)?.map(Arc::new);
+        Ok(Template {
+            patch_centres_m: patches.centres().to_vec(),
+            map,
+            grid,
+            make_filter,
+            observers,
+            config_hash: config.content_hash(),
+            limits,
+        })
+    }
+}
+
+/// One client's localizer.
+pub struct Session {
+    template: Arc<Template>,
+    loc: Localizer<Arc<Observers>>,
+    lost: LostTracker,
+    last_id: Option<String>,
+    messages: u64,
+    scratch: Vec<f32>,
+    before: Vec<f32>,
+}
+
+impl Session {
+    /// A session with the configuration's prior (uniform by default).
+    pub fn new(template: Arc<Template>) -> Result<Session, ServeError> {
+        let filter = (template.make_filter)(&FilterStart {
+            path_id: 0,
+            start_m: None,
+        })?;
+        let loc = Localizer::new(filter, template.observers.clone(), template.grid.len(), 0);
+        Ok(Session {
+            template,
+            loc,
+            lost: LostTracker::default(),
+            last_id: None,
+            messages: 0,
+            scratch: Vec::new(),
+            before: Vec::new(),
+        })
+    }
+
+    /// The template.
+    pub fn template(&self) -> &Template {
+        &self.template
+    }
+
+    /// The localizer.
+    pub fn localizer(&self) -> &Localizer<Arc<Observers>> {
+        &self.loc
+    }
+
+    /// Messages handled so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Handles one line; returns the lines to answer (none for `odometry`, `reset` and a
+    /// written `checkpoint`). A bad line is answered with an `error` and changes nothing.
+    pub fn handle_line(&mut self, line: &str) -> Vec<serde_json::Value> {
+        let trimmed = line.trim();
+        if trimmed.is_empty() {
+            return Vec::new();
+        }
+        let message: Message = match serde_json::from_str(trimmed) {
+            Ok(m) => m,
+            Err(e) => return vec![error_reply(format!("not a message: {e}"))],
+        };
+        // A message counts from its own handling on (its estimate and its checkpoint
+        // include it); a refused one does not count.
+        self.messages += 1;
+        match self.handle(message) {
+            Ok(replies) => replies,
+            Err(e) => {
+                self.messages -= 1;
+                vec![error_reply(e.to_string())]
+            }
+        }
+    }
+
+    /// Handles one parsed message (see [`Session::handle_line`]).
+    pub fn handle(&mut self, message: Message) -> Result<Vec<serde_json::Value>, ServeError> {
+        match message {
+            Message::Odometry { dx_m, dy_m, .. } => {
+                self.predict(dx_m, dy_m)?;
+                Ok(Vec::new())
+            }
+            Message::Annotations { id, annotations } => {
+                let e = self.observe_stored(&id, annotations)?;
+                Ok(vec![to_value(&e)?])
+            }
+            Message::Panorama { id, path } => {
+                let pano = Panorama {
+                    id: id.clone(),
+                    image_path: Some(path),
+                    true_position_m: None,
+                };
+                let e = self.observe(pano, None)?;
+                Ok(vec![to_value(&e)?])
+            }
+            Message::Reset { prior } => {
+                self.reset(&prior)?;
+                Ok(Vec::new())
+            }
+            Message::Checkpoint { path } => {
+                checkpoint::write(self, &path)?;
+                Ok(Vec::new())
+            }
+            Message::Estimate {} => Ok(vec![to_value(&self.estimate()?)?]),
+        }
+    }
+
+    /// Observes annotations as the annotation JSONL writes them (pruned to the vocabulary).
+    pub fn observe_stored(
+        &mut self,
+        id: &str,
+        annotations: Vec<StoredAnnotation>,
+    ) -> Result<LiveEstimate, ServeError> {
+        if annotations.len() > self.template.limits.max_annotations {
+            return Err(ServeError::Message(format!(
+                "`annotations`: {} annotations, more than the {} a message may carry",
+                annotations.len(),
+                self.template.limits.max_annotations
+            )));
+        }
+        let record = AnnotationRecord {
+            panorama_id: id.to_owned(),
+            lat_deg: None,
+            lon_deg: None,
+            status: Default::default(),
+            annotations,
+            extra: serde_json::Map::new(),
+        };
+        let (pruned, _) = record.pruned_annotations();
+        let pano = Panorama {
+            id: id.to_owned(),
+            image_path: None,
+            true_position_m: None,
+        };
+        self.observe(pano, Some(pruned))
+    }
+
+    /// Observes a panorama (its annotations given, or read by the configured extractor):
+    /// the lost statistic is taken against the belief before the update.
+    pub fn observe(
+        &mut self,
+        pano: Panorama,
+        annotations: Option<Vec<Annotation>>,
+    ) -> Result<LiveEstimate, ServeError> {
+        if pano.id.len() > 1024 {
+            return Err(ServeError::Message("`id` is longer than 1024 bytes".into()));
+        }
+        let had_belief = self.loc.filter().log_belief(&mut self.before);
+        let converged = crate::estimate::is_converged(self.loc.filter())?;
+        let step = self.loc.observations();
+        let done = self.loc.observe(
+            &pano,
+            annotations,
+            ObserveExtras {
+                step: Some(step),
+                ..ObserveExtras::default()
+            },
+        )?;
+        if done.informative && had_belief {
+            self.lost
+                .add(&self.before, self.loc.last_cell_log_likelihood(), converged);
+        }
+        self.last_id = Some(pano.id);
+        self.estimate()
+    }
+
+    /// The motion update; a displacement that is not finite or longer than
+    /// [`MAX_DISPLACEMENT_M`] is refused.
+    pub fn predict(&mut self, dx_m: f64, dy_m: f64) -> Result<(), ServeError> {
+        if !(dx_m.is_finite() && dy_m.is_finite()) || dx_m.hypot(dy_m) > MAX_DISPLACEMENT_M {
+            return Err(ServeError::Message(format!(
+                "`dx_m`/`dy_m` = ({}, {}): a displacement must be finite and at most {MAX_DISPLACEMENT_M} m",
+                loci_core::error::number(dx_m),
+                loci_core::error::number(dy_m)
+            )));
+        }
+        // A filter that can save its state is restored when the update fails, so the belief
+        // is untouched by a refused message.
+        let saved = self.loc.filter().save_state();
+        if let Err(e) = self.loc.predict(VectorM::new(dx_m, dy_m)) {
+            if let Some(s) = saved {
+                self.loc.filter_mut().restore_state(&s)?;
+            }
+            return Err(e.into());
+        }
+        Ok(())
+    }
+
+    /// The estimate now.
+    pub fn estimate(&mut self) -> Result<LiveEstimate, ServeError> {
+        let t = &self.template;
+        let mut e = estimate(
+            self.loc.filter(),
+            &t.grid,
+            t.map.frame(),
+            &self.lost,
+            &mut self.scratch,
+        )?;
+        e.id.clone_from(&self.last_id);
+        e.observations = self.loc.observations();
+        e.messages = self.messages;
+        Ok(e)
+    }
+
+    /// Replaces the belief: uniform, or uniform over a circle or polygon of the map.
+    pub fn reset(&mut self, prior: &PriorSpec) -> Result<(), ServeError> {
+        let grid = self.template.grid;
+        let frame = *self.template.map.frame();
+        let inside: Box<dyn Fn(PointM) -> bool> = match prior {
+            PriorSpec::Named(n) if n == "uniform" => Box::new(|_| true),
+            PriorSpec::Named(n) => {
+                return Err(ServeError::Message(format!(
+                    "`prior`: unknown prior `{n}`; known: \"uniform\", {{\"circle\": …}}, {{\"polygon\": …}}"
+                )));
+            }
+            PriorSpec::Region(Region::Circle {
+                lat_deg,
+                lon_deg,
+                radius_m,
+            }) => {
+                let c = frame.to_local(check_latlon(*lat_deg, *lon_deg)?);
+                if !(radius_m.is_finite() && *radius_m > 0.0) {
+                    return Err(ServeError::Message(format!(
+                        "`prior.circle.radius_m` = {}: must be a positive finite number",
+                        loci_core::error::number(*radius_m)
+                    )));
+                }
+                let r = *radius_m;
+                Box::new(move |p: PointM| (p - c).norm() <= r)
+            }
+            PriorSpec::Region(Region::Polygon { latlon_deg }) => {
+                if latlon_deg.len() < 3 || latlon_deg.len() > 10_000 {
+                    return Err(ServeError::Message(
+                        "`prior.polygon.latlon_deg`: 3 to 10000 corners".into(),
+                    ));
+                }
+                let pts: Vec<PointM> = latlon_deg
+                    .iter()
+                    .map(|&[la, lo]| check_latlon(la, lo).map(|g| frame.to_local(g)))
+                    .collect::<Result<_, _>>()?;
+                Box::new(move |p: PointM| point_in_polygon(p, &pts))
+            }
+        };
+        let log_p: Vec<f32> = (0..grid.len())
+            .map(|i| {
+                if inside(grid.centre(i / grid.cols, i % grid.cols)) {
+                    0.0
+                } else {
+                    f32::NEG_INFINITY
+                }
+            })
+            .collect();
+        if log_p.iter().all(|v| *v == f32::NEG_INFINITY) {
+            return Err(ServeError::Message(
+                "`prior`: the region holds no cell centre of the map's grid".into(),
+            ));
+        }
+        let mut filter = (self.template.make_filter)(&FilterStart {
+            path_id: 0,
+            start_m: None,
+        })?;
+        filter.set_log_belief(&log_p)?;
+        self.loc.replace_filter(filter);
+        self.lost.clear();
+        Ok(())
+    }
+
+    /// Parts a checkpoint holds: the lost window, the last id, the counts.
+    pub(crate) fn parts(&self) -> checkpoint::SessionParts {
+        checkpoint::SessionParts {
+            lost: self.lost.clone(),
+            last_id: self.last_id.clone(),
+            messages: self.messages,
+            observations: self.loc.observations(),
+        }
+    }
+
+    /// Restores the parts and the filter state of a checkpoint.
+    pub(crate) fn restore_parts(
+        &mut self,
+        parts: checkpoint::SessionParts,
+        filter_state: &[u8],
+    ) -> Result<(), ServeError> {
+        self.loc.filter_mut().restore_state(filter_state)?;
+        self.loc.set_observations(parts.observations);
+        self.lost = parts.lost;
+        self.last_id = parts.last_id;
+        self.messages = parts.messages;
+        Ok(())
+    }
+}
+
+fn to_value(e: &LiveEstimate) -> Result<serde_json::Value, ServeError> {
+    serde_json::to_value(e).map_err(|e| ServeError::Message(e.to_string()))
+}
+
+fn check_latlon(lat_deg: f64, lon_deg: f64) -> Result<LatLon, ServeError> {
+    if !(lat_deg.is_finite() && lon_deg.is_finite())
+        || lat_deg.abs() > 90.0
+        || lon_deg.abs() > 180.0
+    {
+        return Err(ServeError::Message(format!(
+            "({}, {}) is not a latitude/longitude in degrees",
+            loci_core::error::number(lat_deg),
+            loci_core::error::number(lon_deg)
+        )));
+    }
+    Ok(LatLon::new(lat_deg, lon_deg))
+}
+
+/// Even-odd rule.
+fn point_in_polygon(p: PointM, poly: &[PointM]) -> bool {
+    let mut inside = false;
+    let mut j = poly.len() - 1;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[j]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}

@@ -1,0 +1,191 @@
+//! Reading lines (capped) and answering them: standard input/output, or one session per TCP
+//! connection (tokio).
+
+use crate::ServeError;
+use crate::checkpoint;
+use crate::protocol::error_reply;
+use crate::session::{Session, Template};
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// How a served session keeps checkpoints.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CheckpointPolicy {
+    /// Write a checkpoint after every this many messages.
+    pub every: Option<u64>,
+    /// Where (`--checkpoint`, else the `--restore` file).
+    pub path: Option<PathBuf>,
+    /// Restore this checkpoint before the first message.
+    pub restore: Option<PathBuf>,
+}
+
+/// One line read with a cap.
+pub enum Line {
+    /// The stream ended.
+    End,
+    /// A line (without its newline).
+    Text(String),
+    /// A line longer than the cap (skipped to its end), or not UTF-8.
+    Bad(String),
+}
+
+/// Reads the next line of `r`, keeping at most `cap` bytes of it.
+pub fn read_line(r: &mut impl BufRead, cap: usize) -> std::io::Result<Line> {
+    let mut buf = Vec::new();
+    let mut total = 0usize;
+    let mut any = false;
+    loop {
+        let chunk = r.fill_buf()?;
+        if chunk.is_empty() {
+            if !any {
+                return Ok(Line::End);
+            }
+            break;
+        }
+        any = true;
+        let (part, done) = match chunk.iter().position(|&b| b == b'\n') {
+            Some(i) => (&chunk[..i], Some(i + 1)),
+            None => (chunk, None),
+        };
+        total += part.len();
+        if buf.len() < cap + 1 {
+            let room = (cap + 1 - buf.len()).min(part.len());
+            buf.extend_from_slice(&part[..room]);
+        }
+        let used = done.unwrap_or(chunk.len());
+        r.consume(used);
+        if done.is_some() {
+            break;
+        }
+    }
+    if total > cap {
+        return Ok(Line::Bad(format!(
+            "a line of {total} bytes, more than the {cap} a message may have (--max-line-bytes)"
+        )));
+    }
+    match String::from_utf8(buf) {
+        Ok(s) => Ok(Line::Text(s)),
+        Err(_) => Ok(Line::Bad("a line that is not UTF-8 text".into())),
+    }
+}
+
+/// A new session of `template`, restored from the policy's checkpoint when it names one.
+pub fn open_session(
+    template: &Arc<Template>,
+    policy: &CheckpointPolicy,
+) -> Result<Session, ServeError> {
+    let mut s = Session::new(template.clone())?;
+    if let Some(p) = &policy.restore {
+        checkpoint::restore(&mut s, p)?;
+        eprintln!(
+            "serve: restored {} after message {} ({} observations)",
+            p.display(),
+            s.messages(),
+            s.localizer().observations()
+        );
+    }
+    Ok(s)
+}
+
+/// Serves one session over `input`/`output` until the input ends: every line answered, a
+/// checkpoint written after every `policy.every` messages.
+pub fn serve_lines(
+    session: &mut Session,
+    input: &mut impl BufRead,
+    output: &mut impl Write,
+    policy: &CheckpointPolicy,
+) -> Result<(), ServeError> {
+    let cap = session.template().limits.max_line_bytes;
+    let io = |e: std::io::Error| ServeError::Io(e.to_string());
+    loop {
+        let replies = match read_line(input, cap).map_err(io)? {
+            Line::End => return Ok(()),
+            Line::Bad(why) => vec![error_reply(why)],
+            Line::Text(t) => {
+                let before = session.messages();
+                let r = session.handle_line(&t);
+                if let (Some(n), Some(p)) = (
+                    policy.every,
+                    policy.path.as_ref().or(policy.restore.as_ref()),
+                ) && session.messages() != before
+                    && n > 0
+                    && session.messages().is_multiple_of(n)
+                {
+                    // A failed periodic checkpoint is reported; the session goes on.
+                    if let Err(e) = checkpoint::write(session, p) {
+                        let mut r = r;
+                        r.push(error_reply(e.to_string()));
+                        for v in r {
+                            writeln!(output, "{v}").map_err(io)?;
+                        }
+                        output.flush().map_err(io)?;
+                        continue;
+                    }
+                }
+                r
+            }
+        };
+        for r in replies {
+            writeln!(output, "{r}").map_err(io)?;
+        }
+        output.flush().map_err(io)?;
+    }
+}
+
+/// Serves every TCP connection to `addr` with its own session (tokio; each connection's
+/// messages are handled in order on a blocking thread). Runs until the process ends.
+pub fn serve_tcp(
+    template: Arc<Template>,
+    addr: &str,
+    policy: CheckpointPolicy,
+) -> Result<(), ServeError> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| ServeError::Io(e.to_string()))?;
+    runtime.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .map_err(|e| ServeError::Io(format!("cannot listen on {addr}: {e}")))?;
+        let local = listener
+            .local_addr()
+            .map_err(|e| ServeError::Io(e.to_string()))?;
+        eprintln!("serve: listening on {local}");
+        loop {
+            let (stream, peer) = match listener.accept().await {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("serve: accept failed: {e}");
+                    continue;
+                }
+            };
+            let template = template.clone();
+            let policy = CheckpointPolicy {
+                every: None,
+                path: None,
+                restore: policy.restore.clone(),
+            };
+            tokio::task::spawn_blocking(move || {
+                let std_stream = match stream.into_std() {
+                    Ok(s) => s,
+                    Err(e) => return eprintln!("serve: {peer}: {e}"),
+                };
+                let _ = std_stream.set_nonblocking(false);
+                let result = (|| -> Result<(), ServeError> {
+                    let mut session = open_session(&template, &policy)?;
+                    let mut reader = std::io::BufReader::new(
+                        std_stream
+                            .try_clone()
+                            .map_err(|e| ServeError::Io(e.to_string()))?,
+                    );
+                    let mut writer = std::io::BufWriter::new(std_stream);
+                    serve_lines(&mut session, &mut reader, &mut writer, &policy)
+                })();
+                if let Err(e) = result {
+                    eprintln!("serve: {peer}: {e}");
+                }
+            });
+        }
+    })
+}
