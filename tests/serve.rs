@@ -454,3 +454,41 @@ fn two_tcp_sessions_are_independent_and_a_connection_closed_mid_line_ends_only_i
     child.kill().unwrap();
     child.wait().unwrap();
 }
+
+/// The example client (`examples/serve-client.py`, the standard library only) streams a path
+/// through `loci serve --stdio` and ends converged near the path's true end.
+#[test]
+fn the_example_client_runs() {
+    let f = fixture(1, 400.0, 6);
+    let out = Command::new("python3")
+        .arg("examples/serve-client.py")
+        .args([
+            &f.map,
+            &f.dir.join("paths.json").display().to_string(),
+            &f.sim,
+        ])
+        .env("LOCI_BIN", env!("CARGO_BIN_EXE_loci"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let last = lines.last().unwrap();
+    let poses = last["poses"].as_u64().unwrap() as usize;
+    assert_eq!(lines.len(), poses + 1);
+    assert_eq!(lines[0]["header"]["frame_id"], "map");
+    assert_eq!(lines[0]["pose"]["covariance"].as_array().unwrap().len(), 36);
+    eprintln!("example client: {last}");
+    assert!(
+        last["converged"] == true && last["final_error_m"].as_f64().unwrap() < 50.0,
+        "{last}"
+    );
+}

@@ -54,8 +54,9 @@ pub struct Template {
 
 impl Template {
     /// Builds everything a session needs from a resolved configuration (its `paths` and
-    /// `output` are not used). A configuration with a simulator (a component given the
-    /// true position) is refused: a live localizer has no ground truth.
+    /// `output` are not used). A simulated extractor is left out (annotations come in the
+    /// messages); a simulated expert (a component given the true position) is refused: a
+    /// live localizer has no ground truth.
     pub fn build(
         config: &ExperimentConfig,
         registry: &Registry,
@@ -64,10 +65,17 @@ impl Template {
         let map = Arc::new(loci_registry::setup::load_map(&config.map)?);
         let grid = loci_registry::setup::cells_of(&config.grid, &map)?;
         let patches = loci_registry::setup::patches_of(&config.grid, &map)?;
+        // A simulated extractor (the default of `--observations msm`) is left out: a live
+        // session's annotations come in its messages. A simulated expert is refused.
+        let mut config = config.clone();
+        if loci_run::truth_access(&config, registry)?.extractor {
+            config.extractor = None;
+        }
+        let config = &config;
         let truth = loci_run::truth_access(config, registry)?;
         if truth.any() {
             return Err(ServeError::Config(
-                "the configuration has a simulator (a component that is given the true position: the VLM simulator, oracle, wag-sim, a simulator plugin); a live localizer has no ground truth — use real components (replayed annotations, the msm expert, …)".into(),
+                "the configuration has a simulated expert (a component that is given the true position: oracle, wag-sim, a simulator plugin); a live localizer has no ground truth — use real components (the msm or wag expert, …)".into(),
             ));
         }
         let shared = Shared::default();
@@ -172,6 +180,16 @@ impl Session {
                 Ok(vec![to_value(&e)?])
             }
             Message::Panorama { id, path } => {
+                if self
+                    .template
+                    .observers
+                    .as_ref()
+                    .is_none_or(|o| o.extractor.is_none())
+                {
+                    return Err(ServeError::Message(
+                        "`panorama`: no extractor is configured (give --extractor vlm|ocr|…, or send `annotations`)".into(),
+                    ));
+                }
                 let pano = Panorama {
                     id: id.clone(),
                     image_path: Some(path),
