@@ -492,3 +492,31 @@ fn the_example_client_runs() {
         "{last}"
     );
 }
+
+/// `loci bench serve` reports p50/p95 per message kind (speed is measured there, not here).
+#[test]
+fn bench_serve_reports_latency_per_message_kind() {
+    let f = fixture(1, 100.0, 1);
+    let out = common::ok(&[
+        "bench",
+        "serve",
+        "--map",
+        &f.map,
+        "--panoramas",
+        "10",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["cells"], 5152);
+    assert_eq!(v["messages"]["annotations"]["count"], 10);
+    for kind in ["annotations", "odometry", "estimate"] {
+        let m = &v["messages"][kind];
+        assert!(
+            m["p50_ms"].as_f64().unwrap() > 0.0
+                && m["p95_ms"].as_f64().unwrap() >= m["p50_ms"].as_f64().unwrap(),
+            "{kind}: {m}"
+        );
+    }
+}

@@ -2,8 +2,8 @@
 //!
 //! `loci bench …`: benchmarks, one module each — `filter` (one histogram-filter step),
 //! `patches` (MSM patch scoring), `matcher` (the learned matcher), `views` (the VLM
-//! extraction input), `ocr` (the OCR extractor), `wag` (the image expert) and `step` (the
-//! whole per-panorama step at county scale, through `loci_run`'s composition and
+//! extraction input), `ocr` (the OCR extractor), `wag` (the image expert), `serve` (a live
+//! session's latency per message) and `step` (the whole per-panorama step at county scale, through `loci_run`'s composition and
 //! `loci_eval`'s run loop). Each reports medians over repeats, as text or `--json`.
 //!
 //! Key design decision: **speed is measured here, never asserted in tests.** Every figure a
@@ -13,6 +13,7 @@ mod filter;
 mod matcher;
 mod ocr;
 mod patches;
+mod serve;
 mod step;
 mod views;
 mod wag;
@@ -24,6 +25,7 @@ use loci_registry::error::BoxError;
 pub use matcher::MatcherBenchArgs;
 pub use ocr::OcrBenchArgs;
 pub use patches::PatchBenchArgs;
+pub use serve::ServeBenchArgs;
 pub use step::StepBenchArgs;
 pub use views::ViewsBenchArgs;
 pub use wag::WagBenchArgs;
@@ -58,6 +60,10 @@ pub enum BenchCommand {
     /// of real maps (`loci map compose`'s default: Veluwe's 628 km² and 420k landmarks) or
     /// `--map`; setup, peak RSS and bytes per landmark, patch and cell reported separately.
     Step(Box<StepBenchArgs>),
+    /// Time a live session (`loci serve`) per message kind — annotations (the MSM expert with
+    /// the learned matcher, the filter update, the lost statistic, the estimate), odometry,
+    /// estimate — p50/p95 along a random walk on `--map`.
+    Serve(ServeBenchArgs),
 }
 
 /// The median of `v` (sorted in place); NaN for an empty slice.
@@ -83,6 +89,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Ocr(a) => ocr::run(&a),
         BenchCommand::Wag(a) => wag::run(&a),
         BenchCommand::Step(a) => step::run(&a),
+        BenchCommand::Serve(a) => serve::run(&a),
     }
 }
 
