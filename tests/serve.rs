@@ -520,3 +520,69 @@ fn bench_serve_reports_latency_per_message_kind() {
         );
     }
 }
+
+/// The input queue's policy: when pictures come faster than the extractor reads them, the
+/// newest panorama wins — an older one still waiting is answered as dropped — and odometry
+/// between them is never dropped. The OCR extractor reads the real panorama (about a second
+/// each here), so three panoramas written at once cannot all be read before the third
+/// arrives.
+#[test]
+fn the_newest_panorama_wins_and_odometry_is_never_dropped() {
+    #[path = "../extractors/ocr/tests/common/mod.rs"]
+    #[allow(dead_code)]
+    mod signs;
+    signs::models();
+    let f = fixture(1, 100.0, 1);
+    let pano = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data/city-panorama-signs.png")
+        .display()
+        .to_string();
+    let mut lines = Vec::new();
+    for i in 0..3 {
+        lines.push(json!({"type": "panorama", "id": format!("p{i}"), "path": pano}).to_string());
+        lines.push(json!({"type": "odometry", "dx_m": 1.0, "dy_m": 0.0}).to_string());
+    }
+    lines.push(r#"{"type":"estimate"}"#.to_owned());
+    let mut args = vec!["serve", "--map", &f.map, "--stdio", "--observations", "msm"];
+    args.extend(["--extractor", "ocr"]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(&args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    stdin
+        .write_all((lines.join("\n") + "\n").as_bytes())
+        .unwrap();
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replies: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // One answer per panorama and one for the estimate request.
+    assert_eq!(replies.len(), 4, "{replies:?}");
+    let dropped = replies[..3]
+        .iter()
+        .filter(|r| r["type"] == "error" && r["message"].as_str().unwrap().contains("dropped"))
+        .count();
+    assert!(dropped >= 1, "{replies:?}");
+    assert_eq!(replies[2]["type"], "estimate", "{replies:?}");
+    assert_eq!(replies[2]["id"], "p2");
+    // Every odometry was applied: 3 of them, and the panoramas read.
+    let last = &replies[3];
+    assert_eq!(
+        last["messages"].as_u64().unwrap(),
+        3 + (3 - dropped as u64) + 1,
+        "{last}"
+    );
+}

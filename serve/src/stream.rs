@@ -21,6 +21,7 @@ pub struct CheckpointPolicy {
 }
 
 /// One line read with a cap.
+#[derive(Clone, Debug)]
 pub enum Line {
     /// The stream ended.
     End,
@@ -28,6 +29,8 @@ pub enum Line {
     Text(String),
     /// A line longer than the cap (skipped to its end), or not UTF-8.
     Bad(String),
+    /// A panorama message the queue dropped for a newer one (its id).
+    Dropped(String),
 }
 
 /// Reads the next line of `r`, keeping at most `cap` bytes of it.
@@ -88,45 +91,142 @@ pub fn open_session(
     Ok(s)
 }
 
-/// Serves one session over `input`/`output` until the input ends: every line answered, a
-/// checkpoint written after every `policy.every` messages.
-pub fn serve_lines(
+/// Lines read but not yet handled, at most (the reader waits beyond it: odometry and other
+/// messages are never dropped).
+pub const QUEUE_LINES: usize = 1024;
+
+/// The input queue between the reader and the session, with its policy: **the newest
+/// panorama wins** — a `panorama` message that arrives while an older one still waits
+/// replaces it (the older is answered with an error saying it was dropped), because a robot
+/// wants the freshest picture read when pictures come faster than the extractor reads them;
+/// every other message is kept, in order.
+#[derive(Default)]
+struct Queue {
+    lines: std::collections::VecDeque<Line>,
+    ended: bool,
+}
+
+/// Whether `text` is a `panorama` message, and its id.
+fn panorama_id(text: &str) -> Option<String> {
+    if !text.contains("panorama") {
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_str(text).ok()?;
+    (v["type"] == "panorama").then(|| v["id"].as_str().unwrap_or("?").to_owned())
+}
+
+/// Serves one session over `input`/`output` until the input ends: a reader thread fills the
+/// input [`Queue`] (its policy: the newest panorama wins), every line is answered in order,
+/// a checkpoint is written after every `policy.every` messages.
+pub fn serve_lines<R: BufRead + Send>(
     session: &mut Session,
-    input: &mut impl BufRead,
+    input: R,
     output: &mut impl Write,
     policy: &CheckpointPolicy,
 ) -> Result<(), ServeError> {
     let cap = session.template().limits.max_line_bytes;
-    let io = |e: std::io::Error| ServeError::Io(e.to_string());
+    let queue = std::sync::Mutex::new(Queue::default());
+    let changed = std::sync::Condvar::new();
+    std::thread::scope(|scope| {
+        scope.spawn(|| read_into(input, cap, &queue, &changed));
+        let result = answer_from(session, &queue, &changed, output, policy);
+        if result.is_err() {
+            // The reader may be waiting for room: let it finish.
+            if let Ok(mut q) = queue.lock() {
+                q.ended = true;
+                q.lines.clear();
+            }
+            changed.notify_all();
+        }
+        result
+    })
+}
+
+/// The reader's side of [`serve_lines`].
+fn read_into<R: BufRead>(
+    mut input: R,
+    cap: usize,
+    queue: &std::sync::Mutex<Queue>,
+    changed: &std::sync::Condvar,
+) {
     loop {
-        let replies = match read_line(input, cap).map_err(io)? {
-            Line::End => return Ok(()),
-            Line::Bad(why) => vec![error_reply(why)],
-            Line::Text(t) => {
+        let line = read_line(&mut input, cap).unwrap_or(Line::End);
+        let Ok(mut q) = queue.lock() else { return };
+        while q.lines.len() >= QUEUE_LINES && !q.ended {
+            q = match changed.wait(q) {
+                Ok(q) => q,
+                Err(_) => return,
+            };
+        }
+        if q.ended {
+            return;
+        }
+        let end = matches!(line, Line::End);
+        if let Line::Text(t) = &line
+            && panorama_id(t).is_some()
+            && let Some(i) = q
+                .lines
+                .iter()
+                .rposition(|l| matches!(l, Line::Text(o) if panorama_id(o).is_some()))
+            && let Some(Line::Text(old)) = q.lines.get(i).cloned()
+        {
+            let id = panorama_id(&old).unwrap_or_default();
+            q.lines[i] = Line::Dropped(id);
+        }
+        q.lines.push_back(line);
+        drop(q);
+        changed.notify_all();
+        if end {
+            return;
+        }
+    }
+}
+
+/// The session's side of [`serve_lines`].
+fn answer_from(
+    session: &mut Session,
+    queue: &std::sync::Mutex<Queue>,
+    changed: &std::sync::Condvar,
+    output: &mut impl Write,
+    policy: &CheckpointPolicy,
+) -> Result<(), ServeError> {
+    let io = |e: std::io::Error| ServeError::Io(e.to_string());
+    let poisoned = || ServeError::Io("the input queue's lock was poisoned".into());
+    loop {
+        let line = {
+            let mut q = queue.lock().map_err(|_| poisoned())?;
+            while q.lines.is_empty() {
+                q = changed.wait(q).map_err(|_| poisoned())?;
+            }
+            let l = q.lines.pop_front();
+            drop(q);
+            changed.notify_all();
+            l
+        };
+        let mut replies = match line {
+            None | Some(Line::End) => return Ok(()),
+            Some(Line::Bad(why)) => vec![error_reply(why)],
+            Some(Line::Dropped(id)) => vec![error_reply(format!(
+                "panorama `{id}` dropped: a newer panorama arrived before it was read (the newest panorama wins)"
+            ))],
+            Some(Line::Text(t)) => {
                 let before = session.messages();
-                let r = session.handle_line(&t);
+                let mut r = session.handle_line(&t);
                 if let (Some(n), Some(p)) = (
                     policy.every,
                     policy.path.as_ref().or(policy.restore.as_ref()),
                 ) && session.messages() != before
                     && n > 0
                     && session.messages().is_multiple_of(n)
+                    && let Err(e) = checkpoint::write(session, p)
                 {
                     // A failed periodic checkpoint is reported; the session goes on.
-                    if let Err(e) = checkpoint::write(session, p) {
-                        let mut r = r;
-                        r.push(error_reply(e.to_string()));
-                        for v in r {
-                            writeln!(output, "{v}").map_err(io)?;
-                        }
-                        output.flush().map_err(io)?;
-                        continue;
-                    }
+                    r.push(error_reply(e.to_string()));
                 }
                 r
             }
         };
-        for r in replies {
+        for r in replies.drain(..) {
             writeln!(output, "{r}").map_err(io)?;
         }
         output.flush().map_err(io)?;

@@ -109,9 +109,9 @@ pub fn run(a: ServeArgs) -> Result<()> {
         (Some(addr), _) => Ok(loci_serve::serve_tcp(template, addr, policy)?),
         (None, true) => {
             let mut session = loci_serve::stream::open_session(&template, &policy)?;
-            let stdin = std::io::stdin();
+            let stdin = std::io::BufReader::new(std::io::stdin());
             let stdout = std::io::stdout();
-            loci_serve::serve_lines(&mut session, &mut stdin.lock(), &mut stdout.lock(), &policy)?;
+            loci_serve::serve_lines(&mut session, stdin, &mut stdout.lock(), &policy)?;
             Ok(())
         }
         (None, false) => bail!("give --stdio or --listen HOST:PORT"),
