@@ -7,6 +7,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
+#[path = "../extractors/ocr/tests/common/mod.rs"]
+mod signs;
 
 use serde_json::{Value, json};
 use std::collections::HashMap;
@@ -528,9 +530,6 @@ fn bench_serve_reports_latency_per_message_kind() {
 /// arrives.
 #[test]
 fn the_newest_panorama_wins_and_odometry_is_never_dropped() {
-    #[path = "../extractors/ocr/tests/common/mod.rs"]
-    #[allow(dead_code)]
-    mod signs;
     signs::models();
     let f = fixture(1, 100.0, 1);
     let pano = Path::new(env!("CARGO_MANIFEST_DIR"))
