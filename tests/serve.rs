@@ -585,3 +585,53 @@ fn the_newest_panorama_wins_and_odometry_is_never_dropped() {
         "{last}"
     );
 }
+
+/// A belief exported by one session (`belief`, `.npy`) seeds another (`reset` with `npy`):
+/// the second starts where the first is (multi-robot hand-over); a file of another shape is
+/// refused, naming both shapes.
+#[test]
+fn a_belief_written_by_one_session_seeds_another() {
+    let f = fixture(1, 300.0, 5);
+    let npy = f.dir.join("a.npy").display().to_string();
+    let mut lines = path_lines(&f, 0);
+    lines.push(json!({"type": "belief", "path": npy}).to_string());
+    let a = serve(&f, &[], &lines);
+    let told = a.last().unwrap();
+    assert_eq!(told["type"], "belief", "{told}");
+    let (rows, cols) = (
+        told["rows"].as_u64().unwrap(),
+        told["cols"].as_u64().unwrap(),
+    );
+    assert_eq!(rows * cols, 5152);
+    let end = estimates(&a).last().copied().unwrap().clone();
+    let b = serve(
+        &f,
+        &[],
+        &[
+            json!({"type": "reset", "prior": {"npy": {"path": npy}}}).to_string(),
+            r#"{"type":"estimate"}"#.to_owned(),
+        ],
+    );
+    let start = &b[0];
+    for k in ["mean_x_m", "mean_y_m", "mass_within_50_m"] {
+        let (x, y) = (end[k].as_f64().unwrap(), start[k].as_f64().unwrap());
+        assert!((x - y).abs() < 1e-4, "{k}: {x} vs {y}");
+    }
+    let small = f.dir.join("small.npy");
+    loci_expert_wag::npy::write(
+        &small,
+        &loci_expert_wag::npy::Array2 {
+            rows: 2,
+            dim: 2,
+            data: vec![1.0; 4],
+        },
+    )
+    .unwrap();
+    let e = serve(
+        &f,
+        &[],
+        &[json!({"type": "reset", "prior": {"npy": {"path": small}}}).to_string()],
+    );
+    let m = e[0]["message"].as_str().unwrap();
+    assert!(m.contains("is 2 × 2, the grid"), "{m}");
+}

@@ -4,7 +4,8 @@
 //! metres; optional `t`, seconds), `annotations` (`id`, `annotations` as in the annotation
 //! JSONL), `panorama` (`id`, `path`: the configured extractor reads the picture), `reset`
 //! (`prior`: `"uniform"`, `{"circle": {"lat_deg", "lon_deg", "radius_m"}}` or `{"polygon":
-//! {"latlon_deg": [[lat, lon], …]}}`), `checkpoint` (`path`), `estimate`. Out: an
+//! {"latlon_deg": [[lat, lon], …]}}` or `{"npy": {"path"}}`), `checkpoint` (`path`), `estimate`,
+//! `belief` (`path`: the belief as `.npy`). Out: an
 //! `estimate` after every `annotations` and `panorama` message and on request, and an
 //! `error` naming what is wrong for every bad message — after which the session goes on with
 //! its belief untouched.
@@ -61,6 +62,13 @@ pub enum Message {
     },
     /// Answer with the estimate.
     Estimate {},
+    /// Write the belief as a `.npy` array (rows × cols of the grid, f32 probabilities; row 0
+    /// the southernmost, column 0 the westernmost); answered with a `belief` object giving
+    /// the grid.
+    Belief {
+        /// The file (written atomically).
+        path: PathBuf,
+    },
 }
 
 /// A reset's prior.
@@ -90,6 +98,12 @@ pub enum Region {
     Polygon {
         /// Its corners `[lat, lon]`, degrees (at least three).
         latlon_deg: Vec<[f64; 2]>,
+    },
+    /// A belief from a `.npy` file of the grid's shape (what a `belief` message writes, from
+    /// this robot or another): non-negative finite weights, normalised here.
+    Npy {
+        /// The file.
+        path: PathBuf,
     },
 }
 

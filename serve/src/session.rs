@@ -207,6 +207,7 @@ impl Session {
                 Ok(Vec::new())
             }
             Message::Estimate {} => Ok(vec![to_value(&self.estimate()?)?]),
+            Message::Belief { path } => Ok(vec![self.write_belief(&path)?]),
         }
     }
 
@@ -333,6 +334,10 @@ impl Session {
                 let r = *radius_m;
                 Box::new(move |p: PointM| (p - c).norm() <= r)
             }
+            PriorSpec::Region(Region::Npy { path }) => {
+                let log_p = self.read_belief(path)?;
+                return self.reset_to(&log_p);
+            }
             PriorSpec::Region(Region::Polygon { latlon_deg }) => {
                 if latlon_deg.len() < 3 || latlon_deg.len() > 10_000 {
                     return Err(ServeError::Message(
@@ -360,14 +365,83 @@ impl Session {
                 "`prior`: the region holds no cell centre of the map's grid".into(),
             ));
         }
+        self.reset_to(&log_p)
+    }
+
+    /// A new filter holding `log_p` (log-probabilities per cell, up to a constant).
+    fn reset_to(&mut self, log_p: &[f32]) -> Result<(), ServeError> {
         let mut filter = (self.template.make_filter)(&FilterStart {
             path_id: 0,
             start_m: None,
         })?;
-        filter.set_log_belief(&log_p)?;
+        filter.set_log_belief(log_p)?;
         self.loc.replace_filter(filter);
         self.lost.clear();
         Ok(())
+    }
+
+    /// The belief as probabilities per cell, row-major (row 0 the southernmost), when the
+    /// filter gives it.
+    pub fn belief(&mut self) -> Option<Vec<f32>> {
+        if !self.loc.filter().log_belief(&mut self.scratch) {
+            return None;
+        }
+        Some(self.scratch.iter().map(|&lp| lp.exp()).collect())
+    }
+
+    /// Writes the belief to `path` as `.npy` (rows × cols) and describes the grid.
+    fn write_belief(&mut self, path: &std::path::Path) -> Result<serde_json::Value, ServeError> {
+        let grid = self.template.grid;
+        let data = self.belief().ok_or_else(|| {
+            ServeError::Message(format!(
+                "`belief`: the `{}` filter does not give its belief",
+                self.loc.filter().name()
+            ))
+        })?;
+        loci_expert_wag::npy::write(
+            path,
+            &loci_expert_wag::npy::Array2 {
+                rows: grid.rows,
+                dim: grid.cols,
+                data,
+            },
+        )
+        .map_err(|e| ServeError::Message(format!("`belief`: {e}")))?;
+        Ok(serde_json::json!({
+            "type": "belief",
+            "path": path.display().to_string(),
+            "rows": grid.rows,
+            "cols": grid.cols,
+            "cell_size_m": grid.cell_size_m,
+            "origin_x_m": grid.origin_m.x,
+            "origin_y_m": grid.origin_m.y,
+        }))
+    }
+
+    /// A belief file (`.npy` of the grid's shape, non-negative finite weights) as
+    /// log-probabilities up to a constant.
+    fn read_belief(&self, path: &std::path::Path) -> Result<Vec<f32>, ServeError> {
+        let grid = self.template.grid;
+        let a = loci_expert_wag::npy::read(path)
+            .map_err(|e| ServeError::Message(format!("`prior.npy`: {e}")))?;
+        if (a.rows, a.dim) != (grid.rows, grid.cols) {
+            return Err(ServeError::Message(format!(
+                "`prior.npy`: {} is {} × {}, the grid {} × {}",
+                path.display(),
+                a.rows,
+                a.dim,
+                grid.rows,
+                grid.cols
+            )));
+        }
+        if let Some(i) = a.data.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(ServeError::Message(format!(
+                "`prior.npy`: {}: cell {i} holds {}, not a non-negative finite weight",
+                path.display(),
+                a.data[i]
+            )));
+        }
+        Ok(a.data.iter().map(|v| v.ln()).collect())
     }
 
     /// Parts a checkpoint holds: the lost window, the last id, the counts.
