@@ -299,16 +299,23 @@ fn read_estimates(r: &mut impl BufRead, n: usize) -> Vec<Value> {
 #[test]
 fn a_session_killed_after_a_checkpoint_and_restored_ends_where_an_uninterrupted_one_does() {
     let f = fixture(1, 400.0, 6);
-    let input = path_lines(&f, 0);
-    let whole = serve(&f, &[], &input);
+    killed_and_restored(&f, &[]);
+    // The particle filter's state too (particles, weights, its draw counters).
+    killed_and_restored(&f, &["--filter", "particle", "--particles", "3000"]);
+}
+
+fn killed_and_restored(f: &Fixture, filter: &[&str]) {
+    let input = path_lines(f, 0);
+    let whole = serve(f, filter, &input);
     let end = estimates(&whole).last().copied().unwrap().clone();
     let ckpt = f.dir.join("s.ckpt").display().to_string();
     // 20 messages (10 observations), a checkpoint every 5: the last after message 20.
     let mut child = Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(serve_args(
-            &f,
-            &["--checkpoint-every", "5", "--checkpoint", &ckpt],
-        ))
+        .args(serve_args(f, &{
+            let mut extra = vec!["--checkpoint-every", "5", "--checkpoint", ckpt.as_str()];
+            extra.extend_from_slice(filter);
+            extra
+        }))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -331,7 +338,9 @@ fn a_session_killed_after_a_checkpoint_and_restored_ends_where_an_uninterrupted_
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     // The checkpoint holds message 20; the restored session takes the rest.
-    let rest = serve(&f, &["--restore", &ckpt], &input[20..]);
+    let mut extra = vec!["--restore", ckpt.as_str()];
+    extra.extend_from_slice(filter);
+    let rest = serve(f, &extra, &input[20..]);
     let restored_end = estimates(&rest).last().copied().unwrap().clone();
     assert_eq!(restored_end, end);
     // A damaged checkpoint is refused, naming it.
@@ -339,9 +348,7 @@ fn a_session_killed_after_a_checkpoint_and_restored_ends_where_an_uninterrupted_
     let mid = bytes.len() / 2;
     bytes[mid] ^= 1;
     std::fs::write(&ckpt, bytes).unwrap();
-    let mut args = serve_args(&f, &["--restore", &ckpt]);
-    args.retain(|a| *a != "--stdio");
-    args.push("--stdio");
+    let args = serve_args(f, &extra);
     let e = common::fails(&args);
     assert!(e.contains("s.ckpt") && e.contains("checksum"), "{e}");
 }

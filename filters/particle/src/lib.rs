@@ -41,6 +41,7 @@
 //! Errors never corrupt the belief: a failed update leaves the weights as they were.
 
 pub mod config;
+mod state;
 mod step;
 
 pub use config::{ParticleConfig, path_seed};
@@ -128,6 +129,7 @@ enum Draw {
     Roughen = 4,
     Uniform = 5,
     Recover = 6,
+    Belief = 7,
 }
 
 /// Two independent standard normals for (seed, step, index, purpose), by Box–Muller.
@@ -509,6 +511,17 @@ impl Filter for ParticleFilter {
             out[c as usize] = density.values[c as usize].ln() as f32;
         }
         true
+    }
+    fn set_log_belief(&mut self, log_p: &[f32]) -> Result<(), FilterError> {
+        self.draw_from_cells(log_p)
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        Some(self.state_bytes())
+    }
+
+    fn restore_state(&mut self, state: &[u8]) -> Result<(), FilterError> {
+        self.restore_bytes(state)
     }
 }
 
