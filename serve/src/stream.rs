@@ -116,7 +116,7 @@ fn panorama_id(text: &str) -> Option<String> {
 }
 
 /// Serves one session over `input`/`output` until the input ends: a reader thread fills the
-/// input [`Queue`] (its policy: the newest panorama wins), every line is answered in order,
+/// input queue (its policy: the newest panorama wins, see `QUEUE_LINES`), every line is answered in order,
 /// a checkpoint is written after every `policy.every` messages.
 pub fn serve_lines<R: BufRead + Send>(
     session: &mut Session,
