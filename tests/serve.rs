@@ -87,16 +87,21 @@ fn serve_args<'a>(f: &'a Fixture, extra: &[&'a str]) -> Vec<&'a str> {
     a
 }
 
-/// Runs `loci serve` on `lines`; returns the answers.
-fn serve(f: &Fixture, extra: &[&str], lines: &[String]) -> Vec<Value> {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(serve_args(f, extra))
+/// Starts `loci` with `args` from the repository root, its standard streams piped.
+fn spawn(args: &[&str]) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_loci"))
+        .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap();
+        .unwrap()
+}
+
+/// Runs `loci serve` on `lines`; returns the answers.
+fn serve(f: &Fixture, extra: &[&str], lines: &[String]) -> Vec<Value> {
+    let mut child = spawn(&serve_args(f, extra));
     let mut stdin = child.stdin.take().unwrap();
     let input = lines.join("\n") + "\n";
     let writer = std::thread::spawn(move || {
@@ -310,18 +315,9 @@ fn killed_and_restored(f: &Fixture, filter: &[&str]) {
     let end = estimates(&whole).last().copied().unwrap().clone();
     let ckpt = f.dir.join("s.ckpt").display().to_string();
     // 20 messages (10 observations), a checkpoint every 5: the last after message 20.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(serve_args(f, &{
-            let mut extra = vec!["--checkpoint-every", "5", "--checkpoint", ckpt.as_str()];
-            extra.extend_from_slice(filter);
-            extra
-        }))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut extra = vec!["--checkpoint-every", "5", "--checkpoint", ckpt.as_str()];
+    extra.extend_from_slice(filter);
+    let mut child = spawn(&serve_args(f, &extra));
     let mut stdin = child.stdin.take().unwrap();
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
     for l in &input[..20] {
@@ -409,14 +405,7 @@ fn two_tcp_sessions_are_independent_and_a_connection_closed_mid_line_ends_only_i
     let f = fixture(2, 200.0, 3);
     let mut args: Vec<&str> = serve_args(&f, &["--listen", "127.0.0.1:0"]);
     args.retain(|a| *a != "--stdio");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(&args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn(&args);
     let mut err = BufReader::new(child.stderr.take().unwrap());
     let addr = loop {
         let mut l = String::new();
@@ -551,14 +540,7 @@ fn the_newest_panorama_wins_and_odometry_is_never_dropped() {
     lines.push(r#"{"type":"estimate"}"#.to_owned());
     let mut args = vec!["serve", "--map", &f.map, "--stdio", "--observations", "msm"];
     args.extend(["--extractor", "ocr"]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_loci"))
-        .args(&args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn(&args);
     let mut stdin = child.stdin.take().unwrap();
     stdin
         .write_all((lines.join("\n") + "\n").as_bytes())
@@ -601,8 +583,18 @@ fn a_belief_written_by_one_session_seeds_another() {
     let f = fixture(1, 300.0, 5);
     let npy = f.dir.join("a.npy").display().to_string();
     let mut lines = path_lines(&f, 0);
+    lines.push(json!({"type": "belief", "top_k": 3}).to_string());
     lines.push(json!({"type": "belief", "path": npy}).to_string());
     let a = serve(&f, &[], &lines);
+    // The most probable cells, most probable first, near the estimate.
+    let top = &a[a.len() - 2]["top_cells"];
+    let top = top.as_array().unwrap();
+    assert_eq!(top.len(), 3);
+    let p: Vec<f64> = top
+        .iter()
+        .map(|c| c["probability"].as_f64().unwrap())
+        .collect();
+    assert!(p[0] >= p[1] && p[1] >= p[2] && p[0] > 0.0, "{p:?}");
     let told = a.last().unwrap();
     assert_eq!(told["type"], "belief", "{told}");
     let (rows, cols) = (

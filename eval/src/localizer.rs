@@ -68,13 +68,7 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
         path_id: usize,
     ) -> Localizer<O> {
         let scratch = Scratch::for_run(cells, observers.as_deref());
-        Localizer {
-            filter,
-            observers,
-            scratch,
-            path_id,
-            observations: 0,
-        }
+        Localizer::with_scratch(filter, observers, scratch, path_id)
     }
 
     /// [`Localizer::new`] with the scratch buffers of an earlier localizer (the runner's

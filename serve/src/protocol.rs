@@ -62,12 +62,16 @@ pub enum Message {
     },
     /// Answer with the estimate.
     Estimate {},
-    /// Write the belief as a `.npy` array (rows × cols of the grid, f32 probabilities; row 0
-    /// the southernmost, column 0 the westernmost); answered with a `belief` object giving
-    /// the grid.
+    /// The belief: written as a `.npy` array (rows × cols of the grid, f32 probabilities;
+    /// row 0 the southernmost, column 0 the westernmost) when `path` is given, and its
+    /// `top_k` most probable cells listed; answered with a `belief` object giving the grid.
     Belief {
         /// The file (written atomically).
-        path: PathBuf,
+        #[serde(default)]
+        path: Option<PathBuf>,
+        /// How many of the most probable cells to list (at most 10000).
+        #[serde(default)]
+        top_k: Option<usize>,
     },
 }
 

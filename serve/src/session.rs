@@ -207,7 +207,9 @@ impl Session {
                 Ok(Vec::new())
             }
             Message::Estimate {} => Ok(vec![to_value(&self.estimate()?)?]),
-            Message::Belief { path } => Ok(vec![self.write_belief(&path)?]),
+            Message::Belief { path, top_k } => {
+                Ok(vec![self.describe_belief(path.as_deref(), top_k)?])
+            }
         }
     }
 
@@ -389,32 +391,75 @@ impl Session {
         Some(self.scratch.iter().map(|&lp| lp.exp()).collect())
     }
 
-    /// Writes the belief to `path` as `.npy` (rows × cols) and describes the grid.
-    fn write_belief(&mut self, path: &std::path::Path) -> Result<serde_json::Value, ServeError> {
+    /// The `belief` answer: the grid, the `top_k` most probable cells (centre in metres and
+    /// lat/lon, probability; most probable first), and the belief written to `path` as
+    /// `.npy` (rows × cols) when given.
+    fn describe_belief(
+        &mut self,
+        path: Option<&std::path::Path>,
+        top_k: Option<usize>,
+    ) -> Result<serde_json::Value, ServeError> {
         let grid = self.template.grid;
+        let frame = *self.template.map.frame();
+        if path.is_none() && top_k.is_none() {
+            return Err(ServeError::Message(
+                "`belief`: give `path` (a .npy to write) or `top_k` (cells to list), or both"
+                    .into(),
+            ));
+        }
+        let k = top_k.unwrap_or(0);
+        if k > 10_000 {
+            return Err(ServeError::Message(format!(
+                "`top_k` = {k}: at most 10000 cells"
+            )));
+        }
         let data = self.belief().ok_or_else(|| {
             ServeError::Message(format!(
                 "`belief`: the `{}` filter does not give its belief",
                 self.loc.filter().name()
             ))
         })?;
-        loci_expert_wag::npy::write(
-            path,
-            &loci_expert_wag::npy::Array2 {
-                rows: grid.rows,
-                dim: grid.cols,
-                data,
-            },
-        )
-        .map_err(|e| ServeError::Message(format!("`belief`: {e}")))?;
+        let mut order: Vec<usize> = (0..data.len()).collect();
+        let k = k.min(data.len());
+        if k > 0 {
+            order.select_nth_unstable_by(k - 1, |&a, &b| data[b].total_cmp(&data[a]));
+            order.truncate(k);
+            order.sort_by(|&a, &b| data[b].total_cmp(&data[a]).then(a.cmp(&b)));
+        } else {
+            order.clear();
+        }
+        let cells: Vec<serde_json::Value> = order
+            .iter()
+            .map(|&i| {
+                let c = grid.centre(i / grid.cols, i % grid.cols);
+                let g = frame.to_geo(c);
+                serde_json::json!({
+                    "row": i / grid.cols, "col": i % grid.cols,
+                    "x_m": c.x, "y_m": c.y, "lat_deg": g.lat_deg, "lon_deg": g.lon_deg,
+                    "probability": data[i],
+                })
+            })
+            .collect();
+        if let Some(p) = path {
+            loci_expert_wag::npy::write(
+                p,
+                &loci_expert_wag::npy::Array2 {
+                    rows: grid.rows,
+                    dim: grid.cols,
+                    data,
+                },
+            )
+            .map_err(|e| ServeError::Message(format!("`belief`: {e}")))?;
+        }
         Ok(serde_json::json!({
             "type": "belief",
-            "path": path.display().to_string(),
+            "path": path.map(|p| p.display().to_string()),
             "rows": grid.rows,
             "cols": grid.cols,
             "cell_size_m": grid.cell_size_m,
             "origin_x_m": grid.origin_m.x,
             "origin_y_m": grid.origin_m.y,
+            "top_cells": cells,
         }))
     }
 
