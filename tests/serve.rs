@@ -264,6 +264,19 @@ fn resets_replace_the_belief() {
             .unwrap()
             .contains("unknown prior `gaussian`")
     );
+    // The particle filter draws its particles from the region.
+    let circle_line = json!({"type": "reset", "prior": {"circle": {"lat_deg": lat, "lon_deg": lon, "radius_m": 60.0}}}).to_string();
+    let replies = serve(
+        &f,
+        &["--filter", "particle", "--particles", "2000"],
+        &[circle_line, r#"{"type":"estimate"}"#.to_owned()],
+    );
+    let e = &replies[0];
+    assert!(e["mass_within_100_m"].as_f64().unwrap() > 0.99, "{e}");
+    assert!(
+        (e["mean_lat_deg"].as_f64().unwrap() - lat).abs() < 3e-4,
+        "{e}"
+    );
     // The caps are options.
     let three = json!({"type": "annotations", "id": "a", "annotations": [
         {"tags": {"amenity": "cafe"}}, {"tags": {"shop": "bakery"}}, {"tags": {"name": "X"}}]});
