@@ -647,3 +647,53 @@ fn a_belief_written_by_one_session_seeds_another() {
     let m = e[0]["message"].as_str().unwrap();
     assert!(m.contains("is 2 × 2, the grid"), "{m}");
 }
+
+/// An experiment file given first configures the session as its flags would (its `paths`
+/// and `output` are not used), and `--checkpoint-every` is refused with `--listen`.
+#[test]
+fn an_experiment_file_serves_as_its_flags_do() {
+    let f = fixture(1, 200.0, 8);
+    let script = f.dir.join("live.lua");
+    std::fs::write(
+        &script,
+        format!(
+            "return {{ map = {:?}, paths = 'not-used.json', output = 'not-used', experts = {{ {{ type = 'msm' }} }}, extractor = {{ type = 'replay', annotations = {:?} }} }}",
+            f.map, f.sim
+        ),
+    )
+    .unwrap();
+    let lines = path_lines(&f, 0);
+    let by_flags = serve(&f, &[], &lines);
+    let mut child = spawn(&["serve", &script.display().to_string(), "--stdio"]);
+    let mut stdin = child.stdin.take().unwrap();
+    let input = lines.join("\n") + "\n";
+    let writer = std::thread::spawn(move || stdin.write_all(input.as_bytes()));
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let by_file: Vec<Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(by_file, by_flags);
+    let e = common::fails(&[
+        "serve",
+        "--map",
+        &f.map,
+        "--listen",
+        "127.0.0.1:0",
+        "--checkpoint-every",
+        "5",
+        "--checkpoint",
+        "x.ckpt",
+    ]);
+    assert!(
+        e.contains("--checkpoint-every writes one session's checkpoints"),
+        "{e}"
+    );
+}

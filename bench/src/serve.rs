@@ -115,18 +115,8 @@ fn messages(
                 image_path: None,
                 true_position_m: Some(path.position(k)),
             })?;
-            let stored: Vec<StoredAnnotation> = annotations
-                .iter()
-                .map(|x| StoredAnnotation {
-                    tags: x
-                        .tags
-                        .iter()
-                        .map(|(k, v)| (k.to_owned(), v.to_owned()))
-                        .collect(),
-                    confidence: x.confidence,
-                    extra: serde_json::Map::new(),
-                })
-                .collect();
+            let stored: Vec<StoredAnnotation> =
+                annotations.iter().map(StoredAnnotation::from).collect();
             out.push(
                 serde_json::json!({"type": "annotations", "id": id, "annotations": stored})
                     .to_string(),

@@ -125,9 +125,18 @@ impl AnnotationRecord {
     /// The annotations pruned to the vocabulary; returns them with the number dropped for
     /// having no vocabulary tag left.
     pub fn pruned_annotations(&self) -> (Vec<Annotation>, usize) {
+        StoredAnnotation::pruned(&self.annotations)
+    }
+}
+
+impl StoredAnnotation {
+    /// `stored` pruned to the vocabulary (what every reader of annotation JSONL and
+    /// `loci serve` use); returns the annotations with the number dropped for having no
+    /// vocabulary tag left.
+    pub fn pruned(stored: &[StoredAnnotation]) -> (Vec<Annotation>, usize) {
         let mut dropped = 0;
-        let mut out = Vec::with_capacity(self.annotations.len());
-        for a in &self.annotations {
+        let mut out = Vec::with_capacity(stored.len());
+        for a in stored {
             let tags = TagBundle::pruned(a.tags.iter());
             if tags.is_empty() {
                 dropped += 1;
@@ -139,6 +148,21 @@ impl AnnotationRecord {
             }
         }
         (out, dropped)
+    }
+}
+
+impl From<&Annotation> for StoredAnnotation {
+    /// An annotation as the annotation JSONL stores it (tags and confidence).
+    fn from(a: &Annotation) -> Self {
+        StoredAnnotation {
+            tags: a
+                .tags
+                .iter()
+                .map(|(k, v)| (k.to_owned(), v.to_owned()))
+                .collect(),
+            confidence: a.confidence,
+            extra: serde_json::Map::new(),
+        }
     }
 }
 

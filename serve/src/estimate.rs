@@ -22,8 +22,10 @@ use serde::Serialize;
 
 /// Share of the belief within [`CONVERGED_RADIUS_M`] of the mean that counts as converged.
 pub const CONVERGED_MASS: f64 = 0.5;
-/// Radius of the converged test, metres (the paper's largest δ of EDC_δ).
+/// Radius of the converged test, metres (the paper's largest δ of EDC_δ; the estimate's
+/// `mass_within_100_m` is this test's mass).
 pub const CONVERGED_RADIUS_M: f64 = 100.0;
+const _: () = assert!(CONVERGED_RADIUS_M == 100.0);
 /// Informative observations the lost statistic averages.
 pub const LOST_WINDOW: usize = 3;
 /// The mean agreement (nats) below whose negative the robot is lost: on average the last
@@ -125,7 +127,8 @@ pub fn estimate(
     let within = |r: f64| filter.mass_within(e.mean_m, r);
     let (m25, m50, m100) = (within(25.0)?, within(50.0)?, within(100.0)?);
     let moments = moments(filter, grid, e.mean_m, scratch);
-    let converged = filter.mass_within(e.mean_m, CONVERGED_RADIUS_M)? >= CONVERGED_MASS;
+    // CONVERGED_RADIUS_M is 100 m: the mass just measured.
+    let converged = m100 >= CONVERGED_MASS;
     Ok(LiveEstimate {
         kind: "estimate",
         id: None,

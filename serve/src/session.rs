@@ -10,7 +10,7 @@ use crate::protocol::{
     Region, error_reply,
 };
 use loci_config::ExperimentConfig;
-use loci_core::annotations::{AnnotationRecord, StoredAnnotation};
+use loci_core::annotations::StoredAnnotation;
 use loci_core::{Annotation, CellGrid, LandmarkMap, LatLon, Panorama, PointM, VectorM};
 use loci_eval::{FilterStart, Localizer, ObserveExtras, Observers};
 use loci_registry::{BuildContext, Registry, Shared, SharedFilterFactory};
@@ -226,15 +226,7 @@ impl Session {
                 self.template.limits.max_annotations
             )));
         }
-        let record = AnnotationRecord {
-            panorama_id: id.to_owned(),
-            lat_deg: None,
-            lon_deg: None,
-            status: Default::default(),
-            annotations,
-            extra: serde_json::Map::new(),
-        };
-        let (pruned, _) = record.pruned_annotations();
+        let (pruned, _) = StoredAnnotation::pruned(&annotations);
         let pano = Panorama {
             id: id.to_owned(),
             image_path: None,
@@ -253,8 +245,9 @@ impl Session {
         if pano.id.len() > 1024 {
             return Err(ServeError::Message("`id` is longer than 1024 bytes".into()));
         }
-        let had_belief = self.loc.filter().log_belief(&mut self.before);
+        // The lost statistic needs the belief before the update only while converged.
         let converged = crate::estimate::is_converged(self.loc.filter())?;
+        let had_belief = converged && self.loc.filter().log_belief(&mut self.before);
         let step = self.loc.observations();
         let done = self.loc.observe(
             &pano,
@@ -264,7 +257,7 @@ impl Session {
                 ..ObserveExtras::default()
             },
         )?;
-        if done.informative && had_belief {
+        if done.informative && (had_belief || !converged) {
             self.lost
                 .add(&self.before, self.loc.last_cell_log_likelihood(), converged);
         }

@@ -102,7 +102,9 @@ pub const QUEUE_LINES: usize = 1024;
 /// every other message is kept, in order.
 #[derive(Default)]
 struct Queue {
-    lines: std::collections::VecDeque<Line>,
+    /// Each waiting line with its panorama id when it is a `panorama` message (parsed once,
+    /// by the reader).
+    lines: std::collections::VecDeque<(Line, Option<String>)>,
     ended: bool,
 }
 
@@ -151,6 +153,10 @@ fn read_into<R: BufRead>(
 ) {
     loop {
         let line = read_line(&mut input, cap).unwrap_or(Line::End);
+        let panorama = match &line {
+            Line::Text(t) => panorama_id(t),
+            _ => None,
+        };
         let Ok(mut q) = queue.lock() else { return };
         while q.lines.len() >= QUEUE_LINES && !q.ended {
             q = match changed.wait(q) {
@@ -162,18 +168,14 @@ fn read_into<R: BufRead>(
             return;
         }
         let end = matches!(line, Line::End);
-        if let Line::Text(t) = &line
-            && panorama_id(t).is_some()
-            && let Some(i) = q
-                .lines
-                .iter()
-                .rposition(|l| matches!(l, Line::Text(o) if panorama_id(o).is_some()))
-            && let Some(Line::Text(old)) = q.lines.get(i).cloned()
+        // The newest panorama wins over an older one still waiting.
+        if panorama.is_some()
+            && let Some(older) = q.lines.iter_mut().rev().find(|l| l.1.is_some())
+            && let Some(id) = older.1.take()
         {
-            let id = panorama_id(&old).unwrap_or_default();
-            q.lines[i] = Line::Dropped(id);
+            older.0 = Line::Dropped(id);
         }
-        q.lines.push_back(line);
+        q.lines.push_back((line, panorama));
         drop(q);
         changed.notify_all();
         if end {
@@ -198,7 +200,7 @@ fn answer_from(
             while q.lines.is_empty() {
                 q = changed.wait(q).map_err(|_| poisoned())?;
             }
-            let l = q.lines.pop_front();
+            let l = q.lines.pop_front().map(|l| l.0);
             drop(q);
             changed.notify_all();
             l
@@ -261,6 +263,8 @@ pub fn serve_tcp(
                 }
             };
             let template = template.clone();
+            // Periodic checkpoints belong to one session (the binary refuses them with
+            // --listen); every connection starts from the restored checkpoint, if any.
             let policy = CheckpointPolicy {
                 every: None,
                 path: None,

@@ -27,14 +27,15 @@ pub struct ServeArgs {
     #[arg(long)]
     pub listen: Option<String>,
     /// Write a checkpoint after every N messages (to `--checkpoint`, else the `--restore`
-    /// file): a restarted `loci serve --restore FILE` continues from it exactly.
+    /// file): a restarted `loci serve --restore FILE` continues from it exactly. With
+    /// `--stdio` only.
     #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<u64>::new().range(1..=1_000_000_000))]
     pub checkpoint_every: Option<u64>,
     /// Where `--checkpoint-every` writes.
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     /// Restore this checkpoint before the first message (a session of the same
-    /// configuration).
+    /// configuration; with --listen, every connection starts from it).
     #[arg(long)]
     pub restore: Option<PathBuf>,
     /// Longest line accepted, bytes; a longer one is answered with an error and skipped.
@@ -83,6 +84,11 @@ pub fn run(a: ServeArgs) -> Result<()> {
             (config, registry)
         }
     };
+    if a.checkpoint_every.is_some() && a.listen.is_some() {
+        bail!(
+            "--checkpoint-every writes one session's checkpoints (--stdio); with --listen each connection is its own session: its client sends `checkpoint` messages"
+        );
+    }
     if a.checkpoint_every.is_some() && a.checkpoint.is_none() && a.restore.is_none() {
         bail!("--checkpoint-every needs --checkpoint FILE (or --restore FILE to write back to)");
     }

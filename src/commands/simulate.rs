@@ -69,18 +69,7 @@ pub fn run(args: SimulateArgs) -> Result<()> {
                 lat_deg: Some(p.latlon_deg[k][0]),
                 lon_deg: Some(p.latlon_deg[k][1]),
                 status: RecordStatus::Ok,
-                annotations: anns
-                    .into_iter()
-                    .map(|a| StoredAnnotation {
-                        tags: a
-                            .tags
-                            .iter()
-                            .map(|(k, v)| (k.to_owned(), v.to_owned()))
-                            .collect(),
-                        confidence: a.confidence,
-                        extra: serde_json::Map::new(),
-                    })
-                    .collect(),
+                annotations: anns.iter().map(StoredAnnotation::from).collect(),
                 extra,
             })
         })
