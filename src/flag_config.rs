@@ -361,7 +361,7 @@ pub fn options_from_flags(
     let e = registry.get(kind, name)?;
     let from_flags = match e.origin {
         Origin::BuiltIn => builtin_flags(kind, name),
-        Origin::Plugin(_) => None,
+        Origin::Plugin(_) | Origin::Host(_) => None,
     };
     let options = match from_flags {
         Some(_) if !plugin_options.is_empty() => bail!(

@@ -119,7 +119,7 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
         self.observers.as_deref()
     }
 
-    /// Observations made so far (informative or not).
+    /// Observations made so far (informative or not; one that failed is not counted).
     pub fn observations(&self) -> usize {
         self.observations
     }
@@ -140,8 +140,8 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
         extras: ObserveExtras<'_>,
     ) -> Result<Observed, LocalizeError> {
         let step = extras.step.unwrap_or(self.observations);
-        self.observations += 1;
         let Some(obs) = self.observers.as_deref() else {
+            self.observations += 1;
             return Ok(Observed::default());
         };
         let ObserveExtras {
@@ -167,6 +167,8 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
                 tm.filter_update_s = t.elapsed().as_secs_f64();
             }
         }
+        // Counted once it is done: a failed observation (an expert's error) is not one.
+        self.observations += 1;
         Ok(Observed {
             informative,
             annotations,

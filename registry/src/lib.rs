@@ -183,6 +183,9 @@ pub enum Origin {
     BuiltIn,
     /// A plugin library.
     Plugin(Arc<PluginLibrary>),
+    /// Registered while the process runs by the program that hosts the registry (a language
+    /// binding: a Python function registered as an expert), named by that host.
+    Host(String),
 }
 
 /// What [`Registry::register`] needs besides the options type and the constructor.
@@ -233,6 +236,7 @@ impl Entry {
         match &self.origin {
             Origin::BuiltIn => "built in".into(),
             Origin::Plugin(l) => format!("plugin {}, {}", l.meta().version, l.path().display()),
+            Origin::Host(by) => by.clone(),
         }
     }
 
@@ -245,6 +249,7 @@ impl Entry {
                 Some(l.path().display().to_string()),
                 Some(l.meta().version.clone()),
             ),
+            Origin::Host(by) => ("host", Some(by.clone()), None),
         };
         let mut v = serde_json::json!({
             "kind": self.kind.name(),
@@ -301,6 +306,9 @@ fn join_at(at: &str, path: &str) -> String {
 
 /// File-name prefix of the workspace's test-fixture plugins (`plugin/test-plugins/`).
 const TEST_PLUGIN_PREFIX: &str = "libloci_test_plugin_";
+/// The Python package's extension module (python/, `lib_loci.so`), which every workspace
+/// build puts beside the plugins: a library, never a plugin.
+const PYTHON_MODULE_PREFIX: &str = "lib_loci.";
 
 /// Deserialises `options` into `O` strictly, with the key path in the error.
 pub fn typed<O: DeserializeOwned>(options: &Map<String, Value>, at: &str) -> Result<O> {
@@ -426,11 +434,66 @@ impl Registry {
         });
     }
 
+    /// Registers an expert that the hosting program makes while it runs (the Python
+    /// binding's `experts={name: fn}`), chosen by `name` like any expert. It takes no options
+    /// (an option given to it is refused, naming it); `origin` says where it comes from (e.g.
+    /// `python function scorer`). A name already registered, or one that is not a component
+    /// name (1 to 64 of `a-z 0-9 - _`, starting with a letter), is refused.
+    pub fn register_host_expert<B>(
+        &mut self,
+        name: &str,
+        origin: &str,
+        needs_annotations: bool,
+        build: B,
+    ) -> Result<()>
+    where
+        B: Fn(&BuildContext<'_>) -> Result<Arc<dyn Expert>> + Send + Sync + 'static,
+    {
+        let valid = (1..=64).contains(&name.len())
+            && name.starts_with(|c: char| c.is_ascii_lowercase())
+            && name
+                .chars()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
+        if !valid {
+            bail!(
+                "expert name `{name}`: give 1 to 64 characters of a-z, 0-9, `-` and `_`, starting with a letter"
+            );
+        }
+        if let Some(i) = self.position(Kind::Expert, name) {
+            bail!(
+                "an expert named `{name}` is already registered ({}); choose another name",
+                self.entries[i].origin()
+            );
+        }
+        let owned = name.to_owned();
+        let refuse_options = move |options: Map<String, Value>, _: &Registry, at: &str| {
+            match options.keys().next() {
+                Some(k) => bail!(
+                    "{at}: expert `{owned}` (registered by the host program) takes no options, got `{k}`"
+                ),
+                None => Ok(options),
+            }
+        };
+        self.entries.push(Entry {
+            kind: Kind::Expert,
+            name: name.to_owned(),
+            summary: format!("{origin} (registered by the host program)"),
+            origin: Origin::Host(origin.to_owned()),
+            needs_annotations,
+            simulator: false,
+            defaults: Some(Map::new()),
+            docs: Vec::new(),
+            resolve: Box::new(refuse_options),
+            build: Box::new(move |_, ctx| Ok(Built::Expert(build(ctx)?))),
+        });
+        Ok(())
+    }
+
     /// Registers every plugin library in `dir`; anything that is not one, or whose name is
     /// taken, is skipped with a warning. The workspace's deliberately broken test plugins
     /// (`libloci_test_plugin_*`, which a `cargo build` puts in `target/release`) are skipped
     /// silently: a search path is for components, and those are test fixtures (load one by
-    /// path with `--plugin` to try it).
+    /// path with `--plugin` to try it), and so is the Python package's extension module.
     pub fn scan_dir(&mut self, dir: &Path) {
         let Ok(read) = std::fs::read_dir(dir) else {
             eprintln!(
@@ -445,9 +508,10 @@ impl Registry {
                 p.is_file()
                     && p.extension()
                         .is_some_and(|e| e == std::env::consts::DLL_EXTENSION)
-                    && !p
-                        .file_name()
-                        .is_some_and(|n| n.to_string_lossy().starts_with(TEST_PLUGIN_PREFIX))
+                    && !p.file_name().is_some_and(|n| {
+                        let n = n.to_string_lossy();
+                        n.starts_with(TEST_PLUGIN_PREFIX) || n.starts_with(PYTHON_MODULE_PREFIX)
+                    })
             })
             .collect();
         files.sort();
@@ -545,6 +609,10 @@ impl Registry {
             Origin::Plugin(l) => Ok(l.clone()),
             Origin::BuiltIn => bail!(
                 "{} `{name}` is built in, not a plugin; choose it directly (e.g. `type = \"{name}\"` in Lua)",
+                kind.name()
+            ),
+            Origin::Host(by) => bail!(
+                "{} `{name}` is {by}, not a plugin; choose it directly (`{{\"type\": \"{name}\"}}`)",
                 kind.name()
             ),
         }

@@ -244,3 +244,77 @@ fn widened_f32_numbers_print_as_written() {
     // The rewritten number reads back to the same f32.
     assert_eq!(v["a"].as_f64().map(|x| x as f32), Some(0.9f32));
 }
+
+/// The Python binding's experts: registered by name at run time, chosen like any expert,
+/// refused when the name is taken or malformed, and given no options.
+#[test]
+fn a_host_expert_is_registered_by_name_and_takes_no_options() {
+    struct Flat(usize);
+    impl Expert for Flat {
+        fn name(&self) -> &str {
+            "flat"
+        }
+        fn patches(&self) -> usize {
+            self.0
+        }
+        fn log_likelihood(
+            &self,
+            _: &Observation<'_>,
+            out: &mut [f32],
+        ) -> Result<Evidence, ComponentError> {
+            out.fill(0.0);
+            Ok(Evidence::Informative)
+        }
+    }
+    let mut r = Registry::built_in();
+    r.register_host_expert("flat", "python function `flat`", true, |ctx| {
+        Ok(Arc::new(Flat(ctx.patches.len())) as Arc<dyn Expert>)
+    })
+    .unwrap();
+    let e = r.get(Kind::Expert, "flat").unwrap();
+    assert_eq!(e.origin(), "python function `flat`");
+    assert!(e.needs_annotations && !e.simulator);
+    assert_eq!(e.to_json()["origin"], "host");
+    assert!(
+        r.known(Kind::Expert)
+            .contains("flat (python function `flat`)")
+    );
+    let ok = r
+        .resolve(Kind::Expert, &ComponentConfig::new("flat"), "experts[1]")
+        .unwrap();
+    assert!(ok.options.is_empty());
+    let err = r
+        .resolve(
+            Kind::Expert,
+            &ComponentConfig::new("flat").with("alpha", 1.0),
+            "experts[1]",
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("takes no options") && err.contains("alpha"),
+        "{err}"
+    );
+    let taken = r
+        .register_host_expert("msm", "python function `msm`", true, |_| {
+            Ok(Arc::new(Flat(0)) as Arc<dyn Expert>)
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(taken.contains("already registered (built in)"), "{taken}");
+    for bad in ["", "Flat", "9lives", "a b", &"x".repeat(65)] {
+        let e = r
+            .register_host_expert(bad, "python function", true, |_| {
+                Ok(Arc::new(Flat(0)) as Arc<dyn Expert>)
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a-z, 0-9"), "{bad:?}: {e}");
+    }
+    let e = r
+        .plugin(Kind::Expert, Path::new("flat"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("not a plugin"), "{e}");
+}

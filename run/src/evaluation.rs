@@ -57,9 +57,18 @@ impl Evaluation {
             if sim {
                 truth_seen_by.push(at.clone());
             }
-            let reads = registry
+            let entry = registry
                 .get(loci_plugin::abi::Kind::Expert, &e.type_name)
-                .is_ok_and(|x| x.needs_annotations);
+                .ok();
+            let reads = entry.is_some_and(|x| x.needs_annotations);
+            // An expert the host program registered (a Python function) is code outside
+            // LOCI-rs: the truth gate cannot see what else it reads.
+            let host = match entry.map(|x| &x.origin) {
+                Some(loci_registry::Origin::Host(by)) => {
+                    format!("; {by}, code outside LOCI-rs")
+                }
+                _ => String::new(),
+            };
             let from = match (reads, extractor) {
                 (true, Some(x)) if replayed_simulation => {
                     format!(" ← extractor:{} of a simulation", x.type_name)
@@ -70,7 +79,7 @@ impl Evaluation {
             let is_sim = sim || (reads && (truth.extractor || replayed_simulation));
             simulated += usize::from(is_sim);
             sources.push(format!(
-                "{at}{from} ({})",
+                "{at}{from} ({}{host})",
                 if is_sim { "simulated" } else { "real" }
             ));
         }

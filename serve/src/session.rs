@@ -63,6 +63,19 @@ impl Template {
         limits: Limits,
     ) -> Result<Template, ServeError> {
         let map = Arc::new(loci_registry::setup::load_map(&config.map)?);
+        Template::with_map(config, map, Some(&config.map), registry, limits)
+    }
+
+    /// [`Template::build`] on a map already loaded (or built in memory: `map_file` `None`;
+    /// components that keep caches beside the map file then keep none); `config.map` is not
+    /// read.
+    pub fn with_map(
+        config: &ExperimentConfig,
+        map: Arc<LandmarkMap>,
+        map_file: Option<&std::path::Path>,
+        registry: &Registry,
+        limits: Limits,
+    ) -> Result<Template, ServeError> {
         let grid = loci_registry::setup::cells_of(&config.grid, &map)?;
         let patches = loci_registry::setup::patches_of(&config.grid, &map)?;
         // A simulated extractor (the default of `--observations msm`) is left out: a live
@@ -79,7 +92,7 @@ impl Template {
             ));
         }
         let shared = Shared::default();
-        let ctx = BuildContext::new(registry, &map, Some(&config.map), &patches, &grid, &shared);
+        let ctx = BuildContext::new(registry, &map, map_file, &patches, &grid, &shared);
         let inner = registry.build_filter(&config.filter, &ctx)?;
         let make_filter: SharedFilterFactory = Arc::new(move |s| {
             inner(&FilterStart {
@@ -472,14 +485,21 @@ impl Session {
                 grid.cols
             )));
         }
-        if let Some(i) = a.data.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        log_of_weights(&a.data, &format!("`prior.npy`: {}", path.display()))
+    }
+
+    /// Replaces the belief with `weights` (one per cell, row-major, row 0 the southernmost;
+    /// non-negative and finite, not all zero; normalised here).
+    pub fn reset_weights(&mut self, weights: &[f32]) -> Result<(), ServeError> {
+        let cells = self.template.grid.len();
+        if weights.len() != cells {
             return Err(ServeError::Message(format!(
-                "`prior.npy`: {}: cell {i} holds {}, not a non-negative finite weight",
-                path.display(),
-                a.data[i]
+                "prior belief: {} weights, the grid has {cells} cells",
+                weights.len()
             )));
         }
-        Ok(a.data.iter().map(|v| v.ln()).collect())
+        let log_p = log_of_weights(weights, "prior belief")?;
+        self.reset_to(&log_p)
     }
 
     /// Parts a checkpoint holds: the lost window, the last id, the counts.
@@ -509,6 +529,20 @@ impl Session {
 
 fn to_value(e: &LiveEstimate) -> Result<serde_json::Value, ServeError> {
     serde_json::to_value(e).map_err(|e| ServeError::Message(e.to_string()))
+}
+
+/// `ln w` of non-negative finite weights, not all zero; `what` names them in errors.
+fn log_of_weights(weights: &[f32], what: &str) -> Result<Vec<f32>, ServeError> {
+    if let Some(i) = weights.iter().position(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(ServeError::Message(format!(
+            "{what}: cell {i} holds {}, not a non-negative finite weight",
+            weights[i]
+        )));
+    }
+    if weights.iter().all(|v| *v == 0.0) {
+        return Err(ServeError::Message(format!("{what}: every weight is zero")));
+    }
+    Ok(weights.iter().map(|v| v.ln()).collect())
 }
 
 fn check_latlon(lat_deg: f64, lon_deg: f64) -> Result<LatLon, ServeError> {

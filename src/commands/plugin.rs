@@ -70,6 +70,7 @@ pub fn run(c: PluginCommand) -> Result<()> {
                             format!("plugin {}", l.meta().version),
                             format!("  [{}]", l.path().display()),
                         ),
+                        Origin::Host(by) => (by.clone(), String::new()),
                     };
                     println!(
                         "{:<10} {:<16} {:<14} {}{library}",

@@ -61,11 +61,8 @@ pub fn helsinki_map_and_paths(
     (map, paths)
 }
 
-/// Every plugin package of the workspace with its library file. The tests build them all in
-/// one `cargo build` so that every test binary asks for the same package set: one feature
-/// resolution, one build of the dependencies in `target/plugin-tests`, and later calls are
-/// no-ops. (A per-test package subset resolves features differently and rebuilds shared
-/// dependencies such as `image`, `ort` and `reqwest` once per subset.)
+/// Every plugin package of the workspace with its library file (see [`plugin_dir`] for how
+/// they are built).
 pub const PLUGINS: [(&str, &str); 13] = [
     ("loci-plugin-msm", "libloci_plugin_msm.so"),
     ("loci-plugin-particle", "libloci_plugin_particle.so"),
@@ -94,20 +91,39 @@ pub const PLUGINS: [(&str, &str); 13] = [
     ),
 ];
 
-/// Builds every plugin of [`PLUGINS`] once per test binary, in the plugin tests' own target
-/// directory (so it never waits on the cargo that runs the tests); returns its `debug` folder.
+/// Builds every plugin of [`PLUGINS`] once per test binary and returns the folder that holds
+/// them: this test binary's own profile folder (`target/debug`).
+///
+/// The plugins are built by `cargo build --workspace --lib --bins --tests`: the same package
+/// set and the same feature resolution as the `cargo test --workspace` that runs the tests, so
+/// every dependency is already built and only the plugin libraries themselves are linked.
+/// (A build of just the plugin packages resolves features differently — `serde`, `syn`,
+/// `hyper` and the crates above them — and compiled the dependency graph a second time: about
+/// ten minutes of a two-core CI machine.) Cargo releases the target folder's lock before it
+/// runs the tests, so this build does not wait on the one that started them.
 pub fn plugin_dir() -> &'static std::path::Path {
     static DIR: std::sync::OnceLock<std::path::PathBuf> = std::sync::OnceLock::new();
     DIR.get_or_init(|| {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let target = root.join("target").join("plugin-tests");
+        // target/debug/deps/<this test> → target/debug.
+        let exe = std::env::current_exe().expect("test binary path");
+        let profile_dir = exe
+            .parent()
+            .and_then(std::path::Path::parent)
+            .expect("test binary in <target>/<profile>/deps")
+            .to_path_buf();
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.current_dir(root)
-            .args(["build", "--offline", "--target-dir"])
-            .arg(&target);
-        for (package, _) in PLUGINS {
-            cmd.args(["-p", package]);
+        cmd.current_dir(root).args([
+            "build",
+            "--offline",
+            "--workspace",
+            "--lib",
+            "--bins",
+            "--tests",
+        ]);
+        if profile_dir.ends_with("release") {
+            cmd.arg("--release");
         }
         let out = cmd.output().expect("run cargo");
         assert!(
@@ -115,7 +131,14 @@ pub fn plugin_dir() -> &'static std::path::Path {
             "building plugins: {}",
             String::from_utf8_lossy(&out.stderr)
         );
-        target.join("debug")
+        for (package, file) in PLUGINS {
+            assert!(
+                profile_dir.join(file).is_file(),
+                "{package}: {} was not built",
+                profile_dir.join(file).display()
+            );
+        }
+        profile_dir
     })
 }
 
