@@ -89,10 +89,21 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
         shown.len()
     );
 
-    // Extraction: resumable records; the composited texts are read back.
+    // Extraction: resumable records; the composited texts are read back. The signs sit inside
+    // the four views (20° and 200°), so the seam views are left out throughout (half the
+    // reading time); the next test covers them.
     let out = tmp.path().join("ocr.jsonl");
     let (d, o) = (dir.display().to_string(), out.display().to_string());
-    common::ok(&["extract", "--backend", "ocr", "--panoramas", &d, "-o", &o]);
+    common::ok(&[
+        "extract",
+        "--backend",
+        "ocr",
+        "--ocr-no-seam-views",
+        "--panoramas",
+        &d,
+        "-o",
+        &o,
+    ]);
     let recs = records(&out);
     assert_eq!(recs.len(), sim_records.len());
     assert!(
@@ -135,7 +146,16 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
             > 0.0
     );
     // A second run reads nothing again.
-    let again = common::ok(&["extract", "--backend", "ocr", "--panoramas", &d, "-o", &o]);
+    let again = common::ok(&[
+        "extract",
+        "--backend",
+        "ocr",
+        "--ocr-no-seam-views",
+        "--panoramas",
+        &d,
+        "-o",
+        &o,
+    ]);
     assert!(String::from_utf8_lossy(&again.stderr).contains("0 to do"));
     assert_eq!(records(&out).len(), sim_records.len());
 
@@ -159,7 +179,16 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
         std::fs::read_to_string(Path::new(&o).join("steps.csv")).unwrap()
     };
     let replayed = run("replay", &["--extractor", "replay", "--annotations", &o]);
-    let live = run("live", &["--extractor", "ocr", "--panorama-dir", &d]);
+    let live = run(
+        "live",
+        &[
+            "--extractor",
+            "ocr",
+            "--ocr-no-seam-views",
+            "--panorama-dir",
+            &d,
+        ],
+    );
     assert_eq!(live, replayed);
     // The expert saw the annotations (observed steps are marked 1 in the `observed` column, the ninth).
     let observed = replayed
@@ -175,7 +204,7 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
     std::fs::write(
         &lua,
         format!(
-            "return {{\n  map = {map:?},\n  paths = {paths:?},\n  output = {:?},\n  extractor = {{ type = \"ocr\", panoramas = {d:?}, min_text_score = 0.8 }},\n  experts = {{ {{ type = \"msm\", matcher = {{ type = \"tag-similarity\" }} }} }},\n}}\n",
+            "return {{\n  map = {map:?},\n  paths = {paths:?},\n  output = {:?},\n  extractor = {{ type = \"ocr\", panoramas = {d:?}, min_text_score = 0.8, seam_views = false }},\n  experts = {{ {{ type = \"msm\", matcher = {{ type = \"tag-similarity\" }} }} }},\n}}\n",
             lua_out.display().to_string()
         ),
     )
@@ -207,6 +236,7 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
         "panoramas": d,
         "models_dir": models.join("pp-ocrv4"),
         "onnx_runtime": models.join("onnxruntime/libonnxruntime.so"),
+        "seam_views": false,
     })
     .to_string();
     let from_plugin = run(

@@ -3,7 +3,7 @@
 //! The `loci._loci` extension module behind the `loci` Python package (python/loci): maps
 //! ([`map::Map`]), the live localizer ([`localizer::Localizer`], a `loci serve` session
 //! driven by method calls), experts written in Python ([`expert::PyExpert`]) and whole runs
-//! ([`run`]).
+//! (`run`, and `paths` for evaluation paths).
 //!
 //! Key decision: **the native layer speaks JSON text and little-endian bytes, the Python
 //! layer speaks dicts and numpy.** Configurations, annotations and estimates cross as the

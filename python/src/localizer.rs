@@ -1,6 +1,6 @@
 //! `loci.Localizer`: one `loci serve` session driven by method calls.
 //!
-//! The Python layer sends the protocol's messages as JSON lines to [`Localizer::handle`], so a
+//! The Python layer sends the protocol's messages as JSON lines to `Localizer.handle`, so a
 //! notebook and a robot on `loci serve --stdio` get the same answers, errors and counts from
 //! the same code (loci_serve::Session); arrays come back as little-endian bytes.
 

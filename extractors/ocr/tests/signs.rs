@@ -86,7 +86,13 @@ fn found(reading: &Reading, case: &Case, azimuth_deg: f64) -> bool {
 
 #[test]
 fn composited_signs_are_read_with_their_view_and_tags_and_the_bare_panorama_gives_none() {
-    let x = OcrExtractor::new(OcrOptions::default(), &models()).unwrap_or_else(|e| panic!("{e}"));
+    // Every sign sits inside one of the four views, so the seam views (tested on their own
+    // in tests/ocr.rs) are left out: half the reading time of these 25 panoramas.
+    let options = OcrOptions {
+        seam_views: false,
+        ..OcrOptions::default()
+    };
+    let x = OcrExtractor::new(options, &models()).unwrap_or_else(|e| panic!("{e}"));
     let bare = x
         .read(&Panorama::new(panorama()).unwrap_or_else(|e| panic!("{e}")))
         .unwrap_or_else(|e| panic!("{e}"));
