@@ -94,16 +94,19 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
     // reading time); the next test covers them.
     let out = tmp.path().join("ocr.jsonl");
     let (d, o) = (dir.display().to_string(), out.display().to_string());
-    common::ok(&[
-        "extract",
-        "--backend",
-        "ocr",
-        "--ocr-no-seam-views",
-        "--panoramas",
-        &d,
-        "-o",
-        &o,
-    ]);
+    let extract = || {
+        common::ok(&[
+            "extract",
+            "--backend",
+            "ocr",
+            "--ocr-no-seam-views",
+            "--panoramas",
+            &d,
+            "-o",
+            &o,
+        ])
+    };
+    extract();
     let recs = records(&out);
     assert_eq!(recs.len(), sim_records.len());
     assert!(
@@ -146,16 +149,7 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
             > 0.0
     );
     // A second run reads nothing again.
-    let again = common::ok(&[
-        "extract",
-        "--backend",
-        "ocr",
-        "--ocr-no-seam-views",
-        "--panoramas",
-        &d,
-        "-o",
-        &o,
-    ]);
+    let again = extract();
     assert!(String::from_utf8_lossy(&again.stderr).contains("0 to do"));
     assert_eq!(records(&out).len(), sim_records.len());
 
