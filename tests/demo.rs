@@ -317,4 +317,52 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
         printed["name"] = config["name"].clone();
         assert_eq!(printed, config, "{method}: printed configuration");
     }
+    // The demo's methods run together (sharing one extraction and one scoring per expert
+    // configuration per pose); a subset chosen with --methods, and each method alone, gives
+    // the full demo's steps, bit for bit.
+    let run_subset = |out: &str, methods: &str| {
+        common::ok(&[
+            "demo",
+            "--map",
+            "data/helsinki.osm.pbf",
+            "--paths",
+            "3",
+            "--length-m",
+            "600",
+            "--seed",
+            "2",
+            "--methods",
+            methods,
+            "-o",
+            &d(out),
+        ])
+    };
+    run_subset("subset", "loci-particles,coarse");
+    run_subset("alone", "loci-landmarks-only");
+    for (dir, method) in [
+        ("subset", "loci-particles"),
+        ("subset", "coarse"),
+        ("alone", "loci-landmarks-only"),
+    ] {
+        assert!(
+            steps(&format!("demo/{method}")) == steps(&format!("{dir}/{method}")),
+            "{method} in --methods run `{dir}`"
+        );
+    }
+    assert!(!dir.path().join("subset/loci").exists());
+    let timing: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("subset/timing.json")).unwrap(),
+    )
+    .unwrap();
+    assert!(timing["wall_s"].as_f64().unwrap() >= timing["methods_wall_s"].as_f64().unwrap());
+    assert_eq!(timing["paths"], 3);
+    let shares = timing["methods_s"].as_object().unwrap();
+    assert_eq!(shares.len(), 2);
+    let total: f64 = shares.values().map(|v| v.as_f64().unwrap()).sum();
+    assert!((total - timing["methods_wall_s"].as_f64().unwrap()).abs() < 1e-6);
+    let e = common::fails(&["demo", "--methods", "loci,lcoi", "-o", &d("bad")]);
+    assert!(
+        e.contains("unknown method `lcoi`") && e.contains("loci-landmarks-only"),
+        "{e}"
+    );
 }

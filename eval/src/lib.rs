@@ -20,6 +20,7 @@ pub mod paths;
 pub mod plot;
 pub mod roads;
 pub mod runner;
+pub mod share;
 pub mod timing;
 
 pub use error::EvalError;

@@ -9,6 +9,7 @@
 //! its first observation, naming the gate.
 
 use crate::observers::{Observers, Scratch};
+use crate::share::StepShare;
 use crate::timing::StepTiming;
 use loci_core::{Annotation, BundleMatch, ComponentError, Filter, FilterError, Panorama};
 use loci_core::{PointM, VectorM};
@@ -56,6 +57,9 @@ pub struct ObserveExtras<'a> {
     pub matches: Option<&'a mut Vec<BundleMatch>>,
     /// Receives the stage times and the filter update's time.
     pub timing: Option<&'a mut StepTiming>,
+    /// Results of other runs at the same pose to reuse, and to add this run's to
+    /// ([`crate::share`]).
+    pub share: Option<&'a mut StepShare>,
 }
 
 impl<O: Deref<Target = Observers>> Localizer<O> {
@@ -148,6 +152,7 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
             truth_m,
             matches,
             mut timing,
+            share,
             ..
         } = extras;
         let (informative, annotations) = obs.cell_log_likelihood(
@@ -159,6 +164,7 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
             &mut self.scratch,
             matches,
             timing.as_deref_mut().map(|t| &mut t.stages),
+            share,
         )?;
         if informative {
             let t = std::time::Instant::now();

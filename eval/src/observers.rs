@@ -2,6 +2,7 @@
 //! fused (weights or a fusion rule) and mapped to the filter's cells — one observation's
 //! log-likelihood per cell, what a filter's update takes.
 
+use crate::share::StepShare;
 use crate::timing::StageTimes;
 use loci_core::{
     Annotation, CellPatchMap, ComponentError, Evidence, Expert, Extractor, Observation, Panorama,
@@ -92,6 +93,14 @@ impl Observers {
         }
     }
 
+    /// Where this side's annotations and pictures come from (see [`crate::share`]).
+    fn source_key(&self) -> crate::share::SourceKey {
+        (
+            crate::share::identity(self.extractor.as_ref()),
+            crate::share::identity(self.images.as_ref()),
+        )
+    }
+
     /// The experts' keys, in order: one per expert instance — its name ([`Expert::name`]),
     /// with `#i` (its 1-based position) when several experts share the name. What fusion
     /// rules, `fusion_weights.csv` and the per-expert times of `timing.json` and `loci bench
@@ -122,6 +131,7 @@ impl Observers {
         scratch: &mut Scratch,
         mut matches: Option<&mut Vec<loci_core::BundleMatch>>,
         mut times: Option<&mut StageTimes>,
+        mut share: Option<&mut StepShare>,
     ) -> Result<(bool, Vec<Annotation>), ComponentError> {
         let mut clock = Stopwatch::start();
         // The truth gate: only simulators see the copy with the true position.
@@ -142,9 +152,23 @@ impl Observers {
             (Some(s), true) => s,
             _ => panorama,
         };
+        let source = self.source_key();
         let annotations: Vec<Annotation> = match (given, &self.extractor) {
-            (Some(a), _) => a,
-            (None, Some(x)) => x.extract(for_component(self.truth.extractor))?,
+            (Some(a), _) => {
+                // Annotations from elsewhere: nothing computed from them is shared.
+                share = None;
+                a
+            }
+            (None, Some(x)) => match share.as_deref_mut().and_then(|s| s.annotations(source)) {
+                Some(a) => a,
+                None => {
+                    let a = x.extract(for_component(self.truth.extractor))?;
+                    if let Some(s) = share.as_deref_mut() {
+                        s.keep_annotations(source, &a);
+                    }
+                    a
+                }
+            },
             (None, None) => Vec::new(),
         };
         let extract_s = clock.lap();
@@ -160,6 +184,7 @@ impl Observers {
             matches.as_deref_mut(),
             &mut clock,
             times.as_deref_mut().map(|t| &mut t.experts_s),
+            share,
         )?;
         if let Some(m) = matches {
             m.sort_by(|x, y| y.score.total_cmp(&x.score));
@@ -212,6 +237,7 @@ impl Observers {
     /// Every expert's patch log-likelihoods into `scratch.per_expert` (expert `i` at
     /// `i·P..(i+1)·P`), checked (patch count; no NaN or +∞, named by the expert); returns
     /// which experts were informative. Each expert's time is pushed to `expert_s`.
+    #[allow(clippy::too_many_arguments)]
     fn score_experts<'p>(
         &self,
         annotations: &[Annotation],
@@ -220,7 +246,13 @@ impl Observers {
         mut matches: Option<&mut Vec<loci_core::BundleMatch>>,
         clock: &mut Stopwatch,
         mut expert_s: Option<&mut Vec<f64>>,
+        mut share: Option<&mut StepShare>,
     ) -> Result<Vec<bool>, ComponentError> {
+        // A run that reports matched bundles scores itself (the share holds no matches).
+        if matches.is_some() {
+            share = None;
+        }
+        let source = self.source_key();
         let p = self.patches;
         scratch.per_expert.resize(self.experts.len() * p, 0.0);
         let mut informative = vec![false; self.experts.len()];
@@ -235,6 +267,15 @@ impl Observers {
                 ));
             }
             let out = &mut scratch.per_expert[i * p..(i + 1) * p];
+            let key = crate::share::identity(Some(e));
+            if let Some(shared) = share.as_deref_mut().and_then(|s| s.score(key, source, out)) {
+                informative[i] = shared;
+                let s = clock.lap();
+                if let Some(t) = expert_s.as_deref_mut() {
+                    t.push(s);
+                }
+                continue;
+            }
             let obs = Observation {
                 panorama: for_component(self.truth.expert(i)),
                 annotations,
@@ -255,6 +296,9 @@ impl Observers {
                 ));
             }
             informative[i] = evidence == Evidence::Informative;
+            if let Some(sh) = share.as_deref_mut() {
+                sh.keep_score(key, source, informative[i], out);
+            }
             let s = clock.lap();
             if let Some(t) = expert_s.as_deref_mut() {
                 t.push(s);

@@ -6,6 +6,7 @@ use crate::localizer::{LocalizeError, Localizer, ObserveExtras};
 use crate::metrics::{PathMetrics, RADII_M, StepRecord};
 use crate::observers::Scratch;
 use crate::paths::{EvalPath, PathSet};
+use crate::share::StepShare;
 use crate::timing::StepTiming;
 use loci_core::{Annotation, Filter, FilterError, Panorama};
 
@@ -93,138 +94,209 @@ fn prior_record(filter: &dyn Filter, path: &EvalPath) -> Result<Option<StepRecor
     Ok(Some(record(filter, &at, false)?.0))
 }
 
-/// Runs one path.
-fn run_path(
+/// One run of a set run together over the same paths ([`run_paths_together`]): its filter
+/// factory, observation side and logger, over `cells` filter cells.
+pub struct RunSpec<'a> {
+    /// Filter cells (the scratch buffers' size).
+    pub cells: usize,
+    /// One filter per path.
+    pub make_filter: &'a FilterFactory<'a>,
+    /// The observation side; `None` for odometry only.
+    pub observers: Option<&'a Observers>,
+    /// Receives every step, when given.
+    pub logger: Option<&'a dyn StepLogger>,
+}
+
+/// One run's state along one path.
+struct PathRun<'o> {
+    loc: Localizer<&'o Observers>,
+    logger: Option<&'o dyn StepLogger>,
+    wants_belief: bool,
+    belief: Vec<f32>,
+    records: Vec<StepRecord>,
+    timings: Vec<StepTiming>,
+    prior: Option<StepRecord>,
+}
+
+fn filter_error(path_id: usize, step: usize) -> impl Fn(FilterError) -> EvalError {
+    move |source| EvalError::Filter {
+        path_id,
+        step,
+        source,
+    }
+}
+
+/// Starts run `spec` on `path` with `scratch`: the filter from the factory (which hands the
+/// start on only to a filter with a start prior, the caller's gate `FilterStart`) and the
+/// prior's record.
+fn start_run<'o>(
     path: &EvalPath,
-    make_filter: &FilterFactory<'_>,
-    observers: Option<&Observers>,
-    logger: Option<&dyn StepLogger>,
+    spec: &RunSpec<'o>,
     scratch: &mut Scratch,
-    progress: &(dyn Fn() + Sync),
-) -> Result<PathMetrics, EvalError> {
+) -> Result<PathRun<'o>, EvalError> {
     let n = path.positions_m.len();
-    let wants_belief = logger.is_some_and(|l| l.wants_belief(path.id));
-    let mut belief = Vec::new();
-    let fail = |step: usize| {
-        move |source| EvalError::Filter {
-            path_id: path.id,
-            step,
-            source,
-        }
-    };
-    // The start goes to the factory, which hands it on only to a filter with a start prior
-    // (the caller's gate, `FilterStart`).
-    let filter = make_filter(&FilterStart {
+    let filter = (spec.make_filter)(&FilterStart {
         path_id: path.id,
         start_m: (n > 0).then(|| path.position(0)),
     })
-    .map_err(fail(0))?;
-    let mut loc = Localizer::with_scratch(filter, observers, std::mem::take(scratch), path.id);
-    let result = run_steps(path, &mut loc, logger, wants_belief, &mut belief, progress);
-    *scratch = loc.into_scratch();
-    result
+    .map_err(filter_error(path.id, 0))?;
+    // The prior, before any observation, around the first pose (steps.csv step −1).
+    let prior = prior_record(filter.as_ref(), path).map_err(filter_error(path.id, 0))?;
+    let loc = Localizer::with_scratch(filter, spec.observers, std::mem::take(scratch), path.id);
+    Ok(PathRun {
+        loc,
+        logger: spec.logger,
+        wants_belief: spec.logger.is_some_and(|l| l.wants_belief(path.id)),
+        belief: Vec::new(),
+        records: Vec::with_capacity(n),
+        timings: Vec::with_capacity(n),
+        prior,
+    })
 }
 
-/// The steps of `path` through `loc` (what [`run_path`] does once the filter is made).
-fn run_steps(
+/// Step `k` of `path` for one run: observation update (reusing and adding to `share`),
+/// record, log, motion update.
+fn run_step(
     path: &EvalPath,
-    loc: &mut Localizer<&Observers>,
-    logger: Option<&dyn StepLogger>,
-    wants_belief: bool,
-    belief: &mut Vec<f32>,
-    progress: &(dyn Fn() + Sync),
-) -> Result<PathMetrics, EvalError> {
+    k: usize,
+    distance_m: f64,
+    run: &mut PathRun<'_>,
+    share: &mut StepShare,
+) -> Result<(), EvalError> {
     let n = path.positions_m.len();
-    let fail = |step: usize| {
-        move |source| EvalError::Filter {
-            path_id: path.id,
-            step,
-            source,
-        }
-    };
-    let mut records = Vec::with_capacity(n);
-    // The prior, before any observation, around the first pose (steps.csv step −1).
-    let prior = prior_record(loc.filter(), path).map_err(fail(0))?;
-    let mut distance_m = 0.0;
-    let mut timings = Vec::with_capacity(n);
-    for k in 0..n {
-        let started = std::time::Instant::now();
-        let mut timing = StepTiming::default();
-        let truth = path.position(k);
-        let mut observed = false;
-        let mut annotations = Vec::new();
-        let mut matches = Vec::new();
-        if loc.observers().is_some() {
-            let pano = panorama_of(loc.observers(), path, k);
-            let done = loc
-                .observe(
-                    &pano,
-                    None,
-                    ObserveExtras {
-                        truth_m: Some(truth),
-                        step: Some(k),
-                        matches: logger.is_some().then_some(&mut matches),
-                        timing: Some(&mut timing),
-                    },
-                )
-                .map_err(|e| match e {
-                    LocalizeError::Component(source) => EvalError::Component {
-                        path_id: path.id,
-                        step: k,
-                        source,
-                    },
-                    LocalizeError::Filter(source) => EvalError::Filter {
-                        path_id: path.id,
-                        step: k,
-                        source,
-                    },
-                })?;
-            observed = done.informative;
-            annotations = done.annotations;
-        }
-        let t = std::time::Instant::now();
-        let at = Pose {
-            step: k,
-            distance_m,
-            truth_m: truth,
-            time_s: path.times_s.get(k).copied(),
-        };
-        let (rec, est) = record(loc.filter(), &at, observed).map_err(fail(k))?;
-        records.push(rec);
-        timing.metrics_s = t.elapsed().as_secs_f64();
-        if let Some(l) = logger {
-            let t = std::time::Instant::now();
-            let has_belief = wants_belief && loc.filter().log_belief(belief);
-            l.step(&StepView {
-                path_id: path.id,
-                record: &records[k],
-                truth_m: truth,
-                estimate: est,
-                annotations: &annotations,
-                matches: &matches,
-                log_belief: has_belief.then_some(&belief[..]),
-            });
-            timing.logging_s = t.elapsed().as_secs_f64();
-        }
-        if k + 1 < n {
-            let t = std::time::Instant::now();
-            loc.predict(path.odometry(k)).map_err(fail(k))?;
-            timing.filter_predict_s = t.elapsed().as_secs_f64();
-            distance_m += path.step_length_m(k);
-        }
-        timing.step_s = started.elapsed().as_secs_f64();
-        timings.push(timing);
-        progress();
+    let started = std::time::Instant::now();
+    let mut timing = StepTiming::default();
+    let truth = path.position(k);
+    let mut observed = false;
+    let mut annotations = Vec::new();
+    let mut matches = Vec::new();
+    let loc = &mut run.loc;
+    if loc.observers().is_some() {
+        let pano = panorama_of(loc.observers(), path, k);
+        let done = loc
+            .observe(
+                &pano,
+                None,
+                ObserveExtras {
+                    truth_m: Some(truth),
+                    step: Some(k),
+                    matches: run.logger.is_some().then_some(&mut matches),
+                    timing: Some(&mut timing),
+                    share: Some(share),
+                },
+            )
+            .map_err(|e| match e {
+                LocalizeError::Component(source) => EvalError::Component {
+                    path_id: path.id,
+                    step: k,
+                    source,
+                },
+                LocalizeError::Filter(source) => EvalError::Filter {
+                    path_id: path.id,
+                    step: k,
+                    source,
+                },
+            })?;
+        observed = done.informative;
+        annotations = done.annotations;
     }
+    let t = std::time::Instant::now();
+    let at = Pose {
+        step: k,
+        distance_m,
+        truth_m: truth,
+        time_s: path.times_s.get(k).copied(),
+    };
+    let (rec, est) = record(loc.filter(), &at, observed).map_err(filter_error(path.id, k))?;
+    run.records.push(rec);
+    timing.metrics_s = t.elapsed().as_secs_f64();
+    if let (Some(l), Some(rec)) = (run.logger, run.records.last()) {
+        let t = std::time::Instant::now();
+        let has_belief = run.wants_belief && loc.filter().log_belief(&mut run.belief);
+        l.step(&StepView {
+            path_id: path.id,
+            record: rec,
+            truth_m: truth,
+            estimate: est,
+            annotations: &annotations,
+            matches: &matches,
+            log_belief: has_belief.then_some(&run.belief[..]),
+        });
+        timing.logging_s = t.elapsed().as_secs_f64();
+    }
+    if k + 1 < n {
+        let t = std::time::Instant::now();
+        loc.predict(path.odometry(k))
+            .map_err(filter_error(path.id, k))?;
+        timing.filter_predict_s = t.elapsed().as_secs_f64();
+    }
+    timing.step_s = started.elapsed().as_secs_f64();
+    run.timings.push(timing);
+    Ok(())
+}
+
+/// The metrics of one finished run along `path`.
+fn finish_run(path: &EvalPath, run: PathRun<'_>) -> (PathMetrics, Scratch) {
+    let n = path.positions_m.len();
     let lengths: Vec<f64> = (0..n.saturating_sub(1))
         .map(|k| path.step_length_m(k))
         .collect();
-    let mut metrics = PathMetrics::from_records(path.id, records, &lengths);
-    metrics.timings = timings;
-    Ok(match prior {
+    let mut metrics = PathMetrics::from_records(path.id, run.records, &lengths);
+    metrics.timings = run.timings;
+    let metrics = match run.prior {
         Some(p) => metrics.with_prior(p),
         None => metrics,
-    })
+    };
+    (metrics, run.loc.into_scratch())
+}
+
+/// Runs every run of `specs` along one path in lockstep — at each pose every run's step, in
+/// order, sharing what their components have in common ([`crate::share`]) — with one scratch
+/// per run (taken and given back).
+fn run_path_together(
+    path: &EvalPath,
+    specs: &[RunSpec<'_>],
+    scratches: &mut [Scratch],
+    share: &mut StepShare,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<PathMetrics>, EvalError> {
+    let mut runs = Vec::with_capacity(specs.len());
+    let mut failed = None;
+    for (spec, scratch) in specs.iter().zip(scratches.iter_mut()) {
+        match start_run(path, spec, scratch) {
+            Ok(r) => runs.push(r),
+            Err(e) => {
+                failed = Some(e);
+                break;
+            }
+        }
+    }
+    let mut distance_m = 0.0;
+    if failed.is_none() {
+        'steps: for k in 0..path.positions_m.len() {
+            share.clear();
+            for run in &mut runs {
+                if let Err(e) = run_step(path, k, distance_m, run, share) {
+                    failed = Some(e);
+                    break 'steps;
+                }
+                progress();
+            }
+            if k + 1 < path.positions_m.len() {
+                distance_m += path.step_length_m(k);
+            }
+        }
+    }
+    let mut out = Vec::with_capacity(runs.len());
+    for (run, scratch) in runs.into_iter().zip(scratches.iter_mut()) {
+        let (metrics, back) = finish_run(path, run);
+        *scratch = back;
+        out.push(metrics);
+    }
+    match failed {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
 }
 
 /// Runs one path on this thread (what [`run_paths`] does for each), with `cells` filter
@@ -236,8 +308,22 @@ pub fn run_single_path(
     observers: Option<&Observers>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<PathMetrics, EvalError> {
-    let mut scratch = Scratch::for_run(cells, observers);
-    run_path(path, make_filter, observers, None, &mut scratch, progress)
+    let spec = RunSpec {
+        cells,
+        make_filter,
+        observers,
+        logger: None,
+    };
+    let mut scratch = [Scratch::for_run(cells, observers)];
+    let mut got = run_path_together(
+        path,
+        std::slice::from_ref(&spec),
+        &mut scratch,
+        &mut StepShare::default(),
+        progress,
+    )?;
+    got.pop()
+        .ok_or_else(|| EvalError::BadOption("no run".into()))
 }
 
 /// Runs every path of `set` in parallel and returns the metrics in path order.
@@ -292,11 +378,49 @@ pub fn run_paths_logged(
     logger: Option<&dyn StepLogger>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<PathMetrics>, EvalError> {
-    set.paths
+    let spec = RunSpec {
+        cells,
+        make_filter,
+        observers,
+        logger,
+    };
+    let mut runs = run_paths_together(set, std::slice::from_ref(&spec), progress)?;
+    runs.pop()
+        .ok_or_else(|| EvalError::BadOption("no run".into()))
+}
+
+/// Runs every run of `specs` on every path of `set`, in lockstep along each path (paths in
+/// parallel), sharing per pose what their components have in common (one extraction, one
+/// scoring per distinct expert instance: [`crate::share`]); returns each run's metrics in
+/// path order, in `specs` order. Every run's metrics are those it gets alone, bit for bit.
+/// `progress` is called once per step of each run. The first failing path aborts.
+pub fn run_paths_together(
+    set: &PathSet,
+    specs: &[RunSpec<'_>],
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<Vec<PathMetrics>>, EvalError> {
+    let per_path: Vec<Vec<PathMetrics>> = set
+        .paths
         .par_iter()
         .map_init(
-            || Scratch::for_run(cells, observers),
-            |scratch, path| run_path(path, make_filter, observers, logger, scratch, progress),
+            || {
+                let scratches: Vec<Scratch> = specs
+                    .iter()
+                    .map(|s| Scratch::for_run(s.cells, s.observers))
+                    .collect();
+                (scratches, StepShare::default())
+            },
+            |(scratches, share), path| run_path_together(path, specs, scratches, share, progress),
         )
-        .collect()
+        .collect::<Result<_, _>>()?;
+    let mut runs: Vec<Vec<PathMetrics>> = specs
+        .iter()
+        .map(|_| Vec::with_capacity(set.paths.len()))
+        .collect();
+    for path in per_path {
+        for (run, m) in runs.iter_mut().zip(path) {
+            run.push(m);
+        }
+    }
+    Ok(runs)
 }

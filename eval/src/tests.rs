@@ -458,3 +458,109 @@ fn only_simulators_are_handed_the_truth_and_every_component_the_picture() {
     // The runner offers the factory the start; the binary's gate decides who gets it.
     assert!(starts.lock().unwrap().iter().all(Option::is_some));
 }
+
+/// An expert (a simulator) that counts its calls and peaks at the true position.
+struct Beacon {
+    centres: Vec<loci_core::PointM>,
+    sigma_m: f64,
+    calls: std::sync::atomic::AtomicUsize,
+}
+
+impl loci_core::Expert for Beacon {
+    fn name(&self) -> &str {
+        "beacon"
+    }
+    fn patches(&self) -> usize {
+        self.centres.len()
+    }
+    fn log_likelihood(
+        &self,
+        o: &loci_core::Observation<'_>,
+        ll: &mut [f32],
+    ) -> Result<loci_core::Evidence, loci_core::ComponentError> {
+        self.calls
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let t = o.panorama.true_position_m.unwrap();
+        for (v, c) in ll.iter_mut().zip(&self.centres) {
+            *v = (-(c - t).norm_squared() / (2.0 * self.sigma_m * self.sigma_m)) as f32;
+        }
+        Ok(loci_core::Evidence::Informative)
+    }
+}
+
+/// Runs together share an expert instance's answer per pose (it is called once per pose,
+/// not once per run) and each run's metrics are those it gets alone, bit for bit.
+#[test]
+fn runs_together_share_one_instance_per_pose_and_match_their_runs_alone() {
+    use crate::runner::{RunSpec, run_paths_together};
+    let m = lattice_map(10, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let set = random_walks(
+        &g,
+        m.frame(),
+        &WalkOptions {
+            count: 3,
+            length_m: 400.0,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let grid = CellGrid::covering(m.extent_m(), 25.0).unwrap();
+    let patches = loci_core::PatchGrid::lattice(m.extent_m(), 73.0, 36.5).unwrap();
+    let beacon = |sigma_m: f64| {
+        std::sync::Arc::new(Beacon {
+            centres: patches.centres().to_vec(),
+            sigma_m,
+            calls: Default::default(),
+        })
+    };
+    let (shared, own) = (beacon(60.0), beacon(90.0));
+    let side = |experts: Vec<std::sync::Arc<dyn loci_core::Expert>>, weights: Vec<f32>| {
+        let n = experts.len();
+        Observers {
+            extractor: None,
+            experts,
+            cells: std::sync::Arc::new(loci_core::CellPatchMap::build(&grid, &patches)),
+            patches: patches.len(),
+            weights,
+            rule: None,
+            truth: TruthAccess {
+                extractor: false,
+                experts: vec![true; n],
+            },
+            images: None,
+        }
+    };
+    let a = side(vec![shared.clone()], vec![1.0]);
+    let b = side(vec![shared.clone(), own.clone()], vec![0.5, 1.0]);
+    let uniform = |_: &FilterStart| -> Result<Box<dyn Filter>, loci_core::FilterError> {
+        Ok(Box::new(HistogramFilter::new(
+            grid,
+            HistogramOptions::default(),
+            Prior::Uniform,
+        )?))
+    };
+    let alone_a = run_paths(&set, grid.len(), &uniform, Some(&a), &|| {}).unwrap();
+    let alone_b = run_paths(&set, grid.len(), &uniform, Some(&b), &|| {}).unwrap();
+    let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
+    let calls = |e: &Beacon| e.calls.swap(0, std::sync::atomic::Ordering::Relaxed);
+    assert_eq!((calls(&shared), calls(&own)), (2 * poses, poses));
+    let spec = |o| RunSpec {
+        cells: grid.len(),
+        make_filter: &uniform,
+        observers: Some(o),
+        logger: None,
+    };
+    let together = run_paths_together(&set, &[spec(&a), spec(&b)], &|| {}).unwrap();
+    // The shared instance answered once per pose for both runs.
+    assert_eq!((calls(&shared), calls(&own)), (poses, poses));
+    for (alone, got) in [(&alone_a, &together[0]), (&alone_b, &together[1])] {
+        assert_eq!(alone.len(), got.len());
+        for (x, y) in alone.iter().zip(got) {
+            assert_eq!(x.records, y.records);
+            assert_eq!(x.edc_m, y.edc_m);
+        }
+    }
+    // The two runs differ (the second has another expert), so the test can tell them apart.
+    assert_ne!(together[0][0].records, together[1][0].records);
+}

@@ -64,6 +64,7 @@ pub fn start_pose_wanted(filter: &ComponentConfig) -> bool {
 pub type SharedFilterFactory = Arc<loci_eval::FilterFactory<'static>>;
 
 /// What a constructor returns, by kind.
+#[derive(Clone)]
 pub enum Built {
     /// An expert.
     Expert(Arc<dyn Expert>),
@@ -157,6 +158,24 @@ impl<'a> BuildContext<'a> {
 }
 
 struct BundlesOf(Arc<Vec<TagBundle>>);
+
+/// The experts and extractors built in one [`Shared`], by kind, resolved configuration and
+/// grids ([`Registry::build_expert`]).
+#[derive(Default)]
+struct Instances(std::sync::Mutex<std::collections::HashMap<String, Built>>);
+
+impl Instances {
+    fn get(&self, key: &str) -> Option<Built> {
+        // A poisoned lock means a constructor panicked elsewhere: build afresh.
+        self.0.lock().ok().and_then(|m| m.get(key).cloned())
+    }
+
+    fn put(&self, key: String, built: Built) {
+        if let Ok(mut m) = self.0.lock() {
+            m.insert(key, built);
+        }
+    }
+}
 
 /// The typed options of a built-in component: the one options type of its crate (serde
 /// with defaults and `deny_unknown_fields`, a doc comment per field, `JsonSchema`), from
@@ -679,19 +698,51 @@ impl Registry {
         })
     }
 
+    /// Builds component `c`, or hands out the instance already built for the same kind,
+    /// resolved configuration and grids in `ctx.shared` (experts and extractors: runs that
+    /// hold one instance share its per-pose results, `loci_eval::share`). Components are
+    /// deterministic functions of what they are given, so an instance serves any number of
+    /// runs as a fresh one would.
+    fn build_shared(
+        &self,
+        kind: Kind,
+        c: &ComponentConfig,
+        ctx: &BuildContext<'_>,
+    ) -> Result<Built> {
+        let Ok(config) = serde_json::to_string(c) else {
+            return self.build(kind, c, ctx);
+        };
+        let key = format!(
+            "{}:{config}:{}:{}x{}:{:?}:{}",
+            kind.name(),
+            ctx.grid.cell_size_m,
+            ctx.grid.cols,
+            ctx.grid.rows,
+            (ctx.grid.origin_m.x, ctx.grid.origin_m.y),
+            ctx.patches.len()
+        );
+        let instances = ctx.shared.get_or_insert(Instances::default);
+        if let Some(b) = instances.get(&key) {
+            return Ok(b);
+        }
+        let b = self.build(kind, c, ctx)?;
+        instances.put(key, b.clone());
+        Ok(b)
+    }
+
     fn build(&self, kind: Kind, c: &ComponentConfig, ctx: &BuildContext<'_>) -> Result<Built> {
         let e = self.get(kind, &c.type_name)?;
         (e.build)(&c.options, ctx)
             .with_context(|| format!("building {} `{}`", kind.name(), c.type_name))
     }
 
-    /// Builds expert `c`.
+    /// Builds expert `c` (one instance per configuration and grids in `ctx.shared`).
     pub fn build_expert(
         &self,
         c: &ComponentConfig,
         ctx: &BuildContext<'_>,
     ) -> Result<Arc<dyn Expert>> {
-        match self.build(Kind::Expert, c, ctx)? {
+        match self.build_shared(Kind::Expert, c, ctx)? {
             Built::Expert(e) => Ok(e),
             _ => bail!(
                 "expert `{}`: its constructor built another kind",
@@ -700,13 +751,13 @@ impl Registry {
         }
     }
 
-    /// Builds extractor `c`.
+    /// Builds extractor `c` (one instance per configuration and grids in `ctx.shared`).
     pub fn build_extractor(
         &self,
         c: &ComponentConfig,
         ctx: &BuildContext<'_>,
     ) -> Result<Arc<dyn Extractor>> {
-        match self.build(Kind::Extractor, c, ctx)? {
+        match self.build_shared(Kind::Extractor, c, ctx)? {
             Built::Extractor(e) => Ok(e),
             _ => bail!(
                 "extractor `{}`: its constructor built another kind",

@@ -8,7 +8,7 @@ use loci_config::ExperimentConfig;
 use loci_core::LandmarkMap;
 use loci_core::io::OutputDir;
 use loci_eval::metrics::MeanCi;
-use loci_eval::runner::run_paths_logged;
+use loci_eval::runner::{RunSpec, run_paths_together};
 use loci_eval::{Observers, PathSet, Summary};
 use loci_registry::{Registry, Shared};
 use std::path::Path;
@@ -33,34 +33,56 @@ pub struct RunOutput {
     pub seconds: f64,
 }
 
-/// Runs a resolved configuration on `map` and `set` and writes its outputs. `shared` holds
-/// what several runs on the same map may share (the demo's MSM index).
-pub fn execute(
-    config: &ExperimentConfig,
+/// One run of [`execute_together`]: a resolved configuration, where it comes from, and the
+/// method name its Rerun recording is logged under (with the recording).
+pub struct RunItem<'a> {
+    /// The resolved configuration.
+    pub config: &'a ExperimentConfig,
+    /// Its origin, for the summary.
+    pub origin: RunOrigin<'a>,
+    /// The recording and the method name, when logging to Rerun.
+    pub rerun: Option<(&'a loci_rerun::Recording, &'a str)>,
+}
+
+/// A run with every component built and its output folder locked.
+struct Started<'a> {
+    config: &'a ExperimentConfig,
+    prepared: Prepared,
+    out: OutputDir,
+    describe: String,
+    logger: Option<Box<dyn loci_eval::runner::StepLogger>>,
+    script: Option<&'a Path>,
+    provenance: serde_json::Value,
+}
+
+/// Prepares `item` (every component built, the first that fails named) and locks its output
+/// folder: a second run to the same folder is refused at once instead of mixing its files.
+fn start<'a>(
+    item: RunItem<'a>,
     registry: &Registry,
     map: &Arc<LandmarkMap>,
     set: &PathSet,
     shared: &Shared,
-    rerun: Option<(&loci_rerun::Recording, &str)>,
-    origin: RunOrigin<'_>,
-) -> Result<RunOutput, RunError> {
-    let RunOrigin { script, provenance } = origin;
-    let Prepared {
-        grid,
-        patches,
-        make_filter,
-        observers,
-        evaluation,
-    } = prepare(config, registry, map, set, shared)?;
-    if let Some(note) = loci_registry::setup::cell_alignment_note(&config.grid, &grid, &patches) {
+) -> Result<Started<'a>, RunError> {
+    let RunItem {
+        config,
+        origin,
+        rerun,
+    } = item;
+    let prepared = prepare(config, registry, map, set, shared)?;
+    if let Some(note) =
+        loci_registry::setup::cell_alignment_note(&config.grid, &prepared.grid, &prepared.patches)
+    {
         eprintln!("{note}");
     }
     // Taken once every component is built (a failed start writes nothing) and held until
-    // the outputs are published: a second run to the same folder is refused at once
-    // instead of mixing its files with ours.
+    // the outputs are published.
     let out = OutputDir::lock(&config.output)?;
-    let describe = observers.as_ref().map_or("none".into(), |o| o.describe());
-    if observers.is_none() {
+    let describe = prepared
+        .observers
+        .as_ref()
+        .map_or("none".into(), |o| o.describe());
+    if prepared.observers.is_none() {
         eprintln!(
             "note: no observations (--observations): this run is odometry-only — the prior, moved by noisy odometry"
         );
@@ -71,31 +93,50 @@ pub fn execute(
         "{}: {} paths, {poses} poses, {} cells of {} m …",
         method_label(config),
         set.paths.len(),
-        grid.len(),
-        grid.cell_size_m
+        prepared.grid.len(),
+        prepared.grid.cell_size_m
     );
-    // One tick per pose (steps of all paths, in parallel), so the ETA is per method.
-    let bar = crate::progress::bar(poses as u64, &method_label(config));
-    let t0 = std::time::Instant::now();
     let logger = match rerun {
         Some((rec, method)) => {
-            Some(rec.logger(method, set.paths.len(), map, grid, &config.logging)?)
+            let l = rec.logger(method, set.paths.len(), map, prepared.grid, &config.logging)?;
+            Some(Box::new(l) as Box<dyn loci_eval::runner::StepLogger>)
         }
         None => None,
     };
-    let results = run_paths_logged(
-        set,
-        grid.len(),
-        &|p| make_filter(p),
-        observers.as_ref(),
-        logger
-            .as_ref()
-            .map(|l| l as &dyn loci_eval::runner::StepLogger),
-        &|| bar.inc(1),
-    );
-    bar.finish_and_clear();
-    let results = results?;
-    let seconds = t0.elapsed().as_secs_f64();
+    Ok(Started {
+        config,
+        prepared,
+        out,
+        describe,
+        logger,
+        script: origin.script,
+        provenance: origin.provenance,
+    })
+}
+
+/// Writes the outputs of a started run from its paths' metrics.
+fn finish(
+    s: Started<'_>,
+    map: &LandmarkMap,
+    results: &[loci_eval::PathMetrics],
+    seconds: f64,
+) -> Result<RunOutput, RunError> {
+    let Started {
+        config,
+        prepared,
+        out,
+        describe,
+        script,
+        provenance,
+        ..
+    } = s;
+    let Prepared {
+        grid,
+        patches,
+        observers,
+        evaluation,
+        ..
+    } = prepared;
     let facts = RunFacts {
         observers: describe.clone(),
         map_source: map.source().to_owned(),
@@ -117,7 +158,7 @@ pub fn execute(
         &out,
         config,
         &facts,
-        &results,
+        results,
         seconds,
         crate::outputs::Tasks::ONE,
         provenance,
@@ -139,6 +180,101 @@ pub fn execute(
         summary_json,
         seconds,
     })
+}
+
+/// Runs a resolved configuration on `map` and `set` and writes its outputs. `shared` holds
+/// what several runs on the same map may share (the demo's MSM index).
+pub fn execute(
+    config: &ExperimentConfig,
+    registry: &Registry,
+    map: &Arc<LandmarkMap>,
+    set: &PathSet,
+    shared: &Shared,
+    rerun: Option<(&loci_rerun::Recording, &str)>,
+    origin: RunOrigin<'_>,
+) -> Result<RunOutput, RunError> {
+    let item = RunItem {
+        config,
+        origin,
+        rerun,
+    };
+    let mut out = execute_together(vec![item], registry, map, set, shared)?;
+    out.pop()
+        .ok_or_else(|| crate::error::invalid("no run was made".to_owned()))
+}
+
+/// Runs several resolved configurations on the same `map` and `set` together — in lockstep
+/// along each path, so that what their components share is computed once per pose
+/// (`loci_eval::share`: one extraction, one scoring per distinct expert configuration) — and
+/// writes each one's outputs, exactly those it writes run alone. Every run is built and its
+/// folder locked before the first path (one that fails stops all, named). A run's `seconds`
+/// is its share of the wall time, in proportion to the time its own steps took (work shared
+/// with runs before it in `items` counts for the first run that needed it); alone, the wall
+/// time.
+pub fn execute_together(
+    items: Vec<RunItem<'_>>,
+    registry: &Registry,
+    map: &Arc<LandmarkMap>,
+    set: &PathSet,
+    shared: &Shared,
+) -> Result<Vec<RunOutput>, RunError> {
+    let started = items
+        .into_iter()
+        .map(|item| start(item, registry, map, set, shared))
+        .collect::<Result<Vec<_>, _>>()?;
+    let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
+    let label = match started.as_slice() {
+        [one] => method_label(one.config),
+        many => format!("{} methods", many.len()),
+    };
+    // One tick per pose of each run (steps of all paths, in parallel).
+    let bar = crate::progress::bar((poses * started.len()) as u64, &label);
+    let factories: Vec<_> = started
+        .iter()
+        .map(|s| s.prepared.make_filter.clone())
+        .collect();
+    let filters: Vec<Box<loci_eval::FilterFactory<'_>>> = factories
+        .iter()
+        .map(|f| {
+            let f = f.clone();
+            Box::new(move |p: &loci_eval::FilterStart| f(p)) as Box<loci_eval::FilterFactory<'_>>
+        })
+        .collect();
+    let specs: Vec<RunSpec<'_>> = started
+        .iter()
+        .zip(&filters)
+        .map(|(s, f)| RunSpec {
+            cells: s.prepared.grid.len(),
+            make_filter: f.as_ref(),
+            observers: s.prepared.observers.as_ref(),
+            logger: s.logger.as_deref(),
+        })
+        .collect();
+    let t0 = std::time::Instant::now();
+    let results = run_paths_together(set, &specs, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let results = results?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    drop(specs);
+    // Each run's share of the wall time, in proportion to the time its own steps took.
+    let own: Vec<f64> = results
+        .iter()
+        .map(|r| r.iter().flat_map(|m| &m.timings).map(|t| t.step_s).sum())
+        .collect();
+    let total: f64 = own.iter().sum();
+    started
+        .into_iter()
+        .zip(results)
+        .zip(own)
+        .map(|((s, r), own_s)| {
+            let seconds = if total > 0.0 {
+                wall_s * own_s / total
+            } else {
+                wall_s
+            };
+            finish(s, map, &r, seconds)
+        })
+        .collect()
 }
 
 /// `mean ± ci95`.

@@ -20,6 +20,6 @@ pub mod progress;
 
 pub use error::RunError;
 pub use evaluation::{Evaluation, truth_access};
-pub use execute::{RunOrigin, RunOutput, execute, fmt_ci};
+pub use execute::{RunItem, RunOrigin, RunOutput, execute, execute_together, fmt_ci};
 pub use outputs::{PartialNote, RunFacts, Tasks, label_from, method_label, write_run_outputs};
 pub use prepare::{Prepared, build_observers, prepare};

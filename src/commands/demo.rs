@@ -65,6 +65,11 @@ pub struct DemoArgs {
     /// saw it in training), terse (the shipped matcher's training style) or verbatim.
     #[arg(long, default_value = loci_extractor_sim::describe::VERBOSE.name)]
     pub sim_style: String,
+    /// Run only these methods (comma-separated names: wag, wag+coarse, loci, loci-particles,
+    /// loci-landmarks-only, loci-baseline, coarse, odometry) [default: all]. Each method's
+    /// results are those it gets in the full demo, bit for bit.
+    #[arg(long, value_delimiter = ',')]
+    pub methods: Vec<String>,
 }
 
 #[derive(Serialize)]
@@ -223,6 +228,7 @@ fn method_config(
 }
 
 pub fn run(mut args: DemoArgs) -> Result<()> {
+    let demo_started = std::time::Instant::now();
     // The bundled default is found from the binary's install root, wherever the shell is.
     let given = args.map.clone();
     args.map = loci_core::install::data_file(&given);
@@ -235,12 +241,9 @@ pub fn run(mut args: DemoArgs) -> Result<()> {
             loci_core::install::DATA_DIR_VAR
         );
     }
+    let methods = chosen_methods(&args)?;
     let (map, map_path, set, paths_path) = demo_inputs(&args)?;
     let registry = Registry::new(&[])?;
-    let methods: Vec<&Method> = METHODS
-        .iter()
-        .filter(|m| !(args.no_image_expert && m.image))
-        .collect();
     let configs = methods
         .iter()
         .map(|m| {
@@ -282,7 +285,36 @@ pub fn run(mut args: DemoArgs) -> Result<()> {
         &args.out.join("compare"),
     )?;
     eprintln!("tables: {table}");
+    let total_s = demo_started.elapsed().as_secs_f64();
+    write_timing(&args, &outputs, &set, total_s, wall_s)?;
+    println!(
+        "wall time {total_s:.0} s ({wall_s:.0} s for the methods; {})",
+        args.out.join("timing.json").display()
+    );
     Ok(())
+}
+
+/// The methods to run: `--methods` (checked against the demo's names, in the demo's order),
+/// less the image methods with `--no-image-expert`.
+fn chosen_methods(args: &DemoArgs) -> Result<Vec<&'static Method>> {
+    let known: Vec<&str> = METHODS.iter().map(|m| m.name).collect();
+    for name in &args.methods {
+        if !known.contains(&name.as_str()) {
+            bail!(
+                "--methods: unknown method `{name}`; the demo's methods are {}",
+                known.join(", ")
+            );
+        }
+    }
+    let methods: Vec<&Method> = METHODS
+        .iter()
+        .filter(|m| args.methods.is_empty() || args.methods.iter().any(|n| n == m.name))
+        .filter(|m| !(args.no_image_expert && m.image))
+        .collect();
+    if methods.is_empty() {
+        bail!("--methods with --no-image-expert leaves no method to run");
+    }
+    Ok(methods)
 }
 
 /// The demo's map (built from the PBF into the output folder) and its random walks.
@@ -314,7 +346,10 @@ fn demo_inputs(args: &DemoArgs) -> Result<(Arc<LandmarkMap>, PathBuf, PathSet, P
 /// A method's name, description and what its run produced.
 type MethodOutput = (&'static str, &'static str, RunOutput);
 
-/// Runs every method on the same map and paths, one MSM index shared by the MSM methods.
+/// Runs every method on the same map and paths together: in lockstep along each path, so
+/// that what they share — the simulated VLM's annotations, the simulated image expert's field,
+/// the MSM expert of one matcher — is computed once per pose (`loci_run::execute_together`);
+/// each method's outputs are those it writes run alone.
 fn run_methods(
     methods: &[&Method],
     configs: &[(&'static str, ExperimentConfig)],
@@ -324,23 +359,49 @@ fn run_methods(
     rec: Option<&loci_rerun::Recording>,
 ) -> Result<Vec<MethodOutput>> {
     let shared = Shared::default();
-    let mut outputs = Vec::new();
-    for (m, (_, config)) in methods.iter().zip(configs) {
-        let out = loci_run::execute(
+    let items = methods
+        .iter()
+        .zip(configs)
+        .map(|(m, (_, config))| loci_run::RunItem {
             config,
-            registry,
-            map,
-            set,
-            &shared,
-            rec.map(|r| (r, m.name)),
-            loci_run::RunOrigin {
+            origin: loci_run::RunOrigin {
                 script: None,
                 provenance: crate::provenance::of(config, None),
             },
-        )?;
-        outputs.push((m.name, m.description, out));
-    }
-    Ok(outputs)
+            rerun: rec.map(|r| (r, m.name)),
+        })
+        .collect();
+    let outs = loci_run::execute_together(items, registry, map, set, &shared)?;
+    Ok(methods
+        .iter()
+        .zip(outs)
+        .map(|(m, out)| (m.name, m.description, out))
+        .collect())
+}
+
+/// `OUT/timing.json`: the demo's wall time (`wall_s`: map build to tables), the methods'
+/// together (`methods_wall_s`) and each one's share.
+fn write_timing(
+    args: &DemoArgs,
+    outputs: &[MethodOutput],
+    set: &PathSet,
+    wall_s: f64,
+    methods_wall_s: f64,
+) -> Result<()> {
+    let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
+    let methods: BTreeMap<&str, f64> = outputs.iter().map(|(n, _, o)| (*n, o.seconds)).collect();
+    write_json(
+        &args.out.join("timing.json"),
+        &serde_json::json!({
+            "wall_s": wall_s,
+            "methods_wall_s": methods_wall_s,
+            "paths": set.paths.len(),
+            "poses": poses,
+            "methods_s": methods,
+            "note": "wall_s: the whole demo (map build to tables); the methods ran together, in lockstep along each path, so what they share (the simulated VLM's annotations, the simulated image field, the MSM expert of one matcher) was computed once per pose; methods_s is each method's share of methods_wall_s, in proportion to the time its own steps took",
+        }),
+    )?;
+    Ok(())
 }
 
 /// The demo's `summary.json` (every method's run summary with its description and wall
