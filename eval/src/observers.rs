@@ -152,25 +152,15 @@ impl Observers {
             (Some(s), true) => s,
             _ => panorama,
         };
-        let source = self.source_key();
-        let annotations: Vec<Annotation> = match (given, &self.extractor) {
-            (Some(a), _) => {
-                // Annotations from elsewhere: nothing computed from them is shared.
-                share = None;
-                a
-            }
-            (None, Some(x)) => match share.as_deref_mut().and_then(|s| s.annotations(source)) {
-                Some(a) => a,
-                None => {
-                    let a = x.extract(for_component(self.truth.extractor))?;
-                    if let Some(s) = share.as_deref_mut() {
-                        s.keep_annotations(source, &a);
-                    }
-                    a
-                }
-            },
-            (None, None) => Vec::new(),
-        };
+        if given.is_some() {
+            // Annotations from elsewhere: nothing computed from them is shared.
+            share = None;
+        }
+        let annotations = self.annotations(
+            given,
+            for_component(self.truth.extractor),
+            share.as_deref_mut(),
+        )?;
         let extract_s = clock.lap();
         if let Some(t) = times.as_deref_mut() {
             t.extract_s = extract_s;
@@ -232,6 +222,34 @@ impl Observers {
             t.cells_s = cells_s;
         }
         Ok((true, annotations))
+    }
+
+    /// The panorama's annotations: `given`, or the extractor's (from `share` when another
+    /// run at this pose already asked the same extractor), or none without an extractor.
+    fn annotations(
+        &self,
+        given: Option<Vec<Annotation>>,
+        panorama: &Panorama,
+        share: Option<&mut StepShare>,
+    ) -> Result<Vec<Annotation>, ComponentError> {
+        let Some(x) = &self.extractor else {
+            return Ok(given.unwrap_or_default());
+        };
+        if let Some(a) = given {
+            return Ok(a);
+        }
+        let source = self.source_key();
+        match share {
+            Some(s) => match s.annotations(source) {
+                Some(a) => Ok(a),
+                None => {
+                    let a = x.extract(panorama)?;
+                    s.keep_annotations(source, &a);
+                    Ok(a)
+                }
+            },
+            None => x.extract(panorama),
+        }
     }
 
     /// Every expert's patch log-likelihoods into `scratch.per_expert` (expert `i` at
