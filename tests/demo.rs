@@ -359,7 +359,8 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
     let shares = timing["methods_s"].as_object().unwrap();
     assert_eq!(shares.len(), 2);
     let total: f64 = shares.values().map(|v| v.as_f64().unwrap()).sum();
-    assert!((total - timing["methods_wall_s"].as_f64().unwrap()).abs() < 1e-6);
+    // The shares split the time the paths took, part of the methods' wall time.
+    assert!(total > 0.0 && total <= timing["methods_wall_s"].as_f64().unwrap() + 1e-9);
     let e = common::fails(&["demo", "--methods", "loci,lcoi", "-o", &d("bad")]);
     assert!(
         e.contains("unknown method `lcoi`") && e.contains("loci-landmarks-only"),

@@ -380,7 +380,8 @@ fn run_methods(
 }
 
 /// `OUT/timing.json`: the demo's wall time (`wall_s`: map build to tables), the methods'
-/// together (`methods_wall_s`) and each one's share.
+/// together (`methods_wall_s`: building, running, writing) and each one's share of the time
+/// the paths took (`methods_s`).
 fn write_timing(
     args: &DemoArgs,
     outputs: &[MethodOutput],
@@ -398,7 +399,7 @@ fn write_timing(
             "paths": set.paths.len(),
             "poses": poses,
             "methods_s": methods,
-            "note": "wall_s: the whole demo (map build to tables); the methods ran together, in lockstep along each path, so what they share (the simulated VLM's annotations, the simulated image field, the MSM expert of one matcher) was computed once per pose; methods_s is each method's share of methods_wall_s, in proportion to the time its own steps took",
+            "note": "wall_s: the whole demo (map build to tables); the methods ran together, in lockstep along each path, so what they share (the simulated VLM's annotations, the simulated image field, the MSM expert of one matcher) was computed once per pose; methods_s splits the time the paths took (the part of methods_wall_s after every component was built) in proportion to the time each method's own steps took",
         }),
     )?;
     Ok(())
