@@ -606,3 +606,55 @@ fn lua_time_limit_escapes_end_within_the_limit() {
     );
     assert!(!out.join(".loci-lock").exists() && !out.exists(), "{e}");
 }
+
+/// `loci run A.lua B.lua`: experiments on the same map and paths run together (one
+/// extraction and one scoring per identical expert per pose) and each writes what it writes
+/// alone, bit for bit; experiments on different inputs, or writing to one folder, are refused.
+#[test]
+fn experiments_run_together_write_what_they_write_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(tmp.path(), 3, 400.0, 5);
+    let d = |p: &str| tmp.path().join(p).display().to_string();
+    let script = |name: &str, out: &str, experts: &str, paths: &str| {
+        let file = d(&format!("{name}.lua"));
+        std::fs::write(
+            &file,
+            format!(
+                "return {{ map = {map:?}, paths = {paths:?}, output = {:?},\n  extractor = {{ type = \"simulated\", seed = 4 }},\n  experts = {experts} }}\n",
+                d(out)
+            ),
+        )
+        .unwrap();
+        file
+    };
+    let msm = r#"{ { type = "msm", matcher = { type = "tag-similarity" } } }"#;
+    let both = r#"{ { type = "msm", matcher = { type = "tag-similarity" } }, { type = "oracle", sigma_m = 80.0, weight = 0.3 } }"#;
+    let steps = |out: &str| std::fs::read(tmp.path().join(out).join("steps.csv")).unwrap();
+    ok(&["run", &script("a", "alone-a", msm, &paths)]);
+    ok(&["run", &script("b", "alone-b", both, &paths)]);
+    let (a, b) = (
+        script("a2", "together-a", msm, &paths),
+        script("b2", "together-b", both, &paths),
+    );
+    ok(&["run", &a, &b]);
+    assert!(steps("alone-a") == steps("together-a"));
+    assert!(steps("alone-b") == steps("together-b"));
+    assert!(steps("alone-a") != steps("alone-b"));
+    let summary = |out: &str| -> serde_json::Value {
+        serde_json::from_str(
+            &std::fs::read_to_string(tmp.path().join(out).join("summary.json")).unwrap(),
+        )
+        .unwrap()
+    };
+    assert_eq!(
+        summary("alone-b")["final_error_m"],
+        summary("together-b")["final_error_m"]
+    );
+    // Other paths, or one output folder for both, are refused before anything runs.
+    let other = d("other.json");
+    std::fs::copy(&paths, &other).unwrap();
+    let e = fails(&["run", &a, &script("c", "together-c", msm, &other)]);
+    assert!(e.contains("the same `paths`"), "{e}");
+    let e = fails(&["run", &a, &script("d", "together-a", both, &paths)]);
+    assert!(e.contains("write to the same output"), "{e}");
+}

@@ -41,8 +41,8 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of random-walk paths (20 on Liechtenstein: 366 s for the 8 methods on a quiet
-    /// 2-core machine, 757 s on a shared one, release build; the cost grows with N).
+    /// Number of random-walk paths (20 on Liechtenstein: 352 s for the 8 methods run together
+    /// on a quiet 2-core machine, release build; the cost grows with N).
     #[arg(long, default_value_t = 20)]
     pub paths: usize,
     /// Length of each path, metres.

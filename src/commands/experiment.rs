@@ -83,7 +83,11 @@ pub fn is_experiment_file(arg: &std::ffi::OsStr) -> bool {
 )]
 pub struct ExperimentArgs {
     /// The experiment: a Lua script or a JSON configuration from `loci print-config`.
-    pub experiment: PathBuf,
+    /// Several experiments on the same map and paths run together, in lockstep along each
+    /// path, so that one extraction and one scoring per identical expert serve them all;
+    /// each writes its own output folder, exactly as it would alone.
+    #[arg(required = true, num_args = 1..)]
+    pub experiment: Vec<PathBuf>,
     /// Check everything a run needs without running a path: load, include, parse and
     /// resolve the experiment, load the map and the paths and check them against each other,
     /// build the filter, experts and extractor (plugins load), call the fusion rule once.
@@ -96,9 +100,89 @@ pub struct ExperimentArgs {
     pub rerun: RerunArgs,
 }
 
-/// Runs (or dry-runs) an experiment file.
+/// Runs (or dry-runs) experiment files: one, or several together.
 pub fn run(a: ExperimentArgs) -> Result<()> {
-    let mut e = load_any(&a.experiment)?;
+    match a.experiment.as_slice() {
+        [one] => run_one(&a, one),
+        many if a.print_config.is_some() || a.dry_run => {
+            many.iter().try_for_each(|path| run_one(&a, path))
+        }
+        many => run_together(&a, many),
+    }
+}
+
+/// Several experiment files run together (`loci_run::execute_together`): they must name the
+/// same map, path set and plugins and different output folders, and log no Rerun recording.
+fn run_together(a: &ExperimentArgs, paths: &[PathBuf]) -> Result<()> {
+    let mut loaded = Vec::with_capacity(paths.len());
+    for path in paths {
+        let mut e = load_any(path)?;
+        a.rerun.apply_to(&mut e.config.logging);
+        loaded.push(e);
+    }
+    let first = &loaded[0].config;
+    for (path, e) in paths.iter().zip(&loaded).skip(1) {
+        let c = &e.config;
+        for (what, differs) in [
+            ("map", c.map != first.map),
+            ("paths", c.paths != first.paths),
+            ("plugins", c.plugins != first.plugins),
+        ] {
+            if differs {
+                anyhow::bail!(
+                    "{} and {}: experiments run together need the same `{what}`; run them one at a time",
+                    paths[0].display(),
+                    path.display()
+                );
+            }
+        }
+    }
+    for (i, e) in loaded.iter().enumerate() {
+        if e.config.logging.rerun.is_some() || e.config.logging.rerun_connect.is_some() {
+            anyhow::bail!(
+                "{}: a Rerun recording is made by one experiment at a time; run it alone",
+                paths[i].display()
+            );
+        }
+        if let Some(j) = (0..i).find(|&j| loaded[j].config.output == e.config.output) {
+            anyhow::bail!(
+                "{} and {} write to the same output {}",
+                paths[j].display(),
+                paths[i].display(),
+                e.config.output.display()
+            );
+        }
+    }
+    let map = std::sync::Arc::new(loci_registry::setup::load_map(&first.map)?);
+    let set = loci_eval::PathSet::load(&first.paths)?;
+    let items = loaded
+        .iter()
+        .zip(paths)
+        .map(|(e, path)| loci_run::RunItem {
+            config: &e.config,
+            origin: loci_run::RunOrigin {
+                script: Some(path),
+                provenance: crate::provenance::of(&e.config, Some(path)),
+            },
+            rerun: None,
+        })
+        .collect();
+    loci_run::execute_together(
+        items,
+        &loaded[0].registry,
+        &map,
+        &set,
+        &loci_registry::Shared::default(),
+    )?;
+    for e in &loaded {
+        eprintln!("wrote {}", e.config.output.display());
+    }
+    Ok(())
+}
+
+/// Runs (or dry-runs) one experiment file.
+fn run_one(a: &ExperimentArgs, experiment: &Path) -> Result<()> {
+    let mut e = load_any(experiment)?;
     a.rerun.apply_to(&mut e.config.logging);
     if let Some(format) = &a.print_config {
         crate::commands::run::print_config(&e.config, format);
@@ -108,14 +192,14 @@ pub fn run(a: ExperimentArgs) -> Result<()> {
         let checked = crate::commands::run::dry_run(&e.config, &e.registry)?;
         eprintln!(
             "{}: ok ({} scripts; {} experts; output {}): {checked}",
-            a.experiment.display(),
+            experiment.display(),
             e.sources.len(),
             e.config.experts.len(),
             e.config.output.display()
         );
         return Ok(());
     }
-    crate::commands::run::run_config(&e.config, &e.registry, Some(&a.experiment))
+    crate::commands::run::run_config(&e.config, &e.registry, Some(experiment))
 }
 
 /// `loci print-config FILE [--lua]`: the resolved configuration as JSON (or as a Lua
