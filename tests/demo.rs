@@ -228,19 +228,26 @@ fn demo_on_a_city_without_landmarks_says_so() {
 fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
     let dir = tempfile::tempdir().unwrap();
     let d = |p: &str| dir.path().join(p).display().to_string();
-    common::ok(&[
-        "demo",
-        "--map",
-        "data/helsinki.osm.pbf",
-        "--paths",
-        "3",
-        "--length-m",
-        "600",
-        "--seed",
-        "2",
-        "-o",
-        &d("demo"),
-    ]);
+    // The reduced demo into `out`, with `extra` flags.
+    let run_demo = |out: &str, extra: &[&str]| {
+        let o = d(out);
+        let mut args = vec![
+            "demo",
+            "--map",
+            "data/helsinki.osm.pbf",
+            "--paths",
+            "3",
+            "--length-m",
+            "600",
+            "--seed",
+            "2",
+            "-o",
+            &o,
+        ];
+        args.extend_from_slice(extra);
+        common::ok(&args);
+    };
+    run_demo("demo", &[]);
     let (map, paths) = (d("demo/map.lmap"), d("demo/paths.json"));
     let summary: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("demo/summary.json")).unwrap(),
@@ -320,25 +327,8 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
     // The demo's methods run together (sharing one extraction and one scoring per expert
     // configuration per pose); a subset chosen with --methods, and each method alone, gives
     // the full demo's steps, bit for bit.
-    let run_subset = |out: &str, methods: &str| {
-        common::ok(&[
-            "demo",
-            "--map",
-            "data/helsinki.osm.pbf",
-            "--paths",
-            "3",
-            "--length-m",
-            "600",
-            "--seed",
-            "2",
-            "--methods",
-            methods,
-            "-o",
-            &d(out),
-        ])
-    };
-    run_subset("subset", "loci-particles,coarse");
-    run_subset("alone", "loci-landmarks-only");
+    run_demo("subset", &["--methods", "loci-particles,coarse"]);
+    run_demo("alone", &["--methods", "loci-landmarks-only"]);
     for (dir, method) in [
         ("subset", "loci-particles"),
         ("subset", "coarse"),

@@ -356,6 +356,26 @@ fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_o
     }
 }
 
+/// `count` random walks of `length_m` on a 10 × 10 lattice of 100 m blocks, with 25 m cells
+/// and the paper's 73 m patches at 50 % overlap.
+fn small_walks(count: usize, length_m: f64) -> (PathSet, CellGrid, loci_core::PatchGrid) {
+    let m = lattice_map(10, 100.0);
+    let g = RoadGraph::from_map(&m, &m.extent_m());
+    let set = random_walks(
+        &g,
+        m.frame(),
+        &WalkOptions {
+            count,
+            length_m,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let grid = CellGrid::covering(m.extent_m(), 25.0).unwrap();
+    let patches = loci_core::PatchGrid::lattice(m.extent_m(), 73.0, 36.5).unwrap();
+    (set, grid, patches)
+}
+
 /// An expert that records, per call, whether the panorama it got carried the truth.
 struct Probe {
     patches: usize,
@@ -389,20 +409,7 @@ impl loci_core::Expert for Probe {
 
 #[test]
 fn only_simulators_are_handed_the_truth_and_every_component_the_picture() {
-    let m = lattice_map(10, 100.0);
-    let g = RoadGraph::from_map(&m, &m.extent_m());
-    let set = random_walks(
-        &g,
-        m.frame(),
-        &WalkOptions {
-            count: 2,
-            length_m: 200.0,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let grid = CellGrid::covering(m.extent_m(), 25.0).unwrap();
-    let patches = loci_core::PatchGrid::lattice(m.extent_m(), 73.0, 36.5).unwrap();
+    let (set, grid, patches) = small_walks(2, 200.0);
     let probe = || {
         std::sync::Arc::new(Probe {
             patches: patches.len(),
@@ -493,20 +500,7 @@ impl loci_core::Expert for Beacon {
 #[test]
 fn runs_together_share_one_instance_per_pose_and_match_their_runs_alone() {
     use crate::runner::{RunSpec, run_paths_together};
-    let m = lattice_map(10, 100.0);
-    let g = RoadGraph::from_map(&m, &m.extent_m());
-    let set = random_walks(
-        &g,
-        m.frame(),
-        &WalkOptions {
-            count: 3,
-            length_m: 400.0,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let grid = CellGrid::covering(m.extent_m(), 25.0).unwrap();
-    let patches = loci_core::PatchGrid::lattice(m.extent_m(), 73.0, 36.5).unwrap();
+    let (set, grid, patches) = small_walks(3, 400.0);
     let beacon = |sigma_m: f64| {
         std::sync::Arc::new(Beacon {
             centres: patches.centres().to_vec(),
