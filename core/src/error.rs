@@ -308,6 +308,19 @@ impl ComponentError {
     }
 }
 
+/// `e`'s message with every cause after it, `": "`-separated (what `{:#}` of an
+/// `anyhow::Error` prints), for messages that embed another error.
+pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        cause = c.source();
+    }
+    s
+}
+
 /// A number for a message: as written for ordinary magnitudes (rounded to 4 decimals when
 /// the shortest form is long), in scientific notation with at most 5 significant digits for
 /// very large or very small ones (so that 1e300 is not printed with 300 digits).

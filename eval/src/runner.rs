@@ -154,14 +154,15 @@ fn start_run<'o>(
     })
 }
 
-/// Step `k` of `path` for one run: observation update (reusing and adding to `share`),
+/// Step `k` of `path` for one run: observation update (reusing and adding to `share`, when
+/// several runs go together),
 /// record, log, motion update.
 fn run_step(
     path: &EvalPath,
     k: usize,
     distance_m: f64,
     run: &mut PathRun<'_>,
-    share: &mut StepShare,
+    share: Option<&mut StepShare>,
 ) -> Result<(), EvalError> {
     let n = path.positions_m.len();
     let started = std::time::Instant::now();
@@ -182,7 +183,7 @@ fn run_step(
                     step: Some(k),
                     matches: run.logger.is_some().then_some(&mut matches),
                     timing: Some(&mut timing),
-                    share: Some(share),
+                    share,
                 },
             )
             .map_err(|e| match e {
@@ -275,8 +276,11 @@ fn run_path_together(
     if failed.is_none() {
         'steps: for k in 0..path.positions_m.len() {
             share.clear();
+            // A run alone has no one to share with: nothing is copied into the share.
+            let together = runs.len() > 1;
             for run in &mut runs {
-                if let Err(e) = run_step(path, k, distance_m, run, share) {
+                if let Err(e) = run_step(path, k, distance_m, run, together.then_some(&mut *share))
+                {
                     failed = Some(e);
                     break 'steps;
                 }

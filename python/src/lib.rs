@@ -31,24 +31,9 @@ pyo3::create_exception!(
     "An error of LOCI-rs: bad input (named, with where it is) or a failed component."
 );
 
-/// `e` and its causes, one sentence each, as the `loci` binary prints them.
-pub(crate) fn chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let t = c.to_string();
-        if !s.contains(&t) {
-            s.push_str(": ");
-            s.push_str(&t);
-        }
-        cur = c.source();
-    }
-    s
-}
-
 /// A [`LociError`] carrying `e`'s chain.
 pub(crate) fn loci_err(e: impl std::error::Error + 'static) -> PyErr {
-    LociError::new_err(chain(&e))
+    LociError::new_err(loci_core::error::chain(&e))
 }
 
 /// A [`LociError`] with `message`.
@@ -95,9 +80,11 @@ fn run(py: Python<'_>, config_json: &str, experts: Vec<(String, Py<PyAny>)>) -> 
     let registry = registry_with(&config, &experts)?;
     registry.resolve_config(&mut config).map_err(loci_err)?;
     let summary = py.detach(move || -> Result<String, String> {
-        let map = loci_registry::setup::load_map(&config.map).map_err(|e| chain(&e))?;
+        let map =
+            loci_registry::setup::load_map(&config.map).map_err(|e| loci_core::error::chain(&e))?;
         let map = Arc::new(map);
-        let set = loci_eval::PathSet::load(&config.paths).map_err(|e| chain(&e))?;
+        let set =
+            loci_eval::PathSet::load(&config.paths).map_err(|e| loci_core::error::chain(&e))?;
         let out = loci_run::execute(
             &config,
             &registry,
@@ -110,7 +97,7 @@ fn run(py: Python<'_>, config_json: &str, experts: Vec<(String, Py<PyAny>)>) -> 
                 provenance: serde_json::json!({ "by": "the loci Python package" }),
             },
         )
-        .map_err(|e| chain(&e))?;
+        .map_err(|e| loci_core::error::chain(&e))?;
         serde_json::to_string(&out.summary_json).map_err(|e| e.to_string())
     });
     summary.map_err(loci_msg)
@@ -145,8 +132,8 @@ fn paths(
                 seed,
             },
         )
-        .map_err(|e| chain(&e))?;
-        set.save(&output).map_err(|e| chain(&e))?;
+        .map_err(|e| loci_core::error::chain(&e))?;
+        set.save(&output).map_err(|e| loci_core::error::chain(&e))?;
         Ok(set.paths.iter().map(|p| p.positions_m.len()).sum())
     })
     .map_err(loci_msg)

@@ -54,9 +54,10 @@ impl Map {
         };
         let (p, o) = (pbf.clone(), output.clone());
         let map = py.detach(move || -> Result<LandmarkMap, String> {
-            let (map, _) = loci_osm::build_map(&p, &opts).map_err(|e| crate::chain(&e))?;
+            let (map, _) =
+                loci_osm::build_map(&p, &opts).map_err(|e| loci_core::error::chain(&e))?;
             if let Some(o) = &o {
-                map.save(o).map_err(|e| crate::chain(&e))?;
+                map.save(o).map_err(|e| loci_core::error::chain(&e))?;
             }
             Ok(map)
         });

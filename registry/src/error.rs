@@ -42,14 +42,7 @@ impl RegistryError {
     /// The message with every cause after it, `": "`-separated (what `{:#}` of an
     /// `anyhow::Error` prints), for messages that embed another error.
     pub fn chain(&self) -> String {
-        let mut s = self.to_string();
-        let mut cause = std::error::Error::source(self);
-        while let Some(c) = cause {
-            s.push_str(": ");
-            s.push_str(&c.to_string());
-            cause = c.source();
-        }
-        s
+        loci_core::error::chain(self)
     }
 }
 

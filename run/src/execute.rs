@@ -229,23 +229,11 @@ pub fn execute_together(
     };
     // One tick per pose of each run (steps of all paths, in parallel).
     let bar = crate::progress::bar((poses * started.len()) as u64, &label);
-    let factories: Vec<_> = started
-        .iter()
-        .map(|s| s.prepared.make_filter.clone())
-        .collect();
-    let filters: Vec<Box<loci_eval::FilterFactory<'_>>> = factories
-        .iter()
-        .map(|f| {
-            let f = f.clone();
-            Box::new(move |p: &loci_eval::FilterStart| f(p)) as Box<loci_eval::FilterFactory<'_>>
-        })
-        .collect();
     let specs: Vec<RunSpec<'_>> = started
         .iter()
-        .zip(&filters)
-        .map(|(s, f)| RunSpec {
+        .map(|s| RunSpec {
             cells: s.prepared.grid.len(),
-            make_filter: f.as_ref(),
+            make_filter: s.prepared.make_filter.as_ref(),
             observers: s.prepared.observers.as_ref(),
             logger: s.logger.as_deref(),
         })
