@@ -43,6 +43,10 @@ pub struct StepBenchArgs {
     /// Also write the walks (a `paths.json`, for `loci run` on the same panoramas).
     #[arg(long)]
     pub write_paths: Option<PathBuf>,
+    /// Also write every timed step's stage times (ms) as CSV: `step`, the stages, `remainder`
+    /// and `total`, for the tail behind `p95_ms`.
+    #[arg(long)]
+    pub timings: Option<PathBuf>,
     /// Print one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -52,7 +56,11 @@ pub struct StepBenchArgs {
 struct StepBench {
     ms_per_step: f64,
     p95_ms: f64,
+    /// Median per stage, ms; `remainder` is what no stage holds (the step minus its stages:
+    /// the run loop's bookkeeping, the panorama and record making).
     stages: BTreeMap<String, f64>,
+    /// 95th percentile per stage, ms (the same stages).
+    stages_p95: BTreeMap<String, f64>,
     cells: usize,
     patches: usize,
     landmarks: usize,
@@ -122,12 +130,10 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let setup_s = t_all.elapsed().as_secs_f64();
 
     let mut timed = time_steps(a, &set, grid.len(), &make_filter, &observers)?;
-    let mut sorted = timed.totals_ms.clone();
-    sorted.sort_by(f64::total_cmp);
-    let p95 = sorted
-        .get(((sorted.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
-        .copied()
-        .unwrap_or(f64::NAN);
+    if let Some(p) = &a.timings {
+        write_timings(p, &timed)?;
+    }
+    let p95 = percentile95(&timed.totals_ms);
     let counts = map.counts();
     let rss = loci_registry::footprint::peak_rss_mb();
     let map_bytes = (rss_map.unwrap_or(0.0) - rss_start).max(0.0) * 1e6;
@@ -136,6 +142,11 @@ pub fn run(a: &StepBenchArgs) -> Result<()> {
     let r = StepBench {
         ms_per_step: median(&mut timed.totals_ms),
         p95_ms: p95,
+        stages_p95: timed
+            .stage_ms
+            .iter()
+            .map(|(k, v)| (k.clone(), percentile95(v)))
+            .collect(),
         stages: timed
             .stage_ms
             .into_iter()
@@ -258,15 +269,53 @@ fn time_steps(
             bar.inc(1);
             out.totals_ms.push(t.step_s * 1e3);
             // The run loop's stage table (loci_eval::STAGES); the whole step is `ms_per_step`.
+            let mut staged_ms = 0.0;
             for (name, s) in t.named_seconds(&names) {
                 if name != "step" {
+                    staged_ms += s * 1e3;
                     out.stage_ms.entry(name).or_default().push(s * 1e3);
                 }
             }
+            out.stage_ms
+                .entry("remainder".to_owned())
+                .or_default()
+                .push(t.step_s * 1e3 - staged_ms);
         }
     }
     bar.finish_and_clear();
     Ok(out)
+}
+
+/// The 95th percentile (nearest rank) of `v`; NaN when empty.
+fn percentile95(v: &[f64]) -> f64 {
+    let mut sorted = v.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    sorted
+        .get(((sorted.len() as f64 * 0.95).ceil() as usize).saturating_sub(1))
+        .copied()
+        .unwrap_or(f64::NAN)
+}
+
+/// `--timings`: one row per timed step, its stages in the table's order (ms).
+fn write_timings(path: &std::path::Path, t: &TimedSteps) -> Result<()> {
+    let names: Vec<&String> = t.stage_ms.keys().collect();
+    let mut csv = String::from("step");
+    for n in &names {
+        csv.push(',');
+        csv.push_str(n);
+    }
+    csv.push_str(",total\n");
+    for (i, total) in t.totals_ms.iter().enumerate() {
+        csv.push_str(&i.to_string());
+        for n in &names {
+            let v = t.stage_ms.get(*n).and_then(|v| v.get(i)).copied();
+            csv.push_str(&format!(",{:.4}", v.unwrap_or(0.0)));
+        }
+        csv.push_str(&format!(",{total:.4}\n"));
+    }
+    loci_core::io::write_atomically(path, |w| w.write_all(csv.as_bytes()))
+        .with_context(|| format!("--timings {}", path.display()))?;
+    Ok(())
 }
 
 /// Prints `r`: one JSON object, or a line and the stage table.

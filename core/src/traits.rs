@@ -129,6 +129,17 @@ pub trait Matcher: Send + Sync {
         let _ = threshold;
         self.score(annotations, bundles, scores)
     }
+
+    /// Whether row `i` of [`Matcher::score_at_least`]'s output is a function of annotation
+    /// `i`, the bundles and the threshold alone — bit for bit the same whatever other
+    /// annotations share the call and whenever it is made. A consumer may then keep rows and
+    /// reuse them for a later panorama with an identical annotation (the MSM expert does).
+    /// The default is `false` (no promise: a matcher behind a plugin or a batched network may
+    /// depend on its batch); a matcher that returns `true` must keep the promise (tested for
+    /// the built-in ones).
+    fn rows_are_independent(&self) -> bool {
+        false
+    }
 }
 
 /// Checks the length of a [`Matcher::score`] buffer: `annotations × bundles` entries, or an

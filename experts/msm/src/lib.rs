@@ -24,6 +24,7 @@
 pub mod assign;
 pub mod options;
 pub mod plugin;
+pub mod rows;
 
 pub use options::MsmExpertOptions;
 pub mod sigma;
@@ -450,6 +451,8 @@ pub struct MsmExpert {
     bundles: Arc<Vec<TagBundle>>,
     matcher: Arc<dyn Matcher>,
     opts: MsmOptions,
+    /// Rows kept across panoramas, when the matcher's rows are independent ([`rows`]).
+    rows: Option<rows::RowCache>,
 }
 
 impl MsmExpert {
@@ -508,11 +511,13 @@ impl MsmExpert {
                 ),
             ));
         }
+        let rows = matcher.rows_are_independent().then(rows::RowCache::default);
         Ok(MsmExpert {
             index,
             bundles,
             matcher,
             opts,
+            rows,
         })
     }
 
@@ -524,6 +529,12 @@ impl MsmExpert {
     /// The matcher's name.
     pub fn matcher_name(&self) -> &str {
         self.matcher.name()
+    }
+
+    /// Annotation rows served from kept rows and rows the matcher computed so far ([`rows`]);
+    /// `None` when the matcher's rows are not independent (nothing is kept).
+    pub fn kept_row_counts(&self) -> Option<(u64, u64)> {
+        self.rows.as_ref().map(rows::RowCache::counts)
     }
 
     fn check_output(&self, patch_ll: &[f32]) -> Result<(), ComponentError> {
@@ -567,9 +578,26 @@ impl MsmExpert {
             return Ok(SparseScores::default());
         }
         let mut scores = vec![0.0f32; anns.len() * b];
-        self.matcher
-            .score_at_least(&anns, &self.bundles, self.opts.threshold, &mut scores)?;
-        validate(self.matcher.name(), &scores, b)?;
+        let check = |s: &[f32]| validate(self.matcher.name(), s, b);
+        match &self.rows {
+            Some(rows) => rows.fill(
+                self.matcher.as_ref(),
+                &anns,
+                &self.bundles,
+                self.opts.threshold,
+                &mut scores,
+                check,
+            )?,
+            None => {
+                self.matcher.score_at_least(
+                    &anns,
+                    &self.bundles,
+                    self.opts.threshold,
+                    &mut scores,
+                )?;
+                check(&scores)?;
+            }
+        }
         if let Some(out) = matches {
             let start = out.len();
             for (r, &annotation) in kept.iter().enumerate() {

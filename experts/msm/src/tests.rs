@@ -266,3 +266,98 @@ fn uniqueness_counts_only_landmarks_that_lie_in_some_patch() {
     assert_eq!(s.matches_per_annotation, vec![3, 1]);
     assert_eq!(s.weights, vec![0.5, 1.0]);
 }
+
+/// Scores that depend on the pair alone (some exactly 0), counting the rows it computes.
+struct PerPair {
+    independent: bool,
+    rows: std::sync::atomic::AtomicUsize,
+}
+
+impl Matcher for PerPair {
+    fn name(&self) -> &str {
+        "per-pair"
+    }
+    fn score(
+        &self,
+        a: &[TagBundle],
+        b: &[TagBundle],
+        out: &mut [f32],
+    ) -> Result<(), ComponentError> {
+        self.rows
+            .fetch_add(a.len(), std::sync::atomic::Ordering::Relaxed);
+        for (i, x) in a.iter().enumerate() {
+            for (j, y) in b.iter().enumerate() {
+                let shared = x.iter().filter(|(k, v)| y.get(k) == Some(*v)).count();
+                let total = x.len().max(1);
+                out[i * b.len() + j] = shared as f32 / total as f32;
+            }
+        }
+        Ok(())
+    }
+    fn rows_are_independent(&self) -> bool {
+        self.independent
+    }
+}
+
+#[test]
+fn kept_rows_give_the_same_likelihoods_and_spare_the_matcher_repeated_annotations() {
+    let tb = |pairs: &[(&str, &str)]| TagBundle::pruned(pairs.iter().copied());
+    let bundles = Arc::new(vec![
+        tb(&[("amenity", "cafe"), ("name", "Aalto")]),
+        tb(&[("amenity", "cafe"), ("name", "Bertta")]),
+        tb(&[("shop", "bakery"), ("name", "Aalto")]),
+    ]);
+    let expert = |independent| {
+        let m = Arc::new(PerPair {
+            independent,
+            rows: Default::default(),
+        });
+        let opts = MsmOptions {
+            threshold: 0.5,
+            ..MsmOptions::default()
+        };
+        let e = MsmExpert::with_index(Arc::new(small_index()), bundles.clone(), m.clone(), opts)
+            .unwrap();
+        (e, m)
+    };
+    let (kept, kept_m) = expert(true);
+    let (fresh, fresh_m) = expert(false);
+    assert!(fresh.kept_row_counts().is_none());
+    let distinct = [
+        tb(&[("amenity", "cafe")]),
+        tb(&[("amenity", "cafe"), ("name", "Aalto")]),
+        tb(&[("name", "Aalto")]),
+        tb(&[("shop", "bakery")]),
+        tb(&[("shop", "books")]),
+    ];
+    // Twelve panoramas of three annotations drawn from five distinct ones.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let pano = Panorama::default();
+    let mut informative = 0;
+    for step in 0..12 {
+        let anns: Vec<Annotation> = (0..3)
+            .map(|_| Annotation {
+                tags: distinct[rng.random_range(0..distinct.len())].clone(),
+                confidence: None,
+            })
+            .collect();
+        let obs = Observation {
+            panorama: &pano,
+            annotations: &anns,
+        };
+        let (mut a, mut b) = (vec![0.0; 4], vec![0.0; 4]);
+        let ea = kept.log_likelihood(&obs, &mut a).unwrap();
+        let eb = fresh.log_likelihood(&obs, &mut b).unwrap();
+        assert_eq!(ea, eb);
+        informative += usize::from(ea == Evidence::Informative);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a), bits(&b), "step {step}");
+    }
+    assert!(informative >= 6, "{informative}");
+    let rows = |m: &PerPair| m.rows.load(std::sync::atomic::Ordering::Relaxed);
+    assert_eq!(rows(&fresh_m), 36);
+    // Only the five distinct annotations were scored; the rest came from kept rows.
+    assert!(rows(&kept_m) <= 5, "{}", rows(&kept_m));
+    let (hits, misses) = kept.kept_row_counts().unwrap();
+    assert_eq!((hits + misses, misses as usize), (36, rows(&kept_m)));
+}

@@ -224,6 +224,11 @@ impl Matcher for TagSimilarityMatcher {
         TAG_SIMILARITY
     }
 
+    /// Every pair is scored on its own.
+    fn rows_are_independent(&self) -> bool {
+        true
+    }
+
     fn score(
         &self,
         annotations: &[TagBundle],
@@ -261,6 +266,11 @@ pub struct CoarseClassMatcher;
 impl Matcher for CoarseClassMatcher {
     fn name(&self) -> &str {
         COARSE
+    }
+
+    /// Every pair is scored on its own.
+    fn rows_are_independent(&self) -> bool {
+        true
     }
 
     fn score(

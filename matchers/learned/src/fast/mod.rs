@@ -667,6 +667,36 @@ mod tests {
     }
 
     #[test]
+    fn a_row_is_the_same_bits_in_any_batch() {
+        // `Matcher::rows_are_independent`: the MSM expert keeps rows across panoramas.
+        let enc =
+            CachedEncoder::new(Arc::new(HashedNgramEncoder::new(64)) as Arc<dyn ValueEncoder>);
+        let (bs, anns) = (bundles(), annotations());
+        let (_vars, m) = model(3);
+        let head = PlainHead::fold(&m).unwrap();
+        let map = FastMap::new(&head, &bs, descriptors(&m, &bs, &enc), &enc, 2).unwrap();
+        let n = bs.len();
+        for thr in [0.0, 0.5, 0.8] {
+            let p = descriptors(&m, &anns, &enc);
+            let mut all = vec![0.0; anns.len() * n];
+            map.score(&head, &anns, &p, &enc, thr, &mut all).unwrap();
+            for (i, a) in anns.iter().enumerate().rev() {
+                let one = std::slice::from_ref(a);
+                let d = p.len() / anns.len();
+                let p1 = &p[i * d..(i + 1) * d];
+                let mut row = vec![0.0; n];
+                map.score(&head, one, p1, &enc, thr, &mut row).unwrap();
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&row),
+                    bits(&all[i * n..(i + 1) * n]),
+                    "row {i} at {thr}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn mismatched_buffers_are_errors() {
         let enc =
             CachedEncoder::new(Arc::new(HashedNgramEncoder::new(64)) as Arc<dyn ValueEncoder>);

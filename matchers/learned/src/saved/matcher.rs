@@ -157,13 +157,19 @@ impl LearnedMatcher {
         out: &mut [f32],
     ) -> Result<(), ModelError> {
         let map = self.prepare(bundles)?;
-        let a_refs: Vec<&TagBundle> = annotations.iter().collect();
-        let p = self
-            .loaded
-            .model
-            .encode_side(&side_of_bundles(&a_refs, &self.encoder, &Device::Cpu)?)?
-            .flatten_all()?
-            .to_vec1::<f32>()?;
+        // One annotation per forward pass: a batched product rounds differently with the
+        // batch's size, and a row must not depend on its batch (`rows_are_independent`).
+        let mut p = Vec::new();
+        for a in annotations {
+            let side = side_of_bundles(&[a], &self.encoder, &Device::Cpu)?;
+            p.extend(
+                self.loaded
+                    .model
+                    .encode_side(&side)?
+                    .flatten_all()?
+                    .to_vec1::<f32>()?,
+            );
+        }
         let stats = map.score(&self.head, annotations, &p, &self.encoder, threshold, out)?;
         if let Ok(mut last) = self.last.lock() {
             *last = stats;
@@ -199,5 +205,11 @@ impl Matcher for LearnedMatcher {
         }
         self.score_inner(annotations, bundles, threshold, scores)
             .map_err(|e| ComponentError::new(NAME, e.to_string()))
+    }
+
+    /// Each annotation is prepared, bounded and scored on its own (its survivors and their
+    /// blocks depend on it alone; `fast::FastMap::score`), so its row is the same in any batch.
+    fn rows_are_independent(&self) -> bool {
+        true
     }
 }

@@ -332,6 +332,21 @@ mod tests {
             }
         }
 
+        // The promise of `rows_are_independent`: each row is the same bits alone as in the
+        // batch (the MSM expert keeps rows across panoramas).
+        assert!(m.rows_are_independent());
+        for thr in [0.0, 0.5] {
+            let mut batch = vec![0.0; 3 * 40];
+            m.score_at_least(&anns, &maps, thr, &mut batch).unwrap();
+            for (i, a) in anns.iter().enumerate() {
+                let mut row = vec![0.0; 40];
+                m.score_at_least(std::slice::from_ref(a), &maps, thr, &mut row)
+                    .unwrap();
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&row), bits(&batch[i * 40..(i + 1) * 40]), "row {i}");
+            }
+        }
+
         // The map side cached next to the map: written once, read back by a fresh matcher
         // with identical scores, rewritten when the model (here: the rank) or the bundles
         // change.
