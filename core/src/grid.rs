@@ -498,6 +498,19 @@ fn max_on_lattice(l: &LatticeCells, patch_ll: &[f32], cell_ll: &mut [f32]) {
                         *m = m.max(*v);
                     }
                 }
+                if s == 2 {
+                    // The default lattice (cells of half a stride): cells 2k and 2k + 1 lie
+                    // under patch columns k − 1 and k alone, so each pair takes one maximum.
+                    for (k, pair) in out.chunks_mut(2).enumerate() {
+                        let here = by_patch_col.get(k).copied();
+                        let left = k.checked_sub(1).and_then(|j| by_patch_col.get(j)).copied();
+                        let m = here
+                            .unwrap_or(f32::NEG_INFINITY)
+                            .max(left.unwrap_or(f32::NEG_INFINITY));
+                        pair.fill(m);
+                    }
+                    return;
+                }
                 out.fill(f32::NEG_INFINITY);
                 for (pc, &v) in by_patch_col.iter().enumerate() {
                     let first = s * pc;
@@ -719,6 +732,7 @@ mod tests {
 
     #[test]
     fn the_separable_lattice_maximum_equals_the_lists_maximum() {
+        let mut strides = Vec::new();
         for (w, h, stride) in [
             (1000.0, 700.0, 36.5),
             (300.0, 150.0, 18.25),
@@ -727,7 +741,7 @@ mod tests {
             let patches = PatchGrid::lattice(extent(w, h), 73.0, stride).unwrap();
             let grid = CellGrid::on_patch_lattice(&patches).unwrap();
             let fast = CellPatchMap::build(&grid, &patches);
-            assert!(fast.lattice.is_some());
+            strides.extend(fast.lattice.map(|l| l.per_stride));
             let slow = CellPatchMap {
                 lattice: None,
                 ..fast.clone()
@@ -740,6 +754,8 @@ mod tests {
             slow.max_to_cells(&ll, &mut b).unwrap();
             assert_eq!(a, b, "{w}×{h} stride {stride}");
         }
+        // Both the default lattice's pair rule (2 cells per stride) and the general one.
+        assert_eq!(strides, [2, 1, 2]);
     }
 
     #[test]

@@ -25,6 +25,7 @@ use loci_core::hash::StableHash;
 use loci_core::{ComponentError, Evidence, Expert, Observation, PatchGrid, PointM};
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
 
 /// Registry name of the simulated image expert.
 pub const NAME: &str = loci_config::names::WAG_SIM;
@@ -32,6 +33,13 @@ pub const NAME: &str = loci_config::names::WAG_SIM;
 pub const APPEARANCE_DIM: usize = 4;
 /// Random Fourier features per appearance dimension.
 const FEATURES: usize = 48;
+/// Patches per parallel work item of [`SimImageExpert::similarities`].
+const SIM_CHUNK: usize = 8192;
+
+thread_local! {
+    /// The noise of one panorama, kept per thread between calls (one allocation per thread).
+    static NOISE: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
 
 /// Parameters of the simulated image expert (see the module docs); also its registry options
 /// (strict: unknown keys are refused, missing ones take the defaults).
@@ -177,6 +185,10 @@ impl SimImageExpert {
     }
 
     /// The similarities of every patch for a panorama taken at `truth` (into `out`).
+    ///
+    /// The noise is one generator's stream in patch order (so it depends on the seed and the
+    /// panorama alone); it is drawn on one worker while the others compute the peak and the
+    /// confusion in parallel, and the two are added in the same order as a single pass would.
     pub fn similarities(&self, panorama_id: &str, truth: PointM, out: &mut [f32]) {
         let p = &self.params;
         let a_t = self.field.at(truth);
@@ -185,17 +197,42 @@ impl SimImageExpert {
         h.part(panorama_id.as_bytes());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(h.finish());
         let (peak, conf, noise) = (p.peak as f32, p.confusion as f32, p.noise as f32);
-        for ((o, c), a) in out.iter_mut().zip(&self.centres).zip(&self.appearance) {
-            let d2 = (c - truth).norm_squared();
-            let peak_term = if d2 * k < 30.0 {
-                peak * (-(d2 * k)).exp() as f32
-            } else {
-                0.0
-            };
-            let dot: f32 = a.iter().zip(&a_t).map(|(x, y)| x * y).sum();
-            let e: f32 = StandardNormal.sample(&mut rng);
-            *o = (peak_term + conf * dot + noise * e).clamp(-1.0, 1.0);
-        }
+        let n = out.len().min(self.centres.len());
+        let mut eps = NOISE.with(|b| std::mem::take(&mut *b.borrow_mut()));
+        eps.resize(n, 0.0);
+        let out = &mut out[..n];
+        rayon::join(
+            || {
+                for e in eps.iter_mut() {
+                    *e = StandardNormal.sample(&mut rng);
+                }
+            },
+            || {
+                out.par_chunks_mut(SIM_CHUNK)
+                    .zip(self.centres.par_chunks(SIM_CHUNK))
+                    .zip(self.appearance.par_chunks(SIM_CHUNK))
+                    .for_each(|((o, c), a)| {
+                        for ((o, c), a) in o.iter_mut().zip(c).zip(a) {
+                            let d2 = (c - truth).norm_squared();
+                            let peak_term = if d2 * k < 30.0 {
+                                peak * (-(d2 * k)).exp() as f32
+                            } else {
+                                0.0
+                            };
+                            let dot: f32 = a.iter().zip(&a_t).map(|(x, y)| x * y).sum();
+                            *o = peak_term + conf * dot;
+                        }
+                    });
+            },
+        );
+        out.par_chunks_mut(SIM_CHUNK)
+            .zip(eps.par_chunks(SIM_CHUNK))
+            .for_each(|(o, e)| {
+                for (o, e) in o.iter_mut().zip(e) {
+                    *o = (*o + noise * e).clamp(-1.0, 1.0);
+                }
+            });
+        NOISE.with(|b| *b.borrow_mut() = eps);
     }
 }
 
@@ -256,6 +293,44 @@ mod tests {
         assert!((selfsim - 1.0).abs() < 0.25, "⟨a,a⟩ = {selfsim}");
         assert!(near > 0.8 * selfsim, "20 m: {near}");
         assert!(far.abs() < 0.2, "far: {far}");
+    }
+
+    #[test]
+    fn the_parallel_similarities_are_the_bits_of_one_sequential_pass() {
+        // The definition, one patch after another with one generator (the module docs).
+        let g = grid();
+        let e = SimImageExpert::new(&g, SimImageParams::default()).unwrap();
+        let p = e.params;
+        for (id, truth) in [
+            ("p0-s3", PointM::new(1210.0, 1730.0)),
+            ("q", PointM::new(5.0, 2990.0)),
+        ] {
+            let a_t = e.field.at(truth);
+            let k = 1.0 / (2.0 * p.peak_length_m * p.peak_length_m);
+            let mut h = StableHash::seeded(p.seed);
+            h.part(id.as_bytes());
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(h.finish());
+            let want: Vec<f32> = e
+                .centres
+                .iter()
+                .zip(&e.appearance)
+                .map(|(c, a)| {
+                    let d2 = (c - truth).norm_squared();
+                    let peak = if d2 * k < 30.0 {
+                        p.peak as f32 * (-(d2 * k)).exp() as f32
+                    } else {
+                        0.0
+                    };
+                    let dot: f32 = a.iter().zip(&a_t).map(|(x, y)| x * y).sum();
+                    let eps: f32 = StandardNormal.sample(&mut rng);
+                    (peak + p.confusion as f32 * dot + p.noise as f32 * eps).clamp(-1.0, 1.0)
+                })
+                .collect();
+            let mut got = vec![0.0; g.len()];
+            e.similarities(id, truth, &mut got);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{id}");
+        }
     }
 
     #[test]

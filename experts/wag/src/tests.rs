@@ -30,6 +30,43 @@ fn eq_6_with_the_half_against_hand_worked_values() {
 }
 
 #[test]
+fn eq_6_in_parallel_chunks_is_the_bits_of_one_sequential_pass() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let s: Vec<f32> = (0..20_011)
+        .map(|i| {
+            if i % 997 == 3 {
+                f32::NAN
+            } else {
+                rng.random_range(-0.4..0.7)
+            }
+        })
+        .collect();
+    // The definition, in patch order.
+    let max = s
+        .iter()
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(f32::NEG_INFINITY, f32::max);
+    let k = (0.5 / (0.3309f64 * 0.3309)) as f32;
+    let mut want: Vec<f32> = s.iter().map(|&v| -k * (max - v) * (max - v)).collect();
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for v in want.iter().filter(|v| !v.is_nan()) {
+        sum += f64::from(*v);
+        n += 1;
+    }
+    for v in want.iter_mut().filter(|v| v.is_nan()) {
+        *v = (sum / n as f64) as f32;
+    }
+    let mut got = s.clone();
+    assert_eq!(
+        log_likelihood_in_place(&mut got, 0.3309),
+        Evidence::Informative
+    );
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&got), bits(&want));
+}
+
+#[test]
 fn nan_rows_are_missing_and_score_nan() {
     let e = Embeddings::new(3, 2, vec![3.0, 4.0, f32::NAN, f32::NAN, 0.0, 1.0]).unwrap();
     assert_eq!(e.missing(), &[1]);

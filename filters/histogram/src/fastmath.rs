@@ -189,10 +189,9 @@ pub fn sum_exp(xs: &[f32], shift: f32) -> f64 {
             .sum::<f64>()
 }
 
-/// For one row of log-weights: (Σ p, Σ c·p, max w, index of the first max), with
-/// p = e^(w − shift) and c the column index.
+/// For one row of log-weights: (Σ p, Σ c·p) with p = e^(w − shift) and c the column index.
 #[multiversion(targets("x86_64+avx2+fma"))]
-pub fn row_moments(row: &[f32], shift: f32) -> (f64, f64, f32, usize) {
+pub fn row_sums(row: &[f32], shift: f32) -> (f64, f64) {
     let mut acc_p = [0.0f32; LANES];
     let mut acc_cp = [0.0f32; LANES];
     let chunks = row.chunks_exact(LANES);
@@ -213,9 +212,7 @@ pub fn row_moments(row: &[f32], shift: f32) -> (f64, f64, f32, usize) {
         sp += p;
         scp += p * (n0 + j) as f64;
     }
-    let m = max(row);
-    let i = row.iter().position(|&v| v == m).unwrap_or(0);
-    (sp, scp, m, i)
+    (sp, scp)
 }
 
 /// True for NaN and +∞, the values a log-likelihood may not take.

@@ -30,6 +30,7 @@
 
 pub mod config;
 pub mod fastmath;
+mod moments;
 
 pub use config::HistogramConfig;
 
@@ -39,6 +40,10 @@ use rayon::prelude::*;
 
 /// Row chunks of the parallel predict (see [`HistogramFilter::new`]).
 const ROW_CHUNKS: usize = 128;
+
+/// Source rows beyond its own a chunk of the motion step may read (the y kernel's length − 1)
+/// for the single-pass motion step; longer kernels (wide blurs) take two passes.
+const FUSED_HALO_ROWS: usize = 4;
 
 /// Odometry noise and motion blur, m/√m (defined with the noise model in `loci-core`).
 pub use loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M;
@@ -102,6 +107,10 @@ pub struct HistogramFilter {
     row_scratch: Vec<f32>,
     kx: Vec<f32>,
     ky: Vec<f32>,
+    /// Each row's moments of `w` when `stats_valid` ([`moments`]): the observation update
+    /// makes them as it writes the rows, so the estimate needs no pass over the cells.
+    row_stats: Vec<moments::RowStats>,
+    stats_valid: bool,
 }
 
 /// A separable 1-D kernel: `weights[k]` moves mass by `first + k` cells.
@@ -193,12 +202,15 @@ impl HistogramFilter {
             w: vec![0.0; n],
             log_z: 0.0,
             w_max: 0.0,
-            a: vec![0.0; n],
+            // Per chunk, its rows and the halo of the single-pass motion step.
+            a: vec![0.0; (chunks * (rows_per_chunk + FUSED_HALO_ROWS) * grid.cols).max(n)],
             b: vec![0.0; n],
             rows_per_chunk,
             row_scratch: vec![0.0; chunks * grid.cols],
             kx: Vec::with_capacity(64),
             ky: Vec::with_capacity(64),
+            row_stats: vec![moments::RowStats::default(); grid.rows],
+            stats_valid: false,
         };
         f.reset(prior)?;
         Ok(f)
@@ -208,6 +220,7 @@ impl HistogramFilter {
     pub fn reset(&mut self, prior: Prior) -> Result<(), FilterError> {
         match prior {
             Prior::Uniform => {
+                self.stats_valid = false;
                 self.w.fill(0.0);
                 self.w_max = 0.0;
                 self.log_z = (self.grid.len() as f64).ln() as f32;
@@ -287,52 +300,78 @@ impl HistogramFilter {
                 why: "a motion blur wider than the grid (lower sigma_n_m_per_sqrt_m)",
             });
         }
-        let fx = build_kernel(&mut self.kx, sx, sigma_cells);
-        let fy = build_kernel(&mut self.ky, sy, sigma_cells);
+        // The kernels' buffers are lent out for the passes (they borrow the filter) and put
+        // back after: no allocation per step.
+        let (mut kxw, mut kyw) = (std::mem::take(&mut self.kx), std::mem::take(&mut self.ky));
+        let fx = build_kernel(&mut kxw, sx, sigma_cells);
+        let fy = build_kernel(&mut kyw, sy, sigma_cells);
         let kx = Kernel {
-            weights: &self.kx,
+            weights: &kxw,
             first: fx,
         };
         let ky = Kernel {
-            weights: &self.ky,
+            weights: &kyw,
             first: fy,
         };
-        let cols = self.grid.cols;
-        let rows = self.grid.rows;
-        let chunk = self.rows_per_chunk * cols;
-        let w_max = self.w_max;
-
-        // Pass 1: exp (relative to the maximum) and convolution along x, w → a.
-        self.a
-            .par_chunks_mut(chunk)
-            .zip(self.w.par_chunks(chunk))
-            .zip(self.row_scratch.par_chunks_mut(cols))
-            .for_each(|((dst, src), scratch)| {
-                for (d_row, s_row) in dst.chunks_mut(cols).zip(src.chunks(cols)) {
-                    fastmath::exp_into(s_row, w_max, scratch);
-                    convolve_row(scratch, d_row, &kx);
-                }
+        let (total, lin_max) = if ky.weights.len() - 1 <= FUSED_HALO_ROWS {
+            self.motion_one_pass(&kx, &ky)
+        } else {
+            self.motion_two_passes(&kx, &ky)
+        };
+        (self.kx, self.ky) = (kxw, kyw);
+        if !(total > 0.0 && lin_max > 0.0) {
+            return Err(FilterError::MassLeftGrid {
+                dx_m: odometry_m.x,
+                dy_m: odometry_m.y,
             });
+        }
+        std::mem::swap(&mut self.w, &mut self.b);
+        self.log_z = total.ln() as f32;
+        self.w_max = lin_max.ln();
+        self.stats_valid = false;
+        Ok(())
+    }
 
-        // Pass 2: convolution along y, a → b, then ln in place while the row is in cache,
-        // with per-chunk (Σ, max) of the linear values.
-        let a = &self.a;
-        let (total, lin_max) = self
-            .b
-            .par_chunks_mut(chunk)
+    /// The motion step in one pass over the chunks of output rows: each chunk convolves along
+    /// x the source rows it reads (its own and a halo of at most [`FUSED_HALO_ROWS`], computed
+    /// again by the neighbouring chunk) into its part of `a`, then along y into `b`, so the
+    /// x-convolved grid never goes through memory. Every cell gets the same operations in the
+    /// same order as in [`Self::motion_two_passes`] (the same bits; tested). Returns (Σ, max)
+    /// of the linear values; `b` holds their logarithms, floored.
+    fn motion_one_pass(&mut self, kx: &Kernel<'_>, ky: &Kernel<'_>) -> (f64, f32) {
+        let (cols, rows, rpc) = (self.grid.cols, self.grid.rows, self.rows_per_chunk);
+        let w_max = self.w_max;
+        let taps = ky.weights.len();
+        let w = &self.w;
+        self.b
+            .par_chunks_mut(rpc * cols)
+            .zip(self.a.par_chunks_mut((rpc + FUSED_HALO_ROWS) * cols))
+            .zip(self.row_scratch.par_chunks_mut(cols))
             .enumerate()
-            .map(|(ci, dst)| {
+            .map(|(ci, ((dst, xa), scratch))| {
+                let n_out = dst.len() / cols;
+                // Source rows src_lo .. src_lo + n_out + taps − 1 (those on the grid).
+                let src_lo = (ci * rpc) as isize - ky.first - (taps as isize - 1);
+                for k in 0..n_out + taps - 1 {
+                    let sr = src_lo + k as isize;
+                    if sr < 0 || sr >= rows as isize {
+                        continue;
+                    }
+                    let sr = sr as usize;
+                    fastmath::exp_into(&w[sr * cols..(sr + 1) * cols], w_max, scratch);
+                    convolve_row(scratch, &mut xa[k * cols..(k + 1) * cols], kx);
+                }
                 let (mut sum, mut max) = (0.0_f64, 0.0_f32);
                 for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
-                    let r = (ci * self.rows_per_chunk + ri) as isize;
+                    let r = (ci * rpc + ri) as isize;
                     d_row.fill(0.0);
-                    for (j, &w) in ky.weights.iter().enumerate() {
+                    for (j, &wt) in ky.weights.iter().enumerate() {
                         let src_r = r - (ky.first + j as isize);
-                        if w == 0.0 || src_r < 0 || src_r >= rows as isize {
+                        if wt == 0.0 || src_r < 0 || src_r >= rows as isize {
                             continue;
                         }
-                        let s_row = &a[src_r as usize * cols..(src_r as usize + 1) * cols];
-                        fastmath::axpy(d_row, w, s_row);
+                        let k = (src_r - src_lo) as usize;
+                        fastmath::axpy(d_row, wt, &xa[k * cols..(k + 1) * cols]);
                     }
                     sum += fastmath::sum(d_row);
                     max = max.max(fastmath::max(d_row));
@@ -344,17 +383,54 @@ impl HistogramFilter {
             // scheduling (a parallel `reduce` would add in a different order per run).
             .collect::<Vec<(f64, f32)>>()
             .into_iter()
-            .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)));
-        if !(total > 0.0 && lin_max > 0.0) {
-            return Err(FilterError::MassLeftGrid {
-                dx_m: odometry_m.x,
-                dy_m: odometry_m.y,
+            .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)))
+    }
+
+    /// The motion step in two passes (kernels longer than the one-pass halo): exp and the
+    /// convolution along x, `w` → `a`; then along y, `a` → `b`, with ln in place while the
+    /// row is in cache. Returns (Σ, max) of the linear values.
+    fn motion_two_passes(&mut self, kx: &Kernel<'_>, ky: &Kernel<'_>) -> (f64, f32) {
+        let (cols, rows) = (self.grid.cols, self.grid.rows);
+        let chunk = self.rows_per_chunk * cols;
+        let w_max = self.w_max;
+        let n = self.w.len();
+        self.a[..n]
+            .par_chunks_mut(chunk)
+            .zip(self.w.par_chunks(chunk))
+            .zip(self.row_scratch.par_chunks_mut(cols))
+            .for_each(|((dst, src), scratch)| {
+                for (d_row, s_row) in dst.chunks_mut(cols).zip(src.chunks(cols)) {
+                    fastmath::exp_into(s_row, w_max, scratch);
+                    convolve_row(scratch, d_row, kx);
+                }
             });
-        }
-        std::mem::swap(&mut self.w, &mut self.b);
-        self.log_z = total.ln() as f32;
-        self.w_max = lin_max.ln();
-        Ok(())
+        let a = &self.a[..n];
+        let rpc = self.rows_per_chunk;
+        self.b
+            .par_chunks_mut(chunk)
+            .enumerate()
+            .map(|(ci, dst)| {
+                let (mut sum, mut max) = (0.0_f64, 0.0_f32);
+                for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
+                    let r = (ci * rpc + ri) as isize;
+                    d_row.fill(0.0);
+                    for (j, &wt) in ky.weights.iter().enumerate() {
+                        let src_r = r - (ky.first + j as isize);
+                        if wt == 0.0 || src_r < 0 || src_r >= rows as isize {
+                            continue;
+                        }
+                        let s_row = &a[src_r as usize * cols..(src_r as usize + 1) * cols];
+                        fastmath::axpy(d_row, wt, s_row);
+                    }
+                    sum += fastmath::sum(d_row);
+                    max = max.max(fastmath::max(d_row));
+                    fastmath::ln_in_place_floored(d_row, LOG_FLOOR_RELATIVE);
+                }
+                (sum, max)
+            })
+            .collect::<Vec<(f64, f32)>>()
+            .into_iter()
+            .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)))
     }
 
     /// Observation update with a per-cell log-likelihood (see [`Filter::update`]); `source`
@@ -366,58 +442,73 @@ impl HistogramFilter {
                 found: cell_ll.len(),
             });
         }
-        // Pass 1: b = w + ll, validated, with per-chunk (max, Σ exp(v − max)) while the
-        // chunk is still in cache.
-        let parts: Result<Vec<(f32, f64)>, usize> = self
+        // One pass: b = w + ll, validated, with each row's moments (max, Σ exp(v − max),
+        // Σ c·exp(v − max)) while the row is still in cache; chunks of whole rows.
+        let cols = self.grid.cols;
+        let chunk = self.rows_per_chunk * cols;
+        let checked: Result<(), usize> = self
             .b
-            .par_chunks_mut(FLAT_CHUNK)
-            .zip(self.w.par_chunks(FLAT_CHUNK))
-            .zip(cell_ll.par_chunks(FLAT_CHUNK))
+            .par_chunks_mut(chunk)
+            .zip(self.w.par_chunks(chunk))
+            .zip(cell_ll.par_chunks(chunk))
+            .zip(self.row_stats.par_chunks_mut(self.rows_per_chunk))
             .enumerate()
-            .map(|(ci, ((dst, lp), ll))| {
+            .try_for_each(|(ci, (((dst, lp), ll), stats))| {
                 if fastmath::any_invalid(ll) {
                     let off = ll
                         .iter()
                         .position(|&l| fastmath::is_invalid_log(l))
                         .unwrap_or(0);
-                    return Err(ci * FLAT_CHUNK + off);
+                    return Err(ci * chunk + off);
                 }
                 fastmath::add_into(lp, ll, dst);
-                let m = fastmath::max(dst);
-                if m == f32::NEG_INFINITY {
-                    return Ok((m, 0.0));
+                for (row, st) in dst.chunks(cols).zip(stats.iter_mut()) {
+                    *st = moments::row_stats(row);
                 }
-                Ok((m, fastmath::sum_exp(dst, m)))
-            })
-            .collect();
-        let parts = parts.map_err(|cell| FilterError::InvalidLikelihood {
-            cell,
-            row: cell / self.grid.cols,
-            col: cell % self.grid.cols,
-            value: cell_ll[cell],
-        })?;
-        let m = parts.iter().map(|p| p.0).fold(f32::NEG_INFINITY, f32::max);
+                Ok(())
+            });
+        if let Err(cell) = checked {
+            // `b` and the row moments are scratch now; the belief `w` is untouched.
+            self.stats_valid = false;
+            return Err(FilterError::InvalidLikelihood {
+                cell,
+                row: cell / cols,
+                col: cell % cols,
+                value: cell_ll[cell],
+            });
+        }
+        let m = self
+            .row_stats
+            .iter()
+            .map(|r| r.max)
+            .fold(f32::NEG_INFINITY, f32::max);
         if m == f32::NEG_INFINITY {
+            self.stats_valid = false;
             return Err(FilterError::Collapsed {
                 source_name: source.to_owned(),
             });
         }
-        let sum: f64 = parts
+        // In row order, summed sequentially: the same bits for any scheduling.
+        let sum: f64 = self
+            .row_stats
             .iter()
-            .filter(|p| p.0 > f32::NEG_INFINITY)
-            .map(|p| p.1 * ((p.0 - m) as f64).exp())
+            .filter(|r| r.max > f32::NEG_INFINITY)
+            .map(|r| r.sum * ((r.max - m) as f64).exp())
             .sum();
         std::mem::swap(&mut self.w, &mut self.b);
         self.w_max = m;
         self.log_z = m + sum.ln() as f32;
+        self.stats_valid = true;
         // Keep the weights near zero so that f32 keeps its resolution after many updates
-        // without a motion step in between (rare; one extra pass).
+        // without a motion step in between (rare; one extra pass; the moments are then
+        // remade from the shifted weights when next asked for).
         if m.abs() > 64.0 {
             self.w
                 .par_chunks_mut(FLAT_CHUNK)
                 .for_each(|c| fastmath::sub_in_place(c, m));
             self.w_max = 0.0;
             self.log_z -= m;
+            self.stats_valid = false;
         }
         Ok(())
     }
@@ -433,39 +524,16 @@ impl HistogramFilter {
             .sum()
     }
 
-    /// Mean and mode of the belief (infallible here; [`Filter::estimate`] wraps it).
+    /// Mean and mode of the belief (infallible here; [`Filter::estimate`] wraps it): from the
+    /// rows' moments the last observation update made, or a pass over the rows when the
+    /// belief changed since (the same numbers either way; [`moments`]).
     pub fn estimate(&self) -> Estimate {
-        let g = self.grid;
-        let cols = g.cols;
-        let log_z = self.log_z;
-        let (sx, sy, sw, _best, best_i) = self
-            .w
-            .par_chunks(cols)
-            .enumerate()
-            .map(|(r, row)| {
-                let (sw, sx, best, c) = fastmath::row_moments(row, log_z);
-                (sx, sw * r as f64, sw, best, r * cols + c)
-            })
-            // In row order, summed sequentially: deterministic for any scheduling.
-            .collect::<Vec<_>>()
-            .into_iter()
-            .fold((0.0, 0.0, 0.0, f32::NEG_INFINITY, 0), |a, b| {
-                let (best, best_i) = if b.3 > a.3 || (b.3 == a.3 && b.4 < a.4) {
-                    (b.3, b.4)
-                } else {
-                    (a.3, a.4)
-                };
-                (a.0 + b.0, a.1 + b.1, a.2 + b.2, best, best_i)
-            });
-        let sw = sw.max(f64::MIN_POSITIVE);
-        let mean_m = PointM::new(
-            g.origin_m.x + (sx / sw + 0.5) * g.cell_size_m,
-            g.origin_m.y + (sy / sw + 0.5) * g.cell_size_m,
-        );
-        Estimate {
-            mean_m,
-            mode_m: g.centre(best_i / cols, best_i % cols),
+        if self.stats_valid {
+            return moments::estimate(&self.grid, &self.w, self.log_z, &self.row_stats);
         }
+        let mut stats = Vec::with_capacity(self.grid.rows);
+        moments::all_row_stats(&self.w, self.grid.cols, &mut stats);
+        moments::estimate(&self.grid, &self.w, self.log_z, &stats)
     }
 
     /// Mass of the cells whose centre lies within `radius_m` of `point_m` (infallible here;
@@ -571,6 +639,7 @@ impl Filter for HistogramFilter {
         }
         self.log_z = log_z;
         self.w_max = w_max;
+        self.stats_valid = false;
         Ok(())
     }
 

@@ -243,3 +243,105 @@ fn the_same_steps_give_the_same_bits_on_any_number_of_threads() {
     assert_eq!(one, run(2));
     assert_eq!(one, run(5));
 }
+
+#[test]
+fn the_estimate_from_the_update_s_row_moments_equals_a_fresh_pass_and_the_cell_sums() {
+    // 37 × 23 cells (rows not a multiple of the chunking), a peaked random likelihood.
+    let g = grid(37, 23, 20.0);
+    let mut f = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+    let mut state = 12345u32;
+    let mut rnd = || {
+        state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        (state >> 8) as f32 / (1u32 << 24) as f32
+    };
+    for step in 0..6 {
+        let ll: Vec<f32> = (0..g.len())
+            .map(|i| {
+                let (r, c) = ((i / g.cols) as f32, (i % g.cols) as f32);
+                -((r - 9.0).powi(2) + (c - 20.0).powi(2)) / 30.0 - 3.0 * rnd()
+            })
+            .collect();
+        f.update(&ll).unwrap();
+        assert!(f.stats_valid);
+        let kept = f.estimate();
+        // The same belief restored into a fresh filter: its estimate is computed by a pass
+        // over the rows, and must be the same bits.
+        let mut g2 = HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+        g2.restore_state(&f.save_state().unwrap()).unwrap();
+        assert!(!g2.stats_valid);
+        assert_eq!(g2.estimate(), kept, "step {step}");
+        // Against the definition, cell by cell in f64.
+        let (mx, my, _, _) = moments(&f);
+        let want_x = (mx + 0.5) * g.cell_size_m;
+        let want_y = (my + 0.5) * g.cell_size_m;
+        assert!(
+            (kept.mean_m.x - want_x).abs() < 1e-3,
+            "{} vs {want_x}",
+            kept.mean_m.x
+        );
+        assert!(
+            (kept.mean_m.y - want_y).abs() < 1e-3,
+            "{} vs {want_y}",
+            kept.mean_m.y
+        );
+        let best = (0..g.len())
+            .max_by(|&a, &b| {
+                f.log_probability(a)
+                    .total_cmp(&f.log_probability(b))
+                    .then(b.cmp(&a))
+            })
+            .unwrap();
+        assert_eq!(kept.mode_m, g.centre(best / g.cols, best % g.cols));
+        f.predict(loci_core::VectorM::new(13.0, -7.0)).unwrap();
+        assert!(!f.stats_valid);
+    }
+}
+
+#[test]
+fn the_one_pass_motion_step_is_the_bits_of_two_passes() {
+    for (cols, rows) in [(37, 23), (300, 257), (5, 3)] {
+        let g = grid(cols, rows, 20.0);
+        for (shift, sigma) in [
+            ((0.5, -0.5), None),
+            ((3.2, 1.7), Some(0.2)),
+            ((-12.0, 4.4), None),
+            ((0.0, 0.0), Some(0.2)),
+        ] {
+            let mut f =
+                HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+            let ll: Vec<f32> = (0..g.len())
+                .map(|i| -(((i * 7919) % 1013) as f32) / 40.0)
+                .collect();
+            f.update(&ll).unwrap();
+            let mut two =
+                HistogramFilter::new(g, HistogramOptions::default(), Prior::Uniform).unwrap();
+            two.restore_state(&f.save_state().unwrap()).unwrap();
+            let (mut kx, mut ky) = (Vec::new(), Vec::new());
+            let fx = build_kernel(&mut kx, shift.0, sigma);
+            let fy = build_kernel(&mut ky, shift.1, sigma);
+            assert!(ky.len() - 1 <= FUSED_HALO_ROWS);
+            let (kx, ky) = (
+                Kernel {
+                    weights: &kx,
+                    first: fx,
+                },
+                Kernel {
+                    weights: &ky,
+                    first: fy,
+                },
+            );
+            let a = f.motion_one_pass(&kx, &ky);
+            let b = two.motion_two_passes(&kx, &ky);
+            assert_eq!(
+                (a.0.to_bits(), a.1.to_bits()),
+                (b.0.to_bits(), b.1.to_bits())
+            );
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&f.b),
+                bits(&two.b),
+                "{cols}×{rows} {shift:?} {sigma:?}"
+            );
+        }
+    }
+}
