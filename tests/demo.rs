@@ -357,3 +357,77 @@ fn the_demo_flags_lua_and_json_front_ends_give_identical_runs() {
         "{e}"
     );
 }
+
+/// `--trajectory` with `--protocol paper`: the paths are windows of the recorded trajectory,
+/// half forward and half reversed (the paper's protocol for its recorded datasets), the
+/// simulators observe the recorded track (allowed in the demo, said in the output), and the
+/// summary names the protocol and the trajectory.
+#[test]
+fn the_demo_on_a_recorded_trajectory_cuts_forward_and_backward_windows() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (_map, walk) = common::helsinki_map_and_paths(tmp.path(), 1, 900.0, 4);
+    let d = |n: &str| tmp.path().join(n).display().to_string();
+    let set: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&walk).unwrap()).unwrap();
+    let mut csv = String::from("lat,lon\n");
+    for ll in set["paths"][0]["latlon_deg"].as_array().unwrap() {
+        csv += &format!("{},{}\n", ll[0], ll[1]);
+    }
+    std::fs::write(d("traj.csv"), csv).unwrap();
+    let out = common::ok(&[
+        "demo",
+        "--map",
+        "data/helsinki.osm.pbf",
+        "--trajectory",
+        &d("traj.csv"),
+        "--protocol",
+        "paper",
+        "--paths",
+        "4",
+        "--length-m",
+        "300",
+        "--methods",
+        "coarse,odometry",
+        "-o",
+        &d("demo"),
+    ]);
+    let printed = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        printed.contains("windows of the recorded trajectory"),
+        "{printed}"
+    );
+    let paths: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("demo/paths.json")).unwrap()).unwrap();
+    let reversed: Vec<bool> = paths["paths"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["reversed"].as_bool().unwrap())
+        .collect();
+    assert_eq!(reversed.len(), 4);
+    assert_eq!(reversed.iter().filter(|&&r| r).count(), 2, "{reversed:?}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d("demo/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["config"]["protocol"], "paper");
+    assert_eq!(summary["config"]["paths"], 4);
+    assert!(
+        summary["config"]["trajectory"]
+            .as_str()
+            .unwrap()
+            .ends_with("traj.csv")
+    );
+    for m in ["coarse", "odometry"] {
+        assert!(tmp.path().join("demo").join(m).join("steps.csv").is_file());
+    }
+    // The trajectory is an input: the output folder may not be it.
+    let e = common::fails(&[
+        "demo",
+        "--map",
+        "data/helsinki.osm.pbf",
+        "--trajectory",
+        &d("traj.csv"),
+        "-o",
+        &d("traj.csv"),
+    ]);
+    assert!(e.contains("--trajectory"), "{e}");
+}

@@ -41,10 +41,22 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of random-walk paths (20 on Liechtenstein: 352 s for the 8 methods run together
-    /// on a quiet 2-core machine, release build; the cost grows with N).
-    #[arg(long, default_value_t = 20)]
-    pub paths: usize,
+    /// Number of paths [default: 20 (on Liechtenstein: 227 s for the 8 methods run together on
+    /// a quiet 2-core machine, release build; the cost grows with N); 1000 with `--protocol
+    /// paper`].
+    #[arg(long)]
+    pub paths: Option<usize>,
+    /// The path protocol: `demo` (20 paths) or `paper`, the paper's (§Path Experiment Setup):
+    /// 1000 paths of `--length-m` (3 km) — from a `--trajectory`, 500 forward and 500 backward
+    /// windows. `--paths` still sets the count.
+    #[arg(long, value_enum, default_value_t = Protocol::Demo)]
+    pub protocol: Protocol,
+    /// Cut the paths from this recorded trajectory (CSV with a `lat,lon[,time]` header) as
+    /// overlapping windows spread along it, half forward and half reversed, instead of random
+    /// walks. The observations stay simulated, at the recorded positions, as on walks (each
+    /// method's summary says so).
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
     /// Length of each path, metres.
     #[arg(long, default_value_t = 3000.0)]
     #[arg(value_parser = crate::flags::finite_f64)]
@@ -72,10 +84,39 @@ pub struct DemoArgs {
     pub methods: Vec<String>,
 }
 
+/// The demo's path protocols (`--protocol`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Protocol {
+    /// 20 paths (random walks or trajectory windows).
+    Demo,
+    /// The paper's 1000 paths (§Path Experiment Setup).
+    Paper,
+}
+
+/// Paths of the default demo.
+pub const DEMO_PATHS: usize = 20;
+/// Paths of the paper's protocol (§Path Experiment Setup: "500 forward and 500 backwards").
+pub const PAPER_PATHS: usize = 1000;
+
+impl DemoArgs {
+    /// The number of paths: `--paths`, or the protocol's.
+    pub fn path_count(&self) -> usize {
+        self.paths.unwrap_or(match self.protocol {
+            Protocol::Demo => DEMO_PATHS,
+            Protocol::Paper => PAPER_PATHS,
+        })
+    }
+}
+
 #[derive(Serialize)]
 struct DemoConfig {
     pbf: PathBuf,
     paths: usize,
+    /// `demo` or `paper`.
+    protocol: Protocol,
+    /// The recorded trajectory the paths were cut from (none: random walks).
+    trajectory: Option<PathBuf>,
     length_m: f64,
     step_m: f64,
     seed: u64,
@@ -223,6 +264,10 @@ fn method_config(
         ));
     }
     c.logging = args.rerun.to_config();
+    // On a recorded trajectory the simulators observe the recorded track, which is the point
+    // of the demo (every method is a simulation, and says so); `loci run` refuses this
+    // without the flag.
+    c.allow_simulated_on_recorded = args.trajectory.is_some();
     registry.resolve_config(&mut c)?;
     Ok(c)
 }
@@ -232,7 +277,11 @@ pub fn run(mut args: DemoArgs) -> Result<()> {
     // The bundled default is found from the binary's install root, wherever the shell is.
     let given = args.map.clone();
     args.map = loci_core::install::data_file(&given);
-    loci_core::io::refuse_output_over_inputs(&args.out, &[("--map", &args.map)])?;
+    let mut inputs = vec![("--map", args.map.as_path())];
+    if let Some(t) = &args.trajectory {
+        inputs.push(("--trajectory", t.as_path()));
+    }
+    loci_core::io::refuse_output_over_inputs(&args.out, &inputs)?;
     if !args.map.is_file() {
         bail!(
             "{}: no such map file (looked for {}; the bundled extracts are found through {} or the data/ folder of the binary's install root)",
@@ -317,7 +366,8 @@ fn chosen_methods(args: &DemoArgs) -> Result<Vec<&'static Method>> {
     Ok(methods)
 }
 
-/// The demo's map (built from the PBF into the output folder) and its random walks.
+/// The demo's map (built from the PBF into the output folder) and its paths: random walks, or
+/// windows of `--trajectory`.
 fn demo_inputs(args: &DemoArgs) -> Result<(Arc<LandmarkMap>, PathBuf, PathSet, PathBuf)> {
     std::fs::create_dir_all(&args.out)?;
     let map_path = args.out.join("map.lmap");
@@ -331,8 +381,8 @@ fn demo_inputs(args: &DemoArgs) -> Result<(Arc<LandmarkMap>, PathBuf, PathSet, P
     let set = crate::commands::paths::make(&PathsArgs {
         map: map_path.clone(),
         output: paths_path.clone(),
-        trajectory: None,
-        count: Some(args.paths),
+        trajectory: args.trajectory.clone(),
+        count: Some(args.path_count()),
         length_m: args.length_m,
         step_m: DEFAULT_STEP_M,
         min_spacing_m: MIN_STEP_M,
@@ -452,6 +502,8 @@ fn write_summary(
         config: DemoConfig {
             pbf: args.map.clone(),
             paths: set.paths.len(),
+            protocol: args.protocol,
+            trajectory: args.trajectory.clone(),
             length_m: args.length_m,
             step_m: DEFAULT_STEP_M,
             seed: args.seed,
@@ -563,11 +615,15 @@ fn print_results(
         args.out.display()
     );
     println!(
-        "observations: SIMULATED — {} every observation from the true poses of simulated random walks (description style {}); these figures measure the method on simulations, not on panoramas (each summary.json's `evaluation`)",
+        "observations: SIMULATED — {} every observation from the true poses of {} (description style {}); these figures measure the method on simulations, not on panoramas (each summary.json's `evaluation`)",
         if args.no_image_expert {
             "the VLM simulator makes"
         } else {
             "the VLM simulator and the simulated image expert (wag-sim) make"
+        },
+        match &args.trajectory {
+            Some(t) => format!("windows of the recorded trajectory {}", t.display()),
+            None => "simulated random walks".to_owned(),
         },
         args.sim_style
     );
