@@ -19,6 +19,8 @@ fn the_benchmarked_step_is_exactly_the_runs() {
         "150",
         "--write-paths",
         &p("paths.json"),
+        "--timings",
+        &p("timings.csv"),
         "--json",
     ]);
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -47,6 +49,29 @@ fn the_benchmarked_step_is_exactly_the_runs() {
         "filter_predict",
     ] {
         assert!(r["stages"][s].as_f64().unwrap() >= 0.0, "stage {s}: {r}");
+        assert!(
+            r["stages_p95"][s].as_f64().unwrap() >= r["stages"][s].as_f64().unwrap(),
+            "stage {s}: {r}"
+        );
+    }
+    // What no stage holds is reported, and is small (the stages are the step).
+    let rest = r["stages"]["remainder"].as_f64().unwrap();
+    assert!(rest.abs() < 0.5 * r["ms_per_step"].as_f64().unwrap(), "{r}");
+    // --timings: one row per timed step, its stages and the total, which the stages and the
+    // remainder add up to.
+    let csv = std::fs::read_to_string(dir.path().join("timings.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(header.first(), Some(&"step"));
+    assert_eq!(header.last(), Some(&"total"));
+    assert!(header.contains(&"expert:msm") && header.contains(&"remainder"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 150);
+    for row in &rows {
+        let parts: f64 = row[1..row.len() - 1].iter().sum();
+        assert!((parts - row[row.len() - 1]).abs() < 1e-2, "{row:?}");
     }
     assert_eq!(r["landmarks"], 9039);
     assert_eq!(r["panoramas"], 150);
