@@ -254,6 +254,20 @@ pub trait Filter: Send + Sync {
     /// Probability mass of cells whose centre lies within `radius_m` of `point_m`, in
     /// [0, 1]; errors as for [`Filter::estimate`].
     fn mass_within(&self, point_m: PointM, radius_m: f64) -> Result<f64, FilterError>;
+    /// [`Filter::mass_within`] for each of `radii_m` into `out` (over the common length);
+    /// a filter that can take them in one pass overrides it (the particle filter), with
+    /// each value what `mass_within` gives.
+    fn masses_within(
+        &self,
+        point_m: PointM,
+        radii_m: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), FilterError> {
+        for (o, &r) in out.iter_mut().zip(radii_m) {
+            *o = self.mass_within(point_m, r)?;
+        }
+        Ok(())
+    }
     /// The belief as one log-probability per cell (row-major over the grid) written into
     /// `out`, for logging and plots; `false` (the default) when the filter has none to give.
     fn log_belief(&self, out: &mut Vec<f32>) -> bool {

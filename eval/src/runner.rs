@@ -49,9 +49,7 @@ fn record(
     let truth = at.truth_m;
     let est = filter.estimate()?;
     let mut mass_within = [0.0; RADII_M.len()];
-    for (m, r) in mass_within.iter_mut().zip(RADII_M) {
-        *m = filter.mass_within(truth, r)?;
-    }
+    filter.masses_within(truth, &RADII_M, &mut mass_within)?;
     let rec = StepRecord {
         step: at.step,
         distance_m: at.distance_m,

@@ -99,9 +99,9 @@ pub use loci_core::motion::Prior;
 
 /// Bytes a filter with `particles` particles over `cells` cells holds (its buffers).
 pub fn bytes_for(particles: usize, cells: usize) -> u128 {
-    // x, y, log-weights, scratch x, y, cumulative weights (f64 each), cells and scratch
+    // x, y, log-weights, their exp, scratch x, y, cumulative weights (f64 each), cells and scratch
     // cells (u32 each), plus the per-cell density and its touched list.
-    particles as u128 * (6 * 8 + 2 * 4) + cells as u128 * 8 + particles as u128 * 4
+    particles as u128 * (7 * 8 + 2 * 4) + cells as u128 * 8 + particles as u128 * 4
 }
 
 /// SplitMix64: a well-spread 64-bit hash, the counter-based generator of every draw.
@@ -173,6 +173,26 @@ fn par_each(
         });
 }
 
+/// Each particle's weight e^logw, made once per change of the particles by the first reader
+/// (the effective sample size, resampling, the estimate, the density and the masses all read
+/// it): the same `exp` of the same log-weight as each of them took before, so the same bits.
+struct Weights {
+    values: Vec<f64>,
+    stale: bool,
+}
+
+impl Weights {
+    fn refill(&mut self, logw: &[f64]) {
+        if self.stale {
+            self.values
+                .par_chunks_mut(CHUNK)
+                .zip(logw.par_chunks(CHUNK))
+                .for_each(|(w, l)| w.iter_mut().zip(l).for_each(|(w, l)| *w = l.exp()));
+            self.stale = false;
+        }
+    }
+}
+
 /// Per-cell particle weight (zero outside `touched`).
 struct Density {
     values: Vec<f64>,
@@ -200,6 +220,8 @@ pub struct ParticleFilter {
     /// the first reader after a step (a step only marks it stale), so a step pays for it
     /// once, not once per motion and once per observation.
     density: std::sync::Mutex<Density>,
+    /// e^logw, refilled lazily like the density (lock order: density, then weights).
+    weights: std::sync::Mutex<Weights>,
     /// Motion steps so far (part of every draw's counter).
     steps: u64,
     /// Resamplings so far.
@@ -285,6 +307,10 @@ impl ParticleFilter {
             density: std::sync::Mutex::new(Density {
                 values: vec![0.0; grid.len()],
                 touched: Vec::with_capacity(n),
+                stale: true,
+            }),
+            weights: std::sync::Mutex::new(Weights {
+                values: vec![0.0; n],
                 stale: true,
             }),
             steps: 0,
@@ -374,12 +400,37 @@ impl ParticleFilter {
         self.recoveries
     }
 
-    /// Marks the per-cell density stale (after every change of the particles).
+    /// Marks the per-cell density and the weights stale (after every change of the
+    /// particles).
     fn density_changed(&mut self) {
         match self.density.get_mut() {
             Ok(d) => d.stale = true,
             Err(p) => p.into_inner().stale = true,
         }
+        match self.weights.get_mut() {
+            Ok(w) => w.stale = true,
+            Err(p) => p.into_inner().stale = true,
+        }
+    }
+
+    /// The particles' weights e^logw, refilled when stale.
+    fn weights(&self) -> std::sync::MutexGuard<'_, Weights> {
+        let mut w = match self.weights.lock() {
+            Ok(w) => w,
+            Err(p) => p.into_inner(),
+        };
+        w.refill(&self.logw);
+        w
+    }
+
+    /// [`Self::weights`] with exclusive access (no lock taken).
+    fn weights_mut(&mut self) -> &[f64] {
+        let w = match self.weights.get_mut() {
+            Ok(w) => w,
+            Err(p) => p.into_inner(),
+        };
+        w.refill(&self.logw);
+        &w.values
     }
 
     /// The per-cell density, refilled from the particles when stale.
@@ -397,7 +448,8 @@ impl ParticleFilter {
                 values[c as usize] = 0.0;
             }
             touched.clear();
-            for (&c, &l) in self.cell.iter().zip(&self.logw) {
+            let weights = self.weights();
+            for ((&c, &l), &w) in self.cell.iter().zip(&self.logw).zip(&weights.values) {
                 if c == OFF_GRID || l == f64::NEG_INFINITY {
                     continue;
                 }
@@ -405,7 +457,7 @@ impl ParticleFilter {
                 if *v == 0.0 {
                     touched.push(c);
                 }
-                *v += l.exp();
+                *v += w;
             }
             d.stale = false;
         }
@@ -414,15 +466,15 @@ impl ParticleFilter {
 
     /// Weighted mean and mode (infallible; [`Filter::estimate`] wraps it).
     fn estimate_inner(&self) -> Estimate {
+        let weights = self.weights();
         let (sx, sy, sw) = self
             .x
             .par_chunks(CHUNK)
             .zip(self.y.par_chunks(CHUNK))
-            .zip(self.logw.par_chunks(CHUNK))
-            .map(|((xs, ys), ls)| {
+            .zip(weights.values.par_chunks(CHUNK))
+            .map(|((xs, ys), ws)| {
                 let mut a = (0.0, 0.0, 0.0);
-                for ((&x, &y), &l) in xs.iter().zip(ys).zip(ls) {
-                    let w = l.exp();
+                for ((&x, &y), &w) in xs.iter().zip(ys).zip(ws) {
                     a.0 += w * x;
                     a.1 += w * y;
                     a.2 += w;
@@ -432,6 +484,7 @@ impl ParticleFilter {
             .collect::<Vec<_>>()
             .into_iter()
             .fold((0.0, 0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        drop(weights);
         let sw = sw.max(f64::MIN_POSITIVE);
         let mean_m = PointM::new(sx / sw, sy / sw);
         // The mode: the touched cell with the most weight (lowest index on ties).
@@ -455,30 +508,44 @@ impl ParticleFilter {
 
     /// Mass of the particles in cells whose centre lies within `radius_m` of `point_m`.
     pub fn mass_within(&self, point_m: PointM, radius_m: f64) -> f64 {
+        let mut out = [0.0];
+        self.masses_within_into(point_m, &[radius_m], &mut out);
+        out[0]
+    }
+
+    /// The masses within each of `radii_m` of `point_m` into `out` (over the common
+    /// length), in one pass over the particles: each the same bits as [`Self::mass_within`]
+    /// alone (the same particles added in the same order, per radius).
+    pub fn masses_within_into(&self, point_m: PointM, radii_m: &[f64], out: &mut [f64]) {
         let g = self.grid;
-        let r2 = radius_m * radius_m;
-        self.cell
+        let r2: Vec<f64> = radii_m.iter().map(|r| r * r).collect();
+        let weights = self.weights();
+        let parts: Vec<Vec<f64>> = self
+            .cell
             .par_chunks(CHUNK)
-            .zip(self.logw.par_chunks(CHUNK))
-            .map(|(cs, ls)| {
-                let mut m = 0.0;
-                for (&c, &l) in cs.iter().zip(ls) {
+            .zip(weights.values.par_chunks(CHUNK))
+            .map(|(cs, ws)| {
+                let mut m = vec![0.0; r2.len()];
+                for (&c, &w) in cs.iter().zip(ws) {
                     if c == OFF_GRID {
                         continue;
                     }
                     let c = c as usize;
                     let centre = g.centre(c / g.cols, c % g.cols);
                     let (dx, dy) = (centre.x - point_m.x, centre.y - point_m.y);
-                    if dx * dx + dy * dy <= r2 {
-                        m += l.exp();
+                    let d2 = dx * dx + dy * dy;
+                    for (mi, &rr) in m.iter_mut().zip(&r2) {
+                        if d2 <= rr {
+                            *mi += w;
+                        }
                     }
                 }
                 m
             })
-            .collect::<Vec<f64>>()
-            .into_iter()
-            .sum::<f64>()
-            .min(1.0)
+            .collect();
+        for (k, o) in out.iter_mut().enumerate().take(r2.len()) {
+            *o = parts.iter().map(|p| p[k]).sum::<f64>().min(1.0);
+        }
     }
 }
 
@@ -501,6 +568,16 @@ impl Filter for ParticleFilter {
 
     fn mass_within(&self, point_m: PointM, radius_m: f64) -> Result<f64, FilterError> {
         Ok(ParticleFilter::mass_within(self, point_m, radius_m))
+    }
+
+    fn masses_within(
+        &self,
+        point_m: PointM,
+        radii_m: &[f64],
+        out: &mut [f64],
+    ) -> Result<(), FilterError> {
+        self.masses_within_into(point_m, radii_m, out);
+        Ok(())
     }
 
     fn log_belief(&self, out: &mut Vec<f32>) -> bool {

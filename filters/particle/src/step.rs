@@ -25,15 +25,11 @@ impl ParticleFilter {
 
     /// Effective sample size (Σw)²/Σw² of the current weights.
     pub fn effective_sample_size(&self) -> f64 {
-        let (s, s2) = self
-            .logw
+        let weights = self.weights();
+        let (s, s2) = weights
+            .values
             .par_chunks(CHUNK)
-            .map(|c| {
-                c.iter().fold((0.0, 0.0), |(s, s2), &l| {
-                    let w = l.exp();
-                    (s + w, s2 + w * w)
-                })
-            })
+            .map(|c| c.iter().fold((0.0, 0.0), |(s, s2), &w| (s + w, s2 + w * w)))
             .collect::<Vec<_>>()
             .into_iter()
             .fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
@@ -49,11 +45,13 @@ impl ParticleFilter {
         let r = self.resamplings;
         self.resamplings += 1;
         // Cumulative weights, sequentially (the same bits on any thread count).
+        let mut cum = std::mem::take(&mut self.cum);
         let mut acc = 0.0;
-        for (c, &l) in self.cum.iter_mut().zip(&self.logw) {
-            acc += l.exp();
+        for (c, &w) in cum.iter_mut().zip(self.weights_mut()) {
+            acc += w;
             *c = acc;
         }
+        self.cum = cum;
         let total = acc.max(f64::MIN_POSITIVE);
         let (u0, _) = uniforms(seed, r, 0, Draw::Resample);
         let step = total / n as f64;
@@ -208,6 +206,7 @@ impl ParticleFilter {
             std::mem::swap(&mut self.cell, &mut self.cell2);
         }
         std::mem::swap(&mut self.logw, &mut self.logw_new);
+        self.density_changed();
         if self.effective_sample_size()
             < self.opts.resample_ess_fraction * self.opts.particles as f64
         {

@@ -327,3 +327,28 @@ fn the_plugin_schema_is_the_options_type() {
         "{schema}"
     );
 }
+
+#[test]
+fn masses_within_several_radii_are_each_the_bits_of_one_radius() {
+    let g = grid(60, 40, 20.0);
+    let mut f = ParticleFilter::new(g, opts(5_000, 3), Prior::Uniform).unwrap();
+    let truth = PointM::new(610.0, 390.0);
+    for step in 0..4 {
+        f.update(&field(&g, truth, 80.0)).unwrap();
+        let radii = [25.0, 50.0, 100.0, 400.0];
+        let mut many = [0.0; 4];
+        f.masses_within_into(truth, &radii, &mut many);
+        for (m, &r) in many.iter().zip(&radii) {
+            assert_eq!(
+                m.to_bits(),
+                f.mass_within(truth, r).to_bits(),
+                "step {step} r {r}"
+            );
+        }
+        assert!(
+            many.windows(2).all(|w| w[0] <= w[1]) && many[3] > 0.5,
+            "{many:?}"
+        );
+        f.predict(VectorM::new(12.0, -3.0)).unwrap();
+    }
+}
