@@ -499,16 +499,7 @@ fn max_on_lattice(l: &LatticeCells, patch_ll: &[f32], cell_ll: &mut [f32]) {
                     }
                 }
                 if s == 2 {
-                    // The default lattice (cells of half a stride): cells 2k and 2k + 1 lie
-                    // under patch columns k − 1 and k alone, so each pair takes one maximum.
-                    for (k, pair) in out.chunks_mut(2).enumerate() {
-                        let here = by_patch_col.get(k).copied();
-                        let left = k.checked_sub(1).and_then(|j| by_patch_col.get(j)).copied();
-                        let m = here
-                            .unwrap_or(f32::NEG_INFINITY)
-                            .max(left.unwrap_or(f32::NEG_INFINITY));
-                        pair.fill(m);
-                    }
+                    pairs_from_patch_cols(by_patch_col, out);
                     return;
                 }
                 out.fill(f32::NEG_INFINITY);
@@ -521,6 +512,35 @@ fn max_on_lattice(l: &LatticeCells, patch_ll: &[f32], cell_ll: &mut [f32]) {
                 }
             },
         );
+}
+
+/// The default lattice (cells of half a stride): cells 2k and 2k + 1 lie under patch columns
+/// k − 1 and k alone, so each pair takes max(column k, column k − 1) (−∞ for a column that
+/// does not exist). The pairs with both columns run as one branch-free loop over two shifted
+/// slices (vectorised); the ends one by one.
+fn pairs_from_patch_cols(by_patch_col: &[f32], out: &mut [f32]) {
+    let at = |k: usize| by_patch_col.get(k).copied().unwrap_or(f32::NEG_INFINITY);
+    let pair_max = |k: usize| at(k).max(k.checked_sub(1).map_or(f32::NEG_INFINITY, at));
+    // Pairs 1 .. full have both columns k − 1 and k.
+    let full = (out.len() / 2).min(by_patch_col.len());
+    if full >= 2 {
+        let body = &mut out[2..2 * full];
+        for ((pair, &here), &left) in body
+            .chunks_exact_mut(2)
+            .zip(&by_patch_col[1..full])
+            .zip(&by_patch_col[..full - 1])
+        {
+            let m = here.max(left);
+            pair[0] = m;
+            pair[1] = m;
+        }
+    }
+    // The ends: pair 0, and every pair from `full` on (one or no column, or an odd cell).
+    let done = if full >= 2 { 2 * full } else { 2 };
+    let n = out.len();
+    for j in (0..2.min(n)).chain(done.min(n)..n) {
+        out[j] = pair_max(j / 2);
+    }
 }
 
 /// Cells per parallel task of [`CellPatchMap::max_to_cells`].
