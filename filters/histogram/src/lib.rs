@@ -110,6 +110,8 @@ pub struct HistogramFilter {
     /// Each row's moments of `w` when `stats_valid` ([`moments`]): the observation update
     /// makes them as it writes the rows, so the estimate needs no pass over the cells.
     row_stats: Vec<moments::RowStats>,
+    /// The shift the row sums are relative to (the largest row maximum).
+    stats_shift: f32,
     stats_valid: bool,
 }
 
@@ -210,6 +212,7 @@ impl HistogramFilter {
             kx: Vec::with_capacity(64),
             ky: Vec::with_capacity(64),
             row_stats: vec![moments::RowStats::default(); grid.rows],
+            stats_shift: 0.0,
             stats_valid: false,
         };
         f.reset(prior)?;
@@ -442,8 +445,8 @@ impl HistogramFilter {
                 found: cell_ll.len(),
             });
         }
-        // One pass: b = w + ll, validated, with each row's moments (max, Σ exp(v − max),
-        // Σ c·exp(v − max)) while the row is still in cache; chunks of whole rows.
+        // Pass 1: b = w + ll, validated, with each row's maximum while the row is in cache;
+        // chunks of whole rows.
         let cols = self.grid.cols;
         let chunk = self.rows_per_chunk * cols;
         let checked: Result<(), usize> = self
@@ -463,7 +466,7 @@ impl HistogramFilter {
                 }
                 fastmath::add_into(lp, ll, dst);
                 for (row, st) in dst.chunks(cols).zip(stats.iter_mut()) {
-                    *st = moments::row_stats(row);
+                    st.max = fastmath::max(row);
                 }
                 Ok(())
             });
@@ -477,24 +480,25 @@ impl HistogramFilter {
                 value: cell_ll[cell],
             });
         }
-        let m = self
-            .row_stats
-            .iter()
-            .map(|r| r.max)
-            .fold(f32::NEG_INFINITY, f32::max);
+        let m = moments::shift(&self.row_stats);
         if m == f32::NEG_INFINITY {
             self.stats_valid = false;
             return Err(FilterError::Collapsed {
                 source_name: source.to_owned(),
             });
         }
-        // In row order, summed sequentially: the same bits for any scheduling.
-        let sum: f64 = self
-            .row_stats
-            .iter()
-            .filter(|r| r.max > f32::NEG_INFINITY)
-            .map(|r| r.sum * ((r.max - m) as f64).exp())
-            .sum();
+        // Pass 2: each row's sums relative to the maximum (rows far below it underflow whole:
+        // `moments`), then their total, in row order (the same bits for any scheduling).
+        self.row_stats
+            .par_chunks_mut(self.rows_per_chunk)
+            .zip(self.b.par_chunks(chunk))
+            .for_each(|(stats, rows)| {
+                for (st, row) in stats.iter_mut().zip(rows.chunks(cols)) {
+                    moments::row_sums(row, m, st);
+                }
+            });
+        let sum: f64 = self.row_stats.iter().map(|r| r.sum).sum();
+        self.stats_shift = m;
         std::mem::swap(&mut self.w, &mut self.b);
         self.w_max = m;
         self.log_z = m + sum.ln() as f32;
@@ -529,11 +533,17 @@ impl HistogramFilter {
     /// belief changed since (the same numbers either way; [`moments`]).
     pub fn estimate(&self) -> Estimate {
         if self.stats_valid {
-            return moments::estimate(&self.grid, &self.w, self.log_z, &self.row_stats);
+            return moments::estimate(
+                &self.grid,
+                &self.w,
+                self.log_z,
+                self.stats_shift,
+                &self.row_stats,
+            );
         }
         let mut stats = Vec::with_capacity(self.grid.rows);
-        moments::all_row_stats(&self.w, self.grid.cols, &mut stats);
-        moments::estimate(&self.grid, &self.w, self.log_z, &stats)
+        let shift = moments::all_row_stats(&self.w, self.grid.cols, &mut stats);
+        moments::estimate(&self.grid, &self.w, self.log_z, shift, &stats)
     }
 
     /// Mass of the cells whose centre lies within `radius_m` of `point_m` (infallible here;

@@ -258,11 +258,22 @@ fn the_estimate_from_the_update_s_row_moments_equals_a_fresh_pass_and_the_cell_s
         let ll: Vec<f32> = (0..g.len())
             .map(|i| {
                 let (r, c) = ((i / g.cols) as f32, (i % g.cols) as f32);
-                -((r - 9.0).powi(2) + (c - 20.0).powi(2)) / 30.0 - 3.0 * rnd()
+                // Gentle at first, then steep enough that most rows lie more than 87 nats
+                // below the peak (whole rows underflow: `moments`).
+                let k = if step < 3 { 1.0 / 30.0 } else { 2.0 };
+                -((r - 9.0).powi(2) + (c - 20.0).powi(2)) * k - 3.0 * rnd()
             })
             .collect();
         f.update(&ll).unwrap();
         assert!(f.stats_valid);
+        if step >= 3 {
+            let under = f
+                .row_stats
+                .iter()
+                .filter(|r| r.max - f.stats_shift < -87.33)
+                .count();
+            assert!(under >= g.rows / 3, "step {step}: {under} rows underflow");
+        }
         let kept = f.estimate();
         // The same belief restored into a fresh filter: its estimate is computed by a pass
         // over the rows, and must be the same bits.
