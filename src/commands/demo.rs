@@ -41,7 +41,7 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of paths [default: 20 (on Liechtenstein: 227 s for the 8 methods run together on
+    /// Number of paths [default: 20 (on Liechtenstein: 183 s for the 8 methods run together on
     /// a quiet 2-core machine, release build; the cost grows with N); 1000 with `--protocol
     /// paper`].
     #[arg(long)]
