@@ -149,6 +149,42 @@ fn build_kernel(out: &mut Vec<f32>, shift_cells: f64, sigma_cells: Option<f64>) 
     }
 }
 
+/// The rows of `dst` (grid rows `first ..`) convolved along y from the x-convolved source
+/// rows (`source(row)`), then ln in place, floored; returns (Σ, max) of the linear values.
+fn y_rows<'s>(
+    dst: &mut [f32],
+    cols: usize,
+    first: usize,
+    rows: usize,
+    ky: &Kernel<'_>,
+    source: impl Fn(usize) -> &'s [f32],
+) -> (f64, f32) {
+    let (mut sum, mut max) = (0.0_f64, 0.0_f32);
+    for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
+        let r = (first + ri) as isize;
+        d_row.fill(0.0);
+        for (j, &wt) in ky.weights.iter().enumerate() {
+            let src_r = r - (ky.first + j as isize);
+            if wt == 0.0 || src_r < 0 || src_r >= rows as isize {
+                continue;
+            }
+            fastmath::axpy(d_row, wt, source(src_r as usize));
+        }
+        sum += fastmath::sum(d_row);
+        max = max.max(fastmath::max(d_row));
+        fastmath::ln_in_place_floored(d_row, LOG_FLOOR_RELATIVE);
+    }
+    (sum, max)
+}
+
+/// The chunks' (Σ, max) added in chunk order, sequentially: the same bits for any scheduling
+/// (a parallel `reduce` would add in a different order per run).
+fn in_chunk_order(parts: Vec<(f64, f32)>) -> (f64, f32) {
+    parts
+        .into_iter()
+        .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)))
+}
+
 /// dst[c] = Σ_k w_k · src[c − d_k], zero outside.
 #[inline]
 fn convolve_row(src: &[f32], dst: &mut [f32], k: &Kernel<'_>) {
@@ -346,7 +382,8 @@ impl HistogramFilter {
         let w_max = self.w_max;
         let taps = ky.weights.len();
         let w = &self.w;
-        self.b
+        let parts = self
+            .b
             .par_chunks_mut(rpc * cols)
             .zip(self.a.par_chunks_mut((rpc + FUSED_HALO_ROWS) * cols))
             .zip(self.row_scratch.par_chunks_mut(cols))
@@ -364,29 +401,16 @@ impl HistogramFilter {
                     fastmath::exp_into(&w[sr * cols..(sr + 1) * cols], w_max, scratch);
                     convolve_row(scratch, &mut xa[k * cols..(k + 1) * cols], kx);
                 }
-                let (mut sum, mut max) = (0.0_f64, 0.0_f32);
-                for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
-                    let r = (ci * rpc + ri) as isize;
-                    d_row.fill(0.0);
-                    for (j, &wt) in ky.weights.iter().enumerate() {
-                        let src_r = r - (ky.first + j as isize);
-                        if wt == 0.0 || src_r < 0 || src_r >= rows as isize {
-                            continue;
-                        }
-                        let k = (src_r - src_lo) as usize;
-                        fastmath::axpy(d_row, wt, &xa[k * cols..(k + 1) * cols]);
-                    }
-                    sum += fastmath::sum(d_row);
-                    max = max.max(fastmath::max(d_row));
-                    fastmath::ln_in_place_floored(d_row, LOG_FLOOR_RELATIVE);
-                }
-                (sum, max)
+                let xa: &[f32] = xa;
+                let source = |sr: usize| {
+                    let k = (sr as isize - src_lo) as usize;
+                    &xa[k * cols..(k + 1) * cols]
+                };
+                let first = ci * rpc;
+                y_rows(dst, cols, first, rows, ky, source)
             })
-            // Collected in chunk order and summed sequentially: the same bits for any
-            // scheduling (a parallel `reduce` would add in a different order per run).
-            .collect::<Vec<(f64, f32)>>()
-            .into_iter()
-            .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)))
+            .collect::<Vec<(f64, f32)>>();
+        in_chunk_order(parts)
     }
 
     /// The motion step in two passes (kernels longer than the one-pass halo): exp and the
@@ -409,31 +433,16 @@ impl HistogramFilter {
             });
         let a = &self.a[..n];
         let rpc = self.rows_per_chunk;
-        self.b
+        let parts = self
+            .b
             .par_chunks_mut(chunk)
             .enumerate()
             .map(|(ci, dst)| {
-                let (mut sum, mut max) = (0.0_f64, 0.0_f32);
-                for (ri, d_row) in dst.chunks_mut(cols).enumerate() {
-                    let r = (ci * rpc + ri) as isize;
-                    d_row.fill(0.0);
-                    for (j, &wt) in ky.weights.iter().enumerate() {
-                        let src_r = r - (ky.first + j as isize);
-                        if wt == 0.0 || src_r < 0 || src_r >= rows as isize {
-                            continue;
-                        }
-                        let s_row = &a[src_r as usize * cols..(src_r as usize + 1) * cols];
-                        fastmath::axpy(d_row, wt, s_row);
-                    }
-                    sum += fastmath::sum(d_row);
-                    max = max.max(fastmath::max(d_row));
-                    fastmath::ln_in_place_floored(d_row, LOG_FLOOR_RELATIVE);
-                }
-                (sum, max)
+                let source = |sr: usize| &a[sr * cols..(sr + 1) * cols];
+                y_rows(dst, cols, ci * rpc, rows, ky, source)
             })
-            .collect::<Vec<(f64, f32)>>()
-            .into_iter()
-            .fold((0.0_f64, 0.0_f32), |x, y| (x.0 + y.0, x.1.max(y.1)))
+            .collect::<Vec<(f64, f32)>>();
+        in_chunk_order(parts)
     }
 
     /// Observation update with a per-cell log-likelihood (see [`Filter::update`]); `source`
