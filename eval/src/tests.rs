@@ -274,17 +274,7 @@ fn bad_trajectories_name_the_row() {
 #[test]
 fn path_files_round_trip_and_are_checked_against_the_map() {
     let m = lattice_map(10, 100.0);
-    let g = RoadGraph::from_map(&m, &m.extent_m());
-    let set = random_walks(
-        &g,
-        m.frame(),
-        &WalkOptions {
-            count: 2,
-            length_m: 500.0,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let set = walks_on(&m, 2, 500.0);
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("p.json");
     set.save(&file).unwrap();
@@ -304,17 +294,7 @@ fn path_files_round_trip_and_are_checked_against_the_map() {
 #[test]
 fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_one() {
     let m = lattice_map(20, 100.0);
-    let g = RoadGraph::from_map(&m, &m.extent_m());
-    let set = random_walks(
-        &g,
-        m.frame(),
-        &WalkOptions {
-            count: 4,
-            length_m: 1000.0,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let set = walks_on(&m, 4, 1000.0);
     let grid = CellGrid::covering(m.extent_m(), 20.0).unwrap();
     let tracked = |p: &FilterStart| -> Result<Box<dyn Filter>, loci_core::FilterError> {
         Ok(Box::new(HistogramFilter::new(
@@ -356,12 +336,10 @@ fn odometry_only_runs_track_from_a_known_start_and_stay_uniform_from_a_uniform_o
     }
 }
 
-/// `count` random walks of `length_m` on a 10 × 10 lattice of 100 m blocks, with 25 m cells
-/// and the paper's 73 m patches at 50 % overlap.
-fn small_walks(count: usize, length_m: f64) -> (PathSet, CellGrid, loci_core::PatchGrid) {
-    let m = lattice_map(10, 100.0);
-    let g = RoadGraph::from_map(&m, &m.extent_m());
-    let set = random_walks(
+/// `count` random walks of `length_m` (default options) on the roads of `m`.
+fn walks_on(m: &LandmarkMap, count: usize, length_m: f64) -> PathSet {
+    let g = RoadGraph::from_map(m, &m.extent_m());
+    random_walks(
         &g,
         m.frame(),
         &WalkOptions {
@@ -370,7 +348,14 @@ fn small_walks(count: usize, length_m: f64) -> (PathSet, CellGrid, loci_core::Pa
             ..Default::default()
         },
     )
-    .unwrap();
+    .unwrap()
+}
+
+/// `count` random walks of `length_m` on a 10 × 10 lattice of 100 m blocks, with 25 m cells
+/// and the paper's 73 m patches at 50 % overlap.
+fn small_walks(count: usize, length_m: f64) -> (PathSet, CellGrid, loci_core::PatchGrid) {
+    let m = lattice_map(10, 100.0);
+    let set = walks_on(&m, count, length_m);
     let grid = CellGrid::covering(m.extent_m(), 25.0).unwrap();
     let patches = loci_core::PatchGrid::lattice(m.extent_m(), 73.0, 36.5).unwrap();
     (set, grid, patches)

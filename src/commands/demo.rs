@@ -629,3 +629,25 @@ fn print_results(
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    fn count(args: &[&str]) -> usize {
+        let cli = crate::Cli::try_parse_from([&["loci", "demo"], args].concat()).unwrap();
+        match cli.command {
+            crate::Command::Demo(a) => a.path_count(),
+            _ => unreachable!("parsed `loci demo`"),
+        }
+    }
+
+    #[test]
+    fn the_protocol_sets_the_default_path_count_and_paths_overrides_it() {
+        assert_eq!(count(&[]), super::DEMO_PATHS);
+        assert_eq!(count(&["--protocol", "paper"]), super::PAPER_PATHS);
+        assert_eq!(count(&["--protocol", "paper", "--paths", "7"]), 7);
+        assert_eq!(count(&["--paths", "3"]), 3);
+        assert!(crate::Cli::try_parse_from(["loci", "demo", "--protocol", "papr"]).is_err());
+    }
+}

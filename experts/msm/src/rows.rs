@@ -75,6 +75,19 @@ impl RowCache {
         k.rows.insert(a.clone(), (row, now));
     }
 
+    /// Keeps row `r` of `rows` (`b` wide) as annotation `missing[r]`'s (its non-zero entries).
+    fn keep_rows(&self, anns: &[TagBundle], missing: &[usize], rows: &[f32], b: usize) {
+        for (r, &i) in missing.iter().enumerate() {
+            let row: Row = rows[r * b..(r + 1) * b]
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| **s != 0.0)
+                .map(|(j, &s)| (j as u32, s))
+                .collect();
+            self.put(&anns[i], row);
+        }
+    }
+
     /// Fills `scores` (`anns.len() × bundles`, zeroed by the caller) as
     /// `matcher.score_at_least(anns, …)` would: kept rows are copied in, the others are scored
     /// in one call for the missing annotations alone, checked with `validate`, and kept.
@@ -102,7 +115,13 @@ impl RowCache {
         self.hits
             .fetch_add((anns.len() - missing.len()) as u64, Relaxed);
         self.misses.fetch_add(missing.len() as u64, Relaxed);
-        if !missing.is_empty() {
+        if missing.len() == anns.len() {
+            // Nothing kept and no repeat (the first sight of every annotation): the matcher
+            // writes the matrix itself.
+            matcher.score_at_least(anns, bundles, threshold, scores)?;
+            validate(scores)?;
+            self.keep_rows(anns, &missing, scores, b);
+        } else if !missing.is_empty() {
             let batch: Vec<TagBundle> = missing.iter().map(|&i| anns[i].clone()).collect();
             let mut fresh = vec![0.0f32; batch.len() * b];
             matcher.score_at_least(&batch, bundles, threshold, &mut fresh)?;
@@ -111,15 +130,7 @@ impl RowCache {
             for (i, r) in rows.chain(copies.iter().copied()) {
                 scores[i * b..(i + 1) * b].copy_from_slice(&fresh[r * b..(r + 1) * b]);
             }
-            for (r, &i) in missing.iter().enumerate() {
-                let row: Row = fresh[r * b..(r + 1) * b]
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| **s != 0.0)
-                    .map(|(j, &s)| (j as u32, s))
-                    .collect();
-                self.put(&anns[i], row);
-            }
+            self.keep_rows(anns, &missing, &fresh, b);
         }
         for (i, row) in kept.iter().enumerate() {
             if let Some(row) = row {

@@ -42,8 +42,15 @@ use rayon::prelude::*;
 const ROW_CHUNKS: usize = 128;
 
 /// Source rows beyond its own a chunk of the motion step may read (the y kernel's length − 1)
-/// for the single-pass motion step; longer kernels (wide blurs) take two passes.
+/// for the single-pass motion step, at most; longer kernels (wide blurs) take two passes.
 const FUSED_HALO_ROWS: usize = 4;
+
+/// The halo the single-pass motion step allows a grid whose chunks hold `rows_per_chunk`
+/// rows: a chunk computes its halo rows again, so at most a quarter of its own (below 4 rows
+/// per chunk — grids of fewer than ~512 rows — every motion step takes two passes).
+fn fused_halo(rows_per_chunk: usize) -> usize {
+    (rows_per_chunk / 4).min(FUSED_HALO_ROWS)
+}
 
 /// Odometry noise and motion blur, m/√m (defined with the noise model in `loci-core`).
 pub use loci_core::motion::DEFAULT_SIGMA_N_M_PER_SQRT_M;
@@ -241,7 +248,10 @@ impl HistogramFilter {
             log_z: 0.0,
             w_max: 0.0,
             // Per chunk, its rows and the halo of the single-pass motion step.
-            a: vec![0.0; (chunks * (rows_per_chunk + FUSED_HALO_ROWS) * grid.cols).max(n)],
+            a: vec![
+                0.0;
+                (chunks * (rows_per_chunk + fused_halo(rows_per_chunk)) * grid.cols).max(n)
+            ],
             b: vec![0.0; n],
             rows_per_chunk,
             row_scratch: vec![0.0; chunks * grid.cols],
@@ -352,7 +362,7 @@ impl HistogramFilter {
             weights: &kyw,
             first: fy,
         };
-        let (total, lin_max) = if ky.weights.len() - 1 <= FUSED_HALO_ROWS {
+        let (total, lin_max) = if ky.weights.len() - 1 <= fused_halo(self.rows_per_chunk) {
             self.motion_one_pass(&kx, &ky)
         } else {
             self.motion_two_passes(&kx, &ky)
@@ -372,7 +382,7 @@ impl HistogramFilter {
     }
 
     /// The motion step in one pass over the chunks of output rows: each chunk convolves along
-    /// x the source rows it reads (its own and a halo of at most [`FUSED_HALO_ROWS`], computed
+    /// x the source rows it reads (its own and a halo of at most [`fused_halo`] rows, computed
     /// again by the neighbouring chunk) into its part of `a`, then along y into `b`, so the
     /// x-convolved grid never goes through memory. Every cell gets the same operations in the
     /// same order as in [`Self::motion_two_passes`] (the same bits; tested). Returns (Σ, max)
@@ -385,7 +395,7 @@ impl HistogramFilter {
         let parts = self
             .b
             .par_chunks_mut(rpc * cols)
-            .zip(self.a.par_chunks_mut((rpc + FUSED_HALO_ROWS) * cols))
+            .zip(self.a.par_chunks_mut((rpc + fused_halo(rpc)) * cols))
             .zip(self.row_scratch.par_chunks_mut(cols))
             .enumerate()
             .map(|(ci, ((dst, xa), scratch))| {

@@ -310,8 +310,14 @@ fn the_estimate_from_the_update_s_row_moments_equals_a_fresh_pass_and_the_cell_s
 
 #[test]
 fn the_one_pass_motion_step_is_the_bits_of_two_passes() {
-    for (cols, rows) in [(37, 23), (300, 257), (5, 3)] {
+    // Grids whose chunks allow halos of 1, 3 and 4 rows (the last chunk short in the last);
+    // small grids (fewer than 4 rows per chunk) always take two passes.
+    assert_eq!(fused_halo(3), 0);
+    let mut blurred = 0;
+    for (cols, rows) in [(37, 520), (9, 1600), (6, 2050)] {
         let g = grid(cols, rows, 20.0);
+        let halo = fused_halo(rows.div_ceil(ROW_CHUNKS));
+        assert!(halo >= 1);
         for (shift, sigma) in [
             ((0.5, -0.5), None),
             ((3.2, 1.7), Some(0.2)),
@@ -330,7 +336,10 @@ fn the_one_pass_motion_step_is_the_bits_of_two_passes() {
             let (mut kx, mut ky) = (Vec::new(), Vec::new());
             let fx = build_kernel(&mut kx, shift.0, sigma);
             let fy = build_kernel(&mut ky, shift.1, sigma);
-            assert!(ky.len() - 1 <= FUSED_HALO_ROWS);
+            if ky.len() - 1 > halo {
+                continue;
+            }
+            blurred += usize::from(sigma.is_some());
             let (kx, ky) = (
                 Kernel {
                     weights: &kx,
@@ -355,4 +364,6 @@ fn the_one_pass_motion_step_is_the_bits_of_two_passes() {
             );
         }
     }
+    // The blurred kernels (4 taps) ran on the grids whose halo holds them.
+    assert_eq!(blurred, 4);
 }

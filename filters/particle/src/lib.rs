@@ -402,7 +402,7 @@ impl ParticleFilter {
 
     /// Marks the per-cell density and the weights stale (after every change of the
     /// particles).
-    fn density_changed(&mut self) {
+    fn particles_changed(&mut self) {
         match self.density.get_mut() {
             Ok(d) => d.stale = true,
             Err(p) => p.into_inner().stale = true,

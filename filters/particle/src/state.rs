@@ -88,7 +88,7 @@ impl ParticleFilter {
         self.steps = u64_at(1);
         self.resamplings = u64_at(2);
         self.recoveries = u64_at(3);
-        self.density_changed();
+        self.particles_changed();
         Ok(())
     }
 
@@ -130,7 +130,7 @@ impl ParticleFilter {
         }
         let uniform_w = -(self.x.len() as f64).ln();
         self.logw.iter_mut().for_each(|w| *w = uniform_w);
-        self.density_changed();
+        self.particles_changed();
         Ok(())
     }
 }

@@ -107,7 +107,7 @@ impl ParticleFilter {
                 self.cell[i] = Self::cell_index(&g, self.x[i], self.y[i]);
             }
         }
-        self.density_changed();
+        self.particles_changed();
     }
 
     /// Normalises `logw` in place by log-sum-exp; false when no particle has weight.
@@ -206,13 +206,13 @@ impl ParticleFilter {
             std::mem::swap(&mut self.cell, &mut self.cell2);
         }
         std::mem::swap(&mut self.logw, &mut self.logw_new);
-        self.density_changed();
+        self.particles_changed();
         if self.effective_sample_size()
             < self.opts.resample_ess_fraction * self.opts.particles as f64
         {
             self.resample();
         }
-        self.density_changed();
+        self.particles_changed();
         Ok(())
     }
 
@@ -274,7 +274,7 @@ impl ParticleFilter {
         std::mem::swap(&mut self.y, &mut self.y2);
         std::mem::swap(&mut self.cell, &mut self.cell2);
         std::mem::swap(&mut self.logw, &mut self.logw_new);
-        self.density_changed();
+        self.particles_changed();
         Ok(())
     }
 }
