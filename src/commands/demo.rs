@@ -41,12 +41,12 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of paths [default: 20 (on Liechtenstein: 183 s for the 8 methods run together on
-    /// a quiet 2-core machine, release build; the cost grows with N); 1000 with `--protocol
-    /// paper`].
+    /// Number of paths [default: 30 (on Liechtenstein about 5 minutes for the 8 methods run
+    /// together on a quiet 2-core machine, release build — README "Quick start" has the
+    /// measured figure; the cost grows with N); 1000 with `--protocol paper`].
     #[arg(long)]
     pub paths: Option<usize>,
-    /// The path protocol: `demo` (20 paths) or `paper`, the paper's (§Path Experiment Setup):
+    /// The path protocol: `demo` (30 paths) or `paper`, the paper's (§Path Experiment Setup):
     /// 1000 paths of `--length-m` (3 km) — from a `--trajectory`, 500 forward and 500 backward
     /// windows. `--paths` still sets the count.
     #[arg(long, value_enum, default_value_t = Protocol::Demo)]
@@ -88,14 +88,15 @@ pub struct DemoArgs {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Protocol {
-    /// 20 paths (random walks or trajectory windows).
+    /// [`DEMO_PATHS`] paths (random walks or trajectory windows).
     Demo,
     /// The paper's 1000 paths (§Path Experiment Setup).
     Paper,
 }
 
-/// Paths of the default demo.
-pub const DEMO_PATHS: usize = 20;
+/// Paths of the default demo: the most that keep it within about five minutes on two cores
+/// (issue 30; README "Quick start" has the measured wall time).
+pub const DEMO_PATHS: usize = 30;
 /// Paths of the paper's protocol (§Path Experiment Setup: "500 forward and 500 backwards").
 pub const PAPER_PATHS: usize = 1000;
 
