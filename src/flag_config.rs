@@ -13,8 +13,8 @@ use loci_filter_histogram::HistogramConfig;
 use loci_filter_particle::ParticleConfig;
 use loci_plugin::abi::Kind;
 use loci_registry::builtins::{
-    LearnedOptions, MsmExpertOptions, OracleOptions, ReplayOptions, SimImageOptions,
-    SimulatedOptions, VlmOptions, WagOptions, names,
+    BearingExpertOptions, LearnedOptions, MsmExpertOptions, OracleOptions, ReplayOptions,
+    SimImageOptions, SimulatedOptions, VlmOptions, WagOptions, names,
 };
 use loci_registry::{Origin, Registry, is_path};
 use serde_json::{Map, Value};
@@ -178,6 +178,16 @@ fn expert_flags(name: &str) -> Option<FlagsFn> {
                 })
             },
         ),
+        names::BEARING => flags(
+            |f: &ComponentFlags, r: &Registry| -> Result<BearingExpertOptions> {
+                Ok(BearingExpertOptions {
+                    matcher: f.msm.matcher_component(r)?,
+                    kappa: f.msm.bearing_kappa,
+                    floor: f.msm.bearing_floor,
+                    ..BearingExpertOptions::default()
+                })
+            },
+        ),
         names::ORACLE => flags(
             |f: &ComponentFlags, _: &Registry| -> Result<OracleOptions> {
                 Ok(OracleOptions {
@@ -335,6 +345,8 @@ pub fn simulated_options(x: &ExtractorArgs) -> SimulatedOptions {
         p_minor: x.sim_p_minor,
         p_invalid: x.sim_p_invalid,
         style: x.sim_style.clone(),
+        far: x.sim_far,
+        ..SimulatedOptions::default()
     }
 }
 
@@ -411,6 +423,8 @@ const fn option_flag(
 const OPTION_FLAGS: &[OptionFlag] = &[
     option_flag("threshold", Kind::Expert, names::MSM, "threshold"),
     option_flag("sigma_l", Kind::Expert, names::MSM, "sigma_l"),
+    option_flag("bearing_kappa", Kind::Expert, names::BEARING, "kappa"),
+    option_flag("bearing_floor", Kind::Expert, names::BEARING, "floor"),
     option_flag("aggregation", Kind::Expert, names::MSM, "aggregation"),
     option_flag("oracle_sigma_m", Kind::Expert, names::ORACLE, "sigma_m"),
     option_flag(
@@ -456,6 +470,7 @@ const OPTION_FLAGS: &[OptionFlag] = &[
         "p_invalid",
     ),
     option_flag("sim_style", Kind::Extractor, names::SIMULATED, "style"),
+    option_flag("sim_far", Kind::Extractor, names::SIMULATED, "far"),
     option_flag("vlm_config", Kind::Extractor, names::VLM, "config"),
     option_flag("ocr_models_dir", Kind::Extractor, names::OCR, "models_dir"),
     option_flag(

@@ -13,6 +13,7 @@ use loci_config::{GridConfig, LoggingConfig};
 use loci_expert_msm::{DEFAULT_SIGMA_L, DEFAULT_THRESHOLD};
 use loci_extractor_sim::SimOptions;
 use loci_filter_histogram::DEFAULT_SIGMA_N_M_PER_SQRT_M;
+use loci_registry::builtins::BearingExpertOptions;
 use serde_json::{Map, Value};
 use std::path::PathBuf;
 
@@ -48,6 +49,12 @@ pub struct MsmArgs {
     /// Its options, a JSON object.
     #[arg(long, default_value = "{}")]
     pub matcher_plugin_options: String,
+    #[arg(long, default_value_t = BearingExpertOptions::default().kappa)]
+    #[arg(value_parser = crate::flags::finite_f64)]
+    pub bearing_kappa: f64,
+    #[arg(long, default_value_t = BearingExpertOptions::default().floor)]
+    #[arg(value_parser = crate::flags::finite_f64)]
+    pub bearing_floor: f64,
 }
 
 /// Extractor flags (the simulator's rates default to the paper's human evaluation).
@@ -75,6 +82,8 @@ pub struct ExtractorArgs {
     pub sim_p_invalid: f64,
     #[arg(long, default_value = SimOptions::default().style.name)]
     pub sim_style: String,
+    #[arg(long)]
+    pub sim_far: bool,
     /// Seed of the simulated observations: the VLM simulator and the simulated image expert
     /// (`wag-sim`).
     #[arg(long, default_value_t = SimOptions::default().seed)]

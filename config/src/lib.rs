@@ -50,6 +50,8 @@ pub const CONFIG_VERSION: u32 = 1;
 pub mod names {
     /// The MSM expert.
     pub const MSM: &str = "msm";
+    /// The far-field expert (landmarks seen at a bearing).
+    pub const BEARING: &str = "bearing";
     /// The oracle expert.
     pub const ORACLE: &str = "oracle";
     /// The WAG image expert.

@@ -15,7 +15,12 @@
 //! * `status` (optional, default `"done"`): `"done"` (also read as `"ok"`) or `"failed"`;
 //!   failed records carry no annotations and never replace a done record of the same panorama.
 //! * `annotations` (default empty): each either a plain tag object `{key: value, …}` (what
-//!   `loci extract` writes) or `{"tags": {key: value, …}, "confidence": "high|medium|low", …}`.
+//!   `loci extract` writes) or `{"tags": {key: value, …}, "confidence": "high|medium|low",
+//!   "bearing_deg": 123.4, "range": "near|far", …}`. `bearing_deg` (optional) is the azimuth
+//!   at which the landmark is seen, degrees clockwise from north (wrapped to [0, 360)); `range`
+//!   (optional, default `"near"`) says whether it stands in the observer's patch (`near`, what
+//!   the MSM expert uses) or is seen from afar (`far`, what the `bearing` expert uses; a far
+//!   annotation must carry `bearing_deg`).
 //! * Any other field (model, prompt version, token usage, latency, ids) is allowed and kept.
 //!
 //! Tags are pruned to the 108-key vocabulary on reading; an annotation left with no tag is
@@ -23,7 +28,7 @@
 //! one wins (a rerun supersedes an earlier answer).
 
 use crate::tags::TagBundle;
-use crate::traits::{Annotation, Confidence};
+use crate::traits::{Annotation, Confidence, SightRange, normalize_bearing_deg};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -53,6 +58,12 @@ pub struct StoredAnnotation {
     /// Confidence, when given.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub confidence: Option<Confidence>,
+    /// Bearing at which it is seen, degrees clockwise from north in [0, 360), when given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bearing_deg: Option<f32>,
+    /// Near (default; not written) or far.
+    #[serde(default, skip_serializing_if = "is_near")]
+    pub range: SightRange,
     /// Other fields (bounding boxes, descriptions), kept as they are.
     #[serde(flatten)]
     pub extra: serde_json::Map<String, serde_json::Value>,
@@ -71,9 +82,33 @@ impl<'de> Deserialize<'de> for StoredAnnotation {
                 None | Some(serde_json::Value::Null) => None,
                 Some(c) => Some(serde_json::from_value(c).map_err(D::Error::custom)?),
             };
+            let bearing_deg = match m.remove("bearing_deg") {
+                None | Some(serde_json::Value::Null) => None,
+                Some(b) => {
+                    let v = b.as_f64().ok_or_else(|| {
+                        D::Error::custom(format!("`bearing_deg` must be a number, got {b}"))
+                    })?;
+                    Some(normalize_bearing_deg(v).ok_or_else(|| {
+                        D::Error::custom(format!("`bearing_deg` must be finite, got {v}"))
+                    })?)
+                }
+            };
+            let range: SightRange = match m.remove("range") {
+                None | Some(serde_json::Value::Null) => SightRange::Near,
+                Some(r) => serde_json::from_value(r.clone()).map_err(|_| {
+                    D::Error::custom(format!("`range` must be \"near\" or \"far\", got {r}"))
+                })?,
+            };
+            if range == SightRange::Far && bearing_deg.is_none() {
+                return Err(D::Error::custom(
+                    "a far annotation (`range: \"far\"`) needs `bearing_deg`",
+                ));
+            }
             return Ok(StoredAnnotation {
                 tags,
                 confidence,
+                bearing_deg,
+                range,
                 extra: m,
             });
         }
@@ -94,9 +129,15 @@ impl<'de> Deserialize<'de> for StoredAnnotation {
         Ok(StoredAnnotation {
             tags,
             confidence: None,
+            bearing_deg: None,
+            range: SightRange::Near,
             extra: serde_json::Map::new(),
         })
     }
+}
+
+fn is_near(r: &SightRange) -> bool {
+    *r == SightRange::Near
 }
 
 /// One line of an annotation file.
@@ -144,6 +185,8 @@ impl StoredAnnotation {
                 out.push(Annotation {
                     tags,
                     confidence: a.confidence,
+                    bearing_deg: a.bearing_deg,
+                    range: a.range,
                 });
             }
         }
@@ -161,6 +204,8 @@ impl From<&Annotation> for StoredAnnotation {
                 .map(|(k, v)| (k.to_owned(), v.to_owned()))
                 .collect(),
             confidence: a.confidence,
+            bearing_deg: a.bearing_deg,
+            range: a.range,
             extra: serde_json::Map::new(),
         }
     }
@@ -329,6 +374,58 @@ mod tests {
             err.contains("a.jsonl:2") && err.contains("panorama_id"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn bearings_and_ranges_are_read_normalised_and_written_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("a.jsonl");
+        std::fs::write(
+            &f,
+            concat!(
+                r#"{"panorama_id":"p1","annotations":["#,
+                r#"{"tags":{"man_made":"tower"},"bearing_deg":-10.0,"range":"far"},"#,
+                r#"{"tags":{"amenity":"cafe"},"bearing_deg":725.5},"#,
+                r#"{"tags":{"shop":"bakery"},"range":"near"}]}"#,
+                "\n"
+            ),
+        )
+        .unwrap();
+        let set = AnnotationSet::read(&f).unwrap();
+        let p1 = &set.by_panorama["p1"];
+        assert_eq!(p1[0].range, SightRange::Far);
+        assert_eq!(p1[0].bearing_deg, Some(350.0));
+        assert!(p1[1].is_near());
+        assert_eq!(p1[1].bearing_deg, Some(5.5));
+        assert_eq!((p1[2].range, p1[2].bearing_deg), (SightRange::Near, None));
+        // Written back: a far one says so, a near one writes no `range`.
+        let far = serde_json::to_value(StoredAnnotation::from(&p1[0])).unwrap();
+        assert_eq!(far["range"], "far");
+        assert_eq!(far["bearing_deg"], 350.0);
+        let near = serde_json::to_value(StoredAnnotation::from(&p1[2])).unwrap();
+        assert!(near.get("range").is_none() && near.get("bearing_deg").is_none());
+        for (bad, why) in [
+            (
+                r#"{"tags":{"man_made":"tower"},"range":"far"}"#,
+                "needs `bearing_deg`",
+            ),
+            (
+                r#"{"tags":{"man_made":"tower"},"range":"distant","bearing_deg":1}"#,
+                "`range` must be",
+            ),
+            (
+                r#"{"tags":{"man_made":"tower"},"bearing_deg":"north"}"#,
+                "must be a number",
+            ),
+        ] {
+            std::fs::write(
+                &f,
+                format!("{{\"panorama_id\":\"p\",\"annotations\":[{bad}]}}\n"),
+            )
+            .unwrap();
+            let e = AnnotationSet::read(&f).unwrap_err().to_string();
+            assert!(e.contains("a.jsonl:1") && e.contains(why), "{e}");
+        }
     }
 
     #[test]

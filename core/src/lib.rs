@@ -16,6 +16,8 @@
 
 pub mod annotations;
 pub mod error;
+pub mod farfield;
+pub mod fastmath;
 pub mod frame;
 pub mod geometry;
 pub mod grid;
@@ -38,5 +40,5 @@ pub use map::{Landmark, LandmarkInput, LandmarkMap, MapCounts, OsmKind, OsmRef};
 pub use tags::{Tag, TagBundle, VOCABULARY};
 pub use traits::{
     Annotation, BundleMatch, Confidence, Estimate, Evidence, Expert, Extractor, Filter, Matcher,
-    Observation, Panorama, check_patch_output,
+    Observation, Panorama, SightRange, check_patch_output, normalize_bearing_deg,
 };

@@ -28,13 +28,89 @@ pub enum Confidence {
     Low,
 }
 
+/// Where an annotated landmark stands relative to the observer (the annotation JSONL's
+/// `range`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SightRange {
+    /// Within the observer's overhead patch — the paper's assumption, and what the MSM
+    /// expert consumes.
+    #[default]
+    Near,
+    /// Seen from afar (a tower, a peak, a church spire beyond the patch), usually at a
+    /// known bearing: what the far-field (`bearing`) expert consumes; the MSM expert ignores it.
+    Far,
+}
+
+impl SightRange {
+    /// The JSONL spelling: `"near"` or `"far"`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SightRange::Near => "near",
+            SightRange::Far => "far",
+        }
+    }
+}
+
 /// One landmark seen in a panorama, in the map's tag language.
+///
+/// Invariant: `bearing_deg`, when present, is finite and in [0, 360) ([`Annotation::far`]
+/// and every reader normalise it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Annotation {
     /// Pruned tags (same vocabulary as the map).
     pub tags: TagBundle,
     /// The extractor's confidence, when it gives one.
     pub confidence: Option<Confidence>,
+    /// Azimuth at which the landmark is seen, degrees clockwise from north in [0, 360), when
+    /// the extractor knows it (the panorama is north-aligned).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bearing_deg: Option<f32>,
+    /// Near (in the observer's patch) or far.
+    #[serde(default)]
+    pub range: SightRange,
+}
+
+impl Annotation {
+    /// A near annotation without a bearing (what the paper's extraction gives).
+    pub fn near(tags: TagBundle, confidence: Option<Confidence>) -> Annotation {
+        Annotation {
+            tags,
+            confidence,
+            bearing_deg: None,
+            range: SightRange::Near,
+        }
+    }
+
+    /// A far annotation seen at `bearing_deg` (normalised to [0, 360)); `None` when the
+    /// bearing is not finite.
+    pub fn far(
+        tags: TagBundle,
+        confidence: Option<Confidence>,
+        bearing_deg: f64,
+    ) -> Option<Annotation> {
+        Some(Annotation {
+            tags,
+            confidence,
+            bearing_deg: Some(normalize_bearing_deg(bearing_deg)?),
+            range: SightRange::Far,
+        })
+    }
+
+    /// Whether the MSM expert uses it (a near annotation).
+    pub fn is_near(&self) -> bool {
+        self.range == SightRange::Near
+    }
+}
+
+/// `bearing_deg` wrapped to [0, 360) as `f32`; `None` when it is not finite.
+pub fn normalize_bearing_deg(bearing_deg: f64) -> Option<f32> {
+    if !bearing_deg.is_finite() {
+        return None;
+    }
+    let b = bearing_deg.rem_euclid(360.0) as f32;
+    // Rounding to f32 can give exactly 360 for values just below it.
+    Some(if b >= 360.0 { 0.0 } else { b })
 }
 
 /// One panorama handed to an [`Extractor`] or an [`Expert`].

@@ -266,7 +266,11 @@ pub unsafe extern "C" fn expert_log_likelihood<T: Expert>(
         }
         let obs: WireObservation = json(observation, "observation")?;
         let panorama = Panorama::from(&obs.panorama);
-        let annotations: Vec<Annotation> = obs.annotations.iter().map(Annotation::from).collect();
+        let annotations: Vec<Annotation> = obs
+            .annotations
+            .iter()
+            .filter_map(WireAnnotation::to_annotation)
+            .collect();
         // SAFETY: the host passes a buffer of `len` f32 it owns for the call.
         let out = unsafe { std::slice::from_raw_parts_mut(out, len) };
         let ev = t

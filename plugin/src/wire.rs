@@ -1,6 +1,8 @@
 //! The JSON shapes that cross the plugin boundary, and the configuration a plugin receives.
 
-use loci_core::{Annotation, Confidence, Panorama, PointM, TagBundle};
+use loci_core::{
+    Annotation, Confidence, Panorama, PointM, SightRange, TagBundle, normalize_bearing_deg,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -133,6 +135,14 @@ pub struct WireAnnotation {
     /// The extractor's confidence.
     #[serde(default)]
     pub confidence: Option<Confidence>,
+    /// Bearing at which it is seen, degrees clockwise from north (wrapped to [0, 360) on
+    /// arrival; a value that is not finite drops the bearing).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bearing_deg: Option<f64>,
+    /// `near` (default) or `far`; a far annotation needs a finite bearing
+    /// ([`WireAnnotation::to_annotation`]).
+    #[serde(default)]
+    pub range: SightRange,
 }
 
 impl From<&Annotation> for WireAnnotation {
@@ -140,16 +150,26 @@ impl From<&Annotation> for WireAnnotation {
         WireAnnotation {
             tags: tags_of(&a.tags),
             confidence: a.confidence,
+            bearing_deg: a.bearing_deg.map(f64::from),
+            range: a.range,
         }
     }
 }
 
-impl From<&WireAnnotation> for Annotation {
-    fn from(a: &WireAnnotation) -> Self {
-        Annotation {
-            tags: TagBundle::pruned(a.tags.iter()),
-            confidence: a.confidence,
+impl WireAnnotation {
+    /// The annotation it carries, its tags pruned and its bearing normalised; `None` for a far
+    /// annotation without a finite bearing (nothing can use it).
+    pub fn to_annotation(&self) -> Option<Annotation> {
+        let bearing_deg = self.bearing_deg.and_then(normalize_bearing_deg);
+        if self.range == SightRange::Far && bearing_deg.is_none() {
+            return None;
         }
+        Some(Annotation {
+            tags: TagBundle::pruned(self.tags.iter()),
+            confidence: self.confidence,
+            bearing_deg,
+            range: self.range,
+        })
     }
 }
 

@@ -3,6 +3,8 @@
 //! The LOCI metric-semantic-map expert (paper §Approach C–D; docs/method.md "From scores to a
 //! likelihood"). For one panorama:
 //!
+//! 0. only its near annotations count (`range: near`, the default: the paper assumes what a
+//!    panorama shows stands in the observer's patch); far ones belong to the `bearing` expert;
 //! 1. a [`Matcher`] scores every annotation against every unique tag bundle of the map
 //!    (matrix C, annotations × bundles);
 //! 2. each annotation gets the uniqueness weight 1 / log2(1 + max(1, N_i)), N_i the number of
@@ -551,7 +553,8 @@ impl MsmExpert {
         Ok(())
     }
 
-    /// Patch scores of an observation (annotations with empty bundles are skipped).
+    /// Patch scores of an observation: its near annotations (the paper's: in the observer's
+    /// patch); far annotations, seen beyond the patch, and empty bundles are skipped.
     pub fn patch_scores(
         &self,
         observation: &Observation<'_>,
@@ -567,7 +570,10 @@ impl MsmExpert {
         matches: Option<&mut Vec<BundleMatch>>,
     ) -> Result<SparseScores, ComponentError> {
         let kept: Vec<usize> = (0..observation.annotations.len())
-            .filter(|&i| !observation.annotations[i].tags.is_empty())
+            .filter(|&i| {
+                let a = &observation.annotations[i];
+                a.is_near() && !a.tags.is_empty()
+            })
             .collect();
         let anns: Vec<TagBundle> = kept
             .iter()

@@ -166,14 +166,8 @@ fn bad_matcher_scores_are_errors_naming_the_matcher_and_empty_annotations_are_sk
     ]);
     let pano = Panorama::default();
     let anns = vec![
-        Annotation {
-            tags: TagBundle::pruned([("name", "A")]),
-            confidence: None,
-        },
-        Annotation {
-            tags: TagBundle::default(),
-            confidence: None,
-        },
+        Annotation::near(TagBundle::pruned([("name", "A")]), None),
+        Annotation::near(TagBundle::default(), None),
     ];
     let obs = Observation {
         panorama: &pano,
@@ -217,18 +211,9 @@ fn matches_are_the_pairs_at_or_above_the_threshold_best_first_with_original_indi
     ]);
     // Annotation 0 has no tags (skipped); 1 and 2 are scored, one row each.
     let anns = vec![
-        Annotation {
-            tags: TagBundle::default(),
-            confidence: None,
-        },
-        Annotation {
-            tags: TagBundle::pruned([("name", "A")]),
-            confidence: None,
-        },
-        Annotation {
-            tags: TagBundle::pruned([("name", "X")]),
-            confidence: None,
-        },
+        Annotation::near(TagBundle::default(), None),
+        Annotation::near(TagBundle::pruned([("name", "A")]), None),
+        Annotation::near(TagBundle::pruned([("name", "X")]), None),
     ];
     let pano = Panorama::default();
     let obs = Observation {
@@ -336,10 +321,7 @@ fn kept_rows_give_the_same_likelihoods_and_spare_the_matcher_repeated_annotation
     let mut informative = 0;
     for step in 0..12 {
         let anns: Vec<Annotation> = (0..3)
-            .map(|_| Annotation {
-                tags: distinct[rng.random_range(0..distinct.len())].clone(),
-                confidence: None,
-            })
+            .map(|_| Annotation::near(distinct[rng.random_range(0..distinct.len())].clone(), None))
             .collect();
         let obs = Observation {
             panorama: &pano,
@@ -360,4 +342,54 @@ fn kept_rows_give_the_same_likelihoods_and_spare_the_matcher_repeated_annotation
     assert!(rows(&kept_m) <= 5, "{}", rows(&kept_m));
     let (hits, misses) = kept.kept_row_counts().unwrap();
     assert_eq!((hits + misses, misses as usize), (36, rows(&kept_m)));
+}
+
+#[test]
+fn far_annotations_are_ignored_and_match_lists_keep_the_observations_indices() {
+    let tb = |pairs: &[(&str, &str)]| TagBundle::pruned(pairs.iter().copied());
+    let bundles = Arc::new(vec![
+        tb(&[("amenity", "cafe"), ("name", "Aalto")]),
+        tb(&[("amenity", "cafe"), ("name", "Bertta")]),
+        tb(&[("shop", "bakery"), ("name", "Aalto")]),
+    ]);
+    let m = Arc::new(PerPair {
+        independent: true,
+        rows: Default::default(),
+    });
+    let opts = MsmOptions {
+        threshold: 0.5,
+        ..MsmOptions::default()
+    };
+    let e = MsmExpert::with_index(Arc::new(small_index()), bundles, m.clone(), opts).unwrap();
+    let cafe = tb(&[("amenity", "cafe"), ("name", "Aalto")]);
+    let near = vec![Annotation::near(cafe.clone(), None)];
+    // The same near annotation after a far one with the very tags the near one matches.
+    let mixed = vec![
+        Annotation::far(tb(&[("shop", "bakery"), ("name", "Aalto")]), None, 120.0).unwrap(),
+        Annotation::near(cafe, None),
+    ];
+    let pano = Panorama::default();
+    let run = |anns: &[Annotation]| {
+        let mut ll = vec![0.0f32; 4];
+        let mut matches = Vec::new();
+        let obs = Observation {
+            panorama: &pano,
+            annotations: anns,
+        };
+        let ev = e.observe(&obs, &mut ll, &mut matches).unwrap();
+        (
+            ev,
+            ll.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            matches,
+        )
+    };
+    let (ev_a, ll_a, m_a) = run(&near);
+    let (ev_b, ll_b, m_b) = run(&mixed);
+    assert_eq!(ev_a, Evidence::Informative);
+    assert_eq!((ev_a, ll_a), (ev_b, ll_b));
+    assert!(m_a.iter().all(|x| x.annotation == 0));
+    assert!(!m_b.is_empty() && m_b.iter().all(|x| x.annotation == 1));
+    // Only far annotations: nothing to say.
+    let (ev, _, _) = run(&mixed[..1]);
+    assert_eq!(ev, Evidence::Uninformative);
 }

@@ -460,10 +460,7 @@ impl Extractor for OcrExtractor {
         Ok(r.annotations
             .iter()
             .zip(&r.confidences)
-            .map(|(tags, c)| Annotation {
-                tags: TagBundle::pruned(tags.iter()),
-                confidence: Some(*c),
-            })
+            .map(|(tags, c)| Annotation::near(TagBundle::pruned(tags.iter()), Some(*c)))
             .filter(|a| !a.tags.is_empty())
             .collect())
     }

@@ -27,11 +27,13 @@
 //! Everything is deterministic per seed, panorama id and position.
 
 pub mod describe;
+pub mod far;
 pub mod noise;
 pub mod options;
 pub mod pairs;
 
 pub use describe::{DescribeStyle, describe, salience};
+pub use far::FarSimOptions;
 pub use options::SimulatedOptions;
 
 use loci_core::{
@@ -63,6 +65,8 @@ pub struct SimOptions {
     pub style: DescribeStyle,
     /// Side of the square the observer sees, metres (the patch side).
     pub visibility_side_m: f64,
+    /// Far landmarks seen beyond it ([`far`]; off by default).
+    pub far: FarSimOptions,
     /// Seed.
     pub seed: u64,
 }
@@ -76,6 +80,7 @@ impl Default for SimOptions {
             p_invalid: 0.145,
             style: DescribeStyle::default(),
             visibility_side_m: loci_core::grid::DEFAULT_PATCH_SIDE_M,
+            far: FarSimOptions::default(),
             seed: 0,
         }
     }
@@ -87,7 +92,12 @@ pub struct SimulatedExtractor {
     opts: SimOptions,
     /// [`salience`] of every landmark (its own tags only).
     weights: Vec<f64>,
+    /// The far-visible landmarks (class from their own tags), when far reports are on.
+    far_candidates: Vec<(u32, loci_core::farfield::FarClass, PointM)>,
 }
+
+/// The ChaCha stream far reports draw from (the near annotations use stream 0).
+const FAR_STREAM: u64 = 1;
 
 /// SplitMix64, to turn ids and coordinates into well-spread seeds.
 fn mix(mut x: u64) -> u64 {
@@ -138,12 +148,25 @@ impl SimulatedExtractor {
         if !(opts.visibility_side_m > 0.0 && opts.visibility_side_m.is_finite()) {
             return Err(ComponentError::new(NAME, "visibility_side_m must be > 0"));
         }
+        opts.far
+            .validate()
+            .map_err(|m| ComponentError::new(NAME, m))?;
         let weights: Vec<f64> = map
             .landmarks()
             .iter()
             .map(|l| salience(map.bundle_of(l)))
             .collect();
-        Ok(SimulatedExtractor { map, opts, weights })
+        let far_candidates = if opts.far.enabled {
+            far::candidates(&map)
+        } else {
+            Vec::new()
+        };
+        Ok(SimulatedExtractor {
+            map,
+            opts,
+            weights,
+            far_candidates,
+        })
     }
 
     fn rng_for(&self, panorama: &Panorama, at: PointM) -> ChaCha8Rng {
@@ -197,10 +220,7 @@ impl Extractor for SimulatedExtractor {
                     .map(|&(l, _)| self.map.bundle_of(&self.map.landmarks()[l as usize]));
                 let tags = TagBundle::pruned(describe::hallucinate(seen, &mut rng));
                 if !tags.is_empty() {
-                    out.push(Annotation {
-                        tags,
-                        confidence: None,
-                    });
+                    out.push(Annotation::near(tags, None));
                 }
                 continue;
             }
@@ -228,11 +248,14 @@ impl Extractor for SimulatedExtractor {
             }
             let tags = TagBundle::pruned(tags);
             if !tags.is_empty() {
-                out.push(Annotation {
-                    tags,
-                    confidence: None,
-                });
+                out.push(Annotation::near(tags, None));
             }
+        }
+        if self.opts.far.enabled {
+            // Their own stream: the near annotations are the same with far reports on or off.
+            let mut far_rng = self.rng_for(panorama, at);
+            far_rng.set_stream(FAR_STREAM);
+            self.far_reports(at, &mut far_rng, &mut out);
         }
         Ok(out)
     }

@@ -23,6 +23,19 @@ pub struct SimulatedOptions {
     /// shipped matcher's training), terse (the shipped matcher's training style) or verbatim
     /// (the map's tags copied, names noisy: the former simulator); docs/fidelity.md row 24.
     pub style: String,
+    /// Report far landmarks seen beyond the patch, at a bearing (docs/far-field.md; off: the
+    /// paper's extraction).
+    pub far: bool,
+    /// σ of a far report's bearing error, degrees, in [0, 180].
+    pub far_bearing_sigma_deg: f64,
+    /// Most far reports per panorama, 0..=100.
+    pub far_max_per_panorama: usize,
+    /// Mean far hallucinations per panorama (Poisson), in [0, 100].
+    pub far_mean_hallucinations: f64,
+    /// A far report's probability decays as exp(−d / (this · the class's range)), in (0, 100].
+    pub far_decay_fraction: f64,
+    /// Probability that a far report keeps the landmark's name, in [0, 1].
+    pub far_p_name: f64,
 }
 
 impl Default for SimulatedOptions {
@@ -35,6 +48,12 @@ impl Default for SimulatedOptions {
             p_minor: d.p_minor,
             p_invalid: d.p_invalid,
             style: d.style.name.to_owned(),
+            far: d.far.enabled,
+            far_bearing_sigma_deg: d.far.bearing_sigma_deg,
+            far_max_per_panorama: d.far.max_per_panorama,
+            far_mean_hallucinations: d.far.mean_hallucinations,
+            far_decay_fraction: d.far.decay_fraction,
+            far_p_name: d.far.p_name,
         }
     }
 }
@@ -52,6 +71,14 @@ impl SimulatedOptions {
             p_invalid: self.p_invalid,
             style: DescribeStyle::by_name(&self.style)?,
             visibility_side_m: patch_side_m,
+            far: crate::FarSimOptions {
+                enabled: self.far,
+                bearing_sigma_deg: self.far_bearing_sigma_deg,
+                max_per_panorama: self.far_max_per_panorama,
+                mean_hallucinations: self.far_mean_hallucinations,
+                decay_fraction: self.far_decay_fraction,
+                p_name: self.far_p_name,
+            },
             seed: self.seed,
         })
     }

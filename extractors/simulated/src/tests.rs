@@ -129,3 +129,123 @@ fn rates_must_sum_to_one() {
     let err = SimulatedExtractor::new(map, bad).err().unwrap().to_string();
     assert!(err.contains("must be 1"), "{err}");
 }
+
+/// [`shops_map`] with a named tower 400 m north of (500, 500).
+fn shops_and_tower_map() -> Arc<LandmarkMap> {
+    let base = shops_map();
+    let mut inputs: Vec<LandmarkInput> = base
+        .landmarks()
+        .iter()
+        .map(|l| LandmarkInput {
+            osm: l.osm,
+            geometry: l.geometry.clone(),
+            tags: base.bundle_of(l).clone(),
+        })
+        .collect();
+    inputs.push(LandmarkInput {
+        osm: OsmRef {
+            kind: OsmKind::Node,
+            id: 999_999,
+        },
+        geometry: Geometry::Point(PointM::new(500.0, 900.0)),
+        tags: TagBundle::pruned([("man_made", "tower"), ("name", "Funkturm")]),
+    });
+    Arc::new(LandmarkMap::new(
+        *base.frame(),
+        base.extent_geo(),
+        base.extent_m(),
+        "shops and a tower".into(),
+        inputs,
+    ))
+}
+
+#[test]
+fn far_reports_come_at_the_true_bearing_and_leave_the_near_annotations_unchanged() {
+    let map = shops_and_tower_map();
+    let near_only = SimulatedExtractor::new(map.clone(), SimOptions::default()).unwrap();
+    let far = SimOptions {
+        far: FarSimOptions {
+            enabled: true,
+            bearing_sigma_deg: 0.0,
+            mean_hallucinations: 0.0,
+            p_name: 1.0,
+            ..FarSimOptions::default()
+        },
+        ..SimOptions::default()
+    };
+    let with_far = SimulatedExtractor::new(map.clone(), far).unwrap();
+    let (mut reports, n) = (0, 400);
+    for k in 0..n {
+        let p = pano(k, 500.0, 500.0);
+        let a = with_far.extract(&p).unwrap();
+        let near: Vec<_> = a.iter().filter(|a| a.is_near()).cloned().collect();
+        assert_eq!(near, near_only.extract(&p).unwrap(), "panorama {k}");
+        for f in a.iter().filter(|a| !a.is_near()) {
+            // The only far-visible landmark, due north, named.
+            assert!(f.bearing_deg.unwrap() < 1e-3 || f.bearing_deg.unwrap() > 359.999);
+            assert_eq!(f.tags.get("man_made"), Some("tower"));
+            reports += 1;
+        }
+    }
+    // Reported with probability prominence 0.4 · e^(−400 / (0.35 · 10 km)) = 0.357.
+    let rate = f64::from(reports) / f64::from(n as u32);
+    assert!((rate - 0.357).abs() < 0.07, "report rate {rate}");
+    // Nothing far from a pose beyond the tower's range, and off by default.
+    let away = with_far.extract(&pano(0, 500.0, 500.0 - 20_000.0));
+    assert!(away.unwrap().iter().all(|a| a.is_near()));
+    assert!(
+        near_only
+            .extract(&pano(3, 500.0, 500.0))
+            .unwrap()
+            .iter()
+            .all(|a| a.is_near())
+    );
+}
+
+#[test]
+fn far_bearing_noise_and_hallucinations_follow_the_options() {
+    let map = shops_and_tower_map();
+    let far = |mean_hallucinations| SimOptions {
+        mean_annotations_per_panorama: 0.0,
+        far: FarSimOptions {
+            enabled: true,
+            bearing_sigma_deg: 8.0,
+            mean_hallucinations,
+            ..FarSimOptions::default()
+        },
+        ..SimOptions::default()
+    };
+    let e = SimulatedExtractor::new(map.clone(), far(0.0)).unwrap();
+    let mut errs = Vec::new();
+    for k in 0..2000 {
+        for f in e.extract(&pano(k, 500.0, 500.0)).unwrap() {
+            let b = f64::from(f.bearing_deg.unwrap());
+            errs.push(if b > 180.0 { b - 360.0 } else { b });
+        }
+    }
+    let sd = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+    assert!(
+        (sd - 8.0).abs() < 0.6,
+        "bearing error sd {sd}° over {}",
+        errs.len()
+    );
+    // 20 km away nothing is in range: every far report is a hallucination, 0.5 per panorama.
+    let e = SimulatedExtractor::new(map, far(0.5)).unwrap();
+    let n: usize = (0..2000)
+        .map(|k| e.extract(&pano(k, 500.0, -19_500.0)).unwrap().len())
+        .sum();
+    let rate = n as f64 / 2000.0;
+    assert!((rate - 0.5).abs() < 0.06, "{rate}");
+    let bad = SimOptions {
+        far: FarSimOptions {
+            p_name: 2.0,
+            ..FarSimOptions::default()
+        },
+        ..SimOptions::default()
+    };
+    let err = SimulatedExtractor::new(shops_map(), bad)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("far_p_name"), "{err}");
+}

@@ -297,14 +297,14 @@ impl ExtractionAnswer {
                 dropped.landmarks += 1;
                 continue;
             }
-            out.push(Annotation {
+            out.push(Annotation::near(
                 tags,
-                confidence: Some(match l.confidence.as_str() {
+                Some(match l.confidence.as_str() {
                     "high" => Confidence::High,
                     "medium" => Confidence::Medium,
                     _ => Confidence::Low,
                 }),
-            });
+            ));
         }
         (out, dropped)
     }

@@ -182,8 +182,10 @@ pub fn plugin_wire(data: &[u8]) {
     };
     if let Ok(wire) = serde_json::from_str::<Vec<loci_plugin::wire::WireAnnotation>>(text) {
         for w in &wire {
-            let a = loci_core::Annotation::from(w);
-            let _ = a.tags.to_string();
+            if let Some(a) = w.to_annotation() {
+                let _ = a.tags.to_string();
+                assert!(a.bearing_deg.is_none_or(|b| (0.0..360.0).contains(&b)));
+            }
         }
     }
     if let Ok(config) = serde_json::from_str::<loci_plugin::PluginConfig>(text) {

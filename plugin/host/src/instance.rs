@@ -158,7 +158,20 @@ impl Extractor for PluginExtractor {
                 format!("plugin returned bad annotations: {e}"),
             )
         })?;
-        Ok(wire.iter().map(Annotation::from).collect())
+        wire.iter()
+            .enumerate()
+            .map(|(i, w)| {
+                w.to_annotation().ok_or_else(|| {
+                    ComponentError::new(
+                        &self.0.name,
+                        format!(
+                            "plugin returned a far annotation without a finite `bearing_deg` (annotation {i} of panorama {:?})",
+                            panorama.id
+                        ),
+                    )
+                })
+            })
+            .collect()
     }
 }
 

@@ -1,10 +1,11 @@
-//! The built-in experts: MSM, the oracle, the simulated image expert and WAG — their
-//! options, flags and constructors.
+//! The built-in experts: MSM, the far-field expert, the oracle, the simulated image expert
+//! and WAG — their options, flags and constructors.
 
 use super::names;
 use super::plugin_ref::{ExpertKind, register_plugin_ref};
 use crate::error::{Context, Result, bail};
 use crate::{BuildContext, Built, ComponentOptions, Registry, Spec};
+use loci_expert_bearing::BearingExpert;
 use loci_expert_msm::{MsmExpert, MsmIndex};
 use loci_expert_oracle::OracleExpert;
 use loci_plugin::abi::Kind;
@@ -13,6 +14,7 @@ use std::sync::Arc;
 /// Registers every built-in expert.
 pub(super) fn register(r: &mut Registry) {
     msm(r);
+    bearing(r);
     oracle(r);
     wag_sim(r);
     wag(r);
@@ -30,6 +32,20 @@ fn msm(r: &mut Registry) {
             simulator: false,
         },
         |o, ctx| Ok(Built::Expert(Arc::new(msm_expert(&o, ctx)?))),
+    );
+}
+
+/// The far-field expert.
+fn bearing(r: &mut Registry) {
+    r.register::<BearingExpertOptions, _>(
+        Spec {
+            kind: Kind::Expert,
+            name: names::BEARING,
+            summary: "far-field expert: far annotations seen at a bearing → von Mises mixture over matched far-visible landmarks within each class's range (docs/far-field.md)",
+            needs_annotations: true,
+            simulator: false,
+        },
+        |o, ctx| Ok(Built::Expert(Arc::new(bearing_expert(&o, ctx)?))),
     );
 }
 
@@ -108,6 +124,40 @@ pub fn msm_expert(o: &MsmExpertOptions, ctx: &BuildContext<'_>) -> Result<MsmExp
     let matcher = ctx.registry.build_matcher(&o.matcher, ctx)?;
     MsmExpert::with_index(index, ctx.bundles.clone(), matcher, o.msm_options())
         .context("configuring the MSM expert")
+}
+
+/// The far-field expert's options (defined in `loci-expert-bearing`).
+pub use loci_expert_bearing::BearingExpertOptions;
+
+impl ComponentOptions for BearingExpertOptions {
+    fn resolve(&mut self, registry: &Registry, at: &str) -> Result<()> {
+        self.bearing_options()
+            .validate()
+            .map_err(|m| crate::error::invalid!("at `{at}`: {m}"))?;
+        self.matcher = registry.resolve(Kind::Matcher, &self.matcher, &format!("{at}.matcher"))?;
+        Ok(())
+    }
+}
+
+/// The far-field expert for `o`, its matcher built through the registry and scoring the
+/// run's shared map bundles.
+pub fn bearing_expert(o: &BearingExpertOptions, ctx: &BuildContext<'_>) -> Result<BearingExpert> {
+    let matcher = ctx.registry.build_matcher(&o.matcher, ctx)?;
+    let e = BearingExpert::new(
+        ctx.map,
+        ctx.patches,
+        ctx.bundles.clone(),
+        matcher,
+        o.bearing_options(),
+    )
+    .context("configuring the far-field expert")?;
+    eprintln!(
+        "bearing: {} far-visible landmarks (κ = {}, floor {})",
+        e.candidates().len(),
+        o.kappa,
+        o.floor
+    );
+    Ok(e)
 }
 
 /// The oracle's options (defined in `loci-expert-oracle`).
