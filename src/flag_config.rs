@@ -237,6 +237,7 @@ fn extractor_flags(name: &str) -> Option<FlagsFn> {
                     // `--panorama-dir` is the run's `panoramas`, handed to every component.
                     panoramas: None,
                     view_px: f.extractor.vlm_view_px,
+                    distant: f.extractor.vlm_distant,
                 })
             })
         }
@@ -472,6 +473,7 @@ const OPTION_FLAGS: &[OptionFlag] = &[
     option_flag("sim_style", Kind::Extractor, names::SIMULATED, "style"),
     option_flag("sim_far", Kind::Extractor, names::SIMULATED, "far"),
     option_flag("vlm_config", Kind::Extractor, names::VLM, "config"),
+    option_flag("vlm_distant", Kind::Extractor, names::VLM, "distant"),
     option_flag("ocr_models_dir", Kind::Extractor, names::OCR, "models_dir"),
     option_flag(
         "ocr_min_text_score",

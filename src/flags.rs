@@ -96,6 +96,8 @@ pub struct ExtractorArgs {
     pub extractor_plugin_options: String,
     #[arg(long)]
     pub vlm_config: Option<PathBuf>,
+    #[arg(long)]
+    pub vlm_distant: bool,
     /// Each pose's picture, by panorama id: a directory in the VIGOR naming or a CSV
     /// `path,lat,lon[,id]`. Handed to every component that reads pictures: the VLM and OCR
     /// extractors and the WAG expert's live encoder (`--wag-panorama-model`).

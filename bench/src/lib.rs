@@ -1,6 +1,7 @@
 //! # loci-bench
 //!
-//! `loci bench …`: benchmarks, one module each — `filter` (one histogram-filter step),
+//! `loci bench …`: benchmarks, one module each — `bearing` (the far-field expert per far
+//! annotation), `filter` (one histogram-filter step),
 //! `patches` (MSM patch scoring), `matcher` (the learned matcher), `views` (the VLM
 //! extraction input), `ocr` (the OCR extractor), `wag` (the image expert), `serve` (a live
 //! session's latency per message) and `step` (the whole per-panorama step at county scale, through `loci_run`'s composition and
@@ -9,6 +10,7 @@
 //! Key design decision: **speed is measured here, never asserted in tests.** Every figure a
 //! document quotes about speed comes from one of these commands, with its arguments.
 
+mod bearing;
 mod filter;
 mod matcher;
 mod ocr;
@@ -18,6 +20,7 @@ mod step;
 mod views;
 mod wag;
 
+pub use bearing::BearingBenchArgs;
 use clap::{Args, Subcommand};
 pub use filter::FilterBenchArgs;
 use loci_registry::RegistryError;
@@ -64,6 +67,10 @@ pub enum BenchCommand {
     /// the learned matcher, the filter update, the lost statistic, the estimate), odometry,
     /// estimate — p50/p95 along a random walk on `--map`.
     Serve(ServeBenchArgs),
+    /// Time the far-field expert per far annotation on `--map`: matching it against the map's
+    /// bundles, then the von Mises mixture over its candidates at every patch (the VLM
+    /// simulator's far reports along random walks).
+    Bearing(BearingBenchArgs),
 }
 
 /// The median of `v` (sorted in place); NaN for an empty slice.
@@ -90,6 +97,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Wag(a) => wag::run(&a),
         BenchCommand::Step(a) => step::run(&a),
         BenchCommand::Serve(a) => serve::run(&a),
+        BenchCommand::Bearing(a) => bearing::run(&a),
     }
 }
 

@@ -211,6 +211,42 @@ impl From<&Annotation> for StoredAnnotation {
     }
 }
 
+/// An annotation as `loci extract` writes it: a plain tag object `{key: value, …}` when it is
+/// near and carries no bearing (the paper's form, and what earlier files hold), otherwise the
+/// tags form with `bearing_deg`, `range` and `confidence`. Reads either form.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(transparent)]
+pub struct WrittenAnnotation(pub StoredAnnotation);
+
+impl WrittenAnnotation {
+    /// The tags of the annotation.
+    pub fn tags(&self) -> &BTreeMap<String, String> {
+        &self.0.tags
+    }
+
+    /// The value of tag `key`.
+    pub fn get(&self, key: &str) -> Option<&String> {
+        self.0.tags.get(key)
+    }
+}
+
+impl From<&Annotation> for WrittenAnnotation {
+    fn from(a: &Annotation) -> Self {
+        WrittenAnnotation(StoredAnnotation::from(a))
+    }
+}
+
+impl Serialize for WrittenAnnotation {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let a = &self.0;
+        if a.range == SightRange::Near && a.bearing_deg.is_none() && a.extra.is_empty() {
+            a.tags.serialize(s)
+        } else {
+            a.serialize(s)
+        }
+    }
+}
+
 /// Errors reading an annotation file.
 #[derive(Debug, thiserror::Error)]
 pub enum AnnotationFileError {
@@ -399,6 +435,16 @@ mod tests {
         assert_eq!(p1[1].bearing_deg, Some(5.5));
         assert_eq!((p1[2].range, p1[2].bearing_deg), (SightRange::Near, None));
         // Written back: a far one says so, a near one writes no `range`.
+        // As `loci extract` writes them: the plain form for a near one without bearing.
+        let written: Vec<serde_json::Value> = p1
+            .iter()
+            .map(|a| serde_json::to_value(WrittenAnnotation::from(a)).unwrap())
+            .collect();
+        assert_eq!(written[2], serde_json::json!({"shop": "bakery"}));
+        assert_eq!(written[0]["range"], "far");
+        assert_eq!(written[1]["bearing_deg"], 5.5);
+        let back: WrittenAnnotation = serde_json::from_value(written[0].clone()).unwrap();
+        assert_eq!(back.0.bearing_deg, Some(350.0));
         let far = serde_json::to_value(StoredAnnotation::from(&p1[0])).unwrap();
         assert_eq!(far["range"], "far");
         assert_eq!(far["bearing_deg"], 350.0);

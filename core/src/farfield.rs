@@ -126,6 +126,18 @@ pub fn far_class(b: &TagBundle) -> Option<FarClass> {
     None
 }
 
+/// How many of `map`'s landmarks are far-visible ([`far_class`] and a geometry to aim at),
+/// per class name (classes with none left out).
+pub fn class_counts(map: &crate::LandmarkMap) -> std::collections::BTreeMap<&'static str, usize> {
+    let mut out = std::collections::BTreeMap::new();
+    for l in map.landmarks() {
+        if let (Some(c), Some(_)) = (far_class(map.bundle_of(l)), l.geometry.anchor()) {
+            *out.entry(c.name()).or_insert(0) += 1;
+        }
+    }
+    out
+}
+
 /// The bearing from `from` to `to`, degrees clockwise from north in [0, 360) (x east, y
 /// north); 0 when the points coincide.
 pub fn bearing_deg(from: PointM, to: PointM) -> f64 {

@@ -31,7 +31,7 @@ pub mod pairs;
 pub mod tags;
 pub mod traits;
 
-pub use annotations::{AnnotationRecord, AnnotationSet};
+pub use annotations::{AnnotationRecord, AnnotationSet, WrittenAnnotation};
 pub use error::{ComponentError, FilterError, GridError, MapFileError, ValueError};
 pub use frame::{GeoBox, LatLon, LocalFrame, PointM, VectorM};
 pub use geometry::{Geometry, GeometryKind, Polygon, RectM};

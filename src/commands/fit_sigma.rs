@@ -1,5 +1,6 @@
 //! `loci fit-sigma`: σ of eq. 5 (`--expert msm`) or of eq. 6 (`--expert wag`, `wag-sim`) by
-//! half-normal maximum likelihood on labelled observations.
+//! half-normal maximum likelihood on labelled observations, or the far-field expert's κ and
+//! floor (`--expert bearing`) by maximum likelihood of its density at the true positions.
 
 use crate::flags::{ExtractorArgs, GridArgs, MsmArgs, WagArgs};
 use anyhow::{Result, bail};
@@ -22,8 +23,9 @@ pub struct FitSigmaArgs {
     #[arg(long)]
     pub map: PathBuf,
     /// Whose σ: `msm` (σ_l of eq. 5), `wag` (σ_WAG of eq. 6 on real embeddings, with
-    /// `--positions`) or `wag-sim` (σ_WAG of the simulated image expert at random road
-    /// positions).
+    /// `--positions`), `wag-sim` (σ_WAG of the simulated image expert at random road
+    /// positions) or `bearing` (the far-field expert's κ and floor, from far annotations:
+    /// `--annotations FILE` with positions, or the simulator with `--sim-far`).
     #[arg(long, default_value = names::MSM)]
     pub expert: String,
     /// `--expert wag`: the true positions of the embedded panoramas, CSV
@@ -218,7 +220,8 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
     match args.expert.as_str() {
         names::MSM => {}
         names::WAG | names::WAG_SIM => return run_wag(&args),
-        other => bail!("--expert `{other}` is not one of msm, wag, wag-sim"),
+        names::BEARING => return run_bearing(&args),
+        other => bail!("--expert `{other}` is not one of msm, wag, wag-sim, bearing"),
     }
     let map = Arc::new(load_map(&args.map)?);
     let patches = args.grid.patches(&map)?;
@@ -288,6 +291,81 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
         println!(
             "sigma_l = {:.4} (excluding patches that scored 0, the paper's choice)",
             out.sigma_l_excluding_zero
+        );
+    }
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct BearingFitOutput {
+    matcher: String,
+    observations: usize,
+    far_annotations: usize,
+    /// Far annotations with at least one matched candidate (the samples fitted).
+    matched: usize,
+    kappa: f64,
+    /// κ as the σ of a Normal bearing error, degrees (1/√κ).
+    sigma_deg: f64,
+    floor: f64,
+    mean_log_density: f64,
+}
+
+/// κ and the floor of the far-field expert (`--expert bearing`).
+fn run_bearing(args: &FitSigmaArgs) -> Result<()> {
+    let map = Arc::new(load_map(&args.map)?);
+    let patches = args.grid.patches(&map)?;
+    let grid = args.grid.cells(&map)?;
+    let registry = Registry::new(&[])?;
+    let shared = Shared::default();
+    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
+    let options = loci_registry::builtins::BearingExpertOptions {
+        matcher: args.msm.matcher_component(&registry)?,
+        ..Default::default()
+    };
+    let expert = loci_registry::builtins::bearing_expert(&options, &ctx)?;
+    let labelled = match &args.extractor.annotations {
+        Some(file) => placed_annotations(file, &map)?,
+        None => simulated_annotations(args, &map, &registry, &ctx)?,
+    };
+    let (mut far, mut samples) = (0usize, Vec::new());
+    for (_, at, anns) in &labelled {
+        let far_anns = loci_expert_bearing::BearingExpert::far_annotations(anns);
+        far += far_anns.len();
+        let tags: Vec<loci_core::TagBundle> =
+            far_anns.iter().map(|(_, a)| a.tags.clone()).collect();
+        let matched = expert.matched(&tags)?;
+        for ((_, a), w) in far_anns.iter().zip(&matched) {
+            if let (Some(b), false) = (a.bearing_deg, w.is_empty()) {
+                samples.push(expert.terms_at(b, w, *at));
+            }
+        }
+    }
+    let Some(fit) = loci_expert_bearing::fit::fit(&samples) else {
+        bail!(
+            "no far annotation with a matched far-visible landmark among {} observations ({far} far annotations; the simulator reports far landmarks with --sim-far)",
+            labelled.len()
+        );
+    };
+    let out = BearingFitOutput {
+        matcher: options.matcher.type_name.clone(),
+        observations: labelled.len(),
+        far_annotations: far,
+        matched: samples.len(),
+        kappa: fit.kappa,
+        sigma_deg: (1.0 / fit.kappa.sqrt()).to_degrees(),
+        floor: fit.floor,
+        mean_log_density: fit.mean_log_density,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!(
+            "{} observations, {} far annotations, {} with a matched far-visible landmark (matcher {})",
+            out.observations, out.far_annotations, out.matched, out.matcher
+        );
+        println!(
+            "kappa = {:.1} (a bearing error of σ ≈ {:.1}°), floor = {:.3} (mean log density {:.3} nats)",
+            out.kappa, out.sigma_deg, out.floor, out.mean_log_density
         );
     }
     Ok(())

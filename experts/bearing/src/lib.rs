@@ -31,6 +31,7 @@
 //! cost is (candidates × patches) multiply-adds with no per-patch branches; near annotations
 //! are the MSM expert's and are ignored here.
 
+pub mod fit;
 pub mod options;
 
 pub use options::BearingExpertOptions;
@@ -48,12 +49,14 @@ use std::sync::Arc;
 /// Registry name of the far-field expert.
 pub const NAME: &str = loci_config::names::BEARING;
 
-/// Default von Mises concentration κ: a bearing error of σ ≈ 8° (κ = 1/σ², σ in radians) —
-/// what the VLM simulator's far reports are fit to (`loci fit-sigma --expert bearing`,
-/// docs/far-field.md "Fitting κ and the floor").
-pub const DEFAULT_KAPPA: f64 = 50.0;
-/// Default probability ε that a far annotation is none of its candidates (docs/far-field.md).
-pub const DEFAULT_FLOOR: f64 = 0.3;
+/// Default von Mises concentration κ (a bearing error of σ ≈ 7.9°, κ = 1/σ² with σ in
+/// radians) and floor ε: `loci fit-sigma --expert bearing --sim-far --seed 1000 --sim-seed
+/// 1000 --simulate 4000` on Liechtenstein — the VLM simulator's far reports at calibration
+/// positions, never the demo's (docs/far-field.md "Fitting κ and the floor"). A real VLM's
+/// bearings are likely worse: refit on replayed annotations with positions.
+pub const DEFAULT_KAPPA: f64 = 52.5;
+/// Default probability ε that a far annotation is none of its candidates (see [`DEFAULT_KAPPA`]).
+pub const DEFAULT_FLOOR: f64 = 0.14;
 /// Default matcher score a candidate needs (the learned matcher's probability).
 pub const DEFAULT_THRESHOLD: f32 = 0.5;
 /// Default most candidates per annotation (the best-scoring).
@@ -61,8 +64,15 @@ pub const DEFAULT_MAX_CANDIDATES: usize = 32;
 /// Largest `max_candidates` accepted (each costs one pass over the patches).
 pub const MAX_CANDIDATES_LIMIT: usize = 4096;
 
-/// Patch centres per parallel work item.
+/// Most patch centres per parallel work item (a chunk lies within one tile).
 const CHUNK: usize = 4096;
+/// Side of the square tiles the patch centres are grouped in, metres: a chunk's centres lie
+/// close together, so a candidate's range and bearing can rule the whole chunk out.
+const TILE_M: f64 = 2000.0;
+/// A candidate is skipped on a chunk when its term is below this share of the floor density
+/// (divided by the number of terms) at every centre of the chunk: the log-density there
+/// changes by less than ln(1 + 1e-6) ≈ 1e-6 nats.
+const SKIP_RELATIVE: f64 = 1e-6;
 
 /// The expert's numeric options.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -172,9 +182,13 @@ pub struct BearingExpert {
     /// it), and the bundles that have candidates, each with its candidates.
     bundles: Arc<Vec<TagBundle>>,
     of_bundle: Vec<(u32, Vec<u32>)>,
-    /// Patch centres, map frame, metres.
+    /// Patch centres, map frame, metres, in tile order: `px[i]` is patch `order[i]`'s.
     px: Vec<f32>,
     py: Vec<f32>,
+    order: Vec<u32>,
+    /// Chunks of the tile order: (length, bounding box of its centres: min x, min y, max x,
+    /// max y). A candidate whose range or bearing misses the box is skipped there.
+    chunks: Vec<(usize, [f32; 4])>,
     /// ln of the von Mises normaliser 1 / (2π I0(κ) e^(−κ)).
     log_norm: f64,
 }
@@ -221,8 +235,16 @@ impl BearingExpert {
             });
             of_bundle[s].1.push(idx);
         }
-        let px = patches.centres().iter().map(|c| c.x as f32).collect();
-        let py = patches.centres().iter().map(|c| c.y as f32).collect();
+        let (order, chunks) = tiles(patches.centres());
+        let c = patches.centres();
+        let px: Vec<f32> = order.iter().map(|&i| c[i as usize].x as f32).collect();
+        let py: Vec<f32> = order.iter().map(|&i| c[i as usize].y as f32).collect();
+        let mut chunks_with_bounds = Vec::with_capacity(chunks.len());
+        let mut at = 0;
+        for n in chunks {
+            chunks_with_bounds.push((n, bounds(&px[at..at + n], &py[at..at + n])));
+            at += n;
+        }
         let log_norm = -(2.0 * std::f64::consts::PI * bessel_i0_scaled(opts.kappa)).ln();
         Ok(BearingExpert {
             matcher,
@@ -232,6 +254,8 @@ impl BearingExpert {
             of_bundle,
             px,
             py,
+            order,
+            chunks: chunks_with_bounds,
             log_norm,
         })
     }
@@ -300,9 +324,38 @@ impl BearingExpert {
         Ok(out)
     }
 
+    /// One annotation's terms seen from `at` (its true position, for [`fit`]): (w_j, cos Δ_j)
+    /// for each matched candidate within its class's range.
+    pub fn terms_at(
+        &self,
+        bearing_deg: f32,
+        weighted: &[Weighted],
+        at: loci_core::PointM,
+    ) -> Vec<(f64, f64)> {
+        let theta = f64::from(bearing_deg).to_radians();
+        weighted
+            .iter()
+            .filter_map(|w| {
+                let c = self.candidates.get(w.candidate as usize)?;
+                let (dx, dy) = (c.at_m.x - at.x, c.at_m.y - at.y);
+                let d = dx.hypot(dy);
+                if d > c.class.max_range_m() {
+                    return None;
+                }
+                let cos = if d > 0.0 {
+                    (theta.sin() * dx + theta.cos() * dy) / d
+                } else {
+                    1.0
+                };
+                Some((f64::from(w.weight), cos))
+            })
+            .collect()
+    }
+
     /// Adds ln p(θ | p) of one annotation seen at `bearing_deg` with matched candidates
-    /// `weighted` to every patch of `patch_ll` (see the crate docs).
-    pub fn add_log_density(&self, bearing_deg: f32, weighted: &[Weighted], patch_ll: &mut [f32]) {
+    /// `weighted` to every patch of `tiled_ll` — in the tile order of `px`/`py` (see the
+    /// crate docs; terms below [`SKIP_RELATIVE`] of the floor on a whole chunk are skipped).
+    fn add_log_density(&self, bearing_deg: f32, weighted: &[Weighted], tiled_ll: &mut [f32]) {
         let theta = f64::from(bearing_deg).to_radians();
         // The unit vector of the bearing (x east, y north).
         let (ux, uy) = (theta.sin() as f32, theta.cos() as f32);
@@ -316,29 +369,112 @@ impl BearingExpert {
                 Some(Term {
                     x: c.at_m.x as f32,
                     y: c.at_m.y as f32,
+                    r,
                     r2: r * r,
                     scale: ((1.0 - self.opts.floor) * f64::from(w.weight) * self.log_norm.exp())
                         as f32,
                 })
             })
             .collect();
-        let kernel = Kernel {
-            ux,
-            uy,
-            kappa,
-            terms: &terms,
-        };
-        patch_ll
-            .par_chunks_mut(CHUNK)
-            .zip(self.px.par_chunks(CHUNK).zip(self.py.par_chunks(CHUNK)))
-            .for_each(|(ll, (px, py))| {
-                let mut acc = [0.0f32; CHUNK];
-                let acc = &mut acc[..ll.len()];
-                for t in kernel.terms {
-                    accumulate(&kernel, t, px, py, acc);
+        let dir = Dir { ux, uy, kappa };
+        let skip_level = SKIP_RELATIVE * f64::from(uniform) / terms.len().max(1) as f64;
+        let mut work = Vec::with_capacity(self.chunks.len());
+        let (mut ll_rest, mut px_rest, mut py_rest) =
+            (tiled_ll, self.px.as_slice(), self.py.as_slice());
+        for (n, b) in &self.chunks {
+            let (ll, l2) = ll_rest.split_at_mut((*n).min(ll_rest.len()));
+            let (px, p2) = px_rest.split_at((*n).min(px_rest.len()));
+            let (py, q2) = py_rest.split_at((*n).min(py_rest.len()));
+            (ll_rest, px_rest, py_rest) = (l2, p2, q2);
+            work.push((ll, px, py, b));
+        }
+        work.into_par_iter().for_each(|(ll, px, py, b)| {
+            let mut acc = [0.0f32; CHUNK];
+            let acc = &mut acc[..ll.len()];
+            for t in &terms {
+                if t.misses(b, theta, self.opts.kappa, skip_level) {
+                    continue;
                 }
-                finish(uniform, acc, ll);
-            });
+                accumulate(dir, t, px, py, acc);
+            }
+            finish(uniform, acc, ll);
+        });
+    }
+}
+
+/// The tile order of `centres` (by [`TILE_M`] tile, then index) and its chunks' lengths (each
+/// at most [`CHUNK`], within one tile).
+fn tiles(centres: &[loci_core::PointM]) -> (Vec<u32>, Vec<usize>) {
+    let (min_x, min_y) = centres
+        .iter()
+        .fold((f64::MAX, f64::MAX), |(x, y), c| (x.min(c.x), y.min(c.y)));
+    let tile = |c: &loci_core::PointM| {
+        (
+            ((c.y - min_y) / TILE_M).floor() as i64,
+            ((c.x - min_x) / TILE_M).floor() as i64,
+        )
+    };
+    let mut order: Vec<u32> = (0..centres.len() as u32).collect();
+    order.sort_by_key(|&i| (tile(&centres[i as usize]), i));
+    let mut chunks = Vec::new();
+    let mut start = 0;
+    while start < order.len() {
+        let t = tile(&centres[order[start] as usize]);
+        let mut end = start + 1;
+        while end < order.len() && end - start < CHUNK && tile(&centres[order[end] as usize]) == t {
+            end += 1;
+        }
+        chunks.push(end - start);
+        start = end;
+    }
+    (order, chunks)
+}
+
+/// The bounding box (min x, min y, max x, max y) of centres `xs`, `ys`.
+fn bounds(xs: &[f32], ys: &[f32]) -> [f32; 4] {
+    let (lo_x, hi_x) = xs
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(l, h), &v| (l.min(v), h.max(v)));
+    let (lo_y, hi_y) = ys
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(l, h), &v| (l.min(v), h.max(v)));
+    [lo_x, lo_y, hi_x, hi_y]
+}
+
+/// The smallest angle between `theta` and the bearings from the points of box `b` to (x, y)
+/// (radians; 0 when (x, y) is in the box, whose bearings then cover the circle).
+fn min_bearing_gap(b: &[f32; 4], x: f64, y: f64, theta: f64) -> f64 {
+    let [lo_x, lo_y, hi_x, hi_y] = b.map(f64::from);
+    if x >= lo_x && x <= hi_x && y >= lo_y && y <= hi_y {
+        return 0.0;
+    }
+    // From outside, the bearings to the point form an arc shorter than π, spanned by the
+    // corners' bearings.
+    let wrap = |a: f64| {
+        let a = a.rem_euclid(std::f64::consts::TAU);
+        if a > std::f64::consts::PI {
+            a - std::f64::consts::TAU
+        } else {
+            a
+        }
+    };
+    let corners = [(lo_x, lo_y), (hi_x, lo_y), (lo_x, hi_y), (hi_x, hi_y)];
+    let b0 = (x - corners[0].0).atan2(y - corners[0].1);
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for &(cx, cy) in &corners[1..] {
+        let d = wrap((x - cx).atan2(y - cy) - b0);
+        lo = lo.min(d);
+        hi = hi.max(d);
+    }
+    let d = wrap(theta - b0);
+    if d >= lo && d <= hi {
+        0.0
+    } else {
+        let circ = |e: f64| {
+            let e = (d - e).abs();
+            e.min(std::f64::consts::TAU - e)
+        };
+        circ(lo).min(circ(hi))
     }
 }
 
@@ -346,22 +482,36 @@ impl BearingExpert {
 struct Term {
     x: f32,
     y: f32,
+    r: f32,
     r2: f32,
     /// (1 − ε) · w_j · the von Mises normaliser.
     scale: f32,
 }
 
-/// What every term of one annotation shares.
-struct Kernel<'a> {
+impl Term {
+    /// Whether the term adds nothing on box `b`: out of range of all of it, or below
+    /// `skip_level` at every bearing the box sees the candidate at.
+    fn misses(&self, b: &[f32; 4], theta: f64, kappa: f64, skip_level: f64) -> bool {
+        let (x, y, r) = (self.x, self.y, self.r);
+        if x + r < b[0] || y + r < b[1] || x - r > b[2] || y - r > b[3] {
+            return true;
+        }
+        let gap = min_bearing_gap(b, f64::from(x), f64::from(y), theta);
+        f64::from(self.scale) * (kappa * (gap.cos() - 1.0)).exp() < skip_level
+    }
+}
+
+/// What every term of one annotation shares: the seen bearing's unit vector and κ.
+#[derive(Clone, Copy)]
+struct Dir {
     ux: f32,
     uy: f32,
     kappa: f32,
-    terms: &'a [Term],
 }
 
 /// acc[i] += scale · [d ≤ R] · exp(κ (cos Δ − 1)) at the patch centres (px, py).
-#[inline(never)]
-fn accumulate(k: &Kernel<'_>, t: &Term, px: &[f32], py: &[f32], acc: &mut [f32]) {
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn accumulate(k: Dir, t: &Term, px: &[f32], py: &[f32], acc: &mut [f32]) {
     let n = acc.len().min(px.len()).min(py.len());
     for ((a, &x), &y) in acc[..n].iter_mut().zip(&px[..n]).zip(&py[..n]) {
         let dx = t.x - x;
@@ -381,7 +531,7 @@ fn accumulate(k: &Kernel<'_>, t: &Term, px: &[f32], py: &[f32], acc: &mut [f32])
 }
 
 /// ll[i] += ln(ε/2π + acc[i]).
-#[inline(never)]
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn finish(uniform: f32, acc: &[f32], ll: &mut [f32]) {
     for (l, &a) in ll.iter_mut().zip(acc) {
         *l += fast_ln(uniform + a);
@@ -413,14 +563,19 @@ impl Expert for BearingExpert {
         }
         let tags: Vec<TagBundle> = far.iter().map(|(_, a)| a.tags.clone()).collect();
         let matched = self.matched(&tags)?;
-        patch_ll.fill(0.0);
+        let mut tiled = vec![0.0f32; self.px.len()];
         let mut informative = false;
         for ((_, a), w) in far.iter().zip(&matched) {
             let (Some(bearing), false) = (a.bearing_deg, w.is_empty()) else {
                 continue;
             };
-            self.add_log_density(bearing, w, patch_ll);
+            self.add_log_density(bearing, w, &mut tiled);
             informative = true;
+        }
+        for (&p, &v) in self.order.iter().zip(&tiled) {
+            if let Some(out) = patch_ll.get_mut(p as usize) {
+                *out = v;
+            }
         }
         Ok(if informative {
             Evidence::Informative

@@ -295,3 +295,37 @@ fn options_out_of_range_are_refused_by_name() {
         assert!(o.validate().unwrap_err().starts_with(name));
     }
 }
+
+#[test]
+fn the_bearing_gap_of_a_box_is_the_smallest_over_its_points() {
+    // Brute force over a 41 × 41 sample of the box, for points all around it.
+    let b = [100.0f32, -50.0, 400.0, 250.0];
+    let mut worst = 0.0f64;
+    for (x, y) in [
+        (0.0, 0.0),
+        (1000.0, 100.0),
+        (250.0, 2000.0),
+        (-3000.0, -3000.0),
+        (250.0, -900.0),
+    ] {
+        for k in 0..72 {
+            let theta = f64::from(k) * 5f64.to_radians();
+            let mut best = f64::MAX;
+            for i in 0..=40 {
+                for j in 0..=40 {
+                    let px = 100.0 + 300.0 * f64::from(i) / 40.0;
+                    let py = -50.0 + 300.0 * f64::from(j) / 40.0;
+                    let beta = (x - px).atan2(y - py);
+                    let e = (theta - beta).rem_euclid(std::f64::consts::TAU);
+                    best = best.min(e.min(std::f64::consts::TAU - e));
+                }
+            }
+            let gap = min_bearing_gap(&b, x, y, theta);
+            // Never larger than the truth (a skip must be safe); close to it.
+            assert!(gap <= best + 1e-9, "({x}, {y}) θ {theta}: {gap} > {best}");
+            worst = worst.max(best - gap);
+        }
+    }
+    assert!(worst < 0.02, "{worst}");
+    assert_eq!(min_bearing_gap(&b, 200.0, 0.0, 1.0), 0.0);
+}

@@ -224,6 +224,9 @@ pub struct Reading {
     pub annotations: Vec<BTreeMap<String, String>>,
     /// Their confidences (from the recognition score: ≥ 0.95 high, ≥ 0.85 medium, else low).
     pub confidences: Vec<Confidence>,
+    /// Their bearings, degrees clockwise from north: the azimuth of the ray through the
+    /// centre of the line's box in its view ([`bearing_of_box`]).
+    pub bearings_deg: Vec<f64>,
     /// Seconds per stage.
     pub timing: Timing,
 }
@@ -394,14 +397,17 @@ impl OcrExtractor {
                 BTreeMap::new()
             };
             let kept = !tags.is_empty();
-            if kept {
-                out.annotations.push(tags.clone());
-                out.confidences.push(confidence_of(l.score));
-            }
             let (w, h) = views.get(l.view).map_or((1.0, 1.0), |v| {
                 (f64::from(v.width()), f64::from(v.height()))
             });
             let [x0, y0, x1, y1] = l.rect.bounds();
+            if kept {
+                out.annotations.push(tags.clone());
+                out.confidences.push(confidence_of(l.score));
+                let yaw = yaws.get(l.view).copied().unwrap_or(0.0);
+                out.bearings_deg
+                    .push(bearing_of_box(yaw, w, h, [x0, y0, x1, y1]));
+            }
             let s = |v: f64, d: f64| ((v / d).clamp(0.0, 1.0) * 1000.0).round();
             out.texts.push(ReadText {
                 text: l.text,
@@ -426,6 +432,26 @@ impl OcrExtractor {
     pub fn read_file(&self, path: &Path) -> Result<Reading, ReadError> {
         let pano = PanoramaImage::open(path).map_err(|e| ReadError::Image(e.to_string()))?;
         self.read(&pano)
+    }
+}
+
+/// The bearing of box `[x0, y0, x1, y1]` (view pixels) in the `w × h` pinhole view at
+/// `yaw_deg` ([`VIEW_FOV_DEG`]), degrees clockwise from north: the mean of the azimuths of
+/// its left and right edges at its middle row (a pinhole view stretches azimuth towards its
+/// edges, so the box's pixel centre would pull a wide sign outwards). Text on a sign is read
+/// where it stands, so a near annotation from OCR knows its direction.
+pub fn bearing_of_box(yaw_deg: f64, w: f64, h: f64, b: [f64; 4]) -> f64 {
+    // The views are square; the row is scaled to the same side.
+    let cy = (b[1] + b[3]) / 2.0 * w / h.max(1.0);
+    match loci_extractor_vlm::pinhole::Pinhole::new(yaw_deg, VIEW_FOV_DEG, w.max(1.0) as u32) {
+        Ok(view) => {
+            let left = view.direction_of(b[0], cy).0;
+            let right = view.direction_of(b[2], cy).0;
+            // Both within one 90° view: their difference, wrapped, is below 180°.
+            let span = (right - left).rem_euclid(360.0);
+            (left + span / 2.0).rem_euclid(360.0)
+        }
+        Err(_) => yaw_deg,
     }
 }
 
@@ -460,7 +486,11 @@ impl Extractor for OcrExtractor {
         Ok(r.annotations
             .iter()
             .zip(&r.confidences)
-            .map(|(tags, c)| Annotation::near(TagBundle::pruned(tags.iter()), Some(*c)))
+            .zip(&r.bearings_deg)
+            .map(|((tags, c), &b)| Annotation {
+                bearing_deg: loci_core::normalize_bearing_deg(b),
+                ..Annotation::near(TagBundle::pruned(tags.iter()), Some(*c))
+            })
             .filter(|a| !a.tags.is_empty())
             .collect())
     }

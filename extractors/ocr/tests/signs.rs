@@ -251,3 +251,39 @@ fn the_shipped_signs_panorama_is_the_composite_and_reads_back() {
     }
     assert_eq!(r.annotations.len(), 8, "{:?}", r.annotations);
 }
+
+#[test]
+fn a_signs_bearing_is_its_azimuth_in_the_panorama() {
+    // One wide sign per panorama at a known azimuth, off the views' centres, in all four
+    // views and across two seams (the default seam views read those whole).
+    let x = OcrExtractor::new(OcrOptions::default(), &models()).unwrap_or_else(|e| panic!("{e}"));
+    for az in [20.0f64, 118.0, 200.0, 301.0] {
+        let mut pano = panorama();
+        composite(
+            &mut pano,
+            &Sign {
+                text: "HOTEL ASTORIA",
+                azimuth_deg: az,
+                elevation_deg: 4.0,
+                size_px: 16.0,
+                ink: [20, 20, 20],
+                paper: [240, 240, 230],
+            },
+        );
+        let r = x
+            .read(&Panorama::new(pano).unwrap_or_else(|e| panic!("{e}")))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(r.bearings_deg.len(), r.annotations.len());
+        let i = r
+            .annotations
+            .iter()
+            .position(|t| t.get("tourism").map(String::as_str) == Some("hotel"))
+            .unwrap_or_else(|| panic!("{az}°: not read: {:?}", r.texts));
+        let d = (r.bearings_deg[i] - az).rem_euclid(360.0);
+        assert!(
+            d.min(360.0 - d) < 2.0,
+            "sign at {az}°, read at {}°",
+            r.bearings_deg[i]
+        );
+    }
+}

@@ -51,7 +51,7 @@ impl Default for FarSimOptions {
         FarSimOptions {
             enabled: false,
             bearing_sigma_deg: 8.0,
-            max_per_panorama: 3,
+            max_per_panorama: 2,
             mean_hallucinations: 0.1,
             decay_fraction: 0.35,
             p_name: 0.3,
@@ -86,10 +86,12 @@ impl FarSimOptions {
 }
 
 /// How readily a VLM names a visible landmark of `class` at close range: what dominates a
-/// skyline (peaks, castles, lighthouses) more than what merely rises above roofs.
+/// skyline and is unlike its neighbours (a castle, a lighthouse, a tall tower) more than what
+/// merely rises above roofs; a peak among peaks (a range of mountains) is rarely singled out.
 pub fn prominence(class: FarClass) -> f64 {
     match class {
-        FarClass::Peak | FarClass::Castle | FarClass::Lighthouse => 0.5,
+        FarClass::Castle | FarClass::Lighthouse => 0.5,
+        FarClass::Peak => 0.15,
         FarClass::Tower | FarClass::Stadium => 0.4,
         FarClass::Chimney | FarClass::WaterTower => 0.3,
         FarClass::PlaceOfWorship => 0.25,

@@ -70,7 +70,44 @@ pub struct LandmarkAnswer {
     pub description: String,
 }
 
-/// The extraction answer (the schema of `prompts/extraction/v1/schema.json`).
+/// One distant landmark of an extraction answer (`prompts/extraction/v2`): seen beyond the
+/// near landmarks, at a horizontal position in one view.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistantAnswer {
+    /// Its primary tag (one of [`PRIMARY_KEYS`]).
+    pub primary_tag: KeyValue,
+    /// Further tags.
+    #[serde(default)]
+    pub additional_tags: Vec<KeyValue>,
+    /// `high`, `medium` or `low`.
+    pub confidence: String,
+    /// The view it appears in: 0, 90, 180 or 270.
+    pub yaw_angle: i64,
+    /// Horizontal position of its centre in that view, 0 (left) to 1000 (right).
+    pub x_center: f64,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+}
+
+impl DistantAnswer {
+    /// The bearing it is seen at, degrees clockwise from north: the azimuth of the view's ray
+    /// through `x_center` on the horizon (a 90° pinhole view, `pinhole::VIEW_FOV_DEG`).
+    pub fn bearing_deg(&self) -> f64 {
+        match crate::pinhole::Pinhole::new(
+            self.yaw_angle as f64,
+            crate::pinhole::VIEW_FOV_DEG,
+            1000,
+        ) {
+            Ok(view) => view.direction_of(self.x_center, 500.0).0,
+            Err(_) => self.yaw_angle as f64,
+        }
+    }
+}
+
+/// The extraction answer (the schema of `prompts/extraction/v1/schema.json`, and of `v2`,
+/// which adds `distant_landmarks`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExtractionAnswer {
@@ -78,6 +115,9 @@ pub struct ExtractionAnswer {
     pub location_type: String,
     /// The landmarks.
     pub landmarks: Vec<LandmarkAnswer>,
+    /// The distant landmarks (`prompts/extraction/v2`; absent from v1 answers).
+    #[serde(default)]
+    pub distant_landmarks: Vec<DistantAnswer>,
     /// Numbers the answer gave as strings and that were read as numbers (`path: "90" → 90`).
     #[serde(skip)]
     pub normalised: Vec<String>,
@@ -203,8 +243,10 @@ impl From<String> for AnswerError {
 impl ExtractionAnswer {
     /// Parses and validates an answer text.
     pub fn parse(text: &str) -> Result<ExtractionAnswer, AnswerError> {
-        let (v, normalised) =
-            numbers_from_strings(text, &["yaw_angle", "ymin", "xmin", "ymax", "xmax"])?;
+        let (v, normalised) = numbers_from_strings(
+            text,
+            &["yaw_angle", "ymin", "xmin", "ymax", "xmax", "x_center"],
+        )?;
         let mut a: ExtractionAnswer = serde_json::from_value(v).map_err(|e| json_error(&e))?;
         a.normalised = normalised;
         a.validate()?;
@@ -217,43 +259,44 @@ impl ExtractionAnswer {
     }
 
     fn check(&self) -> Result<(), String> {
-        if self.landmarks.len() > MAX_LANDMARKS_PER_ANSWER {
+        if self.landmarks.len() + self.distant_landmarks.len() > MAX_LANDMARKS_PER_ANSWER {
             return Err(format!(
-                "{} landmarks; at most {MAX_LANDMARKS_PER_ANSWER} per panorama",
-                self.landmarks.len()
+                "{} landmarks and {} distant ones; at most {MAX_LANDMARKS_PER_ANSWER} per panorama",
+                self.landmarks.len(),
+                self.distant_landmarks.len()
             ));
+        }
+        for (i, d) in self.distant_landmarks.iter().enumerate() {
+            let at = format!("distant_landmarks[{i}]");
+            check_tags(
+                &at,
+                &d.primary_tag,
+                &d.additional_tags,
+                &d.description,
+                &d.confidence,
+            )?;
+            if ![0, 90, 180, 270].contains(&d.yaw_angle) {
+                return Err(format!(
+                    "{at}.yaw_angle = {} must be 0, 90, 180 or 270",
+                    d.yaw_angle
+                ));
+            }
+            if !(0.0..=1000.0).contains(&d.x_center) {
+                return Err(format!(
+                    "{at}.x_center = {} must be in 0..=1000",
+                    d.x_center
+                ));
+            }
         }
         for (i, l) in self.landmarks.iter().enumerate() {
             let at = format!("landmarks[{i}]");
-            let texts = std::iter::once(&l.primary_tag)
-                .chain(&l.additional_tags)
-                .flat_map(|t| [&t.key, &t.value])
-                .chain([&l.description, &l.confidence]);
-            if let Some(t) = texts
-                .into_iter()
-                .find(|t| t.chars().count() > MAX_ANSWER_TEXT_CHARS)
-            {
-                return Err(format!(
-                    "{at}: a text of {} characters; at most {MAX_ANSWER_TEXT_CHARS}",
-                    t.chars().count()
-                ));
-            }
-            if !PRIMARY_KEYS.contains(&l.primary_tag.key.as_str()) {
-                return Err(format!(
-                    "{at}.primary_tag.key = {:?} is not allowed; use one of {}",
-                    l.primary_tag.key,
-                    PRIMARY_KEYS.join(", ")
-                ));
-            }
-            if l.primary_tag.value.trim().is_empty() {
-                return Err(format!("{at}.primary_tag.value is empty"));
-            }
-            if !["high", "medium", "low"].contains(&l.confidence.as_str()) {
-                return Err(format!(
-                    "{at}.confidence = {:?} must be \"high\", \"medium\" or \"low\"",
-                    l.confidence
-                ));
-            }
+            check_tags(
+                &at,
+                &l.primary_tag,
+                &l.additional_tags,
+                &l.description,
+                &l.confidence,
+            )?;
             for (j, b) in l.bounding_boxes.iter().enumerate() {
                 let at = format!("{at}.bounding_boxes[{j}]");
                 if ![0, 90, 180, 270].contains(&b.yaw_angle) {
@@ -279,35 +322,104 @@ impl ExtractionAnswer {
 
     /// The annotations, each the landmark's primary and additional tags pruned to the
     /// vocabulary (landmarks left empty are dropped), after the pieces of a sign cut by a
-    /// view seam are joined ([`merge_seam_fragments`]), and what was dropped.
+    /// view seam are joined ([`merge_seam_fragments`]), then the distant landmarks as far
+    /// annotations at their bearings ([`DistantAnswer::bearing_deg`]), and what was dropped.
     pub fn annotations(&self) -> (Vec<Annotation>, Dropped) {
         let mut dropped = Dropped::default();
         let mut out = Vec::new();
         for l in &merge_seam_fragments(&self.landmarks) {
-            let pairs: Vec<(&str, &str)> = std::iter::once(&l.primary_tag)
-                .chain(&l.additional_tags)
-                .map(|kv| (kv.key.as_str(), kv.value.as_str()))
-                .collect();
-            let (tags, report) = TagBundle::from_pairs(pairs.iter().copied());
-            for k in &report.dropped_keys {
-                let v = pairs.iter().find(|p| p.0 == k).map_or("", |p| p.1);
-                dropped.tags.push(format!("{k}={v}"));
+            if let Some((tags, confidence)) = pruned_tags(
+                &l.primary_tag,
+                &l.additional_tags,
+                &l.confidence,
+                &mut dropped,
+            ) {
+                out.push(Annotation::near(tags, Some(confidence)));
             }
-            if tags.is_empty() {
-                dropped.landmarks += 1;
-                continue;
+        }
+        for d in &self.distant_landmarks {
+            if let Some((tags, confidence)) = pruned_tags(
+                &d.primary_tag,
+                &d.additional_tags,
+                &d.confidence,
+                &mut dropped,
+            ) && let Some(a) = Annotation::far(tags, Some(confidence), d.bearing_deg())
+            {
+                out.push(a);
             }
-            out.push(Annotation::near(
-                tags,
-                Some(match l.confidence.as_str() {
-                    "high" => Confidence::High,
-                    "medium" => Confidence::Medium,
-                    _ => Confidence::Low,
-                }),
-            ));
         }
         (out, dropped)
     }
+}
+
+/// The tags of one landmark of an answer pruned to the vocabulary, with its confidence;
+/// `None` (counted in `dropped`) when no vocabulary tag is left.
+fn pruned_tags(
+    primary: &KeyValue,
+    additional: &[KeyValue],
+    confidence: &str,
+    dropped: &mut Dropped,
+) -> Option<(TagBundle, Confidence)> {
+    let pairs: Vec<(&str, &str)> = std::iter::once(primary)
+        .chain(additional)
+        .map(|kv| (kv.key.as_str(), kv.value.as_str()))
+        .collect();
+    let (tags, report) = TagBundle::from_pairs(pairs.iter().copied());
+    for k in &report.dropped_keys {
+        let v = pairs.iter().find(|p| p.0 == k).map_or("", |p| p.1);
+        dropped.tags.push(format!("{k}={v}"));
+    }
+    if tags.is_empty() {
+        dropped.landmarks += 1;
+        return None;
+    }
+    Some((
+        tags,
+        match confidence {
+            "high" => Confidence::High,
+            "medium" => Confidence::Medium,
+            _ => Confidence::Low,
+        },
+    ))
+}
+
+/// Checks one landmark's texts (length), primary key and confidence; the message names `at`.
+fn check_tags(
+    at: &str,
+    primary: &KeyValue,
+    additional: &[KeyValue],
+    description: &str,
+    confidence: &str,
+) -> Result<(), String> {
+    let texts = std::iter::once(primary)
+        .chain(additional)
+        .flat_map(|t| [t.key.as_str(), t.value.as_str()])
+        .chain([description, confidence]);
+    if let Some(t) = texts
+        .into_iter()
+        .find(|t| t.chars().count() > MAX_ANSWER_TEXT_CHARS)
+    {
+        return Err(format!(
+            "{at}: a text of {} characters; at most {MAX_ANSWER_TEXT_CHARS}",
+            t.chars().count()
+        ));
+    }
+    if !PRIMARY_KEYS.contains(&primary.key.as_str()) {
+        return Err(format!(
+            "{at}.primary_tag.key = {:?} is not allowed; use one of {}",
+            primary.key,
+            PRIMARY_KEYS.join(", ")
+        ));
+    }
+    if primary.value.trim().is_empty() {
+        return Err(format!("{at}.primary_tag.value is empty"));
+    }
+    if !["high", "medium", "low"].contains(&confidence) {
+        return Err(format!(
+            "{at}.confidence = {confidence:?} must be \"high\", \"medium\" or \"low\""
+        ));
+    }
+    Ok(())
 }
 
 /// A box edge within this many units (of 1000) of its view's left or right edge is on the
@@ -505,6 +617,63 @@ impl TeacherAnswer {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn distant_landmarks_become_far_annotations_at_their_bearings() {
+        let text = r#"{"location_type": "village street",
+          "landmarks": [{"primary_tag": {"key": "amenity", "value": "cafe"},
+            "additional_tags": [], "confidence": "high", "bounding_boxes": [], "description": ""}],
+          "distant_landmarks": [
+            {"primary_tag": {"key": "historic", "value": "castle"},
+             "additional_tags": [{"key": "name", "value": "Gutenberg"}],
+             "confidence": "medium", "yaw_angle": 90, "x_center": "1000", "description": "on a hill"},
+            {"primary_tag": {"key": "amenity", "value": "place_of_worship"},
+             "additional_tags": [], "confidence": "low", "yaw_angle": 0, "x_center": 0,
+             "description": "a spire"},
+            {"primary_tag": {"key": "man_made", "value": "tower"},
+             "additional_tags": [], "confidence": "high", "yaw_angle": 180, "x_center": 500,
+             "description": ""}]}"#;
+        let a = ExtractionAnswer::parse(text).unwrap();
+        let (anns, dropped) = a.annotations();
+        assert_eq!(dropped, Dropped::default());
+        assert_eq!(anns.len(), 4);
+        assert!(anns[0].is_near() && anns[0].bearing_deg.is_none());
+        // The right edge of the east view is 135°, the left edge of the north view 315°, the
+        // centre of the south view 180°.
+        for (a, want) in anns[1..].iter().zip([135.0f32, 315.0, 180.0]) {
+            assert_eq!(a.range, loci_core::SightRange::Far);
+            assert!((a.bearing_deg.unwrap() - want).abs() < 1e-3, "{a:?}");
+        }
+        assert_eq!(anns[1].tags.get("name"), Some("Gutenberg"));
+        // Out of the view, or a view that does not exist.
+        for (bad, why) in [
+            (r#""x_center": 1001"#, "x_center = 1001"),
+            (r#""yaw_angle": 45"#, "yaw_angle = 45"),
+        ] {
+            let t = text.replacen(
+                r#""yaw_angle": 180, "x_center": 500"#,
+                &format!(
+                    "{bad}, {}",
+                    if bad.contains("x_center") {
+                        r#""yaw_angle": 180"#
+                    } else {
+                        r#""x_center": 500"#
+                    }
+                ),
+                1,
+            );
+            let e = ExtractionAnswer::parse(&t).unwrap_err().to_string();
+            assert!(e.contains("distant_landmarks[2]") && e.contains(why), "{e}");
+        }
+        // A v1 answer has none.
+        let v1 = r#"{"location_type": "x", "landmarks": []}"#;
+        assert!(
+            ExtractionAnswer::parse(v1)
+                .unwrap()
+                .distant_landmarks
+                .is_empty()
+        );
+    }
 
     #[test]
     fn numbers_given_as_strings_are_read_and_recorded() {

@@ -17,4 +17,7 @@ pub struct VlmOptions {
     /// Side of the four pinhole views, px (default 1024; 2048 for panoramas wider than
     /// 4096).
     pub view_px: Option<u32>,
+    /// Ask for distant landmarks too, each at a bearing (the prompt prompts/extraction/v2:
+    /// far annotations for the `bearing` expert; default: v1, the paper's).
+    pub distant: bool,
 }

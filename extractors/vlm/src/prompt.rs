@@ -119,6 +119,18 @@ impl Prompt {
         )
     }
 
+    /// The repository's extraction prompt that also asks for distant landmarks, each at a
+    /// view and a horizontal position (`prompts/extraction/v2`; far annotations with
+    /// bearings, docs/far-field.md).
+    pub fn extraction_with_distant() -> Prompt {
+        Self::built_in_version(
+            Stage::Extraction,
+            "v2",
+            include_str!("../../../prompts/extraction/v2/prompt.md"),
+            include_str!("../../../prompts/extraction/v2/schema.json"),
+        )
+    }
+
     /// The repository's teacher prompt (`prompts/teacher/v1`).
     pub fn teacher() -> Prompt {
         Self::built_in(
@@ -129,11 +141,15 @@ impl Prompt {
     }
 
     fn built_in(stage: Stage, text: &str, schema: &str) -> Prompt {
+        Self::built_in_version(stage, "v1", text, schema)
+    }
+
+    fn built_in_version(stage: Stage, dir: &str, text: &str, schema: &str) -> Prompt {
         // The embedded files are checked by this crate's tests; a broken edit still gives a
         // usable prompt whose schema is `{}` rather than a panic.
-        Self::from_texts(stage, "v1", text, schema, Path::new("prompts")).unwrap_or(Prompt {
+        Self::from_texts(stage, dir, text, schema, Path::new("prompts")).unwrap_or(Prompt {
             stage,
-            version: format!("{}-v1+broken", stage.name()),
+            version: format!("{}-{dir}+broken", stage.name()),
             text: text.to_owned(),
             schema: serde_json::json!({}),
         })
@@ -206,6 +222,18 @@ mod tests {
 
     #[test]
     fn the_repository_prompts_parse_and_carry_a_content_version() {
+        let v2 = Prompt::extraction_with_distant();
+        assert!(
+            v2.version().starts_with("extraction-v2+"),
+            "{}",
+            v2.version()
+        );
+        assert!(v2.render_extraction().contains("# Distant landmarks"));
+        assert!(
+            v2.schema()["properties"]["distant_landmarks"]["items"]["required"]
+                .as_array()
+                .is_some_and(|r| r.iter().any(|k| k == "x_center"))
+        );
         for p in [Prompt::extraction(), Prompt::teacher()] {
             assert!(!p.version().ends_with("broken"), "{}", p.version());
             assert!(

@@ -100,7 +100,11 @@ fn vlm(r: &mut Registry) {
             Ok(Built::Extractor(Arc::new(
                 loci_extractor_vlm::VlmExtractor::new(
                     cfg,
-                    loci_extractor_vlm::prompt::Prompt::extraction(),
+                    if o.distant {
+                        loci_extractor_vlm::prompt::Prompt::extraction_with_distant()
+                    } else {
+                        loci_extractor_vlm::prompt::Prompt::extraction()
+                    },
                     o.panoramas.as_deref(),
                     loci_extractor_vlm::extract::ViewOptions {
                         side_px: o.view_px,
