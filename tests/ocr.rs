@@ -119,10 +119,12 @@ fn ocr_annotations_feed_loci_run_and_live_extraction_equals_their_replay() {
             .iter()
             .find(|r| r["panorama_id"] == id.as_str())
             .unwrap();
+        // OCR annotations carry their bearing, so they are written in the tags form.
         let hit = rec["annotations"].as_array().unwrap().iter().any(|a| {
-            a[*key]
-                .as_str()
-                .is_some_and(|v| signs::edit_distance(v, text) <= 1)
+            a["bearing_deg"].is_number()
+                && a["tags"][*key]
+                    .as_str()
+                    .is_some_and(|v| signs::edit_distance(v, text) <= 1)
         });
         if hit {
             read += 1;

@@ -14,7 +14,10 @@ fn unknown_names_list_the_known_ones_with_their_origin() {
     let e = r.get(Kind::Expert, "msn").err().map(|e| e.to_string());
     let e = e.unwrap_or_default();
     assert!(e.contains("unknown expert `msn`"), "{e}");
-    assert!(e.contains("msm (built in), oracle (built in)"), "{e}");
+    assert!(
+        e.contains("msm (built in), bearing (built in), oracle (built in)"),
+        "{e}"
+    );
     assert!(e.contains("no expert plugins registered"), "{e}");
     assert!(r.get(Kind::Matcher, "coarse").is_ok());
     assert!(r.get(Kind::Expert, "coarse").is_err());
