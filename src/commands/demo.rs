@@ -1,7 +1,8 @@
 //! `loci demo`: the paper's study on any city — map build → paths → simulated observations
 //! (the VLM simulator for landmarks, the simulated image expert for overhead imagery) → the
-//! methods of Table IV (`wag`, `wag+coarse`, `loci`), LOCI with the particle filter
-//! (`loci-particles`) and the landmark ablations
+//! methods of Table IV (`wag`, `wag+coarse`, `loci`), LOCI with far-field landmarks
+//! (`loci+far`, beyond the paper), LOCI with the particle filter (`loci-particles`) and the
+//! landmark ablations
 //! (`loci-landmarks-only`, `loci-baseline`, `coarse`, `odometry`) → the paper-style table,
 //! `summary.json`, per-path CSVs and a comparison plot.
 
@@ -41,7 +42,7 @@ pub struct DemoArgs {
         default_value = "out/demo"
     )]
     pub out: PathBuf,
-    /// Number of paths [default: 30 (on Liechtenstein about 5 minutes for the 8 methods run
+    /// Number of paths [default: 30 (on Liechtenstein about 5 minutes for the 9 methods run
     /// together on a quiet 2-core machine, release build — README "Quick start" has the
     /// measured figure; the cost grows with N); 1000 with `--protocol paper`].
     #[arg(long)]
@@ -77,8 +78,8 @@ pub struct DemoArgs {
     /// saw it in training), terse (the shipped matcher's training style) or verbatim.
     #[arg(long, default_value = loci_extractor_sim::describe::VERBOSE.name)]
     pub sim_style: String,
-    /// Run only these methods (comma-separated names: wag, wag+coarse, loci, loci-particles,
-    /// loci-landmarks-only, loci-baseline, coarse, odometry) [default: all]. Each method's
+    /// Run only these methods (comma-separated names: wag, wag+coarse, loci, loci+far,
+    /// loci-particles, loci-landmarks-only, loci-baseline, coarse, odometry) [default: all]. Each method's
     /// results are those it gets in the full demo, bit for bit.
     #[arg(long, value_delimiter = ',')]
     pub methods: Vec<String>,
@@ -152,17 +153,20 @@ struct Method {
     /// Particles of the particle filter, when the method runs it instead of the histogram
     /// filter.
     particles: Option<usize>,
+    /// The far-field expert takes part (and the simulated VLM reports far landmarks).
+    far: bool,
 }
 
 /// The methods: Table IV's (image expert alone, × coarse-class MSM, × LOCI's MSM), then the
 /// landmark-only ablations and odometry.
-const METHODS: [Method; 8] = [
+const METHODS: [Method; 9] = [
     Method {
         name: "wag",
         description: "image expert alone (simulated WAG, eq. 6)",
         image: true,
         matcher: None,
         particles: None,
+        far: false,
     },
     Method {
         name: "wag+coarse",
@@ -170,6 +174,7 @@ const METHODS: [Method; 8] = [
         image: true,
         matcher: Some(names::COARSE),
         particles: None,
+        far: false,
     },
     Method {
         name: "loci",
@@ -177,6 +182,15 @@ const METHODS: [Method; 8] = [
         image: true,
         matcher: Some(names::LEARNED),
         particles: None,
+        far: false,
+    },
+    Method {
+        name: "loci+far",
+        description: "LOCI × the far-field expert: far landmarks seen at a bearing (simulated far reports; docs/far-field.md) — beyond the paper",
+        image: true,
+        matcher: Some(names::LEARNED),
+        particles: None,
+        far: true,
     },
     Method {
         name: "loci-particles",
@@ -184,6 +198,7 @@ const METHODS: [Method; 8] = [
         image: true,
         matcher: Some(names::LEARNED),
         particles: Some(100_000),
+        far: false,
     },
     Method {
         name: "loci-landmarks-only",
@@ -191,6 +206,7 @@ const METHODS: [Method; 8] = [
         image: false,
         matcher: Some(names::LEARNED),
         particles: None,
+        far: false,
     },
     Method {
         name: "loci-baseline",
@@ -198,6 +214,7 @@ const METHODS: [Method; 8] = [
         image: false,
         matcher: Some(names::TAG_SIMILARITY),
         particles: None,
+        far: false,
     },
     Method {
         name: "coarse",
@@ -205,6 +222,7 @@ const METHODS: [Method; 8] = [
         image: false,
         matcher: Some(names::COARSE),
         particles: None,
+        far: false,
     },
     Method {
         name: "odometry",
@@ -212,6 +230,7 @@ const METHODS: [Method; 8] = [
         image: false,
         matcher: None,
         particles: None,
+        far: false,
     },
 ];
 
@@ -254,15 +273,24 @@ fn method_config(
         ));
     }
     if let Some(m) = method.matcher {
-        c.extractor = Some(
-            ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR)
-                .with("seed", args.seed)
-                .with("mean_annotations", args.annotations_per_panorama)
-                .with("style", args.sim_style.as_str()),
-        );
+        let mut x = ComponentConfig::new(loci_config::DEFAULT_EXTRACTOR)
+            .with("seed", args.seed)
+            .with("mean_annotations", args.annotations_per_panorama)
+            .with("style", args.sim_style.as_str());
+        if method.far {
+            // Its near annotations are the other methods' (far reports draw their own stream).
+            x = x.with("far", true);
+        }
+        c.extractor = Some(x);
         c.experts.push(ExpertConfig::new(
             ComponentConfig::new(names::MSM).with("matcher", serde_json::json!({ "type": m })),
         ));
+        if method.far {
+            c.experts.push(ExpertConfig::new(
+                ComponentConfig::new(names::BEARING)
+                    .with("matcher", serde_json::json!({ "type": m })),
+            ));
+        }
     }
     c.logging = args.rerun.to_config();
     // On a recorded trajectory the simulators observe the recorded track, which is the point
