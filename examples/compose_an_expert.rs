@@ -61,6 +61,7 @@ fn main() -> anyhow::Result<()> {
         let obs = Observation {
             panorama: &pano,
             annotations: &[],
+            history: &[],
         };
         if expert.log_likelihood(&obs, &mut patch_ll)? == Evidence::Informative {
             cell_of_patch.max_to_cells(&patch_ll, &mut cell_ll)?;

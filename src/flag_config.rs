@@ -175,6 +175,10 @@ fn expert_flags(name: &str) -> Option<FlagsFn> {
                     threshold: f.msm.threshold,
                     sigma_l: f.msm.sigma_l,
                     aggregation: parse_choice(&f.msm.aggregation, "--aggregation")?,
+                    vetting: loci_expert_msm::Vetting {
+                        window_m: f.msm.vetting_window_m,
+                        unseen_weight: f.msm.vetting_unseen_weight,
+                    },
                 })
             },
         ),

@@ -49,6 +49,16 @@ pub struct MsmArgs {
     /// Its options, a JSON object.
     #[arg(long, default_value = "{}")]
     pub matcher_plugin_options: String,
+    /// MSM vetting window, metres travelled (0: off, the default): an annotation whose
+    /// landmark was not reported in the path's panoramas of the last M metres weighs
+    /// `--vetting-unseen-weight` (docs/far-field.md "Vetting").
+    #[arg(long, default_value_t = 0.0)]
+    #[arg(value_parser = crate::flags::finite_f64)]
+    pub vetting_window_m: f64,
+    /// Weight factor of an annotation vetting did not confirm, in [0, 1].
+    #[arg(long, default_value_t = loci_expert_msm::vetting::DEFAULT_UNSEEN_WEIGHT)]
+    #[arg(value_parser = crate::flags::finite_f64)]
+    pub vetting_unseen_weight: f64,
     #[arg(long, default_value_t = BearingExpertOptions::default().kappa)]
     #[arg(value_parser = crate::flags::finite_f64)]
     pub bearing_kappa: f64,

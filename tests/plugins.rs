@@ -24,6 +24,7 @@ fn fails(args: &[&str], needle: &str) {
 fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
     for (crate_name, name, kind) in [
         ("loci-plugin-msm", "msm", "expert"),
+        ("loci-plugin-bearing", "bearing", "expert"),
         ("loci-plugin-wag", "wag", "expert"),
         ("loci-plugin-template", "fix-prior", "expert"),
         ("loci-plugin-road-prior", "road-prior", "expert"),
@@ -142,6 +143,26 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
     );
     assert_eq!(builtin, plugin);
     assert!(builtin.lines().count() > 40);
+    // The far-field expert: built in vs its cdylib build, on the simulator's far reports.
+    let far_builtin = run(
+        &p("far-builtin"),
+        &["--observations", "bearing", "--sim-far"],
+    );
+    let far_plugin = run(
+        &p("far-plugin"),
+        &[
+            "--observations",
+            "plugins",
+            "--expert-plugin",
+            &lib("loci-plugin-bearing"),
+            "--sim-far",
+        ],
+    );
+    assert_eq!(far_builtin, far_plugin);
+    assert_ne!(
+        far_builtin,
+        run(&p("far-none"), &["--observations", "none"])
+    );
     // The particle filter: built in vs its cdylib build (by path, and by name from
     // LOCI_PLUGIN_PATH), same seed → same steps; each path's instance gets its path id.
     let pf_builtin = run(

@@ -105,6 +105,7 @@ pub fn run(a: &BearingBenchArgs) -> Result<()> {
             &Observation {
                 panorama: &pano,
                 annotations: std::slice::from_ref(ann),
+                history: &[],
             },
             &mut ll,
         )?;

@@ -39,6 +39,7 @@ pub use grid::{CellGrid, CellPatchMap, Csr, PatchGrid, PatchLandmarks, PatchLayo
 pub use map::{Landmark, LandmarkInput, LandmarkMap, MapCounts, OsmKind, OsmRef};
 pub use tags::{Tag, TagBundle, VOCABULARY};
 pub use traits::{
-    Annotation, BundleMatch, Confidence, Estimate, Evidence, Expert, Extractor, Filter, Matcher,
-    Observation, Panorama, SightRange, check_patch_output, normalize_bearing_deg,
+    Annotation, BundleMatch, Confidence, Estimate, Evidence, Expert, Extractor, Filter, HISTORY_M,
+    Matcher, Observation, Panorama, PastPanorama, SightRange, check_patch_output,
+    normalize_bearing_deg,
 };

@@ -238,6 +238,20 @@ pub fn check_scores_len(
     Ok(())
 }
 
+/// The annotations of an earlier panorama of the same path, for experts that look back (the
+/// MSM expert's vetting).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PastPanorama {
+    /// Distance travelled since it was taken, metres: the sum of the odometry's lengths (the
+    /// robot's own measurement, never the truth).
+    pub metres_ago: f64,
+    /// Its annotations.
+    pub annotations: Vec<Annotation>,
+}
+
+/// How far back a run keeps past panoramas for [`Observation::history`], metres.
+pub const HISTORY_M: f64 = 200.0;
+
 /// What an expert observed for one panorama.
 #[derive(Clone, Copy, Debug)]
 pub struct Observation<'a> {
@@ -245,6 +259,9 @@ pub struct Observation<'a> {
     pub panorama: &'a Panorama,
     /// Its annotations (empty when no extractor runs).
     pub annotations: &'a [Annotation],
+    /// The earlier panoramas of the same path within [`HISTORY_M`] travelled, most recent
+    /// first (empty for a caller that keeps none).
+    pub history: &'a [PastPanorama],
 }
 
 /// Whether an expert's output carries information.

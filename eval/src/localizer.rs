@@ -80,9 +80,11 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
     pub(crate) fn with_scratch(
         filter: Box<dyn Filter>,
         observers: Option<O>,
-        scratch: Scratch,
+        mut scratch: Scratch,
         path_id: usize,
     ) -> Localizer<O> {
+        // A new path: nothing of the last one's panoramas.
+        scratch.history.clear();
         Localizer {
             filter,
             observers,
@@ -116,6 +118,7 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
     pub fn replace_filter(&mut self, filter: Box<dyn Filter>) {
         self.filter = filter;
         self.observations = 0;
+        self.scratch.history.clear();
     }
 
     /// The observation side.
@@ -175,14 +178,32 @@ impl<O: Deref<Target = Observers>> Localizer<O> {
         }
         // Counted once it is done: a failed observation (an expert's error) is not one.
         self.observations += 1;
+        self.scratch.history.insert(
+            0,
+            loci_core::PastPanorama {
+                metres_ago: 0.0,
+                annotations: annotations.clone(),
+            },
+        );
         Ok(Observed {
             informative,
             annotations,
         })
     }
 
-    /// The motion update by `odometry_m` (metres, east/north in the map frame).
+    /// The motion update by `odometry_m` (metres, east/north in the map frame). The past
+    /// panoramas age by its length; those more than [`loci_core::HISTORY_M`] behind go.
     pub fn predict(&mut self, odometry_m: VectorM) -> Result<(), FilterError> {
-        self.filter.predict(odometry_m)
+        self.filter.predict(odometry_m)?;
+        let d = odometry_m.norm();
+        if d.is_finite() {
+            for p in &mut self.scratch.history {
+                p.metres_ago += d;
+            }
+        }
+        self.scratch
+            .history
+            .retain(|p| p.metres_ago <= loci_core::HISTORY_M);
+        Ok(())
     }
 }

@@ -67,6 +67,9 @@ pub(crate) struct Scratch {
     per_expert: Vec<f32>,
     /// The last observation's log-likelihood per cell.
     pub(crate) cell_ll: Vec<f32>,
+    /// The path's earlier panoramas, most recent first ([`loci_core::Observation::history`];
+    /// kept by the localizer, cleared for each path).
+    pub(crate) history: Vec<loci_core::PastPanorama>,
 }
 
 impl Scratch {
@@ -76,6 +79,7 @@ impl Scratch {
             patch_sum: vec![0.0; observers.map_or(0, |o| o.patches)],
             per_expert: Vec::new(),
             cell_ll: vec![0.0; if observers.is_some() { cells } else { 0 }],
+            history: Vec::new(),
         }
     }
 }
@@ -297,6 +301,7 @@ impl Observers {
             let obs = Observation {
                 panorama: for_component(self.truth.expert(i)),
                 annotations,
+                history: &scratch.history,
             };
             let evidence = match matches.as_deref_mut() {
                 Some(m) => e.observe(&obs, out, m)?,

@@ -10,8 +10,8 @@
 use crate::abi::{Handle, LociBuf, LociStr, STATUS_ERROR, STATUS_OK, STATUS_PANIC, Status, VTable};
 use crate::wire::{PluginConfig, WireAnnotation, WireObservation, WirePanorama, WireTags};
 use loci_core::{
-    Annotation, Evidence, Expert, Extractor, Filter, Matcher, Observation, Panorama, TagBundle,
-    VectorM,
+    Annotation, Evidence, Expert, Extractor, Filter, Matcher, Observation, Panorama, PastPanorama,
+    TagBundle, VectorM,
 };
 use std::ffi::c_void;
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -271,6 +271,11 @@ pub unsafe extern "C" fn expert_log_likelihood<T: Expert>(
             .iter()
             .filter_map(WireAnnotation::to_annotation)
             .collect();
+        let history: Vec<PastPanorama> = obs
+            .history
+            .iter()
+            .filter_map(crate::wire::WirePast::to_past)
+            .collect();
         // SAFETY: the host passes a buffer of `len` f32 it owns for the call.
         let out = unsafe { std::slice::from_raw_parts_mut(out, len) };
         let ev = t
@@ -278,6 +283,7 @@ pub unsafe extern "C" fn expert_log_likelihood<T: Expert>(
                 &Observation {
                     panorama: &panorama,
                     annotations: &annotations,
+                    history: &history,
                 },
                 out,
             )

@@ -1,7 +1,8 @@
 //! The JSON shapes that cross the plugin boundary, and the configuration a plugin receives.
 
 use loci_core::{
-    Annotation, Confidence, Panorama, PointM, SightRange, TagBundle, normalize_bearing_deg,
+    Annotation, Confidence, Panorama, PastPanorama, PointM, SightRange, TagBundle,
+    normalize_bearing_deg,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -214,4 +215,31 @@ pub struct WireObservation {
     pub panorama: WirePanorama,
     /// Its annotations.
     pub annotations: Vec<WireAnnotation>,
+    /// The earlier panoramas of the path, most recent first (`Observation::history`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub history: Vec<WirePast>,
+}
+
+/// An earlier panorama on the wire.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WirePast {
+    /// Metres travelled since.
+    pub metres_ago: f64,
+    /// Its annotations.
+    pub annotations: Vec<WireAnnotation>,
+}
+
+impl WirePast {
+    /// The past panorama it carries (far annotations without a finite bearing dropped); `None`
+    /// when `metres_ago` is not a finite distance ≥ 0.
+    pub fn to_past(&self) -> Option<PastPanorama> {
+        (self.metres_ago.is_finite() && self.metres_ago >= 0.0).then(|| PastPanorama {
+            metres_ago: self.metres_ago,
+            annotations: self
+                .annotations
+                .iter()
+                .filter_map(WireAnnotation::to_annotation)
+                .collect(),
+        })
+    }
 }

@@ -226,6 +226,7 @@ fn a_toy_expert_is_one_registration() {
         &Observation {
             panorama: &pano,
             annotations: &[],
+            history: &[],
         },
         &mut ll,
     )

@@ -253,6 +253,7 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
             let scores = expert.patch_scores(&Observation {
                 panorama: &pano,
                 annotations: anns,
+                history: &[],
             });
             bar.inc(1);
             let scores = scores?;

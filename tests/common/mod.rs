@@ -63,8 +63,9 @@ pub fn helsinki_map_and_paths(
 
 /// Every plugin package of the workspace with its library file (see [`plugin_dir`] for how
 /// they are built).
-pub const PLUGINS: [(&str, &str); 13] = [
+pub const PLUGINS: [(&str, &str); 14] = [
     ("loci-plugin-msm", "libloci_plugin_msm.so"),
+    ("loci-plugin-bearing", "libloci_plugin_bearing.so"),
     ("loci-plugin-particle", "libloci_plugin_particle.so"),
     ("loci-plugin-wag", "libloci_plugin_wag.so"),
     ("loci-plugin-vlm", "libloci_plugin_vlm.so"),

@@ -33,6 +33,7 @@
 
 pub mod fit;
 pub mod options;
+pub mod plugin;
 
 pub use options::BearingExpertOptions;
 

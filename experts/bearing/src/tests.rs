@@ -81,6 +81,7 @@ fn run(e: &BearingExpert, anns: &[Annotation]) -> (Evidence, Vec<f32>) {
             &Observation {
                 panorama: &pano,
                 annotations: anns,
+                history: &[],
             },
             &mut ll,
         )

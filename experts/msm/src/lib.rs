@@ -27,6 +27,9 @@ pub mod assign;
 pub mod options;
 pub mod plugin;
 pub mod rows;
+pub mod vetting;
+
+pub use vetting::Vetting;
 
 pub use options::MsmExpertOptions;
 pub mod sigma;
@@ -94,6 +97,9 @@ pub struct MsmOptions {
     pub sigma_l: f64,
     /// Patch-score aggregation.
     pub aggregation: Aggregation,
+    /// Down-weighting of annotations not seen again over the last metres ([`vetting`]; off
+    /// by default).
+    pub vetting: Vetting,
 }
 
 impl Default for MsmOptions {
@@ -102,6 +108,7 @@ impl Default for MsmOptions {
             threshold: DEFAULT_THRESHOLD,
             sigma_l: DEFAULT_SIGMA_L,
             aggregation: Aggregation::Sum,
+            vetting: Vetting::default(),
         }
     }
 }
@@ -329,10 +336,27 @@ pub fn sparse_patch_scores(
     k: usize,
     opts: &MsmOptions,
 ) -> SparseScores {
+    sparse_patch_scores_weighted(index, scores, k, opts, None)
+}
+
+/// [`sparse_patch_scores`] with each annotation's uniqueness weight multiplied by its entry
+/// of `factors` (the vetting factors; length `k`, else ignored).
+pub fn sparse_patch_scores_weighted(
+    index: &MsmIndex,
+    scores: &[f32],
+    k: usize,
+    opts: &MsmOptions,
+    factors: Option<&[f32]>,
+) -> SparseScores {
     let b = index.bundles();
     let t = opts.threshold;
     let hits = hits(scores, k, b, t);
-    let (counts, weights) = uniqueness(index, &hits);
+    let (counts, mut weights) = uniqueness(index, &hits);
+    if let Some(f) = factors.filter(|f| f.len() == weights.len()) {
+        for (w, f) in weights.iter_mut().zip(f) {
+            *w *= f;
+        }
+    }
     // (patch, landmark) pairs of every hit landmark.
     let mut pairs: Vec<(u32, u32)> = Vec::new();
     for h in &hits {
@@ -497,6 +521,9 @@ impl MsmExpert {
                 ),
             ));
         }
+        opts.vetting
+            .validate()
+            .map_err(|m| ComponentError::new(NAME, m))?;
         if opts.aggregation == Aggregation::WeightedLogOdds && opts.threshold < 0.5 {
             return Err(ComponentError::new(
                 NAME,
@@ -619,11 +646,17 @@ impl MsmExpert {
             }
             out[start..].sort_by(|x, y| y.score.total_cmp(&x.score));
         }
-        Ok(sparse_patch_scores(
+        let factors = self.opts.vetting.is_on().then(|| {
+            let near: Vec<&loci_core::Annotation> =
+                kept.iter().map(|&i| &observation.annotations[i]).collect();
+            self.opts.vetting.factors(&near, observation.history)
+        });
+        Ok(sparse_patch_scores_weighted(
             &self.index,
             &scores,
             anns.len(),
             &self.opts,
+            factors.as_deref(),
         ))
     }
 }

@@ -4,7 +4,7 @@
 //! its matcher (one of [`PLUGIN_MATCHERS`]) with the learned matcher's two options beside it.
 //! Each field's doc comment is its documentation line.
 
-use crate::{Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmOptions};
+use crate::{Aggregation, DEFAULT_SIGMA_L, DEFAULT_THRESHOLD, MsmOptions, Vetting};
 use loci_config::{ComponentConfig, names};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -27,6 +27,10 @@ pub struct MsmExpertOptions {
     pub sigma_l: f64,
     /// How kept matches make a patch score: sum (paper), max, log-odds.
     pub aggregation: Aggregation,
+    /// Vetting over time, `{ window_m = M, unseen_weight = W }`: an annotation whose landmark
+    /// was not reported in the last M metres weighs W (window 0: off, the default;
+    /// docs/far-field.md "Vetting").
+    pub vetting: Vetting,
 }
 
 impl Default for MsmExpertOptions {
@@ -36,6 +40,7 @@ impl Default for MsmExpertOptions {
             threshold: DEFAULT_THRESHOLD,
             sigma_l: DEFAULT_SIGMA_L,
             aggregation: Aggregation::Sum,
+            vetting: Vetting::default(),
         }
     }
 }
@@ -47,6 +52,7 @@ impl MsmExpertOptions {
             threshold: self.threshold,
             sigma_l: self.sigma_l,
             aggregation: self.aggregation,
+            vetting: self.vetting,
         }
     }
 }
@@ -69,6 +75,8 @@ pub struct MsmPluginOptions {
     pub sigma_l: f64,
     /// How kept matches make a patch score: sum (paper), max, log-odds.
     pub aggregation: Aggregation,
+    /// Vetting over time (the built-in's `vetting`; off by default).
+    pub vetting: Vetting,
 }
 
 impl Default for MsmPluginOptions {
@@ -81,6 +89,7 @@ impl Default for MsmPluginOptions {
             threshold: d.threshold,
             sigma_l: d.sigma_l,
             aggregation: d.aggregation,
+            vetting: d.vetting,
         }
     }
 }

@@ -16,55 +16,11 @@ use crate::{MsmExpert, MsmOptions};
 use loci_config::names;
 use loci_core::Matcher;
 use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
-use loci_matcher_learned::encoder::{FileEncoder, HashedNgramEncoder, ValueEncoder};
-use loci_matcher_learned::saved::{self, LearnedMatcher};
+use loci_matcher_learned::saved;
 use loci_plugin::{Configure, PluginConfig};
-use std::path::Path;
 use std::sync::Arc;
 
 pub use crate::options::PLUGIN_MATCHERS;
-
-/// The learned matcher of `model` (or the shipped one), its map side prepared for `map`
-/// and cached next to `map_file` like the built-in's.
-fn learned(
-    model: Option<&Path>,
-    embeddings: Option<&Path>,
-    map: &loci_core::LandmarkMap,
-    map_file: Option<&Path>,
-) -> Result<Arc<dyn Matcher>, String> {
-    let weights = match model {
-        Some(m) => m.to_owned(),
-        None => saved::shipped_model().ok_or_else(|| {
-            format!(
-                "learned matcher: no `model` given and the shipped model {} was not found (set LOCI_MODELS_DIR, or give `model`)",
-                saved::SHIPPED_MODEL_FILE
-            )
-        })?,
-    };
-    let header = saved::read_header(&weights).map_err(|e| e.to_string())?;
-    let id = header.encoder.id.as_str();
-    let encoder: Arc<dyn ValueEncoder> = match (id.strip_prefix("hashed-ngrams-v1-"), embeddings) {
-        (Some(dim), _) => {
-            Arc::new(HashedNgramEncoder::new(dim.parse().map_err(|_| {
-                format!("{}: bad encoder id {id:?}", weights.display())
-            })?))
-        }
-        (None, Some(file)) => Arc::new(FileEncoder::read(file, None).map_err(|e| e.to_string())?),
-        (None, None) => {
-            return Err(format!(
-                "{}: the model uses value encoder `{id}`; give its embeddings with the `embeddings` option (a MiniLM model needs the built-in msm)",
-                weights.display()
-            ));
-        }
-    };
-    let loaded = saved::load(&weights, encoder.as_ref()).map_err(|e| e.to_string())?;
-    let mut m = LearnedMatcher::new(loaded, encoder).map_err(|e| e.to_string())?;
-    if let Some(f) = map_file {
-        m = m.with_map_cache(LearnedMatcher::cache_file_for(f));
-    }
-    m.prepare(map.bundles()).map_err(|e| e.to_string())?;
-    Ok(Arc::new(m))
-}
 
 impl Configure for MsmExpert {
     fn options_schema() -> Result<String, String> {
@@ -81,7 +37,7 @@ impl Configure for MsmExpert {
             ));
         }
         let matcher: Arc<dyn Matcher> = match o.matcher.as_str() {
-            names::LEARNED => learned(
+            names::LEARNED => saved::plugin_matcher(
                 o.model.as_deref(),
                 o.embeddings.as_deref(),
                 &map,
@@ -104,6 +60,7 @@ impl Configure for MsmExpert {
                 threshold: o.threshold,
                 sigma_l: o.sigma_l,
                 aggregation: o.aggregation,
+                vetting: o.vetting,
             },
         )
         .map_err(|e| e.to_string())
@@ -124,6 +81,6 @@ mod schema_tests {
         assert_eq!(v["threshold"]["default"], serde_json::json!(0.8));
         assert_eq!(v["sigma_l"]["default"].as_f64().unwrap(), built_in.sigma_l);
         assert!(v["model"]["default"].is_null() && v["embeddings"]["default"].is_null());
-        assert_eq!(v.as_object().unwrap().len(), 6);
+        assert_eq!(v.as_object().unwrap().len(), 7);
     }
 }

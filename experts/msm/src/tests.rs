@@ -172,6 +172,7 @@ fn bad_matcher_scores_are_errors_naming_the_matcher_and_empty_annotations_are_sk
     let obs = Observation {
         panorama: &pano,
         annotations: &anns,
+        history: &[],
     };
     let mut ll = vec![0.0; 4];
     for bad in [f32::NAN, 1.5, -0.1] {
@@ -219,6 +220,7 @@ fn matches_are_the_pairs_at_or_above_the_threshold_best_first_with_original_indi
     let obs = Observation {
         panorama: &pano,
         annotations: &anns,
+        history: &[],
     };
     let e = MsmExpert::with_index(
         Arc::new(small_index()),
@@ -326,6 +328,7 @@ fn kept_rows_give_the_same_likelihoods_and_spare_the_matcher_repeated_annotation
         let obs = Observation {
             panorama: &pano,
             annotations: &anns,
+            history: &[],
         };
         let (mut a, mut b) = (vec![0.0; 4], vec![0.0; 4]);
         let ea = kept.log_likelihood(&obs, &mut a).unwrap();
@@ -375,6 +378,7 @@ fn far_annotations_are_ignored_and_match_lists_keep_the_observations_indices() {
         let obs = Observation {
             panorama: &pano,
             annotations: anns,
+            history: &[],
         };
         let ev = e.observe(&obs, &mut ll, &mut matches).unwrap();
         (
@@ -392,4 +396,71 @@ fn far_annotations_are_ignored_and_match_lists_keep_the_observations_indices() {
     // Only far annotations: nothing to say.
     let (ev, _, _) = run(&mixed[..1]);
     assert_eq!(ev, Evidence::Uninformative);
+}
+
+#[test]
+fn vetting_down_weights_annotations_not_seen_in_the_window_and_is_off_by_default() {
+    let tb = |pairs: &[(&str, &str)]| TagBundle::pruned(pairs.iter().copied());
+    let bundles = Arc::new(vec![
+        tb(&[("amenity", "cafe"), ("name", "Aalto")]),
+        tb(&[("amenity", "cafe"), ("name", "Bertta")]),
+        tb(&[("shop", "bakery"), ("name", "Aalto")]),
+    ]);
+    let expert = |vetting| {
+        let m = Arc::new(PerPair {
+            independent: true,
+            rows: Default::default(),
+        });
+        let opts = MsmOptions {
+            threshold: 0.5,
+            vetting,
+            ..MsmOptions::default()
+        };
+        MsmExpert::with_index(Arc::new(small_index()), bundles.clone(), m, opts).unwrap()
+    };
+    // Two annotations; only the café was reported 10 m back.
+    let anns = vec![
+        Annotation::near(tb(&[("amenity", "cafe"), ("name", "Aalto")]), None),
+        Annotation::near(tb(&[("shop", "bakery"), ("name", "Cesar")]), None),
+    ];
+    let history = vec![loci_core::PastPanorama {
+        metres_ago: 10.0,
+        annotations: vec![anns[0].clone()],
+    }];
+    let pano = Panorama::default();
+    let run = |e: &MsmExpert, history: &[loci_core::PastPanorama]| {
+        let s = e
+            .patch_scores(&Observation {
+                panorama: &pano,
+                annotations: &anns,
+                history,
+            })
+            .unwrap();
+        s.weights
+    };
+    let off = expert(Vetting::default());
+    let on = expert(Vetting {
+        window_m: 30.0,
+        unseen_weight: 0.5,
+    });
+    // Off: the history changes nothing.
+    assert_eq!(run(&off, &history), run(&off, &[]));
+    // On: the bakery, not seen before, weighs half its uniqueness weight; the café all of it.
+    let (w_off, w_on) = (run(&off, &history), run(&on, &history));
+    assert_eq!(w_on[0], w_off[0]);
+    assert_eq!(w_on[1], 0.5 * w_off[1]);
+    // Bad options are refused by name.
+    let bad = MsmOptions {
+        vetting: Vetting {
+            window_m: -1.0,
+            unseen_weight: 0.5,
+        },
+        ..MsmOptions::default()
+    };
+    let m: Arc<dyn Matcher> = Arc::new(PerPair {
+        independent: true,
+        rows: Default::default(),
+    });
+    let e = MsmExpert::with_index(Arc::new(small_index()), bundles.clone(), m, bad);
+    assert!(e.err().unwrap().to_string().contains("vetting.window_m"));
 }

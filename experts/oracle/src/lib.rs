@@ -103,6 +103,7 @@ mod tests {
         let obs = Observation {
             panorama: &pano,
             annotations: &[],
+            history: &[],
         };
         assert_eq!(
             oracle.log_likelihood(&obs, &mut ll).unwrap(),
@@ -126,6 +127,7 @@ mod tests {
         let obs = Observation {
             panorama: &real,
             annotations: &[],
+            history: &[],
         };
         let err = oracle
             .log_likelihood(&obs, &mut ll)

@@ -346,6 +346,7 @@ mod tests {
         let obs = Observation {
             panorama: &pano,
             annotations: &[],
+            history: &[],
         };
         let mut a = vec![0.0; g.len()];
         let mut b = vec![0.0; g.len()];
@@ -385,6 +386,7 @@ mod tests {
                 &Observation {
                     panorama: &real,
                     annotations: &[],
+                    history: &[],
                 },
                 &mut a,
             )

@@ -180,6 +180,7 @@ fn the_expert_reads_its_files_and_peaks_at_the_matching_patch() {
             &Observation {
                 panorama: pano,
                 annotations: &[],
+                history: &[],
             },
             &mut ll,
         )
@@ -196,6 +197,7 @@ fn the_expert_reads_its_files_and_peaks_at_the_matching_patch() {
             &Observation {
                 panorama: &pano("zz"),
                 annotations: &[],
+                history: &[],
             },
             &mut ll,
         )

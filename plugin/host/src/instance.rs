@@ -5,7 +5,7 @@ use loci_core::{
     Matcher, Observation, Panorama, PointM, TagBundle, VectorM,
 };
 use loci_plugin::abi::{Handle, LociBuf, LociStr, STATUS_OK, STATUS_PANIC, Status, VTable};
-use loci_plugin::wire::{WireAnnotation, WireObservation, WirePanorama, tags_of};
+use loci_plugin::wire::{WireAnnotation, WireObservation, WirePanorama, WirePast, tags_of};
 use std::sync::{Arc, Mutex};
 
 pub(crate) fn peek(b: &LociBuf) -> String {
@@ -105,6 +105,14 @@ impl Expert for PluginExpert {
                 .annotations
                 .iter()
                 .map(WireAnnotation::from)
+                .collect(),
+            history: observation
+                .history
+                .iter()
+                .map(|p| WirePast {
+                    metres_ago: p.metres_ago,
+                    annotations: p.annotations.iter().map(WireAnnotation::from).collect(),
+                })
                 .collect(),
         };
         let json = serde_json::to_string(&wire)

@@ -245,9 +245,11 @@ pub fn load(weights: &Path, encoder: &dyn ValueEncoder) -> Result<LoadedModel, S
 
 mod cache;
 mod matcher;
+mod plugin;
 
 pub use cache::MapCacheStatus;
 pub use matcher::LearnedMatcher;
+pub use plugin::plugin_matcher;
 
 #[cfg(test)]
 mod tests {
