@@ -34,7 +34,8 @@ fn copy_tree(from: &Path, to: &Path) {
 /// `--dry-run` checks what a run needs without running a path: in a copy of `scripts/` with
 /// the Helsinki inputs built (as scripts/README.md says) and the road-prior plugin where
 /// its script names it, every Helsinki script passes, the fusion rule answers a synthetic
-/// step, and the Monaco scripts, whose map is not built here, fail naming the missing file.
+/// step, and the Monaco and far-field scripts, whose maps are not built here, fail naming the
+/// missing file.
 fn dry_runs_check_every_input(files: &[PathBuf]) {
     let tmp = tempfile::tempdir().unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -72,13 +73,16 @@ fn dry_runs_check_every_input(files: &[PathBuf]) {
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        if rel.to_string_lossy().contains("monaco") {
+        let missing = if rel.to_string_lossy().contains("monaco") {
+            Some("out/monaco/map.lmap")
+        } else if rel.to_string_lossy().contains("far-field") {
+            Some("out/demo/map.lmap")
+        } else {
+            None
+        };
+        if let Some(map) = missing {
             assert_eq!(o.status.code(), Some(1), "{}: {err}", rel.display());
-            assert!(
-                err.contains("out/monaco/map.lmap"),
-                "{}: {err}",
-                rel.display()
-            );
+            assert!(err.contains(map), "{}: {err}", rel.display());
         } else {
             assert!(o.status.success(), "{}: {err}", rel.display());
             assert!(

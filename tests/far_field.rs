@@ -6,6 +6,11 @@ mod common;
 
 use common::ok;
 
+/// `a` then `b`.
+fn cat<'a>(a: &[&'a str], b: &[&'a str]) -> Vec<&'a str> {
+    a.iter().chain(b).copied().collect()
+}
+
 fn summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
@@ -68,4 +73,82 @@ fn far_field_localization_on_a_real_map_beats_near_only() {
             .iter()
             .any(|e| e["type"] == "bearing")
     );
+}
+
+#[test]
+fn far_annotations_replay_from_a_file_and_feed_the_fit_and_the_benchmark() {
+    let dir = tempfile::tempdir().unwrap();
+    let (map, paths) = common::helsinki_map_and_paths(dir.path(), 4, 800.0, 11);
+    let ann = dir.path().join("far.jsonl");
+    let ann_s = ann.to_str().unwrap();
+    ok(&[
+        "simulate",
+        "--map",
+        &map,
+        "--paths",
+        &paths,
+        "-o",
+        ann_s,
+        "--sim-far",
+    ]);
+    let text = std::fs::read_to_string(&ann).unwrap();
+    assert!(
+        text.contains(r#""range":"far""#) && text.contains("bearing_deg"),
+        "no far annotation written"
+    );
+    let steps = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec![
+            "run",
+            "--map",
+            &map,
+            "--paths",
+            &paths,
+            "-o",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args);
+        std::fs::read_to_string(out.join("steps.csv")).unwrap()
+    };
+    let replay = ["--extractor", "replay", "--annotations", ann_s];
+    // The far-field expert on the replayed file gives the live simulator's steps.
+    let live_far = steps("live-far", &["--observations", "msm,bearing", "--sim-far"]);
+    let replay_far = steps(
+        "replay-far",
+        &cat(&["--observations", "msm,bearing"], &replay),
+    );
+    assert_eq!(live_far, replay_far);
+    // `--observations msm` alone ignores the file's far annotations: the near-only run.
+    let replay_msm = steps("replay-msm", &cat(&["--observations", "msm"], &replay));
+    assert_eq!(replay_msm, steps("live-msm", &["--observations", "msm"]));
+    assert_ne!(replay_msm, replay_far);
+    // κ and the floor from the file's positions.
+    let out = ok(&cat(
+        &["fit-sigma", "--map", &map, "--expert", "bearing", "--json"],
+        &replay,
+    ));
+    let fit: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert!(fit["matched"].as_u64().unwrap() > 0, "{fit}");
+    let (kappa, floor) = (
+        fit["kappa"].as_f64().unwrap(),
+        fit["floor"].as_f64().unwrap(),
+    );
+    assert!(kappa > 1.0 && floor > 0.0 && floor < 1.0, "{fit}");
+    // The benchmark's JSON.
+    let out = ok(&[
+        "bench",
+        "bearing",
+        "--map",
+        &map,
+        "--annotations",
+        "3",
+        "--json",
+    ]);
+    let b: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();
+    assert!(b["ms_per_annotation"].as_f64().unwrap() > 0.0, "{b}");
+    assert!(b["far_visible_landmarks"].as_u64().unwrap() > 0, "{b}");
+    assert_eq!(b["annotations"], 3);
 }

@@ -80,7 +80,7 @@ fn plugin_info_names_kind_and_version_and_refuses_bad_libraries() {
     assert_eq!(msm["options"]["matcher"]["type"], "learned");
     assert_eq!(msm["options"]["threshold"], 0.8);
     assert_eq!(msm["options"]["sigma_l"], 0.4673);
-    assert!(msm["option_docs"].as_array().unwrap().len() == 4);
+    assert!(msm["option_docs"].as_array().unwrap().len() == 5);
     // The plugin build declares the built-in's defaults (issue 19): the learned matcher.
     let out = ok(&["plugin", "info", &lib("loci-plugin-msm"), "--json"]);
     let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
