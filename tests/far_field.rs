@@ -1,6 +1,7 @@
 //! Far-field landmarks end to end on a real map (docs/far-field.md): the simulator's far
 //! reports through `loci run`, the MSM expert alone vs MSM × the far-field expert on the same
 //! paths, the same near annotations and the same odometry.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
 

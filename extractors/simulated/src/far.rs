@@ -11,7 +11,7 @@
 //!   often than a chapel), the most probable `max_per_panorama` kept (a VLM lists a few).
 //!   No terrain or buildings occlude: with no elevation model the decay stands for them on
 //!   average (a stated optimism; docs/far-field.md "Assumptions").
-//! * **How**: described in the VLM manner of the near annotations ([`crate::describe`]), the
+//! * **How**: described in the VLM manner of the near annotations ([`crate::describe()`]), the
 //!   name kept with probability `p_name` (a distant landmark rarely shows its name; a famous
 //!   one is known by it), at the true bearing plus Normal(0, `bearing_sigma_deg`) noise.
 //! * **Hallucinations**: Poisson(`mean_hallucinations`) far landmarks that are not there, a
