@@ -7,17 +7,13 @@
 //! the map file and the patch grid.
 
 use crate::{BearingExpert, BearingExpertOptions, BearingOptions};
-use loci_config::names;
-use loci_core::Matcher;
-use loci_matcher_baseline::{CoarseClassMatcher, TagSimilarityMatcher};
-use loci_matcher_learned::saved;
 use loci_plugin::{Configure, PluginConfig};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
 
-/// Matchers the plugin build can use.
-pub const PLUGIN_MATCHERS: [&str; 3] = [names::LEARNED, names::TAG_SIMILARITY, names::COARSE];
+/// Matchers the plugin build can use (the MSM plugin's).
+pub use loci_expert_msm::plugin::PLUGIN_MATCHERS;
 
 /// Options of the bearing plugin, with the built-in's defaults.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -63,28 +59,13 @@ impl Configure for BearingExpert {
         let o: BearingPluginOptions = config.options()?;
         let map = config.context.load_map()?;
         let patches = config.context.patch_grid()?;
-        if o.matcher != names::LEARNED && (o.model.is_some() || o.embeddings.is_some()) {
-            return Err(format!(
-                "`model` and `embeddings` are options of the learned matcher, not of `{}`",
-                o.matcher
-            ));
-        }
-        let matcher: Arc<dyn Matcher> = match o.matcher.as_str() {
-            names::LEARNED => saved::plugin_matcher(
-                o.model.as_deref(),
-                o.embeddings.as_deref(),
-                &map,
-                config.context.map_path.as_deref(),
-            )?,
-            names::TAG_SIMILARITY => Arc::new(TagSimilarityMatcher::new()),
-            names::COARSE => Arc::new(CoarseClassMatcher),
-            other => {
-                return Err(format!(
-                    "unknown matcher `{other}` (known: {})",
-                    PLUGIN_MATCHERS.join(", ")
-                ));
-            }
-        };
+        let matcher = loci_expert_msm::plugin::plugin_matcher(
+            &o.matcher,
+            o.model.as_deref(),
+            o.embeddings.as_deref(),
+            &map,
+            config.context.map_path.as_deref(),
+        )?;
         let bundles = Arc::new(map.bundles().to_vec());
         BearingExpert::new(
             &map,

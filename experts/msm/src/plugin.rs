@@ -22,6 +22,34 @@ use std::sync::Arc;
 
 pub use crate::options::PLUGIN_MATCHERS;
 
+/// The matcher a plugin build names (`matcher`, one of [`PLUGIN_MATCHERS`]) with the learned
+/// matcher's `model` and `embeddings` — refused for the others —, its map side prepared for
+/// `map` (shared by the MSM and bearing plugins, which cannot reach the registry).
+pub fn plugin_matcher(
+    matcher: &str,
+    model: Option<&std::path::Path>,
+    embeddings: Option<&std::path::Path>,
+    map: &loci_core::LandmarkMap,
+    map_file: Option<&std::path::Path>,
+) -> Result<Arc<dyn Matcher>, String> {
+    if matcher != names::LEARNED && (model.is_some() || embeddings.is_some()) {
+        return Err(format!(
+            "`model` and `embeddings` are options of the learned matcher, not of `{matcher}`"
+        ));
+    }
+    Ok(match matcher {
+        names::LEARNED => saved::plugin_matcher(model, embeddings, map, map_file)?,
+        names::TAG_SIMILARITY => Arc::new(TagSimilarityMatcher::new()),
+        names::COARSE => Arc::new(CoarseClassMatcher),
+        other => {
+            return Err(format!(
+                "unknown matcher `{other}` (known: {})",
+                PLUGIN_MATCHERS.join(", ")
+            ));
+        }
+    })
+}
+
 impl Configure for MsmExpert {
     fn options_schema() -> Result<String, String> {
         loci_plugin::options_schema::<MsmPluginOptions>()
@@ -30,28 +58,13 @@ impl Configure for MsmExpert {
         let o: MsmPluginOptions = config.options()?;
         let map = config.context.load_map()?;
         let patches = config.context.patch_grid()?;
-        if o.matcher != names::LEARNED && (o.model.is_some() || o.embeddings.is_some()) {
-            return Err(format!(
-                "`model` and `embeddings` are options of the learned matcher, not of `{}`",
-                o.matcher
-            ));
-        }
-        let matcher: Arc<dyn Matcher> = match o.matcher.as_str() {
-            names::LEARNED => saved::plugin_matcher(
-                o.model.as_deref(),
-                o.embeddings.as_deref(),
-                &map,
-                config.context.map_path.as_deref(),
-            )?,
-            names::TAG_SIMILARITY => Arc::new(TagSimilarityMatcher::new()),
-            names::COARSE => Arc::new(CoarseClassMatcher),
-            other => {
-                return Err(format!(
-                    "unknown matcher `{other}` (known: {})",
-                    PLUGIN_MATCHERS.join(", ")
-                ));
-            }
-        };
+        let matcher = plugin_matcher(
+            &o.matcher,
+            o.model.as_deref(),
+            o.embeddings.as_deref(),
+            &map,
+            config.context.map_path.as_deref(),
+        )?;
         MsmExpert::new(
             &map,
             &patches,
