@@ -16,44 +16,34 @@ fn summary(dir: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// `loci run` on `map` and `paths` into `out` with `extra` flags; returns `out`.
+fn run_into(map: &str, paths: &str, out: std::path::PathBuf, extra: &[&str]) -> std::path::PathBuf {
+    let o = out.to_str().unwrap().to_owned();
+    ok(&cat(
+        &["run", "--map", map, "--paths", paths, "-o", &o],
+        extra,
+    ));
+    out
+}
+
+fn steps_of(dir: &std::path::Path) -> String {
+    std::fs::read_to_string(dir.join("steps.csv")).unwrap()
+}
+
 #[test]
 fn far_field_localization_on_a_real_map_beats_near_only() {
     let dir = tempfile::tempdir().unwrap();
     let (map, paths) = common::helsinki_map_and_paths(dir.path(), 12, 1500.0, 7);
-    let run = |name: &str, observations: &str| {
-        let out = dir.path().join(name);
-        ok(&[
-            "run",
-            "--map",
-            &map,
-            "--paths",
-            &paths,
-            "-o",
-            out.to_str().unwrap(),
-            "--observations",
-            observations,
-            "--sim-far",
-        ]);
-        summary(&out)
-    };
-    let near = run("near", "msm");
-    let far = run("far", "msm,bearing");
+    let run = |name: &str, extra: &[&str]| run_into(&map, &paths, dir.path().join(name), extra);
+    let near_dir = run("near", &["--observations", "msm", "--sim-far"]);
+    let (near, far) = (
+        summary(&near_dir),
+        summary(&run("far", &["--observations", "msm,bearing", "--sim-far"])),
+    );
     // The near annotations are the same with far reports on: MSM alone equals the run
     // without them, step for step.
-    let plain = dir.path().join("plain");
-    ok(&[
-        "run",
-        "--map",
-        &map,
-        "--paths",
-        &paths,
-        "-o",
-        plain.to_str().unwrap(),
-        "--observations",
-        "msm",
-    ]);
-    let steps = |d: &std::path::Path| std::fs::read_to_string(d.join("steps.csv")).unwrap();
-    assert_eq!(steps(&dir.path().join("near")), steps(&plain));
+    let plain = run("plain", &["--observations", "msm"]);
+    assert_eq!(steps_of(&near_dir), steps_of(&plain));
     let m = |s: &serde_json::Value, k: &str| s[k]["mean"].as_f64().unwrap();
     eprintln!(
         "near-only: EDC100 {:.1} m, EDC50 {:.1} m, final {:.1} m; with far: {:.1}, {:.1}, {:.1}",
@@ -98,19 +88,7 @@ fn far_annotations_replay_from_a_file_and_feed_the_fit_and_the_benchmark() {
         "no far annotation written"
     );
     let steps = |name: &str, extra: &[&str]| {
-        let out = dir.path().join(name);
-        let mut args = vec![
-            "run",
-            "--map",
-            &map,
-            "--paths",
-            &paths,
-            "-o",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        ok(&args);
-        std::fs::read_to_string(out.join("steps.csv")).unwrap()
+        steps_of(&run_into(&map, &paths, dir.path().join(name), extra))
     };
     let replay = ["--extractor", "replay", "--annotations", ann_s];
     // The far-field expert on the replayed file gives the live simulator's steps.

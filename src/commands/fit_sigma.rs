@@ -148,11 +148,13 @@ fn road_points(args: &FitSigmaArgs, map: &loci_core::LandmarkMap) -> Result<Vec<
 
 /// σ_WAG of eq. 6 (`--expert wag|wag-sim`).
 fn run_wag(args: &FitSigmaArgs) -> Result<()> {
-    let map = Arc::new(load_map(&args.map)?);
-    let patches = args.grid.patches(&map)?;
-    let grid = args.grid.cells(&map)?;
-    let registry = Registry::new(&[])?;
-    let shared = Shared::default();
+    let Setup {
+        map,
+        patches,
+        grid,
+        registry,
+        shared,
+    } = Setup::of(args)?;
     let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
     // (panorama, true position) and a function giving its similarities.
     let mut sims = vec![0.0f32; patches.len()];
@@ -216,6 +218,28 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
     Ok(())
 }
 
+/// What every fit builds first: the map, its grids and the registry.
+struct Setup {
+    map: Arc<loci_core::LandmarkMap>,
+    patches: loci_core::PatchGrid,
+    grid: loci_core::CellGrid,
+    registry: Registry,
+    shared: Shared,
+}
+
+impl Setup {
+    fn of(args: &FitSigmaArgs) -> Result<Setup> {
+        let map = Arc::new(load_map(&args.map)?);
+        Ok(Setup {
+            patches: args.grid.patches(&map)?,
+            grid: args.grid.cells(&map)?,
+            map,
+            registry: Registry::new(&[])?,
+            shared: Shared::default(),
+        })
+    }
+}
+
 pub fn run(args: FitSigmaArgs) -> Result<()> {
     match args.expert.as_str() {
         names::MSM => {}
@@ -223,11 +247,13 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
         names::BEARING => return run_bearing(&args),
         other => bail!("--expert `{other}` is not one of msm, wag, wag-sim, bearing"),
     }
-    let map = Arc::new(load_map(&args.map)?);
-    let patches = args.grid.patches(&map)?;
-    let grid = args.grid.cells(&map)?;
-    let registry = Registry::new(&[])?;
-    let shared = Shared::default();
+    let Setup {
+        map,
+        patches,
+        grid,
+        registry,
+        shared,
+    } = Setup::of(&args)?;
     let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
     let msm = args.msm_options(&registry)?;
     let expert = loci_registry::builtins::msm_expert(&msm, &ctx)?;
@@ -313,11 +339,13 @@ struct BearingFitOutput {
 
 /// κ and the floor of the far-field expert (`--expert bearing`).
 fn run_bearing(args: &FitSigmaArgs) -> Result<()> {
-    let map = Arc::new(load_map(&args.map)?);
-    let patches = args.grid.patches(&map)?;
-    let grid = args.grid.cells(&map)?;
-    let registry = Registry::new(&[])?;
-    let shared = Shared::default();
+    let Setup {
+        map,
+        patches,
+        grid,
+        registry,
+        shared,
+    } = Setup::of(args)?;
     let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
     let options = loci_registry::builtins::BearingExpertOptions {
         matcher: args.msm.matcher_component(&registry)?,
