@@ -219,11 +219,6 @@ impl From<&Annotation> for StoredAnnotation {
 pub struct WrittenAnnotation(pub StoredAnnotation);
 
 impl WrittenAnnotation {
-    /// The tags of the annotation.
-    pub fn tags(&self) -> &BTreeMap<String, String> {
-        &self.0.tags
-    }
-
     /// The value of tag `key`.
     pub fn get(&self, key: &str) -> Option<&String> {
         self.0.tags.get(key)

@@ -42,16 +42,6 @@ pub enum SightRange {
     Far,
 }
 
-impl SightRange {
-    /// The JSONL spelling: `"near"` or `"far"`.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            SightRange::Near => "near",
-            SightRange::Far => "far",
-        }
-    }
-}
-
 /// One landmark seen in a panorama, in the map's tag language.
 ///
 /// Invariant: `bearing_deg`, when present, is finite and in [0, 360) ([`Annotation::far`]

@@ -148,14 +148,9 @@ fn road_points(args: &FitSigmaArgs, map: &loci_core::LandmarkMap) -> Result<Vec<
 
 /// σ_WAG of eq. 6 (`--expert wag|wag-sim`).
 fn run_wag(args: &FitSigmaArgs) -> Result<()> {
-    let Setup {
-        map,
-        patches,
-        grid,
-        registry,
-        shared,
-    } = Setup::of(args)?;
-    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
+    let setup = Setup::of(args)?;
+    let ctx = setup.ctx();
+    let (map, patches) = (&setup.map, &setup.patches);
     // (panorama, true position) and a function giving its similarities.
     let mut sims = vec![0.0f32; patches.len()];
     let mut all = Vec::new();
@@ -186,8 +181,8 @@ fn run_wag(args: &FitSigmaArgs) -> Result<()> {
             seed: args.extractor.sim_seed,
             ..Default::default()
         };
-        let expert = loci_expert_wag::simulated::SimImageExpert::new(&patches, params)?;
-        let points = road_points(args, &map)?;
+        let expert = loci_expert_wag::simulated::SimImageExpert::new(patches, params)?;
+        let points = road_points(args, map)?;
         observations = points.len();
         for (i, p) in points.iter().enumerate() {
             expert.similarities(&format!("calibration-{i}"), *p, &mut sims);
@@ -228,6 +223,18 @@ struct Setup {
 }
 
 impl Setup {
+    /// The context components are built in.
+    fn ctx(&self) -> BuildContext<'_> {
+        BuildContext::new(
+            &self.registry,
+            &self.map,
+            None,
+            &self.patches,
+            &self.grid,
+            &self.shared,
+        )
+    }
+
     fn of(args: &FitSigmaArgs) -> Result<Setup> {
         let map = Arc::new(load_map(&args.map)?);
         Ok(Setup {
@@ -247,19 +254,14 @@ pub fn run(args: FitSigmaArgs) -> Result<()> {
         names::BEARING => return run_bearing(&args),
         other => bail!("--expert `{other}` is not one of msm, wag, wag-sim, bearing"),
     }
-    let Setup {
-        map,
-        patches,
-        grid,
-        registry,
-        shared,
-    } = Setup::of(&args)?;
-    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
-    let msm = args.msm_options(&registry)?;
+    let setup = Setup::of(&args)?;
+    let ctx = setup.ctx();
+    let (map, patches, registry) = (&setup.map, &setup.patches, &setup.registry);
+    let msm = args.msm_options(registry)?;
     let expert = loci_registry::builtins::msm_expert(&msm, &ctx)?;
     let labelled = match &args.extractor.annotations {
-        Some(file) => placed_annotations(file, &map)?,
-        None => simulated_annotations(&args, &map, &registry, &ctx)?,
+        Some(file) => placed_annotations(file, map)?,
+        None => simulated_annotations(&args, map, registry, &ctx)?,
     };
     if labelled.is_empty() {
         bail!("no labelled observations (annotation records need lat_deg and lon_deg)");
@@ -339,22 +341,17 @@ struct BearingFitOutput {
 
 /// κ and the floor of the far-field expert (`--expert bearing`).
 fn run_bearing(args: &FitSigmaArgs) -> Result<()> {
-    let Setup {
-        map,
-        patches,
-        grid,
-        registry,
-        shared,
-    } = Setup::of(args)?;
-    let ctx = BuildContext::new(&registry, &map, None, &patches, &grid, &shared);
+    let setup = Setup::of(args)?;
+    let ctx = setup.ctx();
+    let (map, registry) = (&setup.map, &setup.registry);
     let options = loci_registry::builtins::BearingExpertOptions {
-        matcher: args.msm.matcher_component(&registry)?,
+        matcher: args.msm.matcher_component(registry)?,
         ..Default::default()
     };
     let expert = loci_registry::builtins::bearing_expert(&options, &ctx)?;
     let labelled = match &args.extractor.annotations {
-        Some(file) => placed_annotations(file, &map)?,
-        None => simulated_annotations(args, &map, &registry, &ctx)?,
+        Some(file) => placed_annotations(file, map)?,
+        None => simulated_annotations(args, map, registry, &ctx)?,
     };
     let (mut far, mut samples) = (0usize, Vec::new());
     for (_, at, anns) in &labelled {

@@ -79,20 +79,10 @@ pub fn read_one(x: &OcrExtractor, p: &PanoramaInput) -> OcrRecord {
                 rec_s: reading.timing.rec_s,
             };
             r.base.status = "done".into();
-            // Each kept line with its bearing (near: text is read where it stands).
             r.base.annotations = reading
-                .annotations
+                .to_annotations()
                 .iter()
-                .zip(&reading.bearings_deg)
-                .map(|(tags, &b)| {
-                    loci_core::WrittenAnnotation(loci_core::annotations::StoredAnnotation {
-                        tags: tags.clone(),
-                        confidence: None,
-                        bearing_deg: loci_core::normalize_bearing_deg(b),
-                        range: loci_core::SightRange::Near,
-                        extra: serde_json::Map::new(),
-                    })
-                })
+                .map(loci_core::WrittenAnnotation::from)
                 .collect();
             r.texts = reading.texts;
         }

@@ -231,6 +231,24 @@ pub struct Reading {
     pub timing: Timing,
 }
 
+impl Reading {
+    /// The kept lines as near annotations, each with its confidence and bearing (text is read
+    /// where it stands); lines left with no vocabulary tag are dropped. What the extractor
+    /// returns and what `loci extract --backend ocr` writes.
+    pub fn to_annotations(&self) -> Vec<Annotation> {
+        self.annotations
+            .iter()
+            .zip(&self.confidences)
+            .zip(&self.bearings_deg)
+            .map(|((tags, c), &b)| Annotation {
+                bearing_deg: loci_core::normalize_bearing_deg(b),
+                ..Annotation::near(TagBundle::pruned(tags.iter()), Some(*c))
+            })
+            .filter(|a| !a.tags.is_empty())
+            .collect()
+    }
+}
+
 /// The OCR extractor: models, lexicon and options, loaded once.
 pub struct OcrExtractor {
     engine: Engine,
@@ -483,15 +501,6 @@ impl Extractor for OcrExtractor {
         let r = self
             .read_file(path)
             .map_err(|e| ComponentError::new(NAME, format!("panorama {}: {e}", panorama.id)))?;
-        Ok(r.annotations
-            .iter()
-            .zip(&r.confidences)
-            .zip(&r.bearings_deg)
-            .map(|((tags, c), &b)| Annotation {
-                bearing_deg: loci_core::normalize_bearing_deg(b),
-                ..Annotation::near(TagBundle::pruned(tags.iter()), Some(*c))
-            })
-            .filter(|a| !a.tags.is_empty())
-            .collect())
+        Ok(r.to_annotations())
     }
 }
