@@ -266,7 +266,7 @@ fn plugin_builds_give_the_same_runs_as_the_built_in_components() {
     )
     .unwrap();
     std::fs::write(p("panos.npy.csv"), ids).unwrap();
-    for storage in ["f32", "int8"] {
+    for storage in ["f32", "int8", "int4"] {
         let builtin = run(
             &p(&format!("wag-builtin-{storage}")),
             &[

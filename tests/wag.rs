@@ -134,6 +134,22 @@ fn wag_localises_and_multiplies_with_the_msm_expert() {
         (edc8 - edc32).abs() <= 0.1 * edc32 + 20.0,
         "int8 {edc8} vs f32 {edc32}"
     );
+    // int4 runs end to end (larger similarity errors: docs/image-expert.md, "Storage"; this
+    // synthetic signal converges at once for every storage, 0.4 m, so it cannot rank them).
+    let wag4 = run(
+        &p("wag-int4"),
+        &["--observations", "wag", "--wag-storage", "int4"],
+    );
+    let edc4 = wag4["edc_100_m"]["mean"].as_f64().unwrap();
+    eprintln!("EDC100: f32 {edc32:.1}, int8 {edc8:.1}, int4 {edc4:.1} m");
+    assert!(
+        (edc4 - edc32).abs() <= 0.1 * edc32 + 20.0,
+        "int4 {edc4} vs f32 {edc32}"
+    );
+    assert_eq!(
+        wag4["config"]["experiment"]["experts"][0]["options"]["storage"],
+        "int4"
+    );
     let edc = |s: &serde_json::Value| s["edc_100_m"]["mean"].as_f64().unwrap();
     assert!(
         edc(&wag) < 0.3 * edc(&odo),

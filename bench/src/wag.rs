@@ -24,7 +24,7 @@ pub struct WagBenchArgs {
     /// Timed panoramas (after 2 warm-up ones).
     #[arg(long, default_value_t = 20)]
     pub repeats: usize,
-    /// Patch storage: `int8` (the expert's choice at this size), `f32` or `auto`.
+    /// Patch storage: `int8` (the expert's choice at this size), `int4`, `f32` or `auto`.
     #[arg(long, default_value = "int8")]
     pub storage: String,
     /// Print one JSON object.

@@ -23,6 +23,8 @@ pub use likelihood::log_likelihood_in_place;
 pub mod embed;
 pub mod encoder;
 pub mod error;
+mod int4;
+pub use int4::{Int4Embeddings, similarities_int4};
 pub mod npy;
 pub mod options;
 pub mod plugin;
@@ -201,6 +203,11 @@ pub enum Storage {
     /// are not always kept: on 144 real aerial-crop embeddings (nearly parallel) the top-1
     /// changed for 9 queries, the top-10 overlap was 9.78 of 10 (experts/wag/tests/encoder.rs).
     Int8,
+    /// Half a byte per value after a fixed orthogonal map (random signs and block
+    /// Walsh–Hadamard transforms, which leave cosines unchanged), codes in [−7, 7] with one
+    /// scale per row; the query is quantised to i16, products summed in integers. Half of
+    /// int8's memory traffic; larger errors (measured in docs/image-expert.md, "Storage").
+    Int4,
 }
 
 /// The f32 matrix size above which [`Storage::Auto`] chooses int8 (64 MiB: ~44k patches of
@@ -208,16 +215,17 @@ pub enum Storage {
 pub const AUTO_INT8_ABOVE_BYTES: usize = 64 << 20;
 
 impl Storage {
-    /// Parses `auto`, `f32` or `int8`.
+    /// Parses `auto`, `f32`, `int8` or `int4`.
     pub fn parse(text: &str) -> Result<Storage, loci_core::ValueError> {
         match text {
             "auto" => Ok(Storage::Auto),
             "f32" => Ok(Storage::F32),
             "int8" => Ok(Storage::Int8),
+            "int4" => Ok(Storage::Int4),
             other => Err(loci_core::ValueError::UnknownName {
                 what: "storage",
                 got: other.to_owned(),
-                known: "auto, f32, int8".into(),
+                known: "auto, f32, int8, int4".into(),
             }),
         }
     }
@@ -330,7 +338,12 @@ fn quantise_query(q: &[f32]) -> (Vec<i16>, f32) {
 }
 
 /// The query must have the patches' dimension and the output one entry per patch.
-fn check_shapes(q: usize, out: usize, dim: usize, rows: usize) -> Result<(), EmbeddingsError> {
+pub(crate) fn check_shapes(
+    q: usize,
+    out: usize,
+    dim: usize,
+    rows: usize,
+) -> Result<(), EmbeddingsError> {
     if q != dim {
         return Err(EmbeddingsError::QueryDimension { query: q, dim });
     }
@@ -365,6 +378,8 @@ pub enum PatchMatrix {
     F32(Embeddings),
     /// int8 rows.
     Int8(Int8Embeddings),
+    /// int4 rows.
+    Int4(Int4Embeddings),
 }
 
 impl PatchMatrix {
@@ -372,6 +387,7 @@ impl PatchMatrix {
     pub fn new(e: Embeddings, storage: Storage) -> PatchMatrix {
         match storage.resolve(e.rows, e.dim) {
             Storage::Int8 => PatchMatrix::Int8(Int8Embeddings::from_f32(&e)),
+            Storage::Int4 => PatchMatrix::Int4(Int4Embeddings::from_f32(&e)),
             _ => PatchMatrix::F32(e),
         }
     }
@@ -381,6 +397,7 @@ impl PatchMatrix {
         match self {
             PatchMatrix::F32(e) => e.rows(),
             PatchMatrix::Int8(e) => e.rows(),
+            PatchMatrix::Int4(e) => e.rows(),
         }
     }
 
@@ -389,14 +406,16 @@ impl PatchMatrix {
         match self {
             PatchMatrix::F32(e) => e.dim(),
             PatchMatrix::Int8(e) => e.dim(),
+            PatchMatrix::Int4(e) => e.dim(),
         }
     }
 
-    /// `"f32"` or `"int8"`.
+    /// `"f32"`, `"int8"` or `"int4"`.
     pub fn storage_name(&self) -> &'static str {
         match self {
             PatchMatrix::F32(_) => "f32",
             PatchMatrix::Int8(_) => "int8",
+            PatchMatrix::Int4(_) => "int4",
         }
     }
 
@@ -405,6 +424,7 @@ impl PatchMatrix {
         match self {
             PatchMatrix::F32(e) => 4 * e.data.len(),
             PatchMatrix::Int8(e) => e.bytes(),
+            PatchMatrix::Int4(e) => e.bytes(),
         }
     }
 
@@ -413,6 +433,7 @@ impl PatchMatrix {
         match self {
             PatchMatrix::F32(e) => similarities(e, q, out),
             PatchMatrix::Int8(e) => similarities_int8(e, q, out),
+            PatchMatrix::Int4(e) => similarities_int4(e, q, out),
         }
     }
 }

@@ -20,8 +20,9 @@ pub struct WagOptions {
     /// Panorama encoder, ONNX with its `<model>.onnx.json` sidecar: encodes the pictures of
     /// panoramas not in panorama_embeddings.
     pub panorama_model: Option<PathBuf>,
-    /// Patch embeddings in memory: f32, int8 (a quarter of the memory traffic, rankings
-    /// kept) or auto (int8 above 64 MiB of f32).
+    /// Patch embeddings in memory: f32, int8 (a quarter of the memory traffic; cosines
+    /// within 2·10⁻³), int4 (an eighth; cosines within 0.024, eq. 6 within 0.6 nats near the
+    /// best patch on real backbone embeddings) or auto (int8 above 64 MiB of f32).
     pub storage: String,
     /// σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle; WAG+OSM 0.2462, LOCI-EF
     /// 0.1876).
@@ -56,7 +57,7 @@ pub struct WagPluginOptions {
     pub panorama_model: Option<PathBuf>,
     /// Path of libonnxruntime.so (needed with panorama_model).
     pub onnx_runtime: Option<PathBuf>,
-    /// Patch embeddings in memory: auto, f32 or int8.
+    /// Patch embeddings in memory: auto, f32, int8 or int4.
     pub storage: String,
     /// σ_WAG of eq. 6 (paper §Baselines: 0.1809, fit on Seattle).
     pub sigma: f64,

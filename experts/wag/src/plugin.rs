@@ -3,7 +3,7 @@
 //! ABI with this [`Configure`] implementation. Options
 //! (strict): `patch_embeddings` (`.wag` or `.npy`, required), `panorama_embeddings`,
 //! `panorama_model` (with `onnx_runtime`, the path of `libonnxruntime.so`), `storage`
-//! (`auto`, `f32`, `int8`), `sigma`. The context must name the map file and the patch grid
+//! (`auto`, `f32`, `int8`, `int4`), `sigma`. The context must name the map file and the patch grid
 //! (the patch embeddings must have been made for it).
 
 use crate::options::WagPluginOptions;

@@ -282,6 +282,12 @@ fn int8_storage_keeps_similarities_within_a_thousandth_and_the_ranking() {
     assert_eq!(Storage::Auto.resolve(1000, 384), Storage::F32);
     assert_eq!(Storage::Auto.resolve(494_209, 384), Storage::Int8);
     assert!(Storage::parse("f16").is_err());
+    // int4 only when asked for: auto never picks it.
+    assert_eq!(Storage::parse("int4").unwrap(), Storage::Int4);
+    assert_eq!(Storage::Int4.resolve(1000, 384), Storage::Int4);
+    assert_eq!(Storage::Auto.resolve(10_000_000, 384), Storage::Int8);
+    let err = Storage::parse("int2").unwrap_err().to_string();
+    assert!(err.contains("auto, f32, int8, int4"), "{err}");
 }
 
 #[test]

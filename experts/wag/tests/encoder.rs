@@ -224,14 +224,17 @@ fn the_real_dinov2_backbone_embeds_a_real_panorama_and_real_overhead_imagery() {
     );
 }
 
-/// int8 patch storage against f32, measured where the claims are made: on real backbone
-/// embeddings of the bundled Rotterdam orthophotos (crops on a grid over each GeoTIFF, each
-/// crop's embedding a query against all of them) and on Gaussian unit rows of dimension 384.
-/// Prints what it measured (`--nocapture`); docs/image-expert.md states these figures and
-/// the assertions are those bounds.
+/// int8 and int4 patch storage against f32, measured where the claims are made: on real
+/// backbone embeddings of the bundled Rotterdam orthophotos (crops on a grid over each
+/// GeoTIFF, each crop's embedding a query against all of them) and on Gaussian unit rows of
+/// dimension 384 — similarities, rankings and eq. 6 (σ_WAG = 0.1809) in nats. Prints what it
+/// measured (`--nocapture`); docs/image-expert.md ("Storage") states these figures and the
+/// assertions are those bounds.
 #[test]
-fn int8_storage_against_f32_on_real_backbone_embeddings_and_gaussian_rows() {
-    use loci_expert_wag::{Embeddings, Int8Embeddings, similarities, similarities_int8};
+fn compact_storage_against_f32_on_real_backbone_embeddings_and_gaussian_rows() {
+    use loci_expert_wag::{
+        DEFAULT_SIGMA_WAG, Embeddings, PatchMatrix, Storage, log_likelihood_in_place, similarities,
+    };
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
     let top = |s: &[f32], k: usize| {
@@ -240,29 +243,66 @@ fn int8_storage_against_f32_on_real_backbone_embeddings_and_gaussian_rows() {
         i.truncate(k);
         i
     };
-    // (max |Δs|, queries whose top-1 changed, mean top-10 overlap, queries)
-    let measure = |e: &Embeddings, queries: &[Vec<f32>]| {
-        let q8 = Int8Embeddings::from_f32(e);
-        let (mut worst, mut flips, mut overlap) = (0.0f32, 0usize, 0usize);
+    #[derive(Debug)]
+    struct Measured {
+        /// max |Δs| over every query and patch
+        worst_s: f32,
+        /// queries whose top-1 changed
+        flips: usize,
+        /// mean top-10 overlap
+        overlap: f64,
+        /// max and mean |Δ log-likelihood| of eq. 6, nats, over every query and patch
+        worst_ll: f64,
+        mean_ll: f64,
+        /// max |Δ log-likelihood| over patches within 10 nats of the best (f32)
+        worst_ll_near: f64,
+        queries: usize,
+    }
+    let measure = |e: &Embeddings, queries: &[Vec<f32>], storage: Storage| {
+        let m = PatchMatrix::new(e.clone(), storage);
+        assert_eq!(
+            m.storage_name(),
+            if storage == Storage::Int8 {
+                "int8"
+            } else {
+                "int4"
+            }
+        );
+        let mut r = Measured {
+            worst_s: 0.0,
+            flips: 0,
+            overlap: 0.0,
+            worst_ll: 0.0,
+            mean_ll: 0.0,
+            worst_ll_near: 0.0,
+            queries: queries.len(),
+        };
+        let (mut sum_ll, mut n_ll, mut overlap) = (0.0f64, 0usize, 0usize);
         for q in queries {
             let (mut a, mut b) = (vec![0.0; e.rows()], vec![0.0; e.rows()]);
             similarities(e, q, &mut a).unwrap();
-            similarities_int8(&q8, q, &mut b).unwrap();
-            worst = a
-                .iter()
-                .zip(&b)
-                .map(|(x, y)| (x - y).abs())
-                .fold(worst, f32::max);
+            m.similarities(q, &mut b).unwrap();
+            for (x, y) in a.iter().zip(&b) {
+                r.worst_s = r.worst_s.max((x - y).abs());
+            }
             let (ta, tb) = (top(&a, 10), top(&b, 10));
-            flips += usize::from(ta[0] != tb[0]);
+            r.flips += usize::from(ta[0] != tb[0]);
             overlap += ta.iter().filter(|i| tb.contains(i)).count();
+            log_likelihood_in_place(&mut a, DEFAULT_SIGMA_WAG);
+            log_likelihood_in_place(&mut b, DEFAULT_SIGMA_WAG);
+            for (x, y) in a.iter().zip(&b) {
+                let d = f64::from((x - y).abs());
+                r.worst_ll = r.worst_ll.max(d);
+                if *x > -10.0 {
+                    r.worst_ll_near = r.worst_ll_near.max(d);
+                }
+                sum_ll += d;
+                n_ll += 1;
+            }
         }
-        (
-            worst,
-            flips,
-            overlap as f64 / queries.len() as f64,
-            queries.len(),
-        )
+        r.overlap = overlap as f64 / queries.len() as f64;
+        r.mean_ll = sum_ll / n_ll as f64;
+        r
     };
 
     // Gaussian rows: 20,000 patches, 50 queries.
@@ -279,10 +319,10 @@ fn int8_storage_against_f32_on_real_backbone_embeddings_and_gaussian_rows() {
             q.iter().map(|v| v / n).collect()
         })
         .collect();
-    let (g_worst, g_flips, g_overlap, g_n) = measure(&e, &queries);
-    eprintln!(
-        "gaussian rows {rows}×{dim}: max |Δs| {g_worst:.5}, top-1 changed for {g_flips} of {g_n} queries, mean top-10 overlap {g_overlap:.2}"
-    );
+    let g8 = measure(&e, &queries, Storage::Int8);
+    let g4 = measure(&e, &queries, Storage::Int4);
+    eprintln!("gaussian rows {rows}×{dim}, int8: {g8:?}");
+    eprintln!("gaussian rows {rows}×{dim}, int4: {g4:?}");
 
     // Real embeddings: 144 crops of the bundled orthophoto mosaic (three 0.5 m GeoTIFFs,
     // small tiles between lat 51.869–51.906 and lon 4.352–4.392), fully covered, taken
@@ -319,23 +359,35 @@ fn int8_storage_against_f32_on_real_backbone_embeddings_and_gaussian_rows() {
     assert_eq!(n, 144);
     let e = Embeddings::new(n, 384, real).unwrap();
     let queries: Vec<Vec<f32>> = (0..n).map(|i| e.row(i).unwrap().to_vec()).collect();
-    let (r_worst, r_flips, r_overlap, r_n) = measure(&e, &queries);
-    eprintln!(
-        "backbone embeddings of {n} Rotterdam crops: max |Δs| {r_worst:.5}, top-1 changed for {r_flips} of {r_n} queries, mean top-10 overlap {r_overlap:.2}"
-    );
-    // The documented bounds (docs/image-expert.md, "Storage"). Measured here: Gaussian max
-    // |Δs| 0.00203, 0 of 50 top-1 changes, top-10 overlap 9.92; real max |Δs| 0.00180, top-1
-    // changed for 9 of 144 (backbone embeddings of aerial crops are nearly parallel, so
-    // near-ties flip), top-10 overlap 9.78.
-    assert!(g_worst < 3e-3, "gaussian max |Δs| {g_worst}");
+    let r8 = measure(&e, &queries, Storage::Int8);
+    let r4 = measure(&e, &queries, Storage::Int4);
+    eprintln!("backbone embeddings of {n} Rotterdam crops, int8: {r8:?}");
+    eprintln!("backbone embeddings of {n} Rotterdam crops, int4: {r4:?}");
+    // The documented bounds (docs/image-expert.md, "Storage"); the measured figures are
+    // printed above and stated there.
     assert!(
-        g_flips <= 2 && g_overlap >= 9.5,
-        "gaussian: {g_flips} flips, {g_overlap}"
+        g8.worst_s < 3e-3 && r8.worst_s < 3e-3,
+        "int8 max |Δs|: {g8:?} {r8:?}"
     );
-    assert!(r_worst < 3e-3, "real max |Δs| {r_worst}");
+    assert!(g8.flips <= 2 && g8.overlap >= 9.5, "int8 gaussian: {g8:?}");
+    // Backbone embeddings of aerial crops are nearly parallel, so near-ties flip.
     assert!(
-        r_flips * 10 <= r_n,
-        "real top-1 changed for {r_flips} of {r_n}"
+        r8.flips * 10 <= r8.queries && r8.overlap >= 9.5,
+        "int8 real: {r8:?}"
     );
-    assert!(r_overlap >= 9.5, "real top-10 overlap {r_overlap}");
+    assert!(r8.worst_ll_near < 0.1, "int8 real eq. 6: {r8:?}");
+    // int4: ten times int8's similarity error; on the real embeddings eq. 6 moves by up to
+    // 0.6 nats near the best patch (measured 0.60, mean 0.09 over all patches).
+    assert!(
+        g4.worst_s < 0.06 && r4.worst_s < 0.04,
+        "int4 max |Δs|: {g4:?} {r4:?}"
+    );
+    assert!(
+        r4.overlap >= 8.0 && r4.flips * 5 <= r4.queries,
+        "int4 real: {r4:?}"
+    );
+    assert!(
+        r4.worst_ll_near < 1.0 && r4.mean_ll < 0.15,
+        "int4 real eq. 6: {r4:?}"
+    );
 }
