@@ -161,6 +161,17 @@ fn loci_converges_faster_than_coarse_classes_and_odometry_on_helsinki() {
     let table = std::fs::read_to_string(dir.path().join("compare/compare.csv")).unwrap();
     assert!(table.lines().any(|l| l.starts_with("loci,")), "{table}");
     assert!(table.lines().any(|l| l.starts_with("odometry,")), "{table}");
+    // Odometry alone observes nothing: neither real nor simulated.
+    let odo: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("odometry/summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(odo["evaluation"]["observations"], "none", "{odo}");
+    let loci: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("loci/summary.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(loci["evaluation"]["observations"], "simulated");
     // `loci plot` redraws the figure from the summary; a file that is not a summary is an
     // error naming it.
     let svg = dir.path().join("again.svg");

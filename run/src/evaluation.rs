@@ -13,8 +13,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
     /// `simulated` when every observation comes from simulators (a simulator expert, or an
-    /// expert reading a simulator's annotations), `real` when none does (also an
-    /// odometry-only run, which has no observation), `mixed` otherwise.
+    /// expert reading a simulator's annotations), `real` when none does, `none` for an
+    /// odometry-only run (no observation at all: nothing to call real or simulated — its
+    /// odometry is whatever the paths carry), `mixed` otherwise.
     pub observations: String,
     /// The components that received the ground truth: simulators (`extractor:simulated`,
     /// `experts[1]:wag-sim`) and a filter given the true start (`filter:histogram (start
@@ -86,7 +87,9 @@ impl Evaluation {
         if loci_registry::start_pose_wanted(&config.filter) {
             truth_seen_by.push(format!("filter:{} (start pose)", config.filter.type_name));
         }
-        let observations = if simulated == 0 {
+        let observations = if config.experts.is_empty() {
+            "none"
+        } else if simulated == 0 {
             "real"
         } else if simulated == config.experts.len() {
             "simulated"
