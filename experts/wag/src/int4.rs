@@ -13,7 +13,7 @@
 //! one, as `code + 8` (`code ∈ [−7, 7]`, one scale per row: `value ≈ scale · code`). The query
 //! is quantised to i16 and the products summed exactly in integers, then scaled.
 
-use crate::{CHUNK_ROWS, Embeddings, EmbeddingsError, check_shapes};
+use crate::{CHUNK_ROWS, Embeddings, EmbeddingsError, check_shapes, quantised_levels};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
@@ -263,16 +263,8 @@ fn dot_rows_i4(codes: &[u8], scales: &[f32], q: &[i8], offset: i32, q_scale: f32
 
 /// The rotated query quantised to i8 with one scale (`value ≈ scale · q`, q ∈ [−127, 127]).
 fn quantise_query_i8(q: &[f32]) -> (Vec<i8>, f32) {
-    let m = q.iter().fold(0.0f32, |a, v| a.max(v.abs()));
-    if !(m > 0.0 && m.is_finite()) {
-        return (vec![0; q.len()], 0.0);
-    }
-    let scale = m / 127.0;
-    let qi = q
-        .iter()
-        .map(|&v| (v / scale).round().clamp(-127.0, 127.0) as i8)
-        .collect();
-    (qi, scale)
+    let (levels, scale) = quantised_levels(q, 127.0);
+    (levels.map(|v| v as i8).collect(), scale)
 }
 
 /// Cosine similarities of the unit query `q` with every int4 row into `out` (NaN for

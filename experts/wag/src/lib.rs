@@ -325,16 +325,27 @@ fn dot_rows_i8(rows: &[i8], scales: &[f32], q: &[i16], q_scale: f32, out: &mut [
 
 /// The query quantised to i16 with one scale (relative error ≤ 1/65534 of its largest value).
 fn quantise_query(q: &[f32]) -> (Vec<i16>, f32) {
+    let (levels, scale) = quantised_levels(q, 32767.0);
+    (levels.map(|v| v as i16).collect(), scale)
+}
+
+/// `q`'s values as whole levels in [−`max_level`, `max_level`] with one symmetric scale
+/// (`value ≈ scale · level`); all zeros and scale 0 for a zero or non-finite query.
+pub(crate) fn quantised_levels(q: &[f32], max_level: f32) -> (impl Iterator<Item = f32>, f32) {
     let m = q.iter().fold(0.0f32, |a, v| a.max(v.abs()));
-    if !(m > 0.0 && m.is_finite()) {
-        return (vec![0; q.len()], 0.0);
-    }
-    let scale = m / 32767.0;
-    let qi = q
-        .iter()
-        .map(|&v| (v / scale).round().clamp(-32767.0, 32767.0) as i16)
-        .collect();
-    (qi, scale)
+    let scale = if m > 0.0 && m.is_finite() {
+        m / max_level
+    } else {
+        0.0
+    };
+    let levels = q.iter().map(move |&v| {
+        if scale > 0.0 {
+            (v / scale).round().clamp(-max_level, max_level)
+        } else {
+            0.0
+        }
+    });
+    (levels, scale)
 }
 
 /// The query must have the patches' dimension and the output one entry per patch.
