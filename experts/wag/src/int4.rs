@@ -170,16 +170,29 @@ impl Int4Embeddings {
 /// 15 · 127 · 2 < 2¹⁵.
 const I16_GROUPS: usize = 4;
 
+/// The rotated query as the kernels take it: i8 levels (`value ≈ scale · level`) and the
+/// offset `8 · Σ levels` that the stored `code + 8` adds.
+struct Query {
+    levels: Vec<i8>,
+    scale: f32,
+    offset: i32,
+}
+
+impl Query {
+    fn new(levels: Vec<i8>, scale: f32) -> Query {
+        let offset = 8 * levels.iter().map(|&v| i32::from(v)).sum::<i32>();
+        Query {
+            levels,
+            scale,
+            offset,
+        }
+    }
+}
+
 /// The definition of a row's integer sum: `Σ_k q_k · nibble_k` over the stored nibbles (code
 /// + 8), for the rows of `codes`, then `(sum − offset) · scale_row · q_scale`.
-fn dot_rows_portable(
-    codes: &[u8],
-    scales: &[f32],
-    q: &[i8],
-    offset: i32,
-    q_scale: f32,
-    out: &mut [f32],
-) {
+fn dot_rows_portable(codes: &[u8], scales: &[f32], query: &Query, out: &mut [f32]) {
+    let (q, offset, q_scale) = (query.levels.as_slice(), query.offset, query.scale);
     let row_bytes = q.len() / 2;
     for ((o, row), &scale) in out
         .iter_mut()
@@ -202,19 +215,13 @@ fn dot_rows_portable(
 /// Integer sums, so the same bits as the portable definition (tested).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn dot_rows_avx2(
-    codes: &[u8],
-    scales: &[f32],
-    q: &[i8],
-    offset: i32,
-    q_scale: f32,
-    out: &mut [f32],
-) {
+fn dot_rows_avx2(codes: &[u8], scales: &[f32], query: &Query, out: &mut [f32]) {
     use std::arch::x86_64::*;
     let load = |b: &[u8]| -> __m256i {
         let a: [u8; 32] = b.try_into().unwrap_or([0; 32]);
         bytemuck::cast(a)
     };
+    let (q, offset, q_scale) = (query.levels.as_slice(), query.offset, query.scale);
     let q_bytes: &[u8] = bytemuck::cast_slice(q);
     let queries: Vec<(__m256i, __m256i)> = q_bytes
         .chunks_exact(GROUP)
@@ -247,18 +254,18 @@ fn dot_rows_avx2(
 }
 
 /// [`dot_rows_avx2`] where the CPU has AVX2, else [`dot_rows_portable`] (the same bits).
-fn dot_rows_i4(codes: &[u8], scales: &[f32], q: &[i8], offset: i32, q_scale: f32, out: &mut [f32]) {
+fn dot_rows_i4(codes: &[u8], scales: &[f32], query: &Query, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (detected just above), which is all that calling a
         // `#[target_feature(enable = "avx2")]` function requires; its body is safe code.
         #[allow(unsafe_code)]
         unsafe {
-            dot_rows_avx2(codes, scales, q, offset, q_scale, out)
+            dot_rows_avx2(codes, scales, query, out)
         };
         return;
     }
-    dot_rows_portable(codes, scales, q, offset, q_scale, out);
+    dot_rows_portable(codes, scales, query, out);
 }
 
 /// The rotated query quantised to i8 with one scale (`value ≈ scale · q`, q ∈ [−127, 127]).
@@ -278,12 +285,12 @@ pub fn similarities_int4(
     let mut rotated = vec![0.0f32; patches.rotation.padded];
     patches.rotation.apply(q, &mut rotated);
     let (qi, q_scale) = quantise_query_i8(&rotated);
-    let offset = 8 * qi.iter().map(|&v| i32::from(v)).sum::<i32>();
+    let query = Query::new(qi, q_scale);
     let row_bytes = patches.rotation.padded / 2;
     out.par_chunks_mut(CHUNK_ROWS)
         .zip(patches.codes.par_chunks(CHUNK_ROWS * row_bytes))
         .zip(patches.scales.par_chunks(CHUNK_ROWS))
-        .for_each(|((o, rows), scales)| dot_rows_i4(rows, scales, &qi, offset, q_scale, o));
+        .for_each(|((o, rows), scales)| dot_rows_i4(rows, scales, &query, o));
     let q_mean = q
         .iter()
         .zip(&patches.mean)
@@ -384,10 +391,10 @@ mod tests {
             let q: Vec<i8> = (0..d)
                 .map(|i| (((i * 91) % 255) as i32 - 127) as i8)
                 .collect();
-            let offset = 8 * q.iter().map(|&v| i32::from(v)).sum::<i32>();
+            let query = Query::new(q, 0.5);
             let (mut a, mut b) = (vec![0.0f32; rows], vec![0.0f32; rows]);
-            dot_rows_i4(&codes, &scales, &q, offset, 0.5, &mut a);
-            dot_rows_portable(&codes, &scales, &q, offset, 0.5, &mut b);
+            dot_rows_i4(&codes, &scales, &query, &mut a);
+            dot_rows_portable(&codes, &scales, &query, &mut b);
             assert_eq!(a, b, "{groups} groups");
         }
     }
