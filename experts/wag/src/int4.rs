@@ -171,26 +171,29 @@ impl Int4Embeddings {
 const I16_GROUPS: usize = 4;
 
 /// The rotated query as the kernels take it: i8 levels (`value ≈ scale · level`) and the
-/// offset `8 · Σ levels` that the stored `code + 8` adds.
+/// offset `8 · Σ levels` that the stored `code + 8` adds, and the (unrotated) query's dot
+/// product with the rows' mean, which the codes leave out.
 struct Query {
     levels: Vec<i8>,
     scale: f32,
     offset: i32,
+    mean_dot: f32,
 }
 
 impl Query {
-    fn new(levels: Vec<i8>, scale: f32) -> Query {
+    fn new(levels: Vec<i8>, scale: f32, mean_dot: f32) -> Query {
         let offset = 8 * levels.iter().map(|&v| i32::from(v)).sum::<i32>();
         Query {
             levels,
             scale,
             offset,
+            mean_dot,
         }
     }
 }
 
 /// The definition of a row's integer sum: `Σ_k q_k · nibble_k` over the stored nibbles (code
-/// + 8), for the rows of `codes`, then `(sum − offset) · scale_row · q_scale`.
+/// + 8), for the rows of `codes`, then `(sum − offset) · scale_row · q_scale + mean_dot`.
 fn dot_rows_portable(codes: &[u8], scales: &[f32], query: &Query, out: &mut [f32]) {
     let (q, offset, q_scale) = (query.levels.as_slice(), query.offset, query.scale);
     let row_bytes = q.len() / 2;
@@ -206,7 +209,7 @@ fn dot_rows_portable(codes: &[u8], scales: &[f32], query: &Query, out: &mut [f32
                 total += i32::from(b & 15) * i32::from(l) + i32::from(b >> 4) * i32::from(h);
             }
         }
-        *o = (total - offset) as f32 * scale * q_scale;
+        *o = (total - offset) as f32 * scale * q_scale + query.mean_dot;
     }
 }
 
@@ -249,7 +252,7 @@ fn dot_rows_avx2(codes: &[u8], scales: &[f32], query: &Query, out: &mut [f32]) {
         }
         let lanes: [i32; 8] = bytemuck::cast(acc);
         let total: i32 = lanes.iter().sum();
-        *o = (total - offset) as f32 * scale * q_scale;
+        *o = (total - offset) as f32 * scale * q_scale + query.mean_dot;
     }
 }
 
@@ -285,20 +288,17 @@ pub fn similarities_int4(
     let mut rotated = vec![0.0f32; patches.rotation.padded];
     patches.rotation.apply(q, &mut rotated);
     let (qi, q_scale) = quantise_query_i8(&rotated);
-    let query = Query::new(qi, q_scale);
+    let mean_dot = q
+        .iter()
+        .zip(&patches.mean)
+        .map(|(&a, &b)| f64::from(a) * f64::from(b))
+        .sum::<f64>() as f32;
+    let query = Query::new(qi, q_scale, mean_dot);
     let row_bytes = patches.rotation.padded / 2;
     out.par_chunks_mut(CHUNK_ROWS)
         .zip(patches.codes.par_chunks(CHUNK_ROWS * row_bytes))
         .zip(patches.scales.par_chunks(CHUNK_ROWS))
         .for_each(|((o, rows), scales)| dot_rows_i4(rows, scales, &query, o));
-    let q_mean = q
-        .iter()
-        .zip(&patches.mean)
-        .map(|(&a, &b)| f64::from(a) * f64::from(b))
-        .sum::<f64>() as f32;
-    for o in out.iter_mut() {
-        *o += q_mean;
-    }
     for &m in &patches.missing {
         out[m] = f32::NAN;
     }
@@ -391,7 +391,7 @@ mod tests {
             let q: Vec<i8> = (0..d)
                 .map(|i| (((i * 91) % 255) as i32 - 127) as i8)
                 .collect();
-            let query = Query::new(q, 0.5);
+            let query = Query::new(q, 0.5, 0.25);
             let (mut a, mut b) = (vec![0.0f32; rows], vec![0.0f32; rows]);
             dot_rows_i4(&codes, &scales, &query, &mut a);
             dot_rows_portable(&codes, &scales, &query, &mut b);
