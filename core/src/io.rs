@@ -106,6 +106,8 @@ impl Drop for OutputDir {
         if let Ok(mut held) = HELD_OUTPUTS.lock() {
             held.retain(|h| h.dir != self.dir);
         }
+        // A staging folder left by a run that failed after [`OutputDir::stage`].
+        let _ = std::fs::remove_dir_all(self.staging_path());
         if self.created && !self.published.load(std::sync::atomic::Ordering::Relaxed) {
             let _ = std::fs::remove_file(self.dir.join(OUTPUT_LOCK_FILE));
             let _ = std::fs::remove_dir(&self.dir);
@@ -209,27 +211,31 @@ impl OutputDir {
         &self.dir
     }
 
-    /// Writes a set of files through `write`, which gets a staging folder and must put every
-    /// file (plain files, no subfolders) there; then publishes them into the output folder as
-    /// the type docs describe, `marker` (a file `write` created) last. When `write` fails,
-    /// nothing in the output folder changes and its error is returned.
-    pub fn publish<E, F>(&self, marker: &str, write: F) -> Result<Result<(), E>, OutputDirError>
-    where
-        F: FnOnce(&Path) -> Result<(), E>,
-    {
-        let publish = |source| OutputDirError::Publish {
+    /// This process's staging folder inside the output folder (made by [`OutputDir::stage`]).
+    pub fn staging_path(&self) -> std::path::PathBuf {
+        self.dir
+            .join(format!("{STAGING_PREFIX}{}", std::process::id()))
+    }
+
+    /// Creates the staging folder afresh (emptied when an earlier, failed stage left it) and
+    /// returns it: files written there over time (rows streamed while a run goes) are
+    /// published together by [`OutputDir::publish_staged`]; until then the output folder's
+    /// files are untouched, and the folder is removed when this value is dropped unpublished.
+    pub fn stage(&self) -> Result<std::path::PathBuf, OutputDirError> {
+        let staging = self.staging_path();
+        let _ = std::fs::remove_dir_all(&staging);
+        std::fs::create_dir(&staging).map_err(|source| OutputDirError::Publish {
             dir: self.dir.clone(),
             source,
-        };
-        let staging = self
-            .dir
-            .join(format!("{STAGING_PREFIX}{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&staging);
-        std::fs::create_dir(&staging).map_err(publish)?;
-        if let Err(e) = write(&staging) {
-            let _ = std::fs::remove_dir_all(&staging);
-            return Ok(Err(e));
-        }
+        })?;
+        Ok(staging)
+    }
+
+    /// Publishes the files of the staging folder ([`OutputDir::stage`]; plain files, no
+    /// subfolders) into the output folder as the type docs describe, `marker` (which must be
+    /// among them) last.
+    pub fn publish_staged(&self, marker: &str) -> Result<(), OutputDirError> {
+        let staging = self.staging_path();
         let result = (|| {
             let mut names = Vec::new();
             for e in std::fs::read_dir(&staging)? {
@@ -255,7 +261,26 @@ impl OutputDir {
         if result.is_err() {
             let _ = std::fs::remove_dir_all(&staging);
         }
-        result.map_err(publish)?;
+        result.map_err(|source| OutputDirError::Publish {
+            dir: self.dir.clone(),
+            source,
+        })
+    }
+
+    /// Writes a set of files through `write`, which gets a staging folder and must put every
+    /// file (plain files, no subfolders) there; then publishes them into the output folder as
+    /// the type docs describe, `marker` (a file `write` created) last. When `write` fails,
+    /// nothing in the output folder changes and its error is returned.
+    pub fn publish<E, F>(&self, marker: &str, write: F) -> Result<Result<(), E>, OutputDirError>
+    where
+        F: FnOnce(&Path) -> Result<(), E>,
+    {
+        let staging = self.stage()?;
+        if let Err(e) = write(&staging) {
+            let _ = std::fs::remove_dir_all(&staging);
+            return Ok(Err(e));
+        }
+        self.publish_staged(marker)?;
         Ok(Ok(()))
     }
 }

@@ -401,28 +401,169 @@ pub fn run_paths_together(
     specs: &[RunSpec<'_>],
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<Vec<PathMetrics>>, EvalError> {
-    let per_path: Vec<Vec<PathMetrics>> = set
-        .paths
-        .par_iter()
-        .map_init(
-            || {
-                let scratches: Vec<Scratch> = specs
-                    .iter()
-                    .map(|s| Scratch::for_run(s.cells, s.observers))
-                    .collect();
-                (scratches, StepShare::default())
-            },
-            |(scratches, share), path| run_path_together(path, specs, scratches, share, progress),
-        )
-        .collect::<Result<_, _>>()?;
     let mut runs: Vec<Vec<PathMetrics>> = specs
         .iter()
         .map(|_| Vec::with_capacity(set.paths.len()))
         .collect();
-    for path in per_path {
+    run_paths_streamed(set, specs, progress, &mut |path| {
         for (run, m) in runs.iter_mut().zip(path) {
             run.push(m);
         }
-    }
+        Ok(())
+    })?;
     Ok(runs)
+}
+
+/// A path's metrics, one per run in `specs` order, handed on by [`run_paths_streamed`].
+pub type PathSink<'a> = dyn FnMut(Vec<PathMetrics>) -> Result<(), EvalError> + Send + 'a;
+
+/// The paths finished but not yet handed on, and the first failure.
+struct InOrder<'s, 'a> {
+    next: usize,
+    waiting: std::collections::BTreeMap<usize, Vec<PathMetrics>>,
+    sink: &'s mut PathSink<'a>,
+    failed: Option<(usize, EvalError)>,
+}
+
+impl InOrder<'_, '_> {
+    /// Path `i`'s result: kept until every path before it was handed on, then handed on
+    /// with the paths waiting for it.
+    fn arrive(&mut self, i: usize, got: Result<Vec<PathMetrics>, EvalError>) {
+        match got {
+            Ok(m) => {
+                self.waiting.insert(i, m);
+            }
+            Err(e) => self.fail(i, e),
+        }
+        while self.failed.is_none() {
+            let Some(m) = self.waiting.remove(&self.next) else {
+                break;
+            };
+            if let Err(e) = (self.sink)(m) {
+                self.fail(self.next, e);
+                break;
+            }
+            self.next += 1;
+        }
+    }
+
+    /// Keeps the failure of the lowest path index.
+    fn fail(&mut self, i: usize, e: EvalError) {
+        if self.failed.as_ref().is_none_or(|(j, _)| i < *j) {
+            self.failed = Some((i, e));
+        }
+        self.waiting.clear();
+    }
+}
+
+/// [`run_paths_together`] handing each path's metrics (one per run, in `specs` order) to
+/// `sink` as soon as it and every path before it are done — in path order, whatever order
+/// the workers finish in — instead of holding them all: paths are dealt to the workers in
+/// order, so only about one path per worker waits for an earlier one, and a run's memory
+/// does not grow with its path count. The first failure (of a path or of `sink`) stops the
+/// dealing and the hand-on (nothing reaches `sink` after it); the error of the lowest path
+/// index among the paths that ran is returned.
+pub fn run_paths_streamed(
+    set: &PathSet,
+    specs: &[RunSpec<'_>],
+    progress: &(dyn Fn() + Sync),
+    sink: &mut PathSink<'_>,
+) -> Result<(), EvalError> {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering::Relaxed};
+    let dealt = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let order = std::sync::Mutex::new(InOrder {
+        next: 0,
+        waiting: Default::default(),
+        sink,
+        failed: None,
+    });
+    let workers = rayon::current_num_threads().clamp(1, set.paths.len().max(1));
+    (0..workers).into_par_iter().for_each(|_| {
+        let mut scratches: Vec<Scratch> = specs
+            .iter()
+            .map(|s| Scratch::for_run(s.cells, s.observers))
+            .collect();
+        let mut share = StepShare::default();
+        while !stop.load(Relaxed) {
+            let i = dealt.fetch_add(1, Relaxed);
+            let Some(path) = set.paths.get(i) else {
+                break;
+            };
+            let got = run_path_together(path, specs, &mut scratches, &mut share, progress);
+            let mut o = order
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            o.arrive(i, got);
+            if o.failed.is_some() {
+                stop.store(true, Relaxed);
+            }
+        }
+    });
+    let order = order
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    match order.failed {
+        Some((_, e)) => Err(e),
+        None => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn path(id: usize) -> Vec<PathMetrics> {
+        vec![PathMetrics::from_records(id, Vec::new(), &[])]
+    }
+
+    /// Feeds `arrivals` (path index, fails?) to an [`InOrder`] whose sink fails on
+    /// `sink_fails`; returns the paths handed on and the failure's path index.
+    fn feed(arrivals: &[(usize, bool)], sink_fails: Option<usize>) -> (Vec<usize>, Option<usize>) {
+        let mut got = Vec::new();
+        let mut sink = |m: Vec<PathMetrics>| {
+            let id = m[0].path_id;
+            if Some(id) == sink_fails {
+                return Err(EvalError::BadOption(format!("sink refused path {id}")));
+            }
+            got.push(id);
+            Ok(())
+        };
+        let mut o = InOrder {
+            next: 0,
+            waiting: Default::default(),
+            sink: &mut sink,
+            failed: None,
+        };
+        for &(i, fails) in arrivals {
+            let r = if fails {
+                Err(EvalError::BadOption(format!("path {i} failed")))
+            } else {
+                Ok(path(i))
+            };
+            o.arrive(i, r);
+        }
+        let failed = o.failed.map(|(i, _)| i);
+        (got, failed)
+    }
+
+    #[test]
+    fn paths_are_handed_on_in_path_order_whatever_order_they_finish_in() {
+        let arrivals = [(2, false), (0, false), (4, false), (1, false), (3, false)];
+        assert_eq!(feed(&arrivals, None), (vec![0, 1, 2, 3, 4], None));
+    }
+
+    #[test]
+    fn nothing_is_handed_on_after_a_failure_and_the_lowest_failure_is_kept() {
+        // Path 2 fails after 0 and 1 were handed on: 3 and 4 never are.
+        let arrivals = [(1, false), (0, false), (3, false), (2, true), (4, false)];
+        assert_eq!(feed(&arrivals, None), (vec![0, 1], Some(2)));
+        // Path 3 fails first; a later, lower failure (1) replaces it; 0 arrived after the
+        // first failure and is not handed on.
+        let arrivals = [(3, true), (0, false), (2, false), (1, true)];
+        assert_eq!(feed(&arrivals, None), (vec![], Some(1)));
+        // The sink's own failure stops the hand-on at that path.
+        let arrivals = [(1, false), (2, false), (0, false), (3, false)];
+        assert_eq!(feed(&arrivals, Some(1)), (vec![0], Some(1)));
+    }
 }

@@ -533,7 +533,10 @@ fn runs_together_share_one_instance_per_pose_and_match_their_runs_alone() {
     let together = run_paths_together(&set, &[spec(&a), spec(&b)], &|| {}).unwrap();
     // The shared instance answered once per pose for both runs.
     assert_eq!((calls(&shared), calls(&own)), (poses, poses));
+    let ids: Vec<usize> = set.paths.iter().map(|p| p.id).collect();
     for (alone, got) in [(&alone_a, &together[0]), (&alone_b, &together[1])] {
+        // In path order, as the paths were dealt to the workers and handed on.
+        assert_eq!(got.iter().map(|m| m.path_id).collect::<Vec<_>>(), ids);
         assert_eq!(alone.len(), got.len());
         for (x, y) in alone.iter().zip(got) {
             assert_eq!(x.records, y.records);

@@ -2,13 +2,14 @@
 //! the paths (with a progress bar and the Rerun logger), write the outputs.
 
 use crate::RunError;
-use crate::outputs::{RunFacts, method_label, write_run_outputs};
+use crate::outputs::{RunFacts, method_label, publish_run_outputs, stage_run_files};
 use crate::prepare::{Prepared, prepare};
 use loci_config::ExperimentConfig;
 use loci_core::LandmarkMap;
 use loci_core::io::OutputDir;
 use loci_eval::metrics::MeanCi;
-use loci_eval::runner::{RunSpec, run_paths_together};
+use loci_eval::metrics::{RunDigest, RunFiles};
+use loci_eval::runner::{RunSpec, run_paths_streamed};
 use loci_eval::{Observers, PathSet, Summary};
 use loci_registry::{Registry, Shared};
 use std::path::Path;
@@ -44,26 +45,27 @@ pub struct RunItem<'a> {
     pub rerun: Option<(&'a loci_rerun::Recording, &'a str)>,
 }
 
-/// A run with every component built and its output folder locked.
+/// A run with every component built, its output folder locked and its per-step files open
+/// in the folder's staging folder.
 struct Started<'a> {
     config: &'a ExperimentConfig,
     prepared: Prepared,
     out: OutputDir,
-    describe: String,
+    facts: RunFacts,
     logger: Option<Box<dyn loci_eval::runner::StepLogger>>,
-    script: Option<&'a Path>,
     provenance: serde_json::Value,
 }
 
-/// Prepares `item` (every component built, the first that fails named) and locks its output
-/// folder: a second run to the same folder is refused at once instead of mixing its files.
+/// Prepares `item` (every component built, the first that fails named), locks its output
+/// folder (a second run to the same folder is refused at once instead of mixing its files)
+/// and opens its per-step files there, to be written path by path.
 fn start<'a>(
     item: RunItem<'a>,
     registry: &Registry,
     map: &Arc<LandmarkMap>,
     set: &PathSet,
     shared: &Shared,
-) -> Result<Started<'a>, RunError> {
+) -> Result<(Started<'a>, RunFiles), RunError> {
     let RunItem {
         config,
         origin,
@@ -103,74 +105,71 @@ fn start<'a>(
         }
         None => None,
     };
-    Ok(Started {
-        config,
-        prepared,
-        out,
-        describe,
-        logger,
-        script: origin.script,
-        provenance: origin.provenance,
-    })
+    let facts = facts_of(&prepared, map, describe, origin.script);
+    let files = stage_run_files(&out, config, &facts)?;
+    Ok((
+        Started {
+            config,
+            prepared,
+            out,
+            facts,
+            logger,
+            provenance: origin.provenance,
+        },
+        files,
+    ))
 }
 
-/// Writes the outputs of a started run from its paths' metrics.
-fn finish(
-    s: Started<'_>,
+/// What the run's summary says of it besides its configuration and metrics.
+fn facts_of(
+    prepared: &Prepared,
     map: &LandmarkMap,
-    results: &[loci_eval::PathMetrics],
-    seconds: f64,
-) -> Result<RunOutput, RunError> {
+    describe: String,
+    script: Option<&Path>,
+) -> RunFacts {
+    let o = map.frame().origin();
+    RunFacts {
+        observers: describe,
+        map_source: map.source().to_owned(),
+        cell_size_m: prepared.grid.cell_size_m,
+        cells: prepared.grid.len(),
+        patch_side_m: prepared.patches.side_m(),
+        patches: prepared.patches.len(),
+        frame_origin_deg: [o.lat_deg, o.lon_deg],
+        script: script.map(Path::to_owned),
+        expert_keys: prepared
+            .observers
+            .as_ref()
+            .map_or_else(Vec::new, Observers::expert_keys),
+        evaluation: prepared.evaluation.clone(),
+    }
+}
+
+/// Writes the rest of a started run's outputs from the digest of its paths and publishes
+/// them.
+fn finish(s: Started<'_>, digest: &RunDigest, seconds: f64) -> Result<RunOutput, RunError> {
     let Started {
         config,
-        prepared,
         out,
-        describe,
-        script,
+        facts,
         provenance,
         ..
     } = s;
-    let Prepared {
-        grid,
-        patches,
-        observers,
-        evaluation,
-        ..
-    } = prepared;
-    let facts = RunFacts {
-        observers: describe.clone(),
-        map_source: map.source().to_owned(),
-        cell_size_m: grid.cell_size_m,
-        cells: grid.len(),
-        patch_side_m: patches.side_m(),
-        patches: patches.len(),
-        frame_origin_deg: {
-            let o = map.frame().origin();
-            [o.lat_deg, o.lon_deg]
-        },
-        script: script.map(Path::to_owned),
-        expert_keys: observers
-            .as_ref()
-            .map_or_else(Vec::new, Observers::expert_keys),
-        evaluation,
-    };
-    let (summary, summary_json) = write_run_outputs(
+    let (summary, summary_json) = publish_run_outputs(
         &out,
         config,
         &facts,
-        results,
+        digest,
         seconds,
         crate::outputs::Tasks::ONE,
         provenance,
     )?;
-    let steps: usize = results.iter().map(|r| r.records.len()).sum();
-    let observed_steps: usize = results
-        .iter()
-        .map(|r| r.records.iter().filter(|s| s.observed).count())
-        .sum();
     eprintln!(
-        "{describe}: {} paths in {seconds:.1} s ({observed_steps} of {steps} steps observed) — final error {} m, EDC50 {} m, EDC100 {} m",
+        "{}: {} paths in {seconds:.1} s ({} of {} steps observed) — final error {} m, EDC50 {} m, EDC100 {} m",
+        facts.observers,
         summary.paths,
+        digest.observed_steps(),
+        digest.steps(),
         fmt_ci(&summary.final_error_m),
         fmt_ci(&summary.edc_50_m),
         fmt_ci(&summary.edc_100_m)
@@ -218,10 +217,12 @@ pub fn execute_together(
     set: &PathSet,
     shared: &Shared,
 ) -> Result<Vec<RunOutput>, RunError> {
-    let started = items
+    let (started, mut files): (Vec<Started<'_>>, Vec<RunFiles>) = items
         .into_iter()
         .map(|item| start(item, registry, map, set, shared))
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .unzip();
     let poses: usize = set.paths.iter().map(|p| p.positions_m.len()).sum();
     let label = match started.as_slice() {
         [one] => method_label(one.config),
@@ -239,28 +240,36 @@ pub fn execute_together(
         })
         .collect();
     let t0 = std::time::Instant::now();
-    let results = run_paths_together(set, &specs, &|| bar.inc(1));
+    // Each path's rows are written as soon as it and the paths before it are done, and its
+    // records dropped: memory does not grow with the number of paths.
+    let ran = run_paths_streamed(set, &specs, &|| bar.inc(1), &mut |path| {
+        for (f, m) in files.iter_mut().zip(&path) {
+            f.add(m)?;
+        }
+        Ok(())
+    });
     bar.finish_and_clear();
-    let results = results?;
+    ran?;
     let wall_s = t0.elapsed().as_secs_f64();
     drop(specs);
+    let digests = files
+        .into_iter()
+        .map(RunFiles::finish)
+        .collect::<Result<Vec<_>, _>>()?;
     // Each run's share of the wall time, in proportion to the time its own steps took.
-    let own: Vec<f64> = results
-        .iter()
-        .map(|r| r.iter().flat_map(|m| &m.timings).map(|t| t.step_s).sum())
-        .collect();
+    let own: Vec<f64> = digests.iter().map(|d| d.timed().1).collect();
     let total: f64 = own.iter().sum();
     started
         .into_iter()
-        .zip(results)
+        .zip(&digests)
         .zip(own)
-        .map(|((s, r), own_s)| {
+        .map(|((s, d), own_s)| {
             let seconds = if total > 0.0 {
                 wall_s * own_s / total
             } else {
                 wall_s
             };
-            finish(s, map, &r, seconds)
+            finish(s, d, seconds)
         })
         .collect()
 }

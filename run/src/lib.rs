@@ -21,5 +21,8 @@ pub mod progress;
 pub use error::RunError;
 pub use evaluation::{Evaluation, truth_access};
 pub use execute::{RunItem, RunOrigin, RunOutput, execute, execute_together, fmt_ci};
-pub use outputs::{PartialNote, RunFacts, Tasks, label_from, method_label, write_run_outputs};
+pub use outputs::{
+    PartialNote, RunFacts, Tasks, label_from, method_label, publish_run_outputs, stage_run_files,
+    write_run_outputs,
+};
 pub use prepare::{Prepared, build_observers, prepare};

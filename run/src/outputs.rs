@@ -6,14 +6,10 @@ use crate::error::Context;
 use crate::evaluation::Evaluation;
 use loci_config::ExperimentConfig;
 use loci_core::io::OutputDir;
-use loci_eval::metrics::{
-    PathMetrics, mean_stage_seconds, write_json, write_path_csv, write_steps_csv,
-    write_timings_csv, write_weights_csv,
-};
+use loci_eval::Summary;
+use loci_eval::metrics::{PathMetrics, RunDigest, RunFiles, write_json, write_path_csv};
 use loci_eval::plot::{convergence_figure, mass_panels};
-use loci_eval::{Summary, summarize};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
 
 /// What `summary.json` says about a run besides its configuration and metrics: the same for
 /// every subset of a path set (so `loci sweep merge` can write the summary of the whole).
@@ -116,13 +112,41 @@ struct TimingFile {
     timed_steps: usize,
 }
 
+/// The per-step files of a run (`steps.csv`; `timings.csv` and `fusion_weights.csv` when its
+/// paths were timed), opened in `out`'s staging folder (created afresh) for rows streamed
+/// path by path; [`publish_run_outputs`] adds the rest and publishes them.
+pub fn stage_run_files(
+    out: &OutputDir,
+    config: &ExperimentConfig,
+    facts: &RunFacts,
+) -> Result<RunFiles, RunError> {
+    let staging = out.stage()?;
+    let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(
+        facts.frame_origin_deg[0],
+        facts.frame_origin_deg[1],
+    ));
+    // What a fusion rule did: the weight of every expert at every step.
+    let weight_experts = config
+        .fusion
+        .rule
+        .is_some()
+        .then(|| facts.expert_keys.clone());
+    Ok(RunFiles::create(
+        &staging,
+        frame,
+        config.outputs.curve_step_m,
+        weight_experts,
+    )?)
+}
+
 /// The files of a run (`paths.csv`, `steps.csv`, `summary.json`, `timing.json`,
 /// `timings.csv` when the results were timed, `fusion_weights.csv` when a fusion rule chose
 /// the weights, `mass_within.svg`), published into the locked folder `out` as one set with
 /// `summary.json` — the completion marker — last (see [`OutputDir`]); `provenance` is the
 /// summary's `provenance` block (made by the caller). Returns the summary and the
 /// `summary.json` object as written (so a caller that gathers summaries need not read the
-/// file back).
+/// file back). For results held whole (a merge); a run streams its rows
+/// ([`stage_run_files`], [`publish_run_outputs`]).
 pub fn write_run_outputs(
     out: &OutputDir,
     config: &ExperimentConfig,
@@ -132,38 +156,38 @@ pub fn write_run_outputs(
     tasks: Tasks<'_>,
     provenance: serde_json::Value,
 ) -> Result<(Summary, serde_json::Value), RunError> {
+    let mut files = stage_run_files(out, config, facts)?;
+    for p in results {
+        files.add(p)?;
+    }
+    let digest = files.finish()?;
+    publish_run_outputs(out, config, facts, &digest, seconds, tasks, provenance)
+}
+
+/// Writes the rest of a run's files (see [`write_run_outputs`]) from the digest of the
+/// paths whose rows [`stage_run_files`]'s files hold, and publishes the staging folder. On
+/// failure the output folder is as it was.
+pub fn publish_run_outputs(
+    out: &OutputDir,
+    config: &ExperimentConfig,
+    facts: &RunFacts,
+    digest: &RunDigest,
+    seconds: f64,
+    tasks: Tasks<'_>,
+    provenance: serde_json::Value,
+) -> Result<(Summary, serde_json::Value), RunError> {
     let Tasks { tasks, partial } = tasks;
-    let mut written = serde_json::Value::Null;
-    let summary = summarize(results, config.outputs.curve_step_m);
-    let steps: usize = results.iter().map(|r| r.records.len()).sum();
-    let observed_steps: usize = results
-        .iter()
-        .map(|r| r.records.iter().filter(|s| s.observed).count())
-        .sum();
-    out.publish("summary.json", |stage: &Path| -> Result<(), RunError> {
-        write_path_csv(&stage.join("paths.csv"), results)?;
-        let frame = loci_core::LocalFrame::new(loci_core::LatLon::new(
-            facts.frame_origin_deg[0],
-            facts.frame_origin_deg[1],
-        ));
-        write_steps_csv(&stage.join("steps.csv"), results, &frame)?;
-        let (per_stage, timed_steps) = mean_stage_seconds(results, &facts.expert_keys);
-        if timed_steps > 0 {
-            write_timings_csv(&stage.join("timings.csv"), results)?;
-            // What a fusion rule did: the weight of every expert at every step.
-            if config.fusion.rule.is_some() {
-                write_weights_csv(
-                    &stage.join("fusion_weights.csv"),
-                    results,
-                    &facts.expert_keys,
-                )?;
-            }
-        }
+    let summary = digest.summary();
+    let (steps, observed_steps) = (digest.steps(), digest.observed_steps());
+    let staging = out.staging_path();
+    let written = (|| -> Result<serde_json::Value, RunError> {
+        write_path_csv(&staging.join("paths.csv"), digest.paths())?;
+        let (per_stage, timed_steps) = digest.mean_stage_seconds(&facts.expert_keys);
         write_json(
-            &stage.join("timing.json"),
+            &staging.join("timing.json"),
             &TimingFile {
                 seconds,
-                paths: results.len(),
+                paths: digest.paths().len(),
                 steps,
                 tasks,
                 per_step_s: per_stage
@@ -178,7 +202,7 @@ pub fn write_run_outputs(
             None => facts.map_source.clone(),
         };
         convergence_figure(
-            &stage.join("mass_within.svg"),
+            &staging.join("mass_within.svg"),
             &title,
             &mass_panels(&[(&method_label(config), &summary.mass_within)]),
         )?;
@@ -194,11 +218,15 @@ pub fn write_run_outputs(
             partial,
             provenance,
         };
-        write_json(&stage.join("summary.json"), &file)?;
-        written = serde_json::to_value(&file).map_err(|e| RunError::Component(Box::new(e)))?;
-        Ok(())
-    })?
-    .with_context(|| format!("writing the run's outputs in {}", out.path().display()))?;
+        write_json(&staging.join("summary.json"), &file)?;
+        serde_json::to_value(&file).map_err(|e| RunError::Component(Box::new(e)))
+    })();
+    let written = written
+        .inspect_err(|_| {
+            let _ = std::fs::remove_dir_all(&staging);
+        })
+        .with_context(|| format!("writing the run's outputs in {}", out.path().display()))?;
+    out.publish_staged("summary.json")?;
     Ok((summary, written))
 }
 

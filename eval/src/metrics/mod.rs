@@ -18,11 +18,13 @@
 use crate::error::EvalError;
 
 mod steps_csv;
+mod stream;
 
 use serde::Serialize;
 use std::path::Path;
 use steps_csv::read_steps_into;
 pub use steps_csv::{STEPS_COLUMNS, write_steps_csv};
+pub use stream::{RunDigest, RunFiles, mean_stage_seconds};
 
 /// Radii of the EDC and mass metrics, metres (paper: 25, 50, 100).
 pub const RADII_M: [f64; 3] = [25.0, 50.0, 100.0];
@@ -180,48 +182,13 @@ pub struct Summary {
 
 /// Aggregates per-path metrics; the curves are sampled every `grid_step_m` metres, each path
 /// contributing the value of its last step at or before that distance (paths shorter than a
-/// grid distance stop contributing there).
+/// grid distance stop contributing there). The same as a [`RunDigest`] of the paths gives.
 pub fn summarize(paths: &[PathMetrics], grid_step_m: f64) -> Summary {
-    let col = |f: &dyn Fn(&PathMetrics) -> f64| paths.iter().map(f).collect::<Vec<f64>>();
-    let max_len = paths.iter().map(|p| p.length_m).fold(0.0, f64::max);
-    let n_grid = (max_len / grid_step_m).floor() as usize + 1;
-    let distance_m: Vec<f64> = (0..n_grid).map(|i| i as f64 * grid_step_m).collect();
-    let mut mean: [Vec<f64>; 3] = Default::default();
-    let mut ci95: [Vec<f64>; 3] = Default::default();
-    let mut cursor = vec![0usize; paths.len()];
-    for &d in &distance_m {
-        let mut samples: [Vec<f64>; 3] = Default::default();
-        for (p, cur) in paths.iter().zip(cursor.iter_mut()) {
-            if p.records.is_empty() || d > p.length_m + 1e-6 {
-                continue;
-            }
-            while *cur + 1 < p.records.len() && p.records[*cur + 1].distance_m <= d + 1e-6 {
-                *cur += 1;
-            }
-            for (s, m) in samples.iter_mut().zip(p.records[*cur].mass_within) {
-                s.push(m);
-            }
-        }
-        for r in 0..3 {
-            let mc = MeanCi::of(&samples[r]);
-            mean[r].push(mc.mean);
-            ci95[r].push(mc.ci95.unwrap_or(0.0));
-        }
+    let mut digest = RunDigest::new(grid_step_m);
+    for p in paths {
+        digest.add(p);
     }
-    Summary {
-        paths: paths.len(),
-        final_error_m: MeanCi::of(&col(&|p| p.final_error_m)),
-        edc_25_m: MeanCi::of(&col(&|p| p.edc_m[0])),
-        edc_50_m: MeanCi::of(&col(&|p| p.edc_m[1])),
-        edc_100_m: MeanCi::of(&col(&|p| p.edc_m[2])),
-        mean_length_m: MeanCi::of(&col(&|p| p.length_m)).mean,
-        mass_within: MassCurves {
-            radii_m: RADII_M,
-            distance_m,
-            mean,
-            ci95,
-        },
-    }
+    digest.summary()
 }
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> EvalError + '_ {
@@ -247,55 +214,6 @@ pub fn write_path_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalErro
     .map_err(io_err(path))
 }
 
-/// Writes `timings.csv` (one row per step of every path that has timings, in path order).
-pub fn write_timings_csv(path: &Path, paths: &[PathMetrics]) -> Result<(), EvalError> {
-    loci_core::io::write_atomically(path, |w| {
-        writeln!(w, "{}", crate::timing::timings_header())?;
-        for p in paths {
-            for (r, t) in p.records.iter().zip(&p.timings) {
-                write!(w, "{},{}", p.path_id, r.step)?;
-                for v in t.seconds() {
-                    write!(w, ",{v}")?;
-                }
-                writeln!(w)?;
-            }
-        }
-        Ok(())
-    })
-    .map_err(io_err(path))
-}
-
-/// Writes `fusion_weights.csv`: per path and step, the weight each expert got (columns
-/// named by `experts`, in order; empty where no expert was informative and nothing was
-/// fused). What a fusion rule actually did, step by step.
-pub fn write_weights_csv(
-    path: &Path,
-    paths: &[PathMetrics],
-    experts: &[String],
-) -> Result<(), EvalError> {
-    loci_core::io::write_atomically(path, |w| {
-        write!(w, "path_id,step")?;
-        for e in experts {
-            write!(w, ",{}", csv_field(e))?;
-        }
-        writeln!(w)?;
-        for p in paths {
-            for (r, t) in p.records.iter().zip(&p.timings) {
-                write!(w, "{},{}", p.path_id, r.step)?;
-                for i in 0..experts.len() {
-                    match t.stages.weights.get(i) {
-                        Some(v) => write!(w, ",{v}")?,
-                        None => write!(w, ",")?,
-                    }
-                }
-                writeln!(w)?;
-            }
-        }
-        Ok(())
-    })
-    .map_err(io_err(path))
-}
-
 /// A CSV field: quoted when it holds a comma, a quote or a line break.
 pub fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n', '\r']) {
@@ -303,24 +221,6 @@ pub fn csv_field(s: &str) -> String {
     } else {
         s.to_owned()
     }
-}
-
-/// Mean seconds per step of each stage over every timed step, by stage name (`extract`,
-/// `expert:<name>` for each expert, named by `expert_keys` in order, `fusion`, `cells`,
-/// `filter_update`, `metrics`, `logging`, `filter_predict`, `step`), and the number of timed
-/// steps.
-pub fn mean_stage_seconds(
-    paths: &[PathMetrics],
-    expert_keys: &[String],
-) -> (Vec<(String, f64)>, usize) {
-    let mut sum = crate::timing::StepTiming::default();
-    let mut n = 0usize;
-    for t in paths.iter().flat_map(|p| &p.timings) {
-        n += 1;
-        sum.add(t);
-    }
-    sum.divide(n.max(1) as f64);
-    (sum.named_seconds(expert_keys), n)
 }
 
 const PATHS_HEADER: &str = "path_id,steps,length_m,final_error_m,edc_25_m,edc_50_m,edc_100_m";

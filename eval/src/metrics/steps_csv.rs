@@ -99,6 +99,11 @@ fn col(c: Col) -> usize {
         .unwrap_or(STEPS_COLUMNS.len())
 }
 
+/// `steps.csv`'s header line (without the line break).
+pub(super) fn steps_header_line() -> String {
+    steps_header(STEPS_COLUMNS.len())
+}
+
 /// Writes `steps.csv` (one row per path and step) atomically, the columns in the order of
 /// [`STEPS_COLUMNS`]. The positions (mean, mode, truth) are written in the map frame and,
 /// through `frame`, as latitude and longitude; the geographic columns are derived, so
@@ -109,52 +114,62 @@ pub fn write_steps_csv(
     frame: &loci_core::LocalFrame,
 ) -> Result<(), EvalError> {
     loci_core::io::write_atomically(path, |w| {
-        writeln!(w, "{}", steps_header(STEPS_COLUMNS.len()))?;
+        writeln!(w, "{}", steps_header_line())?;
         for p in paths {
-            let prior = p.prior.iter().map(|r| (-1i64, r));
-            let rows = p.records.iter().map(|r| (r.step as i64, r));
-            for (step, r) in prior.chain(rows) {
-                let geo = |q: [f64; 2]| frame.to_geo(loci_core::PointM::new(q[0], q[1]));
-                let (mean, mode, truth) = (geo(r.mean_m), geo(r.mode_m), geo(r.truth_m));
-                for (k, (c, _)) in STEPS_COLUMNS.iter().enumerate() {
-                    if k > 0 {
-                        w.write_all(b",")?;
-                    }
-                    match c {
-                        Col::PathId => write!(w, "{}", p.path_id)?,
-                        Col::Step => write!(w, "{step}")?,
-                        Col::DistanceM => write!(w, "{}", r.distance_m)?,
-                        Col::MassWithin25 => write!(w, "{}", r.mass_within[0])?,
-                        Col::MassWithin50 => write!(w, "{}", r.mass_within[1])?,
-                        Col::MassWithin100 => write!(w, "{}", r.mass_within[2])?,
-                        Col::ErrorMeanM => write!(w, "{}", r.error_mean_m)?,
-                        Col::ErrorModeM => write!(w, "{}", r.error_mode_m)?,
-                        Col::Observed => write!(w, "{}", r.observed as u8)?,
-                        Col::MeanXM => write!(w, "{}", r.mean_m[0])?,
-                        Col::MeanYM => write!(w, "{}", r.mean_m[1])?,
-                        Col::ModeXM => write!(w, "{}", r.mode_m[0])?,
-                        Col::ModeYM => write!(w, "{}", r.mode_m[1])?,
-                        Col::TrueXM => write!(w, "{}", r.truth_m[0])?,
-                        Col::TrueYM => write!(w, "{}", r.truth_m[1])?,
-                        Col::MeanLatDeg => write!(w, "{}", mean.lat_deg)?,
-                        Col::MeanLonDeg => write!(w, "{}", mean.lon_deg)?,
-                        Col::ModeLatDeg => write!(w, "{}", mode.lat_deg)?,
-                        Col::ModeLonDeg => write!(w, "{}", mode.lon_deg)?,
-                        Col::TrueLatDeg => write!(w, "{}", truth.lat_deg)?,
-                        Col::TrueLonDeg => write!(w, "{}", truth.lon_deg)?,
-                        Col::TimeS => {
-                            if let Some(t) = r.time_s {
-                                write!(w, "{t}")?;
-                            }
-                        }
-                    }
-                }
-                writeln!(w)?;
-            }
+            write_step_rows(w, p, frame)?;
         }
         Ok(())
     })
     .map_err(io_err(path))
+}
+
+/// Writes the `steps.csv` rows of one path (its prior row first, when it has one).
+pub(super) fn write_step_rows(
+    w: &mut dyn std::io::Write,
+    p: &PathMetrics,
+    frame: &loci_core::LocalFrame,
+) -> std::io::Result<()> {
+    let prior = p.prior.iter().map(|r| (-1i64, r));
+    let rows = p.records.iter().map(|r| (r.step as i64, r));
+    for (step, r) in prior.chain(rows) {
+        let geo = |q: [f64; 2]| frame.to_geo(loci_core::PointM::new(q[0], q[1]));
+        let (mean, mode, truth) = (geo(r.mean_m), geo(r.mode_m), geo(r.truth_m));
+        for (k, (c, _)) in STEPS_COLUMNS.iter().enumerate() {
+            if k > 0 {
+                w.write_all(b",")?;
+            }
+            match c {
+                Col::PathId => write!(w, "{}", p.path_id)?,
+                Col::Step => write!(w, "{step}")?,
+                Col::DistanceM => write!(w, "{}", r.distance_m)?,
+                Col::MassWithin25 => write!(w, "{}", r.mass_within[0])?,
+                Col::MassWithin50 => write!(w, "{}", r.mass_within[1])?,
+                Col::MassWithin100 => write!(w, "{}", r.mass_within[2])?,
+                Col::ErrorMeanM => write!(w, "{}", r.error_mean_m)?,
+                Col::ErrorModeM => write!(w, "{}", r.error_mode_m)?,
+                Col::Observed => write!(w, "{}", r.observed as u8)?,
+                Col::MeanXM => write!(w, "{}", r.mean_m[0])?,
+                Col::MeanYM => write!(w, "{}", r.mean_m[1])?,
+                Col::ModeXM => write!(w, "{}", r.mode_m[0])?,
+                Col::ModeYM => write!(w, "{}", r.mode_m[1])?,
+                Col::TrueXM => write!(w, "{}", r.truth_m[0])?,
+                Col::TrueYM => write!(w, "{}", r.truth_m[1])?,
+                Col::MeanLatDeg => write!(w, "{}", mean.lat_deg)?,
+                Col::MeanLonDeg => write!(w, "{}", mean.lon_deg)?,
+                Col::ModeLatDeg => write!(w, "{}", mode.lat_deg)?,
+                Col::ModeLonDeg => write!(w, "{}", mode.lon_deg)?,
+                Col::TrueLatDeg => write!(w, "{}", truth.lat_deg)?,
+                Col::TrueLonDeg => write!(w, "{}", truth.lon_deg)?,
+                Col::TimeS => {
+                    if let Some(t) = r.time_s {
+                        write!(w, "{t}")?;
+                    }
+                }
+            }
+        }
+        writeln!(w)?;
+    }
+    Ok(())
 }
 
 /// Reads `steps.csv` into the paths `out` read from `paths.csv` (see [`read_results`]).
