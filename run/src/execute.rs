@@ -242,9 +242,17 @@ pub fn execute_together(
     let t0 = std::time::Instant::now();
     // Each path's rows are written as soon as it and the paths before it are done, and its
     // records dropped: memory does not grow with the number of paths.
+    // Free pages go back to the system at most once a second (`crate::memory`): a trim
+    // makes the next path fault its buffers in again, which costs a short path ~20 %.
+    let mut trimmed = std::time::Instant::now();
     let ran = run_paths_streamed(set, &specs, &|| bar.inc(1), &mut |path| {
         for (f, m) in files.iter_mut().zip(&path) {
             f.add(m)?;
+        }
+        drop(path);
+        if trimmed.elapsed().as_secs_f64() >= 1.0 {
+            crate::memory::release_free_memory();
+            trimmed = std::time::Instant::now();
         }
         Ok(())
     });

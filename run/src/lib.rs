@@ -14,6 +14,7 @@ pub mod error;
 pub mod evaluation;
 pub mod execute;
 pub mod fusion;
+pub mod memory;
 pub mod outputs;
 pub mod prepare;
 pub mod progress;

@@ -10,15 +10,27 @@
 //! Invariant: the score matrix handed to the MSM solver is bit for bit the one the matcher
 //! would write for the whole batch (the promise, plus zeros written where the row held
 //! zeros), so results do not depend on what was kept, on the order panoramas or paths run in,
-//! or on threads; the cache only saves time. It is bounded by [`MAX_KEPT_ENTRIES`] entries
-//! (8 bytes each); when full, the least recently used half of the rows is dropped.
+//! or on threads; the cache only saves time. It is bounded by [`MAX_KEPT_BYTES`], counting
+//! each row's entries (8 bytes each), its key's strings and a per-row allowance for the
+//! map's entry and the allocations; when full, the least recently used half of the rows is
+//! dropped. (Counting entries alone left rows with few entries unbounded: many annotations
+//! an extractor makes are new — misspelt names, descriptions — and match few bundles, so a
+//! long run or a live localizer would keep their keys without limit.)
 
 use loci_core::{ComponentError, Matcher, TagBundle};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-/// Non-zero entries kept over all rows (8 bytes each: 64 MB).
-pub const MAX_KEPT_ENTRIES: usize = 8 << 20;
+/// Bytes kept over all rows, as [`row_bytes`] counts them: 64 MB.
+pub const MAX_KEPT_BYTES: usize = 64 << 20;
+
+/// The bytes one kept row is counted as: 8 per entry, its key's strings (and 32 per tag
+/// for their headers and allocations), and 128 for the map's entry, the row's allocation
+/// and the key's tag list.
+fn row_bytes(key: &TagBundle, entries: usize) -> usize {
+    let tags: usize = key.iter().map(|(k, v)| k.len() + v.len() + 32).sum();
+    entries * std::mem::size_of::<(u32, f32)>() + tags + 128
+}
 
 /// One kept row: the (bundle, score) entries that were not 0.
 type Row = Arc<[(u32, f32)]>;
@@ -26,7 +38,7 @@ type Row = Arc<[(u32, f32)]>;
 #[derive(Default)]
 struct Kept {
     rows: HashMap<TagBundle, (Row, u64)>,
-    entries: usize,
+    bytes: usize,
     clock: u64,
 }
 
@@ -58,20 +70,25 @@ impl RowCache {
         let Ok(mut k) = self.kept.lock() else {
             return;
         };
-        if row.len() > MAX_KEPT_ENTRIES || k.rows.contains_key(a) {
+        let cost = row_bytes(a, row.len());
+        if cost > MAX_KEPT_BYTES || k.rows.contains_key(a) {
             return;
         }
-        if k.entries + row.len() > MAX_KEPT_ENTRIES {
+        if k.bytes + cost > MAX_KEPT_BYTES {
             // Drop the least recently used half of the rows.
             let mut ages: Vec<u64> = k.rows.values().map(|v| v.1).collect();
             ages.sort_unstable();
             let cut = ages.get(ages.len() / 2).copied().unwrap_or(u64::MAX);
             k.rows.retain(|_, v| v.1 >= cut);
-            k.entries = k.rows.values().map(|v| v.0.len()).sum();
+            k.bytes = k
+                .rows
+                .iter()
+                .map(|(key, v)| row_bytes(key, v.0.len()))
+                .sum();
         }
         k.clock += 1;
         let now = k.clock;
-        k.entries += row.len();
+        k.bytes += cost;
         k.rows.insert(a.clone(), (row, now));
     }
 
@@ -144,5 +161,39 @@ impl RowCache {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(i: usize) -> TagBundle {
+        TagBundle::pruned([("name", format!("Kahvila {i}")), ("amenity", "cafe".into())])
+    }
+
+    #[test]
+    fn rows_without_entries_count_against_the_bound() {
+        let cache = RowCache::default();
+        let empty: Row = Arc::from(Vec::new());
+        let per = row_bytes(&key(0), 0);
+        let fits = MAX_KEPT_BYTES / per;
+        for i in 0..fits + 10 {
+            cache.put(&key(i), empty.clone());
+            let k = cache.kept.lock().unwrap();
+            assert!(
+                k.bytes <= MAX_KEPT_BYTES,
+                "{} rows, {} bytes",
+                k.rows.len(),
+                k.bytes
+            );
+            assert!(k.rows.len() <= fits + 1);
+        }
+        // The newest rows survived the drop of the least recently used half.
+        assert!(cache.get(&key(fits + 9)).is_some());
+        assert!(cache.get(&key(0)).is_none());
+        let k = cache.kept.lock().unwrap();
+        let counted: usize = k.rows.iter().map(|(a, v)| row_bytes(a, v.0.len())).sum();
+        assert_eq!(k.bytes, counted);
     }
 }

@@ -267,11 +267,31 @@ impl ValueEncoder for FileEncoder {
     }
 }
 
+/// What a [`CachedEncoder`] may hold, bytes (embeddings, keys and a per-entry allowance):
+/// 64 MB, about 60,000 values at dimension 256.
+pub const MAX_CACHE_BYTES: usize = 64 << 20;
+
+/// Bytes one cached value is counted as: its embedding, its key and 64 for the map's entry,
+/// the key's and the embedding's allocations.
+fn entry_bytes(value: &str, dim: usize) -> usize {
+    value.len() + dim * std::mem::size_of::<f32>() + 64
+}
+
+#[derive(Default)]
+struct Cache {
+    values: HashMap<String, Arc<[f32]>>,
+    bytes: usize,
+}
+
 /// Any encoder with a cache keyed by the value string (values repeat across bundles and
-/// panoramas).
+/// panoramas). The cache is bounded by [`MAX_CACHE_BYTES`]: a value that would pass the
+/// bound empties it first. An extractor keeps naming values no map holds (misspelt names,
+/// descriptions), so without a bound a long run or a live localizer would keep every one;
+/// an embedding is a function of its value, so what is cached changes only the time, never
+/// a number.
 pub struct CachedEncoder {
     inner: Arc<dyn ValueEncoder>,
-    cache: RwLock<HashMap<String, Arc<[f32]>>>,
+    cache: RwLock<Cache>,
 }
 
 impl CachedEncoder {
@@ -279,7 +299,7 @@ impl CachedEncoder {
     pub fn new(inner: Arc<dyn ValueEncoder>) -> CachedEncoder {
         CachedEncoder {
             inner,
-            cache: RwLock::new(HashMap::new()),
+            cache: RwLock::new(Cache::default()),
         }
     }
 
@@ -291,22 +311,37 @@ impl CachedEncoder {
     /// The embedding of one value.
     pub fn get(&self, value: &str) -> Result<Arc<[f32]>, EncoderError> {
         if let Ok(c) = self.cache.read()
-            && let Some(e) = c.get(value)
+            && let Some(e) = c.values.get(value)
         {
             return Ok(e.clone());
         }
-        let mut v = vec![0.0; self.inner.dim()];
+        let dim = self.inner.dim();
+        let mut v = vec![0.0; dim];
         self.inner.encode(&[value], &mut v)?;
         let e: Arc<[f32]> = v.into();
-        if let Ok(mut c) = self.cache.write() {
-            c.insert(value.to_owned(), e.clone());
+        let cost = entry_bytes(value, dim);
+        if cost <= MAX_CACHE_BYTES
+            && let Ok(mut c) = self.cache.write()
+            && !c.values.contains_key(value)
+        {
+            if c.bytes + cost > MAX_CACHE_BYTES {
+                c.values = HashMap::new();
+                c.bytes = 0;
+            }
+            c.values.insert(value.to_owned(), e.clone());
+            c.bytes += cost;
         }
         Ok(e)
     }
 
     /// Number of cached values.
     pub fn len(&self) -> usize {
-        self.cache.read().map_or(0, |c| c.len())
+        self.cache.read().map_or(0, |c| c.values.len())
+    }
+
+    /// Bytes the cache holds, as counted against [`MAX_CACHE_BYTES`].
+    pub fn cached_bytes(&self) -> usize {
+        self.cache.read().map_or(0, |c| c.bytes)
     }
 
     /// True when nothing is cached.
@@ -398,5 +433,27 @@ mod tests {
         let b = cached.get("Stockmann").unwrap();
         assert!(Arc::ptr_eq(&a, &b));
         assert_eq!(cached.len(), 1);
+    }
+
+    #[test]
+    fn the_cache_stays_within_its_bound_and_gives_the_same_embeddings() {
+        let dim = 4096;
+        let cached = CachedEncoder::new(Arc::new(HashedNgramEncoder::new(dim)));
+        let plain = HashedNgramEncoder::new(dim);
+        let per = entry_bytes("name 00000", dim);
+        let fits = MAX_CACHE_BYTES / per;
+        let mut most = 0;
+        for i in 0..fits + 100 {
+            let value = format!("name {i:05}");
+            let got = cached.get(&value).unwrap();
+            let mut want = vec![0.0; dim];
+            plain.encode(&[value.as_str()], &mut want).unwrap();
+            assert_eq!(&got[..], &want[..], "{value}");
+            assert!(cached.cached_bytes() <= MAX_CACHE_BYTES);
+            most = most.max(cached.len());
+        }
+        // Full once, then emptied for the value past the bound.
+        assert_eq!(most, fits);
+        assert_eq!(cached.len(), 100);
     }
 }
