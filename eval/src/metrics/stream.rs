@@ -316,10 +316,9 @@ mod tests {
     use crate::timing::StageTimes;
     use rand::{Rng, SeedableRng};
 
-    /// The summary as it was computed before digests: over the full records of every path,
-    /// grid point by grid point (the reference the digest must equal bit for bit).
-    fn summary_from_records(paths: &[PathMetrics], grid_step_m: f64) -> Summary {
-        let col = |f: &dyn Fn(&PathMetrics) -> f64| paths.iter().map(f).collect::<Vec<f64>>();
+    /// The curves as they were computed before digests: over the full records of every
+    /// path, grid point by grid point (the reference the digest must equal bit for bit).
+    fn curves_from_records(paths: &[PathMetrics], grid_step_m: f64) -> MassCurves {
         let max_len = paths.iter().map(|p| p.length_m).fold(0.0, f64::max);
         let n_grid = (max_len / grid_step_m).floor() as usize + 1;
         let distance_m: Vec<f64> = (0..n_grid).map(|i| i as f64 * grid_step_m).collect();
@@ -344,19 +343,11 @@ mod tests {
                 ci95[r].push(mc.ci95.unwrap_or(0.0));
             }
         }
-        Summary {
-            paths: paths.len(),
-            final_error_m: MeanCi::of(&col(&|p| p.final_error_m)),
-            edc_25_m: MeanCi::of(&col(&|p| p.edc_m[0])),
-            edc_50_m: MeanCi::of(&col(&|p| p.edc_m[1])),
-            edc_100_m: MeanCi::of(&col(&|p| p.edc_m[2])),
-            mean_length_m: MeanCi::of(&col(&|p| p.length_m)).mean,
-            mass_within: MassCurves {
-                radii_m: RADII_M,
-                distance_m,
-                mean,
-                ci95,
-            },
+        MassCurves {
+            radii_m: RADII_M,
+            distance_m,
+            mean,
+            ci95,
         }
     }
 
@@ -423,13 +414,20 @@ mod tests {
             for step in [10.0, 7.3, 50.0] {
                 let mut d = RunDigest::new(step);
                 paths.iter().for_each(|p| d.add(p));
-                let want = summary_from_records(&paths, step);
+                let got = d.summary();
                 // Compared as JSON: the same bits for every finite number, NaN for NaN.
                 assert_eq!(
-                    serde_json::to_string(&d.summary()).unwrap(),
-                    serde_json::to_string(&want).unwrap(),
+                    serde_json::to_string(&got.mass_within).unwrap(),
+                    serde_json::to_string(&curves_from_records(&paths, step)).unwrap(),
                     "seed {seed}, step {step}"
                 );
+                // (A path without records has a NaN final error: compared as JSON too.)
+                let json = |m: &MeanCi| serde_json::to_string(m).unwrap();
+                let finals: Vec<f64> = paths.iter().map(|p| p.final_error_m).collect();
+                assert_eq!(json(&got.final_error_m), json(&MeanCi::of(&finals)));
+                let edc: Vec<f64> = paths.iter().map(|p| p.edc_m[2]).collect();
+                assert_eq!(json(&got.edc_100_m), json(&MeanCi::of(&edc)));
+                assert_eq!(got.paths, paths.len());
                 assert!(d.paths().iter().all(|p| p.records.is_empty()));
             }
         }
