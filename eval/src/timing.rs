@@ -1,7 +1,7 @@
 //! Where a step's wall time goes: the stage table every timing output is written from.
 //!
 //! Invariant: [`STAGES`] is the one list of stage names. `timings.csv`'s columns, the means of
-//! `timing.json` ([`crate::metrics::mean_stage_seconds`]) and `loci bench step`'s stages are
+//! `timing.json` ([`crate::metrics::RunDigest::mean_stage_seconds`]) and `loci bench step`'s stages are
 //! all made from it, in its order; only `experts` expands to one `expert:<name>` entry per
 //! expert where a name per expert is wanted.
 

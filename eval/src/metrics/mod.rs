@@ -24,7 +24,7 @@ use serde::Serialize;
 use std::path::Path;
 use steps_csv::read_steps_into;
 pub use steps_csv::{STEPS_COLUMNS, write_steps_csv};
-pub use stream::{RunDigest, RunFiles, mean_stage_seconds};
+pub use stream::{RunDigest, RunFiles};
 
 /// Radii of the EDC and mass metrics, metres (paper: 25, 50, 100).
 pub const RADII_M: [f64; 3] = [25.0, 50.0, 100.0];

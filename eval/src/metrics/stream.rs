@@ -28,7 +28,6 @@ pub struct RunDigest {
     observed_steps: usize,
     timing_sum: StepTiming,
     timed_steps: usize,
-    step_s: f64,
 }
 
 impl RunDigest {
@@ -43,7 +42,6 @@ impl RunDigest {
             observed_steps: 0,
             timing_sum: StepTiming::default(),
             timed_steps: 0,
-            step_s: 0.0,
         }
     }
 
@@ -64,7 +62,6 @@ impl RunDigest {
         self.observed_steps += p.records.iter().filter(|r| r.observed).count();
         for t in &p.timings {
             self.timing_sum.add(t);
-            self.step_s += t.step_s;
         }
         self.timed_steps += p.timings.len();
     }
@@ -86,7 +83,7 @@ impl RunDigest {
 
     /// Steps with a wall time, and the sum of their whole-step times, seconds.
     pub fn timed(&self) -> (usize, f64) {
-        (self.timed_steps, self.step_s)
+        (self.timed_steps, self.timing_sum.step_s)
     }
 
     /// Mean seconds per step of each stage over every timed step, by stage name (`extract`,
@@ -145,7 +142,7 @@ impl RunDigest {
 }
 
 /// The mass within each radius at every `grid_step_m` metres the path reaches (its length,
-/// to within 1 µm): the value of its last record at or before that distance. None for a path
+/// to within 1 µm): the value of its last record at or before that distance. Empty for a path
 /// without records, an unusable step or length.
 fn mass_samples(p: &PathMetrics, grid_step_m: f64) -> Vec<[f64; 3]> {
     let mut out = Vec::new();
@@ -165,19 +162,6 @@ fn mass_samples(p: &PathMetrics, grid_step_m: f64) -> Vec<[f64; 3]> {
         out.push(p.records[cur].mass_within);
     }
     out
-}
-
-/// Mean seconds per step of each stage over every timed step of `paths` (see
-/// [`RunDigest::mean_stage_seconds`]).
-pub fn mean_stage_seconds(
-    paths: &[PathMetrics],
-    expert_keys: &[String],
-) -> (Vec<(String, f64)>, usize) {
-    let mut digest = RunDigest::new(0.0);
-    for p in paths {
-        digest.add(p);
-    }
-    digest.mean_stage_seconds(expert_keys)
 }
 
 /// A file written row by row (buffered), flushed and synced when finished.
@@ -466,6 +450,12 @@ mod tests {
         let steps: usize = paths.iter().map(|p| p.records.len()).sum();
         assert_eq!(digest.steps(), steps);
         assert_eq!(digest.timed().0, steps);
+        let step_s: f64 = paths
+            .iter()
+            .flat_map(|p| &p.timings)
+            .map(|t| t.step_s)
+            .sum();
+        assert_eq!(digest.timed().1, step_s);
         let (means, n) = digest.mean_stage_seconds(&["msm".into(), "wag".into()]);
         assert_eq!(n, steps);
         assert_eq!(means[1].0, "expert:msm");
